@@ -1,0 +1,15 @@
+//! flexplant: plant models of flexible manipulators, delivered as FMI 2.0
+//! co-simulation FMUs.
+//!
+//! - [`scene`]: the TOML scene and its errors;
+//! - [`plant`]: the one interface every fidelity implements;
+//! - [`ltv`]: the tabulated linear time-varying plant (`kind = "ltv"`);
+//! - [`integrator`]: generalised-α for M q̈ + C q̇ + K q = f;
+//! - [`fmi`]: the FMI 2.0 C ABI, a thin gate over [`plant`].
+
+pub mod fmi;
+pub mod integrator;
+pub mod ltv;
+pub mod npz;
+pub mod plant;
+pub mod scene;

@@ -1,0 +1,105 @@
+//! The one interface every plant fidelity implements.
+//!
+//! A [`PlantModel`] is immutable and shared (the scene, its data, precomputed
+//! tables); a [`PlantInstance`] is the mutable state of one simulation. The FMI
+//! layer (`crate::fmi`) owns a value vector indexed by value reference (the
+//! position in [`PlantModel::description`]'s variable table) and passes it to
+//! the instance; the physics never sees an FMI type.
+
+use model_description::ModelDescription;
+
+/// An error of the plant: what was expected and what was found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlantError {
+    pub message: String,
+}
+
+impl PlantError {
+    pub fn new(message: impl Into<String>) -> Self {
+        PlantError {
+            message: message.into(),
+        }
+    }
+}
+
+impl std::fmt::Display for PlantError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for PlantError {}
+
+/// Why a step did not complete.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StepError {
+    /// Bad input (e.g. a non-finite input value): nothing was integrated; the
+    /// state is unchanged (FMI: fmi2Error).
+    Input(String),
+    /// The state became non-finite or diverged at `time`; the instance cannot
+    /// continue (FMI: fmi2Discard, terminated). `time` is the last time at which
+    /// the state was still good.
+    Diverged { time: f64, message: String },
+}
+
+/// Sink for solver log lines (FMI category `logSolver`); cheap when disabled.
+pub trait SolverLog {
+    /// Whether solver messages are wanted (check before formatting).
+    fn enabled(&self) -> bool;
+    fn log(&mut self, message: &str);
+}
+
+/// A log that discards everything.
+pub struct NoLog;
+
+impl SolverLog for NoLog {
+    fn enabled(&self) -> bool {
+        false
+    }
+    fn log(&mut self, _message: &str) {}
+}
+
+/// The immutable part of a plant, built once from a scene.
+pub trait PlantModel: Send + Sync {
+    /// The variable table (value reference = index), default experiment, enums.
+    /// The FMI layer appends nothing: log categories are filled in by
+    /// `crate::fmi::describe`.
+    fn description(&self) -> ModelDescription;
+
+    /// A fresh instance at its start values.
+    fn instantiate(&self) -> Box<dyn PlantInstance>;
+
+    /// A short HTML fragment for documentation/index.html: what the FMU models.
+    fn documentation(&self) -> String {
+        String::new()
+    }
+}
+
+/// The mutable state of one simulation of a plant.
+///
+/// `values[vr]` holds every variable (Integer/Boolean/Enumeration as exact
+/// f64). Parameters and inputs are written by the importer; the instance writes
+/// outputs and locals.
+pub trait PlantInstance: Send {
+    /// Called on leaving initialization mode: read parameters and inputs, set
+    /// the initial state at `t0`, write outputs and locals into `values`.
+    /// Also the place to (re)compute anything that depends on parameters.
+    fn initialize(&mut self, t0: f64, values: &mut [f64]) -> Result<(), PlantError>;
+
+    /// Integrate from `t` to exactly `t + h` with the inputs in `values`, then
+    /// write outputs and locals. Must not allocate.
+    fn do_step(
+        &mut self,
+        t: f64,
+        h: f64,
+        values: &mut [f64],
+        log: &mut dyn SolverLog,
+    ) -> Result<(), StepError>;
+
+    /// Append the complete dynamic state (pointer-free) to `out`.
+    fn save_state(&self, out: &mut Vec<f64>);
+
+    /// Restore a state written by [`PlantInstance::save_state`] of an instance
+    /// of the same model; `state` has exactly the length that was written.
+    fn restore_state(&mut self, state: &[f64]) -> Result<(), PlantError>;
+}

@@ -1,0 +1,184 @@
+//! Scenes: the TOML description of a plant.
+//!
+//! Every scene has a `[plant]` table whose `kind` selects the plant
+//! (`"ltv"`: tabulated linear time-varying system, see `crate::ltv`;
+//! `"mechanism"`: a flexible multibody model, see `crate::engine`). Each kind
+//! parses the whole text into its own serde struct with [`Scene::parse`], so
+//! every error names the file, the line and the field.
+
+use serde::de::DeserializeOwned;
+use serde::Deserialize;
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use crate::plant::PlantModel;
+
+/// A scene error: file, line (1-based, if known), field (if known), message.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneError {
+    pub file: PathBuf,
+    pub line: Option<usize>,
+    pub field: Option<String>,
+    pub message: String,
+}
+
+impl SceneError {
+    /// An error about `field` of the scene (line looked up in `text` if the
+    /// field's key can be found there).
+    pub fn field(scene: &Scene, field: &str, message: impl Into<String>) -> Self {
+        SceneError {
+            file: scene.path.clone(),
+            line: scene.line_of_key(field),
+            field: Some(field.to_string()),
+            message: message.into(),
+        }
+    }
+}
+
+impl fmt::Display for SceneError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.file.display())?;
+        if let Some(line) = self.line {
+            write!(f, ":{line}")?;
+        }
+        if let Some(field) = &self.field {
+            write!(f, ": field `{field}`")?;
+        }
+        write!(f, ": {}", self.message)
+    }
+}
+
+impl std::error::Error for SceneError {}
+
+/// The plant kinds a scene can describe.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PlantKind {
+    Ltv,
+    Mechanism,
+}
+
+#[derive(Deserialize)]
+struct Head {
+    plant: PlantHead,
+}
+
+#[derive(Deserialize)]
+struct PlantHead {
+    kind: PlantKind,
+}
+
+/// A scene file read into memory.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    /// The scene file as given.
+    pub path: PathBuf,
+    /// The directory relative paths in the scene are resolved against.
+    pub dir: PathBuf,
+    pub text: String,
+    pub kind: PlantKind,
+}
+
+impl Scene {
+    /// Read and classify a scene file.
+    pub fn load(path: &Path) -> Result<Scene, SceneError> {
+        let text = std::fs::read_to_string(path).map_err(|e| SceneError {
+            file: path.to_path_buf(),
+            line: None,
+            field: None,
+            message: format!("cannot read scene file: {e}"),
+        })?;
+        Scene::from_text(path, text)
+    }
+
+    /// Classify scene text that claims to come from `path`.
+    pub fn from_text(path: &Path, text: String) -> Result<Scene, SceneError> {
+        let dir = path
+            .parent()
+            .map(Path::to_path_buf)
+            .unwrap_or_else(|| PathBuf::from("."));
+        let mut scene = Scene {
+            path: path.to_path_buf(),
+            dir,
+            text,
+            kind: PlantKind::Ltv,
+        };
+        let head: Head = scene.parse()?;
+        scene.kind = head.plant.kind;
+        Ok(scene)
+    }
+
+    /// Deserialize the whole scene text into `T`; errors carry file, line and
+    /// the message of the TOML/serde layer (which names the field).
+    pub fn parse<T: DeserializeOwned>(&self) -> Result<T, SceneError> {
+        toml::from_str::<T>(&self.text).map_err(|e| {
+            let line = e.span().map(|s| self.line_of_offset(s.start));
+            let message = e.message().to_string();
+            let field = backticked(&message);
+            SceneError {
+                file: self.path.clone(),
+                line,
+                field,
+                message,
+            }
+        })
+    }
+
+    /// Resolve a path written in the scene (relative to the scene's directory).
+    pub fn resolve(&self, relative: &str) -> PathBuf {
+        let p = Path::new(relative);
+        if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            self.dir.join(p)
+        }
+    }
+
+    /// 1-based line of byte offset `offset` in the text.
+    pub fn line_of_offset(&self, offset: usize) -> usize {
+        let end = offset.min(self.text.len());
+        self.text[..end].bytes().filter(|&b| b == b'\n').count() + 1
+    }
+
+    /// 1-based line where the last component of a dotted key (`plant.data`)
+    /// is assigned, if it can be found.
+    pub fn line_of_key(&self, dotted: &str) -> Option<usize> {
+        let key = dotted.rsplit('.').next()?;
+        let key = key.split('[').next()?;
+        self.text.lines().position(|l| {
+            let t = l.trim_start();
+            t.strip_prefix(key)
+                .map(|rest| rest.trim_start().starts_with('='))
+                .unwrap_or(false)
+        })
+        .map(|i| i + 1)
+    }
+}
+
+fn backticked(message: &str) -> Option<String> {
+    let start = message.find('`')? + 1;
+    let len = message[start..].find('`')?;
+    Some(message[start..start + len].to_string())
+}
+
+/// Build the plant a scene describes.
+pub fn build_plant(scene: &Scene) -> Result<Arc<dyn PlantModel>, SceneError> {
+    match scene.kind {
+        PlantKind::Ltv => Ok(Arc::new(crate::ltv::LtvModel::from_scene(scene)?)),
+        PlantKind::Mechanism => Err(SceneError::field(
+            scene,
+            "plant.kind",
+            "the mechanism plant is not available in this build",
+        )),
+    }
+}
+
+/// Files (relative to the scene's directory) a scene needs besides itself;
+/// `fmu-build` copies them into `resources/` at the same relative path.
+pub fn resource_files(scene: &Scene) -> Result<Vec<String>, SceneError> {
+    match scene.kind {
+        PlantKind::Ltv => crate::ltv::LtvModel::resource_files(scene),
+        PlantKind::Mechanism => Ok(Vec::new()),
+    }
+}
