@@ -7,6 +7,7 @@
 //! - [`integrator`]: generalised-α for M q̈ + C q̇ + K q = f;
 //! - [`fmi`]: the FMI 2.0 C ABI, a thin gate over [`plant`].
 
+pub mod engine;
 pub mod fmi;
 pub mod integrator;
 pub mod ltv;

@@ -1,0 +1,1 @@
+//! The planar flexible multibody engine (SPACAR-style), to be written.

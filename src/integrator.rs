@@ -1,0 +1,1 @@
+//! Time integrators (to be written).

@@ -1,0 +1,1 @@
+//! NumPy .npz reading and writing (to be written).
