@@ -5,6 +5,12 @@
 //! [`ModelDescription::variables`]), the get/set dispatch of the FMI layer, and
 //! the `modelDescription.xml` written by [`ModelDescription::to_xml`].
 
+mod rules;
+mod xml;
+
+pub use rules::{default_initial, is_structured_name, DescriptionError};
+pub use xml::{fnv1a_128, format_guid, MODEL_IDENTIFIER};
+
 /// Who computes a variable (FMI 2.0 `causality`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Causality {
@@ -94,7 +100,13 @@ pub struct ModelDescription {
 /// and an optional display unit (name, factor). `None` for an unknown symbol.
 pub fn unit_definition(symbol: &str) -> Option<UnitDefinition> {
     let u = |kg, m, s, rad, display: Option<(&'static str, f64)>| {
-        Some(UnitDefinition { kg, m, s, rad, display })
+        Some(UnitDefinition {
+            kg,
+            m,
+            s,
+            rad,
+            display,
+        })
     };
     match symbol {
         "1" => u(0, 0, 0, 0, None),
@@ -120,3 +132,6 @@ pub struct UnitDefinition {
     pub rad: i32,
     pub display: Option<(&'static str, f64)>,
 }
+
+#[cfg(test)]
+mod tests;
