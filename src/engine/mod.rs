@@ -1,1 +1,10 @@
-//! The planar flexible multibody engine (SPACAR-style), to be written.
+//! The planar flexible multibody engine (SPACAR-style).
+//!
+//! Pipeline stages, each reading the immutable [`model::Mechanism`] and
+//! writing data: [`element`] (deformations and derivatives), kinematics
+//! (x = F(q, e_p), DF, D²F), dynamics (residual, tangent, stresses), the
+//! generalised-α integrator, statics and modes.
+
+pub mod element;
+pub mod model;
+pub mod scalar;

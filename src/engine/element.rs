@@ -1,0 +1,397 @@
+//! Finite elements: every element type answers the same questions
+//! ([`ElementModel`]), analytically and generic over the [`Scalar`].
+//!
+//! Element coordinates are the element's slice of the global coordinate
+//! vector, in the order given by the element's `coords` list. Both planar
+//! elements use `[x_p, y_p, φ_p, x_q, y_q, φ_q]` ([m], [m], [rad]).
+//! Matrices are dense, row-major.
+
+use super::model::{BeamProps, MassModel};
+use super::scalar::Scalar;
+
+/// Largest number of coordinates of one element (planar: 6).
+pub const MAX_COORDS: usize = 6;
+/// Largest number of deformations of one element (planar: 3).
+pub const MAX_DEFS: usize = 3;
+
+/// The questions every element answers.
+///
+/// Contract: `x` has `n_coords()` entries; `e`, `dd`, `out` have the sizes
+/// stated per method; deformations are zero in the initial configuration the
+/// element was built in.
+pub trait ElementModel {
+    fn n_coords(&self) -> usize;
+    fn n_defs(&self) -> usize;
+    /// Deformations D(x_e), `e.len() == n_defs`.
+    fn deformations<T: Scalar>(&self, x: &[T], e: &mut [T]);
+    /// Jacobian DD = ∂D/∂x_e, `n_defs × n_coords` row-major.
+    fn jacobian<T: Scalar>(&self, x: &[T], dd: &mut [T]);
+    /// Σᵢ σᵢ ∂²Dᵢ/∂x², `n_coords × n_coords` row-major (symmetric).
+    fn hessian_contract<T: Scalar>(&self, x: &[T], sigma: &[T], out: &mut [T]);
+    /// vᵀ ∂²Dᵢ/∂x² v for every deformation i, `out.len() == n_defs`.
+    fn directional_second<T: Scalar>(&self, x: &[T], v: &[T], out: &mut [T]);
+    /// Stiffness S (σ = S ε), `n_defs × n_defs`.
+    fn stiffness(&self, s: &mut [f64]);
+    /// Deformation damping S_d (σ_d = S_d ε̇), `n_defs × n_defs`.
+    fn damping(&self, sd: &mut [f64]);
+    /// Constant mass matrix on the element's coordinates, `n_coords²`.
+    fn mass(&self, model: MassModel, m: &mut [f64]);
+    /// Work-equivalent nodal forces of the gravity acceleration g [m/s²].
+    fn gravity_load(&self, g: [f64; 2], f: &mut [f64]);
+}
+
+/// Planar Euler–Bernoulli beam between nodes p and q (method.md §3.2).
+///
+/// Deformations, with **l** = x_q − x_p, l = |**l**|, l0 the initial length
+/// and **e**_y the nodal unit vectors normal to the initial element axis:
+/// ε2 = l0 (**e**_y^p·**l**)/l, ε3 = −l0 (**e**_y^q·**l**)/l (bending [m]),
+/// ε1 = l − l0 + (2ε2² + ε2ε3 + 2ε3²)/(30 l0) (elongation [m] with the
+/// second-order term that yields geometric stiffening).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlanarBeam {
+    /// Undeformed length l0 [m].
+    pub l0: f64,
+    /// Offsets [rad] added to φ_p, φ_q to get the nodal axis angle
+    /// (initially the element direction).
+    pub psi_p: f64,
+    pub psi_q: f64,
+    pub props: BeamProps,
+}
+
+/// All derivatives of the beam deformations up to order two, in the six
+/// element coordinates.
+struct BeamDerivs<T> {
+    e: [T; 3],
+    g: [[T; 6]; 3],
+    h: [[[T; 6]; 6]; 3],
+}
+
+/// Embed a Hessian expressed in (**l**, θ) into the six element coordinates
+/// (**l** = x_q − x_p; θ at coordinate `th`), scaled by `s`, added to `out`.
+fn embed<T: Scalar>(
+    hll: [[T; 2]; 2],
+    hlt: [T; 2],
+    htt: T,
+    th: usize,
+    s: f64,
+    out: &mut [[T; 6]; 6],
+) {
+    for a in 0..2 {
+        for b in 0..2 {
+            let v = hll[a][b] * s;
+            out[a][b] += v;
+            out[3 + a][3 + b] += v;
+            out[a][3 + b] -= v;
+            out[3 + a][b] -= v;
+        }
+        let v = hlt[a] * s;
+        out[a][th] -= v;
+        out[th][a] -= v;
+        out[3 + a][th] += v;
+        out[th][3 + a] += v;
+    }
+    out[th][th] += htt * s;
+}
+
+impl PlanarBeam {
+    fn derivs<T: Scalar>(&self, x: &[T], hess: bool) -> BeamDerivs<T> {
+        let z = T::zero();
+        let l0 = self.l0;
+        let lx = x[3] - x[0];
+        let ly = x[4] - x[1];
+        let l = (lx * lx + ly * ly).sqrt();
+        let u = [lx / l, ly / l];
+        let tp = x[2] + self.psi_p;
+        let tq = x[5] + self.psi_q;
+        let (sp, cp) = (tp.sin(), tp.cos());
+        let (sq, cq) = (tq.sin(), tq.cos());
+        let np = [-sp, cp];
+        let exp = [cp, sp];
+        let nq = [-sq, cq];
+        let exq = [cq, sq];
+        let gp = np[0] * u[0] + np[1] * u[1];
+        let gq = nq[0] * u[0] + nq[1] * u[1];
+        let e2 = gp * l0;
+        let e3 = -(gq * l0);
+        let k30 = 1.0 / (30.0 * l0);
+        let c = (e2 * e2 * 2.0 + e2 * e3 + e3 * e3 * 2.0) * k30;
+        let e1 = l - l0 + c;
+        let c2 = (e2 * 4.0 + e3) * k30;
+        let c3 = (e2 + e3 * 4.0) * k30;
+
+        // gradients in (l, θ): P n = (n − (n·u) u)/l
+        let pnp = [(np[0] - gp * u[0]) / l, (np[1] - gp * u[1]) / l];
+        let pnq = [(nq[0] - gq * u[0]) / l, (nq[1] - gq * u[1]) / l];
+        let dgp_dt = -(exp[0] * u[0] + exp[1] * u[1]);
+        let dgq_dt = -(exq[0] * u[0] + exq[1] * u[1]);
+        let mut g = [[z; 6]; 3];
+        // ε2
+        g[1] = [
+            -pnp[0] * l0,
+            -pnp[1] * l0,
+            dgp_dt * l0,
+            pnp[0] * l0,
+            pnp[1] * l0,
+            z,
+        ];
+        // ε3
+        g[2] = [
+            pnq[0] * l0,
+            pnq[1] * l0,
+            z,
+            -pnq[0] * l0,
+            -pnq[1] * l0,
+            -(dgq_dt * l0),
+        ];
+        // ε1
+        let gl = [-u[0], -u[1], z, u[0], u[1], z];
+        for k in 0..6 {
+            g[0][k] = gl[k] + c2 * g[1][k] + c3 * g[2][k];
+        }
+        let mut h = [[[z; 6]; 6]; 3];
+        if hess {
+            let l2 = l * l;
+            // H of n·u in l: [−(n uᵀ + u nᵀ) + 3 (n·u) u uᵀ − (n·u) I]/l²
+            let hn = |n: [T; 2], gn: T| -> [[T; 2]; 2] {
+                let mut m = [[z; 2]; 2];
+                for a in 0..2 {
+                    for b in 0..2 {
+                        let mut v = -(n[a] * u[b] + u[a] * n[b]) + gn * u[a] * u[b] * 3.0;
+                        if a == b {
+                            v -= gn;
+                        }
+                        m[a][b] = v / l2;
+                    }
+                }
+                m
+            };
+            // ∂(P n)/∂θ = −P e_x
+            let hlt = |ex: [T; 2]| -> [T; 2] {
+                let gx = ex[0] * u[0] + ex[1] * u[1];
+                [-(ex[0] - gx * u[0]) / l, -(ex[1] - gx * u[1]) / l]
+            };
+            embed(hn(np, gp), hlt(exp), -gp, 2, l0, &mut h[1]);
+            embed(hn(nq, gq), hlt(exq), -gq, 5, -l0, &mut h[2]);
+            // length: ∂²l/∂l² = (I − u uᵀ)/l
+            let mut hl = [[z; 2]; 2];
+            for a in 0..2 {
+                for b in 0..2 {
+                    let d = if a == b { 1.0 } else { 0.0 };
+                    hl[a][b] = (-(u[a] * u[b]) + d) / l;
+                }
+            }
+            embed(hl, [z, z], z, 2, 1.0, &mut h[0]);
+            let c22 = 4.0 * k30;
+            let c23 = k30;
+            let c33 = 4.0 * k30;
+            for a in 0..6 {
+                for b in 0..6 {
+                    h[0][a][b] += c2 * h[1][a][b]
+                        + c3 * h[2][a][b]
+                        + g[1][a] * g[1][b] * c22
+                        + (g[1][a] * g[2][b] + g[2][a] * g[1][b]) * c23
+                        + g[2][a] * g[2][b] * c33;
+                }
+            }
+        }
+        BeamDerivs {
+            e: [e1, e2, e3],
+            g,
+            h,
+        }
+    }
+}
+
+impl ElementModel for PlanarBeam {
+    fn n_coords(&self) -> usize {
+        6
+    }
+    fn n_defs(&self) -> usize {
+        3
+    }
+    fn deformations<T: Scalar>(&self, x: &[T], e: &mut [T]) {
+        let d = self.derivs(x, false);
+        e[..3].copy_from_slice(&d.e);
+    }
+    fn jacobian<T: Scalar>(&self, x: &[T], dd: &mut [T]) {
+        let d = self.derivs(x, false);
+        for i in 0..3 {
+            dd[6 * i..6 * i + 6].copy_from_slice(&d.g[i]);
+        }
+    }
+    fn hessian_contract<T: Scalar>(&self, x: &[T], sigma: &[T], out: &mut [T]) {
+        let d = self.derivs(x, true);
+        for a in 0..6 {
+            for b in 0..6 {
+                out[6 * a + b] =
+                    sigma[0] * d.h[0][a][b] + sigma[1] * d.h[1][a][b] + sigma[2] * d.h[2][a][b];
+            }
+        }
+    }
+    fn directional_second<T: Scalar>(&self, x: &[T], v: &[T], out: &mut [T]) {
+        let d = self.derivs(x, true);
+        for (i, o) in out.iter_mut().enumerate().take(3) {
+            let mut s = T::zero();
+            for a in 0..6 {
+                let mut r = T::zero();
+                for (hb, vb) in d.h[i][a].iter().zip(v) {
+                    r += *hb * *vb;
+                }
+                s += v[a] * r;
+            }
+            *o = s;
+        }
+    }
+    /// S = [[EA/l0, 0, 0], [0, 4EI/l0³, −2EI/l0³], [0, −2EI/l0³, 4EI/l0³]].
+    fn stiffness(&self, s: &mut [f64]) {
+        let l0 = self.l0;
+        let b = self.props.ei / (l0 * l0 * l0);
+        let m = [
+            [self.props.ea / l0, 0.0, 0.0],
+            [0.0, 4.0 * b, -2.0 * b],
+            [0.0, -2.0 * b, 4.0 * b],
+        ];
+        for i in 0..3 {
+            s[3 * i..3 * i + 3].copy_from_slice(&m[i]);
+        }
+    }
+    /// S_d = β_d S (stiffness-proportional deformation damping, β_d [s]).
+    fn damping(&self, sd: &mut [f64]) {
+        self.stiffness(sd);
+        for v in sd.iter_mut().take(9) {
+            *v *= self.props.damping;
+        }
+    }
+    /// Consistent: (ρA l0/6)[[2I, I], [I, 2I]] on the positions; lumped:
+    /// ρA l0/2 per node. Rotary inertia ρI l0/2 lumped on each angle.
+    fn mass(&self, model: MassModel, m: &mut [f64]) {
+        m[..36].fill(0.0);
+        let mt = self.props.rho_a * self.l0;
+        let (d, o) = match model {
+            MassModel::Consistent => (mt / 3.0, mt / 6.0),
+            MassModel::Lumped => (mt / 2.0, 0.0),
+        };
+        for a in 0..2 {
+            m[6 * a + a] = d;
+            m[6 * (3 + a) + 3 + a] = d;
+            m[6 * a + 3 + a] = o;
+            m[6 * (3 + a) + a] = o;
+        }
+        let j = self.props.rho_i * self.l0 / 2.0;
+        m[6 * 2 + 2] = j;
+        m[6 * 5 + 5] = j;
+    }
+    /// ρA l0 g/2 on each node (work-equivalent for linear interpolation).
+    fn gravity_load(&self, g: [f64; 2], f: &mut [f64]) {
+        let h = self.props.rho_a * self.l0 / 2.0;
+        f[..6].copy_from_slice(&[h * g[0], h * g[1], 0.0, h * g[0], h * g[1], 0.0]);
+    }
+}
+
+/// Planar hinge between coincident nodes p and q: deformations
+/// [φ_q − φ_p − Δφ0 (the joint rotation [rad]), x_q − x_p, y_q − y_p]; the
+/// two positional ones are rigid (coincidence). Massless.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlanarHinge {
+    /// Initial relative rotation φ_q − φ_p [rad].
+    pub dphi0: f64,
+    /// Torsion spring k [N m/rad] on the relative rotation (0: none).
+    pub spring: f64,
+    /// Viscous damping c [N m s/rad] on the relative rotation.
+    pub damping: f64,
+}
+
+impl ElementModel for PlanarHinge {
+    fn n_coords(&self) -> usize {
+        6
+    }
+    fn n_defs(&self) -> usize {
+        3
+    }
+    fn deformations<T: Scalar>(&self, x: &[T], e: &mut [T]) {
+        e[0] = x[5] - x[2] - self.dphi0;
+        e[1] = x[3] - x[0];
+        e[2] = x[4] - x[1];
+    }
+    fn jacobian<T: Scalar>(&self, _x: &[T], dd: &mut [T]) {
+        let z = T::zero();
+        let one = T::from_f64(1.0);
+        dd[..18].fill(z);
+        dd[2] = -one;
+        dd[5] = one;
+        dd[6] = -one;
+        dd[6 + 3] = one;
+        dd[12 + 1] = -one;
+        dd[12 + 4] = one;
+    }
+    fn hessian_contract<T: Scalar>(&self, _x: &[T], _sigma: &[T], out: &mut [T]) {
+        out[..36].fill(T::zero());
+    }
+    fn directional_second<T: Scalar>(&self, _x: &[T], _v: &[T], out: &mut [T]) {
+        out[..3].fill(T::zero());
+    }
+    fn stiffness(&self, s: &mut [f64]) {
+        s[..9].fill(0.0);
+        s[0] = self.spring;
+    }
+    fn damping(&self, sd: &mut [f64]) {
+        sd[..9].fill(0.0);
+        sd[0] = self.damping;
+    }
+    fn mass(&self, _model: MassModel, m: &mut [f64]) {
+        m[..36].fill(0.0);
+    }
+    fn gravity_load(&self, _g: [f64; 2], f: &mut [f64]) {
+        f[..6].fill(0.0);
+    }
+}
+
+/// The element types, dispatched by variant (every variant implements
+/// [`ElementModel`]).
+#[derive(Clone, Debug, PartialEq)]
+pub enum ElementKind {
+    PlanarBeam(PlanarBeam),
+    PlanarHinge(PlanarHinge),
+}
+
+macro_rules! dispatch {
+    ($s:expr, $e:ident => $body:expr) => {
+        match $s {
+            ElementKind::PlanarBeam($e) => $body,
+            ElementKind::PlanarHinge($e) => $body,
+        }
+    };
+}
+
+impl ElementModel for ElementKind {
+    fn n_coords(&self) -> usize {
+        dispatch!(self, e => e.n_coords())
+    }
+    fn n_defs(&self) -> usize {
+        dispatch!(self, e => e.n_defs())
+    }
+    fn deformations<T: Scalar>(&self, x: &[T], out: &mut [T]) {
+        dispatch!(self, e => e.deformations(x, out))
+    }
+    fn jacobian<T: Scalar>(&self, x: &[T], dd: &mut [T]) {
+        dispatch!(self, e => e.jacobian(x, dd))
+    }
+    fn hessian_contract<T: Scalar>(&self, x: &[T], sigma: &[T], out: &mut [T]) {
+        dispatch!(self, e => e.hessian_contract(x, sigma, out))
+    }
+    fn directional_second<T: Scalar>(&self, x: &[T], v: &[T], out: &mut [T]) {
+        dispatch!(self, e => e.directional_second(x, v, out))
+    }
+    fn stiffness(&self, s: &mut [f64]) {
+        dispatch!(self, e => e.stiffness(s))
+    }
+    fn damping(&self, sd: &mut [f64]) {
+        dispatch!(self, e => e.damping(sd))
+    }
+    fn mass(&self, model: MassModel, m: &mut [f64]) {
+        dispatch!(self, e => e.mass(model, m))
+    }
+    fn gravity_load(&self, g: [f64; 2], f: &mut [f64]) {
+        dispatch!(self, e => e.gravity_load(g, f))
+    }
+}

@@ -1,0 +1,214 @@
+//! Scalars the engine's generic routines run on: `f64` and the forward-mode
+//! dual number [`Dual`] (one tangent direction), so that every analytic
+//! routine written once also yields its exact first derivative.
+
+use std::fmt::Debug;
+use std::ops::{Add, AddAssign, Div, Mul, MulAssign, Neg, Sub, SubAssign};
+
+/// The arithmetic the element, kinematics and residual routines need.
+///
+/// Contract: `re()` is the value part; all operations are the usual real ones
+/// on it. For [`Dual`], every operation also propagates the first-order
+/// tangent exactly (chain rule).
+pub trait Scalar:
+    Copy
+    + Debug
+    + PartialEq
+    + Send
+    + Sync
+    + 'static
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+    + AddAssign
+    + SubAssign
+    + MulAssign
+    + Add<f64, Output = Self>
+    + Sub<f64, Output = Self>
+    + Mul<f64, Output = Self>
+    + Div<f64, Output = Self>
+{
+    /// Minimum number of Newton corrections a kinematic solve must take even
+    /// if the value part has already converged (1 for dual numbers: one
+    /// correction from a converged value propagates the tangent exactly by the
+    /// implicit function theorem).
+    const MIN_NEWTON_STEPS: usize;
+    fn from_f64(v: f64) -> Self;
+    fn re(self) -> f64;
+    fn sqrt(self) -> Self;
+    fn sin(self) -> Self;
+    fn cos(self) -> Self;
+    fn zero() -> Self {
+        Self::from_f64(0.0)
+    }
+}
+
+impl Scalar for f64 {
+    const MIN_NEWTON_STEPS: usize = 0;
+    #[inline]
+    fn from_f64(v: f64) -> Self {
+        v
+    }
+    #[inline]
+    fn re(self) -> f64 {
+        self
+    }
+    #[inline]
+    fn sqrt(self) -> Self {
+        f64::sqrt(self)
+    }
+    #[inline]
+    fn sin(self) -> Self {
+        f64::sin(self)
+    }
+    #[inline]
+    fn cos(self) -> Self {
+        f64::cos(self)
+    }
+}
+
+/// A forward-mode dual number `re + du·ε` with ε² = 0.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Dual {
+    pub re: f64,
+    pub du: f64,
+}
+
+impl Dual {
+    pub const fn new(re: f64, du: f64) -> Self {
+        Dual { re, du }
+    }
+    /// A constant (zero tangent).
+    pub const fn constant(re: f64) -> Self {
+        Dual { re, du: 0.0 }
+    }
+}
+
+impl Scalar for Dual {
+    const MIN_NEWTON_STEPS: usize = 1;
+    #[inline]
+    fn from_f64(v: f64) -> Self {
+        Dual::constant(v)
+    }
+    #[inline]
+    fn re(self) -> f64 {
+        self.re
+    }
+    #[inline]
+    fn sqrt(self) -> Self {
+        let s = self.re.sqrt();
+        Dual::new(s, if s > 0.0 { self.du / (2.0 * s) } else { 0.0 })
+    }
+    #[inline]
+    fn sin(self) -> Self {
+        Dual::new(self.re.sin(), self.du * self.re.cos())
+    }
+    #[inline]
+    fn cos(self) -> Self {
+        Dual::new(self.re.cos(), -self.du * self.re.sin())
+    }
+}
+
+impl Add for Dual {
+    type Output = Dual;
+    #[inline]
+    fn add(self, o: Dual) -> Dual {
+        Dual::new(self.re + o.re, self.du + o.du)
+    }
+}
+impl Sub for Dual {
+    type Output = Dual;
+    #[inline]
+    fn sub(self, o: Dual) -> Dual {
+        Dual::new(self.re - o.re, self.du - o.du)
+    }
+}
+impl Mul for Dual {
+    type Output = Dual;
+    #[inline]
+    fn mul(self, o: Dual) -> Dual {
+        Dual::new(self.re * o.re, self.du * o.re + self.re * o.du)
+    }
+}
+impl Div for Dual {
+    type Output = Dual;
+    #[inline]
+    fn div(self, o: Dual) -> Dual {
+        let r = self.re / o.re;
+        Dual::new(r, (self.du - r * o.du) / o.re)
+    }
+}
+impl Neg for Dual {
+    type Output = Dual;
+    #[inline]
+    fn neg(self) -> Dual {
+        Dual::new(-self.re, -self.du)
+    }
+}
+impl AddAssign for Dual {
+    #[inline]
+    fn add_assign(&mut self, o: Dual) {
+        *self = *self + o;
+    }
+}
+impl SubAssign for Dual {
+    #[inline]
+    fn sub_assign(&mut self, o: Dual) {
+        *self = *self - o;
+    }
+}
+impl MulAssign for Dual {
+    #[inline]
+    fn mul_assign(&mut self, o: Dual) {
+        *self = *self * o;
+    }
+}
+impl Add<f64> for Dual {
+    type Output = Dual;
+    #[inline]
+    fn add(self, o: f64) -> Dual {
+        Dual::new(self.re + o, self.du)
+    }
+}
+impl Sub<f64> for Dual {
+    type Output = Dual;
+    #[inline]
+    fn sub(self, o: f64) -> Dual {
+        Dual::new(self.re - o, self.du)
+    }
+}
+impl Mul<f64> for Dual {
+    type Output = Dual;
+    #[inline]
+    fn mul(self, o: f64) -> Dual {
+        Dual::new(self.re * o, self.du * o)
+    }
+}
+impl Div<f64> for Dual {
+    type Output = Dual;
+    #[inline]
+    fn div(self, o: f64) -> Dual {
+        Dual::new(self.re / o, self.du / o)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dual_chain_rule_matches_analytic_derivative() {
+        // f(x) = sin(x) * sqrt(x) / (1 + x²), f'(x) by hand at x = 0.7
+        let x = 0.7f64;
+        let d = Dual::new(x, 1.0);
+        let f = d.sin() * d.sqrt() / (d * d + 1.0);
+        let g = x.sin() * x.sqrt();
+        let dg = x.cos() * x.sqrt() + x.sin() / (2.0 * x.sqrt());
+        let h = 1.0 + x * x;
+        let expect = (dg * h - g * 2.0 * x) / (h * h);
+        assert!((f.re - g / h).abs() < 1e-15);
+        assert!((f.du - expect).abs() < 1e-14);
+    }
+}
