@@ -8,3 +8,4 @@
 pub mod element;
 pub mod model;
 pub mod scalar;
+pub mod trajectory;
