@@ -376,8 +376,8 @@ pub fn lu_factor(a: &mut [f64], n: usize, piv: &mut [usize], tol: f64) -> Result
 
 /// Solve A x = b in place (`b` becomes x) with the factors of [`lu_factor`].
 pub fn lu_solve(lu: &[f64], n: usize, piv: &[usize], b: &mut [f64]) {
-    for k in 0..n {
-        b.swap(k, piv[k]);
+    for (k, &p) in piv.iter().enumerate().take(n) {
+        b.swap(k, p);
     }
     for i in 0..n {
         let s = dot(&lu[i * n..i * n + i], &b[..i]);
