@@ -8,4 +8,5 @@
 pub mod element;
 pub mod model;
 pub mod scalar;
+pub mod scene;
 pub mod trajectory;

@@ -1,0 +1,1071 @@
+//! Mechanism scenes (`[plant] kind = "mechanism"`): the TOML format and its
+//! translation into a [`MechanismBuilder`].
+//!
+//! The format (every unknown key is an error; every error names the file,
+//! the line and the field):
+//!
+//! ```toml
+//! [plant]
+//! kind = "mechanism"
+//! name = "one_link"            # optional, default: the file stem
+//! [model]                      # optional
+//! gravity = [0.0, -9.81]       # [m/s²], default [0, 0]
+//! mass = "consistent"          # "consistent" (default) or "lumped"
+//! [[nodes]]
+//! name = "ground"
+//! position = [0.0, 0.0]        # [m]
+//! angle = 0.0                  # [rad], optional
+//! fixed = ["x", "y", "phi"]    # optional, any of x, y, phi
+//! [[hinges]]                   # planar hinge between two coincident nodes
+//! name = "hub"
+//! nodes = ["ground", "hub"]
+//! class = "prescribed"         # rigid | joint | prescribed | flexible
+//! motion = "spinup"            # prescribed: required; joint: nominal motion
+//! stiffness = 0.0              # torsion spring [N m/rad], optional
+//! damping = 0.0                # torsion damper [N m s/rad], optional
+//! [[links]]                    # `elements` beams from node to node
+//! name = "arm"                 # intermediate nodes "arm.1", ...; beams "arm/1", ...
+//! nodes = ["hub", "tip"]
+//! elements = 4                 # default 1; `--elements N` overrides
+//! EA = 2.8e7                   # [N]
+//! EI = 1.4e4                   # [N m²]
+//! rhoA = 1.2                   # [kg/m]
+//! rhoI = 6e-4                  # [kg m], optional
+//! elongation = "flexible"      # "flexible" (default) or "rigid"
+//! bending = "flexible"         # "flexible" (default) or "rigid"
+//! damping = 0.0                # stiffness-proportional factor [s], optional
+//! [[beams]]                    # one beam element: as a link with elements = 1,
+//! classes = ["rigid", "flexible", "rigid"]  # or per deformation [ε1, ε2, ε3]
+//! [[masses]]
+//! node = "tip"
+//! m = 1.0                      # [kg]
+//! J = 0.0                      # [kg m²]
+//! [[loads]]                    # constant nodal load
+//! node = "tip"
+//! force = [0.0, -10.0]         # [N]
+//! moment = 0.0                 # [N m]
+//! [[actuators]]                # actuator u[i] (in this order) on a joint hinge
+//! hinge = "shoulder"
+//! motion = "p2p"               # nominal motion (or give it on the hinge)
+//! [[motions]]
+//! name = "spinup"
+//! kind = "spinup"              # spinup: omega [rad/s], T [s]
+//!                              # poly: e0, e1, t0 [s], t1 [s] (quintic rest-to-rest)
+//!                              # trapezoid: e0, e1, t0 (default 0), t_acc, t_dec,
+//!                              #   duration [s], shape = "smooth" | "constant"
+//!                              # table: file = "motion.csv" (columns t, e)
+//! [[outputs]]
+//! name = "tip"
+//! node = "tip"
+//! [simulation]                 # optional
+//! t_end = 30.0                 # [s], default 10
+//! step = 0.01                  # [s], default 0.01
+//! rho_inf = 0.9                # generalised-α spectral radius, default 0.9
+//! ```
+
+use std::collections::HashMap;
+use std::ops::Range;
+use std::path::Path;
+use std::sync::Arc;
+
+use serde::Deserialize;
+use toml::Spanned;
+
+use super::model::{
+    BeamProps, DefClass, ElementId, MassModel, Mechanism, MechanismBuilder, ModelError, NodeId,
+};
+use super::trajectory::{AccelShape, Quintic, SpinUp, Table, Trajectory, Trapezoid};
+use crate::scene::{PlantKind, Scene, SceneError};
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileSpec {
+    plant: PlantSpec,
+    #[serde(default)]
+    model: ModelSpec,
+    #[serde(default)]
+    nodes: Vec<NodeSpec>,
+    #[serde(default)]
+    hinges: Vec<HingeSpec>,
+    #[serde(default)]
+    links: Vec<LinkSpec>,
+    #[serde(default)]
+    beams: Vec<BeamSpec>,
+    #[serde(default)]
+    masses: Vec<MassSpec>,
+    #[serde(default)]
+    loads: Vec<LoadSpec>,
+    #[serde(default)]
+    actuators: Vec<ActuatorSpec>,
+    #[serde(default)]
+    motions: Vec<MotionSpec>,
+    #[serde(default)]
+    outputs: Vec<OutputSpec>,
+    #[serde(default)]
+    simulation: SimulationSpec,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PlantSpec {
+    kind: Spanned<PlantKind>,
+    name: Option<String>,
+    description: Option<String>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct ModelSpec {
+    #[serde(default)]
+    gravity: [f64; 2],
+    #[serde(default)]
+    mass: MassChoice,
+}
+
+#[derive(Deserialize, Default, Clone, Copy)]
+#[serde(rename_all = "lowercase")]
+enum MassChoice {
+    #[default]
+    Consistent,
+    Lumped,
+}
+
+impl From<MassChoice> for MassModel {
+    fn from(m: MassChoice) -> MassModel {
+        match m {
+            MassChoice::Consistent => MassModel::Consistent,
+            MassChoice::Lumped => MassModel::Lumped,
+        }
+    }
+}
+
+#[derive(Deserialize, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+enum Coord {
+    X,
+    Y,
+    Phi,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct NodeSpec {
+    name: Spanned<String>,
+    position: [f64; 2],
+    #[serde(default)]
+    angle: f64,
+    #[serde(default)]
+    fixed: Vec<Coord>,
+}
+
+#[derive(Deserialize, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+enum HingeClass {
+    Rigid,
+    Joint,
+    Prescribed,
+    Flexible,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct HingeSpec {
+    name: Spanned<String>,
+    nodes: [Spanned<String>; 2],
+    class: Spanned<HingeClass>,
+    motion: Option<Spanned<String>>,
+    stiffness: Option<Spanned<f64>>,
+    damping: Option<Spanned<f64>>,
+}
+
+#[derive(Deserialize, Clone, Copy, PartialEq, Eq, Default)]
+#[serde(rename_all = "lowercase")]
+enum BeamClass {
+    Rigid,
+    #[default]
+    Flexible,
+}
+
+impl BeamClass {
+    fn class(self) -> DefClass {
+        match self {
+            BeamClass::Rigid => DefClass::Rigid,
+            BeamClass::Flexible => DefClass::Flexible,
+        }
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LinkSpec {
+    name: Spanned<String>,
+    nodes: [Spanned<String>; 2],
+    elements: Option<Spanned<i64>>,
+    #[serde(rename = "EA")]
+    ea: Spanned<f64>,
+    #[serde(rename = "EI")]
+    ei: Spanned<f64>,
+    #[serde(rename = "rhoA")]
+    rho_a: Spanned<f64>,
+    #[serde(rename = "rhoI")]
+    rho_i: Option<Spanned<f64>>,
+    damping: Option<Spanned<f64>>,
+    #[serde(default)]
+    elongation: BeamClass,
+    #[serde(default)]
+    bending: BeamClass,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BeamSpec {
+    name: Spanned<String>,
+    nodes: [Spanned<String>; 2],
+    #[serde(rename = "EA")]
+    ea: Spanned<f64>,
+    #[serde(rename = "EI")]
+    ei: Spanned<f64>,
+    #[serde(rename = "rhoA")]
+    rho_a: Spanned<f64>,
+    #[serde(rename = "rhoI")]
+    rho_i: Option<Spanned<f64>>,
+    damping: Option<Spanned<f64>>,
+    elongation: Option<BeamClass>,
+    bending: Option<BeamClass>,
+    classes: Option<Spanned<[BeamClass; 3]>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MassSpec {
+    node: Spanned<String>,
+    #[serde(default)]
+    m: f64,
+    #[serde(rename = "J", default)]
+    j: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LoadSpec {
+    node: Spanned<String>,
+    #[serde(default)]
+    force: [f64; 2],
+    #[serde(default)]
+    moment: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ActuatorSpec {
+    hinge: Spanned<String>,
+    motion: Option<Spanned<String>>,
+}
+
+#[derive(Deserialize, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+enum MotionKind {
+    Spinup,
+    Poly,
+    Trapezoid,
+    Table,
+}
+
+#[derive(Deserialize, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+enum ShapeChoice {
+    Smooth,
+    Constant,
+}
+
+/// All motion parameters; which ones are required depends on `kind`.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MotionSpec {
+    name: Spanned<String>,
+    kind: Spanned<MotionKind>,
+    omega: Option<Spanned<f64>>,
+    #[serde(rename = "T")]
+    t_ramp: Option<Spanned<f64>>,
+    e0: Option<Spanned<f64>>,
+    e1: Option<Spanned<f64>>,
+    t0: Option<Spanned<f64>>,
+    t1: Option<Spanned<f64>>,
+    t_acc: Option<Spanned<f64>>,
+    t_dec: Option<Spanned<f64>>,
+    duration: Option<Spanned<f64>>,
+    shape: Option<Spanned<ShapeChoice>>,
+    file: Option<Spanned<String>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OutputSpec {
+    name: Spanned<String>,
+    node: Spanned<String>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SimulationSpec {
+    #[serde(default = "default_t_end")]
+    t_end: Spanned<f64>,
+    #[serde(default = "default_step")]
+    step: Spanned<f64>,
+    #[serde(default = "default_rho_inf")]
+    rho_inf: Spanned<f64>,
+}
+
+fn default_t_end() -> Spanned<f64> {
+    Spanned::new(0..0, 10.0)
+}
+fn default_step() -> Spanned<f64> {
+    Spanned::new(0..0, 0.01)
+}
+fn default_rho_inf() -> Spanned<f64> {
+    Spanned::new(0..0, 0.9)
+}
+
+impl Default for SimulationSpec {
+    fn default() -> Self {
+        SimulationSpec {
+            t_end: default_t_end(),
+            step: default_step(),
+            rho_inf: default_rho_inf(),
+        }
+    }
+}
+
+/// Settings of a simulation run (scene `[simulation]`, possibly overridden).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Simulation {
+    /// End time [s] (the run starts at 0).
+    pub t_end: f64,
+    /// Integrator step h [s].
+    pub step: f64,
+    /// Generalised-α spectral radius at infinite frequency ρ∞ ∈ [0, 1].
+    pub rho_inf: f64,
+}
+
+/// How a joint hinge is driven.
+#[derive(Clone, Debug)]
+pub enum JointDrive {
+    /// Rotation prescribed by a motion; its torque is the reaction.
+    Prescribed(Arc<Trajectory>),
+    /// A DOF driven by actuator `u[actuator]` (index into the actuator list),
+    /// with an optional nominal motion (for the perturbation method).
+    Actuated {
+        actuator: usize,
+        nominal: Option<Arc<Trajectory>>,
+    },
+    /// A free (passive) joint DOF.
+    Passive,
+}
+
+/// A joint hinge of the scene (class `joint` or `prescribed`), in file order:
+/// the columns `e[i]`, `tau[i]` of results.
+#[derive(Clone, Debug)]
+pub struct Joint {
+    pub name: String,
+    pub element: ElementId,
+    pub drive: JointDrive,
+}
+
+/// Changes applied when the scene is turned into a builder.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Overrides {
+    /// Number of elements of every `[[links]]` entry.
+    pub elements: Option<usize>,
+    /// Mass model instead of `[model] mass`.
+    pub mass: Option<MassModel>,
+}
+
+/// A checked mechanism scene.
+#[derive(Clone, Debug)]
+pub struct MechanismScene {
+    pub name: String,
+    pub description: String,
+    pub mechanism: Mechanism,
+    pub simulation: Simulation,
+    /// Joint hinges (prescribed or DOF) in file order.
+    pub joints: Vec<Joint>,
+    /// Named motions of the scene.
+    pub motions: Vec<(String, Arc<Trajectory>)>,
+}
+
+/// An `[[actuators]]` entry: actuator index, nominal motion, span of `hinge`.
+type Actuation = (usize, Option<Arc<Trajectory>>, Range<usize>);
+
+/// Translation state: the scene (for errors) and the name tables.
+struct Ctx<'a> {
+    scene: &'a Scene,
+    nodes: HashMap<String, (NodeId, [f64; 2], f64)>,
+    motions: HashMap<String, Arc<Trajectory>>,
+    /// Element name → (field path, span) for errors reported by the builder.
+    origin: HashMap<String, (String, Range<usize>)>,
+}
+
+impl Ctx<'_> {
+    fn err(&self, span: Range<usize>, field: &str, message: impl Into<String>) -> SceneError {
+        SceneError {
+            file: self.scene.path.clone(),
+            line: (span.end > 0).then(|| self.scene.line_of_offset(span.start)),
+            field: Some(field.to_string()),
+            message: message.into(),
+        }
+    }
+
+    fn node(&self, name: &Spanned<String>, field: &str) -> Result<NodeId, SceneError> {
+        self.nodes
+            .get(name.get_ref().as_str())
+            .map(|n| n.0)
+            .ok_or_else(|| {
+                let mut known: Vec<&str> = self.nodes.keys().map(String::as_str).collect();
+                known.sort();
+                self.err(
+                    name.span(),
+                    field,
+                    format!(
+                        "unknown node `{}` (expected one of: {})",
+                        name.get_ref(),
+                        known.join(", ")
+                    ),
+                )
+            })
+    }
+
+    fn motion(&self, name: &Spanned<String>, field: &str) -> Result<Arc<Trajectory>, SceneError> {
+        self.motions
+            .get(name.get_ref().as_str())
+            .cloned()
+            .ok_or_else(|| {
+                let mut known: Vec<&str> = self.motions.keys().map(String::as_str).collect();
+                known.sort();
+                self.err(
+                    name.span(),
+                    field,
+                    format!(
+                        "unknown motion `{}` (expected one of the [[motions]] names: {})",
+                        name.get_ref(),
+                        if known.is_empty() {
+                            "none defined".to_string()
+                        } else {
+                            known.join(", ")
+                        }
+                    ),
+                )
+            })
+    }
+
+    /// A finite non-negative (or positive, if `positive`) number.
+    fn number(
+        &self,
+        v: &Spanned<f64>,
+        field: &str,
+        positive: bool,
+        unit: &str,
+    ) -> Result<f64, SceneError> {
+        let x = *v.get_ref();
+        let ok = x.is_finite() && if positive { x > 0.0 } else { x >= 0.0 };
+        if ok {
+            Ok(x)
+        } else {
+            let what = if positive { "positive" } else { "non-negative" };
+            Err(self.err(
+                v.span(),
+                field,
+                format!("{x} {unit} (expected a finite, {what} value)"),
+            ))
+        }
+    }
+
+    fn optional(
+        &self,
+        v: &Option<Spanned<f64>>,
+        field: &str,
+        unit: &str,
+    ) -> Result<f64, SceneError> {
+        v.as_ref()
+            .map(|v| self.number(v, field, false, unit))
+            .unwrap_or(Ok(0.0))
+    }
+
+    fn section(
+        &self,
+        path: &str,
+        s: [&Spanned<f64>; 3],
+        rho_i: &Option<Spanned<f64>>,
+        damping: &Option<Spanned<f64>>,
+    ) -> Result<BeamProps, SceneError> {
+        Ok(BeamProps {
+            ea: self.number(s[0], &format!("{path}.EA"), true, "N")?,
+            ei: self.number(s[1], &format!("{path}.EI"), true, "N m²")?,
+            rho_a: self.number(s[2], &format!("{path}.rhoA"), false, "kg/m")?,
+            rho_i: self.optional(rho_i, &format!("{path}.rhoI"), "kg m")?,
+            damping: self.optional(damping, &format!("{path}.damping"), "s")?,
+        })
+    }
+}
+
+/// Read a motion; `path` is e.g. `motions[0]`.
+fn motion(ctx: &Ctx, path: &str, m: &MotionSpec) -> Result<Trajectory, SceneError> {
+    let kind = *m.kind.get_ref();
+    let kname = match kind {
+        MotionKind::Spinup => "spinup",
+        MotionKind::Poly => "poly",
+        MotionKind::Trapezoid => "trapezoid",
+        MotionKind::Table => "table",
+    };
+    let allowed: &[&str] = match kind {
+        MotionKind::Spinup => &["omega", "T"],
+        MotionKind::Poly => &["e0", "e1", "t0", "t1"],
+        MotionKind::Trapezoid => &["e0", "e1", "t0", "t_acc", "t_dec", "duration", "shape"],
+        MotionKind::Table => &["file"],
+    };
+    let numbers = [
+        ("omega", &m.omega),
+        ("T", &m.t_ramp),
+        ("e0", &m.e0),
+        ("e1", &m.e1),
+        ("t0", &m.t0),
+        ("t1", &m.t1),
+        ("t_acc", &m.t_acc),
+        ("t_dec", &m.t_dec),
+        ("duration", &m.duration),
+    ];
+    let mut present: Vec<(&str, Range<usize>)> = numbers
+        .iter()
+        .filter_map(|(k, v)| v.as_ref().map(|v| (*k, v.span())))
+        .collect();
+    if let Some(s) = &m.shape {
+        present.push(("shape", s.span()));
+    }
+    if let Some(f) = &m.file {
+        present.push(("file", f.span()));
+    }
+    for (k, span) in &present {
+        if !allowed.contains(k) {
+            return Err(ctx.err(
+                span.clone(),
+                &format!("{path}.{k}"),
+                format!(
+                    "not a parameter of kind \"{kname}\" (expected: {})",
+                    allowed.join(", ")
+                ),
+            ));
+        }
+    }
+    let need = |v: &Option<Spanned<f64>>, k: &str| -> Result<f64, SceneError> {
+        match v {
+            Some(v) if v.get_ref().is_finite() => Ok(*v.get_ref()),
+            Some(v) => Err(ctx.err(v.span(), &format!("{path}.{k}"), "expected a finite number")),
+            None => Err(ctx.err(
+                m.kind.span(),
+                &format!("{path}.{k}"),
+                format!("missing (kind \"{kname}\" needs: {})", allowed.join(", ")),
+            )),
+        }
+    };
+    let positive = |v: &Option<Spanned<f64>>, k: &str| -> Result<f64, SceneError> {
+        let x = need(v, k)?;
+        if x > 0.0 {
+            Ok(x)
+        } else {
+            let span = v.as_ref().map(Spanned::span).unwrap_or(0..0);
+            Err(ctx.err(
+                span,
+                &format!("{path}.{k}"),
+                format!("{x} s (expected a positive duration)"),
+            ))
+        }
+    };
+    Ok(match kind {
+        MotionKind::Spinup => Trajectory::SpinUp(SpinUp {
+            omega: need(&m.omega, "omega")?,
+            t_ramp: positive(&m.t_ramp, "T")?,
+        }),
+        MotionKind::Poly => {
+            let (t0, t1) = (need(&m.t0, "t0")?, need(&m.t1, "t1")?);
+            if t1 <= t0 {
+                let span = m.t1.as_ref().map(Spanned::span).unwrap_or(0..0);
+                return Err(ctx.err(
+                    span,
+                    &format!("{path}.t1"),
+                    format!("t1 = {t1} s (expected t1 > t0 = {t0} s)"),
+                ));
+            }
+            Trajectory::Quintic(Quintic {
+                e0: need(&m.e0, "e0")?,
+                e1: need(&m.e1, "e1")?,
+                t0,
+                t1,
+            })
+        }
+        MotionKind::Trapezoid => {
+            let t0 = match &m.t0 {
+                Some(_) => need(&m.t0, "t0")?,
+                None => 0.0,
+            };
+            let t_acc = positive(&m.t_acc, "t_acc")?;
+            let t_dec = positive(&m.t_dec, "t_dec")?;
+            let duration = positive(&m.duration, "duration")?;
+            if t_acc + t_dec > duration * (1.0 + 1e-12) {
+                let span = m.duration.as_ref().map(Spanned::span).unwrap_or(0..0);
+                return Err(ctx.err(
+                    span,
+                    &format!("{path}.duration"),
+                    format!(
+                        "{duration} s (expected ≥ t_acc + t_dec = {} s)",
+                        t_acc + t_dec
+                    ),
+                ));
+            }
+            let shape = match m.shape.as_ref().map(|s| *s.get_ref()) {
+                Some(ShapeChoice::Constant) => AccelShape::Constant,
+                _ => AccelShape::Smooth,
+            };
+            Trajectory::Trapezoid(Trapezoid {
+                e0: need(&m.e0, "e0")?,
+                e1: need(&m.e1, "e1")?,
+                t0,
+                t_acc,
+                t_dec,
+                duration,
+                shape,
+            })
+        }
+        MotionKind::Table => {
+            let Some(file) = &m.file else {
+                return Err(ctx.err(
+                    m.kind.span(),
+                    &format!("{path}.file"),
+                    "missing (kind \"table\" needs: file, a CSV with columns t, e)",
+                ));
+            };
+            let full = ctx.scene.resolve(file.get_ref());
+            let table = Table::from_csv(&full)
+                .map_err(|e| ctx.err(file.span(), &format!("{path}.file"), e.to_string()))?;
+            Trajectory::Table(table)
+        }
+    })
+}
+
+/// Deserialize the scene; a TOML/serde error gets the full path of its field
+/// (`links[0].EI`), found from the error's line and the table headers above it.
+fn parse(scene: &Scene) -> Result<FileSpec, SceneError> {
+    scene.parse::<FileSpec>().map_err(|mut e| {
+        if let Some(line) = e.line {
+            let (table, key) = locate(&scene.text, line);
+            let named = e.field.clone();
+            let leaf = if e.message.starts_with("unknown field")
+                || e.message.starts_with("missing field")
+            {
+                named.or(key)
+            } else {
+                key.or(named)
+            };
+            e.field = match (table, leaf) {
+                (Some(t), Some(k)) => Some(format!("{t}.{k}")),
+                (Some(t), None) => Some(t),
+                (None, k) => k,
+            };
+        }
+        e
+    })
+}
+
+/// The table path (`links[0]`, `simulation`) in force at 1-based `line` of
+/// `text` and the key assigned on that line, if any.
+fn locate(text: &str, line: usize) -> (Option<String>, Option<String>) {
+    let mut counts: HashMap<String, usize> = HashMap::new();
+    let mut table = None;
+    let mut key = None;
+    for (i, raw) in text.lines().enumerate().take(line) {
+        let l = raw.trim();
+        if let Some(name) = l.strip_prefix("[[").and_then(|r| r.split("]]").next()) {
+            let name = name.trim().to_string();
+            let c = counts.entry(name.clone()).or_insert(0);
+            table = Some(format!("{name}[{c}]"));
+            *c += 1;
+        } else if let Some(name) = l.strip_prefix('[').and_then(|r| r.split(']').next()) {
+            table = Some(name.trim().to_string());
+        } else if i + 1 == line {
+            key = l
+                .split_once('=')
+                .map(|(k, _)| k.trim().trim_matches('"').to_string())
+                .filter(|k| !k.is_empty() && !k.starts_with('#'));
+        }
+    }
+    (table, key)
+}
+
+/// Files (relative to the scene's directory) a mechanism scene reads: the
+/// tables of `kind = "table"` motions.
+pub fn resource_files(scene: &Scene) -> Result<Vec<String>, SceneError> {
+    let spec = parse(scene)?;
+    Ok(spec
+        .motions
+        .iter()
+        .filter_map(|m| m.file.as_ref().map(|f| f.get_ref().clone()))
+        .collect())
+}
+
+/// Read a mechanism scene and build its [`Mechanism`], applying `overrides`.
+///
+/// Contract: every error names the scene file, the line (when the offending
+/// text can be located) and the field (e.g. `hinges[0].nodes`).
+pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, SceneError> {
+    let spec = parse(scene)?;
+    let mut ctx = Ctx {
+        scene,
+        nodes: HashMap::new(),
+        motions: HashMap::new(),
+        origin: HashMap::new(),
+    };
+    if *spec.plant.kind.get_ref() != PlantKind::Mechanism {
+        return Err(ctx.err(
+            spec.plant.kind.span(),
+            "plant.kind",
+            "expected \"mechanism\"",
+        ));
+    }
+    let name = spec.plant.name.clone().unwrap_or_else(|| {
+        Path::new(&scene.path)
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "mechanism".to_string())
+    });
+
+    // Motions.
+    let mut motions = Vec::new();
+    for (i, m) in spec.motions.iter().enumerate() {
+        let path = format!("motions[{i}]");
+        let t = Arc::new(motion(&ctx, &path, m)?);
+        let key = m.name.get_ref().clone();
+        if ctx.motions.insert(key.clone(), t.clone()).is_some() {
+            return Err(ctx.err(
+                m.name.span(),
+                &format!("{path}.name"),
+                format!("motion `{key}` is defined twice (expected unique names)"),
+            ));
+        }
+        motions.push((key, t));
+    }
+
+    let mut b = MechanismBuilder::new();
+    b.gravity(spec.model.gravity);
+    b.mass_model(overrides.mass.unwrap_or(spec.model.mass.into()));
+
+    // Nodes.
+    if spec.nodes.is_empty() {
+        return Err(ctx.err(0..0, "nodes", "no [[nodes]] (expected at least one)"));
+    }
+    for (i, n) in spec.nodes.iter().enumerate() {
+        let path = format!("nodes[{i}]");
+        let key = n.name.get_ref().clone();
+        if n.position.iter().any(|v| !v.is_finite()) || !n.angle.is_finite() {
+            return Err(ctx.err(
+                n.name.span(),
+                &format!("{path}.position"),
+                "expected finite position and angle",
+            ));
+        }
+        if ctx.nodes.contains_key(&key) {
+            return Err(ctx.err(
+                n.name.span(),
+                &format!("{path}.name"),
+                format!("node `{key}` is defined twice (expected unique names)"),
+            ));
+        }
+        let id = b.node(&key, n.position[0], n.position[1], n.angle);
+        if !n.fixed.is_empty() {
+            let has = |c| n.fixed.contains(&c);
+            b.fix(id, has(Coord::X), has(Coord::Y), has(Coord::Phi));
+        }
+        ctx.nodes.insert(key, (id, n.position, n.angle));
+    }
+
+    // Actuators: hinge name → (index, nominal motion).
+    let mut actuated: HashMap<String, Actuation> = HashMap::new();
+    for (i, a) in spec.actuators.iter().enumerate() {
+        let path = format!("actuators[{i}]");
+        let nominal = match &a.motion {
+            Some(m) => Some(ctx.motion(m, &format!("{path}.motion"))?),
+            None => None,
+        };
+        let key = a.hinge.get_ref().clone();
+        if actuated
+            .insert(key.clone(), (i, nominal, a.hinge.span()))
+            .is_some()
+        {
+            return Err(ctx.err(
+                a.hinge.span(),
+                &format!("{path}.hinge"),
+                format!("hinge `{key}` has two actuators (expected one)"),
+            ));
+        }
+    }
+
+    // Links: chains of beams with generated intermediate nodes.
+    for (i, l) in spec.links.iter().enumerate() {
+        let path = format!("links[{i}]");
+        let lname = l.name.get_ref().clone();
+        let p = ctx.node(&l.nodes[0], &format!("{path}.nodes"))?;
+        let q = ctx.node(&l.nodes[1], &format!("{path}.nodes"))?;
+        let (_, xp, phi_p) = ctx.nodes[l.nodes[0].get_ref().as_str()];
+        let (_, xq, _) = ctx.nodes[l.nodes[1].get_ref().as_str()];
+        let n = match (overrides.elements, &l.elements) {
+            (Some(n), _) => n as i64,
+            (None, Some(e)) => *e.get_ref(),
+            (None, None) => 1,
+        };
+        if n < 1 {
+            let span = l.elements.as_ref().map(Spanned::span).unwrap_or(0..0);
+            return Err(ctx.err(
+                span,
+                &format!("{path}.elements"),
+                format!("{n} (expected at least 1 element)"),
+            ));
+        }
+        let n = n as usize;
+        let props = ctx.section(&path, [&l.ea, &l.ei, &l.rho_a], &l.rho_i, &l.damping)?;
+        let mut prev = p;
+        for k in 1..=n {
+            let next = if k == n {
+                q
+            } else {
+                let s = k as f64 / n as f64;
+                let nname = format!("{lname}.{k}");
+                if ctx.nodes.contains_key(&nname) {
+                    return Err(ctx.err(
+                        l.name.span(),
+                        &format!("{path}.name"),
+                        format!("generated node `{nname}` clashes with a [[nodes]] name"),
+                    ));
+                }
+                let pos = [xp[0] + s * (xq[0] - xp[0]), xp[1] + s * (xq[1] - xp[1])];
+                let id = b.node(&nname, pos[0], pos[1], phi_p);
+                ctx.nodes.insert(nname, (id, pos, phi_p));
+                id
+            };
+            let ename = format!("{lname}/{k}");
+            ctx.origin
+                .insert(ename.clone(), (path.clone(), l.name.span()));
+            b.beam(
+                &ename,
+                prev,
+                next,
+                props,
+                [l.elongation.class(), l.bending.class(), l.bending.class()],
+            );
+            prev = next;
+        }
+    }
+
+    // Single beams.
+    for (i, bs) in spec.beams.iter().enumerate() {
+        let path = format!("beams[{i}]");
+        let p = ctx.node(&bs.nodes[0], &format!("{path}.nodes"))?;
+        let q = ctx.node(&bs.nodes[1], &format!("{path}.nodes"))?;
+        let props = ctx.section(&path, [&bs.ea, &bs.ei, &bs.rho_a], &bs.rho_i, &bs.damping)?;
+        let classes = match (&bs.classes, bs.elongation, bs.bending) {
+            (Some(c), None, None) => c.get_ref().map(BeamClass::class),
+            (Some(c), _, _) => {
+                return Err(ctx.err(
+                    c.span(),
+                    &format!("{path}.classes"),
+                    "give either `classes` or `elongation`/`bending`, not both",
+                ))
+            }
+            (None, e, bend) => {
+                let bend = bend.unwrap_or_default().class();
+                [e.unwrap_or_default().class(), bend.clone(), bend]
+            }
+        };
+        let ename = bs.name.get_ref().clone();
+        ctx.origin
+            .insert(ename.clone(), (path.clone(), bs.name.span()));
+        b.beam(&ename, p, q, props, classes);
+    }
+
+    // Hinges.
+    let mut joints = Vec::new();
+    for (i, h) in spec.hinges.iter().enumerate() {
+        let path = format!("hinges[{i}]");
+        let hname = h.name.get_ref().clone();
+        let p = ctx.node(&h.nodes[0], &format!("{path}.nodes"))?;
+        let q = ctx.node(&h.nodes[1], &format!("{path}.nodes"))?;
+        let class = *h.class.get_ref();
+        let motion = match &h.motion {
+            Some(m) => Some(ctx.motion(m, &format!("{path}.motion"))?),
+            None => None,
+        };
+        let act = actuated.remove(&hname);
+        if act.is_some() && class != HingeClass::Joint {
+            return Err(ctx.err(
+                h.class.span(),
+                &format!("{path}.class"),
+                "an actuated hinge must have class = \"joint\"",
+            ));
+        }
+        let (def, drive) = match class {
+            HingeClass::Rigid | HingeClass::Flexible => {
+                if let Some(m) = &h.motion {
+                    return Err(ctx.err(
+                        m.span(),
+                        &format!("{path}.motion"),
+                        "only prescribed and joint hinges take a motion",
+                    ));
+                }
+                let def = if class == HingeClass::Rigid {
+                    DefClass::Rigid
+                } else {
+                    DefClass::Flexible
+                };
+                (def, None)
+            }
+            HingeClass::Prescribed => {
+                let Some(m) = motion else {
+                    return Err(ctx.err(
+                        h.class.span(),
+                        &format!("{path}.motion"),
+                        "missing: a prescribed hinge needs `motion` (a [[motions]] name)",
+                    ));
+                };
+                (
+                    DefClass::Prescribed(m.clone() as Arc<dyn super::model::Motion>),
+                    Some(JointDrive::Prescribed(m)),
+                )
+            }
+            HingeClass::Joint => match act {
+                Some((a, nominal, span)) => {
+                    if nominal.is_some() && motion.is_some() {
+                        return Err(ctx.err(
+                            span,
+                            &format!("actuators[{a}].motion"),
+                            format!("hinge `{hname}` already has a motion"),
+                        ));
+                    }
+                    (
+                        DefClass::Joint { actuator: Some(a) },
+                        Some(JointDrive::Actuated {
+                            actuator: a,
+                            nominal: nominal.or(motion),
+                        }),
+                    )
+                }
+                None => (
+                    DefClass::Joint { actuator: None },
+                    Some(JointDrive::Passive),
+                ),
+            },
+        };
+        ctx.origin
+            .insert(hname.clone(), (path.clone(), h.name.span()));
+        let id = b.hinge(&hname, p, q, def);
+        let k = match &h.stiffness {
+            Some(v) => ctx.number(v, &format!("{path}.stiffness"), false, "N m/rad")?,
+            None => 0.0,
+        };
+        let c = match &h.damping {
+            Some(v) => ctx.number(v, &format!("{path}.damping"), false, "N m s/rad")?,
+            None => 0.0,
+        };
+        if class == HingeClass::Flexible && k == 0.0 {
+            return Err(ctx.err(
+                h.class.span(),
+                &format!("{path}.stiffness"),
+                "missing: a flexible hinge needs a positive `stiffness` [N m/rad]",
+            ));
+        }
+        if k > 0.0 || c > 0.0 {
+            b.hinge_spring(id, k, c);
+        }
+        if let Some(drive) = drive {
+            joints.push(Joint {
+                name: hname,
+                element: id,
+                drive,
+            });
+        }
+    }
+    if let Some((hinge, (a, _, span))) = actuated.into_iter().next() {
+        return Err(ctx.err(
+            span,
+            &format!("actuators[{a}].hinge"),
+            format!("unknown hinge `{hinge}` (expected a [[hinges]] name)"),
+        ));
+    }
+
+    for (i, m) in spec.masses.iter().enumerate() {
+        let path = format!("masses[{i}]");
+        let n = ctx.node(&m.node, &format!("{path}.node"))?;
+        ctx.origin.insert(
+            format!("point mass at node `{}`", m.node.get_ref()),
+            (path, m.node.span()),
+        );
+        b.point_mass(n, m.m, m.j);
+    }
+    for (i, l) in spec.loads.iter().enumerate() {
+        let n = ctx.node(&l.node, &format!("loads[{i}].node"))?;
+        b.load(n, l.force[0], l.force[1], l.moment);
+    }
+    for (i, o) in spec.outputs.iter().enumerate() {
+        let n = ctx.node(&o.node, &format!("outputs[{i}].node"))?;
+        ctx.origin.insert(
+            o.name.get_ref().clone(),
+            (format!("outputs[{i}]"), o.name.span()),
+        );
+        b.output(o.name.get_ref(), n);
+    }
+
+    let sim = &spec.simulation;
+    let simulation = Simulation {
+        t_end: ctx.number(&sim.t_end, "simulation.t_end", true, "s")?,
+        step: ctx.number(&sim.step, "simulation.step", true, "s")?,
+        rho_inf: ctx.number(&sim.rho_inf, "simulation.rho_inf", false, "")?,
+    };
+    if simulation.rho_inf > 1.0 {
+        return Err(ctx.err(
+            sim.rho_inf.span(),
+            "simulation.rho_inf",
+            format!("{} (expected 0 ≤ rho_inf ≤ 1)", simulation.rho_inf),
+        ));
+    }
+
+    let mechanism = b.build().map_err(|e| model_error(&ctx, e))?;
+    Ok(MechanismScene {
+        name,
+        description: spec.plant.description.clone().unwrap_or_default(),
+        mechanism,
+        simulation,
+        joints,
+        motions,
+    })
+}
+
+/// A builder error as a scene error, located at the entry it came from.
+fn model_error(ctx: &Ctx, e: ModelError) -> SceneError {
+    let message = e.to_string();
+    let element = match &e {
+        ModelError::ZeroLength { element, .. }
+        | ModelError::HingeNotCoincident { element, .. }
+        | ModelError::BadProperty { element, .. } => Some(element.clone()),
+        ModelError::DuplicateName { name, .. } => Some(name.clone()),
+        _ => None,
+    };
+    if let Some((path, span)) = element.and_then(|el| ctx.origin.get(&el).cloned()) {
+        return ctx.err(span, &path, message);
+    }
+    let field = match e {
+        ModelError::CountMismatch { .. } => "nodes.fixed",
+        ModelError::Actuators { .. } => "actuators",
+        _ => "nodes",
+    };
+    SceneError {
+        file: ctx.scene.path.clone(),
+        line: None,
+        field: Some(field.to_string()),
+        message,
+    }
+}
