@@ -6,6 +6,9 @@
 //! elements use `[x_p, y_p, φ_p, x_q, y_q, φ_q]` ([m], [m], [rad]).
 //! Matrices are dense, row-major.
 
+// Dense numerics index several arrays by the same loop variable.
+#![allow(clippy::needless_range_loop)]
+
 use super::model::{BeamProps, MassModel};
 use super::scalar::Scalar;
 

@@ -1,0 +1,480 @@
+//! Nonlinear time integration: implicit generalised-α (Chung–Hulbert in the
+//! Arnold–Brüls form, parameters shared with [`crate::integrator`]) on
+//! R(q, q̇, q̈, t, u) = 0, with (modified) Newton iterations on q̈_{n+1}:
+//!
+//! ```text
+//!   q_{n+1} = q_n + h q̇_n + h²(½ − β) a_n + h² β a_{n+1}
+//!   q̇_{n+1} = q̇_n + h (1 − γ) a_n + h γ a_{n+1}
+//!   (1 − α_m) a_{n+1} + α_m a_n = (1 − α_f) q̈_{n+1} + α_f q̈_n
+//!   iteration matrix S = M0 + γ' C0 + β' K,  γ' = hγ(1−α_f)/(1−α_m),
+//!                                          β' = h²β(1−α_f)/(1−α_m)
+//! ```
+//!
+//! Modified Newton: the factorised S is reused across iterations and steps
+//! while the contraction rate stays below [`NewtonOptions::max_rate`]; it is
+//! refreshed (new tangent) on slow convergence or when h changes. ρ∞ < 1
+//! damps unresolved stiff (axial) modes, so they do not force tiny steps.
+//! The step reads like the slides: kinematics → mass matrix → forces →
+//! accelerations → integration; nothing is allocated in [`Simulator::step`].
+
+// Dense numerics index several arrays by the same loop variable.
+#![allow(clippy::needless_range_loop)]
+
+use std::fmt;
+use std::sync::Arc;
+
+use super::dense::Lu;
+use super::dynamics::{tangent, Evaluator, Inputs, Tangent, TangentWork};
+use super::kinematics::KinematicsError;
+use super::model::Mechanism;
+use crate::integrator::GenAlphaParams;
+
+/// Newton controls of the implicit step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NewtonOptions {
+    /// Converged when every |Δq_k| ≤ atol + rtol·|q_k| [m or rad].
+    pub atol: f64,
+    pub rtol: f64,
+    /// Iterations with one matrix before it is refreshed.
+    pub max_iterations: usize,
+    /// Contraction ratio ‖Δ_k‖/‖Δ_{k−1}‖ above which the matrix is refreshed.
+    pub max_rate: f64,
+}
+
+impl Default for NewtonOptions {
+    fn default() -> Self {
+        NewtonOptions {
+            atol: 1e-10,
+            rtol: 1e-9,
+            max_iterations: 8,
+            max_rate: 0.3,
+        }
+    }
+}
+
+/// Counters of the integration.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Stats {
+    pub steps: usize,
+    pub newton_iterations: usize,
+    pub residual_evaluations: usize,
+    pub tangent_evaluations: usize,
+    pub factorizations: usize,
+}
+
+/// Why the integration failed.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SimError {
+    Kinematics(KinematicsError),
+    /// Newton did not converge even with a fresh iteration matrix.
+    NoConvergence {
+        time: f64,
+        iterations: usize,
+        increment: f64,
+    },
+    /// The iteration matrix (or M0 at start) is singular.
+    Singular {
+        time: f64,
+        what: &'static str,
+    },
+    /// A non-finite value appeared.
+    NonFinite {
+        time: f64,
+    },
+    Input(String),
+}
+
+impl fmt::Display for SimError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SimError::Kinematics(e) => e.fmt(f),
+            SimError::NoConvergence {
+                time,
+                iterations,
+                increment,
+            } => write!(
+                f,
+                "step to t = {time} s: Newton did not converge in {iterations} iterations \
+                 (last increment {increment:e}); reduce the step size"
+            ),
+            SimError::Singular { time, what } => {
+                write!(f, "t = {time} s: singular {what}")
+            }
+            SimError::NonFinite { time } => write!(f, "t = {time} s: non-finite state"),
+            SimError::Input(m) => f.write_str(m),
+        }
+    }
+}
+
+impl std::error::Error for SimError {}
+
+impl From<KinematicsError> for SimError {
+    fn from(e: KinematicsError) -> Self {
+        SimError::Kinematics(e)
+    }
+}
+
+/// The dynamic state: q, q̇, q̈, the generalised-α variable a, t, and the
+/// nodal coordinates x, ẋ (n_coords) of the last evaluation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct State {
+    pub t: f64,
+    pub q: Vec<f64>,
+    pub qd: Vec<f64>,
+    pub qdd: Vec<f64>,
+    pub a: Vec<f64>,
+    pub x: Vec<f64>,
+    pub xd: Vec<f64>,
+}
+
+/// Nonlinear simulation of one mechanism.
+pub struct Simulator {
+    mech: Arc<Mechanism>,
+    params: GenAlphaParams,
+    opts: NewtonOptions,
+    state: State,
+    /// State at the start of the step (restored on failure).
+    prev: State,
+    u: Vec<f64>,
+    ev: Evaluator<f64>,
+    tw: TangentWork,
+    tan: Tangent,
+    s: Vec<f64>,
+    lu: Lu<f64>,
+    /// h the factorised matrix belongs to (NaN: none).
+    lu_h: f64,
+    r: Vec<f64>,
+    dx: Vec<f64>,
+    stats: Stats,
+}
+
+impl Simulator {
+    /// Start at rest in the initial configuration at t0 (q = 0, q̇ = 0),
+    /// with consistent accelerations q̈0 = −M0⁻¹ R(q, q̇, 0).
+    pub fn new(
+        mech: Arc<Mechanism>,
+        params: GenAlphaParams,
+        opts: NewtonOptions,
+        t0: f64,
+    ) -> Result<Self, SimError> {
+        let n = mech.n_dofs();
+        let nc = mech.n_coords();
+        let zero = vec![0.0; n];
+        let state = State {
+            t: t0,
+            q: zero.clone(),
+            qd: zero.clone(),
+            qdd: zero.clone(),
+            a: zero.clone(),
+            x: mech.initial_coords().to_vec(),
+            xd: vec![0.0; nc],
+        };
+        let mut sim = Simulator {
+            ev: Evaluator::new(&mech),
+            tw: TangentWork::new(&mech),
+            tan: Tangent::new(n),
+            s: vec![0.0; n * n],
+            lu: Lu::new(n),
+            lu_h: f64::NAN,
+            r: zero.clone(),
+            dx: zero,
+            u: vec![0.0; mech.n_actuators()],
+            prev: state.clone(),
+            state,
+            params,
+            opts,
+            mech,
+            stats: Stats::default(),
+        };
+        sim.reinitialize(t0)?;
+        Ok(sim)
+    }
+
+    /// Set q, q̇ (and t) and recompute consistent accelerations.
+    pub fn set_state(&mut self, t: f64, q: &[f64], qd: &[f64]) -> Result<(), SimError> {
+        self.state.q.copy_from_slice(q);
+        self.state.qd.copy_from_slice(qd);
+        self.reinitialize(t)
+    }
+
+    fn reinitialize(&mut self, t: f64) -> Result<(), SimError> {
+        let mech = self.mech.clone();
+        let n = mech.n_dofs();
+        self.state.t = t;
+        self.state.qdd.fill(0.0);
+        let inp = Inputs {
+            t,
+            u: &self.u,
+            load_scale: 1.0,
+        };
+        let st = &mut self.state;
+        self.ev
+            .residual(&mech, &st.q, &st.qd, &st.qdd, inp, &mut self.r)?;
+        tangent(
+            &mech,
+            &self.ev,
+            &mut self.tw,
+            &st.q,
+            &st.qd,
+            &st.qdd,
+            inp,
+            &mut self.tan,
+        )?;
+        self.stats.tangent_evaluations += 1;
+        let mut lu = Lu::new(n);
+        lu.factor(&self.tan.m).map_err(|_| SimError::Singular {
+            time: t,
+            what: "mass matrix M0 (a DOF without inertia?)",
+        })?;
+        for i in 0..n {
+            st.qdd[i] = -self.r[i];
+        }
+        lu.solve(&mut st.qdd);
+        st.a.copy_from_slice(&st.qdd);
+        self.ev
+            .residual(&mech, &st.q, &st.qd, &st.qdd, inp, &mut self.r)?;
+        st.x.copy_from_slice(&self.ev.kin.x);
+        st.xd.copy_from_slice(&self.ev.kin.xd);
+        self.lu_h = f64::NAN;
+        self.prev = self.state.clone();
+        Ok(())
+    }
+
+    /// Actuator inputs u (held constant over the next steps).
+    pub fn set_inputs(&mut self, u: &[f64]) -> Result<(), SimError> {
+        if u.len() != self.u.len() || u.iter().any(|v| !v.is_finite()) {
+            return Err(SimError::Input(format!(
+                "expected {} finite actuator inputs, got {:?}",
+                self.u.len(),
+                u
+            )));
+        }
+        self.u.copy_from_slice(u);
+        Ok(())
+    }
+
+    pub fn state(&self) -> &State {
+        &self.state
+    }
+    pub fn stats(&self) -> Stats {
+        self.stats
+    }
+    pub fn mechanism(&self) -> &Arc<Mechanism> {
+        &self.mech
+    }
+    /// The evaluator of the last converged point (kinematics, λ, stresses).
+    pub fn evaluator(&self) -> &Evaluator<f64> {
+        &self.ev
+    }
+    /// The last tangent (M0, C0, K).
+    pub fn last_tangent(&self) -> &Tangent {
+        &self.tan
+    }
+    /// Total energy T + V [J] at the current state.
+    pub fn energy(&self) -> (f64, f64) {
+        (
+            self.ev.kinetic_energy(&self.mech),
+            self.ev.potential_energy(&self.mech),
+        )
+    }
+
+    fn refresh(&mut self, h: f64) -> Result<(), SimError> {
+        let mech = self.mech.clone();
+        let n = mech.n_dofs();
+        let inp = Inputs {
+            t: self.state.t,
+            u: &self.u,
+            load_scale: 1.0,
+        };
+        let st = &self.state;
+        tangent(
+            &mech,
+            &self.ev,
+            &mut self.tw,
+            &st.q,
+            &st.qd,
+            &st.qdd,
+            inp,
+            &mut self.tan,
+        )?;
+        self.stats.tangent_evaluations += 1;
+        self.factor(h, n)
+    }
+
+    fn factor(&mut self, h: f64, n: usize) -> Result<(), SimError> {
+        let p = self.params;
+        let c = (1.0 - p.alpha_f) / (1.0 - p.alpha_m);
+        let (gp, bp) = (h * p.gamma * c, h * h * p.beta * c);
+        for i in 0..n * n {
+            self.s[i] = self.tan.m[i] + gp * self.tan.c[i] + bp * self.tan.k[i];
+        }
+        self.stats.factorizations += 1;
+        self.lu.factor(&self.s).map_err(|_| SimError::Singular {
+            time: self.state.t,
+            what: "iteration matrix",
+        })?;
+        self.lu_h = h;
+        Ok(())
+    }
+
+    /// Advance by h [s]. On error the state is restored to the start of the
+    /// step (and may be retried with a smaller h).
+    pub fn step(&mut self, h: f64) -> Result<(), SimError> {
+        if !(h.is_finite() && h > 0.0) {
+            return Err(SimError::Input(format!("step size {h} (expected > 0)")));
+        }
+        self.prev.clone_from(&self.state);
+        match self.try_step(h) {
+            Ok(()) => {
+                self.stats.steps += 1;
+                Ok(())
+            }
+            Err(e) => {
+                self.state.clone_from(&self.prev);
+                self.lu_h = f64::NAN;
+                // restore the kinematics of the start point
+                let mech = self.mech.clone();
+                self.ev.kin.x.copy_from_slice(&self.state.x);
+                let inp = Inputs {
+                    t: self.state.t,
+                    u: &self.u,
+                    load_scale: 1.0,
+                };
+                let st = &self.state;
+                let _ = self
+                    .ev
+                    .residual(&mech, &st.q, &st.qd, &st.qdd, inp, &mut self.r);
+                Err(e)
+            }
+        }
+    }
+
+    fn try_step(&mut self, h: f64) -> Result<(), SimError> {
+        let mech = self.mech.clone();
+        let n = mech.n_dofs();
+        let p = self.params;
+        let c = (1.0 - p.alpha_f) / (1.0 - p.alpha_m);
+        let (gp, bp) = (h * p.gamma * c, h * h * p.beta * c);
+        let t1 = self.state.t + h;
+        // kinematics predictor for the nodal coordinates
+        self.ev.kin.predict(&mech, h);
+        // predictor: q̈_{n+1} = q̈_n
+        {
+            let st = &mut self.state;
+            for i in 0..n {
+                let a1 = (p.alpha_f * st.qdd[i] - p.alpha_m * st.a[i]
+                    + (1.0 - p.alpha_f) * st.qdd[i])
+                    / (1.0 - p.alpha_m);
+                st.q[i] += h * st.qd[i] + h * h * ((0.5 - p.beta) * st.a[i] + p.beta * a1);
+                st.qd[i] += h * ((1.0 - p.gamma) * st.a[i] + p.gamma * a1);
+                st.a[i] = a1;
+            }
+            st.t = t1;
+        }
+        if self.lu_h != h {
+            if self.lu_h.is_nan() {
+                self.refresh_at_current(h)?;
+            } else {
+                self.factor(h, n)?;
+            }
+        }
+        let mut fresh = false;
+        let mut iters = 0;
+        let mut total = 0;
+        let mut prev_norm = f64::INFINITY;
+        loop {
+            let inp = Inputs {
+                t: t1,
+                u: &self.u,
+                load_scale: 1.0,
+            };
+            let st = &self.state;
+            self.ev
+                .residual(&mech, &st.q, &st.qd, &st.qdd, inp, &mut self.r)?;
+            self.stats.residual_evaluations += 1;
+            for i in 0..n {
+                self.dx[i] = -self.r[i];
+            }
+            self.lu.solve(&mut self.dx);
+            let mut err = 0.0f64;
+            let mut norm = 0.0f64;
+            {
+                let st = &mut self.state;
+                for i in 0..n {
+                    let d = self.dx[i];
+                    st.qdd[i] += d;
+                    st.a[i] += c * d;
+                    st.q[i] += bp * d;
+                    st.qd[i] += gp * d;
+                    let dq = (bp * d).abs();
+                    norm = norm.max(dq);
+                    err = err.max(dq / (self.opts.atol + self.opts.rtol * st.q[i].abs()));
+                }
+            }
+            if !err.is_finite() {
+                return Err(SimError::NonFinite { time: t1 });
+            }
+            iters += 1;
+            total += 1;
+            self.stats.newton_iterations += 1;
+            if err <= 1.0 {
+                break;
+            }
+            let rate = norm / prev_norm;
+            prev_norm = norm;
+            if (rate > self.opts.max_rate && iters > 1) || iters >= self.opts.max_iterations {
+                if fresh && iters >= self.opts.max_iterations {
+                    return Err(SimError::NoConvergence {
+                        time: t1,
+                        iterations: total,
+                        increment: norm,
+                    });
+                }
+                if !fresh {
+                    self.refresh(h)?;
+                    fresh = true;
+                    iters = 0;
+                    prev_norm = f64::INFINITY;
+                }
+            }
+            if total > 4 * self.opts.max_iterations {
+                return Err(SimError::NoConvergence {
+                    time: t1,
+                    iterations: total,
+                    increment: norm,
+                });
+            }
+        }
+        // final evaluation at the converged point (kinematics, λ for outputs)
+        let inp = Inputs {
+            t: t1,
+            u: &self.u,
+            load_scale: 1.0,
+        };
+        let st = &mut self.state;
+        self.ev
+            .residual(&mech, &st.q, &st.qd, &st.qdd, inp, &mut self.r)?;
+        self.stats.residual_evaluations += 1;
+        st.x.copy_from_slice(&self.ev.kin.x);
+        st.xd.copy_from_slice(&self.ev.kin.xd);
+        if st.q.iter().chain(&st.qd).any(|v| !v.is_finite()) {
+            return Err(SimError::NonFinite { time: t1 });
+        }
+        Ok(())
+    }
+
+    /// Tangent at the predicted point (needs a residual evaluation first).
+    fn refresh_at_current(&mut self, h: f64) -> Result<(), SimError> {
+        let mech = self.mech.clone();
+        let inp = Inputs {
+            t: self.state.t,
+            u: &self.u,
+            load_scale: 1.0,
+        };
+        let st = &self.state;
+        self.ev
+            .residual(&mech, &st.q, &st.qd, &st.qdd, inp, &mut self.r)?;
+        self.stats.residual_evaluations += 1;
+        self.refresh(h)
+    }
+}
