@@ -1,5 +1,47 @@
-//! fmu-build: packages a scene into an FMU (to be written).
-fn main() {
-    eprintln!("fmu-build: not yet written");
-    std::process::exit(2);
+//! `fmu-build SCENE.toml -o OUT.fmu [--lib PATH]`: package a scene as an
+//! FMI 2.0 co-simulation FMU (see the `fmu_build` library).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+const USAGE: &str = "usage: fmu-build SCENE.toml -o OUT.fmu [--lib path/to/libflexplant.so]";
+
+fn main() -> ExitCode {
+    let mut scene = None;
+    let mut out = None;
+    let mut lib = None;
+    let mut args = std::env::args().skip(1);
+    while let Some(a) = args.next() {
+        match a.as_str() {
+            "-o" | "--output" => out = args.next().map(PathBuf::from),
+            "--lib" => lib = args.next().map(PathBuf::from),
+            "-h" | "--help" => {
+                println!("{USAGE}");
+                return ExitCode::SUCCESS;
+            }
+            _ if scene.is_none() && !a.starts_with('-') => scene = Some(PathBuf::from(a)),
+            _ => {
+                eprintln!("fmu-build: unexpected argument `{a}`\n{USAGE}");
+                return ExitCode::from(2);
+            }
+        }
+    }
+    let (Some(scene), Some(out)) = (scene, out) else {
+        eprintln!("fmu-build: expected a scene file and -o OUT.fmu\n{USAGE}");
+        return ExitCode::from(2);
+    };
+    let result = lib
+        .map(Ok)
+        .unwrap_or_else(fmu_build::build_cdylib)
+        .and_then(|lib| fmu_build::package(&scene, &lib, &out));
+    match result {
+        Ok(summary) => {
+            println!("{summary}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("fmu-build: {e}");
+            ExitCode::FAILURE
+        }
+    }
 }

@@ -1,0 +1,265 @@
+//! Packaging a flexplant scene into an FMI 2.0 co-simulation FMU.
+//!
+//! The FMU's `modelDescription.xml` is written from
+//! `flexplant::fmi::describe(model)`, the same description the binary's
+//! `fmi2Instantiate` rebuilds from `resources/scene.toml` to check the GUID,
+//! so XML and binary always agree.
+//!
+//! Layout: `modelDescription.xml`, `binaries/linux64/flexplant.so`,
+//! `resources/scene.toml` + every file of
+//! `flexplant::scene::resource_files` at the same relative path,
+//! `documentation/index.html`.
+
+use flexplant::scene::{build_plant, resource_files, Scene};
+use model_description::{Causality, Kind, ModelDescription, MODEL_IDENTIFIER};
+use std::fmt;
+use std::io::Write;
+use std::path::{Component, Path, PathBuf};
+
+/// A packaging error: what went wrong, naming the file involved.
+#[derive(Debug)]
+pub struct BuildError(pub String);
+
+impl fmt::Display for BuildError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for BuildError {}
+
+fn err(msg: impl Into<String>) -> BuildError {
+    BuildError(msg.into())
+}
+
+/// The contents of an FMU: archive paths (with `/`) and bytes.
+pub struct FmuContents {
+    pub guid: String,
+    pub description: ModelDescription,
+    pub entries: Vec<(String, Vec<u8>)>,
+}
+
+impl FmuContents {
+    /// One-line summary: model name, variables by causality, GUID.
+    pub fn summary(&self, bytes: usize) -> String {
+        let count = |c: Causality| {
+            self.description
+                .variables
+                .iter()
+                .filter(|v| v.causality == c)
+                .count()
+        };
+        format!(
+            "{}: {} variables ({} parameters, {} inputs, {} outputs, {} locals), {} files, {} bytes, GUID {}",
+            self.description.model_name,
+            self.description.variables.len(),
+            count(Causality::Parameter),
+            count(Causality::Input),
+            count(Causality::Output),
+            count(Causality::Local),
+            self.entries.len(),
+            bytes,
+            self.guid
+        )
+    }
+}
+
+/// A resource path of a scene, checked to stay inside `resources/`.
+pub fn checked_resource_path(relative: &str) -> Result<String, BuildError> {
+    let p = Path::new(relative);
+    if p.is_absolute() {
+        return Err(err(format!(
+            "resource `{relative}`: expected a path relative to the scene's directory but it is absolute"
+        )));
+    }
+    let mut parts = Vec::new();
+    for c in p.components() {
+        match c {
+            Component::Normal(s) => parts.push(s.to_string_lossy().into_owned()),
+            Component::CurDir => {}
+            _ => {
+                return Err(err(format!(
+                    "resource `{relative}`: expected a path inside the scene's directory but it contains `..` or a root"
+                )))
+            }
+        }
+    }
+    if parts.is_empty() {
+        return Err(err(format!(
+            "resource `{relative}`: expected a file path but it is empty"
+        )));
+    }
+    Ok(parts.join("/"))
+}
+
+/// Gather everything an FMU of `scene_path` needs, with the shared library
+/// at `lib_path`.
+pub fn collect(scene_path: &Path, lib_path: &Path) -> Result<FmuContents, BuildError> {
+    let scene = Scene::load(scene_path).map_err(|e| err(e.to_string()))?;
+    let model = build_plant(&scene).map_err(|e| err(e.to_string()))?;
+    let description = flexplant::fmi::describe(&*model);
+    let (guid, xml) = description
+        .to_xml_with_guid()
+        .map_err(|e| err(format!("{}: {e}", scene_path.display())))?;
+    let read =
+        |p: &Path| std::fs::read(p).map_err(|e| err(format!("{}: cannot read: {e}", p.display())));
+    let mut entries = vec![
+        ("modelDescription.xml".to_string(), xml.into_bytes()),
+        (
+            format!("binaries/linux64/{MODEL_IDENTIFIER}.so"),
+            read(lib_path)?,
+        ),
+        (
+            "resources/scene.toml".to_string(),
+            scene.text.clone().into_bytes(),
+        ),
+    ];
+    for r in resource_files(&scene).map_err(|e| err(e.to_string()))? {
+        let rel = checked_resource_path(&r)?;
+        if rel == "scene.toml" {
+            return Err(err(format!(
+                "resource `{r}`: the name resources/scene.toml is reserved for the scene itself"
+            )));
+        }
+        entries.push((format!("resources/{rel}"), read(&scene.resolve(&r))?));
+    }
+    entries.push((
+        "documentation/index.html".to_string(),
+        documentation(&description, &model.documentation()).into_bytes(),
+    ));
+    Ok(FmuContents {
+        guid,
+        description,
+        entries,
+    })
+}
+
+fn html_escape(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+/// documentation/index.html: the plant's own HTML fragment and a table of
+/// every variable (value reference, name, causality, variability, type,
+/// unit, start, description).
+pub fn documentation(d: &ModelDescription, plant_html: &str) -> String {
+    let mut s = String::new();
+    s.push_str("<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>");
+    s.push_str(&html_escape(&d.model_name));
+    s.push_str("</title></head><body>\n<h1>");
+    s.push_str(&html_escape(&d.model_name));
+    s.push_str("</h1>\n<p>");
+    s.push_str(&html_escape(&d.description));
+    s.push_str("</p>\n");
+    s.push_str(plant_html);
+    s.push_str("\n<h2>Variables</h2>\n<table border=\"1\">\n<tr><th>vr</th><th>name</th><th>causality</th><th>variability</th><th>type</th><th>unit</th><th>start</th><th>description</th></tr>\n");
+    for (vr, v) in d.variables.iter().enumerate() {
+        let ty = match &v.kind {
+            Kind::Real => "Real".to_string(),
+            Kind::Integer => "Integer".to_string(),
+            Kind::Boolean => "Boolean".to_string(),
+            Kind::Enumeration(t) => format!("Enumeration {t}"),
+        };
+        s.push_str(&format!(
+            "<tr><td>{vr}</td><td>{}</td><td>{:?}</td><td>{:?}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>\n",
+            html_escape(&v.name),
+            v.causality,
+            v.variability,
+            html_escape(&ty),
+            html_escape(v.unit.as_deref().unwrap_or("")),
+            v.start.map(|x| x.to_string()).unwrap_or_default(),
+            html_escape(&v.description)
+        ));
+    }
+    s.push_str("</table>\n<p>Generated by fmu-build (flexplant).</p>\n</body></html>\n");
+    s
+}
+
+/// Write the contents as an unzipped FMU directory (for tests and debugging).
+pub fn write_dir(c: &FmuContents, dir: &Path) -> Result<(), BuildError> {
+    for (name, bytes) in &c.entries {
+        let p = dir.join(name);
+        if let Some(parent) = p.parent() {
+            std::fs::create_dir_all(parent)
+                .map_err(|e| err(format!("{}: cannot create: {e}", parent.display())))?;
+        }
+        std::fs::write(&p, bytes)
+            .map_err(|e| err(format!("{}: cannot write: {e}", p.display())))?;
+    }
+    Ok(())
+}
+
+/// The zip bytes of the FMU (deflate, `/` separators, no leading `./`).
+pub fn zip_bytes(c: &FmuContents) -> Result<Vec<u8>, BuildError> {
+    let mut z = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
+    let opts = zip::write::SimpleFileOptions::default()
+        .compression_method(zip::CompressionMethod::Deflated);
+    for (name, bytes) in &c.entries {
+        z.start_file(name.as_str(), opts)
+            .map_err(|e| err(format!("zip entry {name}: {e}")))?;
+        z.write_all(bytes)
+            .map_err(|e| err(format!("zip entry {name}: {e}")))?;
+    }
+    let cur = z.finish().map_err(|e| err(format!("zip: {e}")))?;
+    Ok(cur.into_inner())
+}
+
+/// Package `scene_path` with `lib_path` into the .fmu `out`; returns the
+/// one-line summary.
+pub fn package(scene_path: &Path, lib_path: &Path, out: &Path) -> Result<String, BuildError> {
+    let c = collect(scene_path, lib_path)?;
+    let bytes = zip_bytes(&c)?;
+    std::fs::write(out, &bytes)
+        .map_err(|e| err(format!("{}: cannot write: {e}", out.display())))?;
+    Ok(format!("{}: {}", out.display(), c.summary(bytes.len())))
+}
+
+/// Build the flexplant cdylib in release mode with the cargo that runs us
+/// (`$CARGO`, else `cargo`) and return the path of `libflexplant.so`.
+pub fn build_cdylib() -> Result<PathBuf, BuildError> {
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let status = std::process::Command::new(&cargo)
+        .args(["build", "--release", "-p", "flexplant", "--lib"])
+        .status()
+        .map_err(|e| err(format!("cannot run {}: {e}", cargo.to_string_lossy())))?;
+    if !status.success() {
+        return Err(err(format!(
+            "`cargo build --release -p flexplant --lib` failed ({status})"
+        )));
+    }
+    let target = match std::env::var_os("CARGO_TARGET_DIR") {
+        Some(d) => PathBuf::from(d),
+        None => workspace_target_dir(),
+    };
+    let lib = target.join("release").join("libflexplant.so");
+    if !lib.is_file() {
+        return Err(err(format!(
+            "expected the library at {} but it is not there",
+            lib.display()
+        )));
+    }
+    Ok(lib)
+}
+
+fn workspace_target_dir() -> PathBuf {
+    // fmu-build lives in <workspace>/fmu-build
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(|p| p.join("target"))
+        .unwrap_or_else(|| PathBuf::from("target"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn resource_paths_must_stay_inside_the_scene_directory() {
+        assert_eq!(checked_resource_path("a/./b.npz").unwrap(), "a/b.npz");
+        for bad in ["../x.npz", "/etc/passwd", "a/../../b", ""] {
+            assert!(checked_resource_path(bad).is_err(), "{bad}");
+        }
+    }
+}
