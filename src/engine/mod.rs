@@ -12,6 +12,7 @@ pub mod integrate;
 pub mod kinematics;
 pub mod model;
 pub mod modes;
+pub mod output;
 pub mod scalar;
 pub mod scene;
 pub mod statics;
