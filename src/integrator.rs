@@ -266,8 +266,21 @@ impl GenAlpha {
         state: &mut GenAlphaState,
         t_next: f64,
     ) -> Result<(), StepFailure> {
+        self.step_h(sys, state, t_next - state.t, t_next)
+    }
+
+    /// [`GenAlpha::step`] with the step size `h` given separately from the
+    /// time `t_next` the new state is at (they must agree up to rounding;
+    /// equal sub-steps then share one cached factorisation of a
+    /// time-invariant system). Does not allocate.
+    pub fn step_h<S: SecondOrderSystem + ?Sized>(
+        &mut self,
+        sys: &S,
+        state: &mut GenAlphaState,
+        h: f64,
+        t_next: f64,
+    ) -> Result<(), StepFailure> {
         let n = self.n;
-        let h = t_next - state.t;
         if !(h > 0.0 && h.is_finite()) {
             return Err(StepFailure::BadStep { h });
         }
