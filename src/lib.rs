@@ -5,8 +5,10 @@
 //! - [`plant`]: the one interface every fidelity implements;
 //! - [`ltv`]: the tabulated linear time-varying plant (`kind = "ltv"`);
 //! - [`integrator`]: generalised-α for M q̈ + C q̇ + K q = f;
-//! - [`fmi`]: the FMI 2.0 C ABI, a thin gate over [`plant`].
+//! - [`fmi`]: the FMI 2.0 C ABI, a thin gate over [`plant`];
+//! - [`cli`]: the `flexplant` command line.
 
+pub mod cli;
 pub mod engine;
 pub mod fmi;
 pub mod integrator;

@@ -1,5 +1,5 @@
-//! The `flexplant` command line.
+//! The `flexplant` command line (see `flexplant --help`); the commands live in
+//! `flexplant::cli`.
 fn main() {
-    eprintln!("flexplant: no command yet");
-    std::process::exit(2);
+    std::process::exit(flexplant::cli::main(std::env::args().collect()));
 }

@@ -321,7 +321,8 @@ fn advance(sim: &mut Simulator, h: f64, depth: u32, halvings: &mut usize) -> Res
 }
 
 /// Writes rows as CSV: a header line, then one line per row with every
-/// number in Rust's shortest round-trip form (no precision lost).
+/// number in Rust's shortest round-trip form (no precision lost; scientific
+/// notation below 1e-4 and from 1e7).
 pub struct CsvWriter<W: Write> {
     out: W,
     line: String,
@@ -344,7 +345,14 @@ impl<W: Write> CsvWriter<W> {
             if i > 0 {
                 self.line.push(',');
             }
-            let _ = write!(self.line, "{v}");
+            // Both forms are shortest round-trip; exponents only where the
+            // plain form would be long.
+            let a = v.abs();
+            let _ = if a == 0.0 || (1e-4..1e7).contains(&a) || !a.is_finite() {
+                write!(self.line, "{v}")
+            } else {
+                write!(self.line, "{v:e}")
+            };
         }
         self.line.push('\n');
         self.out.write_all(self.line.as_bytes())

@@ -1,0 +1,330 @@
+//! The `flexplant` command line: argument parsing and the commands. The
+//! binary (`src/bin/flexplant.rs`) only forwards `std::env::args` to [`main`].
+//!
+//! Exit codes: 0 success, 1 the simulation failed or results could not be
+//! written, 2 a usage or scene error (scene errors read
+//! `file:line: field `name`: message`).
+
+use std::fs::File;
+use std::io::{self, BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use crate::engine::model::MassModel;
+use crate::engine::output::{run_nonlinear, CsvWriter, Probe, Progress, RunOptions};
+use crate::engine::scene::{self as mscene, Overrides};
+use crate::scene::{PlantKind, Scene};
+
+/// The text of `flexplant --help`.
+pub const HELP: &str = "\
+flexplant: plant models of flexible manipulators
+
+USAGE:
+    flexplant simulate SCENE [OPTIONS]
+    flexplant --help
+
+COMMANDS:
+    simulate    integrate a mechanism scene ([plant] kind = \"mechanism\") from rest
+                and write the result as CSV
+
+SIMULATE OPTIONS:
+    --out FILE            result CSV (`-`: standard output)         [required]
+    --fidelity F          nonlinear (default); perturbation and ami are not
+                          available yet
+    --t-end T             end time [s]          (default: [simulation] t_end)
+    --step H              integrator step [s]   (default: [simulation] step)
+    --elements N          elements of every [[links]] entry (default: the scene's)
+    --mass M              beam mass model: consistent | lumped
+                          (default: [model] mass)
+    --rho-inf R           generalised-alpha spectral radius in [0, 1]
+                          (default: [simulation] rho_inf)
+    --quiet               no progress lines on standard error
+
+RESULT COLUMNS:
+    time [s]; per joint hinge i: e[i] [rad] and tau[i] [N m] (reaction torque of a
+    prescribed hinge, input of an actuated one); per output point P: P.x, P.y [m]
+    and P.v [m], the transverse deflection in the frame of the first joint.
+
+EXAMPLE:
+    flexplant simulate examples/one_link/scene.toml --fidelity nonlinear --out one_link.csv
+";
+
+/// Parsed `simulate` arguments.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SimulateArgs {
+    pub scene: PathBuf,
+    pub out: PathBuf,
+    pub fidelity: Fidelity,
+    pub t_end: Option<f64>,
+    pub step: Option<f64>,
+    pub rho_inf: Option<f64>,
+    pub overrides: Overrides,
+    pub quiet: bool,
+}
+
+/// The plant fidelity a run uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Fidelity {
+    Nonlinear,
+    Perturbation,
+    Ami,
+}
+
+/// A command line error (exit code 2).
+#[derive(Clone, Debug, PartialEq)]
+pub struct UsageError(pub String);
+
+/// What the command line asks for.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Command {
+    Help,
+    Simulate(SimulateArgs),
+}
+
+/// Parse the arguments after the program name.
+pub fn parse(args: &[String]) -> Result<Command, UsageError> {
+    let err = |m: String| Err(UsageError(m));
+    let Some(cmd) = args.first() else {
+        return err("no command given (expected `simulate`; see `flexplant --help`)".into());
+    };
+    match cmd.as_str() {
+        "-h" | "--help" | "help" => return Ok(Command::Help),
+        "simulate" => {}
+        other => {
+            return err(format!(
+                "unknown command `{other}` (expected `simulate`; see `flexplant --help`)"
+            ))
+        }
+    }
+    let mut scene = None;
+    let mut out = None;
+    let mut fidelity = Fidelity::Nonlinear;
+    let (mut t_end, mut step, mut rho_inf) = (None, None, None);
+    let mut overrides = Overrides::default();
+    let mut quiet = false;
+    let mut it = args[1..].iter();
+    while let Some(a) = it.next() {
+        let (flag, inline) = match a.split_once('=') {
+            Some((f, v)) if f.starts_with("--") => (f, Some(v.to_string())),
+            _ => (a.as_str(), None),
+        };
+        let mut value = |name: &str| -> Result<String, UsageError> {
+            match inline.clone().or_else(|| it.next().cloned()) {
+                Some(v) => Ok(v),
+                None => Err(UsageError(format!("{name} needs a value"))),
+            }
+        };
+        match flag {
+            "-h" | "--help" => return Ok(Command::Help),
+            "--out" | "-o" => out = Some(PathBuf::from(value(flag)?)),
+            "--fidelity" => {
+                fidelity = match value(flag)?.as_str() {
+                    "nonlinear" => Fidelity::Nonlinear,
+                    "perturbation" => Fidelity::Perturbation,
+                    "ami" => Fidelity::Ami,
+                    other => {
+                        return err(format!(
+                            "--fidelity `{other}` (expected nonlinear, perturbation or ami)"
+                        ))
+                    }
+                }
+            }
+            "--t-end" => t_end = Some(positive(flag, &value(flag)?)?),
+            "--step" => step = Some(positive(flag, &value(flag)?)?),
+            "--rho-inf" => {
+                let v = number(flag, &value(flag)?)?;
+                if !(0.0..=1.0).contains(&v) {
+                    return err(format!("--rho-inf {v} (expected a value in [0, 1])"));
+                }
+                rho_inf = Some(v);
+            }
+            "--elements" => {
+                let v = value(flag)?;
+                match v.parse::<usize>() {
+                    Ok(n) if n >= 1 => overrides.elements = Some(n),
+                    _ => return err(format!("--elements `{v}` (expected a whole number ≥ 1)")),
+                }
+            }
+            "--mass" => {
+                let v = value(flag)?;
+                overrides.mass = Some(match v.as_str() {
+                    "consistent" => MassModel::Consistent,
+                    "lumped" => MassModel::Lumped,
+                    _ => return err(format!("--mass `{v}` (expected consistent or lumped)")),
+                });
+            }
+            "--quiet" | "-q" => quiet = true,
+            f if f.starts_with('-') && f != "-" => {
+                return err(format!("unknown option `{f}` (see `flexplant --help`)"))
+            }
+            _ if scene.is_none() => scene = Some(PathBuf::from(a)),
+            _ => return err(format!("unexpected argument `{a}` (one scene file only)")),
+        }
+    }
+    let Some(scene) = scene else {
+        return err("simulate: no SCENE file given".into());
+    };
+    let Some(out) = out else {
+        return err("simulate: --out FILE is required (use `--out -` for standard output)".into());
+    };
+    Ok(Command::Simulate(SimulateArgs {
+        scene,
+        out,
+        fidelity,
+        t_end,
+        step,
+        rho_inf,
+        overrides,
+        quiet,
+    }))
+}
+
+fn number(flag: &str, v: &str) -> Result<f64, UsageError> {
+    v.parse::<f64>()
+        .ok()
+        .filter(|x| x.is_finite())
+        .ok_or_else(|| UsageError(format!("{flag} `{v}` (expected a number)")))
+}
+
+fn positive(flag: &str, v: &str) -> Result<f64, UsageError> {
+    let x = number(flag, v)?;
+    if x > 0.0 {
+        Ok(x)
+    } else {
+        Err(UsageError(format!(
+            "{flag} {x} (expected a positive number)"
+        )))
+    }
+}
+
+/// Run the command line `args` (program name first); returns the exit code.
+/// Never panics on bad input: every error is a message on standard error.
+pub fn main(args: Vec<String>) -> i32 {
+    let rest = args.get(1..).unwrap_or(&[]);
+    match parse(rest) {
+        Ok(Command::Help) => {
+            print!("{HELP}");
+            0
+        }
+        Ok(Command::Simulate(a)) => simulate(&a),
+        Err(UsageError(m)) => {
+            eprintln!("flexplant: {m}");
+            2
+        }
+    }
+}
+
+/// The `simulate` command; returns the exit code.
+pub fn simulate(a: &SimulateArgs) -> i32 {
+    match a.fidelity {
+        Fidelity::Nonlinear => {}
+        Fidelity::Perturbation | Fidelity::Ami => {
+            let name = if a.fidelity == Fidelity::Ami {
+                "ami"
+            } else {
+                "perturbation"
+            };
+            eprintln!(
+                "flexplant: --fidelity {name} is not available yet (only `nonlinear` is implemented)"
+            );
+            return 2;
+        }
+    }
+    let scene = match Scene::load(&a.scene) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("{e}");
+            return 2;
+        }
+    };
+    if scene.kind != PlantKind::Mechanism {
+        eprintln!(
+            "{}: field `plant.kind`: simulate needs kind = \"mechanism\" (an ltv scene is run as an FMU)",
+            scene.path.display()
+        );
+        return 2;
+    }
+    let ms = match mscene::load(&scene, &a.overrides) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("{e}");
+            return 2;
+        }
+    };
+    let mut opts = RunOptions::from_scene(&ms);
+    opts.t_end = a.t_end.unwrap_or(opts.t_end);
+    opts.step = a.step.unwrap_or(opts.step);
+    opts.rho_inf = a.rho_inf.unwrap_or(opts.rho_inf);
+    let sink: Box<dyn Write> = if a.out == Path::new("-") {
+        Box::new(io::stdout().lock())
+    } else {
+        match File::create(&a.out) {
+            Ok(f) => Box::new(f),
+            Err(e) => {
+                eprintln!("flexplant: cannot create {}: {e}", a.out.display());
+                return 1;
+            }
+        }
+    };
+    let names = Probe::new(&ms).names().to_vec();
+    let mut csv = match CsvWriter::new(BufWriter::new(sink), &names) {
+        Ok(w) => w,
+        Err(e) => {
+            eprintln!("flexplant: cannot write {}: {e}", a.out.display());
+            return 1;
+        }
+    };
+    if !a.quiet {
+        eprintln!(
+            "flexplant: {} ({} DOFs, {} mass), t_end = {} s, step = {} s, rho_inf = {}",
+            ms.name,
+            ms.mechanism.n_dofs(),
+            match ms.mechanism.mass_model() {
+                MassModel::Lumped => "lumped",
+                _ => "consistent",
+            },
+            opts.t_end,
+            opts.step,
+            opts.rho_inf
+        );
+    }
+    let quiet = a.quiet;
+    let result = run_nonlinear(&ms, &opts, &mut |row| csv.row(row), &mut |p: &Progress| {
+        // Progress only for runs long enough to wait for.
+        if !quiet && p.wall.as_secs_f64() > 0.5 {
+            eprintln!(
+                "flexplant: t = {:.3}/{} s ({:.0} %), wall {:.2} s, {} steps, {} Newton iterations",
+                p.t,
+                p.t_end,
+                100.0 * p.t / p.t_end,
+                p.wall.as_secs_f64(),
+                p.stats.steps,
+                p.stats.newton_iterations
+            );
+        }
+    });
+    let finished = csv.finish();
+    match (result, finished) {
+        (Ok(s), Ok(_)) => {
+            if !quiet {
+                eprintln!(
+                    "flexplant: done in {:.2} s: {} steps ({} subdivided), {} Newton iterations, {} factorisations; wrote {}",
+                    s.wall.as_secs_f64(),
+                    s.stats.steps,
+                    s.halvings,
+                    s.stats.newton_iterations,
+                    s.stats.factorizations,
+                    a.out.display()
+                );
+            }
+            0
+        }
+        (Err(e), _) => {
+            eprintln!("flexplant: {e} (rows up to the failure were written)");
+            1
+        }
+        (Ok(_), Err(e)) => {
+            eprintln!("flexplant: cannot write {}: {e}", a.out.display());
+            1
+        }
+    }
+}

@@ -1,0 +1,142 @@
+//! The `flexplant simulate` command line: result layout, overrides, errors
+//! and exit codes.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+const SCENE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/one_link/scene.toml");
+
+fn flexplant(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_flexplant"))
+        .args(args)
+        .output()
+        .expect("runs")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("flexplant-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn help_lists_the_simulate_command_and_its_options() {
+    let o = flexplant(&["--help"]);
+    assert_eq!(o.status.code(), Some(0));
+    let s = String::from_utf8_lossy(&o.stdout);
+    for w in [
+        "simulate",
+        "--fidelity",
+        "--out",
+        "--t-end",
+        "--elements",
+        "--step",
+        "--mass",
+    ] {
+        assert!(s.contains(w), "help lacks {w}");
+    }
+}
+
+#[test]
+fn simulate_writes_header_and_one_row_per_step_with_overrides_applied() {
+    let out = tmp("one_link.csv");
+    let o = flexplant(&[
+        "simulate",
+        SCENE,
+        "--fidelity",
+        "nonlinear",
+        "--out",
+        out.to_str().unwrap(),
+        "--t-end",
+        "1.0",
+        "--step",
+        "0.02",
+        "--elements",
+        "2",
+        "--mass",
+        "lumped",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&out).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("time,e[1],tau[1],tip.x,tip.y,tip.v"));
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|c| c.parse::<f64>().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 51);
+    let last = rows.last().unwrap();
+    assert!((last[0] - 1.0).abs() < 1e-12);
+    // e[1] is the prescribed spin-up angle Ω/T (t²/2 + T²/4π² (cos 2πt/T − 1)).
+    let (w, tt, t) = (6.0, 15.0, last[0]);
+    let k = 2.0 * std::f64::consts::PI / tt;
+    let e = w / tt * (0.5 * t * t + ((k * t).cos() - 1.0) / (k * k));
+    assert!((last[1] - e).abs() < 1e-12, "{} vs {e}", last[1]);
+    // The tip stays at radius ≈ L and v matches its definition.
+    let (x, y, v) = (last[3], last[4], last[5]);
+    assert!((x.hypot(y) - 10.0).abs() < 1e-3);
+    assert!((v - (-last[1].sin() * x + last[1].cos() * y)).abs() < 1e-12);
+    assert!(
+        stderr(&o).contains("(6 DOFs, lumped mass)"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
+fn scene_errors_print_file_line_and_field_and_exit_2() {
+    let bad = tmp("bad.toml");
+    let text = std::fs::read_to_string(SCENE)
+        .unwrap()
+        .replace("rhoA = 1.2 ", "rhoA = \"heavy\" ");
+    std::fs::write(&bad, &text).unwrap();
+    let line = text.lines().position(|l| l.contains("heavy")).unwrap() + 1;
+    let o = flexplant(&[
+        "simulate",
+        bad.to_str().unwrap(),
+        "--out",
+        tmp("x.csv").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(
+        e.contains(&format!("bad.toml:{line}: field `links[0].rhoA`")),
+        "{e}"
+    );
+}
+
+#[test]
+fn later_fidelities_say_not_available_yet() {
+    for f in ["perturbation", "ami"] {
+        let o = flexplant(&["simulate", SCENE, "--fidelity", f, "--out", "-"]);
+        assert_eq!(o.status.code(), Some(2));
+        assert!(stderr(&o).contains("not available yet"), "{}", stderr(&o));
+    }
+}
+
+#[test]
+fn usage_errors_exit_2_with_a_message() {
+    for args in [
+        vec!["simulate", SCENE],
+        vec!["simulate", SCENE, "--out", "-", "--elements", "0"],
+        vec!["simulate", SCENE, "--out", "-", "--mass", "heavy"],
+        vec!["simulate", SCENE, "--out", "-", "--frobnicate"],
+        vec!["simulate", SCENE, "--out", "-", "--step"],
+        vec!["fly"],
+        vec![],
+    ] {
+        let o = flexplant(&args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(
+            stderr(&o).starts_with("flexplant: "),
+            "{args:?}: {}",
+            stderr(&o)
+        );
+    }
+    let o = flexplant(&["simulate", "/nonexistent/scene.toml", "--out", "-"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("/nonexistent/scene.toml"));
+}
