@@ -10,7 +10,9 @@ use flexplant::engine::dynamics::{
 };
 use flexplant::engine::element::{ElementModel, PlanarBeam, PlanarHinge};
 use flexplant::engine::kinematics::KinematicsWork;
-use flexplant::engine::model::{BeamProps, DefClass, Mechanism, MechanismBuilder, Motion};
+use flexplant::engine::model::{
+    BeamProps, DefClass, MassModel, Mechanism, MechanismBuilder, Motion,
+};
 use flexplant::engine::scalar::Dual;
 
 /// Deterministic pseudo-random numbers in [-1, 1).
@@ -178,6 +180,10 @@ impl Motion for Wave {
 /// Base → hinge (joint with actuator 0, or prescribed) → 3 flexible beams →
 /// hinge (joint) → 1 flexible beam, with gravity and a tip load.
 fn chain(prescribed: bool) -> Mechanism {
+    chain_with(prescribed, MassModel::Consistent)
+}
+
+fn chain_with(prescribed: bool, mass: MassModel) -> Mechanism {
     let mut b = MechanismBuilder::new();
     let base = b.node("base", 0.0, 0.0, 0.0);
     b.fix(base, true, true, true);
@@ -225,6 +231,7 @@ fn chain(prescribed: bool) -> Mechanism {
     b.gravity([0.0, -9.81]);
     b.load(tip, 1.0, -2.0, 0.3);
     b.output("tip", tip);
+    b.mass_model(mass);
     b.build().expect("valid chain")
 }
 
@@ -320,8 +327,13 @@ fn residual_at(mech: &Mechanism, q: &[f64], qd: &[f64], qdd: &[f64], inp: Inputs
 
 #[test]
 fn dual_number_tangent_matches_central_differences_of_the_residual() {
-    for prescribed in [false, true] {
-        let mech = chain(prescribed);
+    for (prescribed, mass) in [
+        (false, MassModel::Consistent),
+        (true, MassModel::Consistent),
+        (false, MassModel::Cubic),
+        (true, MassModel::Cubic),
+    ] {
+        let mech = chain_with(prescribed, mass);
         let mut rng = Lcg(5);
         let (q, qd, qdd) = random_point(&mech, &mut rng);
         let n = q.len();

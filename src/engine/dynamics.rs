@@ -21,7 +21,7 @@
 
 use super::element::{ElementModel, MAX_COORDS};
 use super::kinematics::{gather, targets, KinematicsError, KinematicsWork};
-use super::model::{DefKind, Mechanism};
+use super::model::{DefKind, MassModel, Mechanism};
 use super::scalar::{Dual, Scalar};
 
 /// Inputs of one residual evaluation.
@@ -103,6 +103,33 @@ impl<T: Scalar> Evaluator<T> {
             }
             self.w[i] = s;
         }
+        if mech.mass_model == MassModel::Cubic {
+            let mut xe = [T::zero(); MAX_COORDS];
+            let mut ve = [T::zero(); MAX_COORDS];
+            let mut ae = [T::zero(); MAX_COORDS];
+            for el in &mech.elements {
+                let ncl = el.kind.n_coords();
+                gather(&el.coords, &self.kin.x, &mut xe);
+                gather(&el.coords, &self.kin.xd, &mut ve);
+                gather(&el.coords, &self.kin.xdd, &mut ae);
+                let mut fe = [T::zero(); MAX_COORDS];
+                let g = [mech.gravity[0] * load_scale, mech.gravity[1] * load_scale];
+                if el.kind.inertia_force(
+                    mech.mass_model,
+                    g,
+                    &xe[..ncl],
+                    &ve[..ncl],
+                    &ae[..ncl],
+                    &mut fe[..ncl],
+                ) {
+                    for (a, &c) in el.coords.iter().enumerate() {
+                        if let Some(i) = mech.free_of[c] {
+                            self.w[i] += fe[a];
+                        }
+                    }
+                }
+            }
+        }
     }
 
     /// Elastic + damping stress σ_el of deformation `d` (global index).
@@ -180,7 +207,31 @@ impl Evaluator<f64> {
                 }
             }
         }
-        0.5 * s
+        let mut t = 0.5 * s;
+        for el in &mech.elements {
+            let (xe, ve) = self.element_state(el);
+            t += el
+                .kind
+                .inertia_energy(
+                    mech.mass_model,
+                    mech.gravity,
+                    &xe[..el.coords.len()],
+                    &ve[..el.coords.len()],
+                )
+                .0;
+        }
+        t
+    }
+
+    fn element_state(
+        &self,
+        el: &super::model::ElementData,
+    ) -> ([f64; MAX_COORDS], [f64; MAX_COORDS]) {
+        let mut xe = [0.0; MAX_COORDS];
+        let mut ve = [0.0; MAX_COORDS];
+        gather(&el.coords, &self.kin.x, &mut xe);
+        gather(&el.coords, &self.kin.xd, &mut ve);
+        (xe, ve)
     }
 
     /// Potential energy −fᵀ(x − x0) + ½ Σ εᵀ S ε [J] (elastic part over the
@@ -191,6 +242,19 @@ impl Evaluator<f64> {
             v -= f * (self.kin.x[c] - mech.x0[c]);
         }
         for el in &mech.elements {
+            let (xe, ve) = self.element_state(el);
+            let n = el.coords.len();
+            let mut x0 = [0.0; MAX_COORDS];
+            gather(&el.coords, &mech.x0, &mut x0);
+            let p1 = el
+                .kind
+                .inertia_energy(mech.mass_model, mech.gravity, &xe[..n], &ve[..n])
+                .1;
+            let p0 = el
+                .kind
+                .inertia_energy(mech.mass_model, mech.gravity, &x0[..n], &ve[..n])
+                .1;
+            v += p1 - p0;
             let nd = el.kind.n_defs();
             for i in 0..nd {
                 for j in 0..nd {

@@ -10,7 +10,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::model::{BeamProps, MassModel};
-use super::scalar::Scalar;
+use super::scalar::{Jet, Scalar};
 
 /// Largest number of coordinates of one element (planar: 6).
 pub const MAX_COORDS: usize = 6;
@@ -39,9 +39,44 @@ pub trait ElementModel {
     fn damping(&self, sd: &mut [f64]);
     /// Constant mass matrix on the element's coordinates, `n_coords²`.
     fn mass(&self, model: MassModel, m: &mut [f64]);
-    /// Work-equivalent nodal forces of the gravity acceleration g [m/s²].
+    /// Work-equivalent nodal forces of the gravity acceleration g [m/s²]
+    /// (constant part; configuration-dependent gravity goes to `inertia_force`).
     fn gravity_load(&self, g: [f64; 2], f: &mut [f64]);
+    /// Configuration-dependent inertia minus gravity forces, *added* to `f`
+    /// (n_coords): ∫ δrᵀ(r̈ − g) dm for masses not in the constant matrix.
+    /// `x`, `v`, `a`: element coordinates, velocities, accelerations.
+    /// Returns false (and adds nothing) if the element has none.
+    fn inertia_force<T: Scalar>(
+        &self,
+        _model: MassModel,
+        _g: [f64; 2],
+        _x: &[T],
+        _v: &[T],
+        _a: &[T],
+        _f: &mut [T],
+    ) -> bool {
+        false
+    }
+    /// Kinetic and gravity potential energy [J] of the configuration-dependent
+    /// masses of `inertia_force`: (½∫|ṙ|² dm, −∫ g·(r − r0) dm).
+    fn inertia_energy(
+        &self,
+        _model: MassModel,
+        _g: [f64; 2],
+        _x: &[f64],
+        _v: &[f64],
+    ) -> (f64, f64) {
+        (0.0, 0.0)
+    }
 }
+
+/// 4-point Gauss–Legendre rule on [0, 1] (exact to degree 7).
+const GAUSS4: [(f64, f64); 4] = [
+    (0.069_431_844_202_973_71, 0.173_927_422_568_726_93),
+    (0.330_009_478_207_571_9, 0.326_072_577_431_273_07),
+    (0.669_990_521_792_428_1, 0.326_072_577_431_273_07),
+    (0.930_568_155_797_026_3, 0.173_927_422_568_726_93),
+];
 
 /// Planar Euler–Bernoulli beam between nodes p and q (method.md §3.2).
 ///
@@ -205,6 +240,24 @@ impl PlanarBeam {
     }
 }
 
+impl PlanarBeam {
+    /// Centre-line point r(ξ) of the cubic consistent mass model (see
+    /// [`MassModel::Cubic`]).
+    pub fn centerline<T: Scalar>(&self, x: &[T], xi: f64) -> [T; 2] {
+        let lx = x[3] - x[0];
+        let ly = x[4] - x[1];
+        let l = (lx * lx + ly * ly).sqrt();
+        let tp = x[2] + self.psi_p;
+        let tq = x[5] + self.psi_q;
+        let gp = (-(tp.sin() * lx) + tp.cos() * ly) / l;
+        let gq = (-(tq.sin() * lx) + tq.cos() * ly) / l;
+        let n1 = xi - 2.0 * xi * xi + xi * xi * xi;
+        let n2 = -xi * xi + xi * xi * xi;
+        let w = gp * n1 + gq * n2;
+        [x[0] + lx * xi + w * ly, x[1] + ly * xi - w * lx]
+    }
+}
+
 impl ElementModel for PlanarBeam {
     fn n_coords(&self) -> usize {
         6
@@ -273,6 +326,7 @@ impl ElementModel for PlanarBeam {
         let (d, o) = match model {
             MassModel::Consistent => (mt / 3.0, mt / 6.0),
             MassModel::Lumped => (mt / 2.0, 0.0),
+            MassModel::Cubic => (0.0, 0.0),
         };
         for a in 0..2 {
             m[6 * a + a] = d;
@@ -284,10 +338,71 @@ impl ElementModel for PlanarBeam {
         m[6 * 2 + 2] = j;
         m[6 * 5 + 5] = j;
     }
-    /// ρA l0 g/2 on each node (work-equivalent for linear interpolation).
+    /// ρA l0 g/2 on each node (work-equivalent for linear interpolation);
+    /// none for [`MassModel::Cubic`] (there gravity is in `inertia_force`).
     fn gravity_load(&self, g: [f64; 2], f: &mut [f64]) {
         let h = self.props.rho_a * self.l0 / 2.0;
         f[..6].copy_from_slice(&[h * g[0], h * g[1], 0.0, h * g[0], h * g[1], 0.0]);
+    }
+    /// Cubic consistent mass: ρA l0 Σ_g w_g J_gᵀ (J_g a + vᵀD²r_g v − g),
+    /// J_g = ∂r(ξ_g)/∂x, the convective term from a second-order jet along v.
+    fn inertia_force<T: Scalar>(
+        &self,
+        model: MassModel,
+        g: [f64; 2],
+        x: &[T],
+        v: &[T],
+        a: &[T],
+        f: &mut [T],
+    ) -> bool {
+        if model != MassModel::Cubic {
+            return false;
+        }
+        let z = T::zero();
+        let m = self.props.rho_a * self.l0;
+        let mut xj = [Jet::new(z, z, z); 6];
+        for &(xi, w) in &GAUSS4 {
+            let mut jac = [[z; 6]; 2];
+            for k in 0..6 {
+                for i in 0..6 {
+                    xj[i] = Jet::new(x[i], T::from_f64(if i == k { 1.0 } else { 0.0 }), z);
+                }
+                let r = self.centerline(&xj, xi);
+                jac[0][k] = r[0].d1;
+                jac[1][k] = r[1].d1;
+            }
+            for i in 0..6 {
+                xj[i] = Jet::new(x[i], v[i], z);
+            }
+            let rc = self.centerline(&xj, xi);
+            let mut acc = [rc[0].d2 - g[0], rc[1].d2 - g[1]];
+            for (d, ad) in acc.iter_mut().enumerate() {
+                for k in 0..6 {
+                    *ad += jac[d][k] * a[k];
+                }
+            }
+            for k in 0..6 {
+                f[k] += (jac[0][k] * acc[0] + jac[1][k] * acc[1]) * (m * w);
+            }
+        }
+        true
+    }
+    fn inertia_energy(&self, model: MassModel, g: [f64; 2], x: &[f64], v: &[f64]) -> (f64, f64) {
+        if model != MassModel::Cubic {
+            return (0.0, 0.0);
+        }
+        let m = self.props.rho_a * self.l0;
+        let mut xj = [Jet::new(0.0, 0.0, 0.0); 6];
+        for i in 0..6 {
+            xj[i] = Jet::new(x[i], v[i], 0.0);
+        }
+        let (mut t, mut p) = (0.0, 0.0);
+        for &(xi, w) in &GAUSS4 {
+            let r = self.centerline(&xj, xi);
+            t += 0.5 * m * w * (r[0].d1 * r[0].d1 + r[1].d1 * r[1].d1);
+            p -= m * w * (g[0] * r[0].v + g[1] * r[1].v);
+        }
+        (t, p)
     }
 }
 
@@ -396,5 +511,19 @@ impl ElementModel for ElementKind {
     }
     fn gravity_load(&self, g: [f64; 2], f: &mut [f64]) {
         dispatch!(self, e => e.gravity_load(g, f))
+    }
+    fn inertia_force<T: Scalar>(
+        &self,
+        model: MassModel,
+        g: [f64; 2],
+        x: &[T],
+        v: &[T],
+        a: &[T],
+        f: &mut [T],
+    ) -> bool {
+        dispatch!(self, e => e.inertia_force(model, g, x, v, a, f))
+    }
+    fn inertia_energy(&self, model: MassModel, g: [f64; 2], x: &[f64], v: &[f64]) -> (f64, f64) {
+        dispatch!(self, e => e.inertia_energy(model, g, x, v))
     }
 }

@@ -91,6 +91,13 @@ pub enum MassModel {
     Consistent,
     /// ρA l0/2 per node (spin-up: 0.6010/0.5807/0.5755 m).
     Lumped,
+    /// Configuration-dependent consistent mass of method.md §3.4: centre
+    /// line r(ξ) = x_p + ξ**l** − (g_p N1(ξ) + g_q N2(ξ)) **l**⊥ with the cubic
+    /// Hermite shapes N1 = ξ − 2ξ² + ξ³, N2 = −ξ² + ξ³ and g = **e**_y·**l**/l
+    /// (so g_p = ε2/l0, g_q = −ε3/l0), integrated by 4-point Gauss (exact);
+    /// inertia forces ρA l0 Σ w Jᵀ r̈ including convective terms. Needed for
+    /// accurate higher bending frequencies on coarse meshes.
+    Cubic,
 }
 
 /// The stored class of a deformation (prescribed motions by index).
@@ -515,7 +522,11 @@ impl MechanismBuilder {
             kind.stiffness(&mut s);
             kind.damping(&mut sd);
             kind.mass(self.mass_model, &mut me);
-            kind.gravity_load(self.gravity, &mut fe);
+            if self.mass_model == MassModel::Cubic && matches!(kind, ElementKind::PlanarBeam(_)) {
+                fe.fill(0.0);
+            } else {
+                kind.gravity_load(self.gravity, &mut fe);
+            }
             for a in 0..ncl {
                 force[coords[a]] += fe[a];
                 for b in 0..ncl {

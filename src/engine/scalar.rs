@@ -212,3 +212,139 @@ mod tests {
         assert!((f.du - expect).abs() < 1e-14);
     }
 }
+
+/// A second-order Taylor jet along one direction s: f(s) ≈ v + d1 s + d2 s²/2,
+/// over an inner scalar T (so jets of dual numbers work). Used for the
+/// convective terms vᵀ D²r v of configuration-dependent mass.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Jet<T> {
+    pub v: T,
+    pub d1: T,
+    pub d2: T,
+}
+
+impl<T: Scalar> Jet<T> {
+    pub fn new(v: T, d1: T, d2: T) -> Self {
+        Jet { v, d1, d2 }
+    }
+}
+
+impl<T: Scalar> Scalar for Jet<T> {
+    const MIN_NEWTON_STEPS: usize = T::MIN_NEWTON_STEPS;
+    fn from_f64(v: f64) -> Self {
+        Jet::new(T::from_f64(v), T::zero(), T::zero())
+    }
+    fn re(self) -> f64 {
+        self.v.re()
+    }
+    fn sqrt(self) -> Self {
+        let s = self.v.sqrt();
+        let d1 = self.d1 / (s * 2.0);
+        Jet::new(s, d1, (self.d2 - d1 * d1 * 2.0) / (s * 2.0))
+    }
+    fn sin(self) -> Self {
+        let (s, c) = (self.v.sin(), self.v.cos());
+        Jet::new(s, c * self.d1, c * self.d2 - s * self.d1 * self.d1)
+    }
+    fn cos(self) -> Self {
+        let (s, c) = (self.v.sin(), self.v.cos());
+        Jet::new(c, -(s * self.d1), -(s * self.d2) - c * self.d1 * self.d1)
+    }
+}
+
+impl<T: Scalar> Add for Jet<T> {
+    type Output = Self;
+    fn add(self, o: Self) -> Self {
+        Jet::new(self.v + o.v, self.d1 + o.d1, self.d2 + o.d2)
+    }
+}
+impl<T: Scalar> Sub for Jet<T> {
+    type Output = Self;
+    fn sub(self, o: Self) -> Self {
+        Jet::new(self.v - o.v, self.d1 - o.d1, self.d2 - o.d2)
+    }
+}
+impl<T: Scalar> Mul for Jet<T> {
+    type Output = Self;
+    fn mul(self, o: Self) -> Self {
+        Jet::new(
+            self.v * o.v,
+            self.d1 * o.v + self.v * o.d1,
+            self.d2 * o.v + self.d1 * o.d1 * 2.0 + self.v * o.d2,
+        )
+    }
+}
+impl<T: Scalar> Div for Jet<T> {
+    type Output = Self;
+    fn div(self, o: Self) -> Self {
+        let q = self.v / o.v;
+        let d1 = (self.d1 - q * o.d1) / o.v;
+        let d2 = (self.d2 - d1 * o.d1 * 2.0 - q * o.d2) / o.v;
+        Jet::new(q, d1, d2)
+    }
+}
+impl<T: Scalar> Neg for Jet<T> {
+    type Output = Self;
+    fn neg(self) -> Self {
+        Jet::new(-self.v, -self.d1, -self.d2)
+    }
+}
+impl<T: Scalar> AddAssign for Jet<T> {
+    fn add_assign(&mut self, o: Self) {
+        *self = *self + o;
+    }
+}
+impl<T: Scalar> SubAssign for Jet<T> {
+    fn sub_assign(&mut self, o: Self) {
+        *self = *self - o;
+    }
+}
+impl<T: Scalar> MulAssign for Jet<T> {
+    fn mul_assign(&mut self, o: Self) {
+        *self = *self * o;
+    }
+}
+impl<T: Scalar> Add<f64> for Jet<T> {
+    type Output = Self;
+    fn add(self, o: f64) -> Self {
+        Jet::new(self.v + o, self.d1, self.d2)
+    }
+}
+impl<T: Scalar> Sub<f64> for Jet<T> {
+    type Output = Self;
+    fn sub(self, o: f64) -> Self {
+        Jet::new(self.v - o, self.d1, self.d2)
+    }
+}
+impl<T: Scalar> Mul<f64> for Jet<T> {
+    type Output = Self;
+    fn mul(self, o: f64) -> Self {
+        Jet::new(self.v * o, self.d1 * o, self.d2 * o)
+    }
+}
+impl<T: Scalar> Div<f64> for Jet<T> {
+    type Output = Self;
+    fn div(self, o: f64) -> Self {
+        Jet::new(self.v / o, self.d1 / o, self.d2 / o)
+    }
+}
+
+#[cfg(test)]
+mod jet_tests {
+    use super::*;
+
+    #[test]
+    fn jet_second_derivative_matches_analytic() {
+        // f(s) = sqrt(1 + s) · sin(2s) / (3 + s), at s = 0.4 along direction 1
+        let s0 = 0.4f64;
+        let j = Jet::new(s0, 1.0, 0.0);
+        let f = (j + 1.0).sqrt() * (j * 2.0).sin() / (j + 3.0);
+        let g = |s: f64| (1.0 + s).sqrt() * (2.0 * s).sin() / (3.0 + s);
+        let h = 1e-4;
+        let d1 = (g(s0 + h) - g(s0 - h)) / (2.0 * h);
+        let d2 = (g(s0 + h) - 2.0 * g(s0) + g(s0 - h)) / (h * h);
+        assert!((f.v - g(s0)).abs() < 1e-15);
+        assert!((f.d1 - d1).abs() < 1e-8);
+        assert!((f.d2 - d2).abs() < 1e-6, "{} vs {d2}", f.d2);
+    }
+}

@@ -1,0 +1,271 @@
+//! Physics of the engine against independent references
+//! (/work/shared/reference/README.md, "Cantilever" section): linear tip
+//! deflection, the elastica table, clamped–free frequencies; and energy
+//! conservation of a free flexible pendulum.
+
+use std::sync::Arc;
+
+use flexplant::engine::integrate::{NewtonOptions, Simulator};
+use flexplant::engine::model::{
+    BeamProps, DefClass, MassModel, Mechanism, MechanismBuilder, NodeId,
+};
+use flexplant::engine::modes::{modes_at_rest, Frequency};
+use flexplant::engine::statics::{solve_static, StaticOptions};
+use flexplant::integrator::GenAlphaParams;
+
+/// Clamped–free beam of length L along x, N elements, tip load (0, −P).
+fn cantilever(
+    n: usize,
+    l: f64,
+    props: BeamProps,
+    axial: DefClass,
+    p: f64,
+    mass: MassModel,
+) -> (Mechanism, NodeId) {
+    let mut b = MechanismBuilder::new();
+    let mut prev = b.node("root", 0.0, 0.0, 0.0);
+    b.fix(prev, true, true, true);
+    for k in 1..=n {
+        let nd = b.node(&format!("n{k}"), l * k as f64 / n as f64, 0.0, 0.0);
+        b.beam(
+            &format!("b{k}"),
+            prev,
+            nd,
+            props,
+            [axial.clone(), DefClass::Flexible, DefClass::Flexible],
+        );
+        prev = nd;
+    }
+    b.load(prev, 0.0, -p, 0.0);
+    b.mass_model(mass);
+    b.output("tip", prev);
+    (b.build().expect("cantilever"), prev)
+}
+
+#[test]
+fn small_tip_load_deflects_cantilever_by_pl3_over_3ei() {
+    // reference: δ = PL³/(3EI), tip rotation PL²/(2EI)
+    let (l, ei) = (2.0, 350.0);
+    let p = 1e-4 * ei / (l * l);
+    for n in [1, 4] {
+        let props = BeamProps::new(1e9, ei, 1.0);
+        let (mech, tip) = cantilever(n, l, props, DefClass::Flexible, p, MassModel::Consistent);
+        let sol = solve_static(&mech, 0.0, &[], StaticOptions::default()).unwrap();
+        let c = mech.node_coords(tip);
+        let delta = -(sol.x[c[1]] - 0.0);
+        let expect = p * l.powi(3) / (3.0 * ei);
+        let rot = -sol.x[c[2]];
+        let rot_expect = p * l * l / (2.0 * ei);
+        let e = (delta / expect - 1.0).abs();
+        let er = (rot / rot_expect - 1.0).abs();
+        println!("n = {n}: δ = {delta:e}, error {e:e}; rotation error {er:e}");
+        assert!(e < 1e-3, "{n} elements: tip deflection error {e}");
+        assert!(er < 1e-3, "{n} elements: tip rotation error {er}");
+    }
+}
+
+#[test]
+fn large_tip_load_reproduces_the_elastica_table() {
+    // reference table "elastica (large deflection) under a dead tip load"
+    let table = [
+        (1.0, 0.30172, 0.05643, 0.46135),
+        (2.0, 0.49346, 0.16064, 0.78175),
+        (5.0, 0.71379, 0.38763, 1.21537),
+        (10.0, 0.81061, 0.55500, 1.43029),
+    ];
+    let (l, ei) = (1.0, 1.0);
+    for (alpha, defl, short, angle) in table {
+        let p = alpha * ei / (l * l);
+        let props = BeamProps::new(1.0, ei, 1.0);
+        let (mech, tip) = cantilever(16, l, props, DefClass::Rigid, p, MassModel::Consistent);
+        let opts = StaticOptions {
+            load_steps: (alpha as usize).max(2),
+            ..StaticOptions::default()
+        };
+        let sol = solve_static(&mech, 0.0, &[], opts).unwrap();
+        let c = mech.node_coords(tip);
+        let d = -sol.x[c[1]] / l;
+        let s = (l - sol.x[c[0]]) / l;
+        let a = -sol.x[c[2]];
+        let (ed, es, ea) = (d / defl - 1.0, s / short - 1.0, a / angle - 1.0);
+        println!("α = {alpha}: ⊥ {d:.5} ({ed:+.2e}), shortening {s:.5} ({es:+.2e}), angle {a:.5} ({ea:+.2e})");
+        assert!(ed.abs() < 5e-3, "α = {alpha}: deflection {d} vs {defl}");
+        assert!(es.abs() < 5e-3, "α = {alpha}: shortening {s} vs {short}");
+        assert!(ea.abs() < 5e-3, "α = {alpha}: tip angle {a} vs {angle}");
+    }
+}
+
+#[test]
+fn cantilever_frequencies_from_the_linearisation_at_rest_match_euler_bernoulli() {
+    // reference: ωᵢ = (βᵢL)² √(EI/(ρA L⁴)), βᵢL = 1.875104, 4.694091, 7.854757
+    let (l, ei, rho_a): (f64, f64, f64) = (10.0, 1.4e4, 1.2);
+    let mut props = BeamProps::new(2.8e7, ei, rho_a);
+    props.rho_i = 6e-4;
+    // the cubic consistent mass (method.md §3.4); the linear-consistent one
+    // is 1.7 % / 5.7 % high on modes 2 / 3 with 8 elements (see the next test)
+    let (mech, _) = cantilever(8, l, props, DefClass::Rigid, 0.0, MassModel::Cubic);
+    let modes = modes_at_rest(&mech).unwrap();
+    let w0 = (ei / (rho_a * l.powi(4))).sqrt();
+    for (i, bl) in [1.875104f64, 4.694091, 7.854757].iter().enumerate() {
+        let Frequency::Stable(w) = modes.frequency(i) else {
+            panic!("mode {i} unstable at rest");
+        };
+        let expect = bl * bl * w0;
+        let e = w / expect - 1.0;
+        println!(
+            "mode {}: ω = {w:.5} rad/s, reference {expect:.5}, error {e:+.2e}",
+            i + 1
+        );
+        assert!(e.abs() < 5e-3, "mode {}: {w} vs {expect}", i + 1);
+    }
+    // mass-orthogonality Φᵀ M0 Φ = I
+    let m = modes.dofs.len();
+    for a in 0..m {
+        for b in 0..m {
+            let s: f64 = (0..m)
+                .map(|i| {
+                    (0..m)
+                        .map(|j| modes.shapes[a][i] * modes.mass[i * m + j] * modes.shapes[b][j])
+                        .sum::<f64>()
+                })
+                .sum();
+            let expect = if a == b { 1.0 } else { 0.0 };
+            assert!((s - expect).abs() < 1e-9, "ΦᵀMΦ[{a},{b}] = {s}");
+        }
+    }
+}
+
+#[test]
+fn linear_consistent_and_lumped_masses_bracket_the_cantilever_frequencies() {
+    // the constant mass models converge from opposite sides (O(h²)):
+    // linear-consistent high, lumped low, both within 2 % on mode 2 at 16
+    // elements, and halving h reduces the error about four-fold.
+    let (l, ei, rho_a): (f64, f64, f64) = (10.0, 1.4e4, 1.2);
+    let mut props = BeamProps::new(2.8e7, ei, rho_a);
+    props.rho_i = 6e-4;
+    let w2 = 4.694091f64.powi(2) * (ei / (rho_a * l.powi(4))).sqrt();
+    let err = |n: usize, m: MassModel| {
+        let (mech, _) = cantilever(n, l, props, DefClass::Rigid, 0.0, m);
+        let Frequency::Stable(w) = modes_at_rest(&mech).unwrap().frequency(1) else {
+            panic!("unstable")
+        };
+        w / w2 - 1.0
+    };
+    let (c8, c16) = (
+        err(8, MassModel::Consistent),
+        err(16, MassModel::Consistent),
+    );
+    let (l8, l16) = (err(8, MassModel::Lumped), err(16, MassModel::Lumped));
+    println!("mode 2 errors: consistent {c8:+.2e} / {c16:+.2e}, lumped {l8:+.2e} / {l16:+.2e}");
+    assert!(c8 > 0.0 && c16 > 0.0 && l8 < 0.0 && l16 < 0.0);
+    assert!(c16.abs() < 0.02 && l16.abs() < 0.02);
+    for (a, b) in [(c8, c16), (l8, l16)] {
+        let ratio = a / b;
+        assert!((3.0..5.0).contains(&ratio), "convergence ratio {ratio}");
+    }
+}
+
+#[test]
+fn axially_compressed_cantilever_becomes_unstable_beyond_euler_load() {
+    // reference: P_cr = π²EI/(4L²); 10 % above it the lowest eigenvalue of
+    // the loaded linearisation is negative (reported as instability), 10 %
+    // below it is positive.
+    let (l, ei) = (1.0, 1.0);
+    let pcr = std::f64::consts::PI.powi(2) * ei / (4.0 * l * l);
+    for (f, stable) in [(0.9, true), (1.1, false)] {
+        let mut b = MechanismBuilder::new();
+        let mut prev = b.node("root", 0.0, 0.0, 0.0);
+        b.fix(prev, true, true, true);
+        let mut props = BeamProps::new(1e6, ei, 1.0);
+        props.rho_i = 1e-4;
+        for k in 1..=8 {
+            let nd = b.node(&format!("n{k}"), l * k as f64 / 8.0, 0.0, 0.0);
+            b.beam(
+                &format!("b{k}"),
+                prev,
+                nd,
+                props,
+                [DefClass::Flexible, DefClass::Flexible, DefClass::Flexible],
+            );
+            prev = nd;
+        }
+        b.load(prev, -f * pcr, 0.0, 0.0);
+        let mech = b.build().unwrap();
+        let sol = solve_static(&mech, 0.0, &[], StaticOptions::default()).unwrap();
+        let z = vec![0.0; mech.n_dofs()];
+        let modes = flexplant::engine::modes::modes_at(&mech, &sol.q, &z, &z, 0.0, &[]).unwrap();
+        let first = modes.frequency(0);
+        println!("P = {f} P_cr: {first:?}");
+        assert_eq!(matches!(first, Frequency::Stable(_)), stable, "{first:?}");
+    }
+}
+
+#[test]
+fn free_undamped_flexible_pendulum_conserves_energy() {
+    for mass in [MassModel::Consistent, MassModel::Cubic] {
+        pendulum_energy(mass);
+    }
+}
+
+fn pendulum_energy(mass: MassModel) {
+    // hinge joint (no actuator torque) at the top, three flexible beams,
+    // released horizontally under gravity; trapezoidal rule (ρ∞ = 1).
+    let mut b = MechanismBuilder::new();
+    let top = b.node("top", 0.0, 0.0, 0.0);
+    b.fix(top, true, true, true);
+    let n0 = b.node("n0", 0.0, 0.0, 0.0);
+    b.hinge("pivot", top, n0, DefClass::Joint { actuator: None });
+    let mut props = BeamProps::new(5e4, 40.0, 1.0);
+    props.rho_i = 1e-4;
+    let mut prev = n0;
+    for k in 1..=3 {
+        let nd = b.node(&format!("n{k}"), k as f64 / 3.0, 0.0, 0.0);
+        b.beam(
+            &format!("b{k}"),
+            prev,
+            nd,
+            props,
+            [DefClass::Flexible, DefClass::Flexible, DefClass::Flexible],
+        );
+        prev = nd;
+    }
+    b.point_mass(prev, 0.2, 0.0);
+    b.gravity([0.0, -9.81]);
+    b.mass_model(mass);
+    let mech = Arc::new(b.build().unwrap());
+    let mut sim = Simulator::new(
+        mech.clone(),
+        GenAlphaParams::trapezoidal(),
+        NewtonOptions::default(),
+        0.0,
+    )
+    .unwrap();
+    let (t0, v0) = sim.energy();
+    let e0 = t0 + v0;
+    // rigid-pendulum period estimate (large amplitude): ~2 s; run 10 periods
+    let h = 1e-3;
+    let mut tmax = 0.0f64;
+    let mut drift = 0.0f64;
+    let mut crossings = 0;
+    let mut last_angle = 0.0;
+    for _ in 0..22000 {
+        sim.step(h).unwrap();
+        let (t, v) = sim.energy();
+        tmax = tmax.max(t);
+        drift = drift.max((t + v - e0).abs());
+        let angle = sim.state().q[0];
+        let mean = -std::f64::consts::FRAC_PI_2;
+        if (last_angle - mean) * (angle - mean) < 0.0 {
+            crossings += 1;
+        }
+        last_angle = angle;
+    }
+    let periods = crossings as f64 / 2.0;
+    let rel = drift / tmax;
+    let st = sim.stats();
+    println!(
+        "{mass:?}: periods {periods}, max kinetic {tmax:.4} J, relative drift {rel:.2e}, stats {st:?}"
+    );
+    assert!(periods >= 10.0, "only {periods} periods");
+    assert!(rel < 1e-4, "relative energy drift {rel}");
+}
