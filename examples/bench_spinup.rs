@@ -96,11 +96,15 @@ fn main() {
     println!();
     println!("mass-model study: max |v_tip| [m] (t of max [s]), t ≤ 9 s, step 0.01 s");
     println!("reference (method.md §8): lumped 0.6010/0.5807/0.5755, linear-consistent 0.5782/0.5749/0.5741; converged 0.574");
-    println!("{:>8} {:>18} {:>18}", "elements", "consistent", "lumped");
+    println!(
+        "{:>8} {:>18} {:>18} {:>18}",
+        "elements", "consistent", "lumped", "cubic"
+    );
     for n in [4, 8, 16] {
         let (c, tc) = max_abs_v(&scene(n, MassModel::Consistent), 9.0, 0.01);
         let (l, tl) = max_abs_v(&scene(n, MassModel::Lumped), 9.0, 0.01);
-        println!("{n:>8} {c:>10.4} ({tc:>4.2}) {l:>10.4} ({tl:>4.2})");
+        let (q, tq) = max_abs_v(&scene(n, MassModel::Cubic), 9.0, 0.01);
+        println!("{n:>8} {c:>10.4} ({tc:>4.2}) {l:>10.4} ({tl:>4.2}) {q:>10.4} ({tq:>4.2})");
     }
 
     println!();

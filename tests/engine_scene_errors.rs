@@ -197,3 +197,17 @@ fn table_motion_errors_name_the_table_file_and_its_line() {
     assert!((m.eval(1.5)[0] - 1.125).abs() < 1e-12);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn mass_model_is_read_from_the_scene_and_bad_names_are_rejected() {
+    let text = edit("mass = \"consistent\"", "mass = \"cubic\"");
+    let s = load(&scene(&text), &Overrides::default()).unwrap();
+    assert_eq!(s.mechanism.mass_model(), MassModel::Cubic);
+    let text = edit("mass = \"consistent\"", "mass = \"heavy\"");
+    let e = broken(&text, line_of(&text, "\"heavy\""), "model.mass");
+    assert!(
+        e.message.contains("lumped"),
+        "lists variants: {}",
+        e.message
+    );
+}

@@ -187,3 +187,24 @@ fn rigid_elongation_gives_the_same_deflection_as_stiff_flexible_elongation() {
         "rigid {r} vs flexible {flexible}"
     );
 }
+
+#[test]
+fn cubic_consistent_mass_reaches_the_converged_deflection_on_four_elements() {
+    // method.md §3.4: the cubic (configuration-dependent) consistent mass is
+    // the model of the independent re-implementation; reference README:
+    // converged 0.574 m. It must sit there already on the coarse mesh and
+    // agree with the 16-element linear-consistent run.
+    let (t, v) = max_deflection(&run(&scene_with(4, MassModel::Cubic, None), 9.0, 0.01));
+    assert!((v.abs() - 0.574).abs() < 1.5e-3, "cubic, 4 elements: {v}");
+    assert!((t - 6.75).abs() < 0.1, "max at {t} s");
+    let fine = max_deflection(&run(
+        &scene_with(16, MassModel::Consistent, None),
+        9.0,
+        0.01,
+    ))
+    .1;
+    assert!(
+        (v - fine).abs() < 1e-3,
+        "cubic 4 el. {v} vs consistent 16 el. {fine}"
+    );
+}

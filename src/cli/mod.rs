@@ -9,7 +9,6 @@ use std::fs::File;
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use crate::engine::model::MassModel;
 use crate::engine::output::{run_nonlinear, CsvWriter, Probe, Progress, RunOptions};
 use crate::engine::scene::{self as mscene, Overrides};
 use crate::scene::{PlantKind, Scene};
@@ -33,8 +32,8 @@ SIMULATE OPTIONS:
     --t-end T             end time [s]          (default: [simulation] t_end)
     --step H              integrator step [s]   (default: [simulation] step)
     --elements N          elements of every [[links]] entry (default: the scene's)
-    --mass M              beam mass model: consistent | lumped
-                          (default: [model] mass)
+    --mass M              beam mass model: consistent (linear) | lumped |
+                          cubic (configuration-dependent) (default: [model] mass)
     --rho-inf R           generalised-alpha spectral radius in [0, 1]
                           (default: [simulation] rho_inf)
     --quiet               no progress lines on standard error
@@ -146,11 +145,14 @@ pub fn parse(args: &[String]) -> Result<Command, UsageError> {
             }
             "--mass" => {
                 let v = value(flag)?;
-                overrides.mass = Some(match v.as_str() {
-                    "consistent" => MassModel::Consistent,
-                    "lumped" => MassModel::Lumped,
-                    _ => return err(format!("--mass `{v}` (expected consistent or lumped)")),
-                });
+                match mscene::mass_model_named(&v) {
+                    Some(m) => overrides.mass = Some(m),
+                    None => {
+                        return err(format!(
+                            "--mass `{v}` (expected consistent, lumped or cubic)"
+                        ))
+                    }
+                }
             }
             "--quiet" | "-q" => quiet = true,
             f if f.starts_with('-') && f != "-" => {
@@ -278,10 +280,7 @@ pub fn simulate(a: &SimulateArgs) -> i32 {
             "flexplant: {} ({} DOFs, {} mass), t_end = {} s, step = {} s, rho_inf = {}",
             ms.name,
             ms.mechanism.n_dofs(),
-            match ms.mechanism.mass_model() {
-                MassModel::Lumped => "lumped",
-                _ => "consistent",
-            },
+            mscene::mass_model_name(ms.mechanism.mass_model()),
             opts.t_end,
             opts.step,
             opts.rho_inf

@@ -10,7 +10,7 @@
 //! name = "one_link"            # optional, default: the file stem
 //! [model]                      # optional
 //! gravity = [0.0, -9.81]       # [m/s²], default [0, 0]
-//! mass = "consistent"          # "consistent" (default) or "lumped"
+//! mass = "consistent"          # "consistent" (default), "lumped" or "cubic"
 //! [[nodes]]
 //! name = "ground"
 //! position = [0.0, 0.0]        # [m]
@@ -128,6 +128,7 @@ enum MassChoice {
     #[default]
     Consistent,
     Lumped,
+    Cubic,
 }
 
 impl From<MassChoice> for MassModel {
@@ -135,6 +136,7 @@ impl From<MassChoice> for MassModel {
         match m {
             MassChoice::Consistent => MassModel::Consistent,
             MassChoice::Lumped => MassModel::Lumped,
+            MassChoice::Cubic => MassModel::Cubic,
         }
     }
 }
@@ -378,6 +380,22 @@ pub struct Overrides {
     pub elements: Option<usize>,
     /// Mass model instead of `[model] mass`.
     pub mass: Option<MassModel>,
+}
+
+/// The scene/CLI name of a mass model (`consistent`, `lumped`, `cubic`).
+pub fn mass_model_name(m: MassModel) -> &'static str {
+    match m {
+        MassModel::Consistent => "consistent",
+        MassModel::Lumped => "lumped",
+        MassModel::Cubic => "cubic",
+    }
+}
+
+/// The mass model called `name` (see [`mass_model_name`]).
+pub fn mass_model_named(name: &str) -> Option<MassModel> {
+    [MassModel::Consistent, MassModel::Lumped, MassModel::Cubic]
+        .into_iter()
+        .find(|&m| mass_model_name(m) == name)
 }
 
 /// A checked mechanism scene.
