@@ -180,6 +180,11 @@ pub struct GenAlpha {
     vs: Vec<f64>,
     ak: Vec<f64>,
     rhs: Vec<f64>,
+    /// LU of M (for [`GenAlpha::reaccelerate`]).
+    mlu: Vec<f64>,
+    mpiv: Vec<usize>,
+    /// Time-invariant system: `mlu` holds the LU of M.
+    mlu_cached: bool,
     /// Time-invariant system: matrices in m, c, k are valid.
     matrices_cached: bool,
     /// Time-invariant system: `s` holds the LU of S for this h (bits).
@@ -202,6 +207,9 @@ impl GenAlpha {
             vs: vec![0.0; n],
             ak: vec![0.0; n],
             rhs: vec![0.0; n],
+            mlu: vec![0.0; n * n],
+            mpiv: vec![0; n],
+            mlu_cached: false,
             matrices_cached: false,
             lu_cached_for: None,
         }
@@ -214,6 +222,7 @@ impl GenAlpha {
     /// Forget cached matrices/factorisations (call when the system changes).
     pub fn reset_cache(&mut self) {
         self.matrices_cached = false;
+        self.mlu_cached = false;
         self.lu_cached_for = None;
     }
 
@@ -223,10 +232,12 @@ impl GenAlpha {
                 sys.matrices(t, &mut self.m, &mut self.c, &mut self.k);
                 self.matrices_cached = true;
                 self.lu_cached_for = None;
+                self.mlu_cached = false;
             }
         } else {
             sys.matrices(t, &mut self.m, &mut self.c, &mut self.k);
             self.lu_cached_for = None;
+            self.mlu_cached = false;
         }
     }
 
@@ -237,6 +248,37 @@ impl GenAlpha {
         sys: &S,
         state: &mut GenAlphaState,
     ) -> Result<(), StepFailure> {
+        self.solve_acceleration(sys, state)?;
+        state.qdd.copy_from_slice(&self.rhs);
+        state.a.copy_from_slice(&self.rhs);
+        Ok(())
+    }
+
+    /// Restart after a jump of the load at `state.t` (e.g. a new held input):
+    /// re-solve q̈ from the equation of motion and shift a by the same change,
+    /// a ← a + (q̈_new − q̈_old), which keeps the method's history a − q̈.
+    /// Without a jump this changes q̈ and a by round-off only. Does not
+    /// allocate.
+    pub fn reaccelerate<S: SecondOrderSystem + ?Sized>(
+        &mut self,
+        sys: &S,
+        state: &mut GenAlphaState,
+    ) -> Result<(), StepFailure> {
+        self.solve_acceleration(sys, state)?;
+        for i in 0..self.n {
+            let new = self.rhs[i];
+            state.a[i] += new - state.qdd[i];
+            state.qdd[i] = new;
+        }
+        Ok(())
+    }
+
+    /// `rhs` ← M⁻¹ (f − C q̇ − K q) at `state.t`.
+    fn solve_acceleration<S: SecondOrderSystem + ?Sized>(
+        &mut self,
+        sys: &S,
+        state: &GenAlphaState,
+    ) -> Result<(), StepFailure> {
         let n = self.n;
         let t = state.t;
         self.load_matrices(sys, t);
@@ -246,14 +288,13 @@ impl GenAlpha {
             self.rhs[i] =
                 self.f[i] - dot(&self.c[row.clone()], &state.qd) - dot(&self.k[row], &state.q);
         }
-        self.s.copy_from_slice(&self.m);
-        // the LU in `s` is now of M, not of a step matrix
-        self.lu_cached_for = None;
-        lu_factor(&mut self.s, n, &mut self.piv, 0.0)
-            .map_err(|_| StepFailure::Singular { time: t })?;
-        lu_solve(&self.s, n, &self.piv, &mut self.rhs);
-        state.qdd.copy_from_slice(&self.rhs);
-        state.a.copy_from_slice(&self.rhs);
+        if !self.mlu_cached {
+            self.mlu.copy_from_slice(&self.m);
+            lu_factor(&mut self.mlu, n, &mut self.mpiv, 0.0)
+                .map_err(|_| StepFailure::Singular { time: t })?;
+            self.mlu_cached = sys.time_invariant();
+        }
+        lu_solve(&self.mlu, n, &self.mpiv, &mut self.rhs);
         Ok(())
     }
 

@@ -15,7 +15,7 @@ import numpy as np
 
 m1, m2 = 1.0, 0.5  # [kg]
 k1, k = 100.0, 50.0  # [N/m]
-c1, c2 = 0.4, 0.1  # [N s/m]  light damping
+c1, c2 = 1.5, 0.5  # [N s/m]  light damping (modal damping ratios about 3-5 %)
 T_END, DT = 20.0, 0.05  # [s]
 
 

@@ -37,10 +37,12 @@
 //! `y[k]`, locals `dq[j]`, `dqd[j]` (δq, δq̇).
 //!
 //! Inputs are held constant over a communication step (zero-order hold: the
-//! value set before `do_step`). q̈ and the generalised-α variable a are
-//! carried across communication points, so a jump of u at t_n enters through
-//! the equation of motion at the first sub-step's end (an O(h_sub²) local
-//! error per jump, second order overall).
+//! value set before `do_step`). At every communication point q̈ is re-solved
+//! from the equation of motion with the new held input (q̈ jumps with u) and
+//! the generalised-α variable a is shifted by the same jump
+//! ([`GenAlpha::reaccelerate`]), so each communication step is a second-order
+//! solution of the zero-order-hold problem. (Carrying the old q̈ across the
+//! jump instead would make the velocity error O(h_sub) per jump.)
 
 pub mod data;
 
@@ -754,6 +756,15 @@ impl PlantInstance for LtvInstance {
             data: &self.data,
             u: &self.u,
         };
+        // q̈ jumps with the held input at the communication point
+        self.good.copy_from(&self.state);
+        if let Err(e) = self.stepper.reaccelerate(&sys, &mut self.state) {
+            self.state.copy_from(&self.good);
+            return Err(StepError::Diverged {
+                time: t,
+                message: e.to_string(),
+            });
+        }
         for j in 1..=n_sub {
             let t_next = if j == n_sub {
                 t_end

@@ -1,0 +1,72 @@
+"""Small helpers to drive an FMU with fmpy's FMU2Slave."""
+import shutil
+from ctypes import byref
+
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import (
+    FMU2Slave,
+    calloc,
+    free,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
+
+
+class Slave:
+    """An instantiated, initialised FMU2Slave plus value references by name.
+
+    messages: (status, category, message) of every logger call.
+    """
+
+    def __init__(self, fmu_path, start=None, stop_time=None, start_time=0.0, logging_on=False):
+        self.md = read_model_description(fmu_path)
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.unzipdir = extract(fmu_path)
+        self.fmu = FMU2Slave(
+            guid=self.md.guid,
+            unzipDirectory=self.unzipdir,
+            modelIdentifier=self.md.coSimulation.modelIdentifier,
+            instanceName="pytest",
+        )
+        self.messages = []
+
+        def logger(env, name, status, category, message):
+            self.messages.append((status, category.decode() if category else "", message.decode()))
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(logger)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:
+            from fmpy.logging import addLoggerProxy
+
+            addLoggerProxy(byref(cb))
+        except Exception:
+            pass
+        self._callbacks = cb  # keep alive
+        self.fmu.instantiate(callbacks=cb, loggingOn=logging_on)
+        self.fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
+        self.fmu.enterInitializationMode()
+        for name, value in (start or {}).items():
+            self.fmu.setReal([self.vr[name]], [value])
+        self.fmu.exitInitializationMode()
+        self.t = start_time
+
+    def get(self, *names):
+        return self.fmu.getReal([self.vr[n] for n in names])
+
+    def set(self, **values):
+        names = list(values)
+        self.fmu.setReal([self.vr[n] for n in names], [values[n] for n in names])
+
+    def step(self, h):
+        self.fmu.doStep(currentCommunicationPoint=self.t, communicationStepSize=h)
+        self.t += h
+
+    def close(self):
+        try:
+            self.fmu.freeInstance()
+        finally:
+            shutil.rmtree(self.unzipdir, ignore_errors=True)
