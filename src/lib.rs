@@ -8,6 +8,7 @@
 //! - [`fmi`]: the FMI 2.0 C ABI, a thin gate over [`plant`];
 //! - [`cli`]: the `flexplant` command line.
 
+pub mod ami;
 pub mod cli;
 pub mod engine;
 pub mod fmi;

@@ -1,0 +1,162 @@
+//! Adaptive Modal Integration (AMI): modal reduction of a linear time-varying
+//! (LTV) model along a nominal trajectory (method.md §5, slides 11–14).
+//!
+//! The input is the LTV model of the perturbation method on a time grid t_k,
+//!
+//! ```text
+//!   M0(t) δq̈ + C0(t) δq̇ + K0(t) δq = r(t),   r(t) = B(t) u + s(t) [+ load(t)]
+//! ```
+//!
+//! stored as a checked [`LtvData`] (M0, C0, K0 incl. Kp/G0/N0, B, s, Cy, y0,
+//! q0, q̇0; linear interpolation in t, clamped outside the grid), plus the
+//! index set of the **modal** coordinates ([`AmiTables`]). The pipeline:
+//!
+//! 1. [`modal::ModalTrack::analyse`] — at every grid time the constrained
+//!    modes of the modal partition S: (K_S,SS − ω² M0,SS) φ = 0 with
+//!    K_S = ½(K0 + K0ᵀ), mass-normalised (ΦᵀM0Φ = I), tracked from t_k to
+//!    t_{k+1} by mass-weighted MAC with sign continuity; crossings and poor
+//!    matches are reported as [`modal::TrackEvent`]s; Φ̇, Φ̈ by second-order
+//!    finite differences of the tracked Φ on the grid.
+//! 2. [`reduced::ReducedModel::build`] — the basis T(t) = [I_P 0; 0 Φ(t)]
+//!    (physical DOFs P = complement of S kept as they are, n modes on S),
+//!    δq = T z, and the modal LTV on the grid:
+//!    M̂ = TᵀM0T, Ĉ = TᵀC0T + 2TᵀM0Ṫ, K̂ = TᵀK0T + TᵀC0Ṫ + TᵀM0T̈,
+//!    σ̂ = Tᵀr; `frozen` uses T(t0) and Ṫ = T̈ = 0.
+//! 3. [`stepper::AmiIntegrator`] — generalised-α on the modal LTV
+//!    ([`crate::integrator`]), with MDM or MAM output of δq.
+//!
+//! Choice of the modal set (documented decision):
+//! - **Joints prescribed** (δe ≡ 0): give tables of the flexible DOFs ε only
+//!   and `modal` = all DOFs.
+//! - **Kp inside the plant** (joint stiffness Kp > 0 in K0): `modal` = all
+//!   DOFs; the modes are the "modified rigid-link modes" plus the flexible
+//!   ones of slides 13 and 20 (full-q reduction, K_S incl. Kp).
+//! - **Joints free in the plant** (no Kp, K0,ee singular): `modal` = the ε
+//!   DOFs; the joint DOFs stay physical, the modes are those with the joints
+//!   locked, and the coupling enters through TᵀM0T (Φᵀ M0,εe …). MAM is then
+//!   applied on the ε partition only (K0,εε is invertible, K0 is not).
+
+pub mod modal;
+pub mod reduced;
+pub mod stepper;
+
+use std::sync::Arc;
+
+use crate::ltv::data::LtvData;
+
+pub use modal::{ModalTrack, TrackEvent, TrackEventKind};
+pub use reduced::{FullLtv, ReducedModel};
+pub use stepper::AmiIntegrator;
+
+/// An extra known load r_extra(t) added to B u + s: writes n values into the
+/// slice. Contract: pure in t, must not allocate (it is called in the step).
+pub type LoadFn = Arc<dyn Fn(f64, &mut [f64]) + Send + Sync>;
+
+/// The LTV model to reduce: the tables on the grid, the modal index set and
+/// an optional load callback.
+#[derive(Clone)]
+pub struct AmiTables {
+    /// M0, C0, K0 (n×n), B (n×m), s (n), Cy (p×n), y0, q0, q̇0 on the grid.
+    pub data: Arc<LtvData>,
+    /// DOF indices (into q, ascending, distinct) replaced by modes; the
+    /// others are kept as physical coordinates.
+    pub modal: Vec<usize>,
+    /// Optional extra load r_extra(t) (length n).
+    pub load: Option<LoadFn>,
+}
+
+impl std::fmt::Debug for AmiTables {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("AmiTables")
+            .field("n", &self.data.n)
+            .field("nt", &self.data.t.len())
+            .field("modal", &self.modal)
+            .field("load", &self.load.is_some())
+            .finish()
+    }
+}
+
+impl AmiTables {
+    /// Tables with every DOF modal and no load callback.
+    pub fn all_modal(data: Arc<LtvData>) -> Self {
+        let modal = (0..data.n).collect();
+        AmiTables {
+            data,
+            modal,
+            load: None,
+        }
+    }
+
+    /// Check the modal index set: ascending, distinct, < n, non-empty.
+    pub fn check(&self) -> Result<(), String> {
+        let n = self.data.n;
+        if self.modal.is_empty() {
+            return Err("AMI: the modal index set is empty".into());
+        }
+        if let Some(w) = self.modal.windows(2).find(|w| w[1] <= w[0]) {
+            return Err(format!(
+                "AMI: modal index set not strictly ascending ({} then {})",
+                w[0], w[1]
+            ));
+        }
+        if let Some(&i) = self.modal.iter().find(|&&i| i >= n) {
+            return Err(format!("AMI: modal index {i} is not a DOF (n = {n})"));
+        }
+        Ok(())
+    }
+
+    /// The physical (non-modal) DOFs, ascending.
+    pub fn physical(&self) -> Vec<usize> {
+        (0..self.data.n)
+            .filter(|i| self.modal.binary_search(i).is_err())
+            .collect()
+    }
+
+    /// Modal analysis along the grid with the default MAC threshold
+    /// ([`modal::DEFAULT_MAC_THRESHOLD`]).
+    pub fn analyse(&self) -> Result<ModalTrack, String> {
+        self.check()?;
+        ModalTrack::analyse(&self.data, &self.modal, modal::DEFAULT_MAC_THRESHOLD)
+    }
+
+    /// r(t) = B(t) u + s(t) + load(t) into `r` (length n). No allocation.
+    pub fn load_into(&self, t: f64, u: &[f64], r: &mut [f64]) {
+        let d = &*self.data;
+        let at = d.locate(t);
+        match &self.load {
+            Some(f) => f(t, r),
+            None => r.fill(0.0),
+        }
+        for (i, ri) in r.iter_mut().enumerate() {
+            if let Some(s) = &d.excitation {
+                *ri += s.value(at, i);
+            }
+            for (j, &uj) in u.iter().enumerate() {
+                *ri += d.input.value(at, i * d.m + j) * uj;
+            }
+        }
+    }
+}
+
+/// How δq is recovered from the modal solution (slide 14).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Correction {
+    /// Mode-displacement method: δq = T z.
+    Displacement,
+    /// Mode-acceleration method on the modal partition S:
+    /// δq_S = K0,SS⁻¹ (r_S − (M0 δq̈ + C0 δq̇)_S − K0,SP δq_P) with the MDM
+    /// δq, δq̇, δq̈; δq_P (physical DOFs) as integrated.
+    Acceleration,
+}
+
+/// The variant of an AMI integration, as data.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AmiConfig {
+    /// Number of modes n (1 ≤ n ≤ |S|), the lowest ones at t0, tracked.
+    pub modes: usize,
+    pub correction: Correction,
+    /// Modes of the initial configuration only, Ṫ = T̈ = 0.
+    pub frozen: bool,
+    /// Generalised-α parameters of the modal integration.
+    pub params: crate::integrator::GenAlphaParams,
+}

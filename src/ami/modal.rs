@@ -1,0 +1,308 @@
+//! Modal analysis along the trajectory: modes at every grid time, tracked in
+//! time, and their time derivatives.
+
+// Dense numerics index several arrays by the same loop variable.
+#![allow(clippy::needless_range_loop)]
+
+use nalgebra::{Cholesky, DMatrix, SymmetricEigen};
+
+use crate::ltv::data::LtvData;
+
+/// A tracked mode whose best MAC with its predecessor falls below this is
+/// reported ([`TrackEventKind::LowMac`]).
+pub const DEFAULT_MAC_THRESHOLD: f64 = 0.9;
+
+/// Generalised symmetric eigenproblem K φ = λ M φ by Cholesky reduction.
+///
+/// Contract: `k`, `m` row-major n×n; their symmetric parts ½(A + Aᵀ) are
+/// used; M must be positive definite (Err otherwise). Returns the eigenvalues
+/// λ = ω² [rad²/s²] ascending and the shapes as the columns of a row-major
+/// n×n matrix (shape j = column j), M-orthonormal (ΦᵀMΦ = I to round-off).
+/// Method: M = L Lᵀ, A = L⁻¹ K L⁻ᵀ (symmetrised), A = Y Λ Yᵀ (nalgebra
+/// `SymmetricEigen`), Φ = L⁻ᵀ Y.
+pub fn symmetric_modes(k: &[f64], m: &[f64], n: usize) -> Result<(Vec<f64>, Vec<f64>), String> {
+    let ks = DMatrix::from_fn(n, n, |i, j| 0.5 * (k[i * n + j] + k[j * n + i]));
+    let ms = DMatrix::from_fn(n, n, |i, j| 0.5 * (m[i * n + j] + m[j * n + i]));
+    let chol = Cholesky::new(ms).ok_or("mass matrix is not positive definite")?;
+    let l = chol.l();
+    let a1 = l
+        .solve_lower_triangular(&ks)
+        .ok_or("singular Cholesky factor")?;
+    let a = l
+        .solve_lower_triangular(&a1.transpose())
+        .ok_or("singular Cholesky factor")?;
+    let a = 0.5 * (&a + a.transpose());
+    let eig = SymmetricEigen::new(a);
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&x, &y| eig.eigenvalues[x].total_cmp(&eig.eigenvalues[y]));
+    let y = DMatrix::from_fn(n, n, |i, j| eig.eigenvectors[(i, order[j])]);
+    let phi = l
+        .transpose()
+        .solve_upper_triangular(&y)
+        .ok_or("singular Cholesky factor")?;
+    let lambda = order.iter().map(|&i| eig.eigenvalues[i]).collect();
+    let mut shapes = vec![0.0; n * n];
+    for i in 0..n {
+        for j in 0..n {
+            shapes[i * n + j] = phi[(i, j)];
+        }
+    }
+    Ok((lambda, shapes))
+}
+
+/// What a tracking diagnostic reports.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TrackEventKind {
+    /// The eigenvalues of the two tracked modes changed order between
+    /// t_{k−1} and t_k (a crossing, or a swap if the MACs are low).
+    Crossing,
+    /// The first mode's best match had a MAC below the threshold (veering or
+    /// a grid too coarse to follow the mode); `modes.1` is the index of the
+    /// new eigenpair (ascending order at `time`) it was matched to.
+    LowMac,
+}
+
+/// A tracking diagnostic: at grid time `time` (the later of the two grid
+/// points compared).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackEvent {
+    pub time: f64,
+    pub kind: TrackEventKind,
+    /// Tracked mode indices (ordered by ω² at t0).
+    pub modes: (usize, usize),
+    /// The smaller tracking MAC of the modes involved, in [0, 1].
+    pub mac: f64,
+}
+
+/// The modes of the modal partition S along the grid, tracked.
+///
+/// Mode j is the j-th lowest at t0 and is followed through time by MAC, so
+/// `omega2` need not stay ascending after a crossing. Layout: `phi[k]` is
+/// |S|×|S| row-major (row = DOF of S in `modal` order, column = mode),
+/// stored consecutively for k = 0..nt.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ModalTrack {
+    /// Grid [s] (a single point if M0 and K0 are constant).
+    pub t: Vec<f64>,
+    /// The DOFs of S.
+    pub modal: Vec<usize>,
+    /// ω² [rad²/s²], nt × |S|, tracked order.
+    pub omega2: Vec<f64>,
+    /// Φ(t_k), mass-normalised w.r.t. M0,SS(t_k).
+    pub phi: Vec<f64>,
+    /// Φ̇(t_k) [1/s] and Φ̈(t_k) [1/s²]: see [`grid_derivatives`].
+    pub phid: Vec<f64>,
+    pub phidd: Vec<f64>,
+    /// Crossings and low-MAC matches, in time order.
+    pub events: Vec<TrackEvent>,
+}
+
+impl ModalTrack {
+    /// Number of modes |S|.
+    pub fn size(&self) -> usize {
+        self.modal.len()
+    }
+
+    /// Φ(t_k) (clamped to the last grid point), |S|×|S| row-major.
+    pub fn phi_at(&self, k: usize) -> &[f64] {
+        slice(&self.phi, k, self.size() * self.size())
+    }
+    pub fn phid_at(&self, k: usize) -> &[f64] {
+        slice(&self.phid, k, self.size() * self.size())
+    }
+    pub fn phidd_at(&self, k: usize) -> &[f64] {
+        slice(&self.phidd, k, self.size() * self.size())
+    }
+    /// ω²(t_k) of the tracked modes.
+    pub fn omega2_at(&self, k: usize) -> &[f64] {
+        slice(&self.omega2, k, self.size())
+    }
+
+    /// Modes of K0,SS, M0,SS at every grid time of `data` (one point if M0
+    /// and K0 are constant), tracked by MAC with threshold `mac_threshold`
+    /// for [`TrackEventKind::LowMac`].
+    ///
+    /// Tracking t_{k−1} → t_k: MAC_ij = (φ_iᵀ M ψ_j)² / ((φ_iᵀMφ_i)(ψ_jᵀMψ_j))
+    /// with M = M0,SS(t_k), φ_i the tracked modes at t_{k−1}, ψ_j the new
+    /// eigenvectors; pairs are assigned greedily by decreasing MAC; the sign
+    /// of ψ_j is chosen so that φ_iᵀ M ψ_j > 0. Then Φ̇, Φ̈ by
+    /// [`grid_derivatives`]. Errors: a non-positive-definite M0,SS (with time).
+    pub fn analyse(
+        data: &LtvData,
+        modal: &[usize],
+        mac_threshold: f64,
+    ) -> Result<ModalTrack, String> {
+        let n = data.n;
+        let ns = modal.len();
+        let constant = data.mass.is_constant() && data.stiffness.is_constant();
+        let t: Vec<f64> = if constant {
+            vec![data.t[0]]
+        } else {
+            data.t.clone()
+        };
+        let nt = t.len();
+        let mut omega2 = Vec::with_capacity(nt * ns);
+        let mut phi = Vec::with_capacity(nt * ns * ns);
+        let mut events = Vec::new();
+        let mut ks = vec![0.0; ns * ns];
+        let mut ms = vec![0.0; ns * ns];
+        let mut mac = vec![0.0; ns * ns];
+        let mut mpsi = vec![0.0; ns * ns];
+        for k in 0..nt {
+            let (kf, mf) = (data.stiffness.slice(k), data.mass.slice(k));
+            for i in 0..ns {
+                for j in 0..ns {
+                    ks[i * ns + j] = kf[modal[i] * n + modal[j]];
+                    ms[i * ns + j] = mf[modal[i] * n + modal[j]];
+                }
+            }
+            let (lam, psi) = symmetric_modes(&ks, &ms, ns)
+                .map_err(|e| format!("AMI modal analysis at t = {} s: {e}", t[k]))?;
+            if k == 0 {
+                omega2.extend_from_slice(&lam);
+                phi.extend_from_slice(&psi);
+                continue;
+            }
+            // M ψ_j (column j), with the symmetric part of M
+            for i in 0..ns {
+                for j in 0..ns {
+                    mpsi[i * ns + j] = (0..ns)
+                        .map(|l| 0.5 * (ms[i * ns + l] + ms[l * ns + i]) * psi[l * ns + j])
+                        .sum();
+                }
+            }
+            let prev = &phi[(k - 1) * ns * ns..k * ns * ns];
+            let prev_l = &omega2[(k - 1) * ns..k * ns];
+            // cross products φ_iᵀ M ψ_j; ψ are M-normalised, normalise φ_i
+            let mut dots = vec![0.0; ns * ns];
+            for i in 0..ns {
+                let mut pmp = 0.0;
+                for a in 0..ns {
+                    for b in 0..ns {
+                        pmp += prev[a * ns + i]
+                            * 0.5
+                            * (ms[a * ns + b] + ms[b * ns + a])
+                            * prev[b * ns + i];
+                    }
+                }
+                for j in 0..ns {
+                    let d: f64 = (0..ns).map(|a| prev[a * ns + i] * mpsi[a * ns + j]).sum();
+                    dots[i * ns + j] = d;
+                    mac[i * ns + j] = d * d / pmp.max(f64::MIN_POSITIVE);
+                }
+            }
+            let assign = greedy_assignment(&mac, ns);
+            let base = phi.len();
+            phi.resize(base + ns * ns, 0.0);
+            let mut lam_tracked = vec![0.0; ns];
+            for i in 0..ns {
+                let j = assign[i];
+                let sign = if dots[i * ns + j] < 0.0 { -1.0 } else { 1.0 };
+                for a in 0..ns {
+                    phi[base + a * ns + i] = sign * psi[a * ns + j];
+                }
+                lam_tracked[i] = lam[j];
+                let m_ij = mac[i * ns + j];
+                if m_ij < mac_threshold {
+                    events.push(TrackEvent {
+                        time: t[k],
+                        kind: TrackEventKind::LowMac,
+                        modes: (i, j),
+                        mac: m_ij,
+                    });
+                }
+            }
+            for i in 0..ns {
+                for j in i + 1..ns {
+                    let before = prev_l[i] - prev_l[j];
+                    let after = lam_tracked[i] - lam_tracked[j];
+                    if before * after < 0.0 {
+                        events.push(TrackEvent {
+                            time: t[k],
+                            kind: TrackEventKind::Crossing,
+                            modes: (i, j),
+                            mac: mac[i * ns + assign[i]].min(mac[j * ns + assign[j]]),
+                        });
+                    }
+                }
+            }
+            omega2.extend_from_slice(&lam_tracked);
+        }
+        let (phid, phidd) = grid_derivatives(&t, &phi, ns * ns);
+        Ok(ModalTrack {
+            t,
+            modal: modal.to_vec(),
+            omega2,
+            phi,
+            phid,
+            phidd,
+            events,
+        })
+    }
+}
+
+fn slice(v: &[f64], k: usize, len: usize) -> &[f64] {
+    let k = k.min(v.len() / len - 1);
+    &v[k * len..(k + 1) * len]
+}
+
+/// Assign row i to column `assign[i]` (a permutation) by repeatedly taking
+/// the largest remaining entry of the n×n score matrix.
+fn greedy_assignment(score: &[f64], n: usize) -> Vec<usize> {
+    let mut pairs: Vec<(usize, usize)> = (0..n).flat_map(|i| (0..n).map(move |j| (i, j))).collect();
+    pairs.sort_by(|a, b| score[b.0 * n + b.1].total_cmp(&score[a.0 * n + a.1]));
+    let mut assign = vec![usize::MAX; n];
+    let mut taken = vec![false; n];
+    for (i, j) in pairs {
+        if assign[i] == usize::MAX && !taken[j] {
+            assign[i] = j;
+            taken[j] = true;
+        }
+    }
+    assign
+}
+
+/// First and second time derivatives of grid values `f` (nt blocks of `len`
+/// values at times `t`, strictly increasing).
+///
+/// Contract: interior points use the three-point formulas of the quadratic
+/// through t_{k−1}, t_k, t_{k+1} (second-order accurate for f' and, on a
+/// uniform grid, f''; first order for f'' on a non-uniform one); the end
+/// points use the quadratic through the first (last) three points, so f' is
+/// second order there and f'' first order. nt = 2: the chord slope, f'' = 0;
+/// nt = 1: both zero.
+pub fn grid_derivatives(t: &[f64], f: &[f64], len: usize) -> (Vec<f64>, Vec<f64>) {
+    let nt = t.len();
+    let mut d1 = vec![0.0; f.len()];
+    let mut d2 = vec![0.0; f.len()];
+    if nt == 2 {
+        let h = t[1] - t[0];
+        for j in 0..len {
+            let s = (f[len + j] - f[j]) / h;
+            d1[j] = s;
+            d1[len + j] = s;
+        }
+    }
+    if nt < 3 {
+        return (d1, d2);
+    }
+    for k in 0..nt {
+        // stencil centre c, evaluate the quadratic at x = t[k]
+        let c = k.clamp(1, nt - 2);
+        let (t0, t1, t2) = (t[c - 1], t[c], t[c + 1]);
+        let x = t[k];
+        // Lagrange basis derivatives at x
+        let l0 = ((x - t1) + (x - t2)) / ((t0 - t1) * (t0 - t2));
+        let l1 = ((x - t0) + (x - t2)) / ((t1 - t0) * (t1 - t2));
+        let l2 = ((x - t0) + (x - t1)) / ((t2 - t0) * (t2 - t1));
+        let s0 = 2.0 / ((t0 - t1) * (t0 - t2));
+        let s1 = 2.0 / ((t1 - t0) * (t1 - t2));
+        let s2 = 2.0 / ((t2 - t0) * (t2 - t1));
+        for j in 0..len {
+            let (a, b, cc) = (f[(c - 1) * len + j], f[c * len + j], f[(c + 1) * len + j]);
+            d1[k * len + j] = l0 * a + l1 * b + l2 * cc;
+            d2[k * len + j] = s0 * a + s1 * b + s2 * cc;
+        }
+    }
+    (d1, d2)
+}

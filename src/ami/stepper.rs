@@ -1,0 +1,417 @@
+//! The plant-like AMI stepper: generalised-α on the modal LTV, MDM/MAM
+//! output, save/restore — shaped like [`crate::ltv::LtvInstance`] so that a
+//! `PlantInstance` can wrap it.
+
+// Dense numerics index several arrays by the same loop variable.
+#![allow(clippy::needless_range_loop)]
+
+use std::cell::RefCell;
+use std::sync::Arc;
+
+use super::modal::ModalTrack;
+use super::reduced::{ReducedModel, ReducedSystem};
+use super::{AmiConfig, AmiTables, Correction};
+use crate::integrator::{lu_factor, lu_solve, GenAlpha, GenAlphaState, StepFailure};
+use crate::ltv::LtvInstance;
+use crate::plant::StepError;
+
+/// Leading tag of a saved AMI state (format version 1).
+const STATE_TAG: f64 = 1.0e6 + 5.0;
+
+/// One AMI simulation: the modal state z = (δq_P, η), its stepper and every
+/// workspace, allocated in [`AmiIntegrator::new`].
+pub struct AmiIntegrator {
+    tables: Arc<AmiTables>,
+    model: ReducedModel,
+    config: AmiConfig,
+    stepper: GenAlpha,
+    state: GenAlphaState,
+    good: GenAlphaState,
+    u: Vec<f64>,
+    buf: RefCell<Vec<f64>>,
+    // output workspace (n = full DOFs, r = reduced, ns = |S|)
+    tb: Vec<f64>,
+    tbd: Vec<f64>,
+    tbdd: Vec<f64>,
+    q: Vec<f64>,
+    qd: Vec<f64>,
+    qdd: Vec<f64>,
+    rv: Vec<f64>,
+    mm: Vec<f64>,
+    cm: Vec<f64>,
+    km: Vec<f64>,
+    lu: Vec<f64>,
+    piv: Vec<usize>,
+    rhs: Vec<f64>,
+    lu_r: Vec<f64>,
+    piv_r: Vec<usize>,
+}
+
+impl AmiIntegrator {
+    /// The modal LTV of `tables` with `config.modes` modes of `track` (from
+    /// [`AmiTables::analyse`], shared by instances of different mode counts).
+    /// Errors as [`ReducedModel::build`].
+    pub fn new(
+        tables: Arc<AmiTables>,
+        track: &ModalTrack,
+        config: AmiConfig,
+    ) -> Result<Self, String> {
+        let model = ReducedModel::build(&tables, track, config.modes, config.frozen)?;
+        let (n, r, ns) = (model.n, model.r, model.modal.len());
+        let m_in = tables.data.m;
+        Ok(AmiIntegrator {
+            stepper: GenAlpha::new(r, config.params),
+            state: GenAlphaState::zeros(r),
+            good: GenAlphaState::zeros(r),
+            u: vec![0.0; m_in],
+            buf: RefCell::new(vec![0.0; n]),
+            tb: vec![0.0; n * r],
+            tbd: vec![0.0; n * r],
+            tbdd: vec![0.0; n * r],
+            q: vec![0.0; n],
+            qd: vec![0.0; n],
+            qdd: vec![0.0; n],
+            rv: vec![0.0; n],
+            mm: vec![0.0; n * n],
+            cm: vec![0.0; n * n],
+            km: vec![0.0; n * n],
+            lu: vec![0.0; ns * ns],
+            piv: vec![0; ns.max(r)],
+            rhs: vec![0.0; n.max(r)],
+            lu_r: vec![0.0; r * r],
+            piv_r: vec![0; r],
+            tables,
+            model,
+            config,
+        })
+    }
+
+    pub fn model(&self) -> &ReducedModel {
+        &self.model
+    }
+    pub fn config(&self) -> AmiConfig {
+        self.config
+    }
+    /// The modal state (z, ż, z̈, a at t).
+    pub fn state(&self) -> &GenAlphaState {
+        &self.state
+    }
+    pub fn time(&self) -> f64 {
+        self.state.t
+    }
+
+    fn read_inputs(&mut self, u: &[f64]) -> Result<(), String> {
+        if u.len() != self.u.len() {
+            return Err(format!("expected {} inputs, got {}", self.u.len(), u.len()));
+        }
+        if let Some(i) = u.iter().position(|v| !v.is_finite()) {
+            return Err(format!("input u[{i}] = {} is not finite", u[i]));
+        }
+        self.u.copy_from_slice(u);
+        Ok(())
+    }
+
+    /// Start at `t0` with input `u`: z0, ż0 are the M0-orthogonal
+    /// projections of the tables' q0, q̇0 onto the basis,
+    /// (TᵀM0T) z0 = TᵀM0 q0, (TᵀM0T) ż0 = TᵀM0 (q̇0 − Ṫ z0) (exact if q0, q̇0
+    /// lie in the span), then the consistent z̈0.
+    pub fn initialize(&mut self, t0: f64, u: &[f64]) -> Result<(), String> {
+        self.read_inputs(u)?;
+        self.stepper.reset_cache();
+        let d = self.tables.data.clone();
+        let (n, r) = (self.model.n, self.model.r);
+        let at = d.locate(t0);
+        self.model
+            .basis_into(at, &mut self.tb, &mut self.tbd, &mut self.tbdd);
+        d.mass.interpolate_into(at, &mut self.mm);
+        // lu_r = Tᵀ M T
+        for i in 0..r {
+            for j in 0..r {
+                let mut s = 0.0;
+                for a in 0..n {
+                    for b in 0..n {
+                        s += self.tb[a * r + i] * self.mm[a * n + b] * self.tb[b * r + j];
+                    }
+                }
+                self.lu_r[i * r + j] = s;
+            }
+        }
+        lu_factor(&mut self.lu_r, r, &mut self.piv_r, 0.0)
+            .map_err(|_| format!("AMI: singular modal mass at t = {t0} s"))?;
+        let project = |tb: &[f64], mm: &[f64], v: &[f64], out: &mut [f64]| {
+            for i in 0..r {
+                out[i] = (0..n)
+                    .map(|a| tb[a * r + i] * (0..n).map(|b| mm[a * n + b] * v[b]).sum::<f64>())
+                    .sum();
+            }
+        };
+        project(&self.tb, &self.mm, &d.q0, &mut self.rhs[..r]);
+        lu_solve(&self.lu_r, r, &self.piv_r, &mut self.rhs[..r]);
+        self.state.q.copy_from_slice(&self.rhs[..r]);
+        for a in 0..n {
+            self.qd[a] = d.qd0[a]
+                - (0..r)
+                    .map(|i| self.tbd[a * r + i] * self.state.q[i])
+                    .sum::<f64>();
+        }
+        project(&self.tb, &self.mm, &self.qd, &mut self.rhs[..r]);
+        lu_solve(&self.lu_r, r, &self.piv_r, &mut self.rhs[..r]);
+        self.state.qd.copy_from_slice(&self.rhs[..r]);
+        self.state.t = t0;
+        let sys = ReducedSystem {
+            tables: &self.tables,
+            model: &self.model,
+            u: &self.u,
+            buf: &self.buf,
+        };
+        self.stepper
+            .initialize(&sys, &mut self.state)
+            .map_err(|e| format!("AMI initialization: {e}"))?;
+        if !self.state.is_finite() {
+            return Err(format!(
+                "AMI initialization: non-finite initial acceleration at t = {t0} s"
+            ));
+        }
+        self.good.copy_from(&self.state);
+        Ok(())
+    }
+
+    /// Integrate from `t` to exactly `t + h` in ceil(h/max_step) equal
+    /// sub-steps with the input `u` held. No allocation. On bad input nothing
+    /// is integrated ([`StepError::Input`]); on a singular or non-finite
+    /// sub-step the state is rolled back to the last good sub-step
+    /// ([`StepError::Diverged`]).
+    pub fn step(&mut self, t: f64, h: f64, max_step: f64, u: &[f64]) -> Result<(), StepError> {
+        if !(max_step > 0.0 && max_step.is_finite()) {
+            return Err(StepError::Input(format!(
+                "maxStep = {max_step} s must be positive and finite"
+            )));
+        }
+        if !(h > 0.0 && h.is_finite() && t.is_finite()) {
+            return Err(StepError::Input(format!(
+                "communication step h = {h} s at t = {t} s must be positive and finite"
+            )));
+        }
+        let n_sub = LtvInstance::substeps(h, max_step);
+        if n_sub > 1e8 {
+            return Err(StepError::Input(format!(
+                "h = {h} s needs {n_sub} sub-steps of maxStep = {max_step} s (more than 1e8)"
+            )));
+        }
+        self.read_inputs(u).map_err(StepError::Input)?;
+        let n_sub = n_sub as usize;
+        let h_sub = h / n_sub as f64;
+        self.state.t = t;
+        for j in 1..=n_sub {
+            let t_next = if j == n_sub {
+                t + h
+            } else {
+                t + h_sub * j as f64
+            };
+            self.good.copy_from(&self.state);
+            let sys = ReducedSystem {
+                tables: &self.tables,
+                model: &self.model,
+                u: &self.u,
+                buf: &self.buf,
+            };
+            let failure = match self.stepper.step_h(&sys, &mut self.state, h_sub, t_next) {
+                Err(StepFailure::Singular { time }) => {
+                    Some(format!("singular modal iteration matrix at t = {time} s"))
+                }
+                Err(e) => Some(e.to_string()),
+                Ok(()) if !self.state.is_finite() => Some(format!(
+                    "modal state became non-finite in the sub-step to t = {t_next} s"
+                )),
+                Ok(()) => None,
+            };
+            if let Some(message) = failure {
+                self.state.copy_from(&self.good);
+                return Err(StepError::Diverged {
+                    time: self.good.t,
+                    message,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// MDM δq, δq̇, δq̈ at the state's time into the workspace.
+    fn mdm(&mut self) {
+        let (n, r) = (self.model.n, self.model.r);
+        let at = self.tables.data.locate(self.state.t);
+        self.model
+            .basis_into(at, &mut self.tb, &mut self.tbd, &mut self.tbdd);
+        let s = &self.state;
+        for a in 0..n {
+            let (mut q, mut qd, mut qdd) = (0.0, 0.0, 0.0);
+            for i in 0..r {
+                let (t0, t1, t2) = (
+                    self.tb[a * r + i],
+                    self.tbd[a * r + i],
+                    self.tbdd[a * r + i],
+                );
+                q += t0 * s.q[i];
+                qd += t0 * s.qd[i] + t1 * s.q[i];
+                qdd += t0 * s.qdd[i] + 2.0 * t1 * s.qd[i] + t2 * s.q[i];
+            }
+            self.q[a] = q;
+            self.qd[a] = qd;
+            self.qdd[a] = qdd;
+        }
+    }
+
+    /// δq at the state's time by the configured [`Correction`] into `out`
+    /// (length n). No allocation; MAM costs one |S|×|S| LU.
+    pub fn delta_q(&mut self, out: &mut [f64]) -> Result<(), String> {
+        match self.config.correction {
+            Correction::Displacement => {
+                self.mdm();
+                out.copy_from_slice(&self.q);
+                Ok(())
+            }
+            Correction::Acceleration => self.delta_q_mam(out),
+        }
+    }
+
+    /// MDM δq̇ = T ż + Ṫ z into `out` (length n).
+    pub fn delta_qd(&mut self, out: &mut [f64]) {
+        self.mdm();
+        out.copy_from_slice(&self.qd);
+    }
+
+    /// MAM (slide 14) on the modal partition S:
+    /// δq_S = K0,SS⁻¹ (r_S − (M0 δq̈ + C0 δq̇)_S − K0,SP δq_P) with the MDM
+    /// δq, δq̇, δq̈ and r(t) at the state's time; δq_P = z_P. Error if K0,SS
+    /// is singular.
+    pub fn delta_q_mam(&mut self, out: &mut [f64]) -> Result<(), String> {
+        self.mdm();
+        let t = self.state.t;
+        let d = self.tables.data.clone();
+        let n = d.n;
+        let at = d.locate(t);
+        d.mass.interpolate_into(at, &mut self.mm);
+        d.damping.interpolate_into(at, &mut self.cm);
+        d.stiffness.interpolate_into(at, &mut self.km);
+        self.tables.load_into(t, &self.u, &mut self.rv);
+        out.copy_from_slice(&self.q);
+        let (modal, phys) = (&self.model.modal, &self.model.phys);
+        let ns = modal.len();
+        for (i, &a) in modal.iter().enumerate() {
+            let mut v = self.rv[a];
+            for b in 0..n {
+                v -= self.mm[a * n + b] * self.qdd[b] + self.cm[a * n + b] * self.qd[b];
+            }
+            for &p in phys {
+                v -= self.km[a * n + p] * self.q[p];
+            }
+            self.rhs[i] = v;
+            for (j, &b) in modal.iter().enumerate() {
+                self.lu[i * ns + j] = self.km[a * n + b];
+            }
+        }
+        solve_kss(&mut self.lu, &mut self.piv, &mut self.rhs, ns, t)?;
+        for (i, &a) in modal.iter().enumerate() {
+            out[a] = self.rhs[i];
+        }
+        Ok(())
+    }
+
+    /// The standard static-correction form, for comparison with MAM:
+    /// δq_S = (Φη)_S + (K0,SS⁻¹ − Φ Λ⁻¹ Φᵀ)(r_S − K0,SP δq_P), δq_P = z_P,
+    /// Λ = diag(ω²) of the kept modes, Φ, Λ interpolated at t. Equal to MAM
+    /// for a time-invariant, symmetric system with modal (e.g. Rayleigh)
+    /// damping and S = all DOFs; otherwise an approximation of it.
+    pub fn delta_q_static_correction(&mut self, out: &mut [f64]) -> Result<(), String> {
+        self.mdm();
+        let t = self.state.t;
+        let d = self.tables.data.clone();
+        let n = d.n;
+        let at = d.locate(t);
+        d.stiffness.interpolate_into(at, &mut self.km);
+        self.tables.load_into(t, &self.u, &mut self.rv);
+        let (modal, phys) = (&self.model.modal, &self.model.phys);
+        let (ns, np, r) = (modal.len(), phys.len(), self.model.r);
+        for (i, &a) in modal.iter().enumerate() {
+            let mut v = self.rv[a];
+            for &p in phys {
+                v -= self.km[a * n + p] * self.q[p];
+            }
+            self.rhs[i] = v;
+            // keep the load in rv (modal rows) for the modal part
+            self.rv[a] = v;
+            for (j, &b) in modal.iter().enumerate() {
+                self.lu[i * ns + j] = self.km[a * n + b];
+            }
+        }
+        solve_kss(&mut self.lu, &mut self.piv, &mut self.rhs, ns, t)?;
+        out.copy_from_slice(&self.q);
+        for (i, &a) in modal.iter().enumerate() {
+            out[a] += self.rhs[i];
+        }
+        // − Φ Λ⁻¹ Φᵀ r_S
+        for j in 0..self.model.modes {
+            let col = np + j;
+            let phit_r: f64 = modal
+                .iter()
+                .map(|&a| self.tb[a * r + col] * self.rv[a])
+                .sum();
+            let w = phit_r / self.model.omega2.value(at, j);
+            for &a in modal {
+                out[a] -= self.tb[a * r + col] * w;
+            }
+        }
+        Ok(())
+    }
+
+    /// Append the dynamic state (t, z, ż, z̈, a; pointer-free) to `out`.
+    pub fn save_state(&self, out: &mut Vec<f64>) {
+        let s = &self.state;
+        out.push(STATE_TAG);
+        out.push(self.model.r as f64);
+        out.push(s.t);
+        out.extend_from_slice(&s.q);
+        out.extend_from_slice(&s.qd);
+        out.extend_from_slice(&s.qdd);
+        out.extend_from_slice(&s.a);
+    }
+
+    /// Restore a state written by [`AmiIntegrator::save_state`] of an
+    /// integrator with the same reduced size.
+    pub fn restore_state(&mut self, state: &[f64]) -> Result<(), String> {
+        let r = self.model.r;
+        if state.len() != 3 + 4 * r || state[0] != STATE_TAG || state[1] != r as f64 {
+            return Err(format!(
+                "not a saved state of this AMI integrator (r = {r}): expected {} values starting with the AMI tag, got {}",
+                3 + 4 * r,
+                state.len()
+            ));
+        }
+        let s = &mut self.state;
+        s.t = state[2];
+        let body = &state[3..];
+        s.q.copy_from_slice(&body[..r]);
+        s.qd.copy_from_slice(&body[r..2 * r]);
+        s.qdd.copy_from_slice(&body[2 * r..3 * r]);
+        s.a.copy_from_slice(&body[3 * r..]);
+        self.good.copy_from(&self.state);
+        Ok(())
+    }
+}
+
+/// Solve K_SS x = rhs[..ns] in place with the |S|×|S| matrix in `lu`
+/// (relative pivot threshold ns·ε·max|K|). No allocation.
+fn solve_kss(
+    lu: &mut [f64],
+    piv: &mut [usize],
+    rhs: &mut [f64],
+    ns: usize,
+    t: f64,
+) -> Result<(), String> {
+    let scale = lu.iter().fold(0.0f64, |a, &b| a.max(b.abs()));
+    lu_factor(lu, ns, &mut piv[..ns], scale * ns as f64 * f64::EPSILON).map_err(|_| {
+        format!("AMI mode acceleration: K0 on the modal DOFs is singular at t = {t} s")
+    })?;
+    lu_solve(lu, ns, &piv[..ns], &mut rhs[..ns]);
+    Ok(())
+}
