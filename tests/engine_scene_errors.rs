@@ -211,3 +211,52 @@ fn mass_model_is_read_from_the_scene_and_bad_names_are_rejected() {
         e.message
     );
 }
+
+#[test]
+fn poly_and_trapezoid_motions_are_read_with_their_parameters() {
+    use flexplant::engine::trajectory::{AccelShape, Quintic, Trapezoid};
+    let spin = "kind = \"spinup\"\nomega = 6.0                   # final rate Ω [rad/s]\nT = 15.0                      # spin-up time [s]";
+    let cases = [
+        (
+            "kind = \"poly\"\ne0 = 0.0\ne1 = 1.5\nt0 = 0.5\nt1 = 2.0",
+            Quintic {
+                e0: 0.0,
+                e1: 1.5,
+                t0: 0.5,
+                t1: 2.0,
+            }
+            .eval(1.1),
+        ),
+        (
+            "kind = \"trapezoid\"\ne0 = 0.0\ne1 = 1.0\nt_acc = 0.2\nt_dec = 0.2\nduration = 1.0",
+            Trapezoid {
+                e0: 0.0,
+                e1: 1.0,
+                t0: 0.0,
+                t_acc: 0.2,
+                t_dec: 0.2,
+                duration: 1.0,
+                shape: AccelShape::Smooth,
+            }
+            .eval(0.1),
+        ),
+    ];
+    for (k, (text, expected)) in cases.iter().enumerate() {
+        let s = load(&scene(&edit(spin, text)), &Overrides::default()).unwrap();
+        let JointDrive::Prescribed(m) = &s.joints[0].drive else {
+            panic!("prescribed")
+        };
+        let t = if k == 0 { 1.1 } else { 0.1 };
+        assert_eq!(m.eval(t), *expected);
+    }
+    // t_acc + t_dec longer than the motion is rejected at `duration`.
+    let text = edit(
+        spin,
+        "kind = \"trapezoid\"\ne0 = 0.0\ne1 = 1.0\nt_acc = 0.6\nt_dec = 0.6\nduration = 1.0",
+    );
+    broken(
+        &text,
+        line_of(&text, "duration = 1.0"),
+        "motions[0].duration",
+    );
+}
