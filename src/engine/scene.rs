@@ -34,8 +34,9 @@
 //! elongation = "flexible"      # "flexible" (default) or "rigid"
 //! bending = "flexible"         # "flexible" (default) or "rigid"
 //! damping = 0.0                # stiffness-proportional factor [s], optional
-//! [[beams]]                    # one beam element: as a link with elements = 1,
-//! classes = ["rigid", "flexible", "rigid"]  # or per deformation [ε1, ε2, ε3]
+//! [[beams]]                    # one beam element: the keys of a link but `elements`
+//! classes = ["rigid", "flexible", "rigid"]  # links and beams: instead of
+//!                              # elongation/bending, classes of [ε1, ε2, ε3]
 //! [[masses]]
 //! node = "tip"
 //! m = 1.0                      # [kg]
@@ -88,7 +89,7 @@ struct FileSpec {
     #[serde(default)]
     hinges: Vec<HingeSpec>,
     #[serde(default)]
-    links: Vec<LinkSpec>,
+    links: Vec<BeamSpec>,
     #[serde(default)]
     beams: Vec<BeamSpec>,
     #[serde(default)]
@@ -103,6 +104,10 @@ struct FileSpec {
     outputs: Vec<OutputSpec>,
     #[serde(default)]
     simulation: SimulationSpec,
+    /// `[perturbation]` settings, read by `crate::perturbation::Settings`.
+    #[serde(default)]
+    #[allow(dead_code)]
+    perturbation: Option<toml::Table>,
 }
 
 #[derive(Deserialize)]
@@ -197,9 +202,11 @@ impl BeamClass {
     }
 }
 
+/// A `[[links]]` entry (a chain of `elements` beams) or a `[[beams]]` entry
+/// (one beam; `elements` is not allowed there).
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
-struct LinkSpec {
+struct BeamSpec {
     name: Spanned<String>,
     nodes: [Spanned<String>; 2],
     elements: Option<Spanned<i64>>,
@@ -212,29 +219,38 @@ struct LinkSpec {
     #[serde(rename = "rhoI")]
     rho_i: Option<Spanned<f64>>,
     damping: Option<Spanned<f64>>,
-    #[serde(default)]
-    elongation: BeamClass,
-    #[serde(default)]
-    bending: BeamClass,
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct BeamSpec {
-    name: Spanned<String>,
-    nodes: [Spanned<String>; 2],
-    #[serde(rename = "EA")]
-    ea: Spanned<f64>,
-    #[serde(rename = "EI")]
-    ei: Spanned<f64>,
-    #[serde(rename = "rhoA")]
-    rho_a: Spanned<f64>,
-    #[serde(rename = "rhoI")]
-    rho_i: Option<Spanned<f64>>,
-    damping: Option<Spanned<f64>>,
     elongation: Option<BeamClass>,
     bending: Option<BeamClass>,
+    /// Classes of [ε1, ε2, ε3], instead of `elongation`/`bending`.
     classes: Option<Spanned<[BeamClass; 3]>>,
+}
+
+impl BeamSpec {
+    /// Deformation classes [ε1, ε2, ε3] of every element of the entry.
+    fn classes(&self, ctx: &Ctx, path: &str) -> Result<[DefClass; 3], SceneError> {
+        match (&self.classes, self.elongation, self.bending) {
+            (Some(c), None, None) => Ok(c.get_ref().map(BeamClass::class)),
+            (Some(c), _, _) => Err(ctx.err(
+                c.span(),
+                &format!("{path}.classes"),
+                "give either `classes` or `elongation`/`bending`, not both",
+            )),
+            (None, e, bend) => {
+                let bend = bend.unwrap_or_default().class();
+                Ok([e.unwrap_or_default().class(), bend.clone(), bend])
+            }
+        }
+    }
+
+    /// Section properties, checked.
+    fn props(&self, ctx: &Ctx, path: &str) -> Result<BeamProps, SceneError> {
+        ctx.section(
+            path,
+            [&self.ea, &self.ei, &self.rho_a],
+            &self.rho_i,
+            &self.damping,
+        )
+    }
 }
 
 #[derive(Deserialize)]
@@ -846,7 +862,8 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
             ));
         }
         let n = n as usize;
-        let props = ctx.section(&path, [&l.ea, &l.ei, &l.rho_a], &l.rho_i, &l.damping)?;
+        let props = l.props(&ctx, &path)?;
+        let classes = l.classes(&ctx, &path)?;
         let mut prev = p;
         for k in 1..=n {
             let next = if k == n {
@@ -869,13 +886,7 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
             let ename = format!("{lname}/{k}");
             ctx.origin
                 .insert(ename.clone(), (path.clone(), l.name.span()));
-            b.beam(
-                &ename,
-                prev,
-                next,
-                props,
-                [l.elongation.class(), l.bending.class(), l.bending.class()],
-            );
+            b.beam(&ename, prev, next, props, classes.clone());
             prev = next;
         }
     }
@@ -885,21 +896,15 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
         let path = format!("beams[{i}]");
         let p = ctx.node(&bs.nodes[0], &format!("{path}.nodes"))?;
         let q = ctx.node(&bs.nodes[1], &format!("{path}.nodes"))?;
-        let props = ctx.section(&path, [&bs.ea, &bs.ei, &bs.rho_a], &bs.rho_i, &bs.damping)?;
-        let classes = match (&bs.classes, bs.elongation, bs.bending) {
-            (Some(c), None, None) => c.get_ref().map(BeamClass::class),
-            (Some(c), _, _) => {
-                return Err(ctx.err(
-                    c.span(),
-                    &format!("{path}.classes"),
-                    "give either `classes` or `elongation`/`bending`, not both",
-                ))
-            }
-            (None, e, bend) => {
-                let bend = bend.unwrap_or_default().class();
-                [e.unwrap_or_default().class(), bend.clone(), bend]
-            }
-        };
+        if let Some(e) = &bs.elements {
+            return Err(ctx.err(
+                e.span(),
+                &format!("{path}.elements"),
+                "a [[beams]] entry is one element (use [[links]] for a chain)",
+            ));
+        }
+        let props = bs.props(&ctx, &path)?;
+        let classes = bs.classes(&ctx, &path)?;
         let ename = bs.name.get_ref().clone();
         ctx.origin
             .insert(ename.clone(), (path.clone(), bs.name.span()));
