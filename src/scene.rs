@@ -179,6 +179,6 @@ pub fn build_plant(scene: &Scene) -> Result<Arc<dyn PlantModel>, SceneError> {
 pub fn resource_files(scene: &Scene) -> Result<Vec<String>, SceneError> {
     match scene.kind {
         PlantKind::Ltv => crate::ltv::LtvModel::resource_files(scene),
-        PlantKind::Mechanism => Ok(Vec::new()),
+        PlantKind::Mechanism => crate::engine::scene::resource_files(scene),
     }
 }

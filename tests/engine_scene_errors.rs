@@ -260,3 +260,19 @@ fn poly_and_trapezoid_motions_are_read_with_their_parameters() {
         "motions[0].duration",
     );
 }
+
+#[test]
+fn table_motion_files_are_listed_as_scene_resources() {
+    let text = edit(
+        "kind = \"spinup\"\nomega = 6.0                   # final rate Ω [rad/s]\nT = 15.0                      # spin-up time [s]",
+        "kind = \"table\"\nfile = \"data/hub.csv\"",
+    );
+    let s = scene(&text);
+    assert_eq!(
+        flexplant::scene::resource_files(&s).unwrap(),
+        vec!["data/hub.csv".to_string()]
+    );
+    assert!(flexplant::scene::resource_files(&scene(EXAMPLE))
+        .unwrap()
+        .is_empty());
+}
