@@ -15,5 +15,6 @@ pub mod fmi;
 pub mod integrator;
 pub mod ltv;
 pub mod npz;
+pub mod perturbation;
 pub mod plant;
 pub mod scene;

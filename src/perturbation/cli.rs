@@ -1,0 +1,393 @@
+//! The perturbation commands of the `flexplant` CLI, as library functions:
+//! [`simulate`] (`flexplant simulate SCENE --fidelity perturbation
+//! [--stiffening CASE]`) and [`modes`] (`flexplant modes SCENE --out
+//! FREQS.csv [--stiffening CASE] [--plot FILE.svg]`).
+//!
+//! The CSV columns of `simulate` are those of the nonlinear run
+//! ([`crate::engine::output::Probe`]): time, e[i], tau[i] per joint, P.x,
+//! P.y, P.v per output point.
+
+use std::io::{self, Write};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use crate::engine::output::{CsvWriter, Probe, Record};
+use crate::engine::scene::{MechanismScene, Overrides};
+use crate::scene::Scene;
+
+use super::linearize::{Linearizer, PerturbationError, Tables};
+use super::modes::{active_dofs, eigenvalues_at, signed_frequency};
+use super::solver::{Config, Outputs, Perturbation};
+use super::{Settings, Stiffening};
+
+/// Settings of a perturbation run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunOptions {
+    /// End time [s] (start at rest at 0).
+    pub t_end: f64,
+    /// Integration step [s] (also the output interval).
+    pub step: f64,
+    /// Linearisation grid step [s].
+    pub grid: f64,
+    pub config: Config,
+}
+
+impl RunOptions {
+    /// From the scene's `[simulation]` and `[perturbation]` settings.
+    pub fn from_scene(scene: &MechanismScene, settings: &Settings) -> RunOptions {
+        RunOptions {
+            t_end: scene.simulation.t_end,
+            step: scene.simulation.step,
+            grid: settings.grid,
+            config: Config {
+                stiffening: settings.stiffening,
+                kp: vec![0.0; scene.mechanism.n_actuators()],
+                internal_excitation: true,
+                rho_inf: scene.simulation.rho_inf,
+                n_omega: 3,
+            },
+        }
+    }
+}
+
+/// Timing of a perturbation run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Summary {
+    /// Nominal motion + linearisation tables + modes.
+    pub setup: Duration,
+    /// Time integration and output.
+    pub integration: Duration,
+    pub grid_points: usize,
+    pub steps: usize,
+}
+
+/// Why a perturbation run stopped.
+#[derive(Debug)]
+pub enum RunError {
+    Setup(PerturbationError),
+    /// The LTV state diverged (message names the time and the negative
+    /// stiffness).
+    Diverged {
+        time: f64,
+        message: String,
+    },
+    Io(io::Error),
+}
+
+impl std::fmt::Display for RunError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RunError::Setup(e) => write!(f, "perturbation set-up failed: {e}"),
+            RunError::Diverged { message, .. } => f.write_str(message),
+            RunError::Io(e) => write!(f, "cannot write results: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for RunError {}
+
+/// Build the linearisation tables and the simulation of `opts`.
+pub fn prepare(
+    scene: &MechanismScene,
+    opts: &RunOptions,
+) -> Result<Perturbation, PerturbationError> {
+    let mut lin = Linearizer::new(scene)?;
+    let tab = Tables::build(&mut lin, 0.0, opts.grid, opts.t_end)?;
+    Perturbation::new(lin, tab, opts.config.clone())
+}
+
+/// Integrate the perturbation model over [0, t_end] with constant step,
+/// calling `sink` with every CSV row (t = 0 included).
+///
+/// Contract: rows are those of [`Outputs::csv_row`]; inputs δu = 0, σ_in = 0;
+/// a diverging state stops the run with [`RunError::Diverged`] after the
+/// rows up to the last good time have been written.
+pub fn run_perturbation(
+    scene: &MechanismScene,
+    opts: &RunOptions,
+    sink: &mut dyn FnMut(&[f64]) -> io::Result<()>,
+) -> Result<Summary, RunError> {
+    let start = Instant::now();
+    let mut p = prepare(scene, opts).map_err(RunError::Setup)?;
+    let setup = start.elapsed();
+    let mech = &scene.mechanism;
+    let mut out = Outputs::new(
+        p.lin.nominal.joints.len(),
+        mech.outputs().len(),
+        opts.config.n_omega,
+    );
+    let mut row = Vec::new();
+    p.sample(&mut out);
+    out.csv_row(0.0, &mut row);
+    sink(&row).map_err(RunError::Io)?;
+    let n = ((opts.t_end / opts.step) - 1e-9).ceil().max(1.0) as usize;
+    for k in 1..=n {
+        let t_next = if k == n {
+            opts.t_end
+        } else {
+            k as f64 * opts.step
+        };
+        let h = t_next - p.state.t;
+        p.step(h, t_next).map_err(|d| RunError::Diverged {
+            time: d.time,
+            message: d.message,
+        })?;
+        p.sample(&mut out);
+        out.csv_row(p.state.t, &mut row);
+        sink(&row).map_err(RunError::Io)?;
+    }
+    Ok(Summary {
+        setup,
+        integration: start.elapsed() - setup,
+        grid_points: p.tab.len(),
+        steps: n,
+    })
+}
+
+/// As [`run_perturbation`], keeping the rows in memory; a divergence
+/// returns the rows so far with the error.
+pub fn record_perturbation(
+    scene: &MechanismScene,
+    opts: &RunOptions,
+) -> (Record, Result<Summary, RunError>) {
+    let mut rec = Record {
+        names: Probe::new(scene).names().to_vec(),
+        rows: Vec::new(),
+    };
+    let res = run_perturbation(scene, opts, &mut |r| {
+        rec.rows.push(r.to_vec());
+        Ok(())
+    });
+    (rec, res)
+}
+
+/// Load a mechanism scene with overrides and its `[perturbation]` settings.
+pub fn load(path: &Path, overrides: &Overrides) -> Result<(MechanismScene, Settings), String> {
+    let scene = Scene::load(path).map_err(|e| e.to_string())?;
+    let settings = Settings::from_scene(&scene).map_err(|e| e.to_string())?;
+    let mech = crate::engine::scene::load(&scene, overrides).map_err(|e| e.to_string())?;
+    Ok((mech, settings))
+}
+
+/// `flexplant simulate SCENE --fidelity perturbation [--stiffening CASE]`:
+/// write the CSV to `out`; returns a one-line summary for stderr.
+///
+/// Errors (message for the user, exit non-zero): scene errors, set-up
+/// failures, and divergence (naming the time and the negative stiffness).
+pub fn simulate(
+    path: &Path,
+    overrides: &Overrides,
+    stiffening: Option<Stiffening>,
+    out: &mut dyn Write,
+) -> Result<String, String> {
+    let (scene, mut settings) = load(path, overrides)?;
+    if let Some(s) = stiffening {
+        settings.stiffening = s;
+    }
+    let opts = RunOptions::from_scene(&scene, &settings);
+    let names = Probe::new(&scene).names().to_vec();
+    let mut w = CsvWriter::new(out, &names).map_err(|e| e.to_string())?;
+    let res = run_perturbation(&scene, &opts, &mut |r| w.row(r));
+    w.finish().map_err(|e| e.to_string())?;
+    let s = res.map_err(|e| e.to_string())?;
+    Ok(format!(
+        "perturbation ({}): nominal motion and {} linearisation points in {:.3} s, {} steps in {:.3} s",
+        settings.stiffening.name(),
+        s.grid_points,
+        s.setup.as_secs_f64(),
+        s.steps,
+        s.integration.as_secs_f64()
+    ))
+}
+
+/// Natural frequencies along the trajectory: one row per grid time with
+/// the lowest `k` signed frequencies (negative = growth rate of an
+/// instability) [rad/s].
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrequencyTable {
+    pub stiffening: Stiffening,
+    pub times: Vec<f64>,
+    /// k per row.
+    pub omega: Vec<Vec<f64>>,
+    /// First time with a negative eigenvalue and that ω² [rad²/s²].
+    pub first_unstable: Option<(f64, f64)>,
+}
+
+/// Frequencies of `stiffening` along the scene's nominal trajectory on the
+/// grid (joints locked: constrained modes; Kp = 0).
+pub fn frequencies(
+    scene: &MechanismScene,
+    grid: f64,
+    stiffening: Stiffening,
+    k: usize,
+) -> Result<FrequencyTable, PerturbationError> {
+    let mut lin = Linearizer::new(scene)?;
+    let tab = Tables::build(&mut lin, 0.0, grid, scene.simulation.t_end)?;
+    let flexible: Vec<bool> = scene
+        .mechanism
+        .dofs()
+        .iter()
+        .map(|d| d.kind == crate::engine::model::DofKind::Flexible)
+        .collect();
+    let kp = vec![0.0; flexible.len()];
+    let active = active_dofs(&flexible, &kp);
+    let k = k.min(active.len());
+    let mut times = Vec::new();
+    let mut omega = Vec::new();
+    let mut first_unstable = None;
+    for i in 0..tab.len() {
+        let ev = eigenvalues_at(&tab, i, stiffening.terms(), &kp, &active)?;
+        if first_unstable.is_none() && ev[0] < 0.0 {
+            first_unstable = Some((tab.time(i), ev[0]));
+        }
+        times.push(tab.time(i));
+        omega.push(ev[..k].iter().map(|&l| signed_frequency(l)).collect());
+    }
+    Ok(FrequencyTable {
+        stiffening,
+        times,
+        omega,
+        first_unstable,
+    })
+}
+
+impl FrequencyTable {
+    pub fn write_csv(&self, out: &mut dyn Write) -> io::Result<()> {
+        let k = self.omega.first().map_or(0, Vec::len);
+        let mut names = vec!["time".to_string()];
+        names.extend((1..=k).map(|i| format!("omega[{i}]")));
+        let mut w = CsvWriter::new(out, &names)?;
+        let mut row = Vec::with_capacity(k + 1);
+        for (t, o) in self.times.iter().zip(&self.omega) {
+            row.clear();
+            row.push(*t);
+            row.extend_from_slice(o);
+            w.row(&row)?;
+        }
+        w.finish().map(|_| ())
+    }
+}
+
+/// An SVG line plot of ω1 along the trajectory for several tables (one
+/// curve each; negative values are drawn at 0 with the unstable stretch
+/// marked red).
+pub fn plot_svg(tables: &[FrequencyTable], title: &str) -> String {
+    let (w, h, m) = (720.0, 420.0, 60.0);
+    let t_max = tables
+        .iter()
+        .flat_map(|t| t.times.last().copied())
+        .fold(1e-9, f64::max);
+    let w_max = tables
+        .iter()
+        .flat_map(|t| t.omega.iter().map(|o| o[0]))
+        .fold(1e-9, f64::max)
+        * 1.1;
+    let sx = |t: f64| m + (w - 2.0 * m) * t / t_max;
+    let sy = |v: f64| h - m - (h - 2.0 * m) * v.max(0.0) / w_max;
+    let colors = ["#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b"];
+    let mut s = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n\
+         <rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n\
+         <text x=\"{}\" y=\"20\" text-anchor=\"middle\" font-size=\"14\">{}</text>\n\
+         <line x1=\"{m}\" y1=\"{}\" x2=\"{}\" y2=\"{}\" stroke=\"black\"/>\n\
+         <line x1=\"{m}\" y1=\"{m}\" x2=\"{m}\" y2=\"{}\" stroke=\"black\"/>\n\
+         <text x=\"{}\" y=\"{}\" text-anchor=\"middle\">t [s]</text>\n\
+         <text x=\"15\" y=\"{}\" transform=\"rotate(-90 15 {})\" text-anchor=\"middle\">omega1 [rad/s]</text>\n",
+        w / 2.0,
+        title,
+        h - m,
+        w - m,
+        h - m,
+        h - m,
+        w / 2.0,
+        h - 15.0,
+        h / 2.0,
+        h / 2.0
+    );
+    for i in 0..=5 {
+        let t = t_max * i as f64 / 5.0;
+        let v = w_max * i as f64 / 5.0;
+        s += &format!(
+            "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{:.1}</text>\n<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\">{:.2}</text>\n",
+            sx(t),
+            h - m + 16.0,
+            t,
+            m - 5.0,
+            sy(v) + 4.0,
+            v
+        );
+    }
+    for (c, tab) in tables.iter().enumerate() {
+        let color = colors[c % colors.len()];
+        let pts: Vec<String> = tab
+            .times
+            .iter()
+            .zip(&tab.omega)
+            .map(|(t, o)| format!("{:.2},{:.2}", sx(*t), sy(o[0])))
+            .collect();
+        s += &format!(
+            "<polyline fill=\"none\" stroke=\"{color}\" stroke-width=\"2\" points=\"{}\"/>\n",
+            pts.join(" ")
+        );
+        for (t, o) in tab.times.iter().zip(&tab.omega) {
+            if o[0] < 0.0 {
+                s += &format!(
+                    "<circle cx=\"{:.2}\" cy=\"{:.2}\" r=\"1.5\" fill=\"red\"/>\n",
+                    sx(*t),
+                    sy(0.0)
+                );
+            }
+        }
+        let label = match tab.first_unstable {
+            Some((t, l)) => format!(
+                "{} (unstable from t = {t:.2} s, omega^2 = {l:.2})",
+                tab.stiffening.name()
+            ),
+            None => tab.stiffening.name().to_string(),
+        };
+        s += &format!(
+            "<text x=\"{:.1}\" y=\"{:.1}\" fill=\"{color}\">{label}</text>\n",
+            m + 10.0,
+            m + 16.0 * (c as f64 + 1.0)
+        );
+    }
+    s += "</svg>\n";
+    s
+}
+
+/// `flexplant modes SCENE --out FREQS.csv [--stiffening CASE] [--plot
+/// FILE.svg]`: write the frequency table (and a plot of ω1 for the chosen
+/// variant and, for comparison, `noGeometric`); returns a summary line
+/// (naming the first unstable time, if any).
+pub fn modes(
+    path: &Path,
+    overrides: &Overrides,
+    stiffening: Option<Stiffening>,
+    out: &mut dyn Write,
+    plot: Option<&Path>,
+) -> Result<String, String> {
+    let (scene, settings) = load(path, overrides)?;
+    let st = stiffening.unwrap_or(settings.stiffening);
+    let tab = frequencies(&scene, settings.grid, st, 6).map_err(|e| e.to_string())?;
+    tab.write_csv(out).map_err(|e| e.to_string())?;
+    if let Some(p) = plot {
+        let mut curves = vec![tab.clone()];
+        if st != Stiffening::NoGeometric {
+            curves.push(
+                frequencies(&scene, settings.grid, Stiffening::NoGeometric, 1)
+                    .map_err(|e| e.to_string())?,
+            );
+        }
+        let title = format!("{}: first constrained natural frequency", scene.name);
+        std::fs::write(p, plot_svg(&curves, &title))
+            .map_err(|e| format!("{}: {e}", p.display()))?;
+    }
+    Ok(match tab.first_unstable {
+        Some((t, l)) => format!(
+            "modes ({}): {} times; unstable from t = {t:.3} s (negative stiffness omega^2 = {l:.4} rad^2/s^2)",
+            st.name(),
+            tab.times.len()
+        ),
+        None => format!("modes ({}): {} times, all stable", st.name(), tab.times.len()),
+    })
+}

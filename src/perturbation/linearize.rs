@@ -1,0 +1,690 @@
+//! Steps 1 and 2 of the perturbation method (slides 4–5, method.md §4):
+//! the nominal rigid-link motion and the linearised equations along it.
+//!
+//! Pipeline per grid time t (each stage reads the immutable mechanisms and
+//! writes the [`LinearPoint`] workspace):
+//!
+//! 1. **nominal** — q0(t) = (e0(t), ε ≡ 0) from the nominal joint motions;
+//!    inverse dynamics of the *rigidified* mechanism ([`rigidify`]: every
+//!    flexible deformation made rigid) gives the feedforward u0(t) of the
+//!    actuated joints and the stress resultants σ0(t) of *all* deformations
+//!    (reactions of rigid ones included); σεm0 = σ0 on the flexible DOFs is
+//!    the internal excitation, τ0 the reactions of the prescribed joints.
+//! 2. **linearise** — the full (flexible) mechanism's residual
+//!    R(q, q̇, q̈, t, u) (the engine's one residual, also used by the
+//!    nonlinear integrator) differentiated by dual numbers at q0:
+//!    M0 = ∂R/∂q̈, C0 + D0 = ∂R/∂q̇, K = ∂R/∂q, split by
+//!    [`stiffness_split`] into Kεε + G0 + N0; the same dual evaluations give
+//!    the sensitivities of the prescribed-joint reactions (dtau rows).
+//!    D0 = ∂σ_el/∂ε̇ (element damping matrices) is separated from C0.
+//!
+//! The linearised equations are then (slide 6)
+//! M0 δq̈ + (C0 + D0) δq̇ + (Kεε + G0 + N0) δq = [δu; σεm0],
+//! δτ_p = Rp_q̈ δq̈ + Rp_q̇ δq̇ + Rp_q δq for every prescribed joint p.
+
+// Dense numerics index several arrays by the same loop variable.
+#![allow(clippy::needless_range_loop)]
+
+use std::fmt;
+use std::sync::Arc;
+
+use crate::engine::dynamics::{stiffness_split, Evaluator, Inputs, TangentWork};
+use crate::engine::element::{ElementKind, ElementModel};
+use crate::engine::model::{DefKind, DofKind, Mechanism};
+use crate::engine::scalar::Dual;
+use crate::engine::scene::{JointDrive, MechanismScene};
+use crate::engine::trajectory::Trajectory;
+
+/// An error of the perturbation method: what failed, at which time.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PerturbationError(pub String);
+
+impl fmt::Display for PerturbationError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for PerturbationError {}
+
+fn err(m: impl Into<String>) -> PerturbationError {
+    PerturbationError(m.into())
+}
+
+/// The rigidified copy of `mech`: every `Flexible` deformation becomes
+/// `Rigid` (held at 0, its stress a reaction); the DOFs are the joints only.
+///
+/// Contract: joint DOFs keep their indices (they come first in q), so the
+/// actuator map and the first joint are unchanged; prescribed deformations
+/// are untouched.
+pub fn rigidify(mech: &Mechanism) -> Mechanism {
+    let mut r = mech.clone();
+    for d in r.defs.iter_mut() {
+        if d.kind == DefKind::Flexible {
+            d.kind = DefKind::Rigid;
+            d.dof = None;
+        }
+    }
+    r.dofs.retain(|d| d.kind != DofKind::Flexible);
+    r
+}
+
+/// What drives a joint column `e[i]`/`tau[i]` of the results.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum JointRole {
+    /// Prescribed: δe ≡ 0, dtau = reaction perturbation; index into the
+    /// prescribed deformations.
+    Prescribed { index: usize },
+    /// Actuated joint DOF `dof` driven by actuator `actuator`.
+    Actuated { actuator: usize, dof: usize },
+}
+
+/// One joint hinge of the scene (file order) as seen by the perturbation
+/// method.
+#[derive(Clone, Debug)]
+pub struct JointColumn {
+    pub name: String,
+    /// Global deformation index of the hinge rotation.
+    pub deformation: usize,
+    pub role: JointRole,
+    /// Nominal motion e0(t) [rad].
+    pub motion: Arc<Trajectory>,
+}
+
+/// The nominal joint motion of a scene and how its joints are driven.
+#[derive(Clone, Debug)]
+pub struct NominalMotion {
+    /// Nominal motion of joint DOF k (index = DOF index, joints first in q).
+    dof_motion: Vec<Arc<Trajectory>>,
+    pub joints: Vec<JointColumn>,
+}
+
+impl NominalMotion {
+    /// Read the nominal motions: prescribed hinges follow their motion,
+    /// actuated joints the motion named in `[[actuators]]` (or on the hinge).
+    ///
+    /// Errors: a passive joint DOF or an actuated joint without a nominal
+    /// motion (the perturbation method needs e0(t) for every joint).
+    pub fn from_scene(scene: &MechanismScene) -> Result<NominalMotion, PerturbationError> {
+        let mech = &scene.mechanism;
+        let nj = mech
+            .dofs()
+            .iter()
+            .filter(|d| matches!(d.kind, DofKind::Joint { .. }))
+            .count();
+        let mut dof_motion: Vec<Option<Arc<Trajectory>>> = vec![None; nj];
+        let mut joints = Vec::new();
+        let mut n_presc = 0;
+        for j in &scene.joints {
+            let d = mech.elements()[j.element.0].def_start;
+            let dof = mech.deformations()[d].dof;
+            match (&j.drive, dof) {
+                (JointDrive::Prescribed(m), _) => {
+                    let index = mech
+                        .prescribed
+                        .iter()
+                        .position(|&p| p == d)
+                        .ok_or_else(|| {
+                            err(format!(
+                                "hinge `{}`: prescribed but not in the prescribed list",
+                                j.name
+                            ))
+                        })?;
+                    n_presc += 1;
+                    joints.push(JointColumn {
+                        name: j.name.clone(),
+                        deformation: d,
+                        role: JointRole::Prescribed { index },
+                        motion: m.clone(),
+                    });
+                }
+                (
+                    JointDrive::Actuated {
+                        actuator,
+                        nominal: Some(m),
+                    },
+                    Some(k),
+                ) => {
+                    dof_motion[k] = Some(m.clone());
+                    joints.push(JointColumn {
+                        name: j.name.clone(),
+                        deformation: d,
+                        role: JointRole::Actuated {
+                            actuator: *actuator,
+                            dof: k,
+                        },
+                        motion: m.clone(),
+                    });
+                }
+                (JointDrive::Actuated { nominal: None, .. }, _) => {
+                    return Err(err(format!(
+                        "actuated hinge `{}` has no nominal motion (expected `motion` in its \
+                         [[actuators]] entry or on the hinge: the perturbation method linearises \
+                         about e0(t))",
+                        j.name
+                    )))
+                }
+                _ => {
+                    return Err(err(format!(
+                        "hinge `{}` is a passive joint (expected prescribed or actuated with a \
+                         nominal motion: the perturbation method needs e0(t) for every joint)",
+                        j.name
+                    )))
+                }
+            }
+        }
+        let _ = n_presc;
+        let dof_motion = dof_motion
+            .into_iter()
+            .enumerate()
+            .map(|(k, m)| {
+                m.ok_or_else(|| {
+                    err(format!(
+                        "joint DOF {} has no nominal motion (expected an actuated hinge with a motion)",
+                        k + 1
+                    ))
+                })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(NominalMotion { dof_motion, joints })
+    }
+
+    /// Number of joint DOFs (the first entries of q).
+    pub fn n_joint_dofs(&self) -> usize {
+        self.dof_motion.len()
+    }
+
+    /// q0, q̇0, q̈0 at t in the layout of q (length ≥ n_joint_dofs; flexible
+    /// entries are set to 0).
+    pub fn eval(&self, t: f64, q: &mut [f64], qd: &mut [f64], qdd: &mut [f64]) {
+        q.fill(0.0);
+        qd.fill(0.0);
+        qdd.fill(0.0);
+        for (k, m) in self.dof_motion.iter().enumerate() {
+            let [e, ed, edd] = m.eval(t);
+            q[k] = e;
+            qd[k] = ed;
+            qdd[k] = edd;
+        }
+    }
+}
+
+/// The linearisation at one time of the nominal trajectory. Matrices are
+/// n×n row-major (n = n_dofs of the flexible mechanism), reaction rows
+/// n_p×n, output rows (2 per output point, x then y) × n.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LinearPoint {
+    pub t: f64,
+    /// M0 = ∂R/∂q̈ [kg, kg m, kg m²].
+    pub m: Vec<f64>,
+    /// C0: velocity sensitivity ∂R/∂q̇ − D0 (Coriolis, gyroscopic).
+    pub c: Vec<f64>,
+    /// D0 = ∂σ_el/∂q̇: deformation (and hinge) damping.
+    pub d: Vec<f64>,
+    /// Kεε = ∂σ_el/∂q: structural stiffness (flexible DOFs, hinge springs).
+    pub kee: Vec<f64>,
+    /// G0: geometric stiffening, linear in σ0.
+    pub g: Vec<f64>,
+    /// N0: dynamic stiffening/softening.
+    pub n0: Vec<f64>,
+    /// ∂R/∂q as computed by the dual tangent (= Kεε + G0 + N0).
+    pub k_total: Vec<f64>,
+    /// Right-hand side σεm0 on the flexible DOFs (0 on joint rows) [N or N m].
+    pub sigma: Vec<f64>,
+    /// Feedforward u0 of each actuator [N m].
+    pub u0: Vec<f64>,
+    /// Nominal reaction τ0 of each prescribed joint [N m].
+    pub tau0: Vec<f64>,
+    /// Reaction sensitivities ∂τ_p/∂q̈, ∂τ_p/∂q̇, ∂τ_p/∂q.
+    pub rm: Vec<f64>,
+    pub rc: Vec<f64>,
+    pub rk: Vec<f64>,
+    /// Nominal positions of the output points and of the first joint's node
+    /// (last pair) [m].
+    pub x0: Vec<f64>,
+    /// Their first-order transfer rows ∂x/∂q (same row order as `x0`).
+    pub dfx: Vec<f64>,
+    /// All nominal stress resultants σ0 of the rigidified model (one per
+    /// deformation; reactions of rigid deformations included).
+    pub sigma0: Vec<f64>,
+}
+
+/// Workspace of the linearisation along a nominal trajectory (allocated
+/// once; [`Linearizer::at`] allocates only inside [`stiffness_split`]).
+pub struct Linearizer {
+    pub mech: Arc<Mechanism>,
+    pub rigid: Arc<Mechanism>,
+    pub nominal: NominalMotion,
+    ev_rigid: Evaluator<f64>,
+    ev: Evaluator<f64>,
+    dual: Evaluator<Dual>,
+    tw: TangentWork,
+    q: Vec<f64>,
+    qd: Vec<f64>,
+    qdd: Vec<f64>,
+    r: Vec<f64>,
+    rr: Vec<f64>,
+    qs: Vec<Dual>,
+    qds: Vec<Dual>,
+    qdds: Vec<Dual>,
+    rd: Vec<Dual>,
+    df: Vec<f64>,
+    zero_u: Vec<f64>,
+    /// u0 of the current point (inputs of the flexible residual).
+    u_nom: Vec<f64>,
+    /// Coordinate indices (x, y) of the output points, then of the frame node.
+    out_coords: Vec<usize>,
+    pub point: LinearPoint,
+}
+
+impl Linearizer {
+    /// A linearizer of the scene's mechanism along its nominal motion.
+    pub fn new(scene: &MechanismScene) -> Result<Linearizer, PerturbationError> {
+        let nominal = NominalMotion::from_scene(scene)?;
+        let mech = Arc::new(scene.mechanism.clone());
+        let rigid = Arc::new(rigidify(&mech));
+        let n = mech.n_dofs();
+        let nj = nominal.n_joint_dofs();
+        let np = mech.n_prescribed();
+        let na = mech.n_actuators();
+        let nc = mech.n_coords();
+        let mut out_coords = Vec::new();
+        for o in mech.outputs() {
+            let c = mech.node_coords(o.node);
+            out_coords.extend_from_slice(&c[..2]);
+        }
+        match mech.first_joint() {
+            Some(fj) => out_coords.extend_from_slice(&mech.node_coords(fj.p)[..2]),
+            None => out_coords.extend_from_slice(&[0, 1]),
+        }
+        let no = out_coords.len();
+        let nf = mech.n_free();
+        let z = |k: usize| vec![0.0; k];
+        Ok(Linearizer {
+            ev_rigid: Evaluator::new(&rigid),
+            ev: Evaluator::new(&mech),
+            dual: Evaluator::new(&mech),
+            tw: TangentWork::new(&mech),
+            q: z(n),
+            qd: z(n),
+            qdd: z(n),
+            r: z(n),
+            rr: z(nj),
+            qs: vec![Dual::default(); n],
+            qds: vec![Dual::default(); n],
+            qdds: vec![Dual::default(); n],
+            rd: vec![Dual::default(); n],
+            df: z(nc * (n + np)),
+            zero_u: z(na),
+            u_nom: z(na),
+            out_coords,
+            point: LinearPoint {
+                t: 0.0,
+                m: z(n * n),
+                c: z(n * n),
+                d: z(n * n),
+                kee: z(n * n),
+                g: z(n * n),
+                n0: z(n * n),
+                k_total: z(n * n),
+                sigma: z(n),
+                u0: z(na),
+                tau0: z(np),
+                rm: z(np * n),
+                rc: z(np * n),
+                rk: z(np * n),
+                x0: z(no),
+                dfx: z(no * n),
+                sigma0: z(nf),
+            },
+            mech,
+            rigid,
+            nominal,
+        })
+    }
+
+    /// Number of DOFs n of the linearised system (joints + flexible).
+    pub fn n(&self) -> usize {
+        self.mech.n_dofs()
+    }
+
+    /// Nominal rigid-link motion at t (step 1): writes `point.u0`,
+    /// `point.tau0`, `point.sigma0`, `point.sigma` and q0, q̇0, q̈0.
+    ///
+    /// Contract: inverse dynamics of the rigidified mechanism at
+    /// (e0, ė0, ë0): u0 = R_rigid(e0, ė0, ë0, t, 0) on the actuated rows, so
+    /// that R_rigid − B u0 = 0; σ0 = −DD_f⁻ᵀ(M ẍ0 − f) for every deformation.
+    pub fn nominal_at(&mut self, t: f64) -> Result<(), PerturbationError> {
+        let nj = self.nominal.n_joint_dofs();
+        self.nominal
+            .eval(t, &mut self.q, &mut self.qd, &mut self.qdd);
+        let rig = &*self.rigid;
+        let inp = Inputs {
+            t,
+            u: &self.zero_u,
+            load_scale: 1.0,
+        };
+        self.ev_rigid
+            .residual(
+                rig,
+                &self.q[..nj],
+                &self.qd[..nj],
+                &self.qdd[..nj],
+                inp,
+                &mut self.rr,
+            )
+            .map_err(|e| err(format!("nominal rigid motion: {e}")))?;
+        let p = &mut self.point;
+        p.t = t;
+        for (a, &k) in rig.actuated_joints().iter().enumerate() {
+            p.u0[a] = self.rr[k];
+        }
+        self.ev_rigid.stresses(&mut p.sigma0);
+        self.ev_rigid.prescribed_reactions(rig, &mut p.tau0);
+        for (k, dof) in self.mech.dofs().iter().enumerate() {
+            p.sigma[k] = match dof.kind {
+                DofKind::Flexible => p.sigma0[dof.deformation],
+                DofKind::Joint { .. } => 0.0,
+            };
+        }
+        Ok(())
+    }
+
+    /// Steps 1 and 2 at time t: nominal motion, then every matrix of
+    /// [`LinearPoint`] at q0(t) of the flexible mechanism.
+    pub fn at(&mut self, t: f64) -> Result<&LinearPoint, PerturbationError> {
+        self.nominal_at(t)?;
+        let mech = self.mech.clone();
+        let n = mech.n_dofs();
+        let at_t = |e: crate::engine::kinematics::KinematicsError| {
+            err(format!("linearisation at t = {t} s: {e}"))
+        };
+        self.u_nom.copy_from_slice(&self.point.u0);
+        let inp = Inputs {
+            t,
+            u: &self.u_nom,
+            load_scale: 1.0,
+        };
+        self.ev
+            .residual(&mech, &self.q, &self.qd, &self.qdd, inp, &mut self.r)
+            .map_err(at_t)?;
+        // tangent and reaction sensitivities, one dual direction per column
+        for which in 0..3 {
+            for j in 0..n {
+                for i in 0..n {
+                    self.qs[i] = Dual::constant(self.q[i]);
+                    self.qds[i] = Dual::constant(self.qd[i]);
+                    self.qdds[i] = Dual::constant(self.qdd[i]);
+                }
+                match which {
+                    0 => self.qs[j].du = 1.0,
+                    1 => self.qds[j].du = 1.0,
+                    _ => self.qdds[j].du = 1.0,
+                }
+                for (d, &v) in self.dual.kin.x.iter_mut().zip(&self.ev.kin.x) {
+                    *d = Dual::constant(v);
+                }
+                self.dual
+                    .residual(&mech, &self.qs, &self.qds, &self.qdds, inp, &mut self.rd)
+                    .map_err(at_t)?;
+                let p = &mut self.point;
+                let (mat, react) = match which {
+                    0 => (&mut p.k_total, &mut p.rk),
+                    1 => (&mut p.c, &mut p.rc),
+                    _ => (&mut p.m, &mut p.rm),
+                };
+                for i in 0..n {
+                    mat[i * n + j] = self.rd[i].du;
+                }
+                for (pi, &d) in mech.prescribed.iter().enumerate() {
+                    react[pi * n + j] = self.dual.lambda[d].du;
+                }
+            }
+        }
+        let split = stiffness_split(
+            &mech,
+            &self.ev,
+            &mut self.tw,
+            &self.q,
+            &self.qd,
+            &self.qdd,
+            t,
+        )
+        .map_err(at_t)?;
+        let p = &mut self.point;
+        p.kee.copy_from_slice(&split.elastic);
+        p.g.copy_from_slice(&split.geometric);
+        p.n0.copy_from_slice(&split.dynamic);
+        // D0 from the element damping matrices; C0 = ∂R/∂q̇ − D0
+        let dofs = mech.dofs();
+        for i in 0..n {
+            for j in 0..n {
+                let (a, b) = (&dofs[i], &dofs[j]);
+                let mut dij = 0.0;
+                if a.element == b.element {
+                    let el = &mech.elements()[a.element.0];
+                    let nd = el.kind.n_defs();
+                    dij = el.damping[a.local * nd + b.local];
+                }
+                p.d[i * n + j] = dij;
+                p.c[i * n + j] -= dij;
+            }
+        }
+        // outputs: nominal positions and transfer rows
+        self.ev.kin.transfer(&mech, &mut self.df);
+        let ncol = n + mech.n_prescribed();
+        for (r, &c) in self.out_coords.iter().enumerate() {
+            p.x0[r] = self.ev.kin.x[c];
+            for j in 0..n {
+                p.dfx[r * n + j] = self.df[c * ncol + j];
+            }
+        }
+        Ok(&self.point)
+    }
+
+    /// The full mechanism's evaluator after [`Linearizer::at`] (kinematics,
+    /// λ of the nominal point).
+    pub fn evaluator(&self) -> &Evaluator<f64> {
+        &self.ev
+    }
+
+    /// q0, q̇0, q̈0 of the last point.
+    pub fn nominal_state(&self) -> (&[f64], &[f64], &[f64]) {
+        (&self.q, &self.qd, &self.qdd)
+    }
+}
+
+/// Half-length bound on each DOF beyond which the first-order perturbation
+/// is meaningless (a diverging state): 0.5 l0 [m] for beam deformations
+/// (bending parameters ε = l0 θ: |θ| ≤ 0.5 rad), 0.5 rad for flexible
+/// hinges, π rad for joint DOFs.
+pub fn validity_bounds(mech: &Mechanism) -> Vec<f64> {
+    mech.dofs()
+        .iter()
+        .map(|d| match d.kind {
+            DofKind::Joint { .. } => std::f64::consts::PI,
+            DofKind::Flexible => match &mech.elements()[d.element.0].kind {
+                ElementKind::PlanarBeam(b) => 0.5 * b.l0,
+                ElementKind::PlanarHinge(_) => 0.5,
+            },
+        })
+        .collect()
+}
+
+/// One time series of fixed-width records on a uniform grid.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Series {
+    pub width: usize,
+    pub data: Vec<f64>,
+}
+
+impl Series {
+    fn new(width: usize, capacity: usize) -> Series {
+        Series {
+            width,
+            data: Vec::with_capacity(width * capacity),
+        }
+    }
+    fn push(&mut self, v: &[f64]) {
+        self.data.extend_from_slice(&v[..self.width]);
+    }
+    /// Record i.
+    pub fn at(&self, i: usize) -> &[f64] {
+        &self.data[i * self.width..(i + 1) * self.width]
+    }
+    /// Entry k of the linear interpolation between records i and i+1 with
+    /// weight w of record i+1.
+    #[inline]
+    pub fn lerp(&self, i: usize, w: f64, k: usize) -> f64 {
+        let a = self.data[i * self.width + k];
+        if w == 0.0 {
+            return a;
+        }
+        let b = self.data[(i + 1) * self.width + k];
+        a + w * (b - a)
+    }
+}
+
+/// The linearised equations tabulated on the grid t_i = t0 + i·dt
+/// (interpolated linearly in t; D0 and Kεε are constant and stored once).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Tables {
+    pub n: usize,
+    pub t0: f64,
+    /// Grid step dt [s].
+    pub dt: f64,
+    pub m: Series,
+    pub c: Series,
+    pub g: Series,
+    pub n0: Series,
+    pub sigma: Series,
+    pub u0: Series,
+    pub tau0: Series,
+    pub rm: Series,
+    pub rc: Series,
+    pub rk: Series,
+    pub x0: Series,
+    pub dfx: Series,
+    /// D0, Kεε (constant along the trajectory).
+    pub d: Vec<f64>,
+    pub kee: Vec<f64>,
+}
+
+impl Tables {
+    /// Linearise at t0, t0 + dt, … until t_end is covered (at least two
+    /// points).
+    ///
+    /// Contract: records the exact linearisation ([`Linearizer::at`]) at
+    /// every grid time; fails with the time if the kinematics fails or if
+    /// Kεε changes along the trajectory (it must not: it is ∂σ_el/∂q).
+    pub fn build(
+        lin: &mut Linearizer,
+        t0: f64,
+        dt: f64,
+        t_end: f64,
+    ) -> Result<Tables, PerturbationError> {
+        if !(dt > 0.0 && dt.is_finite()) {
+            return Err(err(format!("grid step {dt} s (expected > 0)")));
+        }
+        let n = lin.n();
+        let count = (((t_end - t0) / dt) - 1e-9).ceil().max(1.0) as usize + 1;
+        let p0 = lin.at(t0)?.clone();
+        let np = p0.tau0.len();
+        let mk = |w: usize| Series::new(w, count);
+        let mut tab = Tables {
+            n,
+            t0,
+            dt,
+            m: mk(n * n),
+            c: mk(n * n),
+            g: mk(n * n),
+            n0: mk(n * n),
+            sigma: mk(n),
+            u0: mk(p0.u0.len()),
+            tau0: mk(np),
+            rm: mk(np * n),
+            rc: mk(np * n),
+            rk: mk(np * n),
+            x0: mk(p0.x0.len()),
+            dfx: mk(p0.dfx.len()),
+            d: p0.d.clone(),
+            kee: p0.kee.clone(),
+        };
+        tab.push(&p0)?;
+        tab.extend(lin, t0 + (count - 1) as f64 * dt)?;
+        Ok(tab)
+    }
+
+    fn push(&mut self, p: &LinearPoint) -> Result<(), PerturbationError> {
+        let scale = self.kee.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+        if p.kee
+            .iter()
+            .zip(&self.kee)
+            .any(|(a, b)| (a - b).abs() > 1e-9 * scale)
+        {
+            return Err(err(format!(
+                "structural stiffness Kεε changed along the trajectory at t = {} s",
+                p.t
+            )));
+        }
+        self.m.push(&p.m);
+        self.c.push(&p.c);
+        self.g.push(&p.g);
+        self.n0.push(&p.n0);
+        self.sigma.push(&p.sigma);
+        self.u0.push(&p.u0);
+        self.tau0.push(&p.tau0);
+        self.rm.push(&p.rm);
+        self.rc.push(&p.rc);
+        self.rk.push(&p.rk);
+        self.x0.push(&p.x0);
+        self.dfx.push(&p.dfx);
+        Ok(())
+    }
+
+    /// Number of grid points.
+    pub fn len(&self) -> usize {
+        self.sigma.data.len() / self.n.max(1)
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Time of grid point i.
+    pub fn time(&self, i: usize) -> f64 {
+        self.t0 + i as f64 * self.dt
+    }
+
+    /// Last tabulated time.
+    pub fn t_last(&self) -> f64 {
+        self.time(self.len() - 1)
+    }
+
+    /// Append grid points until `t_end` is covered (allocates).
+    pub fn extend(&mut self, lin: &mut Linearizer, t_end: f64) -> Result<(), PerturbationError> {
+        while self.t_last() < t_end - 1e-9 * self.dt {
+            let t = self.time(self.len());
+            let p = lin.at(t)?.clone();
+            self.push(&p)?;
+        }
+        Ok(())
+    }
+
+    /// (i, w): t lies between grid points i and i+1 with weight w of i+1;
+    /// clamped to the tabulated interval.
+    #[inline]
+    pub fn locate(&self, t: f64) -> (usize, f64) {
+        let len = self.len();
+        if len < 2 {
+            return (0, 0.0);
+        }
+        let s = (t - self.t0) / self.dt;
+        if s <= 0.0 {
+            return (0, 0.0);
+        }
+        let i = (s.floor() as usize).min(len - 2);
+        let w = (s - i as f64).min(1.0);
+        (i, w)
+    }
+}

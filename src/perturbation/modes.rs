@@ -1,0 +1,168 @@
+//! Natural frequencies along the trajectory (slide 10):
+//! det(−ω² M0_AA + K_AA) = 0 with K the symmetric part of the variant's
+//! stiffness (Kεε [+ N0] [+ G0] + [Kp 0; 0 0]) and A the active DOFs: every
+//! flexible DOF plus the joint DOFs that have a proportional gain Kp > 0
+//! (closed-loop modes); joints without Kp are locked (constrained modes).
+//!
+//! A negative eigenvalue ω² < 0 is an instability at that time; it is
+//! reported as such ([`Frequency::Unstable`]), never as NaN.
+
+// Dense numerics index several arrays by the same loop variable.
+#![allow(clippy::needless_range_loop)]
+
+use nalgebra::{Cholesky, DMatrix, SymmetricEigen};
+
+use super::linearize::{PerturbationError, Tables};
+use super::Terms;
+pub use crate::engine::modes::Frequency;
+
+/// The active DOF set: flexible DOFs and joints with Kp > 0.
+pub fn active_dofs(flexible: &[bool], kp_dof: &[f64]) -> Vec<usize> {
+    (0..flexible.len())
+        .filter(|&k| flexible[k] || kp_dof[k] > 0.0)
+        .collect()
+}
+
+/// Stiffness of a variant at grid point i (n×n, row-major, not symmetrised):
+/// Kεε + N0 (if `terms.dynamic`) + G0 (if `terms.geometric`) + diag(Kp).
+pub fn variant_stiffness(tab: &Tables, i: usize, terms: Terms, kp_dof: &[f64], out: &mut [f64]) {
+    let n = tab.n;
+    let g = tab.g.at(i);
+    let nn = tab.n0.at(i);
+    for r in 0..n {
+        for c in 0..n {
+            let k = r * n + c;
+            let mut v = tab.kee[k];
+            if terms.dynamic {
+                v += nn[k];
+            }
+            if terms.geometric {
+                v += g[k];
+            }
+            if r == c {
+                v += kp_dof[r];
+            }
+            out[k] = v;
+        }
+    }
+}
+
+/// Eigenvalues ω² (ascending) of (K_s, M0) on `active` at grid point i.
+///
+/// Contract: K_s = ½(K + Kᵀ), M_s = ½(M0 + M0ᵀ) restricted to `active`;
+/// Cholesky M_s = L Lᵀ, eigenvalues of L⁻¹ K_s L⁻ᵀ. Fails if M_s is not
+/// positive definite.
+pub fn eigenvalues_at(
+    tab: &Tables,
+    i: usize,
+    terms: Terms,
+    kp_dof: &[f64],
+    active: &[usize],
+) -> Result<Vec<f64>, PerturbationError> {
+    let n = tab.n;
+    let mut k = vec![0.0; n * n];
+    variant_stiffness(tab, i, terms, kp_dof, &mut k);
+    let m = tab.m.at(i);
+    let na = active.len();
+    let kk = DMatrix::from_fn(na, na, |r, c| {
+        let (a, b) = (active[r], active[c]);
+        0.5 * (k[a * n + b] + k[b * n + a])
+    });
+    let mm = DMatrix::from_fn(na, na, |r, c| {
+        let (a, b) = (active[r], active[c]);
+        0.5 * (m[a * n + b] + m[b * n + a])
+    });
+    let t = tab.time(i);
+    let chol = Cholesky::new(mm).ok_or_else(|| {
+        PerturbationError(format!(
+            "t = {t} s: the mass matrix M0 of the active DOFs is not positive definite"
+        ))
+    })?;
+    let l = chol.l();
+    let a = l
+        .solve_lower_triangular(&kk)
+        .and_then(|x| l.solve_lower_triangular(&x.transpose()))
+        .ok_or_else(|| PerturbationError(format!("t = {t} s: singular Cholesky factor")))?;
+    let a = 0.5 * (&a + a.transpose());
+    let mut ev: Vec<f64> = SymmetricEigen::new(a).eigenvalues.iter().copied().collect();
+    ev.sort_by(f64::total_cmp);
+    Ok(ev)
+}
+
+/// The lowest `r` eigenvalues ω² of a variant at every grid point.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ModeTable {
+    pub r: usize,
+    /// ω² [rad²/s²], r per grid point, ascending.
+    pub omega2: Vec<f64>,
+}
+
+impl ModeTable {
+    pub fn build(
+        tab: &Tables,
+        terms: Terms,
+        kp_dof: &[f64],
+        active: &[usize],
+        r: usize,
+    ) -> Result<ModeTable, PerturbationError> {
+        let r = r.min(active.len());
+        let mut omega2 = Vec::with_capacity(r * tab.len());
+        for i in 0..tab.len() {
+            let ev = eigenvalues_at(tab, i, terms, kp_dof, active)?;
+            omega2.extend_from_slice(&ev[..r]);
+        }
+        Ok(ModeTable { r, omega2 })
+    }
+
+    /// Extend to the (longer) tables.
+    pub fn extend(
+        &mut self,
+        tab: &Tables,
+        terms: Terms,
+        kp_dof: &[f64],
+        active: &[usize],
+    ) -> Result<(), PerturbationError> {
+        for i in self.omega2.len() / self.r.max(1)..tab.len() {
+            let ev = eigenvalues_at(tab, i, terms, kp_dof, active)?;
+            self.omega2.extend_from_slice(&ev[..self.r]);
+        }
+        Ok(())
+    }
+
+    /// ω² of mode j at grid point i.
+    pub fn at(&self, i: usize, j: usize) -> f64 {
+        self.omega2[i * self.r + j]
+    }
+
+    /// The first grid point (index, ω²) where the lowest eigenvalue is
+    /// negative, among points 0..=upto.
+    pub fn first_negative(&self, upto: usize) -> Option<(usize, f64)> {
+        if self.r == 0 {
+            return None;
+        }
+        let len = self.omega2.len() / self.r;
+        (0..len.min(upto + 1))
+            .map(|i| (i, self.at(i, 0)))
+            .find(|(_, l)| *l < 0.0)
+    }
+}
+
+/// ω² → the frequency or the instability it means.
+pub fn frequency(omega2: f64) -> Frequency {
+    if omega2 >= 0.0 {
+        Frequency::Stable(omega2.sqrt())
+    } else {
+        Frequency::Unstable {
+            rate: (-omega2).sqrt(),
+        }
+    }
+}
+
+/// ω² as one signed number [rad/s]: √ω² if stable, −√(−ω²) (minus the
+/// growth rate) if unstable.
+pub fn signed_frequency(omega2: f64) -> f64 {
+    match frequency(omega2) {
+        Frequency::Stable(w) => w,
+        Frequency::Unstable { rate } => -rate,
+    }
+}

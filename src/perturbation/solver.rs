@@ -1,0 +1,514 @@
+//! The LTV perturbation model along the nominal trajectory and its outputs.
+//!
+//! ```text
+//!   M δq̈ + C δq̇ + K δq = σεm0(t)·[internalExcitation] + σ_in + B δu_d
+//!   M = M0, C = C0·[velocity] + D0, K = Kεε + N0·[dynamic] + G0·[geometric] + diag(Kp)
+//! ```
+//!
+//! with the terms of the chosen [`Stiffening`] (flexible rows/columns of M
+//! and C dropped in the quasi-static variants), matrices interpolated
+//! linearly between grid points of the [`Tables`], integrated by
+//! generalised-α. The three applications of slide 6 are the joint classes of
+//! the scene: a prescribed joint is not a DOF (δe ≡ 0, its reaction
+//! perturbation δτ is an output); an actuated joint is a DOF with the torque
+//! perturbation δu = δu_d − Kp δe as input (δu_d = 0: prescribed torques;
+//! Kp > 0: the proportional part of the controller inside the plant).
+//!
+//! Outputs at t (first order): x_P = x0_P(t) + DF_P δq; δτ_p = Rp_q̈ δq̈ +
+//! Rp_q̇ δq̇ + Rp_q δq; v_P = (x_P − x_J)·n(θ0_P + e_J) as in
+//! [`crate::engine::output`].
+
+// Dense numerics index several arrays by the same loop variable.
+#![allow(clippy::needless_range_loop)]
+
+use crate::engine::model::{DofKind, Mechanism};
+use crate::integrator::{GenAlpha, GenAlphaParams, GenAlphaState, SecondOrderSystem};
+
+use super::linearize::{validity_bounds, JointRole, Linearizer, PerturbationError, Tables};
+use super::modes::{active_dofs, ModeTable};
+use super::{Stiffening, Terms};
+
+/// The parameters of one perturbation simulation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Config {
+    pub stiffening: Stiffening,
+    /// Proportional gain Kp per actuator [N m/rad] (0: not in the plant).
+    pub kp: Vec<f64>,
+    /// Apply σεm0(t) as internal excitation (false: it must come in through
+    /// the `sigma` inputs).
+    pub internal_excitation: bool,
+    /// Generalised-α spectral radius ρ∞.
+    pub rho_inf: f64,
+    /// Number of frequencies reported (lowest first).
+    pub n_omega: usize,
+}
+
+/// The LTV system at fixed inputs, as a [`SecondOrderSystem`].
+struct System<'a> {
+    tab: &'a Tables,
+    terms: Terms,
+    flexible: &'a [bool],
+    kp_dof: &'a [f64],
+    excitation: bool,
+    /// Input forces on q (B δu_d + σ_in), held over the step.
+    input: &'a [f64],
+}
+
+impl SecondOrderSystem for System<'_> {
+    fn dofs(&self) -> usize {
+        self.tab.n
+    }
+
+    fn matrices(&self, t: f64, m: &mut [f64], c: &mut [f64], k: &mut [f64]) {
+        let tab = self.tab;
+        let n = tab.n;
+        let (i, w) = tab.locate(t);
+        let te = self.terms;
+        for r in 0..n {
+            for s in 0..n {
+                let e = r * n + s;
+                let quasi = !te.flexible_dynamics && (self.flexible[r] || self.flexible[s]);
+                if quasi {
+                    m[e] = 0.0;
+                    c[e] = 0.0;
+                } else {
+                    m[e] = tab.m.lerp(i, w, e);
+                    c[e] = tab.d[e]
+                        + if te.velocity {
+                            tab.c.lerp(i, w, e)
+                        } else {
+                            0.0
+                        };
+                }
+                let mut kv = tab.kee[e];
+                if te.dynamic {
+                    kv += tab.n0.lerp(i, w, e);
+                }
+                if te.geometric {
+                    kv += tab.g.lerp(i, w, e);
+                }
+                if r == s {
+                    kv += self.kp_dof[r];
+                }
+                k[e] = kv;
+            }
+        }
+    }
+
+    fn force(&self, t: f64, f: &mut [f64]) {
+        let (i, w) = self.tab.locate(t);
+        for (k, fk) in f.iter_mut().enumerate() {
+            let s = if self.excitation {
+                self.tab.sigma.lerp(i, w, k)
+            } else {
+                0.0
+            };
+            *fk = s + self.input[k];
+        }
+    }
+}
+
+/// Outputs of one sample (both fidelities write the same record).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Outputs {
+    /// Per joint column (scene order): e [rad], τ [N m], δe [rad], δτ [N m].
+    pub e: Vec<f64>,
+    pub tau: Vec<f64>,
+    pub de: Vec<f64>,
+    pub dtau: Vec<f64>,
+    /// Per output point: x, y, dx, dy, v [m].
+    pub points: Vec<[f64; 5]>,
+    /// Lowest frequencies (signed: negative = growth rate of an instability)
+    /// [rad/s].
+    pub omega: Vec<f64>,
+}
+
+impl Outputs {
+    pub fn new(n_joints: usize, n_points: usize, n_omega: usize) -> Outputs {
+        Outputs {
+            e: vec![0.0; n_joints],
+            tau: vec![0.0; n_joints],
+            de: vec![0.0; n_joints],
+            dtau: vec![0.0; n_joints],
+            points: vec![[0.0; 5]; n_points],
+            omega: vec![0.0; n_omega],
+        }
+    }
+
+    /// The CSV row of [`crate::engine::output::Probe`]'s columns: time,
+    /// (e, tau) per joint, (x, y, v) per point.
+    pub fn csv_row(&self, t: f64, row: &mut Vec<f64>) {
+        row.clear();
+        row.push(t);
+        for (e, tau) in self.e.iter().zip(&self.tau) {
+            row.push(*e);
+            row.push(*tau);
+        }
+        for p in &self.points {
+            row.extend_from_slice(&[p[0], p[1], p[4]]);
+        }
+    }
+}
+
+/// Geometry of the v output: θ0 per point (initial angle of r_P − r_J) and
+/// the joint column of the first joint (its rotation e_J).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    pub theta0: Vec<f64>,
+    pub joint: Option<usize>,
+}
+
+impl Frame {
+    pub fn new(mech: &Mechanism, lin: &Linearizer) -> Frame {
+        let x0 = mech.initial_coords();
+        let (jx, jy) = match mech.first_joint() {
+            Some(fj) => {
+                let c = mech.node_coords(fj.p);
+                (x0[c[0]], x0[c[1]])
+            }
+            None => (0.0, 0.0),
+        };
+        let theta0 = mech
+            .outputs()
+            .iter()
+            .map(|o| {
+                let c = mech.node_coords(o.node);
+                let (dx, dy) = (x0[c[0]] - jx, x0[c[1]] - jy);
+                if dx == 0.0 && dy == 0.0 {
+                    0.0
+                } else {
+                    dy.atan2(dx)
+                }
+            })
+            .collect();
+        let joint = mech.first_joint().and_then(|fj| {
+            lin.nominal
+                .joints
+                .iter()
+                .position(|j| j.deformation == fj.deformation)
+        });
+        Frame { theta0, joint }
+    }
+
+    /// v = (x − x_J)·n(θ0 + e_J), n(θ) = (−sin θ, cos θ).
+    pub fn v(&self, k: usize, x: f64, y: f64, xj: f64, yj: f64, e: &[f64]) -> f64 {
+        let ej = self.joint.map(|j| e[j]).unwrap_or(0.0);
+        let (s, c) = (self.theta0[k] + ej).sin_cos();
+        -s * (x - xj) + c * (y - yj)
+    }
+}
+
+/// Why a perturbation step failed.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Diverged {
+    /// Last good time [s].
+    pub time: f64,
+    pub message: String,
+}
+
+/// One perturbation simulation: tables, variant, state (allocated up front;
+/// [`Perturbation::step`] allocates nothing unless the tables must be
+/// extended beyond their end).
+pub struct Perturbation {
+    pub lin: Linearizer,
+    pub tab: Tables,
+    pub modes: ModeTable,
+    cfg: Config,
+    terms: Terms,
+    flexible: Vec<bool>,
+    kp_dof: Vec<f64>,
+    active: Vec<usize>,
+    bounds: Vec<f64>,
+    dof_names: Vec<String>,
+    frame: Frame,
+    stepper: GenAlpha,
+    pub state: GenAlphaState,
+    good: GenAlphaState,
+    input: Vec<f64>,
+    /// Held inputs δu_d per actuator.
+    du: Vec<f64>,
+}
+
+impl Perturbation {
+    /// A simulation of the tabulated linearisation with `cfg`, at rest
+    /// (δq = 0) at the first grid time.
+    pub fn new(
+        lin: Linearizer,
+        tab: Tables,
+        cfg: Config,
+    ) -> Result<Perturbation, PerturbationError> {
+        let mech = lin.mech.clone();
+        let n = mech.n_dofs();
+        let flexible: Vec<bool> = mech
+            .dofs()
+            .iter()
+            .map(|d| d.kind == DofKind::Flexible)
+            .collect();
+        if cfg.kp.len() != mech.n_actuators() {
+            return Err(PerturbationError(format!(
+                "{} gains Kp given (expected one per actuator: {})",
+                cfg.kp.len(),
+                mech.n_actuators()
+            )));
+        }
+        let mut kp_dof = vec![0.0; n];
+        for (a, &k) in mech.actuated_joints().iter().enumerate() {
+            kp_dof[k] = cfg.kp[a];
+        }
+        let params = GenAlphaParams::from_rho_inf(cfg.rho_inf).map_err(PerturbationError)?;
+        let terms = cfg.stiffening.terms();
+        let active = active_dofs(&flexible, &kp_dof);
+        let modes = ModeTable::build(&tab, terms, &kp_dof, &active, cfg.n_omega)?;
+        let frame = Frame::new(&mech, &lin);
+        let mut p = Perturbation {
+            bounds: validity_bounds(&mech),
+            dof_names: mech.dofs().iter().map(|d| d.name.clone()).collect(),
+            stepper: GenAlpha::new(n, params),
+            state: GenAlphaState::zeros(n),
+            good: GenAlphaState::zeros(n),
+            input: vec![0.0; n],
+            du: vec![0.0; mech.n_actuators()],
+            lin,
+            tab,
+            modes,
+            cfg,
+            terms,
+            flexible,
+            kp_dof,
+            active,
+            frame,
+        };
+        let t0 = p.tab.t0;
+        p.reset(t0)?;
+        Ok(p)
+    }
+
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
+
+    /// Number of flexible DOFs (the `sigma` inputs).
+    pub fn n_flexible(&self) -> usize {
+        self.flexible.iter().filter(|f| **f).count()
+    }
+
+    /// δq = δq̇ = 0 at t0, consistent accelerations (for the quasi-static
+    /// variants: q̈ = 0 on flexible DOFs and M0ee q̈e = f_e − K_e δq on the
+    /// joints).
+    pub fn reset(&mut self, t0: f64) -> Result<(), PerturbationError> {
+        self.state = GenAlphaState::zeros(self.tab.n);
+        self.state.t = t0;
+        self.stepper.reset_cache();
+        let sys = System {
+            tab: &self.tab,
+            terms: self.terms,
+            flexible: &self.flexible,
+            kp_dof: &self.kp_dof,
+            excitation: self.cfg.internal_excitation,
+            input: &self.input,
+        };
+        if self.terms.flexible_dynamics {
+            self.stepper
+                .initialize(&sys, &mut self.state)
+                .map_err(|e| PerturbationError(format!("initialisation: {e}")))?;
+        } else {
+            // joint block only (flexible rows are algebraic)
+            let n = self.tab.n;
+            let joints: Vec<usize> = (0..n).filter(|&k| !self.flexible[k]).collect();
+            let nj = joints.len();
+            if nj > 0 {
+                let (mut m, mut c, mut k, mut f) = (
+                    vec![0.0; n * n],
+                    vec![0.0; n * n],
+                    vec![0.0; n * n],
+                    vec![0.0; n],
+                );
+                sys.matrices(t0, &mut m, &mut c, &mut k);
+                sys.force(t0, &mut f);
+                let mut a = vec![0.0; nj * nj];
+                let mut b = vec![0.0; nj];
+                for (r, &i) in joints.iter().enumerate() {
+                    b[r] = f[i];
+                    for (s, &j) in joints.iter().enumerate() {
+                        a[r * nj + s] = m[i * n + j];
+                    }
+                }
+                let mut piv = vec![0; nj];
+                crate::integrator::lu_factor(&mut a, nj, &mut piv, 0.0).map_err(|_| {
+                    PerturbationError(format!("initialisation: singular joint mass at t = {t0} s"))
+                })?;
+                crate::integrator::lu_solve(&a, nj, &piv, &mut b);
+                for (r, &i) in joints.iter().enumerate() {
+                    self.state.qdd[i] = b[r];
+                    self.state.a[i] = b[r];
+                }
+            }
+        }
+        self.good.copy_from(&self.state);
+        Ok(())
+    }
+
+    /// Hold inputs: δu_d per actuator [N m], σ_in per flexible DOF.
+    pub fn set_inputs(&mut self, du: &[f64], sigma: &[f64]) {
+        self.input.fill(0.0);
+        self.du.copy_from_slice(du);
+        for (a, &k) in self.lin.mech.actuated_joints().iter().enumerate() {
+            self.input[k] += du[a];
+        }
+        let mut j = 0;
+        for k in 0..self.tab.n {
+            if self.flexible[k] {
+                self.input[k] += sigma.get(j).copied().unwrap_or(0.0);
+                j += 1;
+            }
+        }
+    }
+
+    /// Make sure the tables (and mode table) cover `t_end` (allocates when
+    /// they must grow).
+    pub fn cover(&mut self, t_end: f64) -> Result<(), PerturbationError> {
+        if self.tab.t_last() < t_end - 1e-9 * self.tab.dt {
+            self.tab.extend(&mut self.lin, t_end)?;
+            self.modes
+                .extend(&self.tab, self.terms, &self.kp_dof, &self.active)?;
+        }
+        Ok(())
+    }
+
+    /// One generalised-α step of h to `t_next` (= t + h). On failure the
+    /// state is left at the last good time and the reason names the time,
+    /// the offending DOF and the lowest (negative) stiffness eigenvalue.
+    pub fn step(&mut self, h: f64, t_next: f64) -> Result<(), Diverged> {
+        self.good.copy_from(&self.state);
+        let sys = System {
+            tab: &self.tab,
+            terms: self.terms,
+            flexible: &self.flexible,
+            kp_dof: &self.kp_dof,
+            excitation: self.cfg.internal_excitation,
+            input: &self.input,
+        };
+        let res = self.stepper.step_h(&sys, &mut self.state, h, t_next);
+        let failure = match res {
+            Err(e) => Some(e.to_string()),
+            Ok(()) if !self.state.is_finite() => Some("the state became non-finite".to_string()),
+            Ok(()) => self
+                .state
+                .q
+                .iter()
+                .enumerate()
+                .find(|(k, v)| v.abs() > self.bounds[*k])
+                .map(|(k, v)| {
+                    format!(
+                        "|{}| = {:.4} exceeds the bound {:.4} of the first-order perturbation",
+                        self.dof_names[k],
+                        v.abs(),
+                        self.bounds[k]
+                    )
+                }),
+        };
+        match failure {
+            None => Ok(()),
+            Some(why) => {
+                let time = self.good.t;
+                self.state.copy_from(&self.good);
+                Err(Diverged {
+                    time,
+                    message: self.divergence_message(t_next, &why),
+                })
+            }
+        }
+    }
+
+    fn divergence_message(&self, t: f64, why: &str) -> String {
+        let (i, _) = self.tab.locate(t);
+        let neg = self.modes.first_negative(i + 1);
+        let stiff = match neg {
+            Some((i0, _)) => {
+                let now = self.modes.at(i.min(self.tab.len() - 1), 0);
+                format!(
+                    "the stiffness of the {} variant ({}) has a negative eigenvalue: \
+                     omega^2 = {:.4} rad^2/s^2 at t = {:.3} s (first negative at t = {:.3} s, \
+                     omega^2 = {:.4} rad^2/s^2)",
+                    self.cfg.stiffening.name(),
+                    self.cfg.stiffening.description(),
+                    now,
+                    self.tab.time(i),
+                    self.tab.time(i0),
+                    self.modes.at(i0, 0)
+                )
+            }
+            None => format!(
+                "the stiffness of the {} variant stays positive definite",
+                self.cfg.stiffening.name()
+            ),
+        };
+        format!("perturbation diverged in the step to t = {t:.4} s: {why}; {stiff}")
+    }
+
+    /// Write the outputs at the current state's time.
+    pub fn sample(&self, out: &mut Outputs) {
+        let t = self.state.t;
+        let tab = &self.tab;
+        let n = tab.n;
+        let (i, w) = tab.locate(t);
+        let s = &self.state;
+        for (c, j) in self.lin.nominal.joints.iter().enumerate() {
+            let e0 = j.motion.eval(t)[0];
+            match j.role {
+                JointRole::Prescribed { index } => {
+                    let mut d = 0.0;
+                    for k in 0..n {
+                        let e = index * n + k;
+                        d += tab.rk.lerp(i, w, e) * s.q[k];
+                        if self.terms.flexible_dynamics || !self.flexible[k] {
+                            d += tab.rc.lerp(i, w, e) * s.qd[k] + tab.rm.lerp(i, w, e) * s.qdd[k];
+                        }
+                    }
+                    out.de[c] = 0.0;
+                    out.dtau[c] = d;
+                    out.e[c] = e0;
+                    out.tau[c] = tab.tau0.lerp(i, w, index) + d;
+                }
+                JointRole::Actuated { actuator, dof } => {
+                    let de = s.q[dof];
+                    let du = self.du[actuator] - self.cfg.kp[actuator] * de;
+                    out.de[c] = de;
+                    out.dtau[c] = du;
+                    out.e[c] = e0 + de;
+                    out.tau[c] = tab.u0.lerp(i, w, actuator) + du;
+                }
+            }
+        }
+        let np = out.points.len();
+        let pos = |r: usize| -> (f64, f64) {
+            let mut d = 0.0;
+            for k in 0..n {
+                d += tab.dfx.lerp(i, w, r * n + k) * s.q[k];
+            }
+            (tab.x0.lerp(i, w, r), d)
+        };
+        let (xj0, dxj) = pos(2 * np);
+        let (yj0, dyj) = pos(2 * np + 1);
+        for k in 0..np {
+            let (x0, dx) = pos(2 * k);
+            let (y0, dy) = pos(2 * k + 1);
+            let (x, y) = (x0 + dx, y0 + dy);
+            let v = self.frame.v(k, x, y, xj0 + dxj, yj0 + dyj, &out.e);
+            out.points[k] = [x, y, dx, dy, v];
+        }
+        for (r, o) in out.omega.iter_mut().enumerate() {
+            *o = if r < self.modes.r {
+                let a = self.modes.at(i, r);
+                let b = if w > 0.0 { self.modes.at(i + 1, r) } else { a };
+                super::modes::signed_frequency(a + w * (b - a))
+            } else {
+                f64::NAN
+            };
+        }
+    }
+
+    pub fn frame(&self) -> &Frame {
+        &self.frame
+    }
+}
