@@ -194,3 +194,13 @@ pub fn rel_error(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
     let den = b.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
     num / den
 }
+
+/// [`rel_error`] restricted to the DOFs `dofs`.
+pub fn rel_error_on(a: &[Vec<f64>], b: &[Vec<f64>], dofs: &[usize]) -> f64 {
+    let pick = |v: &[Vec<f64>]| -> Vec<Vec<f64>> {
+        v.iter()
+            .map(|x| dofs.iter().map(|&i| x[i]).collect())
+            .collect()
+    };
+    rel_error(&pick(a), &pick(b))
+}
