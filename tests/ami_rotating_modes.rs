@@ -70,8 +70,7 @@ fn derivative_errors(nt: usize) -> [f64; 3] {
         let r = rot(th);
         let dr = [-th.sin(), -th.cos(), th.cos(), -th.sin()];
         for i in 0..2 {
-            for j in 0..2 {
-                let s = sign[j];
+            for (j, &s) in sign.iter().enumerate() {
                 let e = i * 2 + j;
                 let exact = [
                     s * r[e],
