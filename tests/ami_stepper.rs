@@ -122,3 +122,34 @@ fn non_finite_state_rolls_back_to_the_last_good_sub_step() {
     assert!((ami.time() - 0.05).abs() < 1e-15);
     assert!(ami.state().is_finite());
 }
+
+#[test]
+fn precomputed_mode_acceleration_equals_the_direct_formula_on_the_grid() {
+    // grid step 0.05 s; communication step 0.025 s alternates grid points
+    // and mid-points
+    let tab = small(f64::INFINITY);
+    let mut ami = integrator(&tab);
+    let (mut op, mut direct) = ([0.0; 3], [0.0; 3]);
+    let (mut on_grid, mut between) = (0.0f64, 0.0f64);
+    let mut scale = 0.0f64;
+    for j in 0..60 {
+        ami.step(j as f64 * 0.025, 0.025, 0.005, &[1.0]).unwrap();
+        ami.delta_q(&mut op).unwrap();
+        ami.delta_q_mam(&mut direct).unwrap();
+        let diff = op
+            .iter()
+            .zip(&direct)
+            .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        scale = direct.iter().fold(scale, |m, v| m.max(v.abs()));
+        if j % 2 == 1 {
+            on_grid = on_grid.max(diff);
+        } else {
+            between = between.max(diff);
+        }
+    }
+    println!(
+        "|operator − direct|: on grid {on_grid:.2e}, between {between:.2e}, scale {scale:.2e}"
+    );
+    assert!(on_grid < 1e-12 * scale, "{on_grid}");
+    assert!(between < 1e-3 * scale, "{between}");
+}

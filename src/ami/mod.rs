@@ -36,6 +36,7 @@
 //!   locked, and the coupling enters through TᵀM0T (Φᵀ M0,εe …). MAM is then
 //!   applied on the ε partition only (K0,εε is invertible, K0 is not).
 
+pub mod mam;
 pub mod modal;
 pub mod reduced;
 pub mod stepper;

@@ -8,6 +8,7 @@
 use std::cell::RefCell;
 use std::sync::Arc;
 
+use super::mam::MamOperator;
 use super::modal::ModalTrack;
 use super::reduced::{ReducedModel, ReducedSystem};
 use super::{AmiConfig, AmiTables, Correction};
@@ -23,6 +24,8 @@ const STATE_TAG: f64 = 1.0e6 + 5.0;
 pub struct AmiIntegrator {
     tables: Arc<AmiTables>,
     model: ReducedModel,
+    /// The precomputed MAM operator (with `Correction::Acceleration`).
+    mam: Option<MamOperator>,
     config: AmiConfig,
     stepper: GenAlpha,
     state: GenAlphaState,
@@ -57,6 +60,10 @@ impl AmiIntegrator {
         config: AmiConfig,
     ) -> Result<Self, String> {
         let model = ReducedModel::build(&tables, track, config.modes, config.frozen)?;
+        let mam = match config.correction {
+            Correction::Acceleration => Some(MamOperator::build(&tables, &model)?),
+            Correction::Displacement => None,
+        };
         let (n, r, ns) = (model.n, model.r, model.modal.len());
         let m_in = tables.data.m;
         Ok(AmiIntegrator {
@@ -82,6 +89,7 @@ impl AmiIntegrator {
             piv_r: vec![0; r],
             tables,
             model,
+            mam,
             config,
         })
     }
@@ -270,7 +278,37 @@ impl AmiIntegrator {
                 out.copy_from_slice(&self.q);
                 Ok(())
             }
-            Correction::Acceleration => self.delta_q_mam(out),
+            Correction::Acceleration => {
+                self.mdm();
+                out.copy_from_slice(&self.q);
+                let Some(op) = &self.mam else {
+                    return self.delta_q_mam(out);
+                };
+                let t = self.state.t;
+                let at = self.tables.data.locate(t);
+                let load = match &self.tables.load {
+                    Some(f) => {
+                        f(t, &mut self.rv);
+                        Some(&self.rv[..])
+                    }
+                    None => None,
+                };
+                let s = &self.state;
+                op.apply(
+                    at,
+                    &self.model.modal,
+                    &s.q,
+                    &s.qd,
+                    &s.qdd,
+                    &self.u,
+                    load,
+                    &mut self.rhs,
+                );
+                for (i, &a) in self.model.modal.iter().enumerate() {
+                    out[a] = self.rhs[i];
+                }
+                Ok(())
+            }
         }
     }
 
@@ -280,7 +318,9 @@ impl AmiIntegrator {
         out.copy_from_slice(&self.qd);
     }
 
-    /// MAM (slide 14) on the modal partition S:
+    /// MAM (slide 14) on the modal partition S, evaluated directly (one LU of
+    /// the interpolated K0,SS; the reference for the precomputed
+    /// [`MamOperator`] that [`AmiIntegrator::delta_q`] uses):
     /// δq_S = K0,SS⁻¹ (r_S − (M0 δq̈ + C0 δq̇)_S − K0,SP δq_P) with the MDM
     /// δq, δq̇, δq̈ and r(t) at the state's time; δq_P = z_P. Error if K0,SS
     /// is singular.

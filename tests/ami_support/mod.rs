@@ -3,6 +3,7 @@
 #![allow(dead_code)]
 
 use std::collections::BTreeMap;
+use std::f64::consts::PI;
 use std::sync::Arc;
 
 use flexplant::ami::{AmiConfig, AmiIntegrator, AmiTables, Correction, FullLtv, ModalTrack};
@@ -203,4 +204,82 @@ pub fn rel_error_on(a: &[Vec<f64>], b: &[Vec<f64>], dofs: &[usize]) -> f64 {
             .collect()
     };
     rel_error(&pick(a), &pick(b))
+}
+
+/// A random `n`-DOF LTV on a uniform grid of `nt` points over [0, t_end]:
+/// M = I + A Aᵀ/(4N) (random A); K(t) = M Ψ (Λ + s(t) B) Ψᵀ M with Ψ the
+/// M-orthonormal modes of a random SPD matrix, Λ = diag((2 + 3i)²) [rad²/s²]
+/// and B symmetric random with |B_ij| ≤ 0.03 ω_i ω_j, s(t) = sin²(πt/t_end);
+/// C = 0.05 M + 0.001 K. With `joints` the DOFs 0 and 1 get zero stiffness
+/// (free joints, singular K) and stay physical. Load
+/// r(t) = p (1 − cos t) with a random p, plus u = 1 on DOF 0.
+pub fn random_system(n: usize, t_end: f64, nt: usize, joints: bool) -> Arc<AmiTables> {
+    let mut rng = Rng(0x0030_d0f5);
+    let mut m = random_spd(&mut rng, n, 0.0);
+    for v in m.iter_mut() {
+        *v /= 4.0 * n as f64;
+    }
+    for i in 0..n {
+        m[i * n + i] += 1.0;
+    }
+    let kref = random_spd(&mut rng, n, 1.0);
+    let (_, psi) = flexplant::ami::modal::symmetric_modes(&kref, &m, n).unwrap();
+    let omega: Vec<f64> = (0..n).map(|i| 2.0 + 3.0 * i as f64).collect();
+    let mut b = vec![0.0; n * n];
+    for i in 0..n {
+        for j in 0..=i {
+            let v = 0.03 * rng.next() * omega[i] * omega[j];
+            b[i * n + j] = v;
+            b[j * n + i] = v;
+        }
+    }
+    let p: Vec<f64> = (0..n).map(|_| 20.0 * rng.next()).collect();
+    let mp = matmul(&m, &psi, n, n, n);
+    let mpt = transpose(&mp, n, n);
+    let mm = m.clone();
+    let data = tables(
+        &grid(t_end, nt),
+        n,
+        move |tk| {
+            let s = (PI * tk / t_end).sin().powi(2);
+            let mut lam = b.clone();
+            for v in lam.iter_mut() {
+                *v *= s;
+            }
+            for i in 0..n {
+                lam[i * n + i] += omega[i] * omega[i];
+            }
+            let mut k = matmul(&matmul(&mp, &lam, n, n, n), &mpt, n, n, n);
+            if joints {
+                for i in 0..n {
+                    for j in 0..2 {
+                        k[i * n + j] = 0.0;
+                        k[j * n + i] = 0.0;
+                    }
+                }
+            }
+            let c: Vec<f64> = mm
+                .iter()
+                .zip(&k)
+                .map(|(a, b)| 0.05 * a + 0.001 * b)
+                .collect();
+            (mm.clone(), c, k)
+        },
+        &{
+            let mut e0 = vec![0.0; n];
+            e0[0] = 1.0;
+            e0
+        },
+    );
+    let mut tab = AmiTables::all_modal(Arc::new(data));
+    if joints {
+        tab.modal = (2..n).collect();
+    }
+    tab.load = Some(Arc::new(move |t: f64, r: &mut [f64]| {
+        let f = 1.0 - t.cos();
+        for (ri, pi) in r.iter_mut().zip(&p) {
+            *ri = pi * f;
+        }
+    }));
+    Arc::new(tab)
 }

@@ -1,0 +1,181 @@
+//! The mode-acceleration output as a precomputed linear operator on the
+//! grid, so that an output costs O(|S|·(|S| + 3r)) instead of an |S|×|S| LU.
+//!
+//! With δq = T z, δq̇ = T ż + Ṫ z, δq̈ = T z̈ + 2Ṫ ż + T̈ z, slide 14's MAM on
+//! the modal partition S (physical DOFs P kept as δq_P = z_P) is
+//!
+//! ```text
+//!   δq_S = G r_S + A_z z + A_ż ż + A_z̈ z̈,     G = K0,SS⁻¹,
+//!   A_z̈ = −G (M0 T)_S,  A_ż = −G (2 M0 Ṫ + C0 T)_S,
+//!   A_z = −G (M0 T̈ + C0 Ṫ)_S − G K0,SP T_P
+//! ```
+//!
+//! G, A = [A_z A_ż A_z̈], G B_S and G s_S are formed exactly at every grid
+//! point and interpolated linearly in t (like every other table): exact for
+//! a time-invariant system and at the grid points, O(Δt²) between them.
+
+// Dense numerics index several arrays by the same loop variable.
+#![allow(clippy::needless_range_loop)]
+
+use nalgebra::DMatrix;
+
+use super::reduced::ReducedModel;
+use super::AmiTables;
+use crate::ltv::data::{GridPoint, Table};
+
+/// The MAM operator of one [`ReducedModel`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct MamOperator {
+    /// |S|, r, inputs m.
+    pub ns: usize,
+    pub r: usize,
+    pub m: usize,
+    /// G = K0,SS⁻¹ (|S|×|S|).
+    pub compliance: Table,
+    /// [A_z A_ż A_z̈] (|S|×3r).
+    pub state_map: Table,
+    /// G B_S (|S|×m).
+    pub input: Table,
+    /// G s_S (|S|), if the tables have s.
+    pub excitation: Option<Table>,
+}
+
+impl MamOperator {
+    /// Form the operator on the grid. Error if K0,SS is singular at a grid
+    /// point (with its time).
+    pub fn build(tables: &AmiTables, model: &ReducedModel) -> Result<MamOperator, String> {
+        let d = &*tables.data;
+        let (n, r, m_in) = (d.n, model.r, d.m);
+        let (modal, phys) = (&model.modal, &model.phys);
+        let ns = modal.len();
+        let nt = d.t.len();
+        let basis_const = model.basis.is_constant();
+        let nk = if basis_const && d.matrices_constant() {
+            1
+        } else {
+            nt
+        };
+        let (mut g_all, mut a_all) = (Vec::new(), Vec::new());
+        let mut g_mats = Vec::with_capacity(nk);
+        for k in 0..nk {
+            let full = |tb: &Table| DMatrix::from_row_slice(n, n, tb.slice(k));
+            let (mm, cm, km) = (full(&d.mass), full(&d.damping), full(&d.stiffness));
+            let bas = |tb: &Table| DMatrix::from_row_slice(n, r, tb.slice(k));
+            let (t0, t1, t2) = (bas(&model.basis), bas(&model.basis_d), bas(&model.basis_dd));
+            let kss = DMatrix::from_fn(ns, ns, |i, j| km[(modal[i], modal[j])]);
+            let g = kss.lu().try_inverse().ok_or_else(|| {
+                format!(
+                    "AMI mode acceleration: K0 on the modal DOFs is singular at t = {} s",
+                    d.t[k]
+                )
+            })?;
+            let rows = |a: &DMatrix<f64>| DMatrix::from_fn(ns, r, |i, j| a[(modal[i], j)]);
+            let mut kp_tp = DMatrix::zeros(ns, r);
+            for i in 0..ns {
+                for j in 0..r {
+                    kp_tp[(i, j)] = phys
+                        .iter()
+                        .map(|&p| km[(modal[i], p)] * t0[(p, j)])
+                        .sum::<f64>();
+                }
+            }
+            let a_z = -(&g * (rows(&(&mm * &t2 + &cm * &t1)) + kp_tp));
+            let a_zd = -(&g * rows(&(2.0 * (&mm * &t1) + &cm * &t0)));
+            let a_zdd = -(&g * rows(&(&mm * &t0)));
+            for i in 0..ns {
+                for j in 0..ns {
+                    g_all.push(g[(i, j)]);
+                }
+                for a in [&a_z, &a_zd, &a_zdd] {
+                    for j in 0..r {
+                        a_all.push(a[(i, j)]);
+                    }
+                }
+            }
+            g_mats.push(g);
+        }
+        let g_at = |k: usize| &g_mats[k.min(nk - 1)];
+        let in_slices = if nk == 1 && d.input.is_constant() {
+            1
+        } else {
+            nt
+        };
+        let mut gb = Vec::new();
+        for k in 0..in_slices {
+            let b = d.input.slice(k);
+            let bs = DMatrix::from_fn(ns, m_in, |i, j| b[modal[i] * m_in + j]);
+            let p = g_at(k) * bs;
+            for i in 0..ns {
+                for j in 0..m_in {
+                    gb.push(p[(i, j)]);
+                }
+            }
+        }
+        let excitation = d.excitation.as_ref().map(|s| {
+            let slices = if nk == 1 && s.is_constant() { 1 } else { nt };
+            let mut v = Vec::new();
+            for k in 0..slices {
+                let sk = s.slice(k);
+                let ss = DMatrix::from_fn(ns, 1, |i, _| sk[modal[i]]);
+                v.extend((g_at(k) * ss).iter().copied());
+            }
+            table(v, ns)
+        });
+        Ok(MamOperator {
+            ns,
+            r,
+            m: m_in,
+            compliance: table(g_all, ns * ns),
+            state_map: table(a_all, ns * 3 * r),
+            input: table(gb, ns * m_in),
+            excitation,
+        })
+    }
+
+    /// δq_S at `at` from the modal state (z, ż, z̈), the held input `u` and
+    /// the callback load on all n DOFs (`load`, if any) into `out` (length
+    /// |S|, `modal` order). No allocation.
+    #[allow(clippy::too_many_arguments)]
+    pub fn apply(
+        &self,
+        at: GridPoint,
+        modal: &[usize],
+        z: &[f64],
+        zd: &[f64],
+        zdd: &[f64],
+        u: &[f64],
+        load: Option<&[f64]>,
+        out: &mut [f64],
+    ) {
+        let (ns, r, m) = (self.ns, self.r, self.m);
+        for i in 0..ns {
+            let mut v = match &self.excitation {
+                Some(s) => s.value(at, i),
+                None => 0.0,
+            };
+            for (j, &uj) in u.iter().enumerate() {
+                v += self.input.value(at, i * m + j) * uj;
+            }
+            if let Some(l) = load {
+                for (j, &s) in modal.iter().enumerate() {
+                    v += self.compliance.value(at, i * ns + j) * l[s];
+                }
+            }
+            let row = i * 3 * r;
+            for j in 0..r {
+                v += self.state_map.value(at, row + j) * z[j]
+                    + self.state_map.value(at, row + r + j) * zd[j]
+                    + self.state_map.value(at, row + 2 * r + j) * zdd[j];
+            }
+            out[i] = v;
+        }
+    }
+}
+
+fn table(data: Vec<f64>, len: usize) -> Table {
+    Table {
+        slices: data.len() / len.max(1),
+        len,
+        data,
+    }
+}
