@@ -22,8 +22,12 @@
 //!    δq = T z, and the modal LTV on the grid:
 //!    M̂ = TᵀM0T, Ĉ = TᵀC0T + 2TᵀM0Ṫ, K̂ = TᵀK0T + TᵀC0Ṫ + TᵀM0T̈,
 //!    σ̂ = Tᵀr; `frozen` uses T(t0) and Ṫ = T̈ = 0.
-//! 3. [`stepper::AmiIntegrator`] — generalised-α on the modal LTV
+//! 3. [`mam::MamOperator::build`] (MAM only) — the mode-acceleration
+//!    output as a linear map of (r, z, ż, z̈) formed at every grid point.
+//! 4. [`stepper::AmiIntegrator`] — generalised-α on the modal LTV
 //!    ([`crate::integrator`]), with MDM or MAM output of δq.
+//!
+//! Speed: `cargo run --release --example bench_ami` (30 DOFs).
 //!
 //! Choice of the modal set (documented decision):
 //! - **Joints prescribed** (δe ≡ 0): give tables of the flexible DOFs ε only
