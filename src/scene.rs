@@ -166,10 +166,8 @@ fn backticked(message: &str) -> Option<String> {
 pub fn build_plant(scene: &Scene) -> Result<Arc<dyn PlantModel>, SceneError> {
     match scene.kind {
         PlantKind::Ltv => Ok(Arc::new(crate::ltv::LtvModel::from_scene(scene)?)),
-        PlantKind::Mechanism => Err(SceneError::field(
-            scene,
-            "plant.kind",
-            "the mechanism plant is not available in this build",
+        PlantKind::Mechanism => Ok(Arc::new(
+            crate::perturbation::plant::MechanismModel::from_scene(scene)?,
         )),
     }
 }

@@ -240,6 +240,37 @@ impl Simulator {
         Ok(())
     }
 
+    /// Continue from a saved [`State`] (a clone of [`Simulator::state`] of a
+    /// simulator of the same mechanism): q, q̇, q̈, a, t and the nodal
+    /// coordinates x (the Newton start of the kinematics, so the same
+    /// assembly branch is found) are restored; the iteration matrix is
+    /// refreshed at the next step.
+    pub fn restore(&mut self, s: &State) -> Result<(), SimError> {
+        if s.q.len() != self.state.q.len() || s.x.len() != self.state.x.len() {
+            return Err(SimError::Input(format!(
+                "saved state has {} DOFs and {} coordinates (expected {} and {})",
+                s.q.len(),
+                s.x.len(),
+                self.state.q.len(),
+                self.state.x.len()
+            )));
+        }
+        self.state.clone_from(s);
+        self.ev.kin.x.copy_from_slice(&s.x);
+        let mech = self.mech.clone();
+        let inp = Inputs {
+            t: s.t,
+            u: &self.u,
+            load_scale: 1.0,
+        };
+        let st = &self.state;
+        self.ev
+            .residual(&mech, &st.q, &st.qd, &st.qdd, inp, &mut self.r)?;
+        self.lu_h = f64::NAN;
+        self.prev.clone_from(&self.state);
+        Ok(())
+    }
+
     /// Actuator inputs u (held constant over the next steps).
     pub fn set_inputs(&mut self, u: &[f64]) -> Result<(), SimError> {
         if u.len() != self.u.len() || u.iter().any(|v| !v.is_finite()) {

@@ -239,10 +239,13 @@ pub struct LinearPoint {
     pub rm: Vec<f64>,
     pub rc: Vec<f64>,
     pub rk: Vec<f64>,
-    /// Nominal positions of the output points and of the first joint's node
-    /// (last pair) [m].
+    /// Nominal offsets r_P − r_J of the output points from the first joint's
+    /// node, in the frame of the first joint (rotated by −e0_J(t), so they
+    /// interpolate well while the mechanism turns), then the absolute position
+    /// of that node (last pair) [m].
     pub x0: Vec<f64>,
-    /// Their first-order transfer rows ∂x/∂q (same row order as `x0`).
+    /// Their first-order transfer rows ∂(r_P − r_J)/∂q, same frame, then
+    /// ∂r_J/∂q (same row order as `x0`).
     pub dfx: Vec<f64>,
     /// All nominal stress resultants σ0 of the rigidified model (one per
     /// deformation; reactions of rigid deformations included).
@@ -274,6 +277,8 @@ pub struct Linearizer {
     u_nom: Vec<f64>,
     /// Coordinate indices (x, y) of the output points, then of the frame node.
     out_coords: Vec<usize>,
+    /// Joint column of the first joint (frame of the output offsets).
+    frame_joint: Option<usize>,
     pub point: LinearPoint,
 }
 
@@ -318,6 +323,12 @@ impl Linearizer {
             zero_u: z(na),
             u_nom: z(na),
             out_coords,
+            frame_joint: mech.first_joint().and_then(|fj| {
+                nominal
+                    .joints
+                    .iter()
+                    .position(|j| j.deformation == fj.deformation)
+            }),
             point: LinearPoint {
                 t: 0.0,
                 m: z(n * n),
@@ -451,6 +462,7 @@ impl Linearizer {
             t,
         )
         .map_err(at_t)?;
+        let (s, co) = self.frame_angle(t).sin_cos();
         let p = &mut self.point;
         p.kee.copy_from_slice(&split.elastic);
         p.g.copy_from_slice(&split.geometric);
@@ -470,7 +482,7 @@ impl Linearizer {
                 p.c[i * n + j] -= dij;
             }
         }
-        // outputs: nominal positions and transfer rows
+        // outputs: nominal positions and transfer rows in the joint frame
         self.ev.kin.transfer(&mech, &mut self.df);
         let ncol = n + mech.n_prescribed();
         for (r, &c) in self.out_coords.iter().enumerate() {
@@ -479,7 +491,30 @@ impl Linearizer {
                 p.dfx[r * n + j] = self.df[c * ncol + j];
             }
         }
+        let nr = self.out_coords.len();
+        let (jx, jy) = (nr - 2, nr - 1);
+        for k in 0..nr / 2 - 1 {
+            let (a, b) = (2 * k, 2 * k + 1);
+            let (dx, dy) = (p.x0[a] - p.x0[jx], p.x0[b] - p.x0[jy]);
+            p.x0[a] = co * dx + s * dy;
+            p.x0[b] = -s * dx + co * dy;
+            for j in 0..n {
+                let dx = p.dfx[a * n + j] - p.dfx[jx * n + j];
+                let dy = p.dfx[b * n + j] - p.dfx[jy * n + j];
+                p.dfx[a * n + j] = co * dx + s * dy;
+                p.dfx[b * n + j] = -s * dx + co * dy;
+            }
+        }
         Ok(&self.point)
+    }
+
+    /// Nominal rotation e0_J(t) [rad] of the first joint (0 if none): the
+    /// frame the output offsets are tabulated in.
+    pub fn frame_angle(&self, t: f64) -> f64 {
+        match self.frame_joint {
+            Some(j) => self.nominal.joints[j].motion.eval(t)[0],
+            None => 0.0,
+        }
     }
 
     /// The full mechanism's evaluator after [`Linearizer::at`] (kinematics,

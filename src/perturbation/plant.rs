@@ -1,1 +1,1057 @@
-//! placeholder
+//! The mechanism FMU (`[plant] kind = "mechanism"`): one interface for every
+//! fidelity.
+//!
+//! Variables (value reference = position in this order):
+//!
+//! | name | causality | type | meaning |
+//! |---|---|---|---|
+//! | `fidelity` | parameter (fixed) | Enumeration `Fidelity` | 1 `nonlinear`, 2 `perturbation` (default) |
+//! | `stiffening` | parameter (fixed) | Enumeration `Stiffening` | 1 `full`, 2 `quasiStatic`, 3 `noRotation`, 4 `static`, 5 `noGeometric` |
+//! | `internalExcitation` | parameter (fixed) | Boolean | apply σεm0(t) (default true) |
+//! | `maxStep` | parameter (tunable) | Real [s] | largest internal step |
+//! | `rhoInf` | parameter (fixed) | Real | generalised-α ρ∞ |
+//! | `grid` | parameter (fixed) | Real [s] | linearisation grid step |
+//! | `Kp[i]` | parameter (fixed) | Real [N m/rad] | proportional gain of actuator i inside the plant |
+//! | `du[i]` | input | Real [N.m] | actuator torque perturbation δu_d |
+//! | `sigma[j]` | input | Real [N or N.m] | extra internal excitation on flexible DOF j |
+//! | `de[i]` | output | Real [rad] | joint deviation e − e0(t) (0 for prescribed joints) |
+//! | `dtau[i]` | output | Real [N.m] | torque perturbation: reaction of a prescribed joint, δu_d − Kp δe of an actuated one |
+//! | `P.x`, `P.y` | output | Real [m] | absolute position of output point P |
+//! | `P.dx`, `P.dy` | output | Real [m] | deviation from the nominal rigid position |
+//! | `P.v` | output | Real [m] | transverse deflection in the frame of the first joint |
+//! | `omega[r]` | output | Real [rad/s] | lowest natural frequencies at t (negative: growth rate of an instability) |
+//!
+//! Initialisation computes the nominal motion and the linearisation tables
+//! over the default experiment (both fidelities: the nonlinear one uses them
+//! for u0(t), the nominal outputs and ω); the time it took is logged
+//! (category logSolver) at the first step. Changing a parameter that
+//! affects them (grid) recomputes them; changing the variant, Kp or ρ∞ only
+//! rebuilds the mode table and the stepper. The nonlinear fidelity applies
+//! u = u0(t) + δu_d − Kp (e − e0(t)) to the nonlinear engine.
+
+// Dense numerics index several arrays by the same loop variable.
+#![allow(clippy::needless_range_loop)]
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use model_description::{
+    Causality, DefaultExperiment, Enumeration, Initial, Kind, ModelDescription, Variability,
+    Variable,
+};
+
+use crate::engine::element::ElementKind;
+use crate::engine::integrate::{NewtonOptions, SimError, Simulator, State as SimState};
+use crate::engine::model::DofKind;
+use crate::engine::scene::{MechanismScene, Overrides};
+use crate::integrator::GenAlphaParams;
+use crate::ltv::LtvInstance;
+use crate::plant::{PlantError, PlantInstance, PlantModel, SolverLog, StepError};
+use crate::scene::{Scene, SceneError};
+
+use super::linearize::{JointRole, Linearizer, Tables};
+use super::solver::{Config, Outputs, Perturbation};
+use super::{Settings, Stiffening};
+
+/// The fidelities (FMI enumeration items 1, 2; `ami` will be 3).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Fidelity {
+    Nonlinear,
+    Perturbation,
+}
+
+impl Fidelity {
+    fn from_item(v: f64) -> Option<Fidelity> {
+        match v as i64 {
+            1 => Some(Fidelity::Nonlinear),
+            2 => Some(Fidelity::Perturbation),
+            _ => None,
+        }
+    }
+    fn item(self) -> f64 {
+        match self {
+            Fidelity::Nonlinear => 1.0,
+            Fidelity::Perturbation => 2.0,
+        }
+    }
+}
+
+/// Value references of the variable table.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Layout {
+    pub fidelity: usize,
+    pub stiffening: usize,
+    pub excitation: usize,
+    pub max_step: usize,
+    pub rho_inf: usize,
+    pub grid: usize,
+    /// first `Kp[i]`, one per actuator
+    pub kp: usize,
+    pub du: usize,
+    pub sigma: usize,
+    pub de: usize,
+    pub dtau: usize,
+    /// 5 per output point: x, y, dx, dy, v
+    pub points: usize,
+    pub omega: usize,
+    pub len: usize,
+    pub n_act: usize,
+    pub n_flex: usize,
+    pub n_joints: usize,
+    pub n_points: usize,
+    pub n_omega: usize,
+}
+
+/// The immutable mechanism plant.
+pub struct MechanismModel {
+    scene: Arc<MechanismScene>,
+    settings: Settings,
+    layout: Layout,
+    /// Flexible DOF units: "N" (beam deformation) or "N.m" (hinge).
+    sigma_units: Vec<&'static str>,
+    joint_names: Vec<String>,
+}
+
+impl MechanismModel {
+    /// Build the plant of a mechanism scene (errors name file, line, field).
+    pub fn from_scene(scene: &Scene) -> Result<MechanismModel, SceneError> {
+        let settings = Settings::from_scene(scene)?;
+        let ms = crate::engine::scene::load(scene, &Overrides::default())?;
+        let lin = Linearizer::new(&ms).map_err(|e| SceneError::field(scene, "hinges", e.0))?;
+        let mech = &ms.mechanism;
+        let sigma_units: Vec<&'static str> = mech
+            .dofs()
+            .iter()
+            .filter(|d| d.kind == DofKind::Flexible)
+            .map(|d| match mech.elements()[d.element.0].kind {
+                ElementKind::PlanarBeam(_) => "N",
+                ElementKind::PlanarHinge(_) => "N.m",
+            })
+            .collect();
+        let n_act = mech.n_actuators();
+        let n_flex = sigma_units.len();
+        let n_joints = lin.nominal.joints.len();
+        let n_points = mech.outputs().len();
+        let n_omega = n_flex.min(3);
+        let kp = 6;
+        let du = kp + n_act;
+        let sigma = du + n_act;
+        let de = sigma + n_flex;
+        let dtau = de + n_joints;
+        let points = dtau + n_joints;
+        let omega = points + 5 * n_points;
+        let layout = Layout {
+            fidelity: 0,
+            stiffening: 1,
+            excitation: 2,
+            max_step: 3,
+            rho_inf: 4,
+            grid: 5,
+            kp,
+            du,
+            sigma,
+            de,
+            dtau,
+            points,
+            omega,
+            len: omega + n_omega,
+            n_act,
+            n_flex,
+            n_joints,
+            n_points,
+            n_omega,
+        };
+        Ok(MechanismModel {
+            joint_names: lin.nominal.joints.iter().map(|j| j.name.clone()).collect(),
+            scene: Arc::new(ms),
+            settings,
+            layout,
+            sigma_units,
+        })
+    }
+
+    pub fn layout(&self) -> Layout {
+        self.layout
+    }
+
+    /// Start values of every variable (value reference = index).
+    pub fn start_values(&self) -> Vec<f64> {
+        self.description()
+            .variables
+            .iter()
+            .map(|v| v.start.unwrap_or(0.0))
+            .collect()
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn var(
+    name: String,
+    description: String,
+    causality: Causality,
+    variability: Variability,
+    initial: Option<Initial>,
+    kind: Kind,
+    unit: Option<&str>,
+    start: Option<f64>,
+) -> Variable {
+    Variable {
+        name,
+        description,
+        causality,
+        variability,
+        initial,
+        kind,
+        unit: unit.map(str::to_string),
+        start,
+    }
+}
+
+impl PlantModel for MechanismModel {
+    fn description(&self) -> ModelDescription {
+        let l = self.layout;
+        let sim = &self.scene.simulation;
+        let mech = &self.scene.mechanism;
+        let mut v = Vec::with_capacity(l.len);
+        use Causality::*;
+        use Variability::*;
+        let par = |name: &str, d: &str, var_: Variability, kind: Kind, unit, start| {
+            var(
+                name.into(),
+                d.into(),
+                Parameter,
+                var_,
+                Some(Initial::Exact),
+                kind,
+                unit,
+                Some(start),
+            )
+        };
+        v.push(par(
+            "fidelity",
+            "model fidelity: nonlinear (full flexible multibody engine with u0(t) + du) or perturbation (LTV model along the nominal rigid motion)",
+            Fixed,
+            Kind::Enumeration("Fidelity".into()),
+            None,
+            Fidelity::Perturbation.item(),
+        ));
+        v.push(par(
+            "stiffening",
+            "superposition variant of the perturbation model (slides 8-9): full, quasiStatic, noRotation, static, noGeometric",
+            Fixed,
+            Kind::Enumeration("Stiffening".into()),
+            None,
+            (Stiffening::ALL
+                .iter()
+                .position(|s| *s == self.settings.stiffening)
+                .unwrap_or(0)
+                + 1) as f64,
+        ));
+        v.push(par(
+            "internalExcitation",
+            "apply the nominal stress resultants sigma_em0(t) as internal excitation (false: they must come in through sigma[j])",
+            Fixed,
+            Kind::Boolean,
+            None,
+            1.0,
+        ));
+        v.push(par(
+            "maxStep",
+            "largest internal integration step [s]; each communication step h is split into ceil(h/maxStep) equal sub-steps",
+            Tunable,
+            Kind::Real,
+            Some("s"),
+            sim.step,
+        ));
+        v.push(par(
+            "rhoInf",
+            "generalised-alpha spectral radius at infinity in [0, 1]",
+            Fixed,
+            Kind::Real,
+            Some("1"),
+            sim.rho_inf,
+        ));
+        v.push(par(
+            "grid",
+            "time step of the linearisation grid along the nominal trajectory [s]",
+            Fixed,
+            Kind::Real,
+            Some("s"),
+            self.settings.grid,
+        ));
+        for a in 0..l.n_act {
+            v.push(par(
+                &format!("Kp[{}]", a + 1),
+                &format!(
+                    "proportional gain of actuator {} inside the plant [N m/rad]: du = du_d - Kp de",
+                    a + 1
+                ),
+                Fixed,
+                Kind::Real,
+                None,
+                0.0,
+            ));
+        }
+        for a in 0..l.n_act {
+            v.push(var(
+                format!("du[{}]", a + 1),
+                format!(
+                    "torque perturbation of actuator {} (held over a communication step); the nonlinear fidelity applies u0(t) + du",
+                    a + 1
+                ),
+                Input,
+                Continuous,
+                None,
+                Kind::Real,
+                Some("N.m"),
+                Some(0.0),
+            ));
+        }
+        let flex: Vec<String> = mech
+            .dofs()
+            .iter()
+            .filter(|d| d.kind == DofKind::Flexible)
+            .map(|d| {
+                format!(
+                    "deformation {} of element {}",
+                    d.local + 1,
+                    mech.elements()[d.element.0].name
+                )
+            })
+            .collect();
+        for (j, unit) in self.sigma_units.iter().enumerate() {
+            v.push(var(
+                format!("sigma[{}]", j + 1),
+                format!(
+                    "extra internal excitation (stress resultant) on flexible DOF {} ({})",
+                    j + 1,
+                    flex[j]
+                ),
+                Input,
+                Continuous,
+                None,
+                Kind::Real,
+                Some(unit),
+                Some(0.0),
+            ));
+        }
+        let out = |name: String, d: String, unit: &str| {
+            var(
+                name,
+                d,
+                Output,
+                Continuous,
+                Some(Initial::Calculated),
+                Kind::Real,
+                Some(unit),
+                None,
+            )
+        };
+        for (i, n) in self.joint_names.iter().enumerate() {
+            v.push(out(
+                format!("de[{}]", i + 1),
+                format!("deviation of joint `{n}` from its nominal motion e0(t) (0 if prescribed)"),
+                "rad",
+            ));
+        }
+        for (i, n) in self.joint_names.iter().enumerate() {
+            v.push(out(
+                format!("dtau[{}]", i + 1),
+                format!(
+                    "torque perturbation of joint `{n}`: reaction perturbation if prescribed, du - Kp de if actuated"
+                ),
+                "N.m",
+            ));
+        }
+        for o in mech.outputs() {
+            for (s, d) in [
+                ("x", "absolute x position"),
+                ("y", "absolute y position"),
+                ("dx", "x deviation from the nominal rigid position"),
+                ("dy", "y deviation from the nominal rigid position"),
+                ("v", "transverse deflection in the frame of the first joint"),
+            ] {
+                v.push(out(
+                    format!("{}.{s}", o.name),
+                    format!("{d} of output point `{}`", o.name),
+                    "m",
+                ));
+            }
+        }
+        for r in 0..l.n_omega {
+            v.push(out(
+                format!("omega[{}]", r + 1),
+                format!(
+                    "natural frequency {} of the linearisation at the current time (constrained joints; negative: growth rate of an instability)",
+                    r + 1
+                ),
+                "rad/s",
+            ));
+        }
+        debug_assert_eq!(v.len(), l.len);
+        ModelDescription {
+            model_name: self.scene.name.clone(),
+            description: if self.scene.description.is_empty() {
+                "flexible mechanism (SPACAR-style planar engine, perturbation method)".into()
+            } else {
+                self.scene.description.clone()
+            },
+            variables: v,
+            enumerations: vec![
+                Enumeration {
+                    name: "Fidelity".into(),
+                    items: vec![
+                        (
+                            "nonlinear".into(),
+                            "full nonlinear flexible multibody model".into(),
+                        ),
+                        (
+                            "perturbation".into(),
+                            "linear time-varying perturbation of the nominal rigid motion".into(),
+                        ),
+                    ],
+                },
+                Enumeration {
+                    name: "Stiffening".into(),
+                    items: Stiffening::ALL
+                        .iter()
+                        .map(|s| (s.name().to_string(), s.description().to_string()))
+                        .collect(),
+                },
+            ],
+            log_categories: Vec::new(),
+            default_experiment: DefaultExperiment {
+                start_time: 0.0,
+                stop_time: sim.t_end,
+                step_size: Some(sim.step),
+            },
+        }
+    }
+
+    fn instantiate(&self) -> Box<dyn PlantInstance> {
+        Box::new(MechanismInstance {
+            scene: self.scene.clone(),
+            layout: self.layout,
+            horizon: self.scene.simulation.t_end,
+            core: None,
+            tables: None,
+            key: None,
+            pending_log: None,
+            du: vec![0.0; self.layout.n_act],
+            sigma: vec![0.0; self.layout.n_flex],
+            out: Outputs::new(
+                self.layout.n_joints,
+                self.layout.n_points,
+                self.layout.n_omega,
+            ),
+        })
+    }
+
+    fn documentation(&self) -> String {
+        format!(
+            "<h2>{}: flexible mechanism</h2>\n<p>{}</p>\n\
+             <p>Fidelities: <code>nonlinear</code> (the planar SPACAR-style engine, implicit generalised-&alpha;, \
+             actuators driven by u0(t) + du) and <code>perturbation</code> (Jonker &amp; Aarts: first-order \
+             perturbation of the nominal rigid-link motion, M0 dq'' + (C0 + D0) dq' + (Kee + N0 + G0) dq = [du; sigma_em0], \
+             tables on a grid of <code>grid</code> s, linear interpolation, generalised-&alpha;). \
+             Variants <code>stiffening</code>: {}.</p>\n\
+             <p>A diverging perturbation state (e.g. <code>noGeometric</code> once the rotation rate exceeds the first \
+             bending frequency) ends the simulation with fmi2Discard and fmi2Terminated; the log names the time and \
+             the negative stiffness.</p>\n",
+            self.scene.name,
+            self.scene.description,
+            Stiffening::ALL
+                .iter()
+                .map(|s| format!("<code>{}</code> ({})", s.name(), s.description()))
+                .collect::<Vec<_>>()
+                .join("; ")
+        )
+    }
+}
+
+/// The configuration a core was built with.
+#[derive(Clone, Debug, PartialEq)]
+struct Key {
+    fidelity: Fidelity,
+    config: Config,
+    grid: f64,
+}
+
+/// The nonlinear fidelity: the engine's simulator plus the nominal tables.
+struct Nonlinear {
+    sim: Simulator,
+    u: Vec<f64>,
+    reactions: Vec<f64>,
+}
+
+enum Core {
+    Perturbation(Perturbation),
+    Nonlinear(Box<(Perturbation, Nonlinear)>),
+}
+
+impl Core {
+    fn pert(&self) -> &Perturbation {
+        match self {
+            Core::Perturbation(p) => p,
+            Core::Nonlinear(b) => &b.0,
+        }
+    }
+    fn pert_mut(&mut self) -> &mut Perturbation {
+        match self {
+            Core::Perturbation(p) => p,
+            Core::Nonlinear(b) => &mut b.0,
+        }
+    }
+}
+
+/// One simulation of a [`MechanismModel`].
+pub struct MechanismInstance {
+    scene: Arc<MechanismScene>,
+    layout: Layout,
+    /// End of the tables built at initialisation [s].
+    horizon: f64,
+    core: Option<Core>,
+    /// Tables kept across re-configurations with the same grid.
+    tables: Option<(f64, Linearizer, Tables)>,
+    key: Option<Key>,
+    pending_log: Option<String>,
+    du: Vec<f64>,
+    sigma: Vec<f64>,
+    out: Outputs,
+}
+
+/// Leading tag of a saved mechanism state (format version 1).
+const STATE_TAG: f64 = 1.0e6 + 4.0;
+
+impl MechanismInstance {
+    fn read_key(&self, values: &[f64]) -> Result<Key, String> {
+        let l = self.layout;
+        let fidelity = Fidelity::from_item(values[l.fidelity])
+            .ok_or_else(|| format!("fidelity = {} (expected 1 or 2)", values[l.fidelity]))?;
+        let si = values[l.stiffening] as i64;
+        let stiffening = *Stiffening::ALL
+            .get((si - 1).max(0) as usize)
+            .filter(|_| si >= 1)
+            .ok_or_else(|| format!("stiffening = {si} (expected 1..=5)"))?;
+        let rho = values[l.rho_inf];
+        GenAlphaParams::from_rho_inf(rho).map_err(|m| format!("parameter rhoInf: {m}"))?;
+        let grid = values[l.grid];
+        if !(grid > 0.0 && grid.is_finite()) {
+            return Err(format!("parameter grid = {grid} s (expected > 0)"));
+        }
+        let kp = values[l.kp..l.kp + l.n_act].to_vec();
+        if let Some(k) = kp.iter().find(|k| !(k.is_finite() && **k >= 0.0)) {
+            return Err(format!("Kp = {k} (expected a finite, non-negative gain)"));
+        }
+        Ok(Key {
+            fidelity,
+            config: Config {
+                stiffening,
+                kp,
+                internal_excitation: values[l.excitation] != 0.0,
+                rho_inf: rho,
+                n_omega: l.n_omega,
+            },
+            grid,
+        })
+    }
+
+    /// Build (or reuse) the core for `key` starting at t0.
+    fn build(&mut self, key: &Key, t0: f64) -> Result<(), String> {
+        let start = Instant::now();
+        let mut recomputed = false;
+        // recover tables from an existing core or the cache
+        if let Some(core) = self.core.take() {
+            let p = match core {
+                Core::Perturbation(p) => p,
+                Core::Nonlinear(b) => b.0,
+            };
+            let grid = p.tab.dt;
+            let (lin, tab) = p.into_parts();
+            self.tables = Some((grid, lin, tab));
+        }
+        let reuse = matches!(&self.tables, Some((g, _, tab)) if *g == key.grid && tab.t0 == t0);
+        if !reuse {
+            let mut lin = Linearizer::new(&self.scene).map_err(|e| e.0)?;
+            let tab = Tables::build(&mut lin, t0, key.grid, self.horizon.max(t0 + key.grid))
+                .map_err(|e| e.0)?;
+            self.tables = Some((key.grid, lin, tab));
+            recomputed = true;
+        }
+        let (_, lin, tab) = self.tables.take().expect("tables");
+        let n_points = tab.len();
+        let pert = Perturbation::new(lin, tab, key.config.clone()).map_err(|e| e.0)?;
+        let core = match key.fidelity {
+            Fidelity::Perturbation => Core::Perturbation(pert),
+            Fidelity::Nonlinear => {
+                let mech = pert.lin.mech.clone();
+                let params =
+                    GenAlphaParams::from_rho_inf(key.config.rho_inf).map_err(|m| m.to_string())?;
+                let mut sim = Simulator::new(mech.clone(), params, NewtonOptions::default(), t0)
+                    .map_err(|e| e.to_string())?;
+                let n = mech.n_dofs();
+                let (mut q, mut qd, mut qdd) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+                pert.lin.nominal.eval(t0, &mut q, &mut qd, &mut qdd);
+                sim.set_state(t0, &q, &qd).map_err(|e| e.to_string())?;
+                Core::Nonlinear(Box::new((
+                    pert,
+                    Nonlinear {
+                        sim,
+                        u: vec![0.0; mech.n_actuators()],
+                        reactions: vec![0.0; mech.n_prescribed()],
+                    },
+                )))
+            }
+        };
+        self.core = Some(core);
+        self.pending_log = Some(format!(
+            "initialisation ({:?}, {}): {} in {:.3} s",
+            key.fidelity,
+            key.config.stiffening.name(),
+            if recomputed {
+                format!("nominal motion and linearisation tables at {n_points} grid points (grid {} s) computed", key.grid)
+            } else {
+                "tables reused, modes and stepper rebuilt".to_string()
+            },
+            start.elapsed().as_secs_f64()
+        ));
+        self.key = Some(key.clone());
+        Ok(())
+    }
+
+    fn read_inputs(&mut self, values: &[f64]) -> Result<(), String> {
+        let l = self.layout;
+        let du = &values[l.du..l.du + l.n_act];
+        let sg = &values[l.sigma..l.sigma + l.n_flex];
+        if let Some(i) = du.iter().position(|v| !v.is_finite()) {
+            return Err(format!("input du[{}] = {} is not finite", i + 1, du[i]));
+        }
+        if let Some(i) = sg.iter().position(|v| !v.is_finite()) {
+            return Err(format!("input sigma[{}] = {} is not finite", i + 1, sg[i]));
+        }
+        self.du.copy_from_slice(du);
+        self.sigma.copy_from_slice(sg);
+        Ok(())
+    }
+
+    /// Outputs of the current state into `values`.
+    fn write_outputs(&mut self, values: &mut [f64]) {
+        let Some(core) = &self.core else { return };
+        match core {
+            Core::Perturbation(p) => p.sample(&mut self.out),
+            Core::Nonlinear(b) => {
+                let (p, nl) = (&b.0, &b.1);
+                // nominal sample (δq = 0 state is not ours: compute nominal directly)
+                sample_nonlinear(p, nl, &self.du, &mut self.out);
+            }
+        }
+        let l = self.layout;
+        values[l.de..l.de + l.n_joints].copy_from_slice(&self.out.de);
+        values[l.dtau..l.dtau + l.n_joints].copy_from_slice(&self.out.dtau);
+        for (k, p) in self.out.points.iter().enumerate() {
+            values[l.points + 5 * k..l.points + 5 * k + 5].copy_from_slice(p);
+        }
+        values[l.omega..l.omega + l.n_omega].copy_from_slice(&self.out.omega);
+    }
+}
+
+/// Outputs of the nonlinear fidelity: totals from the simulator, deviations
+/// from the tabulated nominal motion, frequencies of the linearisation.
+fn sample_nonlinear(p: &Perturbation, nl: &Nonlinear, du: &[f64], out: &mut Outputs) {
+    let sim = &nl.sim;
+    let st = sim.state();
+    let t = st.t;
+    let ev = sim.evaluator();
+    let mech = sim.mechanism();
+    let tab = &p.tab;
+    let (i, w) = tab.locate(t);
+    let mut reactions = nl.reactions.clone();
+    ev.prescribed_reactions(mech, &mut reactions);
+    for (c, j) in p.lin.nominal.joints.iter().enumerate() {
+        let e0 = j.motion.eval(t)[0];
+        let e = ev.e[j.deformation];
+        out.e[c] = e;
+        out.de[c] = e - e0;
+        match j.role {
+            JointRole::Prescribed { index } => {
+                out.tau[c] = reactions[index];
+                out.dtau[c] = reactions[index] - tab.tau0.lerp(i, w, index);
+            }
+            JointRole::Actuated { actuator, .. } => {
+                out.tau[c] = nl.u[actuator];
+                out.dtau[c] = nl.u[actuator] - tab.u0.lerp(i, w, actuator);
+            }
+        }
+    }
+    let _ = du;
+    let np = out.points.len();
+    let (xj, yj) = match mech.first_joint() {
+        Some(fj) => {
+            let c = mech.node_coords(fj.p);
+            (st.x[c[0]], st.x[c[1]])
+        }
+        None => (0.0, 0.0),
+    };
+    let (sn, cs) = p.lin.frame_angle(t).sin_cos();
+    let (xj0, yj0) = (tab.x0.lerp(i, w, 2 * np), tab.x0.lerp(i, w, 2 * np + 1));
+    for (k, o) in mech.outputs().iter().enumerate() {
+        let c = mech.node_coords(o.node);
+        let (x, y) = (st.x[c[0]], st.x[c[1]]);
+        let (lx, ly) = (tab.x0.lerp(i, w, 2 * k), tab.x0.lerp(i, w, 2 * k + 1));
+        let (x0, y0) = (xj0 + cs * lx - sn * ly, yj0 + sn * lx + cs * ly);
+        let v = p.frame().v(k, x, y, xj, yj, &out.e);
+        out.points[k] = [x, y, x - x0, y - y0, v];
+    }
+    for (r, o) in out.omega.iter_mut().enumerate() {
+        let a = p.modes.at(i, r);
+        let b = if w > 0.0 { p.modes.at(i + 1, r) } else { a };
+        *o = super::modes::signed_frequency(a + w * (b - a));
+    }
+}
+
+/// One nonlinear step of h with step halving (depth ≤ 6).
+fn advance(sim: &mut Simulator, h: f64, depth: u32) -> Result<(), SimError> {
+    match sim.step(h) {
+        Ok(()) => Ok(()),
+        Err(SimError::NoConvergence { .. } | SimError::NonFinite { .. }) if depth > 0 => {
+            advance(sim, 0.5 * h, depth - 1)?;
+            advance(sim, 0.5 * h, depth - 1)
+        }
+        Err(e) => Err(e),
+    }
+}
+
+impl PlantInstance for MechanismInstance {
+    fn initialize(&mut self, t0: f64, values: &mut [f64]) -> Result<(), PlantError> {
+        let l = self.layout;
+        let ms = values[l.max_step];
+        if !(ms > 0.0 && ms.is_finite()) {
+            return Err(PlantError::new(format!(
+                "parameter maxStep = {ms} s must be positive and finite"
+            )));
+        }
+        let key = self.read_key(values).map_err(PlantError::new)?;
+        self.read_inputs(values).map_err(PlantError::new)?;
+        let same = self.key.as_ref() == Some(&key)
+            && self.core.as_ref().is_some_and(|c| c.pert().tab.t0 == t0);
+        if same {
+            // restart the existing core at t0
+            let core = self.core.as_mut().expect("core");
+            match core {
+                Core::Perturbation(p) => p.reset(t0).map_err(|e| PlantError::new(e.0))?,
+                Core::Nonlinear(b) => {
+                    let (p, nl) = (&b.0, &mut b.1);
+                    let n = p.tab.n;
+                    let (mut q, mut qd, mut qdd) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+                    p.lin.nominal.eval(t0, &mut q, &mut qd, &mut qdd);
+                    nl.sim
+                        .set_state(t0, &q, &qd)
+                        .map_err(|e| PlantError::new(e.to_string()))?;
+                }
+            }
+        } else {
+            self.build(&key, t0).map_err(PlantError::new)?;
+        }
+        let (du, sg) = (self.du.clone(), self.sigma.clone());
+        if let Some(Core::Perturbation(p)) = &mut self.core {
+            p.set_inputs(&du, &sg);
+        }
+        self.write_outputs(values);
+        Ok(())
+    }
+
+    fn do_step(
+        &mut self,
+        t: f64,
+        h: f64,
+        values: &mut [f64],
+        log: &mut dyn SolverLog,
+    ) -> Result<(), StepError> {
+        let l = self.layout;
+        if let Some(m) = self.pending_log.take() {
+            if log.enabled() {
+                log.log(&m);
+            }
+        }
+        let max_step = values[l.max_step];
+        if !(max_step > 0.0 && max_step.is_finite()) {
+            return Err(StepError::Input(format!(
+                "parameter maxStep = {max_step} s must be positive and finite"
+            )));
+        }
+        if !(h > 0.0 && h.is_finite() && t.is_finite()) {
+            return Err(StepError::Input(format!(
+                "communication step h = {h} s at t = {t} s must be positive and finite"
+            )));
+        }
+        let n_sub = LtvInstance::substeps(h, max_step);
+        if n_sub > 1e8 {
+            return Err(StepError::Input(format!(
+                "h = {h} s needs {n_sub} sub-steps of maxStep = {max_step} s (more than 1e8)"
+            )));
+        }
+        self.read_inputs(values).map_err(StepError::Input)?;
+        let n_sub = n_sub as usize;
+        let h_sub = h / n_sub as f64;
+        let t_end = t + h;
+        let Some(core) = self.core.as_mut() else {
+            return Err(StepError::Input("the plant is not initialised".into()));
+        };
+        core.pert_mut()
+            .cover(t_end)
+            .map_err(|e| StepError::Diverged {
+                time: t,
+                message: format!("extending the linearisation tables: {}", e.0),
+            })?;
+        let result = match core {
+            Core::Perturbation(p) => {
+                p.set_inputs(&self.du, &self.sigma);
+                let mut r = Ok(());
+                for j in 1..=n_sub {
+                    let t_next = if j == n_sub {
+                        t_end
+                    } else {
+                        t + h_sub * j as f64
+                    };
+                    if let Err(d) = p.step(h_sub, t_next) {
+                        r = Err(StepError::Diverged {
+                            time: d.time,
+                            message: d.message,
+                        });
+                        break;
+                    }
+                }
+                r
+            }
+            Core::Nonlinear(b) => {
+                let (p, nl) = (&b.0, &mut b.1);
+                let mut r = Ok(());
+                let joints = &p.lin.nominal.joints;
+                for j in 1..=n_sub {
+                    let t_now = nl.sim.state().t;
+                    let t_next = if j == n_sub {
+                        t_end
+                    } else {
+                        t + h_sub * j as f64
+                    };
+                    let (i, w) = p.tab.locate(t_next);
+                    for a in 0..nl.u.len() {
+                        nl.u[a] = p.tab.u0.lerp(i, w, a) + self.du[a];
+                    }
+                    for jc in joints {
+                        if let JointRole::Actuated { actuator, .. } = jc.role {
+                            let de =
+                                nl.sim.evaluator().e[jc.deformation] - jc.motion.eval(t_now)[0];
+                            nl.u[actuator] -= p.config().kp[actuator] * de;
+                        }
+                    }
+                    let good = nl.sim.state().t;
+                    let res = nl
+                        .sim
+                        .set_inputs(&nl.u)
+                        .and_then(|_| advance(&mut nl.sim, t_next - t_now, 6));
+                    if let Err(e) = res {
+                        r = Err(StepError::Diverged {
+                            time: good,
+                            message: format!("nonlinear step to t = {t_next} s failed: {e}"),
+                        });
+                        break;
+                    }
+                }
+                r
+            }
+        };
+        self.write_outputs(values);
+        result
+    }
+
+    fn save_state(&self, out: &mut Vec<f64>) {
+        let Some(core) = &self.core else {
+            out.push(STATE_TAG);
+            out.push(0.0);
+            return;
+        };
+        let key = self.key.as_ref().expect("key with core");
+        out.push(STATE_TAG);
+        out.push(key.fidelity.item());
+        out.push(
+            (Stiffening::ALL
+                .iter()
+                .position(|s| *s == key.config.stiffening)
+                .unwrap_or(0)
+                + 1) as f64,
+        );
+        out.push(if key.config.internal_excitation {
+            1.0
+        } else {
+            0.0
+        });
+        out.push(key.config.rho_inf);
+        out.push(key.grid);
+        let p = core.pert();
+        out.push(p.tab.t0);
+        out.push(p.tab.t_last());
+        out.push(key.config.kp.len() as f64);
+        out.extend_from_slice(&key.config.kp);
+        match core {
+            Core::Perturbation(p) => {
+                let s = &p.state;
+                out.push(s.q.len() as f64);
+                out.push(s.t);
+                for v in [&s.q, &s.qd, &s.qdd, &s.a] {
+                    out.extend_from_slice(v);
+                }
+            }
+            Core::Nonlinear(b) => {
+                let s = b.1.sim.state();
+                out.push(s.q.len() as f64);
+                out.push(s.t);
+                for v in [&s.q, &s.qd, &s.qdd, &s.a] {
+                    out.extend_from_slice(v);
+                }
+                out.push(s.x.len() as f64);
+                out.extend_from_slice(&s.x);
+                out.extend_from_slice(&s.xd);
+                out.extend_from_slice(&b.1.u);
+            }
+        }
+        out.extend_from_slice(&self.du);
+        out.extend_from_slice(&self.sigma);
+    }
+
+    fn restore_state(&mut self, state: &[f64]) -> Result<(), PlantError> {
+        let bad = |why: &str| {
+            PlantError::new(format!(
+                "not a saved state of this mechanism plant ({why}; {} values)",
+                state.len()
+            ))
+        };
+        let mut it = state.iter().copied();
+        let mut next = |what: &str| it.next().ok_or_else(|| bad(&format!("missing {what}")));
+        if next("tag")? != STATE_TAG {
+            return Err(bad("wrong tag"));
+        }
+        let fid = next("fidelity")?;
+        if fid == 0.0 {
+            self.core = None;
+            self.key = None;
+            return Ok(());
+        }
+        let fidelity = Fidelity::from_item(fid).ok_or_else(|| bad("fidelity"))?;
+        let si = next("stiffening")? as usize;
+        let stiffening = *Stiffening::ALL
+            .get(si.wrapping_sub(1))
+            .ok_or_else(|| bad("stiffening"))?;
+        let internal_excitation = next("internalExcitation")? != 0.0;
+        let rho_inf = next("rhoInf")?;
+        let grid = next("grid")?;
+        let t0 = next("t0")?;
+        let t_last = next("table end")?;
+        let nk = next("Kp count")? as usize;
+        if nk != self.layout.n_act {
+            return Err(bad("Kp count"));
+        }
+        let mut kp = Vec::with_capacity(nk);
+        for _ in 0..nk {
+            kp.push(next("Kp")?);
+        }
+        let key = Key {
+            fidelity,
+            config: Config {
+                stiffening,
+                kp,
+                internal_excitation,
+                rho_inf,
+                n_omega: self.layout.n_omega,
+            },
+            grid,
+        };
+        let n = next("n")? as usize;
+        if n != self.scene.mechanism.n_dofs() {
+            return Err(bad("DOF count"));
+        }
+        let t = next("t")?;
+        let mut vecs: Vec<Vec<f64>> = Vec::new();
+        for _ in 0..4 {
+            let mut v = Vec::with_capacity(n);
+            for _ in 0..n {
+                v.push(next("state")?);
+            }
+            vecs.push(v);
+        }
+        let mut nl_extra = None;
+        if fidelity == Fidelity::Nonlinear {
+            let nc = next("coordinate count")? as usize;
+            if nc != self.scene.mechanism.n_coords() {
+                return Err(bad("coordinate count"));
+            }
+            let mut x = Vec::with_capacity(nc);
+            let mut xd = Vec::with_capacity(nc);
+            for _ in 0..nc {
+                x.push(next("x")?);
+            }
+            for _ in 0..nc {
+                xd.push(next("xd")?);
+            }
+            let mut u = Vec::new();
+            for _ in 0..self.layout.n_act {
+                u.push(next("u")?);
+            }
+            nl_extra = Some((x, xd, u));
+        }
+        let mut du = Vec::new();
+        for _ in 0..self.layout.n_act {
+            du.push(next("du")?);
+        }
+        let mut sg = Vec::new();
+        for _ in 0..self.layout.n_flex {
+            sg.push(next("sigma")?);
+        }
+        if it.next().is_some() {
+            return Err(bad("trailing values"));
+        }
+        // rebuild the core if its configuration differs
+        let same = self.key.as_ref() == Some(&key)
+            && self.core.as_ref().is_some_and(|c| c.pert().tab.t0 == t0);
+        if !same {
+            self.horizon = self.horizon.max(t_last);
+            self.build(&key, t0).map_err(PlantError::new)?;
+        }
+        self.du = du;
+        self.sigma = sg;
+        let core = self.core.as_mut().expect("core");
+        core.pert_mut()
+            .cover(t_last)
+            .map_err(|e| PlantError::new(e.0))?;
+        let [q, qd, qdd, a]: [Vec<f64>; 4] = vecs.try_into().map_err(|_| bad("state"))?;
+        match core {
+            Core::Perturbation(p) => {
+                p.set_inputs(&self.du, &self.sigma);
+                let s = &mut p.state;
+                s.t = t;
+                s.q.copy_from_slice(&q);
+                s.qd.copy_from_slice(&qd);
+                s.qdd.copy_from_slice(&qdd);
+                s.a.copy_from_slice(&a);
+            }
+            Core::Nonlinear(b) => {
+                let (x, xd, u) = nl_extra.expect("nonlinear extra");
+                let s = SimState {
+                    t,
+                    q,
+                    qd,
+                    qdd,
+                    a,
+                    x,
+                    xd,
+                };
+                b.1.u.copy_from_slice(&u);
+                b.1.sim
+                    .set_inputs(&u)
+                    .and_then(|_| b.1.sim.restore(&s))
+                    .map_err(|e| PlantError::new(e.to_string()))?;
+            }
+        }
+        Ok(())
+    }
+}

@@ -283,6 +283,11 @@ impl Perturbation {
         Ok(p)
     }
 
+    /// Give back the linearizer and tables (to rebuild with another config).
+    pub fn into_parts(self) -> (Linearizer, Tables) {
+        (self.lin, self.tab)
+    }
+
     pub fn config(&self) -> &Config {
         &self.cfg
     }
@@ -490,12 +495,17 @@ impl Perturbation {
         };
         let (xj0, dxj) = pos(2 * np);
         let (yj0, dyj) = pos(2 * np + 1);
+        let (sn, cs) = self.lin.frame_angle(t).sin_cos();
+        let rot = |a: f64, b: f64| (cs * a - sn * b, sn * a + cs * b);
         for k in 0..np {
-            let (x0, dx) = pos(2 * k);
-            let (y0, dy) = pos(2 * k + 1);
-            let (x, y) = (x0 + dx, y0 + dy);
-            let v = self.frame.v(k, x, y, xj0 + dxj, yj0 + dyj, &out.e);
-            out.points[k] = [x, y, dx, dy, v];
+            let (lx0, ldx) = pos(2 * k);
+            let (ly0, ldy) = pos(2 * k + 1);
+            let (ox0, oy0) = rot(lx0, ly0);
+            let (odx, ody) = rot(ldx, ldy);
+            let (xj, yj) = (xj0 + dxj, yj0 + dyj);
+            let (x, y) = (xj + ox0 + odx, yj + oy0 + ody);
+            let v = self.frame.v(k, x, y, xj, yj, &out.e);
+            out.points[k] = [x, y, dxj + odx, dyj + ody, v];
         }
         for (r, o) in out.omega.iter_mut().enumerate() {
             *o = if r < self.modes.r {
