@@ -1,0 +1,270 @@
+//! The linearised matrices of the perturbation method against finite
+//! differences of the engine's nonlinear residual (issue 4: relative 1e-6 or
+//! better), G0 against a finite difference in σ0, and the nominal rigid
+//! motion against the flexible model's residual.
+
+use std::path::Path;
+
+use flexplant::engine::dynamics::{geometric_stiffness_hessian_form, Evaluator, Inputs};
+use flexplant::engine::scene::{MechanismScene, Overrides};
+use flexplant::perturbation::{LinearPoint, Linearizer};
+use flexplant::scene::Scene;
+
+fn spinup() -> MechanismScene {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/one_link/scene.toml");
+    let sc = Scene::load(&path).unwrap();
+    flexplant::engine::scene::load(&sc, &Overrides::default()).unwrap()
+}
+
+/// An actuated flexible arm under gravity (controlled motion, slide 6 case 3).
+const ARM: &str = r#"
+[plant]
+kind = "mechanism"
+[model]
+gravity = [0.0, -9.81]
+[[nodes]]
+name = "ground"
+position = [0.0, 0.0]
+fixed = ["x", "y", "phi"]
+[[nodes]]
+name = "root"
+position = [0.0, 0.0]
+[[nodes]]
+name = "tip"
+position = [1.0, 0.0]
+[[hinges]]
+name = "shoulder"
+nodes = ["ground", "root"]
+class = "joint"
+[[actuators]]
+hinge = "shoulder"
+motion = "p2p"
+[[links]]
+name = "arm"
+nodes = ["root", "tip"]
+elements = 2
+EA = 2.0e7
+EI = 500.0
+rhoA = 2.0
+rhoI = 1e-4
+damping = 1e-3
+[[masses]]
+node = "tip"
+m = 0.5
+[[motions]]
+name = "p2p"
+kind = "poly"
+e0 = 0.0
+e1 = 1.2
+t0 = 0.0
+t1 = 1.0
+[[outputs]]
+name = "tip"
+node = "tip"
+[simulation]
+t_end = 1.5
+step = 0.002
+"#;
+
+fn arm() -> MechanismScene {
+    let sc = Scene::from_text(Path::new("arm.toml"), ARM.to_string()).unwrap();
+    flexplant::engine::scene::load(&sc, &Overrides::default()).unwrap()
+}
+
+fn max_abs(v: &[f64]) -> f64 {
+    v.iter().fold(0.0f64, |a, b| a.max(b.abs()))
+}
+
+/// Walk the linearizer along the trajectory (small steps keep the
+/// kinematics on its branch) and call `check` at each of `times` while the
+/// linearizer's evaluator holds that point.
+fn at_times(
+    scene: &MechanismScene,
+    times: &[f64],
+    dt: f64,
+    mut check: impl FnMut(&Linearizer, &LinearPoint),
+) {
+    let mut lin = Linearizer::new(scene).unwrap();
+    let mut t = 0.0;
+    for &target in times {
+        while t + dt < target {
+            t += dt;
+            lin.at(t).unwrap();
+        }
+        t = target;
+        let p = lin.at(t).unwrap().clone();
+        check(&lin, &p);
+    }
+}
+
+/// Central differences of R (and of the prescribed reactions) in q, q̇, q̈ at
+/// the nominal point of `lin`: (K, C, M, Rk, Rc, Rm).
+fn finite_differences(lin: &Linearizer, p: &LinearPoint) -> [Vec<f64>; 6] {
+    let mech = lin.mech.clone();
+    let n = mech.n_dofs();
+    let np = mech.n_prescribed();
+    let (q0, qd0, qdd0) = lin.nominal_state();
+    let mut ev: Evaluator<f64> = lin.evaluator().clone();
+    let mut out: [Vec<f64>; 6] =
+        std::array::from_fn(|k| vec![0.0; if k < 3 { n * n } else { np * n }]);
+    let inp = Inputs {
+        t: p.t,
+        u: &p.u0,
+        load_scale: 1.0,
+    };
+    let mut r = vec![0.0; n];
+    let mut react = vec![0.0; np];
+    for which in 0..3 {
+        // q: small against element lengths; q̇, q̈: R is polynomial in them
+        let h = [1e-5, 1e-3, 1e-3][which];
+        for j in 0..n {
+            let mut col = vec![0.0; n];
+            let mut rcol = vec![0.0; np];
+            for sgn in [1.0, -1.0] {
+                let (mut q, mut qd, mut qdd) = (q0.to_vec(), qd0.to_vec(), qdd0.to_vec());
+                [&mut q, &mut qd, &mut qdd][which][j] += sgn * h;
+                ev.residual(&mech, &q, &qd, &qdd, inp, &mut r).unwrap();
+                ev.prescribed_reactions(&mech, &mut react);
+                for i in 0..n {
+                    col[i] += sgn * r[i] / (2.0 * h);
+                }
+                for i in 0..np {
+                    rcol[i] += sgn * react[i] / (2.0 * h);
+                }
+            }
+            for i in 0..n {
+                out[which][i * n + j] = col[i];
+            }
+            for i in 0..np {
+                out[3 + which][i * n + j] = rcol[i];
+            }
+        }
+    }
+    out
+}
+
+fn assert_close(name: &str, t: f64, a: &[f64], b: &[f64], rel: f64) {
+    let scale = max_abs(b).max(1e-300);
+    let err = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max);
+    println!(
+        "t = {t:5.2} {name}: max |Δ| / max |·| = {:.2e}",
+        err / scale
+    );
+    assert!(
+        err <= rel * scale,
+        "{name} at t = {t}: error {err:e} vs scale {scale:e}"
+    );
+}
+
+#[test]
+fn linearised_matrices_match_finite_differences_of_the_nonlinear_residual() {
+    for (scene, times, dt) in [
+        (spinup(), vec![3.0, 7.0, 12.0, 20.0], 0.05),
+        (arm(), vec![0.2, 0.5, 0.9], 0.01),
+    ] {
+        at_times(&scene, &times, dt, |lin, p| {
+            let p = p.clone();
+            let [k, c, m, rk, rc, rm] = finite_differences(lin, &p);
+            let cd: Vec<f64> = p.c.iter().zip(&p.d).map(|(a, b)| a + b).collect();
+            assert_close("M0", p.t, &p.m, &m, 1e-6);
+            assert_close("C0 + D0", p.t, &cd, &c, 1e-6);
+            assert_close("K", p.t, &p.k_total, &k, 1e-6);
+            let split: Vec<f64> = (0..p.kee.len())
+                .map(|i| p.kee[i] + p.g[i] + p.n0[i])
+                .collect();
+            assert_close("Kee + G0 + N0", p.t, &split, &k, 1e-6);
+            if !rk.is_empty() {
+                // at steady rotation ∂τ/∂q vanishes (≈ 4e-7 N): compare
+                // against the reaction's own scale, |∂τ/∂q̈| ~ 10² kg m
+                let floor = max_abs(&rm);
+                let err =
+                    p.rk.iter()
+                        .zip(&rk)
+                        .map(|(a, b)| (a - b).abs())
+                        .fold(0.0, f64::max);
+                assert!(
+                    err <= 1e-6 * max_abs(&rk).max(floor),
+                    "dtau/dq at t = {}: {err:e}",
+                    p.t
+                );
+                assert_close("dtau/dqd", p.t, &p.rc, &rc, 1e-6);
+                assert_close("dtau/dqdd", p.t, &p.rm, &rm, 1e-6);
+            }
+        });
+    }
+}
+
+/// G0 = DFᵀ[Σ σ0ᵢ D²Dᵢ]DF is linear in σ0: a central difference in the
+/// scale of σ0 of the Hessian form reproduces the tabulated G0 (the
+/// ∂(DFᵀ w)/∂q form of the engine's split), at several times.
+#[test]
+fn geometric_stiffness_is_linear_in_the_nominal_stresses() {
+    for (scene, times, dt) in [
+        (spinup(), vec![4.0, 10.0, 18.0], 0.05),
+        (arm(), vec![0.3, 0.8], 0.01),
+    ] {
+        at_times(&scene, &times, dt, |lin, p| {
+            let p = p.clone();
+            let mech = lin.mech.clone();
+            let s = 1e-3;
+            let mut ev = lin.evaluator().clone();
+            let lambda0 = ev.lambda.clone();
+            let mut g = |f: f64| {
+                for (l, l0) in ev.lambda.iter_mut().zip(&lambda0) {
+                    *l = f * l0;
+                }
+                geometric_stiffness_hessian_form(&mech, &ev)
+            };
+            let (gp, gm, g2, g0) = (g(1.0 + s), g(1.0 - s), g(2.0), g(1.0));
+            let fd: Vec<f64> = gp
+                .iter()
+                .zip(&gm)
+                .map(|(a, b)| (a - b) / (2.0 * s))
+                .collect();
+            assert_close("G0 vs dG/dσ0", p.t, &p.g, &fd, 1e-6);
+            let half: Vec<f64> = g2.iter().map(|v| 0.5 * v).collect();
+            assert_close("G0(2σ0)/2 vs G0(σ0)", p.t, &half, &g0, 1e-12);
+        });
+    }
+}
+
+/// Step 1: the rigidified inverse dynamics makes the flexible model's
+/// residual at q0 exactly [0 (actuated joints); −σεm0 (flexible DOFs)], and
+/// its prescribed reaction equals the flexible model's.
+#[test]
+fn rigidified_inverse_dynamics_gives_feedforward_and_internal_excitation() {
+    for (scene, times, dt) in [
+        (spinup(), vec![2.0, 7.5, 25.0], 0.05),
+        (arm(), vec![0.25, 0.75, 1.2], 0.01),
+    ] {
+        at_times(&scene, &times, dt, |lin, p| {
+            let p = p.clone();
+            let mech = lin.mech.clone();
+            let n = mech.n_dofs();
+            let (q, qd, qdd) = lin.nominal_state();
+            let mut ev = lin.evaluator().clone();
+            let mut r = vec![0.0; n];
+            let inp = Inputs {
+                t: p.t,
+                u: &p.u0,
+                load_scale: 1.0,
+            };
+            ev.residual(&mech, q, qd, qdd, inp, &mut r).unwrap();
+            let minus_sigma: Vec<f64> = p.sigma.iter().map(|s| -s).collect();
+            let scale = max_abs(&p.sigma).max(max_abs(&p.u0));
+            assert!(scale > 1.0, "no excitation at t = {}", p.t);
+            assert_close("R(q0) vs [0; -sigma]", p.t, &r, &minus_sigma, 1e-9);
+            let mut react = vec![0.0; mech.n_prescribed()];
+            ev.prescribed_reactions(&mech, &mut react);
+            if !react.is_empty() {
+                assert_close("tau0 rigid vs flexible", p.t, &p.tau0, &react, 1e-9);
+            }
+            // all stress resultants: the rigid reactions carry the root tension
+            assert!(max_abs(&p.sigma0) >= max_abs(&p.sigma));
+        });
+    }
+}
