@@ -1,0 +1,807 @@
+//! A hostile importer: loads the built `libflexplant.so` with `dlopen` and
+//! drives it through the C ABI only, the way a careless or malicious master
+//! would. Every abuse must get the documented status and a log line; nothing
+//! may crash.
+//!
+//! The plant is a real LTV scene written here: one DOF, M = 1, C = 0,
+//! K = ω² = 4, B = 1, Cy = 1, δq(0) = 1, so y = cos 2t + (force response).
+//!
+//! The logger: C's `fmi2CallbackLogger` is variadic. Stable Rust cannot
+//! define variadic functions, so [`capture`] declares the fixed arguments
+//! plus one explicit `const char*` — the FMU always logs with format `"%s"`
+//! and exactly one string vararg, and on x86_64 SysV a variadic call with one
+//! pointer vararg passes it in the same register as a 6th fixed argument.
+
+use std::ffi::{c_char, c_int, c_uint, c_void, CStr, CString};
+use std::path::PathBuf;
+use std::ptr::{null, null_mut};
+use std::sync::{Mutex, OnceLock};
+
+type Comp = *mut c_void;
+type Status = c_int;
+const OK: Status = 0;
+const DISCARD: Status = 2;
+const ERROR: Status = 3;
+const CO_SIMULATION: c_int = 1;
+
+type Logger =
+    unsafe extern "C" fn(*mut c_void, *const c_char, c_int, *const c_char, *const c_char, ...);
+
+#[repr(C)]
+struct Callbacks {
+    logger: Option<Logger>,
+    allocate: *const c_void,
+    free: *const c_void,
+    step_finished: *const c_void,
+    env: *mut c_void,
+}
+
+type Lines = Mutex<Vec<(c_int, String, String)>>;
+
+unsafe extern "C" fn capture(
+    env: *mut c_void,
+    _name: *const c_char,
+    status: c_int,
+    category: *const c_char,
+    fmt: *const c_char,
+    msg: *const c_char,
+) {
+    let lines = &*(env as *const Lines);
+    let s = |p: *const c_char| {
+        if p.is_null() {
+            "(null)".to_string()
+        } else {
+            CStr::from_ptr(p).to_string_lossy().into_owned()
+        }
+    };
+    // the FMU must never pass its text as the format
+    let fmt = s(fmt);
+    let text = if fmt == "%s" {
+        s(msg)
+    } else {
+        format!("BAD FORMAT {fmt:?}")
+    };
+    lines.lock().unwrap().push((status, s(category), text));
+}
+
+macro_rules! api {
+    ($($name:ident : $ty:ty;)*) => {
+        #[allow(non_snake_case, dead_code)] // every symbol is resolved; not all are called
+        struct Api { $($name: $ty,)* }
+        impl Api {
+            unsafe fn load(h: *mut c_void) -> Api {
+                Api { $($name: {
+                    let sym = CString::new(stringify!($name)).unwrap();
+                    let p = libc::dlsym(h, sym.as_ptr());
+                    assert!(!p.is_null(), "{} is not exported", stringify!($name));
+                    std::mem::transmute::<*mut c_void, $ty>(p)
+                },)* }
+            }
+            fn count() -> usize { [$(stringify!($name)),*].len() }
+        }
+    };
+}
+
+type Vr = c_uint;
+api! {
+    fmi2GetTypesPlatform: unsafe extern "C" fn() -> *const c_char;
+    fmi2GetVersion: unsafe extern "C" fn() -> *const c_char;
+    fmi2SetDebugLogging: unsafe extern "C" fn(Comp, c_int, usize, *const *const c_char) -> Status;
+    fmi2Instantiate: unsafe extern "C" fn(*const c_char, c_int, *const c_char, *const c_char, *const Callbacks, c_int, c_int) -> Comp;
+    fmi2FreeInstance: unsafe extern "C" fn(Comp);
+    fmi2SetupExperiment: unsafe extern "C" fn(Comp, c_int, f64, f64, c_int, f64) -> Status;
+    fmi2EnterInitializationMode: unsafe extern "C" fn(Comp) -> Status;
+    fmi2ExitInitializationMode: unsafe extern "C" fn(Comp) -> Status;
+    fmi2Terminate: unsafe extern "C" fn(Comp) -> Status;
+    fmi2Reset: unsafe extern "C" fn(Comp) -> Status;
+    fmi2GetReal: unsafe extern "C" fn(Comp, *const Vr, usize, *mut f64) -> Status;
+    fmi2GetInteger: unsafe extern "C" fn(Comp, *const Vr, usize, *mut c_int) -> Status;
+    fmi2GetBoolean: unsafe extern "C" fn(Comp, *const Vr, usize, *mut c_int) -> Status;
+    fmi2GetString: unsafe extern "C" fn(Comp, *const Vr, usize, *mut *const c_char) -> Status;
+    fmi2SetReal: unsafe extern "C" fn(Comp, *const Vr, usize, *const f64) -> Status;
+    fmi2SetInteger: unsafe extern "C" fn(Comp, *const Vr, usize, *const c_int) -> Status;
+    fmi2SetBoolean: unsafe extern "C" fn(Comp, *const Vr, usize, *const c_int) -> Status;
+    fmi2SetString: unsafe extern "C" fn(Comp, *const Vr, usize, *const *const c_char) -> Status;
+    fmi2GetFMUstate: unsafe extern "C" fn(Comp, *mut *mut c_void) -> Status;
+    fmi2SetFMUstate: unsafe extern "C" fn(Comp, *mut c_void) -> Status;
+    fmi2FreeFMUstate: unsafe extern "C" fn(Comp, *mut *mut c_void) -> Status;
+    fmi2SerializedFMUstateSize: unsafe extern "C" fn(Comp, *mut c_void, *mut usize) -> Status;
+    fmi2SerializeFMUstate: unsafe extern "C" fn(Comp, *mut c_void, *mut c_char, usize) -> Status;
+    fmi2DeSerializeFMUstate: unsafe extern "C" fn(Comp, *const c_char, usize, *mut *mut c_void) -> Status;
+    fmi2GetDirectionalDerivative: unsafe extern "C" fn(Comp, *const Vr, usize, *const Vr, usize, *const f64, *mut f64) -> Status;
+    fmi2SetRealInputDerivatives: unsafe extern "C" fn(Comp, *const Vr, usize, *const c_int, *const f64) -> Status;
+    fmi2GetRealOutputDerivatives: unsafe extern "C" fn(Comp, *const Vr, usize, *const c_int, *mut f64) -> Status;
+    fmi2DoStep: unsafe extern "C" fn(Comp, f64, f64, c_int) -> Status;
+    fmi2CancelStep: unsafe extern "C" fn(Comp) -> Status;
+    fmi2GetStatus: unsafe extern "C" fn(Comp, c_int, *mut Status) -> Status;
+    fmi2GetRealStatus: unsafe extern "C" fn(Comp, c_int, *mut f64) -> Status;
+    fmi2GetIntegerStatus: unsafe extern "C" fn(Comp, c_int, *mut c_int) -> Status;
+    fmi2GetBooleanStatus: unsafe extern "C" fn(Comp, c_int, *mut c_int) -> Status;
+    fmi2GetStringStatus: unsafe extern "C" fn(Comp, c_int, *mut *const c_char) -> Status;
+}
+
+/// The cdylib next to this test executable (`target/<profile>/libflexplant.so`).
+fn lib_path() -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let deps = exe.parent().unwrap();
+    for p in [
+        deps.parent().unwrap().join("libflexplant.so"),
+        deps.join("libflexplant.so"),
+    ] {
+        if p.is_file() {
+            return p;
+        }
+    }
+    panic!(
+        "libflexplant.so not found next to {} (build the flexplant cdylib)",
+        exe.display()
+    );
+}
+
+struct Fixture {
+    api: Api,
+    dir: PathBuf,
+    uri: CString,
+    guid: CString,
+    xml: String,
+    /// value references by name, from the XML
+    vr: std::collections::HashMap<String, Vr>,
+}
+
+unsafe impl Sync for Fixture {}
+unsafe impl Send for Fixture {}
+
+/// Write the unzipped FMU (modelDescription.xml + resources) once.
+fn fixture() -> &'static Fixture {
+    static F: OnceLock<Fixture> = OnceLock::new();
+    F.get_or_init(|| {
+        let dir = std::env::temp_dir().join(format!("flexplant-hostile-{}", std::process::id()));
+        let res = dir.join("resources with space");
+        std::fs::create_dir_all(&res).unwrap();
+        let scene = r#"[plant]
+kind = "ltv"
+data = "osc.npz"
+name = "hostile_osc"
+description = "1-DOF oscillator, omega = 2 rad/s"
+[integrator]
+max_step = 1e-4
+[experiment]
+start_time = 0.0
+stop_time = 10.0
+step_size = 0.01
+[[inputs]]
+name = "force"
+unit = "N"
+[[outputs]]
+name = "x"
+unit = "m"
+"#;
+        std::fs::write(res.join("scene.toml"), scene).unwrap();
+        use flexplant::npz::{write_npz, NpyArray};
+        let a = |shape: Vec<usize>, d: Vec<f64>| NpyArray::new(shape, d);
+        let t = a(vec![2], vec![0.0, 10.0]);
+        let m = a(vec![1, 1], vec![1.0]);
+        let c = a(vec![1, 1], vec![0.0]);
+        let k = a(vec![1, 1], vec![4.0]);
+        let b = a(vec![1, 1], vec![1.0]);
+        let cy = a(vec![1, 1], vec![1.0]);
+        let q0 = a(vec![1], vec![1.0]);
+        write_npz(
+            &res.join("osc.npz"),
+            &[
+                ("t", &t),
+                ("M", &m),
+                ("C", &c),
+                ("K", &k),
+                ("B", &b),
+                ("Cy", &cy),
+                ("q0", &q0),
+            ],
+        )
+        .unwrap();
+        let sc = flexplant::scene::Scene::load(&res.join("scene.toml")).unwrap();
+        let model = flexplant::scene::build_plant(&sc).unwrap();
+        let (guid, xml) = flexplant::fmi::describe(&*model)
+            .to_xml_with_guid()
+            .unwrap();
+        std::fs::write(dir.join("modelDescription.xml"), &xml).unwrap();
+        let vr = parse_variables(&xml)
+            .into_iter()
+            .map(|v| (v.name, v.vr))
+            .collect();
+        let lib = lib_path();
+        let h = unsafe {
+            libc::dlopen(
+                CString::new(lib.to_str().unwrap()).unwrap().as_ptr(),
+                libc::RTLD_NOW | libc::RTLD_LOCAL,
+            )
+        };
+        assert!(!h.is_null(), "dlopen {} failed", lib.display());
+        let api = unsafe { Api::load(h) };
+        // percent-encoded file URI, as fmpy passes it
+        let uri = format!("file://{}", res.to_str().unwrap().replace(' ', "%20"));
+        Fixture {
+            api,
+            uri: CString::new(uri).unwrap(),
+            guid: CString::new(guid).unwrap(),
+            xml,
+            vr,
+            dir,
+        }
+    })
+}
+
+/// One ScalarVariable of the XML.
+#[derive(Debug, PartialEq)]
+struct XmlVar {
+    name: String,
+    vr: Vr,
+    causality: String,
+    variability: String,
+    unit: Option<String>,
+}
+
+fn parse_variables(xml: &str) -> Vec<XmlVar> {
+    use quick_xml::events::Event;
+    let mut r = quick_xml::Reader::from_str(xml);
+    let mut out: Vec<XmlVar> = Vec::new();
+    loop {
+        match r.read_event().unwrap() {
+            Event::Start(e) | Event::Empty(e) => {
+                let attr = |k: &str| {
+                    e.attributes()
+                        .flatten()
+                        .find(|a| a.key.as_ref() == k.as_bytes())
+                        .map(|a| a.unescape_value().unwrap().into_owned())
+                };
+                match e.name().as_ref() {
+                    b"ScalarVariable" => out.push(XmlVar {
+                        name: attr("name").unwrap(),
+                        vr: attr("valueReference").unwrap().parse().unwrap(),
+                        causality: attr("causality").unwrap_or_else(|| "local".into()),
+                        variability: attr("variability").unwrap_or_else(|| "continuous".into()),
+                        unit: None,
+                    }),
+                    b"Real" | b"Integer" | b"Boolean" | b"Enumeration" => {
+                        if let Some(v) = out.last_mut() {
+                            v.unit = attr("unit");
+                        }
+                    }
+                    _ => {}
+                }
+            }
+            Event::Eof => break,
+            _ => {}
+        }
+    }
+    out
+}
+
+/// An instance with its own log.
+struct Inst {
+    c: Comp,
+    lines: Box<Lines>,
+}
+
+unsafe impl Send for Inst {}
+
+impl Inst {
+    fn try_new(guid: &CStr, uri: &CStr, fmu_type: c_int) -> (Comp, Box<Lines>) {
+        let f = fixture();
+        let lines: Box<Lines> = Box::default();
+        let cb = Callbacks {
+            logger: Some(unsafe {
+                std::mem::transmute::<unsafe extern "C" fn(_, _, _, _, _, _), Logger>(capture)
+            }),
+            allocate: null(),
+            free: null(),
+            step_finished: null(),
+            env: &*lines as *const Lines as *mut c_void,
+        };
+        let c = unsafe {
+            (f.api.fmi2Instantiate)(
+                c"hostile".as_ptr(),
+                fmu_type,
+                guid.as_ptr(),
+                uri.as_ptr(),
+                &cb,
+                0,
+                1,
+            )
+        };
+        (c, lines)
+    }
+    fn new() -> Inst {
+        let f = fixture();
+        let (c, lines) = Inst::try_new(&f.guid, &f.uri, CO_SIMULATION);
+        assert!(
+            !c.is_null(),
+            "instantiate failed: {:?}",
+            lines.lock().unwrap()
+        );
+        Inst { c, lines }
+    }
+    fn started() -> Inst {
+        let i = Inst::new();
+        let a = &fixture().api;
+        unsafe {
+            assert_eq!((a.fmi2SetupExperiment)(i.c, 0, 0.0, 0.0, 1, 10.0), OK);
+            assert_eq!((a.fmi2EnterInitializationMode)(i.c), OK);
+            assert_eq!((a.fmi2ExitInitializationMode)(i.c), OK);
+        }
+        i
+    }
+    fn last(&self) -> String {
+        let l = self.lines.lock().unwrap();
+        l.iter()
+            .rev()
+            .find(|x| x.0 >= DISCARD)
+            .map(|x| x.2.clone())
+            .unwrap_or_else(|| format!("no error line in {l:?}"))
+    }
+    fn real(&self, name: &str) -> f64 {
+        let vr = fixture().vr[name];
+        let mut x = f64::NAN;
+        assert_eq!(
+            unsafe { (fixture().api.fmi2GetReal)(self.c, &vr, 1, &mut x) },
+            OK,
+            "{}",
+            self.last()
+        );
+        x
+    }
+    fn set(&self, name: &str, x: f64) -> Status {
+        let vr = fixture().vr[name];
+        unsafe { (fixture().api.fmi2SetReal)(self.c, &vr, 1, &x) }
+    }
+    fn step(&self, t: f64, h: f64) -> Status {
+        unsafe { (fixture().api.fmi2DoStep)(self.c, t, h, 1) }
+    }
+}
+
+impl Drop for Inst {
+    fn drop(&mut self) {
+        unsafe { (fixture().api.fmi2FreeInstance)(self.c) }
+    }
+}
+
+fn api() -> &'static Api {
+    &fixture().api
+}
+
+#[test]
+fn all_34_functions_are_exported() {
+    assert_eq!(Api::count(), 34);
+    let a = api();
+    unsafe {
+        assert_eq!(CStr::from_ptr((a.fmi2GetVersion)()).to_bytes(), b"2.0");
+        assert_eq!(
+            CStr::from_ptr((a.fmi2GetTypesPlatform)()).to_bytes(),
+            b"default"
+        );
+    }
+}
+
+#[test]
+fn the_binary_steps_the_ltv_oscillator_to_the_analytic_solution() {
+    let i = Inst::started();
+    let mut t = 0.0;
+    for _ in 0..100 {
+        assert_eq!(i.step(t, 0.01), OK, "{}", i.last());
+        t += 0.01;
+    }
+    // δq(0) = 1, ω = 2, no force: x = cos 2t; generalised-α (ρ∞ = 1, h = 1e-4)
+    // phase error ~ ω³ h² t / 12 ≈ 7e-8
+    let x = i.real("x");
+    assert!(
+        (x - 2.0f64.cos()).abs() < 1e-6,
+        "x(1) = {x}, cos 2 = {}",
+        2.0f64.cos()
+    );
+}
+
+#[test]
+fn every_function_called_in_a_wrong_state_is_an_error_with_a_log_line() {
+    let a = api();
+    type Call = Box<dyn Fn(Comp) -> Status>;
+    let mut x = 0.0;
+    let px = &mut x as *mut f64 as usize;
+    let vr = fixture().vr["x"];
+    // (name, call) pairs illegal in Instantiated
+    let instantiated: Vec<(&str, Call)> = vec![
+        (
+            "fmi2DoStep",
+            Box::new(move |c| unsafe { (a.fmi2DoStep)(c, 0.0, 0.1, 1) }),
+        ),
+        (
+            "fmi2ExitInitializationMode",
+            Box::new(move |c| unsafe { (a.fmi2ExitInitializationMode)(c) }),
+        ),
+        (
+            "fmi2Terminate",
+            Box::new(move |c| unsafe { (a.fmi2Terminate)(c) }),
+        ),
+        (
+            "fmi2GetReal",
+            Box::new(move |c| unsafe { (a.fmi2GetReal)(c, &vr, 1, px as *mut f64) }),
+        ),
+        (
+            "fmi2CancelStep",
+            Box::new(move |c| unsafe { (a.fmi2CancelStep)(c) }),
+        ),
+        (
+            "fmi2GetRealStatus",
+            Box::new(move |c| unsafe { (a.fmi2GetRealStatus)(c, 2, px as *mut f64) }),
+        ),
+        (
+            "fmi2GetRealOutputDerivatives",
+            Box::new(move |c| unsafe {
+                (a.fmi2GetRealOutputDerivatives)(c, &vr, 1, &1, px as *mut f64)
+            }),
+        ),
+    ];
+    for (name, call) in &instantiated {
+        let i = Inst::new();
+        assert_eq!(call(i.c), ERROR, "{name}");
+        assert!(
+            i.last().starts_with(&format!(
+                "{name}: illegal call in state Instantiated (allowed: "
+            )),
+            "{name}: {}",
+            i.last()
+        );
+        // the instance is now in Error; only reset brings it back
+        assert_eq!(
+            unsafe { (a.fmi2SetupExperiment)(i.c, 0, 0.0, 0.0, 0, 0.0) },
+            ERROR
+        );
+        assert!(i.last().contains("illegal call in state Error"));
+        assert_eq!(unsafe { (a.fmi2Reset)(i.c) }, OK);
+        assert_eq!(
+            unsafe { (a.fmi2SetupExperiment)(i.c, 0, 0.0, 0.0, 0, 0.0) },
+            OK
+        );
+    }
+    let step_complete: Vec<(&str, Call)> = vec![
+        (
+            "fmi2SetupExperiment",
+            Box::new(move |c| unsafe { (a.fmi2SetupExperiment)(c, 0, 0.0, 0.0, 0, 0.0) }),
+        ),
+        (
+            "fmi2EnterInitializationMode",
+            Box::new(move |c| unsafe { (a.fmi2EnterInitializationMode)(c) }),
+        ),
+        (
+            "fmi2ExitInitializationMode",
+            Box::new(move |c| unsafe { (a.fmi2ExitInitializationMode)(c) }),
+        ),
+        (
+            "fmi2CancelStep",
+            Box::new(move |c| unsafe { (a.fmi2CancelStep)(c) }),
+        ),
+    ];
+    for (name, call) in &step_complete {
+        let i = Inst::started();
+        assert_eq!(call(i.c), ERROR, "{name}");
+        assert!(
+            i.last().contains("illegal call in state StepComplete"),
+            "{name}: {}",
+            i.last()
+        );
+    }
+    let i = Inst::started();
+    unsafe {
+        assert_eq!((a.fmi2Terminate)(i.c), OK);
+        assert_eq!(i.step(0.0, 0.1), ERROR);
+        assert!(i
+            .last()
+            .contains("fmi2DoStep: illegal call in state Terminated"));
+    }
+    let i = Inst::started();
+    assert_eq!(i.set("x", 1.0), ERROR, "an output may not be set");
+    assert!(
+        i.last()
+            .contains("x (Output, Continuous) may not be set in state StepComplete"),
+        "{}",
+        i.last()
+    );
+    let i = Inst::started();
+    assert_eq!(
+        i.set("rhoInf", 0.5),
+        ERROR,
+        "a fixed parameter after initialization"
+    );
+}
+
+#[test]
+fn unknown_value_references_null_arrays_nan_and_bad_steps_are_errors() {
+    let a = api();
+    let n = fixture().vr.len();
+    let i = Inst::started();
+    let mut x = 0.0;
+    assert_eq!(unsafe { (a.fmi2GetReal)(i.c, &99, 1, &mut x) }, ERROR);
+    assert_eq!(
+        i.last(),
+        format!(
+            "fmi2GetReal: unknown value reference 99 (valid: 0..{})",
+            n - 1
+        )
+    );
+    let i = Inst::started();
+    assert_eq!(unsafe { (a.fmi2GetReal)(i.c, null(), 3, &mut x) }, ERROR);
+    assert!(i
+        .last()
+        .contains("expected a non-NULL vr array of length 3 but was NULL"));
+    let i = Inst::started();
+    let vr = fixture().vr["force"];
+    assert_eq!(unsafe { (a.fmi2SetReal)(i.c, &vr, 1, null()) }, ERROR);
+    assert!(i.last().contains("expected a non-NULL value array"));
+    let i = Inst::started();
+    assert_eq!(
+        unsafe { (a.fmi2GetReal)(i.c, null(), 0, null_mut()) },
+        OK,
+        "n = 0 with NULL is fine"
+    );
+    for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+        let i = Inst::started();
+        assert_eq!(i.set("force", bad), ERROR);
+        assert_eq!(
+            i.last(),
+            format!("fmi2SetReal: force must be finite but was {bad}")
+        );
+    }
+    for h in [0.0, -1e-3, f64::NAN] {
+        let i = Inst::started();
+        assert_eq!(i.step(0.0, h), ERROR);
+        assert!(i
+            .last()
+            .contains(&format!("expected communicationStepSize > 0 but was {h}")));
+    }
+    let i = Inst::started();
+    assert_eq!(i.step(0.0, 0.25), OK);
+    assert_eq!(i.step(0.2, 0.05), ERROR);
+    assert_eq!(
+        i.last(),
+        "fmi2DoStep: expected currentCommunicationPoint = 0.25 but was 0.2"
+    );
+    let i = Inst::started();
+    assert_eq!(i.step(0.0, 10.5), ERROR);
+    assert!(i.last().contains("stopTime = 10"), "{}", i.last());
+    let i = Inst::started();
+    let mut b = 0;
+    assert_eq!(
+        unsafe { (a.fmi2GetInteger)(i.c, &fixture().vr["x"], 1, &mut b) },
+        ERROR
+    );
+    assert!(i.last().contains("is Real, not Integer"));
+    let i = Inst::started();
+    let cat = c"logNothing".as_ptr();
+    assert_eq!(unsafe { (a.fmi2SetDebugLogging)(i.c, 1, 1, &cat) }, ERROR);
+    assert!(i.last().contains("unknown log category \"logNothing\""));
+    // calls on a NULL instance
+    unsafe {
+        assert_eq!((a.fmi2DoStep)(null_mut(), 0.0, 0.1, 1), ERROR);
+        assert_eq!((a.fmi2GetReal)(null_mut(), null(), 0, null_mut()), ERROR);
+        (a.fmi2FreeInstance)(null_mut());
+    }
+}
+
+#[test]
+fn wrong_guid_bad_uri_missing_scene_and_model_exchange_are_refused_with_a_reason() {
+    let f = fixture();
+    let (c, lines) = Inst::try_new(
+        c"{00000000-0000-0000-0000-000000000000}",
+        &f.uri,
+        CO_SIMULATION,
+    );
+    assert!(c.is_null());
+    let msg = &lines.lock().unwrap()[0].2;
+    assert_eq!(
+        msg,
+        &format!(
+            "fmi2Instantiate: expected GUID {} but was {{00000000-0000-0000-0000-000000000000}}",
+            f.guid.to_str().unwrap()
+        )
+    );
+    let (c, lines) = Inst::try_new(&f.guid, c"http://example.com/resources", CO_SIMULATION);
+    assert!(c.is_null());
+    assert!(lines.lock().unwrap()[0].2.contains("expected a file URI"));
+    let (c, lines) = Inst::try_new(&f.guid, c"file:///nonexistent/resources", CO_SIMULATION);
+    assert!(c.is_null());
+    assert!(
+        lines.lock().unwrap()[0]
+            .2
+            .contains("/nonexistent/resources/scene.toml"),
+        "{:?}",
+        lines
+    );
+    let (c, lines) = Inst::try_new(&f.guid, &f.uri, 0);
+    assert!(c.is_null());
+    assert!(lines.lock().unwrap()[0]
+        .2
+        .contains("expected fmuType = fmi2CoSimulation (1) but was 0"));
+    // trailing slash and file:/ forms are accepted
+    for uri in [
+        format!("{}/", f.uri.to_str().unwrap()),
+        f.uri.to_str().unwrap().replacen("file://", "file:", 1),
+    ] {
+        let (c, _lines) = Inst::try_new(&f.guid, &CString::new(uri).unwrap(), CO_SIMULATION);
+        assert!(!c.is_null());
+        unsafe { (f.api.fmi2FreeInstance)(c) };
+    }
+    // NULL callbacks: no logger to tell, but no crash and NULL
+    let c = unsafe {
+        (f.api.fmi2Instantiate)(
+            c"x".as_ptr(),
+            1,
+            f.guid.as_ptr(),
+            f.uri.as_ptr(),
+            null(),
+            0,
+            0,
+        )
+    };
+    assert!(c.is_null());
+}
+
+#[test]
+fn fmu_states_survive_serialisation_and_abuse_is_detected() {
+    let a = api();
+    let i = Inst::started();
+    unsafe {
+        i.set("force", 0.5);
+        for k in 0..10 {
+            assert_eq!(i.step(k as f64 * 0.01, 0.01), OK);
+        }
+        let mut s: *mut c_void = null_mut();
+        assert_eq!((a.fmi2GetFMUstate)(i.c, &mut s), OK);
+        let mut size = 0usize;
+        assert_eq!((a.fmi2SerializedFMUstateSize)(i.c, s, &mut size), OK);
+        let mut bytes = vec![0 as c_char; size];
+        assert_eq!(
+            (a.fmi2SerializeFMUstate)(i.c, s, bytes.as_mut_ptr(), size),
+            OK
+        );
+        assert_eq!(
+            &bytes[..8].iter().map(|&b| b as u8).collect::<Vec<_>>(),
+            b"FLXPSTAT"
+        );
+        for k in 10..30 {
+            assert_eq!(i.step(k as f64 * 0.01, 0.01), OK);
+        }
+        let x_ref = i.real("x");
+        // restore in a fresh instance from the bytes
+        let j = Inst::started();
+        let mut s2: *mut c_void = null_mut();
+        assert_eq!(
+            (a.fmi2DeSerializeFMUstate)(j.c, bytes.as_ptr(), size, &mut s2),
+            OK
+        );
+        assert_eq!((a.fmi2SetFMUstate)(j.c, s2), OK);
+        for k in 10..30 {
+            assert_eq!(j.step(k as f64 * 0.01, 0.01), OK, "{}", j.last());
+        }
+        assert_eq!(j.real("x").to_bits(), x_ref.to_bits());
+        // double free
+        let stale = s;
+        assert_eq!((a.fmi2FreeFMUstate)(i.c, &mut s), OK);
+        assert!(s.is_null());
+        assert_eq!((a.fmi2FreeFMUstate)(i.c, &mut s), OK);
+        let mut st = stale;
+        assert_eq!((a.fmi2FreeFMUstate)(i.c, &mut st), ERROR);
+        assert!(i
+            .last()
+            .contains("is not one (freed, foreign or never created)"));
+        // a state of instance j is foreign to instance k
+        let k = Inst::started();
+        assert_eq!((a.fmi2SetFMUstate)(k.c, s2), ERROR);
+        // garbage, truncated, corrupted
+        let k = Inst::started();
+        let garbage = vec![0x5a as c_char; 200];
+        let mut s3: *mut c_void = null_mut();
+        assert_eq!(
+            (a.fmi2DeSerializeFMUstate)(k.c, garbage.as_ptr(), garbage.len(), &mut s3),
+            ERROR
+        );
+        assert!(
+            k.last()
+                .contains("expected a flexplant FMU state (magic \"FLXPSTAT\")"),
+            "{}",
+            k.last()
+        );
+        for cut in [0, 7, 20, size / 2, size - 1] {
+            let k = Inst::started();
+            assert_eq!(
+                (a.fmi2DeSerializeFMUstate)(k.c, bytes.as_ptr(), cut, &mut s3),
+                ERROR,
+                "cut {cut}"
+            );
+            assert!(k.last().starts_with("fmi2DeSerializeFMUstate: "));
+        }
+        let k = Inst::started();
+        let mut bad = bytes.clone();
+        bad[size - 20] ^= 1;
+        assert_eq!(
+            (a.fmi2DeSerializeFMUstate)(k.c, bad.as_ptr(), size, &mut s3),
+            ERROR
+        );
+        assert!(k.last().contains("checksum mismatch"));
+        let k = Inst::started();
+        assert_eq!((a.fmi2DeSerializeFMUstate)(k.c, null(), 10, &mut s3), ERROR);
+    }
+}
+
+/// Run `steps` steps of 0.01 s with force `u`, return the x trace.
+fn trace(u: f64, steps: usize) -> Vec<f64> {
+    let i = Inst::started();
+    assert_eq!(i.set("force", u), OK);
+    (0..steps)
+        .map(|k| {
+            assert_eq!(i.step(k as f64 * 0.01, 0.01), OK);
+            i.real("x")
+        })
+        .collect()
+}
+
+#[test]
+fn eight_instances_in_parallel_threads_equal_single_thread_runs() {
+    let inputs: Vec<f64> = (0..8).map(|k| 0.25 * k as f64).collect();
+    let serial: Vec<Vec<f64>> = inputs.iter().map(|&u| trace(u, 50)).collect();
+    let parallel: Vec<Vec<f64>> = std::thread::scope(|s| {
+        let hs: Vec<_> = inputs
+            .iter()
+            .map(|&u| s.spawn(move || trace(u, 50)))
+            .collect();
+        hs.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    assert_eq!(serial, parallel);
+    // and the inputs made a difference (the comparison is not vacuous)
+    assert_ne!(serial[0], serial[7]);
+}
+
+#[test]
+fn a_thousand_instantiate_free_cycles_do_not_fail() {
+    for k in 0..1000 {
+        let i = Inst::new();
+        if k % 100 == 0 {
+            unsafe { assert_eq!((api().fmi2SetupExperiment)(i.c, 0, 0.0, 0.0, 0, 0.0), OK) };
+        }
+    }
+}
+
+#[test]
+fn xml_variables_equal_the_table_and_the_binary_accepts_exactly_its_guid() {
+    let f = fixture();
+    let sc = flexplant::scene::Scene::load(&f.dir.join("resources with space/scene.toml")).unwrap();
+    let model = flexplant::scene::build_plant(&sc).unwrap();
+    let table = flexplant::fmi::describe(&*model);
+    let xml_vars = parse_variables(&f.xml);
+    assert_eq!(xml_vars.len(), table.variables.len());
+    for (vr, (x, t)) in xml_vars.iter().zip(&table.variables).enumerate() {
+        assert_eq!(x.vr as usize, vr);
+        assert_eq!(x.name, t.name);
+        assert_eq!(
+            x.causality.to_lowercase(),
+            format!("{:?}", t.causality).to_lowercase()
+        );
+        assert_eq!(
+            x.variability.to_lowercase(),
+            format!("{:?}", t.variability).to_lowercase()
+        );
+        assert_eq!(x.unit, t.unit);
+    }
+    let guid_attr = format!("guid=\"{}\"", f.guid.to_str().unwrap());
+    assert!(f.xml.contains(&guid_attr));
+    // the binary accepts the XML's GUID (fixture instances) and nothing else
+    let mut other = f.guid.to_str().unwrap().to_string();
+    let last = other.pop().unwrap();
+    let flipped = other
+        .pop()
+        .map(|c| if c == '0' { '1' } else { '0' })
+        .unwrap();
+    other.push(flipped);
+    other.push(last);
+    let (c, _lines) = Inst::try_new(&CString::new(other).unwrap(), &f.uri, CO_SIMULATION);
+    assert!(c.is_null());
+    drop(Inst::new());
+}
