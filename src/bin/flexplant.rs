@@ -1,5 +1,10 @@
 //! The `flexplant` command line (see `flexplant --help`); the commands live in
-//! `flexplant::cli`.
+//! `flexplant::cli` (and `flexplant::perturbation::cli` for `modes` and
+//! `simulate --fidelity perturbation`).
 fn main() {
-    std::process::exit(flexplant::cli::main(std::env::args().collect()));
+    let args: Vec<String> = std::env::args().collect();
+    if let Some(code) = flexplant::perturbation::cli::main(&args[1..]) {
+        std::process::exit(code);
+    }
+    std::process::exit(flexplant::cli::main(args));
 }

@@ -391,3 +391,131 @@ pub fn modes(
         None => format!("modes ({}): {} times, all stable", st.name(), tab.times.len()),
     })
 }
+
+/// Options shared by the commands: `--elements N`, `--stiffening CASE`,
+/// `--fidelity F`, `--out FILE`, `--plot FILE`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Args {
+    pub command: String,
+    pub scene: std::path::PathBuf,
+    pub fidelity: Option<String>,
+    pub stiffening: Option<Stiffening>,
+    pub out: Option<std::path::PathBuf>,
+    pub plot: Option<std::path::PathBuf>,
+    pub overrides: Overrides,
+}
+
+/// Parse `COMMAND SCENE [--option value]...`.
+pub fn parse_args(args: &[String]) -> Result<Args, String> {
+    let mut it = args.iter();
+    let command = it
+        .next()
+        .ok_or("expected a command (simulate, modes)")?
+        .clone();
+    let scene = it
+        .next()
+        .ok_or(format!("{command}: expected a scene file"))?
+        .into();
+    let mut a = Args {
+        command,
+        scene,
+        ..Args::default()
+    };
+    while let Some(flag) = it.next() {
+        let mut value = || {
+            it.next()
+                .cloned()
+                .ok_or_else(|| format!("{flag}: expected a value"))
+        };
+        match flag.as_str() {
+            "--fidelity" => a.fidelity = Some(value()?),
+            "--stiffening" => {
+                let v = value()?;
+                a.stiffening = Some(Stiffening::from_name(&v).ok_or_else(|| {
+                    format!(
+                        "--stiffening {v}: expected one of {}",
+                        Stiffening::ALL.map(Stiffening::name).join(", ")
+                    )
+                })?)
+            }
+            "--out" => a.out = Some(value()?.into()),
+            "--plot" => a.plot = Some(value()?.into()),
+            "--elements" => {
+                let v = value()?;
+                a.overrides.elements = Some(
+                    v.parse()
+                        .map_err(|_| format!("--elements {v}: expected a positive integer"))?,
+                )
+            }
+            other => return Err(format!("unknown option `{other}`")),
+        }
+    }
+    Ok(a)
+}
+
+/// Run `simulate --fidelity perturbation` or `modes`; `None` if the command
+/// is not one of these (e.g. the nonlinear `simulate`). The message is the
+/// summary (Ok) or the error (Err, exit non-zero).
+pub fn run_command(a: &Args) -> Option<Result<String, String>> {
+    let open = |p: &Option<std::path::PathBuf>| -> Result<Box<dyn Write>, String> {
+        Ok(match p {
+            Some(p) => Box::new(io::BufWriter::new(
+                std::fs::File::create(p).map_err(|e| format!("{}: {e}", p.display()))?,
+            )),
+            None => Box::new(io::stdout().lock()),
+        })
+    };
+    match a.command.as_str() {
+        "simulate" if a.fidelity.as_deref() == Some("perturbation") => Some(
+            open(&a.out).and_then(|mut w| simulate(&a.scene, &a.overrides, a.stiffening, &mut w)),
+        ),
+        "modes" => Some(open(&a.out).and_then(|mut w| {
+            modes(
+                &a.scene,
+                &a.overrides,
+                a.stiffening,
+                &mut w,
+                a.plot.as_deref(),
+            )
+        })),
+        _ => None,
+    }
+}
+
+/// Entry point for the `flexplant` binary: handles `modes` and `simulate
+/// --fidelity perturbation` (returns the exit code), `None` for every other
+/// command line (left to [`crate::cli`]).
+pub fn main(args: &[String]) -> Option<i32> {
+    let mine = match args.first().map(String::as_str) {
+        Some("modes") => true,
+        Some("simulate") => {
+            args.windows(2)
+                .any(|w| w[0] == "--fidelity" && w[1] == "perturbation")
+                || args.iter().any(|a| a == "--fidelity=perturbation")
+        }
+        _ => false,
+    };
+    if !mine {
+        return None;
+    }
+    let normalised: Vec<String> = args
+        .iter()
+        .flat_map(|a| match a.split_once('=') {
+            Some((f, v)) if f.starts_with("--") => vec![f.to_string(), v.to_string()],
+            _ => vec![a.clone()],
+        })
+        .collect();
+    let result = parse_args(&normalised).and_then(|a| {
+        run_command(&a).unwrap_or_else(|| Err(format!("unknown command `{}`", a.command)))
+    });
+    Some(match result {
+        Ok(summary) => {
+            eprintln!("flexplant: {summary}");
+            0
+        }
+        Err(e) => {
+            eprintln!("flexplant: {e}");
+            1
+        }
+    })
+}

@@ -485,7 +485,7 @@ struct Nonlinear {
 }
 
 enum Core {
-    Perturbation(Perturbation),
+    Perturbation(Box<Perturbation>),
     Nonlinear(Box<(Perturbation, Nonlinear)>),
 }
 
@@ -563,7 +563,7 @@ impl MechanismInstance {
         // recover tables from an existing core or the cache
         if let Some(core) = self.core.take() {
             let p = match core {
-                Core::Perturbation(p) => p,
+                Core::Perturbation(p) => *p,
                 Core::Nonlinear(b) => b.0,
             };
             let grid = p.tab.dt;
@@ -582,7 +582,7 @@ impl MechanismInstance {
         let n_points = tab.len();
         let pert = Perturbation::new(lin, tab, key.config.clone()).map_err(|e| e.0)?;
         let core = match key.fidelity {
-            Fidelity::Perturbation => Core::Perturbation(pert),
+            Fidelity::Perturbation => Core::Perturbation(Box::new(pert)),
             Fidelity::Nonlinear => {
                 let mech = pert.lin.mech.clone();
                 let params =
