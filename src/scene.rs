@@ -146,13 +146,15 @@ impl Scene {
     pub fn line_of_key(&self, dotted: &str) -> Option<usize> {
         let key = dotted.rsplit('.').next()?;
         let key = key.split('[').next()?;
-        self.text.lines().position(|l| {
-            let t = l.trim_start();
-            t.strip_prefix(key)
-                .map(|rest| rest.trim_start().starts_with('='))
-                .unwrap_or(false)
-        })
-        .map(|i| i + 1)
+        self.text
+            .lines()
+            .position(|l| {
+                let t = l.trim_start();
+                t.strip_prefix(key)
+                    .map(|rest| rest.trim_start().starts_with('='))
+                    .unwrap_or(false)
+            })
+            .map(|i| i + 1)
     }
 }
 
