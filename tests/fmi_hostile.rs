@@ -805,3 +805,83 @@ fn xml_variables_equal_the_table_and_the_binary_accepts_exactly_its_guid() {
     assert!(c.is_null());
     drop(Inst::new());
 }
+
+/// Steps 0..30 with force 0.5, serialises the state, then steps 30..60.
+/// Returns (state bytes, x at step 60).
+fn serialised_midway() -> (Vec<c_char>, f64) {
+    let a = api();
+    let i = Inst::started();
+    assert_eq!(i.set("force", 0.5), OK);
+    for k in 0..30 {
+        assert_eq!(i.step(k as f64 * 0.01, 0.01), OK);
+    }
+    unsafe {
+        let mut s: *mut c_void = null_mut();
+        assert_eq!((a.fmi2GetFMUstate)(i.c, &mut s), OK);
+        let mut size = 0usize;
+        assert_eq!((a.fmi2SerializedFMUstateSize)(i.c, s, &mut size), OK);
+        let mut bytes = vec![0 as c_char; size];
+        assert_eq!(
+            (a.fmi2SerializeFMUstate)(i.c, s, bytes.as_mut_ptr(), size),
+            OK
+        );
+        assert_eq!((a.fmi2FreeFMUstate)(i.c, &mut s), OK);
+        for k in 30..60 {
+            assert_eq!(i.step(k as f64 * 0.01, 0.01), OK);
+        }
+        (bytes, i.real("x"))
+    }
+}
+
+#[test]
+#[ignore = "helper process of a_state_serialised_in_one_process_restores_in_another"]
+fn helper_write_serialised_state() {
+    let out = PathBuf::from(std::env::var_os("FLEXPLANT_STATE_OUT").expect("helper only"));
+    let (bytes, x) = serialised_midway();
+    std::fs::write(&out, bytes.iter().map(|&b| b as u8).collect::<Vec<u8>>()).unwrap();
+    std::fs::write(out.with_extension("x"), x.to_bits().to_string()).unwrap();
+}
+
+#[test]
+fn a_state_serialised_in_one_process_restores_in_another() {
+    let out = fixture().dir.join("state-from-child.bin");
+    let status = std::process::Command::new(std::env::current_exe().unwrap())
+        .args([
+            "--ignored",
+            "--exact",
+            "helper_write_serialised_state",
+            "--test-threads=1",
+        ])
+        .env("FLEXPLANT_STATE_OUT", &out)
+        .stdout(std::process::Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success(), "helper process failed: {status}");
+    let bytes: Vec<c_char> = std::fs::read(&out)
+        .unwrap()
+        .into_iter()
+        .map(|b| b as c_char)
+        .collect();
+    let x_child: u64 = std::fs::read_to_string(out.with_extension("x"))
+        .unwrap()
+        .parse()
+        .unwrap();
+    let a = api();
+    let i = Inst::started();
+    unsafe {
+        let mut s: *mut c_void = null_mut();
+        assert_eq!(
+            (a.fmi2DeSerializeFMUstate)(i.c, bytes.as_ptr(), bytes.len(), &mut s),
+            OK,
+            "{}",
+            i.last()
+        );
+        assert_eq!((a.fmi2SetFMUstate)(i.c, s), OK);
+    }
+    for k in 30..60 {
+        assert_eq!(i.step(k as f64 * 0.01, 0.01), OK);
+    }
+    assert_eq!(i.real("x").to_bits(), x_child);
+    // and the same run in this process agrees (the state carried everything)
+    assert_eq!(serialised_midway().1.to_bits(), x_child);
+}
