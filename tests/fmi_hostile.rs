@@ -697,7 +697,7 @@ fn fmu_states_survive_serialisation_and_abuse_is_detected() {
         assert_eq!((a.fmi2SetFMUstate)(k.c, s2), ERROR);
         // garbage, truncated, corrupted
         let k = Inst::started();
-        let garbage = vec![0x5a as c_char; 200];
+        let garbage = [0x5a as c_char; 200];
         let mut s3: *mut c_void = null_mut();
         assert_eq!(
             (a.fmi2DeSerializeFMUstate)(k.c, garbage.as_ptr(), garbage.len(), &mut s3),
