@@ -1,0 +1,124 @@
+//! The hot path allocates nothing: fmi2SetReal, fmi2DoStep and fmi2GetReal
+//! on an LTV instance (logging off) are counted by a test allocator.
+//!
+//! The counter is per thread (a `const` thread-local `Cell`, no destructor),
+//! so other tests of this binary cannot disturb it.
+
+use flexplant::fmi::abi::{Fmi2CallbackFunctions, FMI2_OK};
+use flexplant::fmi::exports::*;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::ffi::CString;
+use std::ptr::null_mut;
+
+struct Counting;
+
+thread_local! {
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        ALLOCATIONS.with(|c| c.set(c.get() + 1));
+        System.alloc(l)
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        System.dealloc(p, l)
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        ALLOCATIONS.with(|c| c.set(c.get() + 1));
+        System.realloc(p, l, n)
+    }
+}
+
+#[global_allocator]
+static A: Counting = Counting;
+
+fn allocations() -> usize {
+    ALLOCATIONS.with(Cell::get)
+}
+
+#[test]
+fn set_step_get_allocate_nothing() {
+    let res = std::env::temp_dir().join(format!("flexplant-noalloc-{}", std::process::id()));
+    std::fs::create_dir_all(&res).unwrap();
+    std::fs::write(
+        res.join("scene.toml"),
+        "[plant]\nkind = \"ltv\"\ndata = \"d.npz\"\n[integrator]\nmax_step = 1e-3\n",
+    )
+    .unwrap();
+    use flexplant::npz::{write_npz, NpyArray};
+    let a = |shape: Vec<usize>, d: Vec<f64>| NpyArray::new(shape, d);
+    // 2 DOFs, tabulated stiffness (interpolation on the hot path)
+    write_npz(
+        &res.join("d.npz"),
+        &[
+            ("t", &a(vec![3], vec![0.0, 1.0, 2.0])),
+            ("M", &a(vec![2, 2], vec![1.0, 0.0, 0.0, 2.0])),
+            ("C", &a(vec![2, 2], vec![0.1, 0.0, 0.0, 0.1])),
+            (
+                "K",
+                &a(
+                    vec![3, 2, 2],
+                    vec![
+                        10.0, -1.0, -1.0, 5.0, 12.0, -1.0, -1.0, 6.0, 9.0, -2.0, -2.0, 5.0,
+                    ],
+                ),
+            ),
+            ("B", &a(vec![2, 1], vec![1.0, 0.0])),
+            ("Cy", &a(vec![1, 2], vec![1.0, 1.0])),
+        ],
+    )
+    .unwrap();
+    let scene = flexplant::scene::Scene::load(&res.join("scene.toml")).unwrap();
+    let model = flexplant::scene::build_plant(&scene).unwrap();
+    let desc = flexplant::fmi::describe(&*model);
+    let guid = CString::new(desc.guid().unwrap()).unwrap();
+    let vr_u = desc
+        .variables
+        .iter()
+        .position(|v| v.name == "u[1]")
+        .unwrap() as u32;
+    let vr_y = desc
+        .variables
+        .iter()
+        .position(|v| v.name == "y[1]")
+        .unwrap() as u32;
+    let uri = CString::new(format!("file://{}", res.display())).unwrap();
+    let cb = Fmi2CallbackFunctions {
+        logger: None,
+        allocate_memory: None,
+        free_memory: None,
+        step_finished: None,
+        component_environment: null_mut(),
+    };
+    unsafe {
+        let c = fmi2Instantiate(
+            c"noalloc".as_ptr(),
+            1,
+            guid.as_ptr(),
+            uri.as_ptr(),
+            &cb,
+            0,
+            0,
+        );
+        assert!(!c.is_null());
+        assert_eq!(fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0), FMI2_OK);
+        assert_eq!(fmi2EnterInitializationMode(c), FMI2_OK);
+        assert_eq!(fmi2ExitInitializationMode(c), FMI2_OK);
+        // one warm-up step (lazy first-step work, if any, is not the hot path)
+        assert_eq!(fmi2DoStep(c, 0.0, 0.01, 1), FMI2_OK);
+        let before = allocations();
+        let mut y = 0.0;
+        for k in 1..150 {
+            let u = (k as f64 * 0.1).sin();
+            assert_eq!(fmi2SetReal(c, &vr_u, 1, &u), FMI2_OK);
+            assert_eq!(fmi2DoStep(c, k as f64 * 0.01, 0.01, 1), FMI2_OK);
+            assert_eq!(fmi2GetReal(c, &vr_y, 1, &mut y), FMI2_OK);
+        }
+        let during = allocations() - before;
+        assert!(y.is_finite() && y != 0.0, "the loop did something: y = {y}");
+        fmi2FreeInstance(c);
+        assert_eq!(during, 0, "allocations in 149 set/step/get cycles");
+    }
+}
