@@ -885,3 +885,172 @@ fn a_state_serialised_in_one_process_restores_in_another() {
     // and the same run in this process agrees (the state carried everything)
     assert_eq!(serialised_midway().1.to_bits(), x_child);
 }
+
+/// The FMI 2.0 CS table of allowed calls (standard §4.2.4, transcribed here
+/// independently of the FMU's own table) for the states an importer can
+/// reach with this plant: (function, allowed in Instantiated,
+/// InitializationMode, StepComplete, Terminated, Error). Leniency: Set* in
+/// Instantiated is allowed by the standard for exact/approx variables and by
+/// this FMU also for inputs (the test sets an input).
+const STANDARD: [(&str, [bool; 5]); 30] = [
+    ("fmi2SetDebugLogging", [true, true, true, true, true]),
+    ("fmi2SetupExperiment", [true, false, false, false, false]),
+    (
+        "fmi2EnterInitializationMode",
+        [true, false, false, false, false],
+    ),
+    (
+        "fmi2ExitInitializationMode",
+        [false, true, false, false, false],
+    ),
+    ("fmi2Terminate", [false, false, true, false, false]),
+    ("fmi2Reset", [true, true, true, true, true]),
+    ("fmi2GetReal", [false, true, true, true, true]),
+    ("fmi2GetInteger", [false, true, true, true, true]),
+    ("fmi2GetBoolean", [false, true, true, true, true]),
+    ("fmi2GetString", [false, true, true, true, true]),
+    ("fmi2SetReal", [true, true, true, false, false]),
+    ("fmi2SetInteger", [true, true, true, false, false]),
+    ("fmi2SetBoolean", [true, true, true, false, false]),
+    ("fmi2SetString", [true, true, true, false, false]),
+    ("fmi2GetFMUstate", [true, true, true, true, true]),
+    ("fmi2FreeFMUstate", [true, true, true, true, true]),
+    ("fmi2SerializedFMUstateSize", [true, true, true, true, true]),
+    ("fmi2SerializeFMUstate", [true, true, true, true, true]),
+    ("fmi2DeSerializeFMUstate", [true, true, true, true, true]),
+    (
+        "fmi2GetDirectionalDerivative",
+        [false, true, true, true, true],
+    ),
+    (
+        "fmi2SetRealInputDerivatives",
+        [true, true, true, false, false],
+    ),
+    (
+        "fmi2GetRealOutputDerivatives",
+        [false, false, true, true, true],
+    ),
+    ("fmi2DoStep", [false, false, true, false, false]),
+    ("fmi2CancelStep", [false, false, false, false, false]),
+    ("fmi2GetStatus", [false, false, true, true, false]),
+    ("fmi2GetRealStatus", [false, false, true, true, false]),
+    ("fmi2GetIntegerStatus", [false, false, true, true, false]),
+    ("fmi2GetBooleanStatus", [false, false, true, true, false]),
+    ("fmi2GetStringStatus", [false, false, true, true, false]),
+    ("fmi2SetFMUstate", [true, true, true, true, true]),
+];
+
+const STATES: [&str; 5] = [
+    "Instantiated",
+    "InitializationMode",
+    "StepComplete",
+    "Terminated",
+    "Error",
+];
+
+fn in_state(k: usize) -> Inst {
+    let a = api();
+    let i = Inst::new();
+    unsafe {
+        match STATES[k] {
+            "Instantiated" => {}
+            "InitializationMode" => {
+                assert_eq!((a.fmi2SetupExperiment)(i.c, 0, 0.0, 0.0, 0, 0.0), OK);
+                assert_eq!((a.fmi2EnterInitializationMode)(i.c), OK);
+            }
+            "StepComplete" | "Terminated" => {
+                assert_eq!((a.fmi2SetupExperiment)(i.c, 0, 0.0, 0.0, 0, 0.0), OK);
+                assert_eq!((a.fmi2EnterInitializationMode)(i.c), OK);
+                assert_eq!((a.fmi2ExitInitializationMode)(i.c), OK);
+                if STATES[k] == "Terminated" {
+                    assert_eq!((a.fmi2Terminate)(i.c), OK);
+                }
+            }
+            _ => assert_eq!((a.fmi2CancelStep)(i.c), ERROR),
+        }
+    }
+    i.lines.lock().unwrap().clear();
+    i
+}
+
+/// Call `name` with well-formed arguments.
+unsafe fn call(name: &str, i: &Inst) -> Status {
+    let a = api();
+    let c = i.c;
+    let x = fixture().vr["x"];
+    let force = fixture().vr["force"];
+    let mut r = 0.0;
+    let mut n: c_int = 0;
+    let mut s: *const c_char = null();
+    let mut st: *mut c_void = null_mut();
+    let mut size = 0usize;
+    let mut buf = [0 as c_char; 8];
+    match name {
+        "fmi2SetDebugLogging" => (a.fmi2SetDebugLogging)(c, 1, 0, null()),
+        "fmi2SetupExperiment" => (a.fmi2SetupExperiment)(c, 0, 0.0, 0.0, 0, 0.0),
+        "fmi2EnterInitializationMode" => (a.fmi2EnterInitializationMode)(c),
+        "fmi2ExitInitializationMode" => (a.fmi2ExitInitializationMode)(c),
+        "fmi2Terminate" => (a.fmi2Terminate)(c),
+        "fmi2Reset" => (a.fmi2Reset)(c),
+        "fmi2GetReal" => (a.fmi2GetReal)(c, &x, 1, &mut r),
+        "fmi2GetInteger" => (a.fmi2GetInteger)(c, null(), 0, &mut n),
+        "fmi2GetBoolean" => (a.fmi2GetBoolean)(c, null(), 0, &mut n),
+        "fmi2GetString" => (a.fmi2GetString)(c, null(), 0, &mut s),
+        "fmi2SetReal" => (a.fmi2SetReal)(c, &force, 1, &0.0),
+        "fmi2SetInteger" => (a.fmi2SetInteger)(c, null(), 0, null()),
+        "fmi2SetBoolean" => (a.fmi2SetBoolean)(c, null(), 0, null()),
+        "fmi2SetString" => (a.fmi2SetString)(c, null(), 0, null()),
+        "fmi2GetFMUstate" => (a.fmi2GetFMUstate)(c, &mut st),
+        "fmi2FreeFMUstate" => (a.fmi2FreeFMUstate)(c, &mut st),
+        // on a state pointer the instance never handed out: a different error
+        "fmi2SerializedFMUstateSize" => (a.fmi2SerializedFMUstateSize)(c, st, &mut size),
+        "fmi2SerializeFMUstate" => (a.fmi2SerializeFMUstate)(c, st, buf.as_mut_ptr(), 8),
+        "fmi2DeSerializeFMUstate" => (a.fmi2DeSerializeFMUstate)(c, buf.as_ptr(), 8, &mut st),
+        "fmi2SetFMUstate" => (a.fmi2SetFMUstate)(c, st),
+        "fmi2GetDirectionalDerivative" => {
+            (a.fmi2GetDirectionalDerivative)(c, null(), 0, null(), 0, null(), null_mut())
+        }
+        "fmi2SetRealInputDerivatives" => {
+            (a.fmi2SetRealInputDerivatives)(c, null(), 0, null(), null())
+        }
+        "fmi2GetRealOutputDerivatives" => {
+            (a.fmi2GetRealOutputDerivatives)(c, null(), 0, null(), null_mut())
+        }
+        "fmi2DoStep" => (a.fmi2DoStep)(c, 0.0, 0.01, 1),
+        "fmi2CancelStep" => (a.fmi2CancelStep)(c),
+        "fmi2GetStatus" => (a.fmi2GetStatus)(c, 0, &mut n),
+        "fmi2GetRealStatus" => (a.fmi2GetRealStatus)(c, 2, &mut r),
+        "fmi2GetIntegerStatus" => (a.fmi2GetIntegerStatus)(c, 0, &mut n),
+        "fmi2GetBooleanStatus" => (a.fmi2GetBooleanStatus)(c, 3, &mut n),
+        "fmi2GetStringStatus" => (a.fmi2GetStringStatus)(c, 0, &mut s),
+        _ => unreachable!("{name}"),
+    }
+}
+
+#[test]
+fn every_function_in_every_reachable_state_follows_the_standard_table() {
+    let mut checked = 0;
+    for (name, allowed) in STANDARD {
+        for (k, state) in STATES.iter().enumerate() {
+            let i = in_state(k);
+            let status = unsafe { call(name, &i) };
+            let illegal = format!("{name}: illegal call in state {state} (allowed: ");
+            let lines = i.lines.lock().unwrap().clone();
+            let logged_illegal = lines.iter().any(|l| l.2.starts_with(&illegal));
+            if allowed[k] {
+                assert!(
+                    !logged_illegal,
+                    "{name} in {state} must be allowed: {lines:?}"
+                );
+            } else {
+                assert_eq!(status, ERROR, "{name} in {state}");
+                assert!(
+                    logged_illegal,
+                    "{name} in {state}: expected {illegal:?} in {lines:?}"
+                );
+            }
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, 150);
+}
