@@ -312,6 +312,12 @@ impl AmiIntegrator {
         }
     }
 
+    /// The MDM δq̇, δq̈ computed by the last [`AmiIntegrator::delta_q`]
+    /// (or [`AmiIntegrator::delta_qd`]) call, at the state's time then.
+    pub fn mdm_rates(&self) -> (&[f64], &[f64]) {
+        (&self.qd, &self.qdd)
+    }
+
     /// MDM δq̇ = T ż + Ṫ z into `out` (length n).
     pub fn delta_qd(&mut self, out: &mut [f64]) {
         self.mdm();

@@ -20,6 +20,7 @@
 //! stiffening = "full"  # default variant (full | quasiStatic | noRotation | static | noGeometric)
 //! ```
 
+pub mod ami;
 pub mod cli;
 pub mod linearize;
 pub mod modes;

@@ -32,7 +32,7 @@
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use model_description::{
@@ -49,15 +49,19 @@ use crate::ltv::LtvInstance;
 use crate::plant::{PlantError, PlantInstance, PlantModel, SolverLog, StepError};
 use crate::scene::{Scene, SceneError};
 
+use super::ami::{AmiCore, AmiKey, AmiShared, NominalDynamics};
 use super::linearize::{JointRole, Linearizer, Tables};
 use super::solver::{Config, Outputs, Perturbation};
 use super::{Settings, Stiffening};
+use crate::ami::Correction;
 
-/// The fidelities (FMI enumeration items 1, 2; `ami` will be 3).
+/// The fidelities (FMI enumeration items 1, 2, 3).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Fidelity {
     Nonlinear,
     Perturbation,
+    /// Adaptive Modal Integration of the perturbation model ([`super::ami`]).
+    Ami,
 }
 
 impl Fidelity {
@@ -65,16 +69,46 @@ impl Fidelity {
         match v as i64 {
             1 => Some(Fidelity::Nonlinear),
             2 => Some(Fidelity::Perturbation),
+            3 => Some(Fidelity::Ami),
             _ => None,
         }
     }
-    fn item(self) -> f64 {
+    /// The FMI enumeration item (1-based).
+    pub fn item(self) -> f64 {
         match self {
             Fidelity::Nonlinear => 1.0,
             Fidelity::Perturbation => 2.0,
+            Fidelity::Ami => 3.0,
         }
     }
 }
+
+/// The AMI settings of a [`Key`] (parameters `modes`, `modeCorrection`,
+/// `frozenModes`; ignored by the other fidelities).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct AmiChoice {
+    modes: usize,
+    correction: Correction,
+    frozen: bool,
+}
+
+fn correction_item(c: Correction) -> f64 {
+    match c {
+        Correction::Displacement => 1.0,
+        Correction::Acceleration => 2.0,
+    }
+}
+
+fn correction_from_item(v: f64) -> Option<Correction> {
+    match v as i64 {
+        1 => Some(Correction::Displacement),
+        2 => Some(Correction::Acceleration),
+        _ => None,
+    }
+}
+
+/// Default of the `modes` parameter.
+pub const DEFAULT_MODES: usize = 4;
 
 /// Value references of the variable table.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -94,6 +128,14 @@ pub struct Layout {
     /// 5 per output point: x, y, dx, dy, v
     pub points: usize,
     pub omega: usize,
+    /// `modes`, `modeCorrection`, `frozenModes` (after the omega outputs, so
+    /// that the earlier value references are those of the first release)
+    pub modes: usize,
+    pub mode_correction: usize,
+    pub frozen: usize,
+    /// first `Mee[i,j]` (n_act², row-major), first `u0[i]`
+    pub mee: usize,
+    pub u0: usize,
     pub len: usize,
     pub n_act: usize,
     pub n_flex: usize,
@@ -110,7 +152,12 @@ pub struct MechanismModel {
     /// Flexible DOF units: "N" (beam deformation) or "N.m" (hinge).
     sigma_units: Vec<&'static str>,
     joint_names: Vec<String>,
+    /// AMI tables and modal tracks built so far, shared by the instances.
+    ami_cache: AmiCache,
 }
+
+/// The per-model cache of [`AmiShared`] (one per [`super::ami::AmiKey`]).
+type AmiCache = Arc<Mutex<Vec<Arc<AmiShared>>>>;
 
 impl MechanismModel {
     /// Build the plant of a mechanism scene (errors name file, line, field).
@@ -140,6 +187,9 @@ impl MechanismModel {
         let dtau = de + n_joints;
         let points = dtau + n_joints;
         let omega = points + 5 * n_points;
+        let modes = omega + n_omega;
+        let mee = modes + 3;
+        let u0 = mee + n_act * n_act;
         let layout = Layout {
             fidelity: 0,
             stiffening: 1,
@@ -154,7 +204,12 @@ impl MechanismModel {
             dtau,
             points,
             omega,
-            len: omega + n_omega,
+            modes,
+            mode_correction: modes + 1,
+            frozen: modes + 2,
+            mee,
+            u0,
+            len: u0 + n_act,
             n_act,
             n_flex,
             n_joints,
@@ -167,11 +222,19 @@ impl MechanismModel {
             settings,
             layout,
             sigma_units,
+            ami_cache: Arc::new(Mutex::new(Vec::new())),
         })
     }
 
     pub fn layout(&self) -> Layout {
         self.layout
+    }
+
+    /// Number of modal DOFs of the `ami` fidelity with Kp = 0 (the upper
+    /// bound of `modes` then; all DOFs when Kp > 0 on every joint).
+    pub fn n_modal(&self) -> usize {
+        let mech = &self.scene.mechanism;
+        super::ami::modal_set(mech, &vec![0.0; mech.n_dofs()]).len()
     }
 
     /// Start values of every variable (value reference = index).
@@ -388,6 +451,53 @@ impl PlantModel for MechanismModel {
                 "rad/s",
             ));
         }
+        v.push(par(
+            "modes",
+            "fidelity ami: number of tracked modes (1 to the number of modal DOFs: all DOFs with prescribed joints or Kp > 0 on every joint, else the flexible DOFs)",
+            Fixed,
+            Kind::Integer,
+            None,
+            DEFAULT_MODES.min(self.n_modal()) as f64,
+        ));
+        v.push(par(
+            "modeCorrection",
+            "fidelity ami: output of dq by the mode-displacement (dq = Phi eta) or the mode-acceleration method (slide 14)",
+            Fixed,
+            Kind::Enumeration("ModeCorrection".into()),
+            None,
+            correction_item(Correction::Acceleration),
+        ));
+        v.push(par(
+            "frozenModes",
+            "fidelity ami: use the modes of the initial configuration without their time derivatives (shows what the adaptive part buys)",
+            Fixed,
+            Kind::Boolean,
+            None,
+            0.0,
+        ));
+        for i in 0..l.n_act {
+            for j in 0..l.n_act {
+                v.push(out(
+                    format!("Mee[{},{}]", i + 1, j + 1),
+                    format!(
+                        "nominal joint-space mass matrix of the rigid-link model at e0(t), actuators {} and {} (decoupling of the external controller du = -Mee H(s) de)",
+                        i + 1,
+                        j + 1
+                    ),
+                    "kg.m2",
+                ));
+            }
+        }
+        for a in 0..l.n_act {
+            v.push(out(
+                format!("u0[{}]", a + 1),
+                format!(
+                    "nominal feedforward torque of actuator {} (rigid-link inverse dynamics of the nominal motion at t, applied inside the plant)",
+                    a + 1
+                ),
+                "N.m",
+            ));
+        }
         debug_assert_eq!(v.len(), l.len);
         ModelDescription {
             model_name: self.scene.name.clone(),
@@ -408,6 +518,23 @@ impl PlantModel for MechanismModel {
                         (
                             "perturbation".into(),
                             "linear time-varying perturbation of the nominal rigid motion".into(),
+                        ),
+                        (
+                            "ami".into(),
+                            "adaptive modal integration of the perturbation model with `modes` tracked modes".into(),
+                        ),
+                    ],
+                },
+                Enumeration {
+                    name: "ModeCorrection".into(),
+                    items: vec![
+                        (
+                            "displacement".into(),
+                            "mode-displacement method: dq = Phi eta".into(),
+                        ),
+                        (
+                            "acceleration".into(),
+                            "mode-acceleration method: dq = K0^-1 (r - M0 dq'' - C0 dq') with the modal dq', dq''".into(),
                         ),
                     ],
                 },
@@ -436,6 +563,8 @@ impl PlantModel for MechanismModel {
             core: None,
             tables: None,
             key: None,
+            ami_cache: self.ami_cache.clone(),
+            nominal: None,
             pending_log: None,
             du: vec![0.0; self.layout.n_act],
             sigma: vec![0.0; self.layout.n_flex],
@@ -455,6 +584,8 @@ impl PlantModel for MechanismModel {
              perturbation of the nominal rigid-link motion, M0 dq'' + (C0 + D0) dq' + (Kee + N0 + G0) dq = [du; sigma_em0], \
              tables on a grid of <code>grid</code> s, linear interpolation, generalised-&alpha;). \
              Variants <code>stiffening</code>: {}.</p>\n\
+             <p><code>ami</code>: Adaptive Modal Integration of the perturbation model (slides 11&ndash;14) with              <code>modes</code> modes tracked along the trajectory (modal analysis of K<sub>S0</sub> = &frac12;(K0 + K0<sup>T</sup>)              incl. <code>Kp</code>, mass-normalised, ordered by MAC, built once per configuration over the default              experiment and shared by the instances; its time and any mode crossing or veering are logged, category              logSolver). The modal set is every DOF when the joints are prescribed or every actuated joint has              <code>Kp</code> &gt; 0, else the flexible DOFs with the joints kept physical.              <code>modeCorrection</code>: <code>displacement</code> (dq = &Phi;&eta;) or <code>acceleration</code>              (dq = K0<sup>-1</sup>(r &minus; M0 dq'' &minus; C0 dq') with the modal dq', dq''). <code>frozenModes</code>: the              modes of the initial configuration without d&Phi;/dt, d&sup2;&Phi;/dt&sup2;. The AMI tables end at the default              experiment's stop time.</p>\n\
+             <p>Controller interface (slides 15&ndash;17): outputs <code>Mee[i,j]</code> [kg m&sup2;], the nominal              joint-space mass matrix M&#772;ee0(t) of the rigid-link model at e0(t), and <code>u0[i]</code> [N m], the              nominal feedforward (rigid-link inverse dynamics at t) that the plant applies itself, in every fidelity              (the nonlinear fidelity evaluates u0 exactly at every sub-step, independent of <code>grid</code>). An              external MIMO controller du = &minus;M&#772;ee0 H(s) de decouples the joints. <b>When <code>Kp[i]</code> is              set inside the plant (du = du_d &minus; Kp de), the external controller omits the proportional action              on that joint</b> and supplies only the integral and derivative parts.</p>\n\
              <p>A diverging perturbation state (e.g. <code>noGeometric</code> once the rotation rate exceeds the first \
              bending frequency) ends the simulation with fmi2Discard and fmi2Terminated; the log names the time and \
              the negative stiffness.</p>\n",
@@ -475,6 +606,7 @@ struct Key {
     fidelity: Fidelity,
     config: Config,
     grid: f64,
+    ami: AmiChoice,
 }
 
 /// The nonlinear fidelity: the engine's simulator plus the nominal tables.
@@ -487,6 +619,7 @@ struct Nonlinear {
 enum Core {
     Perturbation(Box<Perturbation>),
     Nonlinear(Box<(Perturbation, Nonlinear)>),
+    Ami(Box<AmiCore>),
 }
 
 impl Core {
@@ -494,12 +627,29 @@ impl Core {
         match self {
             Core::Perturbation(p) => p,
             Core::Nonlinear(b) => &b.0,
+            Core::Ami(a) => &a.pert,
         }
     }
     fn pert_mut(&mut self) -> &mut Perturbation {
         match self {
             Core::Perturbation(p) => p,
             Core::Nonlinear(b) => &mut b.0,
+            Core::Ami(a) => &mut a.pert,
+        }
+    }
+    fn into_pert(self) -> Perturbation {
+        match self {
+            Core::Perturbation(p) => *p,
+            Core::Nonlinear(b) => b.0,
+            Core::Ami(a) => a.pert,
+        }
+    }
+    /// Time of the current state [s].
+    fn time(&self) -> f64 {
+        match self {
+            Core::Perturbation(p) => p.state.t,
+            Core::Nonlinear(b) => b.1.sim.state().t,
+            Core::Ami(a) => a.pert.state.t,
         }
     }
 }
@@ -514,6 +664,9 @@ pub struct MechanismInstance {
     /// Tables kept across re-configurations with the same grid.
     tables: Option<(f64, Linearizer, Tables)>,
     key: Option<Key>,
+    ami_cache: AmiCache,
+    /// Exact nominal u0(t), M̄ee0(t) (built with the first core).
+    nominal: Option<NominalDynamics>,
     pending_log: Option<String>,
     du: Vec<f64>,
     sigma: Vec<f64>,
@@ -526,8 +679,29 @@ const STATE_TAG: f64 = 1.0e6 + 4.0;
 impl MechanismInstance {
     fn read_key(&self, values: &[f64]) -> Result<Key, String> {
         let l = self.layout;
-        let fidelity = Fidelity::from_item(values[l.fidelity])
-            .ok_or_else(|| format!("fidelity = {} (expected 1 or 2)", values[l.fidelity]))?;
+        let fidelity = Fidelity::from_item(values[l.fidelity]).ok_or_else(|| {
+            format!(
+                "fidelity = {} (expected 1 nonlinear, 2 perturbation or 3 ami)",
+                values[l.fidelity]
+            )
+        })?;
+        let mv = values[l.modes];
+        if !(mv >= 1.0 && mv.fract() == 0.0 && mv <= 1e6) {
+            return Err(format!(
+                "parameter modes = {mv} (expected a positive integer, at most the number of modal DOFs)"
+            ));
+        }
+        let correction = correction_from_item(values[l.mode_correction]).ok_or_else(|| {
+            format!(
+                "parameter modeCorrection = {} (expected 1 displacement or 2 acceleration)",
+                values[l.mode_correction]
+            )
+        })?;
+        let ami = AmiChoice {
+            modes: mv as usize,
+            correction,
+            frozen: values[l.frozen] != 0.0,
+        };
         let si = values[l.stiffening] as i64;
         let stiffening = *Stiffening::ALL
             .get((si - 1).max(0) as usize)
@@ -553,6 +727,7 @@ impl MechanismInstance {
                 n_omega: l.n_omega,
             },
             grid,
+            ami,
         })
     }
 
@@ -562,10 +737,7 @@ impl MechanismInstance {
         let mut recomputed = false;
         // recover tables from an existing core or the cache
         if let Some(core) = self.core.take() {
-            let p = match core {
-                Core::Perturbation(p) => *p,
-                Core::Nonlinear(b) => b.0,
-            };
+            let p = core.into_pert();
             let grid = p.tab.dt;
             let (lin, tab) = p.into_parts();
             self.tables = Some((grid, lin, tab));
@@ -581,8 +753,54 @@ impl MechanismInstance {
         let (_, lin, tab) = self.tables.take().expect("tables");
         let n_points = tab.len();
         let pert = Perturbation::new(lin, tab, key.config.clone()).map_err(|e| e.0)?;
+        if self.nominal.is_none() {
+            self.nominal = Some(NominalDynamics::new(
+                pert.lin.rigid.clone(),
+                &pert.lin.nominal,
+            ));
+        }
+        let mut ami_log = None;
         let core = match key.fidelity {
             Fidelity::Perturbation => Core::Perturbation(Box::new(pert)),
+            Fidelity::Ami => {
+                let ak = AmiKey {
+                    stiffening: key.config.stiffening,
+                    kp: key.config.kp.clone(),
+                    internal_excitation: key.config.internal_excitation,
+                    grid: key.grid,
+                    t0: pert.tab.t0,
+                    t_last: pert.tab.t_last(),
+                };
+                let shared = {
+                    let mut cache = self
+                        .ami_cache
+                        .lock()
+                        .map_err(|_| "the AMI cache is poisoned".to_string())?;
+                    match cache.iter().find(|s| s.key == ak) {
+                        Some(s) => {
+                            ami_log = Some(format!(
+                                "AMI modal analysis reused (shared by the instances of this model): {}",
+                                s.report()
+                            ));
+                            s.clone()
+                        }
+                        None => {
+                            let s = Arc::new(AmiShared::build(&pert, ak)?);
+                            ami_log = Some(s.report());
+                            cache.push(s.clone());
+                            s
+                        }
+                    }
+                };
+                let a = &key.ami;
+                Core::Ami(Box::new(AmiCore::new(
+                    pert,
+                    shared,
+                    a.modes,
+                    a.correction,
+                    a.frozen,
+                )?))
+            }
             Fidelity::Nonlinear => {
                 let mech = pert.lin.mech.clone();
                 let params =
@@ -604,7 +822,7 @@ impl MechanismInstance {
             }
         };
         self.core = Some(core);
-        self.pending_log = Some(format!(
+        let head = format!(
             "initialisation ({:?}, {}): {} in {:.3} s",
             key.fidelity,
             key.config.stiffening.name(),
@@ -614,7 +832,11 @@ impl MechanismInstance {
                 "tables reused, modes and stepper rebuilt".to_string()
             },
             start.elapsed().as_secs_f64()
-        ));
+        );
+        self.pending_log = Some(match ami_log {
+            Some(a) => format!("{head}; {a}"),
+            None => head,
+        });
         self.key = Some(key.clone());
         Ok(())
     }
@@ -637,15 +859,28 @@ impl MechanismInstance {
     /// Outputs of the current state into `values`.
     fn write_outputs(&mut self, values: &mut [f64]) {
         let Some(core) = &self.core else { return };
+        let l = self.layout;
+        let t = core.time();
+        let nominal_ok = match &mut self.nominal {
+            Some(nd) => nd.eval(t, &core.pert().lin.nominal).is_ok(),
+            None => false,
+        };
+        match (&self.nominal, nominal_ok) {
+            (Some(nd), true) => {
+                values[l.mee..l.mee + l.n_act * l.n_act].copy_from_slice(&nd.mee);
+                values[l.u0..l.u0 + l.n_act].copy_from_slice(&nd.u0);
+            }
+            _ => values[l.mee..l.u0 + l.n_act].fill(f64::NAN),
+        }
         match core {
             Core::Perturbation(p) => p.sample(&mut self.out),
+            Core::Ami(a) => a.sample(&mut self.out),
             Core::Nonlinear(b) => {
                 let (p, nl) = (&b.0, &b.1);
-                // nominal sample (δq = 0 state is not ours: compute nominal directly)
-                sample_nonlinear(p, nl, &self.du, &mut self.out);
+                let u0 = &values[l.u0..l.u0 + l.n_act];
+                sample_nonlinear(p, nl, u0, &mut self.out);
             }
         }
-        let l = self.layout;
         values[l.de..l.de + l.n_joints].copy_from_slice(&self.out.de);
         values[l.dtau..l.dtau + l.n_joints].copy_from_slice(&self.out.dtau);
         for (k, p) in self.out.points.iter().enumerate() {
@@ -656,8 +891,9 @@ impl MechanismInstance {
 }
 
 /// Outputs of the nonlinear fidelity: totals from the simulator, deviations
-/// from the tabulated nominal motion, frequencies of the linearisation.
-fn sample_nonlinear(p: &Perturbation, nl: &Nonlinear, du: &[f64], out: &mut Outputs) {
+/// from the nominal motion (the actuator torques from the exact u0(t) given),
+/// frequencies of the linearisation.
+fn sample_nonlinear(p: &Perturbation, nl: &Nonlinear, u0: &[f64], out: &mut Outputs) {
     let sim = &nl.sim;
     let st = sim.state();
     let t = st.t;
@@ -679,11 +915,10 @@ fn sample_nonlinear(p: &Perturbation, nl: &Nonlinear, du: &[f64], out: &mut Outp
             }
             JointRole::Actuated { actuator, .. } => {
                 out.tau[c] = nl.u[actuator];
-                out.dtau[c] = nl.u[actuator] - tab.u0.lerp(i, w, actuator);
+                out.dtau[c] = nl.u[actuator] - u0[actuator];
             }
         }
     }
-    let _ = du;
     let np = out.points.len();
     let (xj, yj) = match mech.first_joint() {
         Some(fj) => {
@@ -739,6 +974,7 @@ impl PlantInstance for MechanismInstance {
             let core = self.core.as_mut().expect("core");
             match core {
                 Core::Perturbation(p) => p.reset(t0).map_err(|e| PlantError::new(e.0))?,
+                Core::Ami(a) => a.reset(t0).map_err(PlantError::new)?,
                 Core::Nonlinear(b) => {
                     let (p, nl) = (&b.0, &mut b.1);
                     let n = p.tab.n;
@@ -753,8 +989,13 @@ impl PlantInstance for MechanismInstance {
             self.build(&key, t0).map_err(PlantError::new)?;
         }
         let (du, sg) = (self.du.clone(), self.sigma.clone());
-        if let Some(Core::Perturbation(p)) = &mut self.core {
-            p.set_inputs(&du, &sg);
+        match &mut self.core {
+            Some(Core::Perturbation(p)) => p.set_inputs(&du, &sg),
+            Some(Core::Ami(a)) => {
+                a.set_inputs(&du, &sg);
+                a.reset(t0).map_err(PlantError::new)?;
+            }
+            _ => {}
         }
         self.write_outputs(values);
         Ok(())
@@ -797,6 +1038,14 @@ impl PlantInstance for MechanismInstance {
         let Some(core) = self.core.as_mut() else {
             return Err(StepError::Input("the plant is not initialised".into()));
         };
+        if let Core::Ami(a) = core {
+            a.set_inputs(&self.du, &self.sigma);
+            let r = a.step(t, h, max_step);
+            if !matches!(r, Err(StepError::Input(_))) {
+                self.write_outputs(values);
+            }
+            return r;
+        }
         core.pert_mut()
             .cover(t_end)
             .map_err(|e| StepError::Diverged {
@@ -823,8 +1072,12 @@ impl PlantInstance for MechanismInstance {
                 }
                 r
             }
+            Core::Ami(_) => Err(StepError::Input("internal: ami core not stepped".into())),
             Core::Nonlinear(b) => {
                 let (p, nl) = (&b.0, &mut b.1);
+                let Some(nd) = self.nominal.as_mut() else {
+                    return Err(StepError::Input("the plant is not initialised".into()));
+                };
                 let mut r = Ok(());
                 let joints = &p.lin.nominal.joints;
                 for j in 1..=n_sub {
@@ -834,9 +1087,17 @@ impl PlantInstance for MechanismInstance {
                     } else {
                         t + h_sub * j as f64
                     };
-                    let (i, w) = p.tab.locate(t_next);
+                    // the exact feedforward at the end of the sub-step
+                    // (the implicit step's evaluation time), not the grid's
+                    if let Err(e) = nd.eval(t_next, &p.lin.nominal) {
+                        r = Err(StepError::Diverged {
+                            time: t_now,
+                            message: e,
+                        });
+                        break;
+                    }
                     for a in 0..nl.u.len() {
-                        nl.u[a] = p.tab.u0.lerp(i, w, a) + self.du[a];
+                        nl.u[a] = nd.u0[a] + self.du[a];
                     }
                     for jc in joints {
                         if let JointRole::Actuated { actuator, .. } = jc.role {
@@ -893,7 +1154,11 @@ impl PlantInstance for MechanismInstance {
         out.push(p.tab.t_last());
         out.push(key.config.kp.len() as f64);
         out.extend_from_slice(&key.config.kp);
+        out.push(key.ami.modes as f64);
+        out.push(correction_item(key.ami.correction));
+        out.push(if key.ami.frozen { 1.0 } else { 0.0 });
         match core {
+            Core::Ami(a) => a.integ.save_state(out),
             Core::Perturbation(p) => {
                 let s = &p.state;
                 out.push(s.q.len() as f64);
@@ -955,6 +1220,13 @@ impl PlantInstance for MechanismInstance {
         for _ in 0..nk {
             kp.push(next("Kp")?);
         }
+        let modes = next("modes")?;
+        let correction =
+            correction_from_item(next("modeCorrection")?).ok_or_else(|| bad("modeCorrection"))?;
+        let frozen = next("frozenModes")? != 0.0;
+        if !(modes >= 1.0 && modes.fract() == 0.0 && modes <= 1e6) {
+            return Err(bad("modes"));
+        }
         let key = Key {
             fidelity,
             config: Config {
@@ -965,7 +1237,48 @@ impl PlantInstance for MechanismInstance {
                 n_omega: self.layout.n_omega,
             },
             grid,
+            ami: AmiChoice {
+                modes: modes as usize,
+                correction,
+                frozen,
+            },
         };
+        if fidelity == Fidelity::Ami {
+            let tag = next("AMI tag")?;
+            let r = next("AMI size")?;
+            if !(r >= 1.0 && r.fract() == 0.0 && r <= 1e6) {
+                return Err(bad("AMI size"));
+            }
+            let mut ami_state = vec![tag, r];
+            for _ in 0..1 + 4 * r as usize {
+                ami_state.push(next("AMI state")?);
+            }
+            let mut du = Vec::new();
+            for _ in 0..self.layout.n_act {
+                du.push(next("du")?);
+            }
+            let mut sg = Vec::new();
+            for _ in 0..self.layout.n_flex {
+                sg.push(next("sigma")?);
+            }
+            if it.next().is_some() {
+                return Err(bad("trailing values"));
+            }
+            let same = self.key.as_ref() == Some(&key)
+                && self.core.as_ref().is_some_and(|c| c.pert().tab.t0 == t0);
+            if !same {
+                self.horizon = self.horizon.max(t_last);
+                self.build(&key, t0).map_err(PlantError::new)?;
+            }
+            self.du = du;
+            self.sigma = sg;
+            let Some(Core::Ami(a)) = self.core.as_mut() else {
+                return Err(bad("AMI core"));
+            };
+            a.set_inputs(&self.du, &self.sigma);
+            a.integ.restore_state(&ami_state).map_err(PlantError::new)?;
+            return a.resync().map_err(PlantError::new);
+        }
         let n = next("n")? as usize;
         if n != self.scene.mechanism.n_dofs() {
             return Err(bad("DOF count"));
@@ -1025,6 +1338,7 @@ impl PlantInstance for MechanismInstance {
             .map_err(|e| PlantError::new(e.0))?;
         let [q, qd, qdd, a]: [Vec<f64>; 4] = vecs.try_into().map_err(|_| bad("state"))?;
         match core {
+            Core::Ami(_) => return Err(bad("AMI core")),
             Core::Perturbation(p) => {
                 p.set_inputs(&self.du, &self.sigma);
                 let s = &mut p.state;

@@ -1,0 +1,417 @@
+//! The `ami` fidelity of the mechanism FMU: Adaptive Modal Integration
+//! ([`crate::ami`]) of the perturbation tables, plus the exact nominal
+//! joint-space dynamics of the controller interface (`Mee[i,j]`, `u0[i]`).
+//!
+//! Pipeline (built once per model configuration and shared by instances via
+//! `Arc`, see [`AmiShared::build`]):
+//!
+//! 1. [`ltv_of`] — the perturbation LTV of the chosen [`Stiffening`] as an
+//!    [`LtvData`] on the table grid: M = M0, C = C0·[velocity] + D0,
+//!    K = Kεε + N0·[dynamic] + G0·[geometric] + diag(Kp), B = [joint columns
+//!    of δu_d | flexible columns of σ_in], s = σεm0 (if `internalExcitation`);
+//! 2. the modal set ([`modal_set`]): all DOFs when every joint DOF carries a
+//!    Kp > 0 (or there are no joint DOFs: prescribed joints), else the
+//!    flexible DOFs only, the joints staying physical (module doc of
+//!    [`crate::ami`]);
+//! 3. [`crate::ami::AmiTables::analyse`] — tracked modes along the grid.
+//!
+//! Per instance, [`AmiCore`] integrates the modal LTV and maps δq (MDM or
+//! MAM), δq̇, δq̈ (MDM) into the perturbation state, so that every output is
+//! formed by the same code as in the `perturbation` fidelity
+//! ([`Perturbation::sample`]).
+
+// Dense numerics index several arrays by the same loop variable.
+#![allow(clippy::needless_range_loop)]
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use crate::ami::{AmiConfig, AmiIntegrator, AmiTables, Correction, ModalTrack, TrackEventKind};
+use crate::engine::dynamics::{Evaluator, Inputs};
+use crate::engine::model::{DofKind, Mechanism};
+use crate::integrator::GenAlphaParams;
+use crate::ltv::data::{LtvData, Table};
+use crate::plant::StepError;
+
+use super::linearize::{NominalMotion, Tables};
+use super::solver::{Config, Outputs, Perturbation};
+
+/// The configuration the shared AMI tables depend on (not the mode count,
+/// correction or frozen flag: those only select from the shared track).
+#[derive(Clone, Debug, PartialEq)]
+pub struct AmiKey {
+    pub stiffening: super::Stiffening,
+    /// Kp per actuator [N m/rad].
+    pub kp: Vec<f64>,
+    pub internal_excitation: bool,
+    /// Grid step [s], first and last grid time [s].
+    pub grid: f64,
+    pub t0: f64,
+    pub t_last: f64,
+}
+
+/// The modal LTV data and the tracked modes of one [`AmiKey`].
+pub struct AmiShared {
+    pub key: AmiKey,
+    pub tables: Arc<AmiTables>,
+    pub track: ModalTrack,
+    /// Wall time of building the LTV data and the modal analysis [s].
+    pub analysis_seconds: f64,
+}
+
+/// The DOFs replaced by modes: every DOF if each joint DOF has Kp > 0 in
+/// `kp_dof` (or there is no joint DOF), else the flexible ones.
+pub fn modal_set(mech: &Mechanism, kp_dof: &[f64]) -> Vec<usize> {
+    let dofs = mech.dofs();
+    let joints_stiff = dofs
+        .iter()
+        .zip(kp_dof)
+        .all(|(d, &k)| d.kind == DofKind::Flexible || k > 0.0);
+    (0..dofs.len())
+        .filter(|&k| joints_stiff || dofs[k].kind == DofKind::Flexible)
+        .collect()
+}
+
+/// Kp on the DOFs (0 off the actuated joints).
+fn kp_on_dofs(mech: &Mechanism, kp: &[f64]) -> Vec<f64> {
+    let mut kp_dof = vec![0.0; mech.n_dofs()];
+    for (a, &k) in mech.actuated_joints().iter().enumerate() {
+        kp_dof[k] = kp[a];
+    }
+    kp_dof
+}
+
+/// The perturbation LTV of `cfg` on the grid of `tab` (module doc, step 1).
+///
+/// Contract: entries equal those of the `perturbation` fidelity's system at
+/// every grid time (same interpolation in between); inputs u = [δu_d (one per
+/// actuator), σ_in (one per flexible DOF)]. Error for the quasi-static
+/// variants (M0 is singular on the flexible DOFs: nothing to reduce).
+pub fn ltv_of(mech: &Mechanism, tab: &Tables, cfg: &Config) -> Result<LtvData, String> {
+    let terms = cfg.stiffening.terms();
+    if !terms.flexible_dynamics {
+        return Err(format!(
+            "fidelity ami needs a stiffening variant with flexible dynamics (full, noRotation or noGeometric), not `{}`: {} has no inertia on the flexible DOFs",
+            cfg.stiffening.name(),
+            cfg.stiffening.description()
+        ));
+    }
+    let n = tab.n;
+    let nt = tab.len();
+    let kp_dof = kp_on_dofs(mech, &cfg.kp);
+    let (mut mass, mut damping, mut stiffness) = (
+        Vec::with_capacity(nt * n * n),
+        Vec::with_capacity(nt * n * n),
+        Vec::with_capacity(nt * n * n),
+    );
+    for i in 0..nt {
+        let (m, c, g, n0) = (tab.m.at(i), tab.c.at(i), tab.g.at(i), tab.n0.at(i));
+        for e in 0..n * n {
+            mass.push(m[e]);
+            damping.push(tab.d[e] + if terms.velocity { c[e] } else { 0.0 });
+            let mut k = tab.kee[e];
+            if terms.dynamic {
+                k += n0[e];
+            }
+            if terms.geometric {
+                k += g[e];
+            }
+            if e / n == e % n {
+                k += kp_dof[e / n];
+            }
+            stiffness.push(k);
+        }
+    }
+    let flex: Vec<usize> = (0..n)
+        .filter(|&k| mech.dofs()[k].kind == DofKind::Flexible)
+        .collect();
+    let na = mech.n_actuators();
+    let m_in = na + flex.len();
+    let mut b = vec![0.0; n * m_in];
+    for (a, &k) in mech.actuated_joints().iter().enumerate() {
+        b[k * m_in + a] = 1.0;
+    }
+    for (j, &k) in flex.iter().enumerate() {
+        b[k * m_in + na + j] = 1.0;
+    }
+    let tabled = |data: Vec<f64>, len: usize| Table {
+        slices: nt,
+        len,
+        data,
+    };
+    Ok(LtvData {
+        t: (0..nt).map(|i| tab.time(i)).collect(),
+        n,
+        m: m_in,
+        p: 0,
+        mass: tabled(mass, n * n),
+        damping: tabled(damping, n * n),
+        stiffness: tabled(stiffness, n * n),
+        input: Table {
+            slices: 1,
+            len: n * m_in,
+            data: b,
+        },
+        output: Table {
+            slices: 1,
+            len: 0,
+            data: Vec::new(),
+        },
+        excitation: cfg
+            .internal_excitation
+            .then(|| tabled(tab.sigma.data.clone(), n)),
+        nominal: None,
+        q0: vec![0.0; n],
+        qd0: vec![0.0; n],
+    })
+}
+
+impl AmiShared {
+    /// Build the LTV data of `p`'s tables and configuration and analyse its
+    /// modes (timed). Errors: [`ltv_of`], the modal analysis.
+    pub fn build(p: &Perturbation, key: AmiKey) -> Result<AmiShared, String> {
+        let start = Instant::now();
+        let mech = &*p.lin.mech;
+        let data = ltv_of(mech, &p.tab, p.config())?;
+        let modal = modal_set(mech, &kp_on_dofs(mech, &p.config().kp));
+        let tables = Arc::new(AmiTables {
+            data: Arc::new(data),
+            modal,
+            load: None,
+        });
+        let track = tables.analyse()?;
+        Ok(AmiShared {
+            key,
+            tables,
+            track,
+            analysis_seconds: start.elapsed().as_secs_f64(),
+        })
+    }
+
+    /// The logSolver line of the modal analysis: time, modal set, crossings
+    /// and low-MAC (veering) events.
+    pub fn report(&self) -> String {
+        let tr = &self.track;
+        let ns = tr.size();
+        let n = self.tables.data.n;
+        let crossings = tr
+            .events
+            .iter()
+            .filter(|e| e.kind == TrackEventKind::Crossing)
+            .count();
+        let low = tr.events.len() - crossings;
+        let mut s = format!(
+            "AMI modal analysis: {ns} modal DOFs of {n} ({}), {} grid points in {:.3} s; {crossings} mode crossing(s), {low} low-MAC (veering) match(es)",
+            if ns == n {
+                "all DOFs".to_string()
+            } else {
+                format!("flexible DOFs, {} joint DOFs physical", n - ns)
+            },
+            tr.t.len(),
+            self.analysis_seconds
+        );
+        for e in tr.events.iter().take(10) {
+            s.push_str(&format!(
+                "; {:?} of modes {} and {} at t = {:.4} s (MAC {:.3})",
+                e.kind,
+                e.modes.0 + 1,
+                e.modes.1 + 1,
+                e.time,
+                e.mac
+            ));
+        }
+        if tr.events.len() > 10 {
+            s.push_str(&format!("; … {} more", tr.events.len() - 10));
+        }
+        s
+    }
+}
+
+/// One AMI simulation: the perturbation (tables, outputs) and the modal
+/// integrator. Workspaces allocated in [`AmiCore::new`].
+pub struct AmiCore {
+    pub pert: Perturbation,
+    pub shared: Arc<AmiShared>,
+    pub integ: AmiIntegrator,
+    u: Vec<f64>,
+    dq: Vec<f64>,
+}
+
+impl AmiCore {
+    /// Errors: `modes` outside 1..=|S| (naming the modal set), a singular
+    /// modal mass, a singular K0 on the modal DOFs with MAM.
+    pub fn new(
+        pert: Perturbation,
+        shared: Arc<AmiShared>,
+        modes: usize,
+        correction: Correction,
+        frozen: bool,
+    ) -> Result<AmiCore, String> {
+        let ns = shared.tables.modal.len();
+        if modes == 0 || modes > ns {
+            return Err(format!(
+                "parameter modes = {modes} must be between 1 and {ns}, the number of modal DOFs ({})",
+                if ns == pert.tab.n {
+                    "all DOFs: prescribed joints or Kp > 0 on every joint"
+                } else {
+                    "the flexible DOFs: the joints without Kp stay physical"
+                }
+            ));
+        }
+        let params = GenAlphaParams::from_rho_inf(pert.config().rho_inf)?;
+        let config = AmiConfig {
+            modes,
+            correction,
+            frozen,
+            params,
+        };
+        let integ = AmiIntegrator::new(shared.tables.clone(), &shared.track, config)?;
+        let n = pert.tab.n;
+        let m = shared.tables.data.m;
+        let mut core = AmiCore {
+            pert,
+            shared,
+            integ,
+            u: vec![0.0; m],
+            dq: vec![0.0; n],
+        };
+        let t0 = core.pert.tab.t0;
+        core.reset(t0)?;
+        Ok(core)
+    }
+
+    /// Hold inputs δu_d, σ_in (as [`Perturbation::set_inputs`]).
+    pub fn set_inputs(&mut self, du: &[f64], sigma: &[f64]) {
+        self.pert.set_inputs(du, sigma);
+        let na = du.len();
+        self.u[..na].copy_from_slice(du);
+        self.u[na..].copy_from_slice(sigma);
+    }
+
+    /// Start from δq = δq̇ = 0 at t0 with the held inputs.
+    pub fn reset(&mut self, t0: f64) -> Result<(), String> {
+        self.integ.initialize(t0, &self.u)?;
+        self.pert.reset(t0).map_err(|e| e.0)?;
+        self.sync()
+    }
+
+    /// Integrate t → t + h in sub-steps of at most `max_step` (no allocation).
+    /// Error [`StepError::Input`] if t + h lies beyond the tables (the AMI
+    /// needs them up front: the default experiment's stop time).
+    pub fn step(&mut self, t: f64, h: f64, max_step: f64) -> Result<(), StepError> {
+        let last = self.pert.tab.t_last();
+        if t + h > last + 1e-9 * self.pert.tab.dt {
+            return Err(StepError::Input(format!(
+                "fidelity ami: t + h = {} s lies beyond the modal tables, built up front for [{}, {last}] s (the default experiment)",
+                t + h,
+                self.pert.tab.t0
+            )));
+        }
+        let u = std::mem::take(&mut self.u);
+        let r = self.integ.step(t, h, max_step, &u);
+        self.u = u;
+        r?;
+        self.sync().map_err(|message| StepError::Diverged {
+            time: t + h,
+            message,
+        })
+    }
+
+    /// Refresh the perturbation state from the modal state (after
+    /// [`AmiIntegrator::restore_state`]).
+    pub fn resync(&mut self) -> Result<(), String> {
+        self.sync()
+    }
+
+    /// δq (by the correction), δq̇, δq̈ (MDM) into the perturbation state.
+    fn sync(&mut self) -> Result<(), String> {
+        self.integ.delta_q(&mut self.dq)?;
+        let s = &mut self.pert.state;
+        s.t = self.integ.time();
+        s.q.copy_from_slice(&self.dq);
+        let (qd, qdd) = self.integ.mdm_rates();
+        s.qd.copy_from_slice(qd);
+        s.qdd.copy_from_slice(qdd);
+        Ok(())
+    }
+
+    pub fn sample(&self, out: &mut Outputs) {
+        self.pert.sample(out);
+    }
+}
+
+/// The nominal joint-space dynamics of the rigidified mechanism at exactly
+/// t: the feedforward u0(t) [N m] and the mass matrix M̄ee0(t) [kg m²] of the
+/// actuated joints (controller interface of slides 15–17).
+///
+/// Contract: u0 = R_rigid(e0, ė0, ë0, t) on the actuated rows (as
+/// [`super::Linearizer::nominal_at`]); M̄ee0[a][b] = R_a(e0, ė0, ë0 + 1_b) −
+/// R_a(e0, ė0, ë0) on the actuated rows a and columns b — exact up to
+/// round-off because R is linear in q̈. Allocation-free after
+/// [`NominalDynamics::new`].
+pub struct NominalDynamics {
+    rigid: Arc<Mechanism>,
+    ev: Evaluator<f64>,
+    q: Vec<f64>,
+    qd: Vec<f64>,
+    qdd: Vec<f64>,
+    r0: Vec<f64>,
+    r: Vec<f64>,
+    zero_u: Vec<f64>,
+    /// u0 per actuator [N m], M̄ee0 (n_act × n_act, row-major) [kg m²].
+    pub u0: Vec<f64>,
+    pub mee: Vec<f64>,
+}
+
+impl NominalDynamics {
+    pub fn new(rigid: Arc<Mechanism>, nominal: &NominalMotion) -> NominalDynamics {
+        let nj = nominal.n_joint_dofs();
+        let na = rigid.n_actuators();
+        NominalDynamics {
+            ev: Evaluator::new(&rigid),
+            q: vec![0.0; nj],
+            qd: vec![0.0; nj],
+            qdd: vec![0.0; nj],
+            r0: vec![0.0; nj],
+            r: vec![0.0; nj],
+            zero_u: vec![0.0; na],
+            u0: vec![0.0; na],
+            mee: vec![0.0; na * na],
+            rigid,
+        }
+    }
+
+    /// Evaluate u0(t), M̄ee0(t) into `self.u0`, `self.mee`. Error: the
+    /// kinematics of the rigid mechanism fails at t.
+    pub fn eval(&mut self, t: f64, nominal: &NominalMotion) -> Result<(), String> {
+        nominal.eval(t, &mut self.q, &mut self.qd, &mut self.qdd);
+        let rig = &*self.rigid;
+        let inp = Inputs {
+            t,
+            u: &self.zero_u,
+            load_scale: 1.0,
+        };
+        let fail = |e: crate::engine::kinematics::KinematicsError| {
+            format!("nominal rigid dynamics at t = {t} s: {e}")
+        };
+        self.ev
+            .residual(rig, &self.q, &self.qd, &self.qdd, inp, &mut self.r0)
+            .map_err(fail)?;
+        let act = rig.actuated_joints();
+        let na = act.len();
+        for (a, &k) in act.iter().enumerate() {
+            self.u0[a] = self.r0[k];
+        }
+        for (b, &kb) in act.iter().enumerate() {
+            self.qdd[kb] += 1.0;
+            self.ev
+                .residual(rig, &self.q, &self.qd, &self.qdd, inp, &mut self.r)
+                .map_err(fail)?;
+            self.qdd[kb] -= 1.0;
+            for (a, &ka) in act.iter().enumerate() {
+                self.mee[a * na + b] = self.r[ka] - self.r0[ka];
+            }
+        }
+        Ok(())
+    }
+}
