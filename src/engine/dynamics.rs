@@ -10,19 +10,43 @@
 //! torques of the prescribed deformations. σ_q = S ε + S_d ε̇ for flexible
 //! DOFs (and hinge springs on joints). Actuator u_a does positive work u·ė.
 //!
-//! Tangent (written once): M0 = ∂R/∂q̈, C0 = ∂R/∂q̇, K = ∂R/∂q by forward-mode
-//! dual numbers through the same residual, one direction per column. The
-//! kinematics is solved in f64; the dual evaluation starts from that solution
-//! and takes one Newton correction, which by the implicit function theorem
-//! gives the exact first derivative of x(q).
+//! Tangent (written once): M0 = ∂R/∂q̈, C0 = ∂R/∂q̇, K = ∂R/∂q, one column
+//! per direction, by the tangent-linear stage [`Directional`]: the f64 LU of
+//! DD_f of the converged point is reused for every direction (for
+//! A(ε) = A + εA′: x′ = A⁻¹(b′ − A′x)), and only the element routines run in
+//! dual arithmetic (A′ = D²D[δx] from the element Jacobians). This gives the
+//! same derivative as running the whole residual in dual numbers (which is
+//! still possible: the residual is generic over [`Scalar`]), without a dual
+//! LU per direction.
 
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]
 
-use super::element::{ElementModel, MAX_COORDS};
+use super::element::{ElementModel, MAX_COORDS, MAX_DEFS};
 use super::kinematics::{gather, targets, KinematicsError, KinematicsWork};
 use super::model::{DefKind, MassModel, Mechanism};
 use super::scalar::{Dual, Scalar};
+
+/// σ_el = Σⱼ S_ij e_j + S_d,ij ė_j of deformation `d` (global index) from
+/// the deformation values `e` [m, rad] and rates `ed` (all deformations).
+fn elastic_stress_of<T: Scalar>(mech: &Mechanism, d: usize, e: &[T], ed: &[T]) -> T {
+    let def = &mech.defs[d];
+    let el = &mech.elements[def.element.0];
+    let nd = el.kind.n_defs();
+    let i = def.local;
+    let mut s = T::zero();
+    for j in 0..nd {
+        let dj = el.def_start + j;
+        let (k, c) = (el.stiffness[i * nd + j], el.damping[i * nd + j]);
+        if k != 0.0 {
+            s += e[dj] * k;
+        }
+        if c != 0.0 {
+            s += ed[dj] * c;
+        }
+    }
+    s
+}
 
 /// Inputs of one residual evaluation.
 #[derive(Clone, Copy, Debug)]
@@ -134,22 +158,7 @@ impl<T: Scalar> Evaluator<T> {
 
     /// Elastic + damping stress σ_el of deformation `d` (global index).
     pub fn elastic_stress(&self, mech: &Mechanism, d: usize) -> T {
-        let def = &mech.defs[d];
-        let el = &mech.elements[def.element.0];
-        let nd = el.kind.n_defs();
-        let i = def.local;
-        let mut s = T::zero();
-        for j in 0..nd {
-            let dj = el.def_start + j;
-            let (k, c) = (el.stiffness[i * nd + j], el.damping[i * nd + j]);
-            if k != 0.0 {
-                s += self.e[dj] * k;
-            }
-            if c != 0.0 {
-                s += self.ed[dj] * c;
-            }
-        }
-        s
+        elastic_stress_of(mech, d, &self.e, &self.ed)
     }
 
     /// The residual R (length n_dofs) at (q, q̇, q̈); afterwards `kin`, `w`,
@@ -304,16 +313,259 @@ pub struct StiffnessSplit {
     pub dynamic: Vec<f64>,
 }
 
-/// Dual-number workspace for tangents (allocated once).
+/// One directional derivative of the residual at a converged f64 point, by
+/// the tangent-linear (forward-mode) equations of the pipeline with the f64
+/// LU of DD_f of the point and element-local dual numbers.
+///
+/// Contract: for a direction (δq, δq̇, δq̈) and an evaluator `ev` that holds
+/// the converged kinematics, w and λ of the point (after
+/// [`Evaluator::residual`]), [`Directional::eval`] writes the exact first
+/// derivatives (to rounding) of the pipeline's intermediate results:
+/// δx = DD_f⁻¹ δe, δẋ = DD_f⁻¹(δė − DD_f′ ẋ),
+/// δẍ = DD_f⁻¹(δë − δ[ẋᵀD²Dẋ] − DD_f′ ẍ), δw = (M δẍ)_f + δf_cubic,
+/// δλ = DD_f⁻ᵀ(δw − DD_f′ᵀ λ) and δR = δλ_q + δσ_el, where DD_f′ = D²D[δx]
+/// comes from the element Jacobians in dual arithmetic. These are the same
+/// quantities the dual residual computes (one dual LU per direction), at the
+/// cost of a few f64 triangular solves. No allocation after `new`.
+#[derive(Clone, Debug)]
+pub struct Directional {
+    /// δx, δẋ, δẍ on all coordinates (fixed coordinates 0) [m, rad, /s, /s²].
+    pub dx: Vec<f64>,
+    pub dxd: Vec<f64>,
+    pub dxdd: Vec<f64>,
+    /// δλ (all deformations; δσ = −δλ).
+    pub dlambda: Vec<f64>,
+    /// With `split`: the geometric part −DD_f⁻ᵀ DD_f′ᵀ λ (w held fixed) and
+    /// the dynamic part DD_f⁻ᵀ (M δẍ)_f of δλ.
+    pub dlambda_geometric: Vec<f64>,
+    pub dlambda_dynamic: Vec<f64>,
+    /// δR (n_dofs) and its elastic part δσ_el on the DOFs.
+    pub dr: Vec<f64>,
+    pub delastic: Vec<f64>,
+    de: Vec<f64>,
+    ded: Vec<f64>,
+    dedd: Vec<f64>,
+    jv: Vec<f64>,
+    ja: Vec<f64>,
+    jl: Vec<f64>,
+    fc: Vec<f64>,
+    rhs: Vec<f64>,
+    presc0: Vec<[f64; 3]>,
+}
+
+impl Directional {
+    pub fn new(mech: &Mechanism) -> Self {
+        let (nc, nf, n) = (mech.n_coords(), mech.n_free(), mech.n_dofs());
+        let z = |k: usize| vec![0.0; k];
+        Directional {
+            dx: z(nc),
+            dxd: z(nc),
+            dxdd: z(nc),
+            dlambda: z(nf),
+            dlambda_geometric: z(nf),
+            dlambda_dynamic: z(nf),
+            dr: z(n),
+            delastic: z(n),
+            de: z(nf),
+            ded: z(nf),
+            dedd: z(nf),
+            jv: z(nf),
+            ja: z(nf),
+            jl: z(nf),
+            fc: z(nf),
+            rhs: z(nf),
+            presc0: vec![[0.0; 3]; mech.n_prescribed()],
+        }
+    }
+
+    /// The derivative along (δq, δq̇, δq̈) at the point of `ev` (see the type's
+    /// contract); `load_scale` as in [`Inputs`]; `split` also fills the
+    /// geometric/dynamic parts of δλ.
+    #[allow(clippy::too_many_arguments)]
+    pub fn eval(
+        &mut self,
+        mech: &Mechanism,
+        ev: &Evaluator<f64>,
+        dq: &[f64],
+        dqd: &[f64],
+        dqdd: &[f64],
+        load_scale: f64,
+        split: bool,
+    ) {
+        let kin = &ev.kin;
+        let nc = mech.n_coords();
+        // prescribed targets do not depend on q: their derivative is 0
+        targets(
+            mech,
+            dq,
+            dqd,
+            dqdd,
+            &self.presc0,
+            &mut self.de,
+            &mut self.ded,
+            &mut self.dedd,
+        );
+        let scatter = |src: &[f64], dst: &mut [f64]| {
+            for (i, &c) in mech.free.iter().enumerate() {
+                dst[c] = src[i];
+            }
+        };
+        // δx = DD_f⁻¹ δe
+        let has_x = self.de.iter().any(|&v| v != 0.0);
+        self.dx.fill(0.0);
+        if has_x {
+            self.rhs.copy_from_slice(&self.de);
+            kin.lu.solve(&mut self.rhs);
+            scatter(&self.rhs, &mut self.dx);
+        }
+        // DD_f′ ẋ, DD_f′ ẍ, DD_f′ᵀ λ from the dual element Jacobians
+        self.jv.fill(0.0);
+        self.ja.fill(0.0);
+        self.jl.fill(0.0);
+        if has_x {
+            let mut xe = [Dual::default(); MAX_COORDS];
+            let mut je = [Dual::default(); MAX_DEFS * MAX_COORDS];
+            for el in &mech.elements {
+                let nd = el.kind.n_defs();
+                let ncl = el.kind.n_coords();
+                for (o, &c) in xe.iter_mut().zip(&el.coords) {
+                    *o = Dual::new(kin.x[c], self.dx[c]);
+                }
+                el.kind.jacobian(&xe[..ncl], &mut je[..nd * ncl]);
+                for i in 0..nd {
+                    let r = el.def_start + i;
+                    let lam = ev.lambda[r];
+                    for (a, &c) in el.coords.iter().enumerate() {
+                        if let Some(j) = mech.free_of[c] {
+                            let jp = je[i * ncl + a].du;
+                            if jp != 0.0 {
+                                self.jv[r] += jp * kin.xd[c];
+                                self.ja[r] += jp * kin.xdd[c];
+                                self.jl[j] += jp * lam;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        // δẋ = DD_f⁻¹(δė − DD_f′ ẋ)
+        for i in 0..self.rhs.len() {
+            self.rhs[i] = self.ded[i] - self.jv[i];
+        }
+        let has_v = self.rhs.iter().any(|&v| v != 0.0);
+        self.dxd.fill(0.0);
+        if has_v {
+            kin.lu.solve(&mut self.rhs);
+            scatter(&self.rhs, &mut self.dxd);
+        }
+        // δẍ = DD_f⁻¹(δë − δh − DD_f′ ẍ), h = [ẋᵀ D²Dᵢ ẋ]ᵢ
+        for i in 0..self.rhs.len() {
+            self.rhs[i] = self.dedd[i] - self.ja[i];
+        }
+        if has_x || has_v {
+            let mut xe = [Dual::default(); MAX_COORDS];
+            let mut ve = [Dual::default(); MAX_COORDS];
+            let mut he = [Dual::default(); MAX_DEFS];
+            for el in &mech.elements {
+                let nd = el.kind.n_defs();
+                let ncl = el.kind.n_coords();
+                for (a, &c) in el.coords.iter().enumerate() {
+                    xe[a] = Dual::new(kin.x[c], self.dx[c]);
+                    ve[a] = Dual::new(kin.xd[c], self.dxd[c]);
+                }
+                el.kind
+                    .directional_second(&xe[..ncl], &ve[..ncl], &mut he[..nd]);
+                for i in 0..nd {
+                    self.rhs[el.def_start + i] -= he[i].du;
+                }
+            }
+        }
+        kin.lu.solve(&mut self.rhs);
+        self.dxdd.fill(0.0);
+        scatter(&self.rhs, &mut self.dxdd);
+        // (M δẍ)_f, into `rhs`
+        for (i, &c) in mech.free.iter().enumerate() {
+            let row = &mech.mass[c * nc..c * nc + nc];
+            let mut s = 0.0;
+            for (m, a) in row.iter().zip(&self.dxdd) {
+                if *m != 0.0 {
+                    s += m * a;
+                }
+            }
+            self.rhs[i] = s;
+        }
+        // δ of the configuration-dependent inertia forces
+        let cubic = mech.mass_model == MassModel::Cubic;
+        self.fc.fill(0.0);
+        if cubic {
+            let mut xe = [Dual::default(); MAX_COORDS];
+            let mut ve = [Dual::default(); MAX_COORDS];
+            let mut ae = [Dual::default(); MAX_COORDS];
+            let g = [mech.gravity[0] * load_scale, mech.gravity[1] * load_scale];
+            for el in &mech.elements {
+                let ncl = el.kind.n_coords();
+                for (a, &c) in el.coords.iter().enumerate() {
+                    xe[a] = Dual::new(kin.x[c], self.dx[c]);
+                    ve[a] = Dual::new(kin.xd[c], self.dxd[c]);
+                    ae[a] = Dual::new(kin.xdd[c], self.dxdd[c]);
+                }
+                let mut fe = [Dual::default(); MAX_COORDS];
+                if el.kind.inertia_force(
+                    mech.mass_model,
+                    g,
+                    &xe[..ncl],
+                    &ve[..ncl],
+                    &ae[..ncl],
+                    &mut fe[..ncl],
+                ) {
+                    for (a, &c) in el.coords.iter().enumerate() {
+                        if let Some(i) = mech.free_of[c] {
+                            self.fc[i] += fe[a].du;
+                        }
+                    }
+                }
+            }
+        }
+        // δλ = DD_f⁻ᵀ(δw − DD_f′ᵀ λ)
+        if split {
+            self.dlambda_dynamic.copy_from_slice(&self.rhs);
+            kin.lu.solve_transpose(&mut self.dlambda_dynamic);
+            for (g, &l) in self.dlambda_geometric.iter_mut().zip(&self.jl) {
+                *g = -l;
+            }
+            kin.lu.solve_transpose(&mut self.dlambda_geometric);
+            if cubic {
+                self.dlambda.copy_from_slice(&self.fc);
+                kin.lu.solve_transpose(&mut self.dlambda);
+            } else {
+                self.dlambda.fill(0.0);
+            }
+            for i in 0..self.dlambda.len() {
+                self.dlambda[i] += self.dlambda_geometric[i] + self.dlambda_dynamic[i];
+            }
+        } else {
+            for i in 0..self.dlambda.len() {
+                self.dlambda[i] = self.rhs[i] + self.fc[i] - self.jl[i];
+            }
+            kin.lu.solve_transpose(&mut self.dlambda);
+        }
+        for (k, dof) in mech.dofs.iter().enumerate() {
+            let s = elastic_stress_of(mech, dof.deformation, &self.de, &self.ded);
+            self.delastic[k] = s;
+            self.dr[k] = self.dlambda[dof.deformation] + s;
+        }
+    }
+}
+
+/// Workspace for tangents (allocated once): an f64 evaluator re-solved at
+/// the point, the directional stage and unit seeds.
 #[derive(Clone, Debug)]
 pub struct TangentWork {
-    ev: Evaluator<Dual>,
-    q: Vec<Dual>,
-    qd: Vec<Dual>,
-    qdd: Vec<Dual>,
-    r: Vec<Dual>,
-    wf: Vec<f64>,
-    tmp: Vec<f64>,
+    ev: Evaluator<f64>,
+    dir: Directional,
+    r: Vec<f64>,
+    seed: [Vec<f64>; 3],
+    zero: Vec<f64>,
 }
 
 impl TangentWork {
@@ -321,34 +573,16 @@ impl TangentWork {
         let n = mech.n_dofs();
         TangentWork {
             ev: Evaluator::new(mech),
-            q: vec![Dual::default(); n],
-            qd: vec![Dual::default(); n],
-            qdd: vec![Dual::default(); n],
-            r: vec![Dual::default(); n],
-            wf: vec![0.0; mech.n_free()],
-            tmp: vec![0.0; mech.n_free()],
-        }
-    }
-
-    fn seed(&mut self, q: &[f64], qd: &[f64], qdd: &[f64], which: usize, j: usize, x: &[f64]) {
-        for i in 0..q.len() {
-            self.q[i] = Dual::constant(q[i]);
-            self.qd[i] = Dual::constant(qd[i]);
-            self.qdd[i] = Dual::constant(qdd[i]);
-        }
-        match which {
-            0 => self.q[j].du = 1.0,
-            1 => self.qd[j].du = 1.0,
-            _ => self.qdd[j].du = 1.0,
-        }
-        for (d, &v) in self.ev.kin.x.iter_mut().zip(x) {
-            *d = Dual::constant(v);
+            dir: Directional::new(mech),
+            r: vec![0.0; n],
+            seed: [vec![0.0; n], vec![0.0; n], vec![0.0; n]],
+            zero: vec![0.0; n],
         }
     }
 }
 
-/// M0, C0, K at (q, q̇, q̈): `ev` must hold the converged f64 kinematics of
-/// this point (e.g. after [`Evaluator::residual`]); it is not modified.
+/// M0, C0, K at (q, q̇, q̈): `ev` must hold converged f64 kinematics near
+/// this point (its x is the Newton start); it is not modified.
 #[allow(clippy::too_many_arguments)]
 pub fn tangent(
     mech: &Mechanism,
@@ -364,6 +598,11 @@ pub fn tangent(
 }
 
 /// As [`tangent`], computing only the parts selected by `parts` = [K, C0, M0].
+///
+/// Contract: column j of each part is the exact directional derivative of
+/// [`Evaluator::residual`] along the j-th unit vector of q, q̇ or q̈
+/// ([`Directional`]); the residual is first re-solved in f64 at
+/// (q, q̇, q̈, inp) starting from `ev.kin.x`.
 #[allow(clippy::too_many_arguments)]
 pub fn tangent_parts(
     mech: &Mechanism,
@@ -377,26 +616,27 @@ pub fn tangent_parts(
     out: &mut Tangent,
 ) -> Result<(), KinematicsError> {
     let n = q.len();
+    tw.ev.kin.x.copy_from_slice(&ev.kin.x);
+    tw.ev.residual(mech, q, qd, qdd, inp, &mut tw.r)?;
     for which in (0..3).filter(|&w| parts[w]) {
         for j in 0..n {
-            tw.seed(q, qd, qdd, which, j, &ev.kin.x);
-            let (qq, qqd, qqdd) = (
-                std::mem::take(&mut tw.q),
-                std::mem::take(&mut tw.qd),
-                std::mem::take(&mut tw.qdd),
-            );
-            let res = tw.ev.residual(mech, &qq, &qqd, &qqdd, inp, &mut tw.r);
-            tw.q = qq;
-            tw.qd = qqd;
-            tw.qdd = qqdd;
-            res?;
+            tw.seed[which][j] = 1.0;
+            let (s, z) = (&tw.seed[which], &tw.zero);
+            let (dq, dqd, dqdd) = match which {
+                0 => (s, z, z),
+                1 => (z, s, z),
+                _ => (z, z, s),
+            };
+            tw.dir
+                .eval(mech, &tw.ev, dq, dqd, dqdd, inp.load_scale, false);
+            tw.seed[which][j] = 0.0;
             let mat = match which {
                 0 => &mut out.k,
                 1 => &mut out.c,
                 _ => &mut out.m,
             };
             for i in 0..n {
-                mat[i * n + j] = tw.r[i].du;
+                mat[i * n + j] = tw.dir.dr[i];
             }
         }
     }
@@ -404,52 +644,34 @@ pub fn tangent_parts(
 }
 
 /// Split K0_total at (q, q̇, q̈) into Kεε, G0, N0 (K0_total = Kεε + G0 + N0 up
-/// to rounding). `ev` must hold the converged f64 kinematics and w of this
-/// point (after [`Evaluator::residual`] with the same inputs).
+/// to rounding for the constant mass models). `ev` must hold the converged
+/// f64 kinematics, w and λ of this point (after [`Evaluator::residual`] with
+/// the same inputs).
 pub fn stiffness_split(
     mech: &Mechanism,
     ev: &Evaluator<f64>,
     tw: &mut TangentWork,
     q: &[f64],
-    qd: &[f64],
-    qdd: &[f64],
-    t: f64,
+    _qd: &[f64],
+    _qdd: &[f64],
+    _t: f64,
 ) -> Result<StiffnessSplit, KinematicsError> {
     let n = q.len();
-    let nc = mech.n_coords();
     let mut split = StiffnessSplit {
         elastic: vec![0.0; n * n],
         geometric: vec![0.0; n * n],
         dynamic: vec![0.0; n * n],
     };
-    tw.wf.copy_from_slice(&ev.w);
     for j in 0..n {
-        tw.seed(q, qd, qdd, 0, j, &ev.kin.x);
-        let (qq, qqd, qqdd) = (
-            std::mem::take(&mut tw.q),
-            std::mem::take(&mut tw.qd),
-            std::mem::take(&mut tw.qdd),
-        );
-        let res = tw.ev.kinematics(mech, &qq, &qqd, &qqdd, t);
-        tw.q = qq;
-        tw.qd = qqd;
-        tw.qdd = qqdd;
-        res?;
-        // G0: d/dq_j of DD_f(q)⁻ᵀ w with w fixed
-        for (l, &w) in tw.ev.lambda.iter_mut().zip(&tw.wf) {
-            *l = Dual::constant(w);
-        }
-        tw.ev.kin.lu.solve_transpose(&mut tw.ev.lambda);
-        // N0: DF_qᵀ M ∂ẍ/∂q_j (f64 LU of the point)
-        for (i, &c) in mech.free.iter().enumerate() {
-            let row = &mech.mass[c * nc..c * nc + nc];
-            tw.tmp[i] = row.iter().zip(&tw.ev.kin.xdd).map(|(m, a)| m * a.du).sum();
-        }
-        ev.kin.lu.solve_transpose(&mut tw.tmp);
+        tw.seed[0][j] = 1.0;
+        tw.dir
+            .eval(mech, ev, &tw.seed[0], &tw.zero, &tw.zero, 1.0, true);
+        tw.seed[0][j] = 0.0;
+        let d = &tw.dir;
         for (i, dof) in mech.dofs.iter().enumerate() {
-            split.geometric[i * n + j] = tw.ev.lambda[dof.deformation].du;
-            split.dynamic[i * n + j] = tw.tmp[dof.deformation];
-            split.elastic[i * n + j] = tw.ev.elastic_stress(mech, dof.deformation).du;
+            split.geometric[i * n + j] = d.dlambda_geometric[dof.deformation];
+            split.dynamic[i * n + j] = d.dlambda_dynamic[dof.deformation];
+            split.elastic[i * n + j] = d.delastic[i];
         }
     }
     Ok(split)

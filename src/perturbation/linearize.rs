@@ -12,9 +12,11 @@
 //!    the internal excitation, τ0 the reactions of the prescribed joints.
 //! 2. **linearise** — the full (flexible) mechanism's residual
 //!    R(q, q̇, q̈, t, u) (the engine's one residual, also used by the
-//!    nonlinear integrator) differentiated by dual numbers at q0:
-//!    M0 = ∂R/∂q̈, C0 + D0 = ∂R/∂q̇, K = ∂R/∂q, split by
-//!    [`stiffness_split`] into Kεε + G0 + N0; the same dual evaluations give
+//!    nonlinear integrator) differentiated at q0 by its tangent-linear stage
+//!    ([`Directional`]: f64 LU of the point, element-local dual numbers), one
+//!    direction per column: M0 = ∂R/∂q̈, C0 + D0 = ∂R/∂q̇, K = ∂R/∂q, split
+//!    in the same pass into Kεε + G0 + N0 (as
+//!    [`crate::engine::dynamics::stiffness_split`]); the same directions give
 //!    the sensitivities of the prescribed-joint reactions (dtau rows).
 //!    D0 = ∂σ_el/∂ε̇ (element damping matrices) is separated from C0.
 //!
@@ -28,10 +30,9 @@
 use std::fmt;
 use std::sync::Arc;
 
-use crate::engine::dynamics::{stiffness_split, Evaluator, Inputs, TangentWork};
+use crate::engine::dynamics::{Directional, Evaluator, Inputs};
 use crate::engine::element::{ElementKind, ElementModel};
 use crate::engine::model::{DefKind, DofKind, Mechanism};
-use crate::engine::scalar::Dual;
 use crate::engine::scene::{JointDrive, MechanismScene};
 use crate::engine::trajectory::Trajectory;
 
@@ -253,24 +254,22 @@ pub struct LinearPoint {
 }
 
 /// Workspace of the linearisation along a nominal trajectory (allocated
-/// once; [`Linearizer::at`] allocates only inside [`stiffness_split`]).
+/// once; [`Linearizer::at`] does not allocate).
 pub struct Linearizer {
     pub mech: Arc<Mechanism>,
     pub rigid: Arc<Mechanism>,
     pub nominal: NominalMotion,
     ev_rigid: Evaluator<f64>,
     ev: Evaluator<f64>,
-    dual: Evaluator<Dual>,
-    tw: TangentWork,
+    dir: Directional,
+    /// Unit seeds of q, q̇, q̈ (one entry set at a time) and zeros (n).
+    seed: [Vec<f64>; 3],
+    zero_n: Vec<f64>,
     q: Vec<f64>,
     qd: Vec<f64>,
     qdd: Vec<f64>,
     r: Vec<f64>,
     rr: Vec<f64>,
-    qs: Vec<Dual>,
-    qds: Vec<Dual>,
-    qdds: Vec<Dual>,
-    rd: Vec<Dual>,
     df: Vec<f64>,
     zero_u: Vec<f64>,
     /// u0 of the current point (inputs of the flexible residual).
@@ -308,17 +307,14 @@ impl Linearizer {
         Ok(Linearizer {
             ev_rigid: Evaluator::new(&rigid),
             ev: Evaluator::new(&mech),
-            dual: Evaluator::new(&mech),
-            tw: TangentWork::new(&mech),
+            dir: Directional::new(&mech),
+            seed: [z(n), z(n), z(n)],
+            zero_n: z(n),
             q: z(n),
             qd: z(n),
             qdd: z(n),
             r: z(n),
             rr: z(nj),
-            qs: vec![Dual::default(); n],
-            qds: vec![Dual::default(); n],
-            qdds: vec![Dual::default(); n],
-            rd: vec![Dual::default(); n],
             df: z(nc * (n + np)),
             zero_u: z(na),
             u_nom: z(na),
@@ -419,25 +415,21 @@ impl Linearizer {
         self.ev
             .residual(&mech, &self.q, &self.qd, &self.qdd, inp, &mut self.r)
             .map_err(at_t)?;
-        // tangent and reaction sensitivities, one dual direction per column
+        // tangent, its stiffness split and the reaction sensitivities: one
+        // directional derivative of the residual per column
         for which in 0..3 {
             for j in 0..n {
-                for i in 0..n {
-                    self.qs[i] = Dual::constant(self.q[i]);
-                    self.qds[i] = Dual::constant(self.qd[i]);
-                    self.qdds[i] = Dual::constant(self.qdd[i]);
-                }
-                match which {
-                    0 => self.qs[j].du = 1.0,
-                    1 => self.qds[j].du = 1.0,
-                    _ => self.qdds[j].du = 1.0,
-                }
-                for (d, &v) in self.dual.kin.x.iter_mut().zip(&self.ev.kin.x) {
-                    *d = Dual::constant(v);
-                }
-                self.dual
-                    .residual(&mech, &self.qs, &self.qds, &self.qdds, inp, &mut self.rd)
-                    .map_err(at_t)?;
+                self.seed[which][j] = 1.0;
+                let (sd, z) = (&self.seed[which], &self.zero_n);
+                let (dq, dqd, dqdd) = match which {
+                    0 => (sd, z, z),
+                    1 => (z, sd, z),
+                    _ => (z, z, sd),
+                };
+                self.dir
+                    .eval(&mech, &self.ev, dq, dqd, dqdd, 1.0, which == 0);
+                self.seed[which][j] = 0.0;
+                let d = &self.dir;
                 let p = &mut self.point;
                 let (mat, react) = match which {
                     0 => (&mut p.k_total, &mut p.rk),
@@ -445,28 +437,22 @@ impl Linearizer {
                     _ => (&mut p.m, &mut p.rm),
                 };
                 for i in 0..n {
-                    mat[i * n + j] = self.rd[i].du;
+                    mat[i * n + j] = d.dr[i];
                 }
-                for (pi, &d) in mech.prescribed.iter().enumerate() {
-                    react[pi * n + j] = self.dual.lambda[d].du;
+                for (pi, &dp) in mech.prescribed.iter().enumerate() {
+                    react[pi * n + j] = d.dlambda[dp];
+                }
+                if which == 0 {
+                    for (i, dof) in mech.dofs().iter().enumerate() {
+                        p.kee[i * n + j] = d.delastic[i];
+                        p.g[i * n + j] = d.dlambda_geometric[dof.deformation];
+                        p.n0[i * n + j] = d.dlambda_dynamic[dof.deformation];
+                    }
                 }
             }
         }
-        let split = stiffness_split(
-            &mech,
-            &self.ev,
-            &mut self.tw,
-            &self.q,
-            &self.qd,
-            &self.qdd,
-            t,
-        )
-        .map_err(at_t)?;
         let (s, co) = self.frame_angle(t).sin_cos();
         let p = &mut self.point;
-        p.kee.copy_from_slice(&split.elastic);
-        p.g.copy_from_slice(&split.geometric);
-        p.n0.copy_from_slice(&split.dynamic);
         // D0 from the element damping matrices; C0 = ∂R/∂q̇ − D0
         let dofs = mech.dofs();
         for i in 0..n {
