@@ -51,6 +51,41 @@ impl fmt::Display for SceneError {
 
 impl std::error::Error for SceneError {}
 
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn err(text: &str) -> SceneError {
+        Scene::from_text(Path::new("bad.toml"), text.to_string()).unwrap_err()
+    }
+
+    #[test]
+    fn bad_value_error_names_the_key_and_its_line() {
+        let e = err("# scene\n[plant]\nkind = 42\n");
+        assert_eq!(e.line, Some(3), "{e}");
+        assert_eq!(e.field.as_deref(), Some("kind"), "{e}");
+        assert!(
+            e.to_string().starts_with("bad.toml:3: field `kind`:"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn missing_field_error_names_the_field() {
+        let e = err("[plant]\nname = \"x\"\n");
+        assert_eq!(e.field.as_deref(), Some("kind"), "{e}");
+        assert!(e.line.is_some(), "{e}");
+    }
+
+    #[test]
+    fn unknown_plant_kind_is_reported_at_its_line() {
+        let e = err("[plant]\n\nkind = \"robot\"\n");
+        assert_eq!(e.line, Some(3), "{e}");
+        assert_eq!(e.field.as_deref(), Some("kind"), "{e}");
+        assert!(e.message.contains("ltv"), "{e}");
+    }
+}
+
 /// The plant kinds a scene can describe.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -115,7 +150,17 @@ impl Scene {
         toml::from_str::<T>(&self.text).map_err(|e| {
             let line = e.span().map(|s| self.line_of_offset(s.start));
             let message = e.message().to_string();
-            let field = backticked(&message);
+            // "missing/unknown field `x`" names the field; for a bad value
+            // ("invalid type: integer `42`, expected a string") the field is
+            // the key assigned on the offending line.
+            let names_field =
+                message.contains("missing field") || message.contains("unknown field");
+            let field = if names_field {
+                backticked(&message)
+            } else {
+                line.and_then(|l| self.key_on_line(l))
+                    .or_else(|| backticked(&message))
+            };
             SceneError {
                 file: self.path.clone(),
                 line,
@@ -139,6 +184,14 @@ impl Scene {
     pub fn line_of_offset(&self, offset: usize) -> usize {
         let end = offset.min(self.text.len());
         self.text[..end].bytes().filter(|&b| b == b'\n').count() + 1
+    }
+
+    /// The key assigned on 1-based `line` (`key = value`), if any.
+    pub fn key_on_line(&self, line: usize) -> Option<String> {
+        let text = self.text.lines().nth(line.checked_sub(1)?)?;
+        let (key, _) = text.split_once('=')?;
+        let key = key.trim().trim_matches('"');
+        (!key.is_empty() && !key.starts_with('#')).then(|| key.to_string())
     }
 
     /// 1-based line where the last component of a dotted key (`plant.data`)
