@@ -1,8 +1,11 @@
 //! The `flexplant` command line (see `flexplant --help`); the commands live in
 //! `flexplant::cli` (and `flexplant::perturbation::cli` for `modes` and
-//! `simulate --fidelity perturbation`).
+//! `simulate --fidelity perturbation`, `flexplant::perturbation::chart` for `chart`).
 fn main() {
     let args: Vec<String> = std::env::args().collect();
+    if let Some(code) = flexplant::perturbation::chart::main(&args[1..]) {
+        std::process::exit(code);
+    }
     if let Some(code) = flexplant::perturbation::cli::main(&args[1..]) {
         std::process::exit(code);
     }

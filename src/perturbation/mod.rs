@@ -21,6 +21,7 @@
 //! ```
 
 pub mod ami;
+pub mod chart;
 pub mod cli;
 pub mod linearize;
 pub mod modes;
