@@ -14,7 +14,11 @@ use super::scalar::Scalar;
 #[derive(Clone, Debug)]
 pub struct Lu<T> {
     n: usize,
+    /// L\U packed, row-major (unit diagonal of L implied).
     a: Vec<T>,
+    /// The same factors transposed (columns contiguous), for the
+    /// column-oriented (axpy, vectorisable) forward and back substitution.
+    at: Vec<T>,
     piv: Vec<usize>,
 }
 
@@ -23,6 +27,7 @@ impl<T: Scalar> Lu<T> {
         Lu {
             n,
             a: vec![T::zero(); n * n],
+            at: vec![T::zero(); n * n],
             piv: vec![0; n],
         }
     }
@@ -70,51 +75,60 @@ impl<T: Scalar> Lu<T> {
                 }
             }
         }
+        for i in 0..n {
+            for j in 0..n {
+                self.at[j * n + i] = self.a[i * n + j];
+            }
+        }
         Ok(())
     }
 
-    /// b ← A⁻¹ b.
+    /// b ← A⁻¹ b (column-oriented substitutions: contiguous axpy updates).
     pub fn solve(&self, b: &mut [T]) {
         let n = self.n;
-        let a = &self.a;
+        let at = &self.at;
         for k in 0..n {
             b.swap(k, self.piv[k]);
         }
-        for i in 0..n {
-            let mut s = b[i];
-            for j in 0..i {
-                s -= a[i * n + j] * b[j];
+        // L y = b: column j of L is row j of Lᵀ
+        for j in 0..n {
+            let (head, tail) = b[..n].split_at_mut(j + 1);
+            let bj = head[j];
+            for (bi, &l) in tail.iter_mut().zip(&at[j * n + j + 1..(j + 1) * n]) {
+                *bi -= l * bj;
             }
-            b[i] = s;
         }
-        for i in (0..n).rev() {
-            let mut s = b[i];
-            for j in i + 1..n {
-                s -= a[i * n + j] * b[j];
+        // U x = y: column j of U above the diagonal is row j of Uᵀ
+        for j in (0..n).rev() {
+            let (head, tail) = b[..n].split_at_mut(j);
+            let bj = tail[0] / at[j * n + j];
+            tail[0] = bj;
+            for (bi, &u) in head.iter_mut().zip(&at[j * n..j * n + j]) {
+                *bi -= u * bj;
             }
-            b[i] = s / a[i * n + i];
         }
     }
 
-    /// b ← A⁻ᵀ b.
+    /// b ← A⁻ᵀ b (row-oriented axpy updates on the packed factors).
     pub fn solve_transpose(&self, b: &mut [T]) {
         let n = self.n;
         let a = &self.a;
-        // Uᵀ y = b
+        // Uᵀ y = b: row i of U updates the later entries
         for i in 0..n {
-            let mut s = b[i];
-            for j in 0..i {
-                s -= a[j * n + i] * b[j];
+            let (head, tail) = b[..n].split_at_mut(i + 1);
+            let bi = head[i] / a[i * n + i];
+            head[i] = bi;
+            for (bj, &u) in tail.iter_mut().zip(&a[i * n + i + 1..(i + 1) * n]) {
+                *bj -= u * bi;
             }
-            b[i] = s / a[i * n + i];
         }
-        // Lᵀ z = y
+        // Lᵀ z = y: row i of L updates the earlier entries
         for i in (0..n).rev() {
-            let mut s = b[i];
-            for j in i + 1..n {
-                s -= a[j * n + i] * b[j];
+            let (head, tail) = b[..n].split_at_mut(i);
+            let bi = tail[0];
+            for (bj, &l) in head.iter_mut().zip(&a[i * n..i * n + i]) {
+                *bj -= l * bi;
             }
-            b[i] = s;
         }
         for k in (0..n).rev() {
             b.swap(k, self.piv[k]);

@@ -351,13 +351,31 @@ pub struct Directional {
     fc: Vec<f64>,
     rhs: Vec<f64>,
     presc0: Vec<[f64; 3]>,
+    /// Nonzeros of the mass rows of the free coordinates (CSR: row i holds
+    /// `mass_nz[mass_ptr[i]..mass_ptr[i + 1]]` as (coordinate, M [kg, kg m²])).
+    mass_ptr: Vec<usize>,
+    mass_nz: Vec<(usize, f64)>,
 }
 
 impl Directional {
     pub fn new(mech: &Mechanism) -> Self {
         let (nc, nf, n) = (mech.n_coords(), mech.n_free(), mech.n_dofs());
         let z = |k: usize| vec![0.0; k];
+        let mut mass_ptr = vec![0];
+        let mut mass_nz = Vec::new();
+        for &c in &mech.free {
+            let row = &mech.mass[c * nc..c * nc + nc];
+            mass_nz.extend(
+                row.iter()
+                    .enumerate()
+                    .filter(|(_, m)| **m != 0.0)
+                    .map(|(k, &m)| (k, m)),
+            );
+            mass_ptr.push(mass_nz.len());
+        }
         Directional {
+            mass_ptr,
+            mass_nz,
             dx: z(nc),
             dxd: z(nc),
             dxdd: z(nc),
@@ -393,7 +411,6 @@ impl Directional {
         split: bool,
     ) {
         let kin = &ev.kin;
-        let nc = mech.n_coords();
         // prescribed targets do not depend on q: their derivative is 0
         targets(
             mech,
@@ -484,13 +501,10 @@ impl Directional {
         self.dxdd.fill(0.0);
         scatter(&self.rhs, &mut self.dxdd);
         // (M δẍ)_f, into `rhs`
-        for (i, &c) in mech.free.iter().enumerate() {
-            let row = &mech.mass[c * nc..c * nc + nc];
+        for i in 0..self.rhs.len() {
             let mut s = 0.0;
-            for (m, a) in row.iter().zip(&self.dxdd) {
-                if *m != 0.0 {
-                    s += m * a;
-                }
+            for &(k, m) in &self.mass_nz[self.mass_ptr[i]..self.mass_ptr[i + 1]] {
+                s += m * self.dxdd[k];
             }
             self.rhs[i] = s;
         }
