@@ -1,0 +1,259 @@
+//! The `ami` fidelity of the mechanism FMU (issue 5) through the plant
+//! interface: all modes = perturbation, error falls with n, MAM beats MDM,
+//! frozen modes are worse on the two-link trajectory, the controller outputs
+//! Mee[i,j], u0[i] against finite differences / the tables, and the
+//! nonlinear fidelity independent of the grid.
+
+use flexplant::perturbation::plant::MechanismModel;
+use flexplant::plant::{NoLog, PlantModel};
+use flexplant::scene::Scene;
+
+/// A plant run: per communication step the output vector.
+struct Run {
+    t: Vec<f64>,
+    rows: Vec<Vec<f64>>,
+}
+
+fn model(scene: &str, t_end: f64, grid: f64) -> MechanismModel {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(scene);
+    let mut s = Scene::load(&path).expect("scene");
+    s.text = s
+        .text
+        .replace("t_end = 30.0", &format!("t_end = {t_end}"))
+        .replace("t_end = 1.5", &format!("t_end = {t_end}"));
+    if !s.text.contains("[perturbation]") {
+        s.text
+            .push_str(&format!("\n[perturbation]\ngrid = {grid}\n"));
+    }
+    MechanismModel::from_scene(&s).expect("model")
+}
+
+/// Set parameters by name, run with communication step h to t_end.
+fn run(m: &MechanismModel, params: &[(&str, f64)], h: f64, t_end: f64) -> Run {
+    let d = m.description();
+    let mut values = m.start_values();
+    for (name, v) in params {
+        let vr = d
+            .variables
+            .iter()
+            .position(|x| x.name == *name)
+            .unwrap_or_else(|| panic!("no variable {name}"));
+        values[vr] = *v;
+    }
+    let mut inst = m.instantiate();
+    inst.initialize(0.0, &mut values).expect("initialize");
+    let mut r = Run {
+        t: vec![0.0],
+        rows: vec![values.clone()],
+    };
+    let n = (t_end / h).round() as usize;
+    for k in 0..n {
+        let t = k as f64 * h;
+        inst.do_step(t, h, &mut values, &mut NoLog).expect("step");
+        r.t.push(t + h);
+        r.rows.push(values.clone());
+    }
+    r
+}
+
+fn vr(m: &MechanismModel, name: &str) -> usize {
+    m.description()
+        .variables
+        .iter()
+        .position(|x| x.name == name)
+        .unwrap_or_else(|| panic!("no variable {name}"))
+}
+
+/// max over time of |a − b| on the variables `names`, and max |a|.
+fn diff(m: &MechanismModel, a: &Run, b: &Run, names: &[&str]) -> (f64, f64) {
+    let idx: Vec<usize> = names.iter().map(|n| vr(m, n)).collect();
+    let (mut d, mut s) = (0.0f64, 0.0f64);
+    for (ra, rb) in a.rows.iter().zip(&b.rows) {
+        for &i in &idx {
+            d = d.max((ra[i] - rb[i]).abs());
+            s = s.max(rb[i].abs());
+        }
+    }
+    (d, s)
+}
+
+const AMI: f64 = 3.0;
+
+fn with_grid(m_scene: &str, t_end: f64, grid: f64) -> MechanismModel {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(m_scene);
+    let mut s = Scene::load(&path).expect("scene");
+    s.text = s.text.replace("grid = 0.005 ", &format!("grid = {grid} "));
+    s.text = s.text.replace("t_end = 1.5 ", &format!("t_end = {t_end} "));
+    MechanismModel::from_scene(&s).expect("model")
+}
+
+/// AMI run with (modes, correction item, frozen).
+fn ami(
+    m: &MechanismModel,
+    modes: usize,
+    corr: f64,
+    frozen: bool,
+    extra: &[(&str, f64)],
+    h: f64,
+    t_end: f64,
+) -> Run {
+    let mut p = vec![
+        ("fidelity", AMI),
+        ("modes", modes as f64),
+        ("modeCorrection", corr),
+        ("frozenModes", if frozen { 1.0 } else { 0.0 }),
+    ];
+    p.extend_from_slice(extra);
+    run(m, &p, h, t_end)
+}
+
+const MDM: f64 = 1.0;
+const MAM: f64 = 2.0;
+
+#[test]
+fn one_link_ami_with_all_modes_equals_perturbation_within_its_time_step_error() {
+    let m = model("examples/one_link/scene.toml", 10.0, 0.05);
+    let pert = run(&m, &[("fidelity", 2.0)], 0.05, 10.0);
+    let fine = run(&m, &[("fidelity", 2.0)], 0.025, 10.0);
+    let fine = Run {
+        t: pert.t.clone(),
+        rows: fine.rows.iter().step_by(2).cloned().collect(),
+    };
+    let (integ, amp) = diff(&m, &fine, &pert, &["tip.v"]);
+    let all = m.n_modal();
+    assert_eq!(all, 12, "prescribed hub: every DOF is modal");
+    for corr in [MDM, MAM] {
+        let a = ami(&m, all, corr, false, &[], 0.05, 10.0);
+        let (d, _) = diff(&m, &a, &pert, &["tip.v"]);
+        println!("one-link all modes (corr {corr}): {d:.3e} m vs time-step error {integ:.3e} m of {amp:.3} m");
+        assert!(d < integ, "{d} vs {integ}");
+    }
+}
+
+#[test]
+fn one_link_ami_error_falls_with_modes_and_mam_beats_mdm() {
+    let m = model("examples/one_link/scene.toml", 10.0, 0.05);
+    let pert = run(&m, &[("fidelity", 2.0)], 0.05, 10.0);
+    let err = |n, c| {
+        diff(
+            &m,
+            &ami(&m, n, c, false, &[], 0.05, 10.0),
+            &pert,
+            &["tip.v"],
+        )
+        .0
+    };
+    let mdm: Vec<f64> = [1, 2, 4, 5].iter().map(|&n| err(n, MDM)).collect();
+    let mam: Vec<f64> = [1, 2, 4, 5].iter().map(|&n| err(n, MAM)).collect();
+    println!(
+        "one-link tip.v error vs perturbation, n = 1, 2, 4, 5: MDM {mdm:?}, MAM {mam:?}"
+    );
+    assert!(
+        mdm.windows(2).all(|w| w[1] < w[0]),
+        "MDM error must fall with n"
+    );
+    for k in 0..2 {
+        assert!(
+            mam[k] < 0.5 * mdm[k],
+            "MAM at n = {} not more accurate",
+            [1, 2][k]
+        );
+    }
+}
+
+#[test]
+fn two_link_ami_converges_to_perturbation_and_frozen_modes_are_worse() {
+    // Kp inside the plant: every DOF modal, the modes are the modified
+    // rigid-link modes plus the flexible ones (slides 13, 20).
+    let m = with_grid("examples/two_link_planar/scene.toml", 1.5, 0.005);
+    let kp = [("Kp[1]", 60.0), ("Kp[2]", 15.0)];
+    let mut p = vec![("fidelity", 2.0)];
+    p.extend_from_slice(&kp);
+    let pert = run(&m, &p, 0.001, 1.5);
+    let tip = ["tip.dx", "tip.dy"];
+    let err = |n, c, f| diff(&m, &ami(&m, n, c, f, &kp, 0.001, 1.5), &pert, &tip);
+    let (e1, amp) = err(1, MAM, false);
+    let (e2, _) = err(2, MAM, false);
+    let (e4, _) = err(4, MAM, false);
+    let (f2, _) = err(2, MAM, true);
+    let (all, _) = err(18, MDM, false);
+    println!(
+        "two-link (Kp 60, 15) tip error vs perturbation of {amp:.3e} m: MAM n=1 {e1:.3e}, n=2 {e2:.3e}, n=4 {e4:.3e}; frozen n=2 {f2:.3e}; all 18 {all:.3e}"
+    );
+    assert!(e2 < e1 && e4 < e2);
+    assert!(all < 1e-3 * amp, "all modes: {all} of {amp}");
+    assert!(f2 > 1.5 * e2, "frozen {f2} vs adaptive {e2}");
+}
+
+#[test]
+fn controller_outputs_match_the_linearised_joint_mass_at_grid_times() {
+    // Mee = R(ë0 + 1_b) − R(ë0) of the rigid model vs M0ee of the flexible
+    // linearisation (dual numbers, flexible mechanism at ε = 0): equal at
+    // the grid times. u0 is applied inside the plant: with du = 0 and the
+    // joints rigid the nonlinear dtau = u − u0 = 0.
+    let m = with_grid("examples/two_link_planar/scene.toml", 0.2, 0.05);
+    let r = run(&m, &[("fidelity", 2.0)], 0.05, 0.2);
+    let (scene, settings) = flexplant::perturbation::cli::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("examples/two_link_planar/scene.toml"),
+        &Default::default(),
+    )
+    .expect("scene");
+    let _ = settings;
+    let mut lin = flexplant::perturbation::Linearizer::new(&scene).expect("lin");
+    for (k, t) in r.t.iter().enumerate() {
+        let n = lin.n();
+        let act = lin.mech.actuated_joints().to_vec();
+        let pt = lin.at(*t).expect("point").clone();
+        for (a, &ka) in act.iter().enumerate() {
+            let u0 = r.rows[k][vr(&m, &format!("u0[{}]", a + 1))];
+            assert!(
+                (u0 - pt.u0[a]).abs() <= 1e-9 * (1.0 + pt.u0[a].abs()),
+                "u0 at {t}"
+            );
+            for (b, &kb) in act.iter().enumerate() {
+                let mee = r.rows[k][vr(&m, &format!("Mee[{},{}]", a + 1, b + 1))];
+                let m0 = pt.m[ka * n + kb];
+                assert!(
+                    (mee - m0).abs() <= 1e-9 * m0.abs().max(1e-3),
+                    "Mee[{a},{b}] at {t}: {mee} vs {m0}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn nonlinear_fidelity_does_not_depend_on_the_grid() {
+    let names = ["de[1]", "de[2]", "dtau[1]", "dtau[2]"];
+    let fine = with_grid("examples/two_link_planar/scene.toml", 0.5, 0.005);
+    let coarse = with_grid("examples/two_link_planar/scene.toml", 0.5, 0.05);
+    let a = run(&fine, &[("fidelity", 1.0)], 0.001, 0.5);
+    let b = run(&coarse, &[("fidelity", 1.0)], 0.001, 0.5);
+    let (d, s) = diff(&fine, &b, &a, &names[..2]);
+    println!("nonlinear de, grid 0.05 vs 0.005: {d:.3e} of {s:.3e} rad");
+    assert!(s > 1e-4 && d < 1e-6 * s, "{d} of {s}");
+    // absolute tip position (tip.dx, tip.dy are measured from the tabulated,
+    // interpolated nominal position and do depend on the grid)
+    let (d, s) = diff(&fine, &b, &a, &["tip.x", "tip.y"]);
+    assert!(s > 0.1 && d < 1e-9 * s, "tip {d} of {s}");
+}
+
+#[test]
+fn ami_rejects_a_mode_count_beyond_the_modal_dofs_and_quasi_static_variants() {
+    let m = with_grid("examples/two_link_planar/scene.toml", 0.1, 0.05);
+    let mut values = m.start_values();
+    values[vr(&m, "fidelity")] = AMI;
+    values[vr(&m, "modes")] = (m.n_modal() + 1) as f64;
+    let mut inst = m.instantiate();
+    let e = inst.initialize(0.0, &mut values).unwrap_err();
+    assert!(
+        e.message.contains("modes = 17") && e.message.contains("between 1 and 16"),
+        "{}",
+        e.message
+    );
+    values[vr(&m, "modes")] = 4.0;
+    values[vr(&m, "stiffening")] = 2.0;
+    let e = m.instantiate().initialize(0.0, &mut values).unwrap_err();
+    assert!(e.message.contains("flexible dynamics"), "{}", e.message);
+}
