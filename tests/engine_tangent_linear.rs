@@ -1,10 +1,10 @@
 //! The tangent-linear stage (`Directional`: f64 LU of the point, element-local
-
-// Rows of several arrays are compared by the same index.
-#![allow(clippy::needless_range_loop)]
 //! duals) against its independent twin, the whole residual run in dual
 //! numbers (dual kinematics, dual LU), along random directions of (q, q̇, q̈)
 //! on a flexible chain with a hinge spring, a point mass, gravity and a load.
+
+// Rows of several arrays are compared by the same index.
+#![allow(clippy::needless_range_loop)]
 
 use flexplant::engine::dynamics::{Directional, Evaluator, Inputs};
 use flexplant::engine::model::{BeamProps, DefClass, MassModel, Mechanism, MechanismBuilder};
