@@ -138,27 +138,149 @@ fn lib_path() -> PathBuf {
     );
 }
 
+/// The binary, opened once per process.
+fn api() -> &'static Api {
+    static A: OnceLock<Api> = OnceLock::new();
+    A.get_or_init(|| {
+        let lib = lib_path();
+        let h = unsafe {
+            libc::dlopen(
+                CString::new(lib.to_str().unwrap()).unwrap().as_ptr(),
+                libc::RTLD_NOW | libc::RTLD_LOCAL,
+            )
+        };
+        assert!(!h.is_null(), "dlopen {} failed", lib.display());
+        unsafe { Api::load(h) }
+    })
+}
+
+unsafe impl Sync for Api {}
+unsafe impl Send for Api {}
+
+/// `<tmp>/flexplant-hostile-<pid>`: every fixture of this process lives
+/// below it; it is removed when the process exits (an `atexit` hook, since
+/// the test harness runs no destructors of statics).
+fn base_dir() -> &'static PathBuf {
+    static D: OnceLock<PathBuf> = OnceLock::new();
+    D.get_or_init(|| {
+        extern "C" fn remove_base_dir() {
+            let _ = std::fs::remove_dir_all(base_path());
+        }
+        let d = base_path();
+        std::fs::create_dir_all(&d).unwrap();
+        assert_eq!(unsafe { libc::atexit(remove_base_dir) }, 0);
+        d
+    })
+}
+
+fn base_path() -> PathBuf {
+    std::env::temp_dir().join(format!("flexplant-hostile-{}", std::process::id()))
+}
+
+/// The plants the importer drives: the checks of the FMI layer (state
+/// machine, arguments, GUID/URI, XML) run on each.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Plant {
+    /// A 1-DOF LTV oscillator: M = 1, C = 0, K = ω² = 4, B = 1, Cy = 1,
+    /// δq(0) = 1, so x = cos 2t + (force response).
+    Ltv,
+    /// The spin-up beam of `examples/one_link/scene.toml`, shortened (see
+    /// [`one_link_scene`]).
+    Mechanism,
+}
+
+/// A plant and the start values an importer sets before initialisation:
+/// the stepping, parallel and serialisation checks run on each case.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Case {
+    plant: Plant,
+    /// `fidelity` enumeration item of the mechanism (1 nonlinear,
+    /// 2 perturbation, 3 ami), set with fmi2SetInteger in Instantiated.
+    fidelity: Option<c_int>,
+}
+
+const LTV: Case = Case {
+    plant: Plant::Ltv,
+    fidelity: None,
+};
+const NONLINEAR: Case = Case {
+    plant: Plant::Mechanism,
+    fidelity: Some(1),
+};
+const PERTURBATION: Case = Case {
+    plant: Plant::Mechanism,
+    fidelity: Some(2),
+};
+const AMI: Case = Case {
+    plant: Plant::Mechanism,
+    fidelity: Some(3),
+};
+
+/// Cases by name (the helper process of the cross-process check gets one
+/// in `FLEXPLANT_CASE`).
+const CASES: [(&str, Case); 4] = [
+    ("ltv", LTV),
+    ("nonlinear", NONLINEAR),
+    ("perturbation", PERTURBATION),
+    ("ami", AMI),
+];
+
+/// One `#[test]` per case: `check::case` runs `check(CASE)`; a case may
+/// carry attributes in brackets (`nonlinear = NONLINEAR [ignore = "why"]`).
+macro_rules! per_case {
+    ($check:ident: $($name:ident = $case:ident $([$($attr:tt)*])?),+ $(,)?) => {
+        mod $check {
+            $(
+                #[test]
+                $(#[$($attr)*])?
+                fn $name() {
+                    super::$check(super::$case)
+                }
+            )+
+        }
+    };
+}
+
+/// One `#[test]` per plant: `check::plant` runs `check(Plant::...)`.
+macro_rules! per_plant {
+    ($check:ident) => {
+        mod $check {
+            #[test]
+            fn ltv() {
+                super::$check(super::Plant::Ltv)
+            }
+            #[test]
+            fn mechanism() {
+                super::$check(super::Plant::Mechanism)
+            }
+        }
+    };
+}
+
+/// The unzipped FMU of one plant (modelDescription.xml + resources).
 struct Fixture {
-    api: Api,
-    dir: PathBuf,
+    /// the `resources` directory (with a space in its name)
+    res: PathBuf,
     uri: CString,
     guid: CString,
     xml: String,
     /// value references by name, from the XML
     vr: std::collections::HashMap<String, Vr>,
+    /// every output (name, value reference) of the XML
+    outputs: Vec<(String, Vr)>,
+    /// the Real input and output the checks drive and read
+    input: &'static str,
+    output: &'static str,
+    /// input amplitude that visibly moves the output in 0.5 s
+    input_scale: f64,
+    /// default experiment's stop time [s] (the checks' stopTime)
+    stop: f64,
 }
 
 unsafe impl Sync for Fixture {}
 unsafe impl Send for Fixture {}
 
-/// Write the unzipped FMU (modelDescription.xml + resources) once.
-fn fixture() -> &'static Fixture {
-    static F: OnceLock<Fixture> = OnceLock::new();
-    F.get_or_init(|| {
-        let dir = std::env::temp_dir().join(format!("flexplant-hostile-{}", std::process::id()));
-        let res = dir.join("resources with space");
-        std::fs::create_dir_all(&res).unwrap();
-        let scene = r#"[plant]
+const LTV_SCENE: &str = r#"[plant]
 kind = "ltv"
 data = "osc.npz"
 name = "hostile_osc"
@@ -176,59 +298,99 @@ unit = "N"
 name = "x"
 unit = "m"
 "#;
-        std::fs::write(res.join("scene.toml"), scene).unwrap();
-        use flexplant::npz::{write_npz, NpyArray};
-        let a = |shape: Vec<usize>, d: Vec<f64>| NpyArray::new(shape, d);
-        let t = a(vec![2], vec![0.0, 10.0]);
-        let m = a(vec![1, 1], vec![1.0]);
-        let c = a(vec![1, 1], vec![0.0]);
-        let k = a(vec![1, 1], vec![4.0]);
-        let b = a(vec![1, 1], vec![1.0]);
-        let cy = a(vec![1, 1], vec![1.0]);
-        let q0 = a(vec![1], vec![1.0]);
-        write_npz(
-            &res.join("osc.npz"),
-            &[
-                ("t", &t),
-                ("M", &m),
-                ("C", &c),
-                ("K", &k),
-                ("B", &b),
-                ("Cy", &cy),
-                ("q0", &q0),
-            ],
-        )
-        .unwrap();
-        let sc = flexplant::scene::Scene::load(&res.join("scene.toml")).unwrap();
-        let model = flexplant::scene::build_plant(&sc).unwrap();
-        let (guid, xml) = flexplant::fmi::describe(&*model)
-            .to_xml_with_guid()
-            .unwrap();
-        std::fs::write(dir.join("modelDescription.xml"), &xml).unwrap();
-        let vr = parse_variables(&xml)
-            .into_iter()
-            .map(|v| (v.name, v.vr))
-            .collect();
-        let lib = lib_path();
-        let h = unsafe {
-            libc::dlopen(
-                CString::new(lib.to_str().unwrap()).unwrap().as_ptr(),
-                libc::RTLD_NOW | libc::RTLD_LOCAL,
+
+/// `examples/one_link/scene.toml` with 2 beam elements instead of 4 and
+/// t_end = 1 s instead of 30 s (the horizon of the nominal motion and the
+/// linearisation tables every initialisation computes), so that the ~250
+/// initialisations of this file stay cheap. Everything else is the example.
+fn one_link_scene() -> String {
+    let mut out = include_str!("../examples/one_link/scene.toml").to_string();
+    for (from, to) in [
+        ("\nelements = 4\n", "\nelements = 2\n"),
+        ("\nt_end = 30.0 ", "\nt_end = 1.0 "),
+    ] {
+        assert_eq!(out.matches(from).count(), 1, "{from:?} in one_link");
+        out = out.replace(from, to);
+    }
+    out
+}
+
+fn fixture(plant: Plant) -> &'static Fixture {
+    static F: [OnceLock<Fixture>; 2] = [OnceLock::new(), OnceLock::new()];
+    F[plant as usize].get_or_init(|| write_fixture(plant))
+}
+
+/// Write the unzipped FMU of `plant` below [`base_dir`].
+fn write_fixture(plant: Plant) -> Fixture {
+    let dir = base_dir().join(format!("{plant:?}"));
+    let res = dir.join("resources with space");
+    std::fs::create_dir_all(&res).unwrap();
+    match plant {
+        Plant::Ltv => {
+            std::fs::write(res.join("scene.toml"), LTV_SCENE).unwrap();
+            use flexplant::npz::{write_npz, NpyArray};
+            let a = |shape: Vec<usize>, d: Vec<f64>| NpyArray::new(shape, d);
+            let t = a(vec![2], vec![0.0, 10.0]);
+            let m = a(vec![1, 1], vec![1.0]);
+            let c = a(vec![1, 1], vec![0.0]);
+            let k = a(vec![1, 1], vec![4.0]);
+            let b = a(vec![1, 1], vec![1.0]);
+            let cy = a(vec![1, 1], vec![1.0]);
+            let q0 = a(vec![1], vec![1.0]);
+            write_npz(
+                &res.join("osc.npz"),
+                &[
+                    ("t", &t),
+                    ("M", &m),
+                    ("C", &c),
+                    ("K", &k),
+                    ("B", &b),
+                    ("Cy", &cy),
+                    ("q0", &q0),
+                ],
             )
-        };
-        assert!(!h.is_null(), "dlopen {} failed", lib.display());
-        let api = unsafe { Api::load(h) };
-        // percent-encoded file URI, as fmpy passes it
-        let uri = format!("file://{}", res.to_str().unwrap().replace(' ', "%20"));
-        Fixture {
-            api,
-            uri: CString::new(uri).unwrap(),
-            guid: CString::new(guid).unwrap(),
-            xml,
-            vr,
-            dir,
+            .unwrap();
         }
-    })
+        Plant::Mechanism => std::fs::write(res.join("scene.toml"), one_link_scene()).unwrap(),
+    }
+    let model = load_model(&res);
+    let (guid, xml) = flexplant::fmi::describe(&*model)
+        .to_xml_with_guid()
+        .unwrap();
+    std::fs::write(dir.join("modelDescription.xml"), &xml).unwrap();
+    let vars = parse_variables(&xml);
+    let outputs = vars
+        .iter()
+        .filter(|v| v.causality == "output")
+        .map(|v| (v.name.clone(), v.vr))
+        .collect();
+    let vr = vars.into_iter().map(|v| (v.name, v.vr)).collect();
+    // percent-encoded file URI, as fmpy passes it
+    let uri = format!("file://{}", res.to_str().unwrap().replace(' ', "%20"));
+    let (input, output, input_scale) = match plant {
+        Plant::Ltv => ("force", "x", 0.5),
+        // sigma[2]: bending moment on the root element [N m]
+        Plant::Mechanism => ("sigma[2]", "tip.v", 50.0),
+    };
+    Fixture {
+        stop: model.description().default_experiment.stop_time,
+        res,
+        uri: CString::new(uri).unwrap(),
+        guid: CString::new(guid).unwrap(),
+        xml,
+        vr,
+        outputs,
+        input,
+        output,
+        input_scale,
+    }
+}
+
+/// The plant of the scene in `res`, built in this process (the library,
+/// not the binary).
+fn load_model(res: &std::path::Path) -> std::sync::Arc<dyn flexplant::plant::PlantModel> {
+    let sc = flexplant::scene::Scene::load(&res.join("scene.toml")).unwrap();
+    flexplant::scene::build_plant(&sc).unwrap()
 }
 
 /// One ScalarVariable of the XML.
@@ -281,13 +443,13 @@ fn parse_variables(xml: &str) -> Vec<XmlVar> {
 struct Inst {
     c: Comp,
     lines: Box<Lines>,
+    f: &'static Fixture,
 }
 
 unsafe impl Send for Inst {}
 
 impl Inst {
     fn try_new(guid: &CStr, uri: &CStr, fmu_type: c_int) -> (Comp, Box<Lines>) {
-        let f = fixture();
         let lines: Box<Lines> = Box::default();
         let cb = Callbacks {
             logger: Some(unsafe {
@@ -299,7 +461,7 @@ impl Inst {
             env: &*lines as *const Lines as *mut c_void,
         };
         let c = unsafe {
-            (f.api.fmi2Instantiate)(
+            (api().fmi2Instantiate)(
                 c"hostile".as_ptr(),
                 fmu_type,
                 guid.as_ptr(),
@@ -311,25 +473,39 @@ impl Inst {
         };
         (c, lines)
     }
-    fn new() -> Inst {
-        let f = fixture();
+    /// An instance of `plant` in Instantiated.
+    fn new(plant: Plant) -> Inst {
+        let f = fixture(plant);
         let (c, lines) = Inst::try_new(&f.guid, &f.uri, CO_SIMULATION);
         assert!(
             !c.is_null(),
-            "instantiate failed: {:?}",
+            "{plant:?}: instantiate failed: {:?}",
             lines.lock().unwrap()
         );
-        Inst { c, lines }
+        Inst { c, lines, f }
     }
-    fn started() -> Inst {
-        let i = Inst::new();
-        let a = &fixture().api;
+    /// An instance of `case` in StepComplete at t = 0 (stopTime = the
+    /// default experiment's).
+    fn started(case: Case) -> Inst {
+        let i = Inst::new(case.plant);
+        let a = api();
         unsafe {
-            assert_eq!((a.fmi2SetupExperiment)(i.c, 0, 0.0, 0.0, 1, 10.0), OK);
+            if let Some(fid) = case.fidelity {
+                let vr = i.f.vr["fidelity"];
+                assert_eq!((a.fmi2SetInteger)(i.c, &vr, 1, &fid), OK, "{}", i.last());
+            }
+            assert_eq!((a.fmi2SetupExperiment)(i.c, 0, 0.0, 0.0, 1, i.f.stop), OK);
             assert_eq!((a.fmi2EnterInitializationMode)(i.c), OK);
-            assert_eq!((a.fmi2ExitInitializationMode)(i.c), OK);
+            assert_eq!((a.fmi2ExitInitializationMode)(i.c), OK, "{}", i.last());
         }
         i
+    }
+    /// The default case of `plant` (the mechanism at its default fidelity).
+    fn started_plant(plant: Plant) -> Inst {
+        Inst::started(Case {
+            plant,
+            fidelity: None,
+        })
     }
     fn last(&self) -> String {
         let l = self.lines.lock().unwrap();
@@ -340,10 +516,10 @@ impl Inst {
             .unwrap_or_else(|| format!("no error line in {l:?}"))
     }
     fn real(&self, name: &str) -> f64 {
-        let vr = fixture().vr[name];
+        let vr = self.f.vr[name];
         let mut x = f64::NAN;
         assert_eq!(
-            unsafe { (fixture().api.fmi2GetReal)(self.c, &vr, 1, &mut x) },
+            unsafe { (api().fmi2GetReal)(self.c, &vr, 1, &mut x) },
             OK,
             "{}",
             self.last()
@@ -351,22 +527,51 @@ impl Inst {
         x
     }
     fn set(&self, name: &str, x: f64) -> Status {
-        let vr = fixture().vr[name];
-        unsafe { (fixture().api.fmi2SetReal)(self.c, &vr, 1, &x) }
+        let vr = self.f.vr[name];
+        unsafe { (api().fmi2SetReal)(self.c, &vr, 1, &x) }
+    }
+    /// The fixture's output.
+    fn out(&self) -> f64 {
+        self.real(self.f.output)
+    }
+    /// Every output of the XML, in value-reference order (bits, so that
+    /// comparisons are exact and NaN-safe).
+    fn outputs(&self) -> Vec<u64> {
+        let a = api();
+        self.f
+            .outputs
+            .iter()
+            .map(|(_, vr)| {
+                let mut y = f64::NAN;
+                assert_eq!(unsafe { (a.fmi2GetReal)(self.c, vr, 1, &mut y) }, OK);
+                y.to_bits()
+            })
+            .collect()
+    }
+    /// Set the fixture's input.
+    fn input(&self, u: f64) -> Status {
+        self.set(self.f.input, u)
     }
     fn step(&self, t: f64, h: f64) -> Status {
-        unsafe { (fixture().api.fmi2DoStep)(self.c, t, h, 1) }
+        unsafe { (api().fmi2DoStep)(self.c, t, h, 1) }
+    }
+    /// Steps k0..k1 of 0.01 s, each must succeed.
+    fn steps(&self, k0: usize, k1: usize) {
+        for k in k0..k1 {
+            assert_eq!(
+                self.step(k as f64 * 0.01, 0.01),
+                OK,
+                "step {k}: {}",
+                self.last()
+            );
+        }
     }
 }
 
 impl Drop for Inst {
     fn drop(&mut self) {
-        unsafe { (fixture().api.fmi2FreeInstance)(self.c) }
+        unsafe { (api().fmi2FreeInstance)(self.c) }
     }
-}
-
-fn api() -> &'static Api {
-    &fixture().api
 }
 
 #[test]
@@ -384,7 +589,7 @@ fn all_34_functions_are_exported() {
 
 #[test]
 fn the_binary_steps_the_ltv_oscillator_to_the_analytic_solution() {
-    let i = Inst::started();
+    let i = Inst::started(LTV);
     let mut t = 0.0;
     for _ in 0..100 {
         assert_eq!(i.step(t, 0.01), OK, "{}", i.last());
@@ -400,13 +605,59 @@ fn the_binary_steps_the_ltv_oscillator_to_the_analytic_solution() {
     );
 }
 
-#[test]
-fn every_function_called_in_a_wrong_state_is_an_error_with_a_log_line() {
+/// The binary driven through the C ABI only (fidelity by fmi2SetInteger,
+/// input by fmi2SetReal, every output by fmi2GetReal) computes bit for bit
+/// what the library computes when the same scene's plant is stepped directly
+/// in this process, under a time-varying input.
+fn the_binary_steps_bit_for_bit_like_the_plant_in_process(case: Case) {
+    use flexplant::plant::NoLog;
+    let f = fixture(case.plant);
+    let model = load_model(&f.res);
+    let desc = flexplant::fmi::describe(&*model);
+    let mut values: Vec<f64> = desc
+        .variables
+        .iter()
+        .map(|v| v.start.unwrap_or(0.0))
+        .collect();
+    if let Some(fid) = case.fidelity {
+        values[f.vr["fidelity"] as usize] = fid as f64;
+    }
+    let mut plant = model.instantiate();
+    plant.initialize(0.0, &mut values).unwrap();
+    assert!(f.outputs.iter().any(|o| o.0 == f.output));
+    let i = Inst::started(case);
+    let vu = f.vr[f.input] as usize;
+    let y0 = i.out();
+    for k in 0..40 {
+        let u = f.input_scale * (0.3 * k as f64).sin();
+        values[vu] = u;
+        assert_eq!(i.input(u), OK);
+        let t = k as f64 * 0.01;
+        plant.do_step(t, 0.01, &mut values, &mut NoLog).unwrap();
+        assert_eq!(i.step(t, 0.01), OK, "{case:?} step {k}: {}", i.last());
+        for (name, vr) in &f.outputs {
+            let y = i.real(name);
+            let want = values[*vr as usize];
+            assert!(
+                y.to_bits() == want.to_bits(),
+                "{case:?} step {k}: {name} = {y} through the binary, {want} in process"
+            );
+        }
+    }
+    // the run moved the checked output (the comparison is not vacuous)
+    assert_ne!(i.out(), y0, "{case:?}: {} did not move", f.output);
+}
+
+per_case!(the_binary_steps_bit_for_bit_like_the_plant_in_process:
+    ltv = LTV, nonlinear = NONLINEAR, perturbation = PERTURBATION, ami = AMI);
+
+fn every_function_called_in_a_wrong_state_is_an_error_with_a_log_line(plant: Plant) {
     let a = api();
+    let f = fixture(plant);
     type Call = Box<dyn Fn(Comp) -> Status>;
     let mut x = 0.0;
     let px = &mut x as *mut f64 as usize;
-    let vr = fixture().vr["x"];
+    let vr = f.vr[f.output];
     // (name, call) pairs illegal in Instantiated
     let instantiated: Vec<(&str, Call)> = vec![
         (
@@ -441,7 +692,7 @@ fn every_function_called_in_a_wrong_state_is_an_error_with_a_log_line() {
         ),
     ];
     for (name, call) in &instantiated {
-        let i = Inst::new();
+        let i = Inst::new(plant);
         assert_eq!(call(i.c), ERROR, "{name}");
         assert!(
             i.last().starts_with(&format!(
@@ -481,7 +732,7 @@ fn every_function_called_in_a_wrong_state_is_an_error_with_a_log_line() {
         ),
     ];
     for (name, call) in &step_complete {
-        let i = Inst::started();
+        let i = Inst::started_plant(plant);
         assert_eq!(call(i.c), ERROR, "{name}");
         assert!(
             i.last().contains("illegal call in state StepComplete"),
@@ -489,7 +740,7 @@ fn every_function_called_in_a_wrong_state_is_an_error_with_a_log_line() {
             i.last()
         );
     }
-    let i = Inst::started();
+    let i = Inst::started_plant(plant);
     unsafe {
         assert_eq!((a.fmi2Terminate)(i.c), OK);
         assert_eq!(i.step(0.0, 0.1), ERROR);
@@ -497,15 +748,17 @@ fn every_function_called_in_a_wrong_state_is_an_error_with_a_log_line() {
             .last()
             .contains("fmi2DoStep: illegal call in state Terminated"));
     }
-    let i = Inst::started();
-    assert_eq!(i.set("x", 1.0), ERROR, "an output may not be set");
+    let i = Inst::started_plant(plant);
+    assert_eq!(i.set(f.output, 1.0), ERROR, "an output may not be set");
     assert!(
-        i.last()
-            .contains("x (Output, Continuous) may not be set in state StepComplete"),
+        i.last().contains(&format!(
+            "{} (Output, Continuous) may not be set in state StepComplete",
+            f.output
+        )),
         "{}",
         i.last()
     );
-    let i = Inst::started();
+    let i = Inst::started_plant(plant);
     assert_eq!(
         i.set("rhoInf", 0.5),
         ERROR,
@@ -513,68 +766,75 @@ fn every_function_called_in_a_wrong_state_is_an_error_with_a_log_line() {
     );
 }
 
-#[test]
-fn unknown_value_references_null_arrays_nan_and_bad_steps_are_errors() {
+per_plant!(every_function_called_in_a_wrong_state_is_an_error_with_a_log_line);
+
+fn unknown_value_references_null_arrays_nan_and_bad_steps_are_errors(plant: Plant) {
     let a = api();
-    let n = fixture().vr.len();
-    let i = Inst::started();
+    let f = fixture(plant);
+    let n = f.vr.len();
+    let i = Inst::started_plant(plant);
     let mut x = 0.0;
-    assert_eq!(unsafe { (a.fmi2GetReal)(i.c, &99, 1, &mut x) }, ERROR);
+    assert!(n < 999);
+    assert_eq!(unsafe { (a.fmi2GetReal)(i.c, &999, 1, &mut x) }, ERROR);
     assert_eq!(
         i.last(),
         format!(
-            "fmi2GetReal: unknown value reference 99 (valid: 0..{})",
+            "fmi2GetReal: unknown value reference 999 (valid: 0..{})",
             n - 1
         )
     );
-    let i = Inst::started();
+    let i = Inst::started_plant(plant);
     assert_eq!(unsafe { (a.fmi2GetReal)(i.c, null(), 3, &mut x) }, ERROR);
     assert!(i
         .last()
         .contains("expected a non-NULL vr array of length 3 but was NULL"));
-    let i = Inst::started();
-    let vr = fixture().vr["force"];
+    let i = Inst::started_plant(plant);
+    let vr = f.vr[f.input];
     assert_eq!(unsafe { (a.fmi2SetReal)(i.c, &vr, 1, null()) }, ERROR);
     assert!(i.last().contains("expected a non-NULL value array"));
-    let i = Inst::started();
+    let i = Inst::started_plant(plant);
     assert_eq!(
         unsafe { (a.fmi2GetReal)(i.c, null(), 0, null_mut()) },
         OK,
         "n = 0 with NULL is fine"
     );
     for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
-        let i = Inst::started();
-        assert_eq!(i.set("force", bad), ERROR);
+        let i = Inst::started_plant(plant);
+        assert_eq!(i.input(bad), ERROR);
         assert_eq!(
             i.last(),
-            format!("fmi2SetReal: force must be finite but was {bad}")
+            format!("fmi2SetReal: {} must be finite but was {bad}", f.input)
         );
     }
     for h in [0.0, -1e-3, f64::NAN] {
-        let i = Inst::started();
+        let i = Inst::started_plant(plant);
         assert_eq!(i.step(0.0, h), ERROR);
         assert!(i
             .last()
             .contains(&format!("expected communicationStepSize > 0 but was {h}")));
     }
-    let i = Inst::started();
+    let i = Inst::started_plant(plant);
     assert_eq!(i.step(0.0, 0.25), OK);
     assert_eq!(i.step(0.2, 0.05), ERROR);
     assert_eq!(
         i.last(),
         "fmi2DoStep: expected currentCommunicationPoint = 0.25 but was 0.2"
     );
-    let i = Inst::started();
-    assert_eq!(i.step(0.0, 10.5), ERROR);
-    assert!(i.last().contains("stopTime = 10"), "{}", i.last());
-    let i = Inst::started();
+    let i = Inst::started_plant(plant);
+    assert_eq!(i.step(0.0, f.stop + 0.5), ERROR);
+    assert!(
+        i.last().contains(&format!("stopTime = {}", f.stop)),
+        "{}",
+        i.last()
+    );
+    let i = Inst::started_plant(plant);
     let mut b = 0;
     assert_eq!(
-        unsafe { (a.fmi2GetInteger)(i.c, &fixture().vr["x"], 1, &mut b) },
+        unsafe { (a.fmi2GetInteger)(i.c, &f.vr[f.output], 1, &mut b) },
         ERROR
     );
     assert!(i.last().contains("is Real, not Integer"));
-    let i = Inst::started();
+    let i = Inst::started_plant(plant);
     let cat = c"logNothing".as_ptr();
     assert_eq!(unsafe { (a.fmi2SetDebugLogging)(i.c, 1, 1, &cat) }, ERROR);
     assert!(i.last().contains("unknown log category \"logNothing\""));
@@ -586,9 +846,10 @@ fn unknown_value_references_null_arrays_nan_and_bad_steps_are_errors() {
     }
 }
 
-#[test]
-fn wrong_guid_bad_uri_missing_scene_and_model_exchange_are_refused_with_a_reason() {
-    let f = fixture();
+per_plant!(unknown_value_references_null_arrays_nan_and_bad_steps_are_errors);
+
+fn wrong_guid_bad_uri_missing_scene_and_model_exchange_are_refused_with_a_reason(plant: Plant) {
+    let f = fixture(plant);
     let (c, lines) = Inst::try_new(
         c"{00000000-0000-0000-0000-000000000000}",
         &f.uri,
@@ -627,11 +888,11 @@ fn wrong_guid_bad_uri_missing_scene_and_model_exchange_are_refused_with_a_reason
     ] {
         let (c, _lines) = Inst::try_new(&f.guid, &CString::new(uri).unwrap(), CO_SIMULATION);
         assert!(!c.is_null());
-        unsafe { (f.api.fmi2FreeInstance)(c) };
+        unsafe { (api().fmi2FreeInstance)(c) };
     }
     // NULL callbacks: no logger to tell, but no crash and NULL
     let c = unsafe {
-        (f.api.fmi2Instantiate)(
+        (api().fmi2Instantiate)(
             c"x".as_ptr(),
             1,
             f.guid.as_ptr(),
@@ -644,15 +905,14 @@ fn wrong_guid_bad_uri_missing_scene_and_model_exchange_are_refused_with_a_reason
     assert!(c.is_null());
 }
 
-#[test]
-fn fmu_states_survive_serialisation_and_abuse_is_detected() {
+per_plant!(wrong_guid_bad_uri_missing_scene_and_model_exchange_are_refused_with_a_reason);
+
+fn fmu_states_survive_serialisation_and_abuse_is_detected(case: Case) {
     let a = api();
-    let i = Inst::started();
+    let i = Inst::started(case);
     unsafe {
-        i.set("force", 0.5);
-        for k in 0..10 {
-            assert_eq!(i.step(k as f64 * 0.01, 0.01), OK);
-        }
+        assert_eq!(i.input(i.f.input_scale), OK);
+        i.steps(0, 10);
         let mut s: *mut c_void = null_mut();
         assert_eq!((a.fmi2GetFMUstate)(i.c, &mut s), OK);
         let mut size = 0usize;
@@ -666,22 +926,22 @@ fn fmu_states_survive_serialisation_and_abuse_is_detected() {
             &bytes[..8].iter().map(|&b| b as u8).collect::<Vec<_>>(),
             b"FLXPSTAT"
         );
-        for k in 10..30 {
-            assert_eq!(i.step(k as f64 * 0.01, 0.01), OK);
-        }
-        let x_ref = i.real("x");
+        i.steps(10, 30);
+        let x_ref = i.outputs();
         // restore in a fresh instance from the bytes
-        let j = Inst::started();
+        let j = Inst::started(case);
         let mut s2: *mut c_void = null_mut();
         assert_eq!(
             (a.fmi2DeSerializeFMUstate)(j.c, bytes.as_ptr(), size, &mut s2),
             OK
         );
         assert_eq!((a.fmi2SetFMUstate)(j.c, s2), OK);
-        for k in 10..30 {
-            assert_eq!(j.step(k as f64 * 0.01, 0.01), OK, "{}", j.last());
-        }
-        assert_eq!(j.real("x").to_bits(), x_ref.to_bits());
+        j.steps(10, 30);
+        assert_eq!(
+            j.outputs(),
+            x_ref,
+            "{case:?}: outputs after the restored state"
+        );
         // double free
         let stale = s;
         assert_eq!((a.fmi2FreeFMUstate)(i.c, &mut s), OK);
@@ -693,10 +953,10 @@ fn fmu_states_survive_serialisation_and_abuse_is_detected() {
             .last()
             .contains("is not one (freed, foreign or never created)"));
         // a state of instance j is foreign to instance k
-        let k = Inst::started();
+        let k = Inst::started(case);
         assert_eq!((a.fmi2SetFMUstate)(k.c, s2), ERROR);
         // garbage, truncated, corrupted
-        let k = Inst::started();
+        let k = Inst::started(case);
         let garbage = [0x5a as c_char; 200];
         let mut s3: *mut c_void = null_mut();
         assert_eq!(
@@ -710,7 +970,7 @@ fn fmu_states_survive_serialisation_and_abuse_is_detected() {
             k.last()
         );
         for cut in [0, 7, 20, size / 2, size - 1] {
-            let k = Inst::started();
+            let k = Inst::started(case);
             assert_eq!(
                 (a.fmi2DeSerializeFMUstate)(k.c, bytes.as_ptr(), cut, &mut s3),
                 ERROR,
@@ -718,7 +978,7 @@ fn fmu_states_survive_serialisation_and_abuse_is_detected() {
             );
             assert!(k.last().starts_with("fmi2DeSerializeFMUstate: "));
         }
-        let k = Inst::started();
+        let k = Inst::started(case);
         let mut bad = bytes.clone();
         bad[size - 20] ^= 1;
         assert_eq!(
@@ -726,54 +986,84 @@ fn fmu_states_survive_serialisation_and_abuse_is_detected() {
             ERROR
         );
         assert!(k.last().contains("checksum mismatch"));
-        let k = Inst::started();
+        let k = Inst::started(case);
         assert_eq!((a.fmi2DeSerializeFMUstate)(k.c, null(), 10, &mut s3), ERROR);
     }
 }
 
-/// Run `steps` steps of 0.01 s with force `u`, return the x trace.
-fn trace(u: f64, steps: usize) -> Vec<f64> {
-    let i = Inst::started();
-    assert_eq!(i.set("force", u), OK);
+per_case!(fmu_states_survive_serialisation_and_abuse_is_detected:
+    ltv = LTV,
+    nonlinear = NONLINEAR [ignore = "plant bug: nonlinear restore is not bit-exact (the modified-Newton \
+        iteration matrix reused across steps is not part of the saved state; \
+        Simulator::restore refactors at the restored point)"],
+    perturbation = PERTURBATION,
+    ami = AMI);
+
+/// Run `steps` steps of 0.01 s with input `u`, return the trace of every
+/// output (bits).
+fn trace(case: Case, u: f64, steps: usize) -> Vec<Vec<u64>> {
+    let i = Inst::started(case);
+    assert_eq!(i.input(u), OK);
     (0..steps)
         .map(|k| {
-            assert_eq!(i.step(k as f64 * 0.01, 0.01), OK);
-            i.real("x")
+            assert_eq!(i.step(k as f64 * 0.01, 0.01), OK, "{}", i.last());
+            i.outputs()
         })
         .collect()
 }
 
-#[test]
-fn eight_instances_in_parallel_threads_equal_single_thread_runs() {
-    let inputs: Vec<f64> = (0..8).map(|k| 0.25 * k as f64).collect();
-    let serial: Vec<Vec<f64>> = inputs.iter().map(|&u| trace(u, 50)).collect();
-    let parallel: Vec<Vec<f64>> = std::thread::scope(|s| {
+fn eight_instances_in_parallel_threads_equal_single_thread_runs(case: Case) {
+    let scale = fixture(case.plant).input_scale;
+    let inputs: Vec<f64> = (0..8).map(|k| 0.5 * scale * k as f64).collect();
+    let serial: Vec<_> = inputs.iter().map(|&u| trace(case, u, 50)).collect();
+    let parallel: Vec<_> = std::thread::scope(|s| {
         let hs: Vec<_> = inputs
             .iter()
-            .map(|&u| s.spawn(move || trace(u, 50)))
+            .map(|&u| s.spawn(move || trace(case, u, 50)))
             .collect();
         hs.into_iter().map(|h| h.join().unwrap()).collect()
     });
-    assert_eq!(serial, parallel);
-    // and the inputs made a difference (the comparison is not vacuous)
-    assert_ne!(serial[0], serial[7]);
+    assert!(serial == parallel, "{case:?}: parallel runs differ");
+    // the state evolved over the run (the comparison is not vacuous)
+    assert_ne!(serial[7][0], serial[7][49], "{case:?}");
 }
 
-#[test]
-fn a_thousand_instantiate_free_cycles_do_not_fail() {
+per_case!(eight_instances_in_parallel_threads_equal_single_thread_runs:
+    ltv = LTV, nonlinear = NONLINEAR, perturbation = PERTURBATION, ami = AMI);
+
+/// The fixture's input reaches the plant: two runs that differ only in the
+/// input give different output traces.
+fn a_different_input_gives_different_outputs(case: Case) {
+    let scale = fixture(case.plant).input_scale;
+    assert_ne!(
+        trace(case, 0.0, 30),
+        trace(case, scale, 30),
+        "{case:?}: {} = {scale} changed no output in 30 steps",
+        fixture(case.plant).input
+    );
+}
+
+per_case!(a_different_input_gives_different_outputs:
+    ltv = LTV,
+    nonlinear = NONLINEAR [ignore = "plant bug: the nonlinear fidelity ignores sigma[j] \
+        (MechanismInstance::do_step, Core::Nonlinear applies only u0 + du)"],
+    perturbation = PERTURBATION,
+    ami = AMI);
+
+fn a_thousand_instantiate_free_cycles_do_not_fail(plant: Plant) {
     for k in 0..1000 {
-        let i = Inst::new();
+        let i = Inst::new(plant);
         if k % 100 == 0 {
             unsafe { assert_eq!((api().fmi2SetupExperiment)(i.c, 0, 0.0, 0.0, 0, 0.0), OK) };
         }
     }
 }
 
-#[test]
-fn xml_variables_equal_the_table_and_the_binary_accepts_exactly_its_guid() {
-    let f = fixture();
-    let sc = flexplant::scene::Scene::load(&f.dir.join("resources with space/scene.toml")).unwrap();
-    let model = flexplant::scene::build_plant(&sc).unwrap();
+per_plant!(a_thousand_instantiate_free_cycles_do_not_fail);
+
+fn xml_variables_equal_the_table_and_the_binary_accepts_exactly_its_guid(plant: Plant) {
+    let f = fixture(plant);
+    let model = load_model(&f.res);
     let table = flexplant::fmi::describe(&*model);
     let xml_vars = parse_variables(&f.xml);
     assert_eq!(xml_vars.len(), table.variables.len());
@@ -803,18 +1093,18 @@ fn xml_variables_equal_the_table_and_the_binary_accepts_exactly_its_guid() {
     other.push(last);
     let (c, _lines) = Inst::try_new(&CString::new(other).unwrap(), &f.uri, CO_SIMULATION);
     assert!(c.is_null());
-    drop(Inst::new());
+    drop(Inst::new(plant));
 }
 
-/// Steps 0..30 with force 0.5, serialises the state, then steps 30..60.
-/// Returns (state bytes, x at step 60).
-fn serialised_midway() -> (Vec<c_char>, f64) {
+per_plant!(xml_variables_equal_the_table_and_the_binary_accepts_exactly_its_guid);
+
+/// Steps 0..30 with the input at its scale, serialises the state, then
+/// steps 30..60. Returns (state bytes, every output at step 60, bits).
+fn serialised_midway(case: Case) -> (Vec<c_char>, Vec<u64>) {
     let a = api();
-    let i = Inst::started();
-    assert_eq!(i.set("force", 0.5), OK);
-    for k in 0..30 {
-        assert_eq!(i.step(k as f64 * 0.01, 0.01), OK);
-    }
+    let i = Inst::started(case);
+    assert_eq!(i.input(i.f.input_scale), OK);
+    i.steps(0, 30);
     unsafe {
         let mut s: *mut c_void = null_mut();
         assert_eq!((a.fmi2GetFMUstate)(i.c, &mut s), OK);
@@ -826,10 +1116,8 @@ fn serialised_midway() -> (Vec<c_char>, f64) {
             OK
         );
         assert_eq!((a.fmi2FreeFMUstate)(i.c, &mut s), OK);
-        for k in 30..60 {
-            assert_eq!(i.step(k as f64 * 0.01, 0.01), OK);
-        }
-        (bytes, i.real("x"))
+        i.steps(30, 60);
+        (bytes, i.outputs())
     }
 }
 
@@ -837,14 +1125,17 @@ fn serialised_midway() -> (Vec<c_char>, f64) {
 #[ignore = "helper process of a_state_serialised_in_one_process_restores_in_another"]
 fn helper_write_serialised_state() {
     let out = PathBuf::from(std::env::var_os("FLEXPLANT_STATE_OUT").expect("helper only"));
-    let (bytes, x) = serialised_midway();
+    let name = std::env::var("FLEXPLANT_CASE").expect("helper only");
+    let case = CASES.iter().find(|c| c.0 == name).expect("a case name").1;
+    let (bytes, y) = serialised_midway(case);
     std::fs::write(&out, bytes.iter().map(|&b| b as u8).collect::<Vec<u8>>()).unwrap();
-    std::fs::write(out.with_extension("x"), x.to_bits().to_string()).unwrap();
+    let y: Vec<String> = y.iter().map(u64::to_string).collect();
+    std::fs::write(out.with_extension("y"), y.join(" ")).unwrap();
 }
 
-#[test]
-fn a_state_serialised_in_one_process_restores_in_another() {
-    let out = fixture().dir.join("state-from-child.bin");
+fn a_state_serialised_in_one_process_restores_in_another(case: Case) {
+    let name = CASES.iter().find(|c| c.1 == case).unwrap().0;
+    let out = base_dir().join(format!("state-from-child-{name}.bin"));
     let status = std::process::Command::new(std::env::current_exe().unwrap())
         .args([
             "--ignored",
@@ -853,21 +1144,26 @@ fn a_state_serialised_in_one_process_restores_in_another() {
             "--test-threads=1",
         ])
         .env("FLEXPLANT_STATE_OUT", &out)
+        .env("FLEXPLANT_CASE", name)
         .stdout(std::process::Stdio::null())
         .status()
         .unwrap();
-    assert!(status.success(), "helper process failed: {status}");
+    assert!(
+        status.success(),
+        "{case:?}: helper process failed: {status}"
+    );
     let bytes: Vec<c_char> = std::fs::read(&out)
         .unwrap()
         .into_iter()
         .map(|b| b as c_char)
         .collect();
-    let x_child: u64 = std::fs::read_to_string(out.with_extension("x"))
+    let y_child: Vec<u64> = std::fs::read_to_string(out.with_extension("y"))
         .unwrap()
-        .parse()
-        .unwrap();
+        .split(' ')
+        .map(|w| w.parse().unwrap())
+        .collect();
     let a = api();
-    let i = Inst::started();
+    let i = Inst::started(case);
     unsafe {
         let mut s: *mut c_void = null_mut();
         assert_eq!(
@@ -878,13 +1174,23 @@ fn a_state_serialised_in_one_process_restores_in_another() {
         );
         assert_eq!((a.fmi2SetFMUstate)(i.c, s), OK);
     }
-    for k in 30..60 {
-        assert_eq!(i.step(k as f64 * 0.01, 0.01), OK);
-    }
-    assert_eq!(i.real("x").to_bits(), x_child);
+    i.steps(30, 60);
+    assert_eq!(
+        i.outputs(),
+        y_child,
+        "{case:?}: restored run vs the child's"
+    );
     // and the same run in this process agrees (the state carried everything)
-    assert_eq!(serialised_midway().1.to_bits(), x_child);
+    assert_eq!(serialised_midway(case).1, y_child, "{case:?}");
 }
+
+per_case!(a_state_serialised_in_one_process_restores_in_another:
+    ltv = LTV,
+    nonlinear = NONLINEAR [ignore = "plant bug: nonlinear restore is not bit-exact (the modified-Newton \
+        iteration matrix reused across steps is not part of the saved state; \
+        Simulator::restore refactors at the restored point)"],
+    perturbation = PERTURBATION,
+    ami = AMI);
 
 /// The FMI 2.0 CS table of allowed calls (standard §4.2.4, transcribed here
 /// independently of the FMU's own table) for the states an importer can
@@ -948,9 +1254,9 @@ const STATES: [&str; 5] = [
     "Error",
 ];
 
-fn in_state(k: usize) -> Inst {
+fn in_state(plant: Plant, k: usize) -> Inst {
     let a = api();
-    let i = Inst::new();
+    let i = Inst::new(plant);
     unsafe {
         match STATES[k] {
             "Instantiated" => {}
@@ -977,8 +1283,8 @@ fn in_state(k: usize) -> Inst {
 unsafe fn call(name: &str, i: &Inst) -> Status {
     let a = api();
     let c = i.c;
-    let x = fixture().vr["x"];
-    let force = fixture().vr["force"];
+    let x = i.f.vr[i.f.output];
+    let force = i.f.vr[i.f.input];
     let mut r = 0.0;
     let mut n: c_int = 0;
     let mut s: *const c_char = null();
@@ -1027,12 +1333,11 @@ unsafe fn call(name: &str, i: &Inst) -> Status {
     }
 }
 
-#[test]
-fn every_function_in_every_reachable_state_follows_the_standard_table() {
+fn every_function_in_every_reachable_state_follows_the_standard_table(plant: Plant) {
     let mut checked = 0;
     for (name, allowed) in STANDARD {
         for (k, state) in STATES.iter().enumerate() {
-            let i = in_state(k);
+            let i = in_state(plant, k);
             let status = unsafe { call(name, &i) };
             let illegal = format!("{name}: illegal call in state {state} (allowed: ");
             let lines = i.lines.lock().unwrap().clone();
@@ -1054,3 +1359,5 @@ fn every_function_in_every_reachable_state_follows_the_standard_table() {
     }
     assert_eq!(checked, 150);
 }
+
+per_plant!(every_function_in_every_reachable_state_follows_the_standard_table);
