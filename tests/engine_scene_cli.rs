@@ -109,12 +109,29 @@ fn scene_errors_print_file_line_and_field_and_exit_2() {
 }
 
 #[test]
-fn later_fidelities_say_not_available_yet() {
-    for f in ["perturbation", "ami"] {
-        let o = flexplant(&["simulate", SCENE, "--fidelity", f, "--out", "-"]);
-        assert_eq!(o.status.code(), Some(2));
-        assert!(stderr(&o).contains("not available yet"), "{}", stderr(&o));
-    }
+fn perturbation_fidelity_writes_the_same_columns_as_nonlinear() {
+    let header = |f: &str| {
+        let out = tmp(&format!("columns-{f}.csv"));
+        let o = flexplant(&[
+            "simulate",
+            SCENE,
+            "--fidelity",
+            f,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        let text = std::fs::read_to_string(&out).unwrap();
+        text.lines().next().unwrap().to_string()
+    };
+    assert_eq!(header("perturbation"), header("nonlinear"));
+}
+
+#[test]
+fn ami_fidelity_in_simulate_points_to_the_fmu_and_chart() {
+    let o = flexplant(&["simulate", SCENE, "--fidelity", "ami", "--out", "-"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("flexplant chart"), "{}", stderr(&o));
 }
 
 #[test]

@@ -18,17 +18,28 @@ pub const HELP: &str = "\
 flexplant: plant models of flexible manipulators
 
 USAGE:
-    flexplant simulate SCENE [OPTIONS]
+    flexplant simulate SCENE --out FILE [OPTIONS]
+    flexplant modes SCENE --out FREQS.csv [--stiffening CASE] [--plot FILE.svg]
+    flexplant chart SCENE --out DIR [--t-end T] [--step H] [--max-modes N] [--kp K1,K2]
     flexplant --help
 
 COMMANDS:
     simulate    integrate a mechanism scene ([plant] kind = \"mechanism\") from rest
                 and write the result as CSV
+    modes       natural frequencies along the nominal trajectory (time, omega[1..k]
+                [rad/s]); a negative stiffness is reported as instability
+    chart       speed versus accuracy: maximum tip error and CPU time versus the
+                number of AMI modes (MDM, MAM, frozen modes), with the perturbation
+                and nonlinear runs as references; writes DIR/chart.csv and chart.svg
+                (PNG: python3 examples/chart.py DIR)
 
 SIMULATE OPTIONS:
     --out FILE            result CSV (`-`: standard output)         [required]
-    --fidelity F          nonlinear (default); perturbation and ami are not
-                          available yet
+    --fidelity F          nonlinear (default) | perturbation (the LTV model along
+                          the nominal rigid motion; ami runs through the FMU and
+                          `chart`)
+    --stiffening CASE     perturbation terms: full (default) | quasiStatic |
+                          noRotation | static | noGeometric
     --t-end T             end time [s]          (default: [simulation] t_end)
     --step H              integrator step [s]   (default: [simulation] step)
     --elements N          elements of every [[links]] entry (default: the scene's)
@@ -219,14 +230,14 @@ pub fn main(args: Vec<String>) -> i32 {
 pub fn simulate(a: &SimulateArgs) -> i32 {
     match a.fidelity {
         Fidelity::Nonlinear => {}
-        Fidelity::Perturbation | Fidelity::Ami => {
-            let name = if a.fidelity == Fidelity::Ami {
-                "ami"
-            } else {
-                "perturbation"
-            };
+        Fidelity::Perturbation => {
+            // Routed to `perturbation::cli` by the binary before this point.
+            eprintln!("flexplant: --fidelity perturbation is handled by `flexplant::perturbation::cli::main`");
+            return 2;
+        }
+        Fidelity::Ami => {
             eprintln!(
-                "flexplant: --fidelity {name} is not available yet (only `nonlinear` is implemented)"
+                "flexplant: --fidelity ami is not available in `simulate`: use the FMU (parameter fidelity = ami) or `flexplant chart`"
             );
             return 2;
         }
