@@ -6,8 +6,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-echo "== cargo test --release --workspace"
-cargo test --release --workspace
+echo "== cargo test --release --workspace --no-fail-fast"
+cargo test --release --workspace --no-fail-fast
 
 echo "== Python venv (target/venv) with fmpy"
 bash tests/python/setup_venv.sh
