@@ -38,10 +38,21 @@ fn allocations() -> usize {
     ALLOCATIONS.with(Cell::get)
 }
 
+/// A directory removed when dropped (also when the test fails).
+struct TempDir(std::path::PathBuf);
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
 #[test]
 fn set_step_get_allocate_nothing() {
-    let res = std::env::temp_dir().join(format!("flexplant-noalloc-{}", std::process::id()));
-    std::fs::create_dir_all(&res).unwrap();
+    let dir =
+        TempDir(std::env::temp_dir().join(format!("flexplant-noalloc-{}", std::process::id())));
+    let res = &dir.0;
+    std::fs::create_dir_all(res).unwrap();
     std::fs::write(
         res.join("scene.toml"),
         "[plant]\nkind = \"ltv\"\ndata = \"d.npz\"\n[integrator]\nmax_step = 1e-3\n",

@@ -1,13 +1,30 @@
 //! The fmu-build command line: errors name file, line and field and exit
 //! non-zero; a good scene gives a one-line summary and a loadable archive.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn dir(tag: &str) -> PathBuf {
+/// A scratch directory of one test, removed when dropped (also when the
+/// test fails).
+struct TempDir(PathBuf);
+
+impl std::ops::Deref for TempDir {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn dir(tag: &str) -> TempDir {
     let d = std::env::temp_dir().join(format!("flexplant-cli-build-{}-{tag}", std::process::id()));
     std::fs::create_dir_all(&d).unwrap();
-    d
+    TempDir(d)
 }
 
 fn run(args: &[&str]) -> (bool, String, String) {
@@ -23,7 +40,7 @@ fn run(args: &[&str]) -> (bool, String, String) {
 }
 
 /// Any existing file stands in for the library (packaging only copies it).
-fn fake_lib(d: &std::path::Path) -> String {
+fn fake_lib(d: &Path) -> String {
     let p = d.join("libfake.so");
     std::fs::write(&p, b"not really a library").unwrap();
     p.to_string_lossy().into_owned()

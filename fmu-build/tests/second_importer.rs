@@ -36,10 +36,25 @@ fn packaged() -> (PathBuf, PathBuf) {
     ONCE.get_or_init(package_once).clone()
 }
 
+/// `<tmp>/flexplant-fmirs-<pid>`, removed when the process exits (an
+/// `atexit` hook: the test harness runs no destructors of statics).
+fn scratch_dir() -> PathBuf {
+    std::env::temp_dir().join(format!("flexplant-fmirs-{}", std::process::id()))
+}
+
+extern "C" {
+    fn atexit(hook: extern "C" fn()) -> std::ffi::c_int;
+}
+
+extern "C" fn remove_scratch_dir() {
+    let _ = std::fs::remove_dir_all(scratch_dir());
+}
+
 fn package_once() -> (PathBuf, PathBuf) {
-    let dir = std::env::temp_dir().join(format!("flexplant-fmirs-{}", std::process::id()));
+    let dir = scratch_dir();
     let src = dir.join("scene");
     std::fs::create_dir_all(&src).unwrap();
+    assert_eq!(unsafe { atexit(remove_scratch_dir) }, 0);
     std::fs::write(
         src.join("scene.toml"),
         r#"[plant]
