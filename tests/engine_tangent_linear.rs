@@ -127,3 +127,66 @@ fn tangent_linear_stage_matches_the_full_dual_residual_consistent_mass() {
 fn tangent_linear_stage_matches_the_full_dual_residual_cubic_mass() {
     check(MassModel::Cubic);
 }
+
+/// The unit-direction path (tabulated transfer columns DD_f⁻¹ e_d, first
+/// solve skipped) gives the general stage's derivative along each unit seed.
+fn check_units(mass: MassModel) {
+    let mech = chain(mass);
+    let n = mech.n_dofs();
+    let mut rng = Lcg(11);
+    let u = [0.4, -0.2];
+    let v = |rng: &mut Lcg, s: f64| (0..n).map(|_| s * rng.next()).collect::<Vec<_>>();
+    let (q, qd, qdd) = (v(&mut rng, 0.05), v(&mut rng, 0.5), v(&mut rng, 2.0));
+    let inp = Inputs {
+        t: 0.0,
+        u: &u,
+        load_scale: 1.0,
+    };
+    let mut ev = Evaluator::<f64>::new(&mech);
+    let mut r = vec![0.0; n];
+    ev.residual(&mech, &q, &qd, &qdd, inp, &mut r).unwrap();
+    let mut general = Directional::new(&mech);
+    let mut unit = Directional::new(&mech);
+    unit.prepare_units(&mech, &ev, 1.0);
+    let zero = vec![0.0; n];
+    for which in 0..3 {
+        for j in 0..n {
+            let mut s = zero.clone();
+            s[j] = 1.0;
+            let (dq, dqd, dqdd) = match which {
+                0 => (&s, &zero, &zero),
+                1 => (&zero, &s, &zero),
+                _ => (&zero, &zero, &s),
+            };
+            general.eval(&mech, &ev, dq, dqd, dqdd, 1.0, true);
+            unit.eval_unit(&mech, &ev, which, j, true);
+            let scale = general.dr.iter().fold(1.0f64, |m, x| m.max(x.abs()));
+            for (a, b) in unit.dr.iter().zip(&general.dr) {
+                assert!(
+                    (a - b).abs() <= 1e-12 * scale,
+                    "{mass:?} {which} {j}: {a} vs {b}"
+                );
+            }
+            for (a, b) in unit
+                .dlambda_geometric
+                .iter()
+                .zip(&general.dlambda_geometric)
+            {
+                assert!(
+                    (a - b).abs() <= 1e-12 * scale,
+                    "{mass:?} G {which} {j}: {a} vs {b}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn unit_direction_path_equals_the_general_stage_consistent_mass() {
+    check_units(MassModel::Consistent);
+}
+
+#[test]
+fn unit_direction_path_equals_the_general_stage_cubic_mass() {
+    check_units(MassModel::Cubic);
+}

@@ -313,9 +313,35 @@ pub struct StiffnessSplit {
     pub dynamic: Vec<f64>,
 }
 
+/// Local second-derivative matrices of one element at a converged point
+/// (f64, from element-local dual numbers in [`Directional::prepare`]); the
+/// directional stage contracts them with the element part of δx, δẋ, δẍ.
+#[derive(Clone, Debug, Default)]
+struct ElementCache {
+    /// gv[i][b] = Σₐ ∂DDᵢₐ/∂x_b ẋₐ, ga the same with ẍ.
+    gv: [[f64; MAX_COORDS]; MAX_DEFS],
+    ga: [[f64; MAX_COORDS]; MAX_DEFS],
+    /// hl[a][b] = Σᵢ λᵢ ∂DDᵢₐ/∂x_b.
+    hl: [[f64; MAX_COORDS]; MAX_COORDS],
+    /// ∂hᵢ/∂x_b and ∂hᵢ/∂ẋ_b of hᵢ = ẋᵀ D²Dᵢ ẋ.
+    hx: [[f64; MAX_COORDS]; MAX_DEFS],
+    hv: [[f64; MAX_COORDS]; MAX_DEFS],
+    /// The element has configuration-dependent inertia forces f (cubic mass).
+    cubic: bool,
+    /// ∂f_a/∂x_b, ∂f_a/∂ẋ_b, ∂f_a/∂ẍ_b.
+    fx: [[f64; MAX_COORDS]; MAX_COORDS],
+    fv: [[f64; MAX_COORDS]; MAX_COORDS],
+    fa: [[f64; MAX_COORDS]; MAX_COORDS],
+}
+
+#[inline]
+fn dot6(a: &[f64; MAX_COORDS], b: &[f64; MAX_COORDS]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
 /// One directional derivative of the residual at a converged f64 point, by
 /// the tangent-linear (forward-mode) equations of the pipeline with the f64
-/// LU of DD_f of the point and element-local dual numbers.
+/// LU of DD_f of the point and element-local second derivatives.
 ///
 /// Contract: for a direction (δq, δq̇, δq̈) and an evaluator `ev` that holds
 /// the converged kinematics, w and λ of the point (after
@@ -323,10 +349,16 @@ pub struct StiffnessSplit {
 /// derivatives (to rounding) of the pipeline's intermediate results:
 /// δx = DD_f⁻¹ δe, δẋ = DD_f⁻¹(δė − DD_f′ ẋ),
 /// δẍ = DD_f⁻¹(δë − δ[ẋᵀD²Dẋ] − DD_f′ ẍ), δw = (M δẍ)_f + δf_cubic,
-/// δλ = DD_f⁻ᵀ(δw − DD_f′ᵀ λ) and δR = δλ_q + δσ_el, where DD_f′ = D²D[δx]
-/// comes from the element Jacobians in dual arithmetic. These are the same
-/// quantities the dual residual computes (one dual LU per direction), at the
-/// cost of a few f64 triangular solves. No allocation after `new`.
+/// δλ = DD_f⁻ᵀ(δw − DD_f′ᵀ λ) and δR = δλ_q + δσ_el, where DD_f′ = D²D[δx].
+/// The element second derivatives are tabulated once per point by
+/// [`Directional::prepare`] (element-local dual numbers along unit
+/// directions), so a direction costs a few f64 triangular solves and small
+/// local products. For the unit directions of the tangent,
+/// [`Directional::prepare_units`] also tabulates the transfer columns
+/// DD_f⁻¹ e_d of the DOF deformations, and [`Directional::eval_unit`] starts
+/// from them (one solve less per direction). These are the same quantities
+/// the dual residual computes (one dual LU per direction). No allocation
+/// after `new`.
 #[derive(Clone, Debug)]
 pub struct Directional {
     /// δx, δẋ, δẍ on all coordinates (fixed coordinates 0) [m, rad, /s, /s²].
@@ -355,6 +387,14 @@ pub struct Directional {
     /// `mass_nz[mass_ptr[i]..mass_ptr[i + 1]]` as (coordinate, M [kg, kg m²])).
     mass_ptr: Vec<usize>,
     mass_nz: Vec<(usize, f64)>,
+    /// Per-element second derivatives of the prepared point.
+    cache: Vec<ElementCache>,
+    /// Transfer columns DD_f⁻¹ e_{d_j} of the DOFs (column j at
+    /// `tq[j·nf..(j+1)·nf]`, free-coordinate order).
+    tq: Vec<f64>,
+    /// Unit seed and zeros (n_dofs).
+    seed: Vec<f64>,
+    zero: Vec<f64>,
 }
 
 impl Directional {
@@ -393,12 +433,122 @@ impl Directional {
             fc: z(nf),
             rhs: z(nf),
             presc0: vec![[0.0; 3]; mech.n_prescribed()],
+            cache: vec![ElementCache::default(); mech.elements.len()],
+            tq: z(n * nf),
+            seed: z(n),
+            zero: z(n),
+        }
+    }
+
+    /// Tabulate the element second derivatives at the point of `ev` (after
+    /// [`Evaluator::residual`]); `load_scale` as in [`Inputs`].
+    pub fn prepare(&mut self, mech: &Mechanism, ev: &Evaluator<f64>, load_scale: f64) {
+        let kin = &ev.kin;
+        let cubic = mech.mass_model == MassModel::Cubic;
+        let g = [mech.gravity[0] * load_scale, mech.gravity[1] * load_scale];
+        let mut x0 = [0.0; MAX_COORDS];
+        let mut v0 = [0.0; MAX_COORDS];
+        let mut a0 = [0.0; MAX_COORDS];
+        let mut xe = [Dual::default(); MAX_COORDS];
+        let mut ve = [Dual::default(); MAX_COORDS];
+        let mut ae = [Dual::default(); MAX_COORDS];
+        let mut je = [Dual::default(); MAX_DEFS * MAX_COORDS];
+        let mut he = [Dual::default(); MAX_DEFS];
+        for (el, c) in mech.elements.iter().zip(self.cache.iter_mut()) {
+            let nd = el.kind.n_defs();
+            let ncl = el.kind.n_coords();
+            gather(&el.coords, &kin.x, &mut x0);
+            gather(&el.coords, &kin.xd, &mut v0);
+            gather(&el.coords, &kin.xdd, &mut a0);
+            *c = ElementCache::default();
+            let seed =
+                |out: &mut [Dual; MAX_COORDS], base: &[f64; MAX_COORDS], b: Option<usize>| {
+                    for k in 0..ncl {
+                        out[k] = Dual::new(base[k], if Some(k) == b { 1.0 } else { 0.0 });
+                    }
+                };
+            for b in 0..ncl {
+                // ∂DDᵢₐ/∂x_b
+                seed(&mut xe, &x0, Some(b));
+                el.kind.jacobian(&xe[..ncl], &mut je[..nd * ncl]);
+                for i in 0..nd {
+                    let lam = ev.lambda[el.def_start + i];
+                    for a in 0..ncl {
+                        let h = je[i * ncl + a].du;
+                        c.gv[i][b] += h * v0[a];
+                        c.ga[i][b] += h * a0[a];
+                        c.hl[a][b] += h * lam;
+                    }
+                }
+                // ∂hᵢ/∂x_b, ∂hᵢ/∂ẋ_b
+                seed(&mut ve, &v0, None);
+                el.kind
+                    .directional_second(&xe[..ncl], &ve[..ncl], &mut he[..nd]);
+                for i in 0..nd {
+                    c.hx[i][b] = he[i].du;
+                }
+                seed(&mut xe, &x0, None);
+                seed(&mut ve, &v0, Some(b));
+                el.kind
+                    .directional_second(&xe[..ncl], &ve[..ncl], &mut he[..nd]);
+                for i in 0..nd {
+                    c.hv[i][b] = he[i].du;
+                }
+            }
+            if !cubic {
+                continue;
+            }
+            for which in 0..3 {
+                for b in 0..ncl {
+                    seed(&mut xe, &x0, if which == 0 { Some(b) } else { None });
+                    seed(&mut ve, &v0, if which == 1 { Some(b) } else { None });
+                    seed(&mut ae, &a0, if which == 2 { Some(b) } else { None });
+                    let mut fe = [Dual::default(); MAX_COORDS];
+                    c.cubic = el.kind.inertia_force(
+                        mech.mass_model,
+                        g,
+                        &xe[..ncl],
+                        &ve[..ncl],
+                        &ae[..ncl],
+                        &mut fe[..ncl],
+                    );
+                    if !c.cubic {
+                        break;
+                    }
+                    let m = match which {
+                        0 => &mut c.fx,
+                        1 => &mut c.fv,
+                        _ => &mut c.fa,
+                    };
+                    for a in 0..ncl {
+                        m[a][b] = fe[a].du;
+                    }
+                }
+                if !c.cubic {
+                    break;
+                }
+            }
+        }
+    }
+
+    /// [`Directional::prepare`] and the transfer columns DD_f⁻¹ e_d of the
+    /// DOF deformations, for [`Directional::eval_unit`].
+    pub fn prepare_units(&mut self, mech: &Mechanism, ev: &Evaluator<f64>, load_scale: f64) {
+        self.prepare(mech, ev, load_scale);
+        let nf = self.rhs.len();
+        for (j, dof) in mech.dofs.iter().enumerate() {
+            let col = &mut self.tq[j * nf..(j + 1) * nf];
+            col.fill(0.0);
+            col[dof.deformation] = 1.0;
+            ev.kin.lu.solve(col);
         }
     }
 
     /// The derivative along (δq, δq̇, δq̈) at the point of `ev` (see the type's
     /// contract); `load_scale` as in [`Inputs`]; `split` also fills the
-    /// geometric/dynamic parts of δλ.
+    /// geometric/dynamic parts of δλ. Tabulates the point first
+    /// ([`Directional::prepare`]); for many directions at one point use
+    /// `prepare` once and [`Directional::eval_prepared`].
     #[allow(clippy::too_many_arguments)]
     pub fn eval(
         &mut self,
@@ -410,8 +560,21 @@ impl Directional {
         load_scale: f64,
         split: bool,
     ) {
-        let kin = &ev.kin;
-        // prescribed targets do not depend on q: their derivative is 0
+        self.prepare(mech, ev, load_scale);
+        self.eval_prepared(mech, ev, dq, dqd, dqdd, split);
+    }
+
+    /// As [`Directional::eval`] at the point last given to `prepare` (same
+    /// `ev`, unchanged since).
+    pub fn eval_prepared(
+        &mut self,
+        mech: &Mechanism,
+        ev: &Evaluator<f64>,
+        dq: &[f64],
+        dqd: &[f64],
+        dqdd: &[f64],
+        split: bool,
+    ) {
         targets(
             mech,
             dq,
@@ -422,86 +585,137 @@ impl Directional {
             &mut self.ded,
             &mut self.dedd,
         );
+        self.propagate(mech, ev, split, None);
+    }
+
+    /// The derivative along the j-th unit vector of q (`which` = 0), q̇ (1)
+    /// or q̈ (2) at the point last given to [`Directional::prepare_units`].
+    pub fn eval_unit(
+        &mut self,
+        mech: &Mechanism,
+        ev: &Evaluator<f64>,
+        which: usize,
+        j: usize,
+        split: bool,
+    ) {
+        self.seed[j] = 1.0;
+        let (s, z) = (&self.seed, &self.zero);
+        let (dq, dqd, dqdd) = match which {
+            0 => (s, z, z),
+            1 => (z, s, z),
+            _ => (z, z, s),
+        };
+        targets(
+            mech,
+            dq,
+            dqd,
+            dqdd,
+            &self.presc0,
+            &mut self.de,
+            &mut self.ded,
+            &mut self.dedd,
+        );
+        self.seed[j] = 0.0;
+        self.propagate(mech, ev, split, Some((which, j)));
+    }
+
+    /// The tangent-linear pipeline from δe, δė, δë (in `de`, `ded`, `dedd`);
+    /// `unit` = Some((which, j)): the direction is the j-th unit vector of
+    /// q/q̇/q̈ and the first solve is the tabulated transfer column.
+    fn propagate(
+        &mut self,
+        mech: &Mechanism,
+        ev: &Evaluator<f64>,
+        split: bool,
+        unit: Option<(usize, usize)>,
+    ) {
+        let kin = &ev.kin;
+        let nf = self.rhs.len();
+        let is_unit = |w: usize| matches!(unit, Some((u, _)) if u == w);
+        let col_j = unit.map_or(0, |(_, j)| j);
         let scatter = |src: &[f64], dst: &mut [f64]| {
             for (i, &c) in mech.free.iter().enumerate() {
                 dst[c] = src[i];
             }
         };
         // δx = DD_f⁻¹ δe
-        let has_x = self.de.iter().any(|&v| v != 0.0);
+        let has_x = match unit {
+            Some((w, _)) => w == 0,
+            None => self.de.iter().any(|&v| v != 0.0),
+        };
         self.dx.fill(0.0);
         if has_x {
-            self.rhs.copy_from_slice(&self.de);
-            kin.lu.solve(&mut self.rhs);
+            if is_unit(0) {
+                self.rhs
+                    .copy_from_slice(&self.tq[col_j * nf..(col_j + 1) * nf]);
+            } else {
+                self.rhs.copy_from_slice(&self.de);
+                kin.lu.solve(&mut self.rhs);
+            }
             scatter(&self.rhs, &mut self.dx);
         }
-        // DD_f′ ẋ, DD_f′ ẍ, DD_f′ᵀ λ from the dual element Jacobians
+        // DD_f′ ẋ, DD_f′ ẍ, DD_f′ᵀ λ from the tabulated element derivatives
         self.jv.fill(0.0);
         self.ja.fill(0.0);
         self.jl.fill(0.0);
+        let mut xl = [0.0; MAX_COORDS];
+        let mut vl = [0.0; MAX_COORDS];
+        let mut al = [0.0; MAX_COORDS];
         if has_x {
-            let mut xe = [Dual::default(); MAX_COORDS];
-            let mut je = [Dual::default(); MAX_DEFS * MAX_COORDS];
-            for el in &mech.elements {
+            for (el, c) in mech.elements.iter().zip(&self.cache) {
                 let nd = el.kind.n_defs();
-                let ncl = el.kind.n_coords();
-                for (o, &c) in xe.iter_mut().zip(&el.coords) {
-                    *o = Dual::new(kin.x[c], self.dx[c]);
-                }
-                el.kind.jacobian(&xe[..ncl], &mut je[..nd * ncl]);
+                gather(&el.coords, &self.dx, &mut xl);
                 for i in 0..nd {
                     let r = el.def_start + i;
-                    let lam = ev.lambda[r];
-                    for (a, &c) in el.coords.iter().enumerate() {
-                        if let Some(j) = mech.free_of[c] {
-                            let jp = je[i * ncl + a].du;
-                            if jp != 0.0 {
-                                self.jv[r] += jp * kin.xd[c];
-                                self.ja[r] += jp * kin.xdd[c];
-                                self.jl[j] += jp * lam;
-                            }
-                        }
+                    self.jv[r] += dot6(&c.gv[i], &xl);
+                    self.ja[r] += dot6(&c.ga[i], &xl);
+                }
+                for (a, &cc) in el.coords.iter().enumerate() {
+                    if let Some(j) = mech.free_of[cc] {
+                        self.jl[j] += dot6(&c.hl[a], &xl);
                     }
                 }
             }
         }
         // δẋ = DD_f⁻¹(δė − DD_f′ ẋ)
-        for i in 0..self.rhs.len() {
+        for i in 0..nf {
             self.rhs[i] = self.ded[i] - self.jv[i];
         }
-        let has_v = self.rhs.iter().any(|&v| v != 0.0);
+        let has_v = is_unit(1) || (!is_unit(2) && self.rhs.iter().any(|&v| v != 0.0));
         self.dxd.fill(0.0);
         if has_v {
-            kin.lu.solve(&mut self.rhs);
+            if is_unit(1) {
+                self.rhs
+                    .copy_from_slice(&self.tq[col_j * nf..(col_j + 1) * nf]);
+            } else {
+                kin.lu.solve(&mut self.rhs);
+            }
             scatter(&self.rhs, &mut self.dxd);
         }
         // δẍ = DD_f⁻¹(δë − δh − DD_f′ ẍ), h = [ẋᵀ D²Dᵢ ẋ]ᵢ
-        for i in 0..self.rhs.len() {
-            self.rhs[i] = self.dedd[i] - self.ja[i];
-        }
-        if has_x || has_v {
-            let mut xe = [Dual::default(); MAX_COORDS];
-            let mut ve = [Dual::default(); MAX_COORDS];
-            let mut he = [Dual::default(); MAX_DEFS];
-            for el in &mech.elements {
-                let nd = el.kind.n_defs();
-                let ncl = el.kind.n_coords();
-                for (a, &c) in el.coords.iter().enumerate() {
-                    xe[a] = Dual::new(kin.x[c], self.dx[c]);
-                    ve[a] = Dual::new(kin.xd[c], self.dxd[c]);
-                }
-                el.kind
-                    .directional_second(&xe[..ncl], &ve[..ncl], &mut he[..nd]);
-                for i in 0..nd {
-                    self.rhs[el.def_start + i] -= he[i].du;
+        if is_unit(2) {
+            self.rhs
+                .copy_from_slice(&self.tq[col_j * nf..(col_j + 1) * nf]);
+        } else {
+            for i in 0..nf {
+                self.rhs[i] = self.dedd[i] - self.ja[i];
+            }
+            if has_x || has_v {
+                for (el, c) in mech.elements.iter().zip(&self.cache) {
+                    let nd = el.kind.n_defs();
+                    gather(&el.coords, &self.dx, &mut xl);
+                    gather(&el.coords, &self.dxd, &mut vl);
+                    for i in 0..nd {
+                        self.rhs[el.def_start + i] -= dot6(&c.hx[i], &xl) + dot6(&c.hv[i], &vl);
+                    }
                 }
             }
+            kin.lu.solve(&mut self.rhs);
         }
-        kin.lu.solve(&mut self.rhs);
         self.dxdd.fill(0.0);
         scatter(&self.rhs, &mut self.dxdd);
         // (M δẍ)_f, into `rhs`
-        for i in 0..self.rhs.len() {
+        for i in 0..nf {
             let mut s = 0.0;
             for &(k, m) in &self.mass_nz[self.mass_ptr[i]..self.mass_ptr[i + 1]] {
                 s += m * self.dxdd[k];
@@ -512,30 +726,17 @@ impl Directional {
         let cubic = mech.mass_model == MassModel::Cubic;
         self.fc.fill(0.0);
         if cubic {
-            let mut xe = [Dual::default(); MAX_COORDS];
-            let mut ve = [Dual::default(); MAX_COORDS];
-            let mut ae = [Dual::default(); MAX_COORDS];
-            let g = [mech.gravity[0] * load_scale, mech.gravity[1] * load_scale];
-            for el in &mech.elements {
-                let ncl = el.kind.n_coords();
-                for (a, &c) in el.coords.iter().enumerate() {
-                    xe[a] = Dual::new(kin.x[c], self.dx[c]);
-                    ve[a] = Dual::new(kin.xd[c], self.dxd[c]);
-                    ae[a] = Dual::new(kin.xdd[c], self.dxdd[c]);
+            for (el, c) in mech.elements.iter().zip(&self.cache) {
+                if !c.cubic {
+                    continue;
                 }
-                let mut fe = [Dual::default(); MAX_COORDS];
-                if el.kind.inertia_force(
-                    mech.mass_model,
-                    g,
-                    &xe[..ncl],
-                    &ve[..ncl],
-                    &ae[..ncl],
-                    &mut fe[..ncl],
-                ) {
-                    for (a, &c) in el.coords.iter().enumerate() {
-                        if let Some(i) = mech.free_of[c] {
-                            self.fc[i] += fe[a].du;
-                        }
+                gather(&el.coords, &self.dx, &mut xl);
+                gather(&el.coords, &self.dxd, &mut vl);
+                gather(&el.coords, &self.dxdd, &mut al);
+                for (a, &cc) in el.coords.iter().enumerate() {
+                    if let Some(i) = mech.free_of[cc] {
+                        self.fc[i] +=
+                            dot6(&c.fx[a], &xl) + dot6(&c.fv[a], &vl) + dot6(&c.fa[a], &al);
                     }
                 }
             }
@@ -572,14 +773,12 @@ impl Directional {
 }
 
 /// Workspace for tangents (allocated once): an f64 evaluator re-solved at
-/// the point, the directional stage and unit seeds.
+/// the point and the directional stage.
 #[derive(Clone, Debug)]
 pub struct TangentWork {
     ev: Evaluator<f64>,
     dir: Directional,
     r: Vec<f64>,
-    seed: [Vec<f64>; 3],
-    zero: Vec<f64>,
 }
 
 impl TangentWork {
@@ -589,8 +788,6 @@ impl TangentWork {
             ev: Evaluator::new(mech),
             dir: Directional::new(mech),
             r: vec![0.0; n],
-            seed: [vec![0.0; n], vec![0.0; n], vec![0.0; n]],
-            zero: vec![0.0; n],
         }
     }
 }
@@ -632,18 +829,10 @@ pub fn tangent_parts(
     let n = q.len();
     tw.ev.kin.x.copy_from_slice(&ev.kin.x);
     tw.ev.residual(mech, q, qd, qdd, inp, &mut tw.r)?;
+    tw.dir.prepare_units(mech, &tw.ev, inp.load_scale);
     for which in (0..3).filter(|&w| parts[w]) {
         for j in 0..n {
-            tw.seed[which][j] = 1.0;
-            let (s, z) = (&tw.seed[which], &tw.zero);
-            let (dq, dqd, dqdd) = match which {
-                0 => (s, z, z),
-                1 => (z, s, z),
-                _ => (z, z, s),
-            };
-            tw.dir
-                .eval(mech, &tw.ev, dq, dqd, dqdd, inp.load_scale, false);
-            tw.seed[which][j] = 0.0;
+            tw.dir.eval_unit(mech, &tw.ev, which, j, false);
             let mat = match which {
                 0 => &mut out.k,
                 1 => &mut out.c,
@@ -676,11 +865,9 @@ pub fn stiffness_split(
         geometric: vec![0.0; n * n],
         dynamic: vec![0.0; n * n],
     };
+    tw.dir.prepare_units(mech, ev, 1.0);
     for j in 0..n {
-        tw.seed[0][j] = 1.0;
-        tw.dir
-            .eval(mech, ev, &tw.seed[0], &tw.zero, &tw.zero, 1.0, true);
-        tw.seed[0][j] = 0.0;
+        tw.dir.eval_unit(mech, ev, 0, j, true);
         let d = &tw.dir;
         for (i, dof) in mech.dofs.iter().enumerate() {
             split.geometric[i * n + j] = d.dlambda_geometric[dof.deformation];

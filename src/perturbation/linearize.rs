@@ -262,9 +262,6 @@ pub struct Linearizer {
     ev_rigid: Evaluator<f64>,
     ev: Evaluator<f64>,
     dir: Directional,
-    /// Unit seeds of q, q̇, q̈ (one entry set at a time) and zeros (n).
-    seed: [Vec<f64>; 3],
-    zero_n: Vec<f64>,
     q: Vec<f64>,
     qd: Vec<f64>,
     qdd: Vec<f64>,
@@ -308,8 +305,6 @@ impl Linearizer {
             ev_rigid: Evaluator::new(&rigid),
             ev: Evaluator::new(&mech),
             dir: Directional::new(&mech),
-            seed: [z(n), z(n), z(n)],
-            zero_n: z(n),
             q: z(n),
             qd: z(n),
             qdd: z(n),
@@ -417,18 +412,10 @@ impl Linearizer {
             .map_err(at_t)?;
         // tangent, its stiffness split and the reaction sensitivities: one
         // directional derivative of the residual per column
+        self.dir.prepare_units(&mech, &self.ev, 1.0);
         for which in 0..3 {
             for j in 0..n {
-                self.seed[which][j] = 1.0;
-                let (sd, z) = (&self.seed[which], &self.zero_n);
-                let (dq, dqd, dqdd) = match which {
-                    0 => (sd, z, z),
-                    1 => (z, sd, z),
-                    _ => (z, z, sd),
-                };
-                self.dir
-                    .eval(&mech, &self.ev, dq, dqd, dqdd, 1.0, which == 0);
-                self.seed[which][j] = 0.0;
+                self.dir.eval_unit(&mech, &self.ev, which, j, which == 0);
                 let d = &self.dir;
                 let p = &mut self.point;
                 let (mat, react) = match which {
