@@ -39,6 +39,25 @@
 //!   DOFs; the joint DOFs stay physical, the modes are those with the joints
 //!   locked, and the coupling enters through TᵀM0T (Φᵀ M0,εe …). MAM is then
 //!   applied on the ε partition only (K0,εε is invertible, K0 is not).
+//!
+//! Static correction of the joint coupling (modal truncation augmentation,
+//! [`modal::ModalTrack::augmented`]): with the joints physical, the truncated
+//! joints-locked modes miss the quasi-static response of ε to the joint
+//! accelerations (load −M0,εe δë), so the joint rows integrate with too stiff
+//! an arm. MAM corrects only the output δq_ε, not what the joint equations
+//! see, and the missing flexibility is not small: on the two-link closed loop
+//! (`examples/two_link_planar`, sampled PID at 1 ms, no Kp) the loop around
+//! the plain modal model with n = 2, 3, 4 modes is unstable (n = 4: an
+//! oscillation growing ×2 per 0.15 s, 0.26 mrad at 1.5 s), while the full
+//! model and n ≥ 5 are stable. The remedy is to add to the n modes one
+//! vector per joint DOF, ψ_p = K_S,εε⁻¹ M0,εp(t), M0-orthonormalised
+//! against Φ(t) at every grid time (ψ(t) is smooth: no tracking needed) and
+//! differentiated like Φ. The `ami` fidelity of the mechanism FMU does this
+//! for `modeCorrection = acceleration` when the joints are physical (the
+//! reduced model then has |P| + n + |P| coordinates; `modeCorrection =
+//! displacement` keeps the plain modal basis): δe and tip agree with the
+//! perturbation fidelity to < 1e-4 mrad and 1e-4 mm for n = 2…6 on that loop
+//! (n = 1 + 2 vectors: that loop is unstable; examples/ami_two_link_loop.rs).
 
 pub mod mam;
 pub mod modal;

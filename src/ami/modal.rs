@@ -306,3 +306,132 @@ pub fn grid_derivatives(t: &[f64], f: &[f64], len: usize) -> (Vec<f64>, Vec<f64>
     }
     (d1, d2)
 }
+
+impl ModalTrack {
+    /// The track of the basis "first `modes` modes + static-correction
+    /// vectors" (modal truncation augmentation): at every grid time t_k,
+    /// ψ_l = K_S,SS⁻¹ L_l(t_k) for the load shapes L_l (columns of
+    /// `load(k)`, |S|×m row-major on S in `modal` order), M0,SS-orthonormalised
+    /// against the kept modes and each other (modified Gram–Schmidt, two
+    /// passes). A ψ whose residual norm is below 1e-8 of its norm at some grid
+    /// time (a load inside the span) is dropped at every time, so the basis
+    /// size is the same along the grid.
+    ///
+    /// Layout of the result (same |S|×|S| shape as `self`): columns
+    /// 0..modes the modes, then the kept ψ, then the remaining modes (not
+    /// orthogonalised: only the first `modes + extra` columns are a basis);
+    /// ω² of a ψ is its Rayleigh quotient ψᵀK_Sψ. Φ̇, Φ̈ by
+    /// [`grid_derivatives`] of the new columns (ψ(t) is as smooth as K0, M0
+    /// and L: no sign ambiguity). Returns (track, extra). Errors: a singular
+    /// K_S,SS (with time), `modes` > |S|.
+    pub fn augmented(
+        &self,
+        data: &LtvData,
+        modes: usize,
+        m: usize,
+        load: &dyn Fn(usize, &mut [f64]),
+    ) -> Result<(ModalTrack, usize), String> {
+        let ns = self.size();
+        let n = data.n;
+        if modes > ns {
+            return Err(format!("AMI augmentation: {modes} modes of {ns}"));
+        }
+        let m = m.min(ns - modes);
+        let nt = self.t.len();
+        let modal = &self.modal;
+        let mut psi_all = vec![0.0; nt * ns * m];
+        let mut keep = vec![true; m];
+        let mut l = vec![0.0; ns * m];
+        for k in 0..nt {
+            let (kf, mf) = (data.stiffness.slice(k), data.mass.slice(k));
+            let ks = DMatrix::from_fn(ns, ns, |i, j| {
+                0.5 * (kf[modal[i] * n + modal[j]] + kf[modal[j] * n + modal[i]])
+            });
+            let ms = DMatrix::from_fn(ns, ns, |i, j| {
+                0.5 * (mf[modal[i] * n + modal[j]] + mf[modal[j] * n + modal[i]])
+            });
+            load(k, &mut l);
+            let rhs = DMatrix::from_row_slice(ns, m, &l[..ns * m]);
+            let x = ks.clone().lu().solve(&rhs).ok_or_else(|| {
+                format!(
+                    "AMI static correction: K0 on the modal DOFs is singular at t = {} s",
+                    self.t[k]
+                )
+            })?;
+            let phi = DMatrix::from_row_slice(ns, ns, self.phi_at(k));
+            let mut basis: Vec<nalgebra::DVector<f64>> =
+                (0..modes).map(|j| phi.column(j).into_owned()).collect();
+            for c in 0..m {
+                let mut v = x.column(c).into_owned();
+                let norm0 = (v.transpose() * &ms * &v)[(0, 0)].max(0.0).sqrt();
+                for _ in 0..2 {
+                    for b in &basis {
+                        let d = (b.transpose() * &ms * &v)[(0, 0)];
+                        v -= d * b;
+                    }
+                }
+                let norm = (v.transpose() * &ms * &v)[(0, 0)].max(0.0).sqrt();
+                if norm.is_nan() || norm <= 1e-8 * norm0 {
+                    keep[c] = false;
+                    v.fill(0.0);
+                } else {
+                    v /= norm;
+                }
+                for a in 0..ns {
+                    psi_all[(k * ns + a) * m + c] = v[a];
+                }
+                basis.push(v);
+            }
+        }
+        let kept: Vec<usize> = (0..m).filter(|&c| keep[c]).collect();
+        let extra = kept.len();
+        let mut phi = vec![0.0; nt * ns * ns];
+        let mut omega2 = vec![0.0; nt * ns];
+        for k in 0..nt {
+            let (src, lam) = (self.phi_at(k), self.omega2_at(k));
+            let kf = data.stiffness.slice(k);
+            for a in 0..ns {
+                let row = (k * ns + a) * ns;
+                for j in 0..modes {
+                    phi[row + j] = src[a * ns + j];
+                }
+                for (e, &c) in kept.iter().enumerate() {
+                    phi[row + modes + e] = psi_all[(k * ns + a) * m + c];
+                }
+                for j in modes + extra..ns {
+                    phi[row + j] = src[a * ns + j - extra];
+                }
+            }
+            for j in 0..ns {
+                omega2[k * ns + j] = if j < modes {
+                    lam[j]
+                } else if j < modes + extra {
+                    let col = |a: usize| phi[(k * ns + a) * ns + j];
+                    (0..ns)
+                        .map(|a| {
+                            col(a)
+                                * (0..ns)
+                                    .map(|b| kf[modal[a] * n + modal[b]] * col(b))
+                                    .sum::<f64>()
+                        })
+                        .sum()
+                } else {
+                    lam[j - extra]
+                };
+            }
+        }
+        let (phid, phidd) = grid_derivatives(&self.t, &phi, ns * ns);
+        Ok((
+            ModalTrack {
+                t: self.t.clone(),
+                modal: modal.clone(),
+                omega2,
+                phi,
+                phid,
+                phidd,
+                events: self.events.clone(),
+            },
+            extra,
+        ))
+    }
+}

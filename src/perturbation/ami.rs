@@ -13,7 +13,12 @@
 //!    Kp > 0 (or there are no joint DOFs: prescribed joints), else the
 //!    flexible DOFs only, the joints staying physical (module doc of
 //!    [`crate::ami`]);
-//! 3. [`crate::ami::AmiTables::analyse`] — tracked modes along the grid.
+//! 3. [`crate::ami::AmiTables::analyse`] — tracked modes along the grid;
+//! 4. per instance with `modeCorrection = acceleration` and the joints
+//!    physical, [`augment_joint_coupling`]: the n modes plus the static
+//!    correction vectors K_S,εε⁻¹ M0,εe of the joint coupling (module doc of
+//!    [`crate::ami`], "Static correction of the joint coupling"), so that
+//!    `modes = n` integrates n + (number of joint DOFs) modal coordinates.
 //!
 //! Per instance, [`AmiCore`] integrates the modal LTV and maps δq (MDM or
 //! MAM), δq̇, δq̈ (MDM) into the perturbation state, so that every output is
@@ -265,7 +270,19 @@ impl AmiCore {
             frozen,
             params,
         };
-        let integ = AmiIntegrator::new(shared.tables.clone(), &shared.track, config)?;
+        // MAM with the joints physical: the basis carries the static
+        // correction of the joint coupling (module doc of `crate::ami`).
+        let joints_physical = shared.tables.modal.len() < pert.tab.n;
+        let integ = if correction == Correction::Acceleration && joints_physical {
+            let (track, extra) = augment_joint_coupling(&shared.tables, &shared.track, modes)?;
+            let config = AmiConfig {
+                modes: modes + extra,
+                ..config
+            };
+            AmiIntegrator::new(shared.tables.clone(), &track, config)?
+        } else {
+            AmiIntegrator::new(shared.tables.clone(), &shared.track, config)?
+        };
         let n = pert.tab.n;
         let m = shared.tables.data.m;
         let mut core = AmiCore {
@@ -338,6 +355,32 @@ impl AmiCore {
     pub fn sample(&self, out: &mut Outputs) {
         self.pert.sample(out);
     }
+}
+
+/// The track of the first `modes` modes augmented by the static response of
+/// the modal DOFs S to unit accelerations of the physical (joint) DOFs P:
+/// load shapes M0,SP (one per physical DOF), ψ = K_S,SS⁻¹ M0,SP
+/// orthonormalised ([`ModalTrack::augmented`]). Returns the track and the
+/// number of vectors added (≤ |P|, ≤ |S| − modes). Error: a singular K0,SS.
+pub fn augment_joint_coupling(
+    tables: &AmiTables,
+    track: &ModalTrack,
+    modes: usize,
+) -> Result<(ModalTrack, usize), String> {
+    let d = &*tables.data;
+    let n = d.n;
+    let modal = &tables.modal;
+    let phys = tables.physical();
+    let np = phys.len();
+    let load = |k: usize, l: &mut [f64]| {
+        let mf = d.mass.slice(k);
+        for (i, &a) in modal.iter().enumerate() {
+            for (j, &p) in phys.iter().enumerate() {
+                l[i * np + j] = mf[a * n + p];
+            }
+        }
+    };
+    track.augmented(d, modes, np, &load)
 }
 
 /// The nominal joint-space dynamics of the rigidified mechanism at exactly
