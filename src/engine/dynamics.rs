@@ -544,6 +544,13 @@ impl Directional {
         }
     }
 
+    /// The transfer column ∂x_f/∂q_j = DD_f⁻¹ e_{d_j} (free-coordinate
+    /// order) of the point last given to [`Directional::prepare_units`].
+    pub fn transfer_column(&self, j: usize) -> &[f64] {
+        let nf = self.rhs.len();
+        &self.tq[j * nf..(j + 1) * nf]
+    }
+
     /// The derivative along (δq, δq̇, δq̈) at the point of `ev` (see the type's
     /// contract); `load_scale` as in [`Inputs`]; `split` also fills the
     /// geometric/dynamic parts of δλ. Tabulates the point first

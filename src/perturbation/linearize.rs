@@ -267,7 +267,6 @@ pub struct Linearizer {
     qdd: Vec<f64>,
     r: Vec<f64>,
     rr: Vec<f64>,
-    df: Vec<f64>,
     zero_u: Vec<f64>,
     /// u0 of the current point (inputs of the flexible residual).
     u_nom: Vec<f64>,
@@ -288,7 +287,6 @@ impl Linearizer {
         let nj = nominal.n_joint_dofs();
         let np = mech.n_prescribed();
         let na = mech.n_actuators();
-        let nc = mech.n_coords();
         let mut out_coords = Vec::new();
         for o in mech.outputs() {
             let c = mech.node_coords(o.node);
@@ -310,7 +308,6 @@ impl Linearizer {
             qdd: z(n),
             r: z(n),
             rr: z(nj),
-            df: z(nc * (n + np)),
             zero_u: z(na),
             u_nom: z(na),
             out_coords,
@@ -456,12 +453,14 @@ impl Linearizer {
             }
         }
         // outputs: nominal positions and transfer rows in the joint frame
-        self.ev.kin.transfer(&mech, &mut self.df);
-        let ncol = n + mech.n_prescribed();
+        // (the DOF transfer columns DD_f⁻¹ e_d tabulated by `prepare_units`)
         for (r, &c) in self.out_coords.iter().enumerate() {
             p.x0[r] = self.ev.kin.x[c];
             for j in 0..n {
-                p.dfx[r * n + j] = self.df[c * ncol + j];
+                p.dfx[r * n + j] = match mech.free_of[c] {
+                    Some(f) => self.dir.transfer_column(j)[f],
+                    None => 0.0,
+                };
             }
         }
         let nr = self.out_coords.len();
