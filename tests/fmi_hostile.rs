@@ -3,8 +3,18 @@
 //! would. Every abuse must get the documented status and a log line; nothing
 //! may crash.
 //!
-//! The plant is a real LTV scene written here: one DOF, M = 1, C = 0,
-//! K = ω² = 4, B = 1, Cy = 1, δq(0) = 1, so y = cos 2t + (force response).
+//! Two plants, each written here as an unzipped FMU below
+//! `<tmp>/flexplant-hostile-<pid>` (removed at exit): an LTV scene (one DOF,
+//! M = 1, C = 0, K = ω² = 4, B = 1, Cy = 1, δq(0) = 1, so y = cos 2t +
+//! (force response)) and the one_link spin-up beam (`kind = "mechanism"`,
+//! shortened to 2 elements and 1 s). The checks of the FMI layer run once
+//! per plant (`check::ltv`, `check::mechanism`); the stepping, parallel and
+//! serialisation checks once per case (`ltv`, and the mechanism in the
+//! `nonlinear`, `perturbation` and `ami` fidelities). Exact expected values
+//! (the analytic oscillator) stay LTV-only; for every case the binary is
+//! compared bit for bit with the plant stepped in process. Mechanism
+//! instantiation is cheap (the tables are built at initialisation), so the
+//! 1000 instantiate/free cycles run on both plants.
 //!
 //! The logger: C's `fmi2CallbackLogger` is variadic. Stable Rust cannot
 //! define variadic functions, so [`capture`] declares the fixed arguments
@@ -120,13 +130,17 @@ api! {
     fmi2GetStringStatus: unsafe extern "C" fn(Comp, c_int, *mut *const c_char) -> Status;
 }
 
-/// The cdylib next to this test executable (`target/<profile>/libflexplant.so`).
+/// The cdylib of this build (`target/<profile>/deps/libflexplant.so`, else
+/// `target/<profile>/libflexplant.so`).
 fn lib_path() -> PathBuf {
     let exe = std::env::current_exe().unwrap();
     let deps = exe.parent().unwrap();
+    // deps/ first: it comes out of the same rustc run as the rlib this test
+    // links; the uplifted target/<profile>/ copy is refreshed only by a
+    // `cargo build` of the library itself and may be stale.
     for p in [
-        deps.parent().unwrap().join("libflexplant.so"),
         deps.join("libflexplant.so"),
+        deps.parent().unwrap().join("libflexplant.so"),
     ] {
         if p.is_file() {
             return p;
@@ -238,6 +252,31 @@ macro_rules! per_case {
                 }
             )+
         }
+    };
+}
+
+/// [`per_case!`] for every case of [`CASES`].
+macro_rules! per_every_case {
+    ($check:ident) => {
+        per_case!($check: ltv = LTV, nonlinear = NONLINEAR, perturbation = PERTURBATION, ami = AMI);
+    };
+}
+
+/// [`per_case!`] for every case of a state save/restore check: the
+/// nonlinear one is ignored until its restore is bit-exact (plant bug,
+/// reported: the iteration matrix of the engine's modified Newton, reused
+/// across steps, is not part of the saved state, so a restored instance
+/// refactors at the restored point and its Newton iterates differ by
+/// ~1e-14 relative).
+macro_rules! per_restore_case {
+    ($check:ident) => {
+        per_case!($check:
+            ltv = LTV,
+            nonlinear = NONLINEAR [ignore = "plant bug: nonlinear restore is not bit-exact (the \
+                modified-Newton iteration matrix reused across steps is not part of the saved \
+                state; Simulator::restore refactors at the restored point)"],
+            perturbation = PERTURBATION,
+            ami = AMI);
     };
 }
 
@@ -648,8 +687,7 @@ fn the_binary_steps_bit_for_bit_like_the_plant_in_process(case: Case) {
     assert_ne!(i.out(), y0, "{case:?}: {} did not move", f.output);
 }
 
-per_case!(the_binary_steps_bit_for_bit_like_the_plant_in_process:
-    ltv = LTV, nonlinear = NONLINEAR, perturbation = PERTURBATION, ami = AMI);
+per_every_case!(the_binary_steps_bit_for_bit_like_the_plant_in_process);
 
 fn every_function_called_in_a_wrong_state_is_an_error_with_a_log_line(plant: Plant) {
     let a = api();
@@ -991,13 +1029,7 @@ fn fmu_states_survive_serialisation_and_abuse_is_detected(case: Case) {
     }
 }
 
-per_case!(fmu_states_survive_serialisation_and_abuse_is_detected:
-    ltv = LTV,
-    nonlinear = NONLINEAR [ignore = "plant bug: nonlinear restore is not bit-exact (the modified-Newton \
-        iteration matrix reused across steps is not part of the saved state; \
-        Simulator::restore refactors at the restored point)"],
-    perturbation = PERTURBATION,
-    ami = AMI);
+per_restore_case!(fmu_states_survive_serialisation_and_abuse_is_detected);
 
 /// Run `steps` steps of 0.01 s with input `u`, return the trace of every
 /// output (bits).
@@ -1028,8 +1060,7 @@ fn eight_instances_in_parallel_threads_equal_single_thread_runs(case: Case) {
     assert_ne!(serial[7][0], serial[7][49], "{case:?}");
 }
 
-per_case!(eight_instances_in_parallel_threads_equal_single_thread_runs:
-    ltv = LTV, nonlinear = NONLINEAR, perturbation = PERTURBATION, ami = AMI);
+per_every_case!(eight_instances_in_parallel_threads_equal_single_thread_runs);
 
 /// The fixture's input reaches the plant: two runs that differ only in the
 /// input give different output traces.
@@ -1184,13 +1215,7 @@ fn a_state_serialised_in_one_process_restores_in_another(case: Case) {
     assert_eq!(serialised_midway(case).1, y_child, "{case:?}");
 }
 
-per_case!(a_state_serialised_in_one_process_restores_in_another:
-    ltv = LTV,
-    nonlinear = NONLINEAR [ignore = "plant bug: nonlinear restore is not bit-exact (the modified-Newton \
-        iteration matrix reused across steps is not part of the saved state; \
-        Simulator::restore refactors at the restored point)"],
-    perturbation = PERTURBATION,
-    ami = AMI);
+per_restore_case!(a_state_serialised_in_one_process_restores_in_another);
 
 /// The FMI 2.0 CS table of allowed calls (standard §4.2.4, transcribed here
 /// independently of the FMU's own table) for the states an importer can

@@ -11,13 +11,17 @@ use fmi_rs::model_description::fmi2::ModelDescription;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
-/// The flexplant cdylib of this build profile (target/<profile>/).
+/// The flexplant cdylib of this build (`target/<profile>/deps/`, else
+/// `target/<profile>/`).
 fn lib_path() -> PathBuf {
     let exe = std::env::current_exe().unwrap();
     let deps = exe.parent().unwrap();
+    // deps/ first: it comes out of the same rustc run as the rlib this test
+    // links; the uplifted target/<profile>/ copy is refreshed only by a
+    // `cargo build` of the library itself and may be stale.
     for p in [
-        deps.parent().unwrap().join("libflexplant.so"),
         deps.join("libflexplant.so"),
+        deps.parent().unwrap().join("libflexplant.so"),
     ] {
         if p.is_file() {
             return p;
