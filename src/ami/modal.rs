@@ -310,8 +310,9 @@ pub fn grid_derivatives(t: &[f64], f: &[f64], len: usize) -> (Vec<f64>, Vec<f64>
 impl ModalTrack {
     /// The track of the basis "first `modes` modes + static-correction
     /// vectors" (modal truncation augmentation): at every grid time t_k,
-    /// ψ_l = K_S,SS⁻¹ L_l(t_k) for the load shapes L_l (columns of
-    /// `load(k)`, |S|×m row-major on S in `modal` order), M0,SS-orthonormalised
+    /// ψ_l = K_S,SS⁻¹ L_l(t_k) for the load shapes L_l (columns of the
+    /// |S|×m row-major matrix that `load(k, ·)` writes, rows on S in `modal`
+    /// order; only the first min(m, |S| − modes) are used), M0,SS-orthonormalised
     /// against the kept modes and each other (modified Gram–Schmidt, two
     /// passes). A ψ whose residual norm is below 1e-8 of its norm at some grid
     /// time (a load inside the span) is dropped at every time, so the basis
@@ -336,12 +337,13 @@ impl ModalTrack {
         if modes > ns {
             return Err(format!("AMI augmentation: {modes} modes of {ns}"));
         }
+        let m_load = m;
         let m = m.min(ns - modes);
         let nt = self.t.len();
         let modal = &self.modal;
         let mut psi_all = vec![0.0; nt * ns * m];
         let mut keep = vec![true; m];
-        let mut l = vec![0.0; ns * m];
+        let mut l = vec![0.0; ns * m_load];
         for k in 0..nt {
             let (kf, mf) = (data.stiffness.slice(k), data.mass.slice(k));
             let ks = DMatrix::from_fn(ns, ns, |i, j| {
@@ -351,7 +353,7 @@ impl ModalTrack {
                 0.5 * (mf[modal[i] * n + modal[j]] + mf[modal[j] * n + modal[i]])
             });
             load(k, &mut l);
-            let rhs = DMatrix::from_row_slice(ns, m, &l[..ns * m]);
+            let rhs = DMatrix::from_fn(ns, m, |i, c| l[i * m_load + c]);
             let x = ks.clone().lu().solve(&rhs).ok_or_else(|| {
                 format!(
                     "AMI static correction: K0 on the modal DOFs is singular at t = {} s",
