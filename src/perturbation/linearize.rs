@@ -275,6 +275,26 @@ pub struct Linearizer {
     /// Joint column of the first joint (frame of the output offsets).
     frame_joint: Option<usize>,
     pub point: LinearPoint,
+    /// Times [s] of the converged kinematics held by `ev_rigid` and `ev`
+    /// (Newton predictor of the next point).
+    t_rigid: Option<f64>,
+    t_flex: Option<f64>,
+}
+
+/// Longest step [s] over which the kinematics of the previous point are
+/// extrapolated (second-order Taylor) as the Newton start of the next one.
+const PREDICT_MAX_STEP: f64 = 0.2;
+
+/// x ← x + ẋ dt + ½ ẍ dt² from the point converged at `from` (if any and
+/// 0 < dt ≤ [`PREDICT_MAX_STEP`]); records `t` as the new time.
+fn predict_to(ev: &mut Evaluator<f64>, mech: &Mechanism, from: &mut Option<f64>, t: f64) {
+    if let Some(t0) = *from {
+        let dt = t - t0;
+        if dt > 0.0 && dt <= PREDICT_MAX_STEP {
+            ev.kin.predict(mech, dt);
+        }
+    }
+    *from = None;
 }
 
 impl Linearizer {
@@ -339,6 +359,8 @@ impl Linearizer {
             mech,
             rigid,
             nominal,
+            t_rigid: None,
+            t_flex: None,
         })
     }
 
@@ -363,6 +385,7 @@ impl Linearizer {
             u: &self.zero_u,
             load_scale: 1.0,
         };
+        predict_to(&mut self.ev_rigid, rig, &mut self.t_rigid, t);
         self.ev_rigid
             .residual(
                 rig,
@@ -373,6 +396,7 @@ impl Linearizer {
                 &mut self.rr,
             )
             .map_err(|e| err(format!("nominal rigid motion: {e}")))?;
+        self.t_rigid = Some(t);
         let p = &mut self.point;
         p.t = t;
         for (a, &k) in rig.actuated_joints().iter().enumerate() {
@@ -404,9 +428,11 @@ impl Linearizer {
             u: &self.u_nom,
             load_scale: 1.0,
         };
+        predict_to(&mut self.ev, &mech, &mut self.t_flex, t);
         self.ev
             .residual(&mech, &self.q, &self.qd, &self.qdd, inp, &mut self.r)
             .map_err(at_t)?;
+        self.t_flex = Some(t);
         // tangent, its stiffness split and the reaction sensitivities: one
         // directional derivative of the residual per column
         self.dir.prepare_units(&mech, &self.ev, 1.0);
