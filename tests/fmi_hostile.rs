@@ -262,24 +262,6 @@ macro_rules! per_every_case {
     };
 }
 
-/// [`per_case!`] for every case of a state save/restore check: the
-/// nonlinear one is ignored until its restore is bit-exact (plant bug,
-/// reported: the iteration matrix of the engine's modified Newton, reused
-/// across steps, is not part of the saved state, so a restored instance
-/// refactors at the restored point and its Newton iterates differ by
-/// ~1e-14 relative).
-macro_rules! per_restore_case {
-    ($check:ident) => {
-        per_case!($check:
-            ltv = LTV,
-            nonlinear = NONLINEAR [ignore = "plant bug: nonlinear restore is not bit-exact (the \
-                modified-Newton iteration matrix reused across steps is not part of the saved \
-                state; Simulator::restore refactors at the restored point)"],
-            perturbation = PERTURBATION,
-            ami = AMI);
-    };
-}
-
 /// One `#[test]` per plant: `check::plant` runs `check(Plant::...)`.
 macro_rules! per_plant {
     ($check:ident) => {
@@ -1029,7 +1011,7 @@ fn fmu_states_survive_serialisation_and_abuse_is_detected(case: Case) {
     }
 }
 
-per_restore_case!(fmu_states_survive_serialisation_and_abuse_is_detected);
+per_every_case!(fmu_states_survive_serialisation_and_abuse_is_detected);
 
 /// Run `steps` steps of 0.01 s with input `u`, return the trace of every
 /// output (bits).
@@ -1074,12 +1056,7 @@ fn a_different_input_gives_different_outputs(case: Case) {
     );
 }
 
-per_case!(a_different_input_gives_different_outputs:
-    ltv = LTV,
-    nonlinear = NONLINEAR [ignore = "plant bug: the nonlinear fidelity ignores sigma[j] \
-        (MechanismInstance::do_step, Core::Nonlinear applies only u0 + du)"],
-    perturbation = PERTURBATION,
-    ami = AMI);
+per_every_case!(a_different_input_gives_different_outputs);
 
 fn a_thousand_instantiate_free_cycles_do_not_fail(plant: Plant) {
     for k in 0..1000 {
@@ -1215,7 +1192,7 @@ fn a_state_serialised_in_one_process_restores_in_another(case: Case) {
     assert_eq!(serialised_midway(case).1, y_child, "{case:?}");
 }
 
-per_restore_case!(a_state_serialised_in_one_process_restores_in_another);
+per_every_case!(a_state_serialised_in_one_process_restores_in_another);
 
 /// The FMI 2.0 CS table of allowed calls (standard §4.2.4, transcribed here
 /// independently of the FMU's own table) for the states an importer can

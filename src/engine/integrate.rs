@@ -145,7 +145,32 @@ pub struct Simulator {
     lu_h: f64,
     r: Vec<f64>,
     dx: Vec<f64>,
+    /// Generalised forces on the DOFs [N, N m] added to the right-hand side
+    /// (e.g. an internal excitation on flexible DOFs); held like `u`.
+    f_dof: Vec<f64>,
+    /// The point the tangent behind the factorised iteration matrix was
+    /// evaluated at (for bit-exact continuation after a restore).
+    mp: MatrixPoint,
     stats: Stats,
+}
+
+/// Where the iteration matrix of the modified Newton method came from: the
+/// tangent at (t, q, q̇, q̈) with the kinematics started from `x`, combined
+/// for step size `h`. Saving it with the [`State`] and handing both to
+/// [`Simulator::restore_with_matrix`] makes a restored simulator continue
+/// bit for bit like the original (the modified Newton iterates depend on the
+/// matrix, not only on the state).
+#[derive(Clone, Debug, PartialEq)]
+pub struct MatrixPoint {
+    /// False: no matrix yet (it is built at the next step).
+    pub valid: bool,
+    pub t: f64,
+    /// Step size the matrix was factorised for [s].
+    pub h: f64,
+    pub q: Vec<f64>,
+    pub qd: Vec<f64>,
+    pub qdd: Vec<f64>,
+    pub x: Vec<f64>,
 }
 
 impl Simulator {
@@ -177,6 +202,16 @@ impl Simulator {
             lu: Lu::new(n),
             lu_h: f64::NAN,
             r: zero.clone(),
+            f_dof: zero.clone(),
+            mp: MatrixPoint {
+                valid: false,
+                t: f64::NAN,
+                h: f64::NAN,
+                q: zero.clone(),
+                qd: zero.clone(),
+                qdd: zero.clone(),
+                x: vec![0.0; nc],
+            },
             dx: zero,
             u: vec![0.0; mech.n_actuators()],
             prev: state.clone(),
@@ -210,6 +245,9 @@ impl Simulator {
         let st = &mut self.state;
         self.ev
             .residual(&mech, &st.q, &st.qd, &st.qdd, inp, &mut self.r)?;
+        for (r, f) in self.r.iter_mut().zip(&self.f_dof) {
+            *r -= f;
+        }
         tangent(
             &mech,
             &self.ev,
@@ -236,6 +274,7 @@ impl Simulator {
         st.x.copy_from_slice(&self.ev.kin.x);
         st.xd.copy_from_slice(&self.ev.kin.xd);
         self.lu_h = f64::NAN;
+        self.mp.valid = false;
         self.prev = self.state.clone();
         Ok(())
     }
@@ -267,6 +306,7 @@ impl Simulator {
         self.ev
             .residual(&mech, &st.q, &st.qd, &st.qdd, inp, &mut self.r)?;
         self.lu_h = f64::NAN;
+        self.mp.valid = false;
         self.prev.clone_from(&self.state);
         Ok(())
     }
@@ -281,6 +321,82 @@ impl Simulator {
             )));
         }
         self.u.copy_from_slice(u);
+        Ok(())
+    }
+
+    /// Generalised forces f on the DOFs (added to the right-hand side of
+    /// M̄ q̈ = …, held constant over the next steps; one per DOF, in the
+    /// order of [`Mechanism::dofs`]).
+    pub fn set_dof_forces(&mut self, f: &[f64]) -> Result<(), SimError> {
+        if f.len() != self.f_dof.len() || f.iter().any(|v| !v.is_finite()) {
+            return Err(SimError::Input(format!(
+                "expected {} finite DOF forces, got {:?}",
+                self.f_dof.len(),
+                f
+            )));
+        }
+        self.f_dof.copy_from_slice(f);
+        Ok(())
+    }
+
+    /// The point of the current iteration matrix (with `h` = the step size it
+    /// is factorised for), to be saved beside [`Simulator::state`].
+    pub fn matrix_point(&self) -> MatrixPoint {
+        let mut mp = self.mp.clone();
+        mp.h = self.lu_h;
+        mp.valid = mp.valid && self.lu_h.is_finite();
+        mp
+    }
+
+    /// [`Simulator::restore`], then rebuild the iteration matrix at the saved
+    /// `mp` (from [`Simulator::matrix_point`]) so that the continuation is
+    /// bit-identical to the uninterrupted run.
+    pub fn restore_with_matrix(&mut self, s: &State, mp: &MatrixPoint) -> Result<(), SimError> {
+        self.restore(s)?;
+        if !mp.valid {
+            return Ok(());
+        }
+        let n = self.mech.n_dofs();
+        if mp.q.len() != n || mp.x.len() != self.state.x.len() || !(mp.h.is_finite() && mp.h > 0.0)
+        {
+            return Err(SimError::Input(format!(
+                "saved iteration-matrix point has {} DOFs, {} coordinates and h = {} (expected {}, {} and h > 0)",
+                mp.q.len(),
+                mp.x.len(),
+                mp.h,
+                n,
+                self.state.x.len()
+            )));
+        }
+        let mech = self.mech.clone();
+        let inp = Inputs {
+            t: mp.t,
+            u: &self.u,
+            load_scale: 1.0,
+        };
+        self.ev.kin.x.copy_from_slice(&mp.x);
+        tangent(
+            &mech,
+            &self.ev,
+            &mut self.tw,
+            &mp.q,
+            &mp.qd,
+            &mp.qdd,
+            inp,
+            &mut self.tan,
+        )?;
+        self.factor(mp.h, n)?;
+        self.mp.clone_from(mp);
+        // back to the restored state's kinematics
+        self.ev.kin.x.copy_from_slice(&s.x);
+        let inp = Inputs {
+            t: s.t,
+            u: &self.u,
+            load_scale: 1.0,
+        };
+        let st = &self.state;
+        self.ev
+            .residual(&mech, &st.q, &st.qd, &st.qdd, inp, &mut self.r)?;
         Ok(())
     }
 
@@ -312,6 +428,15 @@ impl Simulator {
     fn refresh(&mut self, h: f64) -> Result<(), SimError> {
         let mech = self.mech.clone();
         let n = mech.n_dofs();
+        {
+            let (st, mp) = (&self.state, &mut self.mp);
+            mp.t = st.t;
+            mp.q.copy_from_slice(&st.q);
+            mp.qd.copy_from_slice(&st.qd);
+            mp.qdd.copy_from_slice(&st.qdd);
+            mp.x.copy_from_slice(&self.ev.kin.x);
+            mp.valid = true;
+        }
         let inp = Inputs {
             t: self.state.t,
             u: &self.u,
@@ -363,6 +488,7 @@ impl Simulator {
             Err(e) => {
                 self.state.clone_from(&self.prev);
                 self.lu_h = f64::NAN;
+                self.mp.valid = false;
                 // restore the kinematics of the start point
                 let mech = self.mech.clone();
                 self.ev.kin.x.copy_from_slice(&self.state.x);
@@ -424,7 +550,7 @@ impl Simulator {
                 .residual(&mech, &st.q, &st.qd, &st.qdd, inp, &mut self.r)?;
             self.stats.residual_evaluations += 1;
             for i in 0..n {
-                self.dx[i] = -self.r[i];
+                self.dx[i] = self.f_dof[i] - self.r[i];
             }
             self.lu.solve(&mut self.dx);
             let mut err = 0.0f64;

@@ -41,7 +41,9 @@ use model_description::{
 };
 
 use crate::engine::element::ElementKind;
-use crate::engine::integrate::{NewtonOptions, SimError, Simulator, State as SimState};
+use crate::engine::integrate::{
+    MatrixPoint, NewtonOptions, SimError, Simulator, State as SimState,
+};
 use crate::engine::model::DofKind;
 use crate::engine::scene::{MechanismScene, Overrides};
 use crate::integrator::GenAlphaParams;
@@ -613,6 +615,8 @@ struct Key {
 struct Nonlinear {
     sim: Simulator,
     u: Vec<f64>,
+    /// Generalised forces on the DOFs: `sigma[j]` on the j-th flexible DOF.
+    f_dof: Vec<f64>,
     reactions: Vec<f64>,
 }
 
@@ -816,6 +820,7 @@ impl MechanismInstance {
                     Nonlinear {
                         sim,
                         u: vec![0.0; mech.n_actuators()],
+                        f_dof: vec![0.0; n],
                         reactions: vec![0.0; mech.n_prescribed()],
                     },
                 )))
@@ -1080,6 +1085,19 @@ impl PlantInstance for MechanismInstance {
                 };
                 let mut r = Ok(());
                 let joints = &p.lin.nominal.joints;
+                // the extra internal excitation sigma[j] acts on the j-th
+                // flexible DOF, as in the perturbation model
+                let mut j_flex = 0;
+                for (f, dof) in nl.f_dof.iter_mut().zip(p.lin.mech.dofs()) {
+                    *f = 0.0;
+                    if dof.kind == DofKind::Flexible {
+                        *f = self.sigma.get(j_flex).copied().unwrap_or(0.0);
+                        j_flex += 1;
+                    }
+                }
+                if let Err(e) = nl.sim.set_dof_forces(&nl.f_dof) {
+                    return Err(StepError::Input(e.to_string()));
+                }
                 for j in 1..=n_sub {
                     let t_now = nl.sim.state().t;
                     let t_next = if j == n_sub {
@@ -1178,6 +1196,14 @@ impl PlantInstance for MechanismInstance {
                 out.extend_from_slice(&s.x);
                 out.extend_from_slice(&s.xd);
                 out.extend_from_slice(&b.1.u);
+                // the iteration matrix's point: bit-exact continuation
+                let mp = b.1.sim.matrix_point();
+                out.push(if mp.valid { 1.0 } else { 0.0 });
+                out.push(mp.t);
+                out.push(mp.h);
+                for v in [&mp.q, &mp.qd, &mp.qdd, &mp.x] {
+                    out.extend_from_slice(v);
+                }
             }
         }
         out.extend_from_slice(&self.du);
@@ -1310,7 +1336,28 @@ impl PlantInstance for MechanismInstance {
             for _ in 0..self.layout.n_act {
                 u.push(next("u")?);
             }
-            nl_extra = Some((x, xd, u));
+            let valid = next("matrix flag")? == 1.0;
+            let (mt, mh) = (next("matrix t")?, next("matrix h")?);
+            let mut mv: Vec<Vec<f64>> = Vec::new();
+            for len in [n, n, n, nc] {
+                let mut v = Vec::with_capacity(len);
+                for _ in 0..len {
+                    v.push(next("matrix point")?);
+                }
+                mv.push(v);
+            }
+            let mut mv = mv.into_iter();
+            let mut take = || mv.next().expect("four vectors");
+            let mp = MatrixPoint {
+                valid,
+                t: mt,
+                h: mh,
+                q: take(),
+                qd: take(),
+                qdd: take(),
+                x: take(),
+            };
+            nl_extra = Some((x, xd, u, mp));
         }
         let mut du = Vec::new();
         for _ in 0..self.layout.n_act {
@@ -1349,7 +1396,7 @@ impl PlantInstance for MechanismInstance {
                 s.a.copy_from_slice(&a);
             }
             Core::Nonlinear(b) => {
-                let (x, xd, u) = nl_extra.expect("nonlinear extra");
+                let (x, xd, u, mp) = nl_extra.expect("nonlinear extra");
                 let s = SimState {
                     t,
                     q,
@@ -1362,7 +1409,7 @@ impl PlantInstance for MechanismInstance {
                 b.1.u.copy_from_slice(&u);
                 b.1.sim
                     .set_inputs(&u)
-                    .and_then(|_| b.1.sim.restore(&s))
+                    .and_then(|_| b.1.sim.restore_with_matrix(&s, &mp))
                     .map_err(|e| PlantError::new(e.to_string()))?;
             }
         }
