@@ -145,9 +145,7 @@ fn one_link_ami_error_falls_with_modes_and_mam_beats_mdm() {
     };
     let mdm: Vec<f64> = [1, 2, 4, 5].iter().map(|&n| err(n, MDM)).collect();
     let mam: Vec<f64> = [1, 2, 4, 5].iter().map(|&n| err(n, MAM)).collect();
-    println!(
-        "one-link tip.v error vs perturbation, n = 1, 2, 4, 5: MDM {mdm:?}, MAM {mam:?}"
-    );
+    println!("one-link tip.v error vs perturbation, n = 1, 2, 4, 5: MDM {mdm:?}, MAM {mam:?}");
     assert!(
         mdm.windows(2).all(|w| w[1] < w[0]),
         "MDM error must fall with n"
