@@ -42,6 +42,32 @@ pub enum StepError {
     Diverged { time: f64, message: String },
 }
 
+/// The sub-step plan of one communication step: `n = ceil(h / max_step)`
+/// equal sub-steps of `h / n` (so the last lands exactly on t + h).
+///
+/// Errors (`StepError::Input`, nothing integrated): `max_step` [s] or `h` [s]
+/// not positive and finite, `t` not finite, or more than 1e8 sub-steps.
+pub fn substep_plan(t: f64, h: f64, max_step: f64) -> Result<(usize, f64), StepError> {
+    if !(max_step > 0.0 && max_step.is_finite()) {
+        return Err(StepError::Input(format!(
+            "parameter maxStep = {max_step} s must be positive and finite"
+        )));
+    }
+    if !(h > 0.0 && h.is_finite() && t.is_finite()) {
+        return Err(StepError::Input(format!(
+            "communication step h = {h} s at t = {t} s must be positive and finite"
+        )));
+    }
+    let n_sub = crate::ltv::LtvInstance::substeps(h, max_step);
+    if n_sub > 1e8 {
+        return Err(StepError::Input(format!(
+            "communication step h = {h} s needs {n_sub} sub-steps of maxStep = {max_step} s (more than 1e8)"
+        )));
+    }
+    let n = n_sub as usize;
+    Ok((n, h / n as f64))
+}
+
 /// Sink for solver log lines (FMI category `logSolver`); cheap when disabled.
 pub trait SolverLog {
     /// Whether solver messages are wanted (check before formatting).

@@ -55,7 +55,7 @@ use model_description::{
 use serde::Deserialize;
 
 use crate::integrator::{GenAlpha, GenAlphaParams, GenAlphaState, SecondOrderSystem, StepFailure};
-use crate::plant::{PlantError, PlantInstance, PlantModel, SolverLog, StepError};
+use crate::plant::{substep_plan, PlantError, PlantInstance, PlantModel, SolverLog, StepError};
 use crate::scene::{Scene, SceneError};
 use data::LtvData;
 
@@ -725,26 +725,8 @@ impl PlantInstance for LtvInstance {
         log: &mut dyn SolverLog,
     ) -> Result<(), StepError> {
         let l = self.layout;
-        let max_step = values[l.max_step];
-        if !(max_step > 0.0 && max_step.is_finite()) {
-            return Err(StepError::Input(format!(
-                "parameter maxStep = {max_step} s must be positive and finite"
-            )));
-        }
-        if !(h > 0.0 && h.is_finite() && t.is_finite()) {
-            return Err(StepError::Input(format!(
-                "communication step h = {h} s at t = {t} s must be positive and finite"
-            )));
-        }
-        let n_sub = Self::substeps(h, max_step);
-        if n_sub > 1e8 {
-            return Err(StepError::Input(format!(
-                "communication step h = {h} s needs {n_sub} sub-steps of maxStep = {max_step} s (more than 1e8)"
-            )));
-        }
+        let (n_sub, h_sub) = substep_plan(t, h, values[l.max_step])?;
         self.read_inputs(values).map_err(StepError::Input)?;
-        let n_sub = n_sub as usize;
-        let h_sub = h / n_sub as f64;
         if log.enabled() {
             log.log(&format!(
                 "t = {t} s, h = {h} s: {n_sub} generalised-alpha sub-steps of {h_sub} s"

@@ -47,8 +47,7 @@ use crate::engine::integrate::{
 use crate::engine::model::DofKind;
 use crate::engine::scene::{MechanismScene, Overrides};
 use crate::integrator::GenAlphaParams;
-use crate::ltv::LtvInstance;
-use crate::plant::{PlantError, PlantInstance, PlantModel, SolverLog, StepError};
+use crate::plant::{substep_plan, PlantError, PlantInstance, PlantModel, SolverLog, StepError};
 use crate::scene::{Scene, SceneError};
 
 use super::ami::{AmiCore, AmiKey, AmiShared, NominalDynamics};
@@ -1020,25 +1019,8 @@ impl PlantInstance for MechanismInstance {
             }
         }
         let max_step = values[l.max_step];
-        if !(max_step > 0.0 && max_step.is_finite()) {
-            return Err(StepError::Input(format!(
-                "parameter maxStep = {max_step} s must be positive and finite"
-            )));
-        }
-        if !(h > 0.0 && h.is_finite() && t.is_finite()) {
-            return Err(StepError::Input(format!(
-                "communication step h = {h} s at t = {t} s must be positive and finite"
-            )));
-        }
-        let n_sub = LtvInstance::substeps(h, max_step);
-        if n_sub > 1e8 {
-            return Err(StepError::Input(format!(
-                "h = {h} s needs {n_sub} sub-steps of maxStep = {max_step} s (more than 1e8)"
-            )));
-        }
+        let (n_sub, h_sub) = substep_plan(t, h, max_step)?;
         self.read_inputs(values).map_err(StepError::Input)?;
-        let n_sub = n_sub as usize;
-        let h_sub = h / n_sub as f64;
         let t_end = t + h;
         let Some(core) = self.core.as_mut() else {
             return Err(StepError::Input("the plant is not initialised".into()));
