@@ -2,7 +2,10 @@
 //! its default experiment in every fidelity — nonlinear, perturbation, and
 //! AMI with 1–6 modes (MDM and MAM) — as ratios to the perturbation run,
 //! measured in one run (minimum of 3 repetitions each; initialisation, i.e.
-//! nominal motion, tables and modal analysis, is not timed).
+//! nominal motion, tables and modal analysis, is not timed). Runs with
+//! `exactNominalOutputs = false` (Mee/u0 from the tables, the plant's own
+//! cost); the last rows repeat perturbation and AMI-4 with the exact
+//! per-step inverse dynamics of those outputs.
 //!
 //! `cargo run --release --example bench_fidelities [SCENE] [--kp K1,K2,..]`
 //! (default: examples/two_link_planar/scene.toml, open loop δu = 0).
@@ -42,6 +45,9 @@ fn main() {
             for (a, k) in kp.iter().enumerate() {
                 values[vr(&format!("Kp[{}]", a + 1))?] = *k;
             }
+            if !params.iter().any(|(n, _)| *n == "exactNominalOutputs") {
+                values[vr("exactNominalOutputs")?] = 0.0;
+            }
             let mut inst = m.instantiate();
             inst.initialize(exp.start_time, &mut values).ok()?;
             let start = Instant::now();
@@ -79,4 +85,18 @@ fn main() {
             row(&format!("ami-{label} n = {n}"), run(&p));
         }
     }
+    let exact = ("exactNominalOutputs", 1.0);
+    row(
+        "perturbation, exact Mee/u0",
+        run(&[("fidelity", 2.0), exact]),
+    );
+    row(
+        "ami-mam n = 4, exact Mee/u0",
+        run(&[
+            ("fidelity", 3.0),
+            ("modes", 4.0),
+            ("modeCorrection", 2.0),
+            exact,
+        ]),
+    );
 }

@@ -83,6 +83,9 @@ fn simulate(
     for (a, k) in kp.iter().enumerate() {
         set(&mut values, &d, &format!("Kp[{}]", a + 1), *k);
     }
+    // time the plant, not the exact inverse dynamics of the Mee/u0 outputs
+    // (the nonlinear fidelity computes them anyway: its u0 is applied)
+    set(&mut values, &d, "exactNominalOutputs", 0.0);
     let mut inst = m.instantiate();
     inst.initialize(0.0, &mut values)
         .map_err(|e| e.to_string())?;

@@ -8,6 +8,7 @@
 //! | `fidelity` | parameter (fixed) | Enumeration `Fidelity` | 1 `nonlinear`, 2 `perturbation` (default) |
 //! | `stiffening` | parameter (fixed) | Enumeration `Stiffening` | 1 `full`, 2 `quasiStatic`, 3 `noRotation`, 4 `static`, 5 `noGeometric` |
 //! | `internalExcitation` | parameter (fixed) | Boolean | apply σεm0(t) (default true) |
+//! | `exactNominalOutputs` | parameter (tunable) | Boolean | `Mee`, `u0` by exact inverse dynamics (default true) or from the linearisation tables (perturbation and ami) |
 //! | `maxStep` | parameter (tunable) | Real [s] | largest internal step |
 //! | `rhoInf` | parameter (fixed) | Real | generalised-α ρ∞ |
 //! | `grid` | parameter (fixed) | Real [s] | linearisation grid step |
@@ -137,6 +138,8 @@ pub struct Layout {
     /// first `Mee[i,j]` (n_act², row-major), first `u0[i]`
     pub mee: usize,
     pub u0: usize,
+    /// `exactNominalOutputs` (appended last: earlier value references stay)
+    pub exact_nominal: usize,
     pub len: usize,
     pub n_act: usize,
     pub n_flex: usize,
@@ -210,7 +213,8 @@ impl MechanismModel {
             frozen: modes + 2,
             mee,
             u0,
-            len: u0 + n_act,
+            exact_nominal: u0 + n_act,
+            len: u0 + n_act + 1,
             n_act,
             n_flex,
             n_joints,
@@ -499,6 +503,14 @@ impl PlantModel for MechanismModel {
                 "N.m",
             ));
         }
+        v.push(par(
+            "exactNominalOutputs",
+            "Mee[i,j], u0[i] in the perturbation and ami fidelities: true = exact rigid-link inverse dynamics at every communication point (costs about ten LTV steps); false = the linearisation tables (joint block of M0 and the tabulated u0), exact at grid points, interpolated linearly between. The nonlinear fidelity always uses the exact values (its u0 is the applied feedforward).",
+            Tunable,
+            Kind::Boolean,
+            None,
+            1.0,
+        ));
         debug_assert_eq!(v.len(), l.len);
         ModelDescription {
             model_name: self.scene.name.clone(),
@@ -865,16 +877,44 @@ impl MechanismInstance {
         let Some(core) = &self.core else { return };
         let l = self.layout;
         let t = core.time();
-        let nominal_ok = match &mut self.nominal {
-            Some(nd) => nd.eval(t, &core.pert().lin.nominal).is_ok(),
-            None => false,
-        };
-        match (&self.nominal, nominal_ok) {
-            (Some(nd), true) => {
-                values[l.mee..l.mee + l.n_act * l.n_act].copy_from_slice(&nd.mee);
-                values[l.u0..l.u0 + l.n_act].copy_from_slice(&nd.u0);
+        let exact = values[l.exact_nominal] != 0.0 || matches!(core, Core::Nonlinear(_));
+        if exact {
+            let nominal_ok = match &mut self.nominal {
+                Some(nd) => nd.eval(t, &core.pert().lin.nominal).is_ok(),
+                None => false,
+            };
+            match (&self.nominal, nominal_ok) {
+                (Some(nd), true) => {
+                    values[l.mee..l.mee + l.n_act * l.n_act].copy_from_slice(&nd.mee);
+                    values[l.u0..l.u0 + l.n_act].copy_from_slice(&nd.u0);
+                }
+                _ => values[l.mee..l.u0 + l.n_act].fill(f64::NAN),
             }
-            _ => values[l.mee..l.u0 + l.n_act].fill(f64::NAN),
+        } else {
+            // the linearisation tables: M̄ee0 is the joint block of M0 at the
+            // nominal (ε = 0) configuration, u0 the tabulated feedforward
+            let p = core.pert();
+            let (tab, joints) = (&p.tab, &p.lin.nominal.joints);
+            let (i, w) = tab.locate(t);
+            for ja in joints {
+                let JointRole::Actuated {
+                    actuator: a,
+                    dof: da,
+                } = ja.role
+                else {
+                    continue;
+                };
+                values[l.u0 + a] = tab.u0.lerp(i, w, a);
+                for jb in joints {
+                    if let JointRole::Actuated {
+                        actuator: b,
+                        dof: db,
+                    } = jb.role
+                    {
+                        values[l.mee + a * l.n_act + b] = tab.m.lerp(i, w, da * tab.n + db);
+                    }
+                }
+            }
         }
         match core {
             Core::Perturbation(p) => p.sample(&mut self.out),

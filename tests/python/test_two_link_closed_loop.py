@@ -164,3 +164,28 @@ def test_script_command_line_prints_the_summary(fmu, tmp_path):
     assert "max |de|" in p.stdout and "wall time" in p.stdout
     data = np.loadtxt(csv, delimiter=",", skiprows=1)
     assert data.shape == (1501, 7)
+
+
+def test_tabulated_decoupling_matrix_and_feedforward_are_exact_on_the_grid_and_close_between(fmu):
+    """exactNominalOutputs = false: Mee/u0 from the linearisation tables (grid 5 ms)
+    equal the rigid-link model at grid points and stay within 0.5 % of the peak between."""
+    from fmpy import simulate_fmu
+
+    out = ["Mee[1,1]", "Mee[1,2]", "Mee[2,2]", "u0[1]", "u0[2]"]
+    res = simulate_fmu(str(fmu), stop_time=1.5, output_interval=0.001, output=out,
+                       start_values={"fidelity": 2, "exactNominalOutputs": False})
+    model = rigid_two_link.RigidTwoLink(EXAMPLE / "scene.toml")
+    peak = [max(abs(model.u0(r["time"])[i]) for r in res) for i in range(2)]
+    off_grid = 0.0
+    for row in res:
+        t = row["time"]
+        m, u = model.mee(t), model.u0(t)
+        on_grid = abs(t / 0.005 - round(t / 0.005)) < 1e-9
+        for i in range(2):
+            err = abs(row[f"u0[{i + 1}]"] - u[i])
+            if on_grid:
+                assert err <= 1e-6 * max(1.0, abs(u[i])), (t, i, row[f"u0[{i + 1}]"], u[i])
+            off_grid = max(off_grid, err / peak[i])
+        for (i, j) in [(0, 0), (0, 1), (1, 1)]:
+            assert row[f"Mee[{i + 1},{j + 1}]"] == pytest.approx(m[i][j], rel=1e-4)
+    assert 0.0 < off_grid < 5e-3
