@@ -20,7 +20,11 @@ class Slave:
     messages: (status, category, message) of every logger call.
     """
 
-    def __init__(self, fmu_path, start=None, stop_time=None, start_time=0.0, logging_on=False):
+    def __init__(self, fmu_path, start=None, stop_time=None, start_time=0.0, logging_on=False,
+                 integers=None, debug_categories=None, instance_name="pytest"):
+        """start: Real start values, integers: Integer/Enumeration start values
+        (both set in initialization mode); debug_categories: enabled with
+        fmi2SetDebugLogging when logging_on."""
         self.md = read_model_description(fmu_path)
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.unzipdir = extract(fmu_path)
@@ -28,7 +32,7 @@ class Slave:
             guid=self.md.guid,
             unzipDirectory=self.unzipdir,
             modelIdentifier=self.md.coSimulation.modelIdentifier,
-            instanceName="pytest",
+            instanceName=instance_name,
         )
         self.messages = []
 
@@ -47,10 +51,14 @@ class Slave:
             pass
         self._callbacks = cb  # keep alive
         self.fmu.instantiate(callbacks=cb, loggingOn=logging_on)
+        if logging_on and debug_categories:
+            self.fmu.setDebugLogging(True, debug_categories)
         self.fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
         self.fmu.enterInitializationMode()
         for name, value in (start or {}).items():
             self.fmu.setReal([self.vr[name]], [value])
+        for name, value in (integers or {}).items():
+            self.fmu.setInteger([self.vr[name]], [value])
         self.fmu.exitInitializationMode()
         self.t = start_time
 

@@ -7,13 +7,12 @@ Run as a script (`python test_mechanism_fmu.py save|load FMU FIDELITY BLOB
 OUT`) it is the worker of the cross-process state test.
 """
 import pathlib
-import shutil
 import subprocess
 import sys
-from ctypes import byref
 
 import numpy as np
 import pytest
+from fmu_util import Slave
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 SCENE = ROOT / "examples" / "one_link" / "scene.toml"
@@ -22,66 +21,19 @@ NONLINEAR, PERTURBATION = 1, 2
 STIFFENING = {"full": 1, "quasiStatic": 2, "noRotation": 3, "static": 4, "noGeometric": 5}
 
 
-class Mechanism:
-    """An instantiated, initialised mechanism FMU with integer parameters."""
+class Mechanism(Slave):
+    """An instantiated, initialised mechanism FMU (fmu_util.Slave) with the
+    integer parameters fidelity and stiffening."""
 
     def __init__(self, fmu_path, fidelity, stiffening="full", logging_on=False):
-        from fmpy import extract, read_model_description
-        from fmpy.fmi2 import (
-            FMU2Slave,
-            calloc,
-            free,
-            fmi2CallbackAllocateMemoryTYPE,
-            fmi2CallbackFreeMemoryTYPE,
-            fmi2CallbackFunctions,
-            fmi2CallbackLoggerTYPE,
-        )
-
-        self.md = read_model_description(fmu_path)
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.unzipdir = extract(fmu_path)
-        self.fmu = FMU2Slave(
-            guid=self.md.guid,
-            unzipDirectory=self.unzipdir,
-            modelIdentifier=self.md.coSimulation.modelIdentifier,
-            instanceName="mechanism",
-        )
-        self.messages = []
-
-        def logger(env, name, status, category, message):
-            self.messages.append((status, category.decode() if category else "", message.decode()))
-
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        from fmpy.logging import addLoggerProxy
-
-        addLoggerProxy(byref(cb))  # formats the variadic message
-        self._cb = cb
-        self.fmu.instantiate(callbacks=cb, loggingOn=logging_on)
-        if logging_on:
-            self.fmu.setDebugLogging(True, ["logSolver"])
-        self.fmu.setupExperiment(startTime=0.0, stopTime=30.0)
-        self.fmu.enterInitializationMode()
-        self.fmu.setInteger([self.vr["fidelity"]], [fidelity])
-        self.fmu.setInteger([self.vr["stiffening"]], [STIFFENING[stiffening]])
-        self.fmu.exitInitializationMode()
-        self.t = 0.0
-
-    def get(self, *names):
-        return self.fmu.getReal([self.vr[n] for n in names])
+        super().__init__(fmu_path, stop_time=30.0, logging_on=logging_on,
+                         integers={"fidelity": fidelity, "stiffening": STIFFENING[stiffening]},
+                         debug_categories=["logSolver"], instance_name="mechanism")
 
     def step(self, h=H):
         status = self.fmu.doStep(currentCommunicationPoint=self.t, communicationStepSize=h)
         self.t += h
         return status
-
-    def close(self):
-        try:
-            self.fmu.freeInstance()
-        finally:
-            shutil.rmtree(self.unzipdir, ignore_errors=True)
 
 
 def drive(fmu, fidelity, n=3000, stiffening="full"):
