@@ -313,30 +313,14 @@ impl Simulator {
 
     /// Actuator inputs u (held constant over the next steps).
     pub fn set_inputs(&mut self, u: &[f64]) -> Result<(), SimError> {
-        if u.len() != self.u.len() || u.iter().any(|v| !v.is_finite()) {
-            return Err(SimError::Input(format!(
-                "expected {} finite actuator inputs, got {:?}",
-                self.u.len(),
-                u
-            )));
-        }
-        self.u.copy_from_slice(u);
-        Ok(())
+        copy_finite(&mut self.u, u, "actuator inputs")
     }
 
     /// Generalised forces f on the DOFs (added to the right-hand side of
     /// M̄ q̈ = …, held constant over the next steps; one per DOF, in the
     /// order of [`Mechanism::dofs`]).
     pub fn set_dof_forces(&mut self, f: &[f64]) -> Result<(), SimError> {
-        if f.len() != self.f_dof.len() || f.iter().any(|v| !v.is_finite()) {
-            return Err(SimError::Input(format!(
-                "expected {} finite DOF forces, got {:?}",
-                self.f_dof.len(),
-                f
-            )));
-        }
-        self.f_dof.copy_from_slice(f);
-        Ok(())
+        copy_finite(&mut self.f_dof, f, "DOF forces")
     }
 
     /// The point of the current iteration matrix (with `h` = the step size it
@@ -634,4 +618,17 @@ impl Simulator {
         self.stats.residual_evaluations += 1;
         self.refresh(h)
     }
+}
+
+/// Copy `src` into `dst` if it has `dst`'s length and only finite values;
+/// otherwise an input error naming `what` (dst unchanged).
+fn copy_finite(dst: &mut [f64], src: &[f64], what: &str) -> Result<(), SimError> {
+    if src.len() != dst.len() || src.iter().any(|v| !v.is_finite()) {
+        return Err(SimError::Input(format!(
+            "expected {} finite {what}, got {src:?}",
+            dst.len()
+        )));
+    }
+    dst.copy_from_slice(src);
+    Ok(())
 }

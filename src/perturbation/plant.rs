@@ -692,6 +692,38 @@ pub struct MechanismInstance {
 const STATE_TAG: f64 = 1.0e6 + 4.0;
 
 impl MechanismInstance {
+    /// The common end of every saved state: the held inputs du, sigma and
+    /// nothing after them; then the core is rebuilt if its configuration
+    /// (`key`, t0) differs from the current one.
+    fn restore_inputs_and_core(
+        &mut self,
+        key: &Key,
+        t0: f64,
+        t_last: f64,
+        next: &mut dyn FnMut(&str) -> Result<f64, PlantError>,
+        bad: &dyn Fn(&str) -> PlantError,
+    ) -> Result<(), PlantError> {
+        let mut du = Vec::with_capacity(self.layout.n_act);
+        for _ in 0..self.layout.n_act {
+            du.push(next("du")?);
+        }
+        let mut sg = Vec::with_capacity(self.layout.n_flex);
+        for _ in 0..self.layout.n_flex {
+            sg.push(next("sigma")?);
+        }
+        if next("end").is_ok() {
+            return Err(bad("trailing values"));
+        }
+        let same = self.key.as_ref() == Some(key)
+            && self.core.as_ref().is_some_and(|c| c.pert().tab.t0 == t0);
+        if !same {
+            self.horizon = self.horizon.max(t_last);
+            self.build(key, t0).map_err(PlantError::new)?;
+        }
+        self.du = du;
+        self.sigma = sg;
+        Ok(())
+    }
     fn read_key(&self, values: &[f64]) -> Result<Key, String> {
         let l = self.layout;
         let fidelity = Fidelity::from_item(values[l.fidelity]).ok_or_else(|| {
@@ -1301,25 +1333,7 @@ impl PlantInstance for MechanismInstance {
             for _ in 0..1 + 4 * r as usize {
                 ami_state.push(next("AMI state")?);
             }
-            let mut du = Vec::new();
-            for _ in 0..self.layout.n_act {
-                du.push(next("du")?);
-            }
-            let mut sg = Vec::new();
-            for _ in 0..self.layout.n_flex {
-                sg.push(next("sigma")?);
-            }
-            if it.next().is_some() {
-                return Err(bad("trailing values"));
-            }
-            let same = self.key.as_ref() == Some(&key)
-                && self.core.as_ref().is_some_and(|c| c.pert().tab.t0 == t0);
-            if !same {
-                self.horizon = self.horizon.max(t_last);
-                self.build(&key, t0).map_err(PlantError::new)?;
-            }
-            self.du = du;
-            self.sigma = sg;
+            self.restore_inputs_and_core(&key, t0, t_last, &mut next, &bad)?;
             let Some(Core::Ami(a)) = self.core.as_mut() else {
                 return Err(bad("AMI core"));
             };
@@ -1381,26 +1395,7 @@ impl PlantInstance for MechanismInstance {
             };
             nl_extra = Some((x, xd, u, mp));
         }
-        let mut du = Vec::new();
-        for _ in 0..self.layout.n_act {
-            du.push(next("du")?);
-        }
-        let mut sg = Vec::new();
-        for _ in 0..self.layout.n_flex {
-            sg.push(next("sigma")?);
-        }
-        if it.next().is_some() {
-            return Err(bad("trailing values"));
-        }
-        // rebuild the core if its configuration differs
-        let same = self.key.as_ref() == Some(&key)
-            && self.core.as_ref().is_some_and(|c| c.pert().tab.t0 == t0);
-        if !same {
-            self.horizon = self.horizon.max(t_last);
-            self.build(&key, t0).map_err(PlantError::new)?;
-        }
-        self.du = du;
-        self.sigma = sg;
+        self.restore_inputs_and_core(&key, t0, t_last, &mut next, &bad)?;
         let core = self.core.as_mut().expect("core");
         core.pert_mut()
             .cover(t_last)
