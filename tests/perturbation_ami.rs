@@ -30,15 +30,9 @@ fn model(scene: &str, t_end: f64, grid: f64) -> MechanismModel {
 
 /// Set parameters by name, run with communication step h to t_end.
 fn run(m: &MechanismModel, params: &[(&str, f64)], h: f64, t_end: f64) -> Run {
-    let d = m.description();
     let mut values = m.start_values();
     for (name, v) in params {
-        let vr = d
-            .variables
-            .iter()
-            .position(|x| x.name == *name)
-            .unwrap_or_else(|| panic!("no variable {name}"));
-        values[vr] = *v;
+        values[vr(m, name)] = *v;
     }
     let mut inst = m.instantiate();
     inst.initialize(0.0, &mut values).expect("initialize");
@@ -58,9 +52,7 @@ fn run(m: &MechanismModel, params: &[(&str, f64)], h: f64, t_end: f64) -> Run {
 
 fn vr(m: &MechanismModel, name: &str) -> usize {
     m.description()
-        .variables
-        .iter()
-        .position(|x| x.name == name)
+        .value_reference(name)
         .unwrap_or_else(|| panic!("no variable {name}"))
 }
 

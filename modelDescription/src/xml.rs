@@ -71,6 +71,12 @@ fn real_str(x: f64) -> String {
 }
 
 impl ModelDescription {
+    /// The value reference (= position in [`ModelDescription::variables`]) of
+    /// the variable called `name`, if there is one.
+    pub fn value_reference(&self, name: &str) -> Option<usize> {
+        self.variables.iter().position(|v| v.name == name)
+    }
+
     /// Value references (0-based) of the `<InitialUnknowns>`: outputs with
     /// initial approx or calculated and every calculated parameter, sorted.
     pub fn initial_unknowns(&self) -> Vec<usize> {

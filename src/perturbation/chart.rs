@@ -62,7 +62,7 @@ struct Trace {
 }
 
 fn set(values: &mut [f64], d: &model_description::ModelDescription, name: &str, v: f64) {
-    if let Some(i) = d.variables.iter().position(|x| x.name == name) {
+    if let Some(i) = d.value_reference(name) {
         values[i] = v;
     }
 }
