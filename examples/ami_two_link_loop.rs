@@ -6,6 +6,7 @@
 //!
 //!   cargo run --release --example ami_two_link_loop [N] [correction: 1 MDM, 2 MAM]
 
+use flexplant::control::{DecoupledPid, PidGains};
 use flexplant::perturbation::plant::MechanismModel;
 use flexplant::plant::{NoLog, PlantModel};
 use flexplant::scene::Scene;
@@ -17,18 +18,14 @@ struct Run {
 
 fn vr(m: &MechanismModel, name: &str) -> usize {
     m.description()
-        .variables
-        .iter()
-        .position(|x| x.name == name)
+        .value_reference(name)
         .unwrap_or_else(|| panic!("no variable {name}"))
 }
 
 /// Closed loop of closed_loop.py: ω_b = 12 rad/s, ζ = 0.8, h = 1 ms.
 fn run(m: &MechanismModel, params: &[(&str, f64)], t_end: f64) -> Run {
     let h = 1e-3;
-    let (wb, zeta) = (12.0, 0.8);
-    let (kp, kd) = (wb * wb, 2.0 * zeta * wb);
-    let ki = kp * wb / 10.0;
+    let mut pid = DecoupledPid::new(2, PidGains::from_bandwidth(12.0, 0.8), h);
     let mut values = m.start_values();
     for (name, v) in params {
         values[vr(m, name)] = *v;
@@ -45,7 +42,6 @@ fn run(m: &MechanismModel, params: &[(&str, f64)], t_end: f64) -> Run {
     let mut inst = m.instantiate();
     inst.initialize(0.0, &mut values).expect("initialize");
     let steps = (t_end / h).round() as usize;
-    let (mut integral, mut prev) = ([0.0; 2], [0.0; 2]);
     let mut r = Run {
         de: Vec::new(),
         tip: Vec::new(),
@@ -57,18 +53,16 @@ fn run(m: &MechanismModel, params: &[(&str, f64)], t_end: f64) -> Run {
         if k == steps {
             break;
         }
-        let mut v = [0.0; 2];
+        let mee = mee_i.map(|i| values[i]);
+        let mut du = [0.0; 2];
+        pid.update(&de, &mee, &mut du);
         for i in 0..2 {
-            integral[i] += de[i] * h;
-            let d = if k == 0 { 0.0 } else { (de[i] - prev[i]) / h };
-            v[i] = kp * de[i] + ki * integral[i] + kd * d;
+            values[du_i[i]] = du[i];
         }
-        prev = de;
-        for i in 0..2 {
-            values[du_i[i]] = -(values[mee_i[2 * i]] * v[0] + values[mee_i[2 * i + 1]] * v[1]);
+        if let Err(e) = inst.do_step(k as f64 * h, h, &mut values, &mut NoLog) {
+            println!("  stopped at t = {:.3} s: {e:?}", k as f64 * h);
+            break;
         }
-        inst.do_step(k as f64 * h, h, &mut values, &mut NoLog)
-            .expect("step");
     }
     r
 }

@@ -6,10 +6,12 @@
 //! - [`ltv`]: the tabulated linear time-varying plant (`kind = "ltv"`);
 //! - [`integrator`]: generalised-α for M q̈ + C q̇ + K q = f;
 //! - [`fmi`]: the FMI 2.0 C ABI, a thin gate over [`plant`];
-//! - [`cli`]: the `flexplant` command line.
+//! - [`cli`]: the `flexplant` command line;
+//! - [`control`]: the discrete decoupled PID the examples close the loop with.
 
 pub mod ami;
 pub mod cli;
+pub mod control;
 pub mod engine;
 pub mod fmi;
 pub mod integrator;

@@ -43,21 +43,30 @@
 //! Static correction of the joint coupling (modal truncation augmentation,
 //! [`modal::ModalTrack::augmented`]): with the joints physical, the truncated
 //! joints-locked modes miss the quasi-static response of ε to the joint
-//! accelerations (load −M0,εe δë), so the joint rows integrate with too stiff
-//! an arm. MAM corrects only the output δq_ε, not what the joint equations
-//! see, and the missing flexibility is not small: on the two-link closed loop
-//! (`examples/two_link_planar`, sampled PID at 1 ms, no Kp) the loop around
-//! the plain modal model with n = 2, 3, 4 modes is unstable (n = 4: an
-//! oscillation growing ×2 per 0.15 s, 0.26 mrad at 1.5 s), while the full
-//! model and n ≥ 5 are stable. The remedy is to add to the n modes one
-//! vector per joint DOF, ψ_p = K_S,εε⁻¹ M0,εp(t), M0-orthonormalised
+//! accelerations (load −M0,εe δë), so the joint rows integrate with a wrong
+//! high-frequency joint impedance: the joint-dominated modes of the reduced
+//! model (joints free) land at frequencies set by the truncation (n = 3:
+//! 559, 1151, 3032 rad/s; full model: 559, 1149, 2782, 3310, 6959 … rad/s).
+//! MAM corrects only the output δq_ε, not what the joint equations see. On
+//! the two-link closed loop (`examples/two_link_planar`, PID sampled at 1 ms,
+//! Nyquist 3142 rad/s, no Kp) the loop around the plain modal model with
+//! n = 3 or 4 modes is unstable (stopped as diverged by the validity bounds
+//! of the perturbation, `tests/ami_two_link_closed_loop.rs`), while the full
+//! model and n = 1, 2, ≥ 5 are stable. The remedy is to add to the n modes
+//! one vector per joint DOF, ψ_p = K_S,εε⁻¹ M0,εp(t), M0-orthonormalised
 //! against Φ(t) at every grid time (ψ(t) is smooth: no tracking needed) and
 //! differentiated like Φ. The `ami` fidelity of the mechanism FMU does this
 //! for `modeCorrection = acceleration` when the joints are physical (the
 //! reduced model then has |P| + n + |P| coordinates; `modeCorrection =
-//! displacement` keeps the plain modal basis): δe and tip agree with the
-//! perturbation fidelity to < 1e-4 mrad and 1e-4 mm for n = 2…6 on that loop
-//! (n = 1 + 2 vectors: that loop is unstable; examples/ami_two_link_loop.rs).
+//! displacement` keeps the plain modal basis): the loop is stable for every
+//! n ≥ 1 and δe agrees with the perturbation fidelity to 0.0014 mrad (n = 1)
+//! and 0.0005 mrad (n = 2…6), against a perturbation-vs-nonlinear gap of
+//! 0.0063 mrad (`examples/ami_two_link_loop.rs`).
+//!
+//! Held inputs: [`stepper::AmiIntegrator::step`] re-solves z̈ for the new
+//! input at the start of every communication step (as [`crate::ltv`] does),
+//! so the response to a zero-order-hold input is second-order accurate in
+//! the step (`tests/perturbation_held_input.rs`).
 
 pub mod mam;
 pub mod modal;

@@ -108,6 +108,13 @@ impl AmiIntegrator {
         self.state.t
     }
 
+    /// Go back to a state of this integrator taken earlier ([`Self::state`]
+    /// copied with [`GenAlphaState::copy_from`]). No allocation.
+    pub fn rollback(&mut self, s: &GenAlphaState) {
+        self.state.copy_from(s);
+        self.good.copy_from(s);
+    }
+
     fn read_inputs(&mut self, u: &[f64]) -> Result<(), String> {
         if u.len() != self.u.len() {
             return Err(format!("expected {} inputs, got {}", self.u.len(), u.len()));
@@ -185,7 +192,8 @@ impl AmiIntegrator {
     }
 
     /// Integrate from `t` to exactly `t + h` in ceil(h/max_step) equal
-    /// sub-steps with the input `u` held. No allocation. On bad input nothing
+    /// sub-steps with the input `u` held (z̈ first re-solved for `u` at t).
+    /// No allocation. On bad input nothing
     /// is integrated ([`StepError::Input`]); on a singular or non-finite
     /// sub-step the state is rolled back to the last good sub-step
     /// ([`StepError::Diverged`]).
@@ -210,6 +218,20 @@ impl AmiIntegrator {
         let n_sub = n_sub as usize;
         let h_sub = h / n_sub as f64;
         self.state.t = t;
+        // z̈ jumps with the held input at the communication point (second-order
+        // response to a zero-order-hold input, as in `LtvInstance`)
+        let sys = ReducedSystem {
+            tables: &self.tables,
+            model: &self.model,
+            u: &self.u,
+            buf: &self.buf,
+        };
+        if let Err(e) = self.stepper.reaccelerate(&sys, &mut self.state) {
+            return Err(StepError::Diverged {
+                time: t,
+                message: format!("re-solving the modal accelerations for the new inputs: {e}"),
+            });
+        }
         for j in 1..=n_sub {
             let t_next = if j == n_sub {
                 t + h

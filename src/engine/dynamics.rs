@@ -797,6 +797,12 @@ impl TangentWork {
             r: vec![0.0; n],
         }
     }
+
+    /// The residual R(q, q̇, q̈, inp) at the point of the last
+    /// [`tangent_parts`] (re-solved there in f64).
+    pub fn residual(&self) -> &[f64] {
+        &self.r
+    }
 }
 
 /// M0, C0, K at (q, q̇, q̈): `ev` must hold converged f64 kinematics near

@@ -24,7 +24,7 @@ use std::fmt;
 use std::sync::Arc;
 
 use super::dense::Lu;
-use super::dynamics::{tangent, Evaluator, Inputs, Tangent, TangentWork};
+use super::dynamics::{tangent, tangent_parts, Evaluator, Inputs, Tangent, TangentWork};
 use super::kinematics::KinematicsError;
 use super::model::Mechanism;
 use crate::integrator::GenAlphaParams;
@@ -141,6 +141,11 @@ pub struct Simulator {
     tan: Tangent,
     s: Vec<f64>,
     lu: Lu<f64>,
+    /// M0 at the current state and its LU (for the consistent accelerations,
+    /// [`Simulator::reaccelerate`]); kept apart from `tan`/`lu`, which belong
+    /// to the modified-Newton iteration matrix.
+    tan_m: Tangent,
+    lu_m: Lu<f64>,
     /// h the factorised matrix belongs to (NaN: none).
     lu_h: f64,
     r: Vec<f64>,
@@ -200,6 +205,8 @@ impl Simulator {
             tan: Tangent::new(n),
             s: vec![0.0; n * n],
             lu: Lu::new(n),
+            tan_m: Tangent::new(n),
+            lu_m: Lu::new(n),
             lu_h: f64::NAN,
             r: zero.clone(),
             f_dof: zero.clone(),
@@ -234,9 +241,10 @@ impl Simulator {
 
     fn reinitialize(&mut self, t: f64) -> Result<(), SimError> {
         let mech = self.mech.clone();
-        let n = mech.n_dofs();
         self.state.t = t;
         self.state.qdd.fill(0.0);
+        self.state.a.fill(0.0);
+        self.reaccelerate()?;
         let inp = Inputs {
             t,
             u: &self.u,
@@ -245,37 +253,58 @@ impl Simulator {
         let st = &mut self.state;
         self.ev
             .residual(&mech, &st.q, &st.qd, &st.qdd, inp, &mut self.r)?;
-        for (r, f) in self.r.iter_mut().zip(&self.f_dof) {
-            *r -= f;
-        }
-        tangent(
-            &mech,
+        st.x.copy_from_slice(&self.ev.kin.x);
+        st.xd.copy_from_slice(&self.ev.kin.xd);
+        self.lu_h = f64::NAN;
+        self.mp.valid = false;
+        self.prev = self.state.clone();
+        Ok(())
+    }
+
+    /// Consistent accelerations for the held inputs at the current state:
+    /// q̈ ← q̈ + Δ, a ← a + Δ with M0 Δ = −(R(q, q̇, q̈, u) − f), exact because
+    /// R is linear in q̈. Call it after the inputs jumped at a communication
+    /// point (zero-order hold): the generalised-α history a − q̈ is kept and
+    /// the response to the held input is second-order accurate (without it,
+    /// first order). Costs one residual, one M0 (n directional derivatives)
+    /// and one LU; allocates nothing; leaves the iteration matrix and the
+    /// evaluator's kinematics untouched. Error (state unchanged): a singular
+    /// M0 or a kinematics failure.
+    pub fn reaccelerate(&mut self) -> Result<(), SimError> {
+        let n = self.mech.n_dofs();
+        let inp = Inputs {
+            t: self.state.t,
+            u: &self.u,
+            load_scale: 1.0,
+        };
+        let st = &self.state;
+        tangent_parts(
+            &self.mech,
             &self.ev,
             &mut self.tw,
             &st.q,
             &st.qd,
             &st.qdd,
             inp,
-            &mut self.tan,
+            [false, false, true],
+            &mut self.tan_m,
         )?;
-        self.stats.tangent_evaluations += 1;
-        let mut lu = Lu::new(n);
-        lu.factor(&self.tan.m).map_err(|_| SimError::Singular {
-            time: t,
-            what: "mass matrix M0 (a DOF without inertia?)",
-        })?;
+        self.lu_m
+            .factor(&self.tan_m.m)
+            .map_err(|_| SimError::Singular {
+                time: self.state.t,
+                what: "mass matrix M0 (a DOF without inertia?)",
+            })?;
+        let r = self.tw.residual();
         for i in 0..n {
-            st.qdd[i] = -self.r[i];
+            self.dx[i] = self.f_dof[i] - r[i];
         }
-        lu.solve(&mut st.qdd);
-        st.a.copy_from_slice(&st.qdd);
-        self.ev
-            .residual(&mech, &st.q, &st.qd, &st.qdd, inp, &mut self.r)?;
-        st.x.copy_from_slice(&self.ev.kin.x);
-        st.xd.copy_from_slice(&self.ev.kin.xd);
-        self.lu_h = f64::NAN;
-        self.mp.valid = false;
-        self.prev = self.state.clone();
+        self.lu_m.solve(&mut self.dx);
+        let st = &mut self.state;
+        for i in 0..n {
+            st.qdd[i] += self.dx[i];
+            st.a[i] += self.dx[i];
+        }
         Ok(())
     }
 

@@ -34,7 +34,7 @@ use std::time::Instant;
 use crate::ami::{AmiConfig, AmiIntegrator, AmiTables, Correction, ModalTrack, TrackEventKind};
 use crate::engine::dynamics::{Evaluator, Inputs};
 use crate::engine::model::{DofKind, Mechanism};
-use crate::integrator::GenAlphaParams;
+use crate::integrator::{GenAlphaParams, GenAlphaState};
 use crate::ltv::data::{LtvData, Table};
 use crate::plant::StepError;
 
@@ -240,6 +240,10 @@ pub struct AmiCore {
     pub integ: AmiIntegrator,
     u: Vec<f64>,
     dq: Vec<f64>,
+    /// The modal state at the start of the communication step (rollback).
+    start: GenAlphaState,
+    /// The parameter `modes` (without the static-correction vectors).
+    modes: usize,
 }
 
 impl AmiCore {
@@ -288,6 +292,8 @@ impl AmiCore {
         let mut core = AmiCore {
             pert,
             shared,
+            start: integ.state().clone(),
+            modes,
             integ,
             u: vec![0.0; m],
             dq: vec![0.0; n],
@@ -324,6 +330,7 @@ impl AmiCore {
                 self.pert.tab.t0
             )));
         }
+        self.start.copy_from(self.integ.state());
         let u = std::mem::take(&mut self.u);
         let r = self.integ.step(t, h, max_step, &u);
         self.u = u;
@@ -331,7 +338,22 @@ impl AmiCore {
         self.sync().map_err(|message| StepError::Diverged {
             time: t + h,
             message,
-        })
+        })?;
+        // a diverging modal solution (e.g. an unstable sampled loop around a
+        // truncated model) is stopped where the first-order perturbation
+        // loses its meaning, like the perturbation fidelity's (checked at
+        // the communication points; the state goes back to t)
+        if let Some(why) = self.pert.bound_violation() {
+            let message = self.pert.divergence_message(t + h, &why);
+            self.integ.rollback(&self.start);
+            self.sync()
+                .map_err(|message| StepError::Diverged { time: t, message })?;
+            return Err(StepError::Diverged {
+                time: t,
+                message: format!("fidelity ami, modes = {}: {message}", self.modes),
+            });
+        }
+        Ok(())
     }
 
     /// Refresh the perturbation state from the modal state (after

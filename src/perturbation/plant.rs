@@ -29,6 +29,15 @@
 //! affects them (grid) recomputes them; changing the variant, Kp or ρ∞ only
 //! rebuilds the mode table and the stepper. The nonlinear fidelity applies
 //! u = u0(t) + δu_d − Kp (e − e0(t)) to the nonlinear engine.
+//!
+//! Held inputs: `du[i]` and `sigma[j]` are held over the communication step
+//! (zero-order hold). Every fidelity re-solves its accelerations for the new
+//! inputs at the start of `fmi2DoStep` (the nonlinear one costs one extra
+//! mass matrix and rigid inverse dynamics per communication step; the
+//! quasi-static variants are left as they are), so the response is
+//! second-order accurate in `maxStep` (`tests/perturbation_held_input.rs`).
+//! The nonlinear fidelity's Kp term uses δe at the start of each sub-step
+//! (explicit).
 
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]
@@ -1114,8 +1123,11 @@ impl PlantInstance for MechanismInstance {
         let result = match core {
             Core::Perturbation(p) => {
                 p.set_inputs(&self.du, &self.sigma);
-                let mut r = Ok(());
-                for j in 1..=n_sub {
+                let mut r = p.reaccelerate().map_err(|d| StepError::Diverged {
+                    time: d.time,
+                    message: d.message,
+                });
+                for j in (1..=n_sub).take_while(|_| r.is_ok()) {
                     let t_next = if j == n_sub {
                         t_end
                     } else {
@@ -1152,22 +1164,11 @@ impl PlantInstance for MechanismInstance {
                 if let Err(e) = nl.sim.set_dof_forces(&nl.f_dof) {
                     return Err(StepError::Input(e.to_string()));
                 }
-                for j in 1..=n_sub {
+                // u = u0(t_ff) + δu − Kp (e − e0)(t_now) [N m], held over a
+                // sub-step: the exact feedforward at t_ff, not the grid's
+                let mut hold = |nl: &mut Nonlinear, t_ff: f64| -> Result<(), String> {
                     let t_now = nl.sim.state().t;
-                    let t_next = if j == n_sub {
-                        t_end
-                    } else {
-                        t + h_sub * j as f64
-                    };
-                    // the exact feedforward at the end of the sub-step
-                    // (the implicit step's evaluation time), not the grid's
-                    if let Err(e) = nd.eval(t_next, &p.lin.nominal) {
-                        r = Err(StepError::Diverged {
-                            time: t_now,
-                            message: e,
-                        });
-                        break;
-                    }
+                    nd.eval(t_ff, &p.lin.nominal)?;
                     for a in 0..nl.u.len() {
                         nl.u[a] = nd.u0[a] + self.du[a];
                     }
@@ -1178,14 +1179,38 @@ impl PlantInstance for MechanismInstance {
                             nl.u[actuator] -= p.config().kp[actuator] * de;
                         }
                     }
-                    let good = nl.sim.state().t;
-                    let res = nl
-                        .sim
-                        .set_inputs(&nl.u)
-                        .and_then(|_| advance(&mut nl.sim, t_next - t_now, 6));
-                    if let Err(e) = res {
+                    nl.sim.set_inputs(&nl.u).map_err(|e| e.to_string())
+                };
+                // q̈ jumps with the held inputs at the communication point
+                let t_now = nl.sim.state().t;
+                if let Err(e) = hold(nl, t_now).and_then(|_| {
+                    nl.sim.reaccelerate().map_err(|e| {
+                        format!("re-solving the accelerations for the new inputs: {e}")
+                    })
+                }) {
+                    r = Err(StepError::Diverged {
+                        time: t_now,
+                        message: e,
+                    });
+                }
+                for j in (1..=n_sub).take_while(|_| r.is_ok()) {
+                    let t_now = nl.sim.state().t;
+                    let t_next = if j == n_sub {
+                        t_end
+                    } else {
+                        t + h_sub * j as f64
+                    };
+                    // the implicit step's evaluation time: the sub-step's end
+                    if let Err(e) = hold(nl, t_next) {
                         r = Err(StepError::Diverged {
-                            time: good,
+                            time: t_now,
+                            message: e,
+                        });
+                        break;
+                    }
+                    if let Err(e) = advance(&mut nl.sim, t_next - t_now, 6) {
+                        r = Err(StepError::Diverged {
+                            time: t_now,
                             message: format!("nonlinear step to t = {t_next} s failed: {e}"),
                         });
                         break;

@@ -297,13 +297,9 @@ impl Perturbation {
         self.flexible.iter().filter(|f| **f).count()
     }
 
-    /// δq = δq̇ = 0 at t0, consistent accelerations (for the quasi-static
-    /// variants: q̈ = 0 on flexible DOFs and M0ee q̈e = f_e − K_e δq on the
-    /// joints).
-    pub fn reset(&mut self, t0: f64) -> Result<(), PerturbationError> {
-        self.state = GenAlphaState::zeros(self.tab.n);
-        self.state.t = t0;
-        self.stepper.reset_cache();
+    /// The stepper, the state and the system with the held inputs, borrowed
+    /// together.
+    fn parts(&mut self) -> (&mut GenAlpha, &mut GenAlphaState, System<'_>) {
         let sys = System {
             tab: &self.tab,
             terms: self.terms,
@@ -312,14 +308,25 @@ impl Perturbation {
             excitation: self.cfg.internal_excitation,
             input: &self.input,
         };
-        if self.terms.flexible_dynamics {
-            self.stepper
-                .initialize(&sys, &mut self.state)
+        (&mut self.stepper, &mut self.state, sys)
+    }
+
+    /// δq = δq̇ = 0 at t0, consistent accelerations (for the quasi-static
+    /// variants: q̈ = 0 on flexible DOFs and M0ee q̈e = f_e − K_e δq on the
+    /// joints).
+    pub fn reset(&mut self, t0: f64) -> Result<(), PerturbationError> {
+        self.state = GenAlphaState::zeros(self.tab.n);
+        self.state.t = t0;
+        self.stepper.reset_cache();
+        let (stepper, state, sys) = self.parts();
+        if sys.terms.flexible_dynamics {
+            stepper
+                .initialize(&sys, state)
                 .map_err(|e| PerturbationError(format!("initialisation: {e}")))?;
         } else {
             // joint block only (flexible rows are algebraic)
-            let n = self.tab.n;
-            let joints: Vec<usize> = (0..n).filter(|&k| !self.flexible[k]).collect();
+            let n = sys.tab.n;
+            let joints: Vec<usize> = (0..n).filter(|&k| !sys.flexible[k]).collect();
             let nj = joints.len();
             if nj > 0 {
                 let (mut m, mut c, mut k, mut f) = (
@@ -344,8 +351,8 @@ impl Perturbation {
                 })?;
                 crate::integrator::lu_solve(&a, nj, &piv, &mut b);
                 for (r, &i) in joints.iter().enumerate() {
-                    self.state.qdd[i] = b[r];
-                    self.state.a[i] = b[r];
+                    state.qdd[i] = b[r];
+                    state.a[i] = b[r];
                 }
             }
         }
@@ -369,6 +376,25 @@ impl Perturbation {
         }
     }
 
+    /// Re-solve δq̈ at the state's time for the held inputs, after they jumped
+    /// at a communication point ([`GenAlpha::reaccelerate`]: a shifted by
+    /// the same change). Without it the response to a held (zero-order-hold)
+    /// input is only first-order accurate in the step. The quasi-static
+    /// variants (no inertia on the flexible DOFs, M0 singular) are left as
+    /// they are: their response to input jumps stays first order. No
+    /// allocation; error (state unchanged): a singular M0.
+    pub fn reaccelerate(&mut self) -> Result<(), Diverged> {
+        if !self.terms.flexible_dynamics {
+            return Ok(());
+        }
+        let (stepper, state, sys) = self.parts();
+        let t = state.t;
+        stepper.reaccelerate(&sys, state).map_err(|e| Diverged {
+            time: t,
+            message: format!("re-solving the accelerations for the new inputs at t = {t} s: {e}"),
+        })
+    }
+
     /// Make sure the tables (and mode table) cover `t_end` (allocates when
     /// they must grow).
     pub fn cover(&mut self, t_end: f64) -> Result<(), PerturbationError> {
@@ -385,32 +411,12 @@ impl Perturbation {
     /// the offending DOF and the lowest (negative) stiffness eigenvalue.
     pub fn step(&mut self, h: f64, t_next: f64) -> Result<(), Diverged> {
         self.good.copy_from(&self.state);
-        let sys = System {
-            tab: &self.tab,
-            terms: self.terms,
-            flexible: &self.flexible,
-            kp_dof: &self.kp_dof,
-            excitation: self.cfg.internal_excitation,
-            input: &self.input,
-        };
-        let res = self.stepper.step_h(&sys, &mut self.state, h, t_next);
+        let (stepper, state, sys) = self.parts();
+        let res = stepper.step_h(&sys, state, h, t_next);
         let failure = match res {
             Err(e) => Some(e.to_string()),
             Ok(()) if !self.state.is_finite() => Some("the state became non-finite".to_string()),
-            Ok(()) => self
-                .state
-                .q
-                .iter()
-                .enumerate()
-                .find(|(k, v)| v.abs() > self.bounds[*k])
-                .map(|(k, v)| {
-                    format!(
-                        "|{}| = {:.4} exceeds the bound {:.4} of the first-order perturbation",
-                        self.dof_names[k],
-                        v.abs(),
-                        self.bounds[k]
-                    )
-                }),
+            Ok(()) => self.bound_violation(),
         };
         match failure {
             None => Ok(()),
@@ -425,7 +431,28 @@ impl Perturbation {
         }
     }
 
-    fn divergence_message(&self, t: f64, why: &str) -> String {
+    /// The first DOF of the state whose |δq| exceeds its validity bound
+    /// ([`validity_bounds`]: a diverging state), as a message; None if all
+    /// lie within.
+    pub fn bound_violation(&self) -> Option<String> {
+        self.state
+            .q
+            .iter()
+            .enumerate()
+            .find(|(k, v)| v.is_nan() || v.abs() > self.bounds[*k])
+            .map(|(k, v)| {
+                format!(
+                    "|{}| = {:.4} exceeds the bound {:.4} of the first-order perturbation",
+                    self.dof_names[k],
+                    v.abs(),
+                    self.bounds[k]
+                )
+            })
+    }
+
+    /// "perturbation diverged in the step to t: why; what the stiffness
+    /// eigenvalues say" (the first negative ω² along the tables, if any).
+    pub fn divergence_message(&self, t: f64, why: &str) -> String {
         let (i, _) = self.tab.locate(t);
         let neg = self.modes.first_negative(i + 1);
         let stiff = match neg {
