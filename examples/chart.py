@@ -4,10 +4,13 @@
 usage: python3 examples/chart.py DIR
 
 Reads DIR/chart.csv (written by `flexplant chart SCENE --out DIR`, columns
-method, modes, err_vs_nonlinear_m, err_vs_perturbation_m, cpu_s) and writes
-DIR/chart.png: left, the maximum tip error [m] versus the number of modes
-(AMI by MDM, MAM, frozen-mode MAM, each against the nonlinear run (solid) and
-against the perturbation run (dotted); perturbation as a dashed line);
+method, modes, err_vs_nonlinear_m, err_vs_perturbation_m, err_v_vs_nonlinear_m,
+err_v_vs_perturbation_m, cpu_s) and writes DIR/chart.png: left, the maximum
+transverse tip error |P.v - P.v_ref| [m] versus the number of modes (AMI by
+MDM, MAM, frozen-mode MAM, each against the nonlinear run (solid) and against
+the perturbation run (dotted); perturbation vs nonlinear as a dashed line; the
+position errors in the CSV also hold the second-order foreshortening that no
+first-order model has, see `flexplant chart`);
 right, the CPU time [s] of each run versus the number of modes (perturbation
 and nonlinear as dashed lines). Needs matplotlib (e.g. in the project venv:
 target/venv/bin/pip install matplotlib).
@@ -32,8 +35,8 @@ def main(directory):
         if not sel:
             continue
         n = [int(r["modes"]) for r in sel]
-        enl = [float(r["err_vs_nonlinear_m"]) for r in sel]
-        epm = [float(r["err_vs_perturbation_m"]) for r in sel]
+        enl = [float(r["err_v_vs_nonlinear_m"]) for r in sel]
+        epm = [float(r["err_v_vs_perturbation_m"]) for r in sel]
         cpu = [float(r["cpu_s"]) for r in sel]
         if method.startswith("ami"):
             ax1.semilogy(n, enl, "o-", color=color, label=f"{method} vs nonlinear")
@@ -44,7 +47,7 @@ def main(directory):
                 ax1.axhline(enl[0], ls="--", color=color, label="perturbation vs nonlinear")
             ax2.axhline(cpu[0], ls="--", color=color, label=method)
     ax1.set_xlabel("number of modes n")
-    ax1.set_ylabel("max tip error [m]")
+    ax1.set_ylabel("max tip transverse error [m]")
     ax1.legend(fontsize=7)
     ax2.set_xlabel("number of modes n")
     ax2.set_ylabel("CPU time of the run [s]")

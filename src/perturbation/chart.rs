@@ -8,15 +8,24 @@
 //! `nonlinear` (the reference), `perturbation`, and `ami` with n = 1 …
 //! min(`--max-modes` (12), |S|) modes by MDM, MAM and frozen-mode MAM.
 //!
-//! Error of a run: max over the communication times of the distance
-//! |(P.dx, P.dy)_run − (P.dx, P.dy)_ref| [m] of the first output point P,
-//! against the nonlinear run and against the perturbation run. CPU time
+//! Errors of a run, each against the nonlinear run and against the
+//! perturbation run, max over the communication times, of the first output
+//! point P: the **position error** |(P.dx, P.dy)_run − (P.dx, P.dy)_ref| [m]
+//! and the **transverse error** |P.v_run − P.v_ref| [m] (the deflection
+//! across the joint-to-P line, [`super::plant`]). Against the nonlinear run
+//! the position error of every first-order model includes the second-order
+//! radial foreshortening of the deflected link (≈ v²/L: 19 mm on the
+//! one-link spin-up, where tip.v agrees to 0.5 mm), which no number of
+//! modes removes; the transverse error is the one that shows the modal
+//! convergence towards the nonlinear model, and the SVG's error panel plots
+//! it. CPU time
 //! [s]: the stepping loop only (the initialisation — tables, modal analysis,
 //! shared by the AMI runs — is reported separately in the summary).
 //!
 //! Files in DIR: `chart.csv` (columns `method,modes,err_vs_nonlinear_m,
-//! err_vs_perturbation_m,cpu_s`), `chart.svg` (two panels: error vs n on a
-//! log axis, CPU time vs n). A PNG: `python3 examples/chart.py DIR`
+//! err_vs_perturbation_m,err_v_vs_nonlinear_m,err_v_vs_perturbation_m,
+//! cpu_s`), `chart.svg` (two panels: transverse error vs nonlinear against n
+//! on a log axis, CPU time vs n). A PNG: `python3 examples/chart.py DIR`
 //! (matplotlib, reads chart.csv).
 
 use std::fmt::Write as _;
@@ -50,15 +59,30 @@ pub struct ChartRow {
     pub method: String,
     /// Mode count (the number of DOFs for the non-modal methods).
     pub modes: usize,
+    /// Max position error [m] against the nonlinear / perturbation run.
     pub err_vs_nonlinear: f64,
     pub err_vs_perturbation: f64,
+    /// Max transverse (P.v) error [m] against the nonlinear / perturbation run.
+    pub err_v_vs_nonlinear: f64,
+    pub err_v_vs_perturbation: f64,
+    /// CPU time of the stepping [s].
     pub cpu: f64,
 }
 
-/// Result of one run: tip deviations per communication time and CPU time.
+/// Result of one run: tip deviations (P.dx, P.dy) [m] and transverse
+/// deflection P.v [m] per communication time, and CPU time [s].
 struct Trace {
     tip: Vec<(f64, f64)>,
+    v: Vec<f64>,
     cpu: f64,
+}
+
+/// Value references of the first output point's P.dx, P.dy, P.v.
+#[derive(Clone, Copy)]
+struct Point {
+    dx: usize,
+    dy: usize,
+    v: usize,
 }
 
 fn set(values: &mut [f64], d: &model_description::ModelDescription, name: &str, v: f64) {
@@ -73,7 +97,7 @@ fn simulate(
     kp: &[f64],
     h: f64,
     steps: usize,
-    tip: (usize, usize),
+    tip: Point,
 ) -> Result<Trace, String> {
     let d = m.description();
     let mut values = m.start_values();
@@ -89,18 +113,24 @@ fn simulate(
     let mut inst = m.instantiate();
     inst.initialize(0.0, &mut values)
         .map_err(|e| e.to_string())?;
-    let mut out = Vec::with_capacity(steps + 1);
-    out.push((values[tip.0], values[tip.1]));
+    let mut trace = Trace {
+        tip: Vec::with_capacity(steps + 1),
+        v: Vec::with_capacity(steps + 1),
+        cpu: 0.0,
+    };
+    let record = |trace: &mut Trace, values: &[f64]| {
+        trace.tip.push((values[tip.dx], values[tip.dy]));
+        trace.v.push(values[tip.v]);
+    };
+    record(&mut trace, &values);
     let start = Instant::now();
     for k in 0..steps {
         inst.do_step(k as f64 * h, h, &mut values, &mut NoLog)
             .map_err(|e| format!("{e:?}"))?;
-        out.push((values[tip.0], values[tip.1]));
+        record(&mut trace, &values);
     }
-    Ok(Trace {
-        tip: out,
-        cpu: start.elapsed().as_secs_f64(),
-    })
+    trace.cpu = start.elapsed().as_secs_f64();
+    Ok(trace)
 }
 
 fn max_distance(a: &Trace, b: &Trace) -> f64 {
@@ -109,6 +139,26 @@ fn max_distance(a: &Trace, b: &Trace) -> f64 {
         .zip(&b.tip)
         .map(|(p, q)| ((p.0 - q.0).powi(2) + (p.1 - q.1).powi(2)).sqrt())
         .fold(0.0, f64::max)
+}
+
+fn max_transverse(a: &Trace, b: &Trace) -> f64 {
+    a.v.iter()
+        .zip(&b.v)
+        .map(|(p, q)| (p - q).abs())
+        .fold(0.0, f64::max)
+}
+
+/// The chart row of run `a` against the nonlinear and perturbation runs.
+fn row(method: &str, modes: usize, a: &Trace, nl: &Trace, pm: &Trace) -> ChartRow {
+    ChartRow {
+        method: method.into(),
+        modes,
+        err_vs_nonlinear: max_distance(a, nl),
+        err_vs_perturbation: max_distance(a, pm),
+        err_v_vs_nonlinear: max_transverse(a, nl),
+        err_v_vs_perturbation: max_transverse(a, pm),
+        cpu: a.cpu,
+    }
 }
 
 /// Run every configuration of the chart (module doc) and return its rows.
@@ -133,7 +183,11 @@ pub fn compute(o: &ChartOptions) -> Result<Vec<ChartRow>, String> {
             .position(|v| v.name.ends_with(suffix))
             .ok_or_else(|| format!("the scene has no output point ({suffix})"))
     };
-    let tip = (find(".dx")?, find(".dy")?);
+    let tip = Point {
+        dx: find(".dx")?,
+        dy: find(".dy")?,
+        v: find(".v")?,
+    };
     let l = m.layout();
     if !o.kp.is_empty() && o.kp.len() != l.n_act {
         return Err(format!(
@@ -156,20 +210,8 @@ pub fn compute(o: &ChartOptions) -> Result<Vec<ChartRow>, String> {
     let nl = simulate(&m, &[("fidelity", 1.0)], &kp, h, steps, tip)?;
     let pm = simulate(&m, &[("fidelity", 2.0)], &kp, h, steps, tip)?;
     let mut rows = vec![
-        ChartRow {
-            method: "nonlinear".into(),
-            modes: n_dofs,
-            err_vs_nonlinear: 0.0,
-            err_vs_perturbation: max_distance(&nl, &pm),
-            cpu: nl.cpu,
-        },
-        ChartRow {
-            method: "perturbation".into(),
-            modes: n_dofs,
-            err_vs_nonlinear: max_distance(&pm, &nl),
-            err_vs_perturbation: 0.0,
-            cpu: pm.cpu,
-        },
+        row("nonlinear", n_dofs, &nl, &nl, &pm),
+        row("perturbation", n_dofs, &pm, &nl, &pm),
     ];
     for n in 1..=o.max_modes.min(n_modal) {
         for (method, corr, frozen) in [
@@ -184,13 +226,7 @@ pub fn compute(o: &ChartOptions) -> Result<Vec<ChartRow>, String> {
                 ("frozenModes", frozen),
             ];
             let a = simulate(&m, &p, &kp, h, steps, tip)?;
-            rows.push(ChartRow {
-                method: method.into(),
-                modes: n,
-                err_vs_nonlinear: max_distance(&a, &nl),
-                err_vs_perturbation: max_distance(&a, &pm),
-                cpu: a.cpu,
-            });
+            rows.push(row(method, n, &a, &nl, &pm));
         }
     }
     Ok(rows)
@@ -198,12 +234,20 @@ pub fn compute(o: &ChartOptions) -> Result<Vec<ChartRow>, String> {
 
 /// The CSV text of the rows.
 pub fn csv(rows: &[ChartRow]) -> String {
-    let mut s = String::from("method,modes,err_vs_nonlinear_m,err_vs_perturbation_m,cpu_s\n");
+    let mut s = String::from(
+        "method,modes,err_vs_nonlinear_m,err_vs_perturbation_m,err_v_vs_nonlinear_m,err_v_vs_perturbation_m,cpu_s\n",
+    );
     for r in rows {
         let _ = writeln!(
             s,
-            "{},{},{:.6e},{:.6e},{:.6e}",
-            r.method, r.modes, r.err_vs_nonlinear, r.err_vs_perturbation, r.cpu
+            "{},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e}",
+            r.method,
+            r.modes,
+            r.err_vs_nonlinear,
+            r.err_vs_perturbation,
+            r.err_v_vs_nonlinear,
+            r.err_v_vs_perturbation,
+            r.cpu
         );
     }
     s
@@ -238,7 +282,7 @@ pub fn svg(rows: &[ChartRow], title: &str) -> String {
             .iter()
             .map(|r| {
                 if panel == 0 {
-                    r.err_vs_nonlinear
+                    r.err_v_vs_nonlinear
                 } else {
                     r.cpu
                 }
@@ -296,7 +340,7 @@ pub fn svg(rows: &[ChartRow], title: &str) -> String {
             px - 45.0,
             y0 + ph / 2.0,
             if panel == 0 {
-                "max tip error vs nonlinear [m]"
+                "max tip transverse error vs nonlinear [m]"
             } else {
                 "CPU time of the run [s]"
             }
@@ -305,7 +349,7 @@ pub fn svg(rows: &[ChartRow], title: &str) -> String {
             let pts: Vec<&ChartRow> = rows.iter().filter(|r| r.method == *method).collect();
             let val = |r: &ChartRow| {
                 if panel == 0 {
-                    r.err_vs_nonlinear
+                    r.err_v_vs_nonlinear
                 } else {
                     r.cpu
                 }

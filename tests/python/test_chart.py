@@ -24,6 +24,14 @@ def test_chart_command_writes_csv_svg_and_png_with_error_falling_with_modes(tmp_
     # modes, and the mode-acceleration output beats mode displacement at n = 1.
     assert mam[5] < mam[1] and mdm[5] < mdm[1]
     assert mam[1] < mdm[1]
+    # Against the nonlinear run, the perturbation's position error is mostly
+    # the second-order foreshortening of the deflected beam (v²/L-like); its
+    # transverse (tip.v) error is far smaller.
+    pert = next(r for r in rows if r["method"] == "perturbation")
+    assert float(pert["err_v_vs_nonlinear_m"]) < 0.2 * float(pert["err_vs_nonlinear_m"]), pert
+    # The transverse error against the perturbation falls with the modes too.
+    mam_v = {int(r["modes"]): float(r["err_v_vs_perturbation_m"]) for r in rows if r["method"] == "ami-mam"}
+    assert mam_v[5] < mam_v[1]
     assert all(float(r["cpu_s"]) > 0 for r in rows)
     assert (out / "chart.svg").read_text().lstrip().startswith("<")
     p = subprocess.run([sys.executable, str(ROOT / "examples" / "chart.py"), str(out)],
