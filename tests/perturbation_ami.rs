@@ -176,6 +176,53 @@ fn two_link_ami_converges_to_perturbation_and_frozen_modes_are_worse() {
 }
 
 #[test]
+fn two_link_adaptive_basis_error_with_all_modes_is_second_order_in_the_grid() {
+    // Joints physical (no Kp), open loop: with all 16 joints-locked modes the
+    // modal model is a change of coordinates, exact up to how the adaptive
+    // basis is represented between grid points (Φ̇, Φ̈ by central
+    // differences, the projected M̂, Ĉ, K̂ interpolated linearly): an O(Δt²)
+    // floor. The frozen basis (constant T) has no such floor. This floor,
+    // not the physics, is why frozen modes are not worse on this trajectory
+    // (the joints-locked modes change little; with Kp inside the plant they
+    // do: see the test above).
+    let tip = ["tip.dx", "tip.dy"];
+    let floor = |grid: f64| {
+        let m = with_grid("examples/two_link_planar/scene.toml", 1.5, grid);
+        let pert = run(&m, &[("fidelity", 2.0)], 0.001, 1.5);
+        let all = m.n_modal();
+        assert_eq!(all, 16, "joints physical: the flexible DOFs are modal");
+        let adaptive = diff(&m, &ami(&m, all, MDM, false, &[], 0.001, 1.5), &pert, &tip);
+        let frozen = diff(&m, &ami(&m, all, MDM, true, &[], 0.001, 1.5), &pert, &tip);
+        (adaptive.0, frozen.0, adaptive.1)
+    };
+    let (a1, f1, amp) = floor(0.005);
+    let (a2, f2, _) = floor(0.0025);
+    println!(
+        "two-link all 16 modes vs perturbation (tip deviation up to {amp:.3e} m): adaptive {a1:.3e} m (grid 5 ms), {a2:.3e} m (2.5 ms), ratio {:.2}; frozen {f1:.1e}, {f2:.1e} m",
+        a1 / a2
+    );
+    assert!((3.0..5.5).contains(&(a1 / a2)), "ratio {}", a1 / a2);
+    assert!(a1 < 0.02 * amp, "adaptive floor {a1} of {amp}");
+    assert!(f1 < 1e-3 * a1 && f2 < 1e-3 * a2, "frozen {f1}, {f2}");
+}
+
+#[test]
+fn two_link_mam_with_the_joint_static_correction_beats_mdm_at_one_mode() {
+    // Joints physical, open loop: with one joints-locked mode the MDM misses
+    // the quasi-static bending from the joint accelerations; MAM (with the
+    // static-correction vectors of the joint coupling) has it.
+    let m = with_grid("examples/two_link_planar/scene.toml", 1.5, 0.005);
+    let pert = run(&m, &[("fidelity", 2.0)], 0.001, 1.5);
+    let tip = ["tip.dx", "tip.dy"];
+    let (mdm, amp) = diff(&m, &ami(&m, 1, MDM, false, &[], 0.001, 1.5), &pert, &tip);
+    let (mam, _) = diff(&m, &ami(&m, 1, MAM, false, &[], 0.001, 1.5), &pert, &tip);
+    println!(
+        "two-link n = 1 tip error vs perturbation (of {amp:.3e} m): MDM {mdm:.3e}, MAM {mam:.3e} m"
+    );
+    assert!(mam < 0.3 * mdm, "MAM {mam} vs MDM {mdm}");
+}
+
+#[test]
 fn controller_outputs_match_the_linearised_joint_mass_at_grid_times() {
     // Mee = R(ë0 + 1_b) − R(ë0) of the rigid model vs M0ee of the flexible
     // linearisation (dual numbers, flexible mechanism at ε = 0): equal at

@@ -63,6 +63,19 @@
 //! and 0.0005 mrad (n = 2…6), against a perturbation-vs-nonlinear gap of
 //! 0.0063 mrad (`examples/ami_two_link_loop.rs`).
 //!
+//! Representation floor of the adaptive basis: between grid points the
+//! reduced model interpolates the projections M̂, Ĉ, K̂ (formed exactly at
+//! the grid times) linearly, and Φ̇, Φ̈ come from central differences, so
+//! even with all modes the adaptive model equals the full one only up to
+//! O(Δt²): on the two-link open loop (joints physical, 16 modes) 1.1e-6 m
+//! of a 9e-5 m tip deviation at the 5 ms grid, 2.9e-7 m at 2.5 ms (ratio
+//! 3.7), against 5e-17 m for the frozen basis (constant T: exact). On that
+//! trajectory the joints-locked modes change little, so `frozen` is not
+//! worse there: the difference is below this floor. With Kp inside the plant
+//! (all DOFs modal, the modified rigid-link modes change with the
+//! configuration) and on the one-link spin-up, frozen modes are measurably
+//! worse (`tests/perturbation_ami.rs`).
+//!
 //! Held inputs: [`stepper::AmiIntegrator::step`] re-solves z̈ for the new
 //! input at the start of every communication step (as [`crate::ltv`] does),
 //! so the response to a zero-order-hold input is second-order accurate in
