@@ -114,3 +114,58 @@ fn ami_response_to_held_input_jumps_is_second_order() {
 fn nonlinear_response_to_held_input_jumps_is_second_order() {
     assert_second_order("nonlinear", &[("fidelity", 1.0)], 16.0, &[2.0, 4.0]);
 }
+
+/// Inputs that jump at some communication points and repeat at others.
+fn input_at(k: usize) -> [f64; 2] {
+    let held = (k / 3) as f64; // changes every third step
+    [0.3 * (0.7 * held).sin(), -0.1 * (1.3 * held).cos()]
+}
+
+#[test]
+fn restored_state_continues_bit_identically_with_repeating_and_jumping_inputs() {
+    // The re-solve at an input jump depends on the held input before it: a
+    // restored instance (a fresh one, as in another process) must hold the
+    // saved input and continue exactly like the original.
+    let m = two_link(0.1);
+    let (de, du) = (
+        [vr(&m, "de[1]"), vr(&m, "de[2]")],
+        [vr(&m, "du[1]"), vr(&m, "du[2]")],
+    );
+    for params in [
+        vec![("fidelity", 1.0)],
+        vec![("fidelity", 2.0)],
+        vec![("fidelity", 3.0), ("modes", 2.0), ("modeCorrection", 2.0)],
+        vec![("fidelity", 3.0), ("modes", 2.0), ("modeCorrection", 1.0)],
+    ] {
+        let mut values = m.start_values();
+        set(&m, &mut values, &params);
+        let mut a = m.instantiate();
+        a.initialize(0.0, &mut values).expect("initialize");
+        let step = |inst: &mut Box<dyn flexplant::plant::PlantInstance>,
+                    values: &mut Vec<f64>,
+                    k: usize| {
+            let u = input_at(k);
+            values[du[0]] = u[0];
+            values[du[1]] = u[1];
+            inst.do_step(k as f64 * H, H, values, &mut NoLog)
+                .expect("step");
+            [values[de[0]], values[de[1]]]
+        };
+        for k in 0..10 {
+            step(&mut a, &mut values, k);
+        }
+        let mut saved = Vec::new();
+        a.save_state(&mut saved);
+        let mut values_b = values.clone();
+        let original: Vec<[f64; 2]> = (10..30).map(|k| step(&mut a, &mut values, k)).collect();
+        let mut b = m.instantiate();
+        let mut init = m.start_values();
+        set(&m, &mut init, &params);
+        b.initialize(0.0, &mut init).expect("initialize b");
+        // b has held other inputs before the restore
+        step(&mut b, &mut init, 4);
+        b.restore_state(&saved).expect("restore");
+        let restored: Vec<[f64; 2]> = (10..30).map(|k| step(&mut b, &mut values_b, k)).collect();
+        assert_eq!(original, restored, "{params:?}");
+    }
+}

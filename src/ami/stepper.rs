@@ -115,6 +115,14 @@ impl AmiIntegrator {
         self.good.copy_from(s);
     }
 
+    /// Hold `u` as the input the current state was integrated with, without
+    /// re-solving z̈ (after [`Self::restore_state`]: the next
+    /// [`Self::step`] then re-solves z̈ exactly when its input differs, as the
+    /// original run did). Error: wrong length or a non-finite entry.
+    pub fn hold(&mut self, u: &[f64]) -> Result<(), String> {
+        self.read_inputs(u)
+    }
+
     fn read_inputs(&mut self, u: &[f64]) -> Result<(), String> {
         if u.len() != self.u.len() {
             return Err(format!("expected {} inputs, got {}", self.u.len(), u.len()));
@@ -214,23 +222,27 @@ impl AmiIntegrator {
                 "h = {h} s needs {n_sub} sub-steps of maxStep = {max_step} s (more than 1e8)"
             )));
         }
+        let jump = u != self.u;
         self.read_inputs(u).map_err(StepError::Input)?;
         let n_sub = n_sub as usize;
         let h_sub = h / n_sub as f64;
         self.state.t = t;
         // z̈ jumps with the held input at the communication point (second-order
-        // response to a zero-order-hold input, as in `LtvInstance`)
+        // response to a zero-order-hold input, as in `LtvInstance`; an
+        // unchanged input leaves z̈ consistent)
         let sys = ReducedSystem {
             tables: &self.tables,
             model: &self.model,
             u: &self.u,
             buf: &self.buf,
         };
-        if let Err(e) = self.stepper.reaccelerate(&sys, &mut self.state) {
-            return Err(StepError::Diverged {
-                time: t,
-                message: format!("re-solving the modal accelerations for the new inputs: {e}"),
-            });
+        if jump {
+            if let Err(e) = self.stepper.reaccelerate(&sys, &mut self.state) {
+                return Err(StepError::Diverged {
+                    time: t,
+                    message: format!("re-solving the modal accelerations for the new inputs: {e}"),
+                });
+            }
         }
         for j in 1..=n_sub {
             let t_next = if j == n_sub {

@@ -356,9 +356,11 @@ impl AmiCore {
         Ok(())
     }
 
-    /// Refresh the perturbation state from the modal state (after
-    /// [`AmiIntegrator::restore_state`]).
-    pub fn resync(&mut self) -> Result<(), String> {
+    /// Continue from a saved modal state ([`AmiIntegrator::save_state`])
+    /// integrated with the held inputs ([`AmiCore::set_inputs`] first).
+    pub fn restore(&mut self, saved: &[f64]) -> Result<(), String> {
+        self.integ.restore_state(saved)?;
+        self.integ.hold(&self.u)?;
         self.sync()
     }
 
@@ -412,8 +414,13 @@ pub fn augment_joint_coupling(
 /// Contract: u0 = R_rigid(e0, ė0, ë0, t) on the actuated rows (as
 /// [`super::Linearizer::nominal_at`]); M̄ee0[a][b] = R_a(e0, ė0, ë0 + 1_b) −
 /// R_a(e0, ė0, ë0) on the actuated rows a and columns b — exact up to
-/// round-off because R is linear in q̈. Allocation-free after
-/// [`NominalDynamics::new`].
+/// round-off because R is linear in q̈. The result depends on t only, not on
+/// earlier evaluations: the Newton iteration of the rigid kinematics starts
+/// from the nominal nodal coordinates at the grid time t_k ≤ t (t_k = t0 +
+/// k Δt, solved once by continuation from the initial configuration), so a
+/// restored instance reproduces the original bit for bit. Allocation-free
+/// after [`NominalDynamics::new`] within the grid (it extends by
+/// continuation beyond).
 pub struct NominalDynamics {
     rigid: Arc<Mechanism>,
     ev: Evaluator<f64>,
@@ -423,16 +430,28 @@ pub struct NominalDynamics {
     r0: Vec<f64>,
     r: Vec<f64>,
     zero_u: Vec<f64>,
+    /// Grid of the Newton starts: t0 [s], Δt [s], coordinates per point.
+    t0: f64,
+    dt: f64,
+    starts: Vec<f64>,
     /// u0 per actuator [N m], M̄ee0 (n_act × n_act, row-major) [kg m²].
     pub u0: Vec<f64>,
     pub mee: Vec<f64>,
 }
 
 impl NominalDynamics {
-    pub fn new(rigid: Arc<Mechanism>, nominal: &NominalMotion) -> NominalDynamics {
+    /// The nominal dynamics with Newton starts on the grid t0 + k Δt, k <
+    /// `points`. Error: the rigid kinematics fails at a grid time.
+    pub fn new(
+        rigid: Arc<Mechanism>,
+        nominal: &NominalMotion,
+        t0: f64,
+        dt: f64,
+        points: usize,
+    ) -> Result<NominalDynamics, String> {
         let nj = nominal.n_joint_dofs();
         let na = rigid.n_actuators();
-        NominalDynamics {
+        let mut nd = NominalDynamics {
             ev: Evaluator::new(&rigid),
             q: vec![0.0; nj],
             qd: vec![0.0; nj],
@@ -440,28 +459,65 @@ impl NominalDynamics {
             r0: vec![0.0; nj],
             r: vec![0.0; nj],
             zero_u: vec![0.0; na],
+            t0,
+            dt,
+            starts: Vec::with_capacity(points * rigid.n_coords()),
             u0: vec![0.0; na],
             mee: vec![0.0; na * na],
             rigid,
+        };
+        nd.cover(points.max(1) - 1, nominal)?;
+        Ok(nd)
+    }
+
+    /// Make sure the start of grid point k exists (continuation).
+    fn cover(&mut self, k: usize, nominal: &NominalMotion) -> Result<(), String> {
+        let nc = self.rigid.n_coords();
+        while self.starts.len() / nc <= k {
+            let j = self.starts.len() / nc;
+            let t = self.t0 + self.dt * j as f64;
+            let from = match j {
+                0 => self.rigid.initial_coords(),
+                _ => &self.starts[(j - 1) * nc..j * nc],
+            };
+            self.ev.kin.x.copy_from_slice(from);
+            self.solve(t, nominal)?;
+            self.starts.extend_from_slice(&self.ev.kin.x);
         }
+        Ok(())
+    }
+
+    /// The rigid residual at the nominal state of t into `r0` (kinematics
+    /// from the current `ev.kin.x`).
+    fn solve(&mut self, t: f64, nominal: &NominalMotion) -> Result<(), String> {
+        nominal.eval(t, &mut self.q, &mut self.qd, &mut self.qdd);
+        let inp = Inputs {
+            t,
+            u: &self.zero_u,
+            load_scale: 1.0,
+        };
+        self.ev
+            .residual(&self.rigid, &self.q, &self.qd, &self.qdd, inp, &mut self.r0)
+            .map_err(|e| format!("nominal rigid dynamics at t = {t} s: {e}"))
     }
 
     /// Evaluate u0(t), M̄ee0(t) into `self.u0`, `self.mee`. Error: the
     /// kinematics of the rigid mechanism fails at t.
     pub fn eval(&mut self, t: f64, nominal: &NominalMotion) -> Result<(), String> {
-        nominal.eval(t, &mut self.q, &mut self.qd, &mut self.qdd);
+        let k = ((t - self.t0) / self.dt).floor().max(0.0) as usize;
+        self.cover(k, nominal)?;
+        let nc = self.rigid.n_coords();
+        self.ev
+            .kin
+            .x
+            .copy_from_slice(&self.starts[k * nc..(k + 1) * nc]);
+        self.solve(t, nominal)?;
         let rig = &*self.rigid;
         let inp = Inputs {
             t,
             u: &self.zero_u,
             load_scale: 1.0,
         };
-        let fail = |e: crate::engine::kinematics::KinematicsError| {
-            format!("nominal rigid dynamics at t = {t} s: {e}")
-        };
-        self.ev
-            .residual(rig, &self.q, &self.qd, &self.qdd, inp, &mut self.r0)
-            .map_err(fail)?;
         let act = rig.actuated_joints();
         let na = act.len();
         for (a, &k) in act.iter().enumerate() {
@@ -471,7 +527,7 @@ impl NominalDynamics {
             self.qdd[kb] += 1.0;
             self.ev
                 .residual(rig, &self.q, &self.qd, &self.qdd, inp, &mut self.r)
-                .map_err(fail)?;
+                .map_err(|e| format!("nominal rigid dynamics at t = {t} s: {e}"))?;
             self.qdd[kb] -= 1.0;
             for (a, &ka) in act.iter().enumerate() {
                 self.mee[a * na + b] = self.r[ka] - self.r0[ka];

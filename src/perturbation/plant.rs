@@ -634,7 +634,11 @@ struct Key {
 /// The nonlinear fidelity: the engine's simulator plus the nominal tables.
 struct Nonlinear {
     sim: Simulator,
+    /// The actuator inputs u applied in the last sub-step [N m].
     u: Vec<f64>,
+    /// The held δu_d they contain [N m] (= the held input `du` of the
+    /// instance after a step or a restore).
+    du: Vec<f64>,
     /// Generalised forces on the DOFs: `sigma[j]` on the j-th flexible DOF.
     f_dof: Vec<f64>,
     reactions: Vec<f64>,
@@ -809,11 +813,16 @@ impl MechanismInstance {
         let (_, lin, tab) = self.tables.take().expect("tables");
         let n_points = tab.len();
         let pert = Perturbation::new(lin, tab, key.config.clone()).map_err(|e| e.0)?;
-        if self.nominal.is_none() {
+        if !reuse || self.nominal.is_none() {
+            // Newton starts on the grid of the tables (module doc of
+            // NominalDynamics: the same for an instance restored elsewhere)
             self.nominal = Some(NominalDynamics::new(
                 pert.lin.rigid.clone(),
                 &pert.lin.nominal,
-            ));
+                pert.tab.t0,
+                pert.tab.dt,
+                n_points,
+            )?);
         }
         let mut ami_log = None;
         let core = match key.fidelity {
@@ -872,6 +881,7 @@ impl MechanismInstance {
                     Nonlinear {
                         sim,
                         u: vec![0.0; mech.n_actuators()],
+                        du: vec![0.0; mech.n_actuators()],
                         f_dof: vec![0.0; n],
                         reactions: vec![0.0; mech.n_prescribed()],
                     },
@@ -898,7 +908,9 @@ impl MechanismInstance {
         Ok(())
     }
 
-    fn read_inputs(&mut self, values: &[f64]) -> Result<(), String> {
+    /// Hold the inputs du, sigma of `values`; Ok(true) if they differ from
+    /// the held ones (a jump at this communication point).
+    fn read_inputs(&mut self, values: &[f64]) -> Result<bool, String> {
         let l = self.layout;
         let du = &values[l.du..l.du + l.n_act];
         let sg = &values[l.sigma..l.sigma + l.n_flex];
@@ -908,9 +920,10 @@ impl MechanismInstance {
         if let Some(i) = sg.iter().position(|v| !v.is_finite()) {
             return Err(format!("input sigma[{}] = {} is not finite", i + 1, sg[i]));
         }
+        let changed = self.du != du || self.sigma != sg;
         self.du.copy_from_slice(du);
         self.sigma.copy_from_slice(sg);
-        Ok(())
+        Ok(changed)
     }
 
     /// Outputs of the current state into `values`.
@@ -1051,7 +1064,7 @@ impl PlantInstance for MechanismInstance {
             )));
         }
         let key = self.read_key(values).map_err(PlantError::new)?;
-        self.read_inputs(values).map_err(PlantError::new)?;
+        let _ = self.read_inputs(values).map_err(PlantError::new)?;
         let same = self.key.as_ref() == Some(&key)
             && self.core.as_ref().is_some_and(|c| c.pert().tab.t0 == t0);
         if same {
@@ -1101,7 +1114,7 @@ impl PlantInstance for MechanismInstance {
         }
         let max_step = values[l.max_step];
         let (n_sub, h_sub) = substep_plan(t, h, max_step)?;
-        self.read_inputs(values).map_err(StepError::Input)?;
+        let jump = self.read_inputs(values).map_err(StepError::Input)?;
         let t_end = t + h;
         let Some(core) = self.core.as_mut() else {
             return Err(StepError::Input("the plant is not initialised".into()));
@@ -1123,10 +1136,13 @@ impl PlantInstance for MechanismInstance {
         let result = match core {
             Core::Perturbation(p) => {
                 p.set_inputs(&self.du, &self.sigma);
-                let mut r = p.reaccelerate().map_err(|d| StepError::Diverged {
-                    time: d.time,
-                    message: d.message,
-                });
+                let mut r = Ok(());
+                if jump {
+                    r = p.reaccelerate().map_err(|d| StepError::Diverged {
+                        time: d.time,
+                        message: d.message,
+                    });
+                }
                 for j in (1..=n_sub).take_while(|_| r.is_ok()) {
                     let t_next = if j == n_sub {
                         t_end
@@ -1166,11 +1182,12 @@ impl PlantInstance for MechanismInstance {
                 }
                 // u = u0(t_ff) + δu − Kp (e − e0)(t_now) [N m], held over a
                 // sub-step: the exact feedforward at t_ff, not the grid's
-                let mut hold = |nl: &mut Nonlinear, t_ff: f64| -> Result<(), String> {
+                let du = &self.du;
+                let hold = |nl: &mut Nonlinear, nd: &mut NominalDynamics, t_ff: f64| {
                     let t_now = nl.sim.state().t;
                     nd.eval(t_ff, &p.lin.nominal)?;
                     for a in 0..nl.u.len() {
-                        nl.u[a] = nd.u0[a] + self.du[a];
+                        nl.u[a] = nd.u0[a] + du[a];
                     }
                     for jc in joints {
                         if let JointRole::Actuated { actuator, .. } = jc.role {
@@ -1179,19 +1196,26 @@ impl PlantInstance for MechanismInstance {
                             nl.u[actuator] -= p.config().kp[actuator] * de;
                         }
                     }
+                    nl.du.copy_from_slice(du);
                     nl.sim.set_inputs(&nl.u).map_err(|e| e.to_string())
                 };
-                // q̈ jumps with the held inputs at the communication point
-                let t_now = nl.sim.state().t;
-                if let Err(e) = hold(nl, t_now).and_then(|_| {
-                    nl.sim.reaccelerate().map_err(|e| {
-                        format!("re-solving the accelerations for the new inputs: {e}")
-                    })
-                }) {
-                    r = Err(StepError::Diverged {
-                        time: t_now,
-                        message: e,
-                    });
+                // q̈ jumps with the held inputs at the communication point:
+                // the last applied u with the new δu (unchanged inputs: q̈
+                // is consistent already)
+                if jump {
+                    for a in 0..nl.u.len() {
+                        nl.u[a] += du[a] - nl.du[a];
+                    }
+                    nl.du.copy_from_slice(du);
+                    let t_now = nl.sim.state().t;
+                    if let Err(e) = nl.sim.set_inputs(&nl.u).and_then(|_| nl.sim.reaccelerate()) {
+                        r = Err(StepError::Diverged {
+                            time: t_now,
+                            message: format!(
+                                "re-solving the accelerations for the new inputs: {e}"
+                            ),
+                        });
+                    }
                 }
                 for j in (1..=n_sub).take_while(|_| r.is_ok()) {
                     let t_now = nl.sim.state().t;
@@ -1201,7 +1225,7 @@ impl PlantInstance for MechanismInstance {
                         t + h_sub * j as f64
                     };
                     // the implicit step's evaluation time: the sub-step's end
-                    if let Err(e) = hold(nl, t_next) {
+                    if let Err(e) = hold(nl, nd, t_next) {
                         r = Err(StepError::Diverged {
                             time: t_now,
                             message: e,
@@ -1363,8 +1387,7 @@ impl PlantInstance for MechanismInstance {
                 return Err(bad("AMI core"));
             };
             a.set_inputs(&self.du, &self.sigma);
-            a.integ.restore_state(&ami_state).map_err(PlantError::new)?;
-            return a.resync().map_err(PlantError::new);
+            return a.restore(&ami_state).map_err(PlantError::new);
         }
         let n = next("n")? as usize;
         if n != self.scene.mechanism.n_dofs() {
@@ -1449,6 +1472,7 @@ impl PlantInstance for MechanismInstance {
                     xd,
                 };
                 b.1.u.copy_from_slice(&u);
+                b.1.du.copy_from_slice(&self.du);
                 b.1.sim
                     .set_inputs(&u)
                     .and_then(|_| b.1.sim.restore_with_matrix(&s, &mp))
