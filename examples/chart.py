@@ -6,11 +6,13 @@ usage: python3 examples/chart.py DIR
 Reads DIR/chart.csv (written by `flexplant chart SCENE --out DIR`, columns
 method, modes, err_vs_nonlinear_m, err_vs_perturbation_m, err_v_vs_nonlinear_m,
 err_v_vs_perturbation_m, cpu_s) and writes DIR/chart.png: left, the maximum
-transverse tip error |P.v - P.v_ref| [m] versus the number of modes (AMI by
-MDM, MAM, frozen-mode MAM, each against the nonlinear run (solid) and against
-the perturbation run (dotted); perturbation vs nonlinear as a dashed line; the
-position errors in the CSV also hold the second-order foreshortening that no
-first-order model has, see `flexplant chart`);
+tip error [m] versus the number of modes (AMI by MDM, MAM, frozen-mode MAM,
+each against the nonlinear run (solid) and against the perturbation run
+(dotted); perturbation vs nonlinear as a dashed line). The error is the
+transverse one (P.v) when the perturbation's position error against the
+nonlinear run is more than 5x its transverse error (the second-order
+foreshortening of a bent link dominates, as on the one-link spin-up), else the
+position error (P.dx, P.dy): the rule of `flexplant chart`'s SVG;
 right, the CPU time [s] of each run versus the number of modes (perturbation
 and nonlinear as dashed lines). Needs matplotlib (e.g. in the project venv:
 target/venv/bin/pip install matplotlib).
@@ -28,6 +30,9 @@ def main(directory):
 
     d = Path(directory)
     rows = list(csv.DictReader(open(d / "chart.csv")))
+    pert = next(r for r in rows if r["method"] == "perturbation")
+    transverse = float(pert["err_vs_nonlinear_m"]) > 5 * float(pert["err_v_vs_nonlinear_m"])
+    col = "err_v_vs_{}_m" if transverse else "err_vs_{}_m"
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
     colors = {"ami-mdm": "C0", "ami-mam": "C3", "ami-frozen-mam": "C2", "perturbation": "C4", "nonlinear": "0.3"}
     for method, color in colors.items():
@@ -35,8 +40,8 @@ def main(directory):
         if not sel:
             continue
         n = [int(r["modes"]) for r in sel]
-        enl = [float(r["err_v_vs_nonlinear_m"]) for r in sel]
-        epm = [float(r["err_v_vs_perturbation_m"]) for r in sel]
+        enl = [float(r[col.format("nonlinear")]) for r in sel]
+        epm = [float(r[col.format("perturbation")]) for r in sel]
         cpu = [float(r["cpu_s"]) for r in sel]
         if method.startswith("ami"):
             ax1.semilogy(n, enl, "o-", color=color, label=f"{method} vs nonlinear")
@@ -47,13 +52,14 @@ def main(directory):
                 ax1.axhline(enl[0], ls="--", color=color, label="perturbation vs nonlinear")
             ax2.axhline(cpu[0], ls="--", color=color, label=method)
     ax1.set_xlabel("number of modes n")
-    ax1.set_ylabel("max tip transverse error [m]")
+    ax1.set_ylabel(f"max tip {'transverse' if transverse else 'position'} error [m]")
     ax1.legend(fontsize=7)
     ax2.set_xlabel("number of modes n")
     ax2.set_ylabel("CPU time of the run [s]")
     ax2.set_ylim(bottom=0)
     ax2.legend(fontsize=7)
-    fig.suptitle(f"{d.parent.name}: accuracy and cost vs number of modes")
+    name = d.parent.name if d.parent.name != "chart" else f"{d.parent.parent.name} ({d.name})"
+    fig.suptitle(f"{name}: accuracy and cost vs number of modes")
     fig.tight_layout()
     fig.savefig(d / "chart.png", dpi=90)
     print(f"wrote {d / 'chart.png'}")

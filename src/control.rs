@@ -59,8 +59,17 @@ impl DecoupledPid {
 
     /// One sample: δu = −M̄ee0 v from the measured δe [rad] and M̄ee0
     /// [kg m²] (n×n, row-major) into `du` [N m].
+    ///
+    /// Panics if the lengths are not n, n², n (a wiring error of the caller).
     pub fn update(&mut self, de: &[f64], mee: &[f64], du: &mut [f64]) {
         let (g, h, n) = (self.gains, self.h, self.v.len());
+        assert!(
+            de.len() == n && mee.len() == n * n && du.len() == n,
+            "DecoupledPid of {n} joints: got {} deviations, {} mass-matrix entries, {} outputs",
+            de.len(),
+            mee.len(),
+            du.len()
+        );
         let parts = self
             .integral
             .iter_mut()
@@ -73,7 +82,7 @@ impl DecoupledPid {
             *prev = e;
         }
         self.started = true;
-        for (i, u) in du.iter_mut().enumerate().take(n) {
+        for (i, u) in du.iter_mut().enumerate() {
             *u = -(0..n).map(|j| mee[i * n + j] * self.v[j]).sum::<f64>();
         }
     }

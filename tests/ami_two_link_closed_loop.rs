@@ -141,5 +141,8 @@ fn a_loop_diverging_around_a_truncated_model_is_stopped_with_a_message() {
     println!("stopped at t = {time} s: {message}");
     assert!(time > 0.0 && time < T_END);
     assert!(message.contains("exceeds the bound"), "{message}");
-    assert!(run.de.iter().flatten().all(|v| v.is_finite()));
+    // the instance went back to the start of the failing step: the last
+    // recorded communication point
+    let last_good = (run.de.len() - 1) as f64 * H;
+    assert!((time - last_good).abs() < 1e-12, "{time} vs {last_good}");
 }

@@ -24,6 +24,14 @@ fn vr(m: &MechanismModel, name: &str) -> usize {
         .unwrap_or_else(|| panic!("no variable {name}"))
 }
 
+/// Value references of de[1], de[2] and du[1], du[2].
+fn joints(m: &MechanismModel) -> ([usize; 2], [usize; 2]) {
+    (
+        [vr(m, "de[1]"), vr(m, "de[2]")],
+        [vr(m, "du[1]"), vr(m, "du[2]")],
+    )
+}
+
 fn set(m: &MechanismModel, values: &mut [f64], params: &[(&str, f64)]) {
     for (name, v) in params {
         values[vr(m, name)] = *v;
@@ -41,10 +49,7 @@ fn held_input_run(m: &MechanismModel, params: &[(&str, f64)], max_step: f64) -> 
     let mut values = m.start_values();
     set(m, &mut values, params);
     set(m, &mut values, &[("maxStep", max_step)]);
-    let (de, du) = (
-        [vr(m, "de[1]"), vr(m, "de[2]")],
-        [vr(m, "du[1]"), vr(m, "du[2]")],
-    );
+    let (de, du) = joints(m);
     let mut inst = m.instantiate();
     inst.initialize(0.0, &mut values).expect("initialize");
     let mut out = Vec::new();
@@ -111,6 +116,18 @@ fn ami_response_to_held_input_jumps_is_second_order() {
 }
 
 #[test]
+fn nonlinear_response_with_kp_inside_the_plant_is_second_order() {
+    // Kp is an implicit joint spring towards e0(t) in the nonlinear engine
+    // (held explicitly over a sub-step, it was first order: ratio 2.2).
+    assert_second_order(
+        "nonlinear, Kp = (60, 15)",
+        &[("fidelity", 1.0), ("Kp[1]", 60.0), ("Kp[2]", 15.0)],
+        16.0,
+        &[2.0, 4.0],
+    );
+}
+
+#[test]
 fn nonlinear_response_to_held_input_jumps_is_second_order() {
     assert_second_order("nonlinear", &[("fidelity", 1.0)], 16.0, &[2.0, 4.0]);
 }
@@ -127,20 +144,19 @@ fn restored_state_continues_bit_identically_with_repeating_and_jumping_inputs() 
     // restored instance (a fresh one, as in another process) must hold the
     // saved input and continue exactly like the original.
     let m = two_link(0.1);
-    let (de, du) = (
-        [vr(&m, "de[1]"), vr(&m, "de[2]")],
-        [vr(&m, "du[1]"), vr(&m, "du[2]")],
-    );
+    let (de, du) = joints(&m);
     for params in [
         vec![("fidelity", 1.0)],
         vec![("fidelity", 2.0)],
         vec![("fidelity", 3.0), ("modes", 2.0), ("modeCorrection", 2.0)],
         vec![("fidelity", 3.0), ("modes", 2.0), ("modeCorrection", 1.0)],
+        vec![("fidelity", 1.0), ("Kp[1]", 60.0), ("Kp[2]", 15.0)],
     ] {
         let mut values = m.start_values();
         set(&m, &mut values, &params);
         let mut a = m.instantiate();
         a.initialize(0.0, &mut values).expect("initialize");
+        // every value after the step: de, tip, dtau, Mee, u0, ω, …
         let step = |inst: &mut Box<dyn flexplant::plant::PlantInstance>,
                     values: &mut Vec<f64>,
                     k: usize| {
@@ -149,7 +165,8 @@ fn restored_state_continues_bit_identically_with_repeating_and_jumping_inputs() 
             values[du[1]] = u[1];
             inst.do_step(k as f64 * H, H, values, &mut NoLog)
                 .expect("step");
-            [values[de[0]], values[de[1]]]
+            assert!(values[de[0]] != 0.0);
+            values.clone()
         };
         for k in 0..10 {
             step(&mut a, &mut values, k);
@@ -157,7 +174,7 @@ fn restored_state_continues_bit_identically_with_repeating_and_jumping_inputs() 
         let mut saved = Vec::new();
         a.save_state(&mut saved);
         let mut values_b = values.clone();
-        let original: Vec<[f64; 2]> = (10..30).map(|k| step(&mut a, &mut values, k)).collect();
+        let original: Vec<Vec<f64>> = (10..30).map(|k| step(&mut a, &mut values, k)).collect();
         let mut b = m.instantiate();
         let mut init = m.start_values();
         set(&m, &mut init, &params);
@@ -165,7 +182,47 @@ fn restored_state_continues_bit_identically_with_repeating_and_jumping_inputs() 
         // b has held other inputs before the restore
         step(&mut b, &mut init, 4);
         b.restore_state(&saved).expect("restore");
-        let restored: Vec<[f64; 2]> = (10..30).map(|k| step(&mut b, &mut values_b, k)).collect();
+        let restored: Vec<Vec<f64>> = (10..30).map(|k| step(&mut b, &mut values_b, k)).collect();
         assert_eq!(original, restored, "{params:?}");
+    }
+}
+
+#[test]
+fn an_input_set_before_initialisation_acts_like_one_that_jumps_at_the_first_step() {
+    // Held from t0 either way: given to initialize (accelerations consistent
+    // with it from the start) or set at the first communication point (the
+    // jump re-solves them).
+    let m = two_link(0.05);
+    let (de, du) = joints(&m);
+    for params in [
+        vec![("fidelity", 1.0)],
+        vec![("fidelity", 2.0)],
+        vec![("fidelity", 3.0), ("modes", 3.0), ("modeCorrection", 2.0)],
+    ] {
+        let run = |at_init: bool| {
+            let mut values = m.start_values();
+            set(&m, &mut values, &params);
+            if at_init {
+                values[du[0]] = 0.5;
+                values[du[1]] = -0.2;
+            }
+            let mut inst = m.instantiate();
+            inst.initialize(0.0, &mut values).expect("initialize");
+            values[du[0]] = 0.5;
+            values[du[1]] = -0.2;
+            (0..20)
+                .map(|k| {
+                    inst.do_step(k as f64 * H, H, &mut values, &mut NoLog)
+                        .expect("step");
+                    [values[de[0]], values[de[1]]]
+                })
+                .collect::<Vec<_>>()
+        };
+        let (a, b) = (run(true), run(false));
+        let scale = a.iter().flatten().fold(0.0f64, |s, v| s.max(v.abs()));
+        let gap = max_diff(&a, &b);
+        println!("{params:?}: max |δe| {scale:.3e} rad, gap {gap:.1e}");
+        assert!(scale > 1e-6, "the input moves the joints: {scale}");
+        assert!(gap < 1e-9 * scale, "{params:?}: gap {gap} of {scale}");
     }
 }

@@ -30,6 +30,8 @@ pub struct AmiIntegrator {
     stepper: GenAlpha,
     state: GenAlphaState,
     good: GenAlphaState,
+    /// The state at the start of the last step, after the re-solve of z̈.
+    entry: GenAlphaState,
     u: Vec<f64>,
     buf: RefCell<Vec<f64>>,
     // output workspace (n = full DOFs, r = reduced, ns = |S|)
@@ -70,6 +72,7 @@ impl AmiIntegrator {
             stepper: GenAlpha::new(r, config.params),
             state: GenAlphaState::zeros(r),
             good: GenAlphaState::zeros(r),
+            entry: GenAlphaState::zeros(r),
             u: vec![0.0; m_in],
             buf: RefCell::new(vec![0.0; n]),
             tb: vec![0.0; n * r],
@@ -108,11 +111,12 @@ impl AmiIntegrator {
         self.state.t
     }
 
-    /// Go back to a state of this integrator taken earlier ([`Self::state`]
-    /// copied with [`GenAlphaState::copy_from`]). No allocation.
-    pub fn rollback(&mut self, s: &GenAlphaState) {
-        self.state.copy_from(s);
-        self.good.copy_from(s);
+    /// Undo the last [`Self::step`]: back to its start time, with z̈ already
+    /// re-solved for its input (which stays held), so the state is
+    /// consistent with the held input. No allocation.
+    pub fn undo_step(&mut self) {
+        self.state.copy_from(&self.entry);
+        self.good.copy_from(&self.entry);
     }
 
     /// Hold `u` as the input the current state was integrated with, without
@@ -244,6 +248,7 @@ impl AmiIntegrator {
                 });
             }
         }
+        self.entry.copy_from(&self.state);
         for j in 1..=n_sub {
             let t_next = if j == n_sub {
                 t + h

@@ -153,6 +153,10 @@ pub struct Simulator {
     /// Generalised forces on the DOFs [N, N m] added to the right-hand side
     /// (e.g. an internal excitation on flexible DOFs); held like `u`.
     f_dof: Vec<f64>,
+    /// Linear springs on the DOFs: stiffness k_i [N/m or N m/rad] and
+    /// reference r_i; generalised force −k_i (q_i − r_i), treated implicitly.
+    spring_k: Vec<f64>,
+    spring_ref: Vec<f64>,
     /// The point the tangent behind the factorised iteration matrix was
     /// evaluated at (for bit-exact continuation after a restore).
     mp: MatrixPoint,
@@ -210,6 +214,8 @@ impl Simulator {
             lu_h: f64::NAN,
             r: zero.clone(),
             f_dof: zero.clone(),
+            spring_k: zero.clone(),
+            spring_ref: zero.clone(),
             mp: MatrixPoint {
                 valid: false,
                 t: f64::NAN,
@@ -297,7 +303,7 @@ impl Simulator {
             })?;
         let r = self.tw.residual();
         for i in 0..n {
-            self.dx[i] = self.f_dof[i] - r[i];
+            self.dx[i] = self.dof_force(i) - r[i];
         }
         self.lu_m.solve(&mut self.dx);
         let st = &mut self.state;
@@ -350,6 +356,40 @@ impl Simulator {
     /// order of [`Mechanism::dofs`]).
     pub fn set_dof_forces(&mut self, f: &[f64]) -> Result<(), SimError> {
         copy_finite(&mut self.f_dof, f, "DOF forces")
+    }
+
+    /// Linear springs on the DOFs, stiffness k_i ≥ 0 [N/m or N m/rad] (one
+    /// per DOF; 0: none): the generalised force −k_i (q_i − r_i) with the
+    /// reference r of [`Simulator::set_spring_reference`] joins the
+    /// right-hand side, and k_i the stiffness of the iteration matrix, so the
+    /// spring is integrated implicitly like the elastic forces (second order,
+    /// no step-size limit from k). A change of k refactorises at the next
+    /// step. Not part of [`Simulator::energy`].
+    pub fn set_dof_springs(&mut self, k: &[f64]) -> Result<(), SimError> {
+        if k.len() != self.spring_k.len() || k.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
+            return Err(SimError::Input(format!(
+                "expected {} finite spring stiffnesses >= 0, got {k:?}",
+                self.spring_k.len()
+            )));
+        }
+        if self.spring_k != k {
+            self.spring_k.copy_from_slice(k);
+            self.lu_h = f64::NAN;
+            self.mp.valid = false;
+        }
+        Ok(())
+    }
+
+    /// The spring references r (one per DOF), held until the next call: set
+    /// them to their values at the end time of the next step (and at the
+    /// current time before [`Simulator::reaccelerate`]).
+    pub fn set_spring_reference(&mut self, r: &[f64]) -> Result<(), SimError> {
+        copy_finite(&mut self.spring_ref, r, "spring references")
+    }
+
+    /// The generalised force on DOF i besides the residual: f_i − k_i (q_i − r_i).
+    fn dof_force(&self, i: usize) -> f64 {
+        self.f_dof[i] - self.spring_k[i] * (self.state.q[i] - self.spring_ref[i])
     }
 
     /// The point of the current iteration matrix (with `h` = the step size it
@@ -477,6 +517,9 @@ impl Simulator {
         for i in 0..n * n {
             self.s[i] = self.tan.m[i] + gp * self.tan.c[i] + bp * self.tan.k[i];
         }
+        for i in 0..n {
+            self.s[i * n + i] += bp * self.spring_k[i];
+        }
         self.stats.factorizations += 1;
         self.lu.factor(&self.s).map_err(|_| SimError::Singular {
             time: self.state.t,
@@ -563,7 +606,7 @@ impl Simulator {
                 .residual(&mech, &st.q, &st.qd, &st.qdd, inp, &mut self.r)?;
             self.stats.residual_evaluations += 1;
             for i in 0..n {
-                self.dx[i] = self.f_dof[i] - self.r[i];
+                self.dx[i] = self.dof_force(i) - self.r[i];
             }
             self.lu.solve(&mut self.dx);
             let mut err = 0.0f64;

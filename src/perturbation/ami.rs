@@ -34,7 +34,7 @@ use std::time::Instant;
 use crate::ami::{AmiConfig, AmiIntegrator, AmiTables, Correction, ModalTrack, TrackEventKind};
 use crate::engine::dynamics::{Evaluator, Inputs};
 use crate::engine::model::{DofKind, Mechanism};
-use crate::integrator::{GenAlphaParams, GenAlphaState};
+use crate::integrator::GenAlphaParams;
 use crate::ltv::data::{LtvData, Table};
 use crate::plant::StepError;
 
@@ -240,8 +240,6 @@ pub struct AmiCore {
     pub integ: AmiIntegrator,
     u: Vec<f64>,
     dq: Vec<f64>,
-    /// The modal state at the start of the communication step (rollback).
-    start: GenAlphaState,
     /// The parameter `modes` (without the static-correction vectors).
     modes: usize,
 }
@@ -292,7 +290,6 @@ impl AmiCore {
         let mut core = AmiCore {
             pert,
             shared,
-            start: integ.state().clone(),
             modes,
             integ,
             u: vec![0.0; m],
@@ -330,7 +327,6 @@ impl AmiCore {
                 self.pert.tab.t0
             )));
         }
-        self.start.copy_from(self.integ.state());
         let u = std::mem::take(&mut self.u);
         let r = self.integ.step(t, h, max_step, &u);
         self.u = u;
@@ -345,7 +341,7 @@ impl AmiCore {
         // the communication points; the state goes back to t)
         if let Some(why) = self.pert.bound_violation() {
             let message = self.pert.divergence_message(t + h, &why);
-            self.integ.rollback(&self.start);
+            self.integ.undo_step();
             self.sync()
                 .map_err(|message| StepError::Diverged { time: t, message })?;
             return Err(StepError::Diverged {

@@ -11,21 +11,26 @@
 //! Errors of a run, each against the nonlinear run and against the
 //! perturbation run, max over the communication times, of the first output
 //! point P: the **position error** |(P.dx, P.dy)_run − (P.dx, P.dy)_ref| [m]
-//! and the **transverse error** |P.v_run − P.v_ref| [m] (the deflection
-//! across the joint-to-P line, [`super::plant`]). Against the nonlinear run
-//! the position error of every first-order model includes the second-order
-//! radial foreshortening of the deflected link (≈ v²/L: 19 mm on the
-//! one-link spin-up, where tip.v agrees to 0.5 mm), which no number of
-//! modes removes; the transverse error is the one that shows the modal
-//! convergence towards the nonlinear model, and the SVG's error panel plots
-//! it. CPU time
+//! and the **transverse error** |P.v_run − P.v_ref| [m] (P.v: the component
+//! across the line from the first joint to P, in a frame turning with the
+//! first joint, [`super::plant`]). Against the nonlinear run the position
+//! error of every first-order model includes the second-order radial
+//! foreshortening of the deflected link (≈ v²/L: 19 mm on the one-link
+//! spin-up, where tip.v agrees to 0.5 mm), which no number of modes removes;
+//! there the transverse error shows the modal convergence. With an actuated
+//! first joint P.v also turns with that joint's deviation (|ΔP.v| up to
+//! |ΔP| + L |Δe1|), so there the position error is the meaningful one. The
+//! error panel plots the transverse error when the perturbation run's
+//! position error against the nonlinear run is more than 5× its transverse
+//! error (foreshortening dominates), else the position error
+//! ([`plotted_error`]; `examples/chart.py` applies the same rule). CPU time
 //! [s]: the stepping loop only (the initialisation — tables, modal analysis,
 //! shared by the AMI runs — is reported separately in the summary).
 //!
 //! Files in DIR: `chart.csv` (columns `method,modes,err_vs_nonlinear_m,
 //! err_vs_perturbation_m,err_v_vs_nonlinear_m,err_v_vs_perturbation_m,
-//! cpu_s`), `chart.svg` (two panels: transverse error vs nonlinear against n
-//! on a log axis, CPU time vs n). A PNG: `python3 examples/chart.py DIR`
+//! cpu_s`), `chart.svg` (two panels: the plotted error vs nonlinear against
+//! n on a log axis, CPU time vs n). A PNG: `python3 examples/chart.py DIR`
 //! (matplotlib, reads chart.csv).
 
 use std::fmt::Write as _;
@@ -253,9 +258,26 @@ pub fn csv(rows: &[ChartRow]) -> String {
     s
 }
 
+/// Which error the chart plots (module doc): `true` = the transverse error,
+/// when the perturbation row's position error against the nonlinear run is
+/// more than 5× its transverse error; else the position error.
+pub fn plotted_error(rows: &[ChartRow]) -> bool {
+    rows.iter()
+        .find(|r| r.method == "perturbation")
+        .is_some_and(|r| r.err_vs_nonlinear > 5.0 * r.err_v_vs_nonlinear)
+}
+
 /// A two-panel SVG (error vs modes on a log axis, CPU time vs modes) of the
 /// rows; the non-modal methods are horizontal dashed lines.
 pub fn svg(rows: &[ChartRow], title: &str) -> String {
+    let transverse = plotted_error(rows);
+    let err = |r: &ChartRow| {
+        if transverse {
+            r.err_v_vs_nonlinear
+        } else {
+            r.err_vs_nonlinear
+        }
+    };
     let (w, h) = (900.0, 380.0);
     let (x0, y0, pw, ph) = (70.0, 40.0, 330.0, 280.0);
     let nmax = rows
@@ -280,13 +302,7 @@ pub fn svg(rows: &[ChartRow], title: &str) -> String {
         let px = x0 + panel as f64 * (pw + 110.0);
         let vals: Vec<f64> = rows
             .iter()
-            .map(|r| {
-                if panel == 0 {
-                    r.err_v_vs_nonlinear
-                } else {
-                    r.cpu
-                }
-            })
+            .map(|r| if panel == 0 { err(r) } else { r.cpu })
             .filter(|v| *v > 0.0)
             .collect();
         let (lo, hi) = vals
@@ -340,7 +356,11 @@ pub fn svg(rows: &[ChartRow], title: &str) -> String {
             px - 45.0,
             y0 + ph / 2.0,
             if panel == 0 {
-                "max tip transverse error vs nonlinear [m]"
+                if transverse {
+                    "max tip transverse error vs nonlinear [m]"
+                } else {
+                    "max tip position error vs nonlinear [m]"
+                }
             } else {
                 "CPU time of the run [s]"
             }
@@ -349,7 +369,7 @@ pub fn svg(rows: &[ChartRow], title: &str) -> String {
             let pts: Vec<&ChartRow> = rows.iter().filter(|r| r.method == *method).collect();
             let val = |r: &ChartRow| {
                 if panel == 0 {
-                    r.err_v_vs_nonlinear
+                    err(r)
                 } else {
                     r.cpu
                 }

@@ -31,13 +31,15 @@
 //! u = u0(t) + δu_d − Kp (e − e0(t)) to the nonlinear engine.
 //!
 //! Held inputs: `du[i]` and `sigma[j]` are held over the communication step
-//! (zero-order hold). Every fidelity re-solves its accelerations for the new
-//! inputs at the start of `fmi2DoStep` (the nonlinear one costs one extra
-//! mass matrix and rigid inverse dynamics per communication step; the
-//! quasi-static variants are left as they are), so the response is
+//! (zero-order hold) and also count at `fmi2ExitInitializationMode` (the
+//! accelerations at t0 are consistent with them). When they differ from the
+//! held ones at the start of `fmi2DoStep`, every fidelity re-solves its
+//! accelerations for them (the nonlinear one for one rigid inverse dynamics,
+//! one mass matrix and one LU more per such step; the quasi-static variants
+//! are left as they are: first order at input jumps), so the response is
 //! second-order accurate in `maxStep` (`tests/perturbation_held_input.rs`).
-//! The nonlinear fidelity's Kp term uses δe at the start of each sub-step
-//! (explicit).
+//! In the nonlinear fidelity `Kp[i]` is an implicit spring of the joint
+//! towards e0(t) ([`Simulator::set_dof_springs`]), second order as well.
 
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]
@@ -636,12 +638,51 @@ struct Nonlinear {
     sim: Simulator,
     /// The actuator inputs u applied in the last sub-step [N m].
     u: Vec<f64>,
-    /// The held δu_d they contain [N m] (= the held input `du` of the
-    /// instance after a step or a restore).
-    du: Vec<f64>,
+    /// Spring references on the DOFs: e0(t) on the actuated joints (the
+    /// simulator's springs carry Kp there).
+    spring_ref: Vec<f64>,
     /// Generalised forces on the DOFs: `sigma[j]` on the j-th flexible DOF.
     f_dof: Vec<f64>,
     reactions: Vec<f64>,
+}
+
+impl Nonlinear {
+    /// Hold the inputs of time t on the simulator: u = u0(t) + δu [N m] (the
+    /// exact feedforward, not the grid's), the Kp springs' reference e0(t)
+    /// on the actuated joints, and `sigma[j]` as a generalised force on the
+    /// j-th flexible DOF (as in the perturbation model). t is a sub-step's
+    /// end (the implicit step's evaluation time) or, before
+    /// [`Simulator::reaccelerate`], the current time. No allocation.
+    fn hold(
+        &mut self,
+        p: &Perturbation,
+        nd: &mut NominalDynamics,
+        du: &[f64],
+        sigma: &[f64],
+        t: f64,
+    ) -> Result<(), String> {
+        nd.eval(t, &p.lin.nominal)?;
+        for (u, (u0, d)) in self.u.iter_mut().zip(nd.u0.iter().zip(du)) {
+            *u = u0 + d;
+        }
+        let mut flex = sigma.iter();
+        for (f, dof) in self.f_dof.iter_mut().zip(p.lin.mech.dofs()) {
+            *f = match dof.kind {
+                DofKind::Flexible => flex.next().copied().unwrap_or(0.0),
+                DofKind::Joint { .. } => 0.0,
+            };
+        }
+        for jc in &p.lin.nominal.joints {
+            if let JointRole::Actuated { dof, .. } = jc.role {
+                self.spring_ref[dof] = jc.motion.eval(t)[0];
+            }
+        }
+        self.sim
+            .set_inputs(&self.u)
+            .and_then(|_| self.sim.set_dof_forces(&self.f_dof))
+            .and_then(|_| self.sim.set_spring_reference(&self.spring_ref))
+            .map_err(|e| e.to_string())
+    }
 }
 
 enum Core {
@@ -876,12 +917,20 @@ impl MechanismInstance {
                 let (mut q, mut qd, mut qdd) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
                 pert.lin.nominal.eval(t0, &mut q, &mut qd, &mut qdd);
                 sim.set_state(t0, &q, &qd).map_err(|e| e.to_string())?;
+                // Kp inside the plant: an implicit joint spring towards e0(t)
+                let mut kp_dof = vec![0.0; n];
+                for j in &pert.lin.nominal.joints {
+                    if let JointRole::Actuated { actuator, dof } = j.role {
+                        kp_dof[dof] = key.config.kp[actuator];
+                    }
+                }
+                sim.set_dof_springs(&kp_dof).map_err(|e| e.to_string())?;
                 Core::Nonlinear(Box::new((
                     pert,
                     Nonlinear {
                         sim,
                         u: vec![0.0; mech.n_actuators()],
-                        du: vec![0.0; mech.n_actuators()],
+                        spring_ref: vec![0.0; n],
                         f_dof: vec![0.0; n],
                         reactions: vec![0.0; mech.n_prescribed()],
                     },
@@ -928,7 +977,9 @@ impl MechanismInstance {
 
     /// Outputs of the current state into `values`.
     fn write_outputs(&mut self, values: &mut [f64]) {
-        let Some(core) = &self.core else { return };
+        let Some(core) = self.core.as_mut() else {
+            return;
+        };
         let l = self.layout;
         let t = core.time();
         let exact = values[l.exact_nominal] != 0.0 || matches!(core, Core::Nonlinear(_));
@@ -974,7 +1025,7 @@ impl MechanismInstance {
             Core::Perturbation(p) => p.sample(&mut self.out),
             Core::Ami(a) => a.sample(&mut self.out),
             Core::Nonlinear(b) => {
-                let (p, nl) = (&b.0, &b.1);
+                let (p, nl) = (&b.0, &mut b.1);
                 let u0 = &values[l.u0..l.u0 + l.n_act];
                 sample_nonlinear(p, nl, u0, &mut self.out);
             }
@@ -991,16 +1042,15 @@ impl MechanismInstance {
 /// Outputs of the nonlinear fidelity: totals from the simulator, deviations
 /// from the nominal motion (the actuator torques from the exact u0(t) given),
 /// frequencies of the linearisation.
-fn sample_nonlinear(p: &Perturbation, nl: &Nonlinear, u0: &[f64], out: &mut Outputs) {
-    let sim = &nl.sim;
+fn sample_nonlinear(p: &Perturbation, nl: &mut Nonlinear, u0: &[f64], out: &mut Outputs) {
+    let Nonlinear { sim, reactions, .. } = nl;
     let st = sim.state();
     let t = st.t;
     let ev = sim.evaluator();
     let mech = sim.mechanism();
     let tab = &p.tab;
     let (i, w) = tab.locate(t);
-    let mut reactions = nl.reactions.clone();
-    ev.prescribed_reactions(mech, &mut reactions);
+    ev.prescribed_reactions(mech, reactions);
     for (c, j) in p.lin.nominal.joints.iter().enumerate() {
         let e0 = j.motion.eval(t)[0];
         let e = ev.e[j.deformation];
@@ -1012,8 +1062,9 @@ fn sample_nonlinear(p: &Perturbation, nl: &Nonlinear, u0: &[f64], out: &mut Outp
                 out.dtau[c] = reactions[index] - tab.tau0.lerp(i, w, index);
             }
             JointRole::Actuated { actuator, .. } => {
-                out.tau[c] = nl.u[actuator];
-                out.dtau[c] = nl.u[actuator] - u0[actuator];
+                // u0(t) + δu − Kp δe (the spring of Kp inside the plant)
+                out.tau[c] = nl.u[actuator] - p.config().kp[actuator] * (e - e0);
+                out.dtau[c] = out.tau[c] - u0[actuator];
             }
         }
     }
@@ -1067,33 +1118,36 @@ impl PlantInstance for MechanismInstance {
         let _ = self.read_inputs(values).map_err(PlantError::new)?;
         let same = self.key.as_ref() == Some(&key)
             && self.core.as_ref().is_some_and(|c| c.pert().tab.t0 == t0);
-        if same {
-            // restart the existing core at t0
-            let core = self.core.as_mut().expect("core");
-            match core {
-                Core::Perturbation(p) => p.reset(t0).map_err(|e| PlantError::new(e.0))?,
-                Core::Ami(a) => a.reset(t0).map_err(PlantError::new)?,
-                Core::Nonlinear(b) => {
-                    let (p, nl) = (&b.0, &mut b.1);
-                    let n = p.tab.n;
-                    let (mut q, mut qd, mut qdd) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-                    p.lin.nominal.eval(t0, &mut q, &mut qd, &mut qdd);
-                    nl.sim
-                        .set_state(t0, &q, &qd)
-                        .map_err(|e| PlantError::new(e.to_string()))?;
-                }
-            }
-        } else {
+        if !same {
             self.build(&key, t0).map_err(PlantError::new)?;
         }
-        let (du, sg) = (self.du.clone(), self.sigma.clone());
-        match &mut self.core {
-            Some(Core::Perturbation(p)) => p.set_inputs(&du, &sg),
+        // (re)start the core at t0 at rest on the nominal motion, with
+        // accelerations consistent with the held inputs
+        let (du, sg) = (&self.du, &self.sigma);
+        match self.core.as_mut() {
+            Some(Core::Perturbation(p)) => {
+                p.set_inputs(du, sg);
+                p.reset(t0).map_err(|e| PlantError::new(e.0))?;
+            }
             Some(Core::Ami(a)) => {
-                a.set_inputs(&du, &sg);
+                a.set_inputs(du, sg);
                 a.reset(t0).map_err(PlantError::new)?;
             }
-            _ => {}
+            Some(Core::Nonlinear(b)) => {
+                let (p, nl) = (&b.0, &mut b.1);
+                let nd = self
+                    .nominal
+                    .as_mut()
+                    .ok_or_else(|| PlantError::new("internal: no nominal dynamics"))?;
+                nl.hold(p, nd, du, sg, t0).map_err(PlantError::new)?;
+                let n = p.tab.n;
+                let (mut q, mut qd, mut qdd) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+                p.lin.nominal.eval(t0, &mut q, &mut qd, &mut qdd);
+                nl.sim
+                    .set_state(t0, &q, &qd)
+                    .map_err(|e| PlantError::new(e.to_string()))?;
+            }
+            None => return Err(PlantError::new("internal: no plant core after the build")),
         }
         self.write_outputs(values);
         Ok(())
@@ -1166,49 +1220,14 @@ impl PlantInstance for MechanismInstance {
                     return Err(StepError::Input("the plant is not initialised".into()));
                 };
                 let mut r = Ok(());
-                let joints = &p.lin.nominal.joints;
-                // the extra internal excitation sigma[j] acts on the j-th
-                // flexible DOF, as in the perturbation model
-                let mut j_flex = 0;
-                for (f, dof) in nl.f_dof.iter_mut().zip(p.lin.mech.dofs()) {
-                    *f = 0.0;
-                    if dof.kind == DofKind::Flexible {
-                        *f = self.sigma.get(j_flex).copied().unwrap_or(0.0);
-                        j_flex += 1;
-                    }
-                }
-                if let Err(e) = nl.sim.set_dof_forces(&nl.f_dof) {
-                    return Err(StepError::Input(e.to_string()));
-                }
-                // u = u0(t_ff) + δu − Kp (e − e0)(t_now) [N m], held over a
-                // sub-step: the exact feedforward at t_ff, not the grid's
-                let du = &self.du;
-                let hold = |nl: &mut Nonlinear, nd: &mut NominalDynamics, t_ff: f64| {
-                    let t_now = nl.sim.state().t;
-                    nd.eval(t_ff, &p.lin.nominal)?;
-                    for a in 0..nl.u.len() {
-                        nl.u[a] = nd.u0[a] + du[a];
-                    }
-                    for jc in joints {
-                        if let JointRole::Actuated { actuator, .. } = jc.role {
-                            let de =
-                                nl.sim.evaluator().e[jc.deformation] - jc.motion.eval(t_now)[0];
-                            nl.u[actuator] -= p.config().kp[actuator] * de;
-                        }
-                    }
-                    nl.du.copy_from_slice(du);
-                    nl.sim.set_inputs(&nl.u).map_err(|e| e.to_string())
-                };
-                // q̈ jumps with the held inputs at the communication point:
-                // the last applied u with the new δu (unchanged inputs: q̈
-                // is consistent already)
+                // q̈ jumps with the held inputs at the communication point
+                // (unchanged inputs: q̈ is consistent already)
+                let t_now = nl.sim.state().t;
                 if jump {
-                    for a in 0..nl.u.len() {
-                        nl.u[a] += du[a] - nl.du[a];
-                    }
-                    nl.du.copy_from_slice(du);
-                    let t_now = nl.sim.state().t;
-                    if let Err(e) = nl.sim.set_inputs(&nl.u).and_then(|_| nl.sim.reaccelerate()) {
+                    let res = nl
+                        .hold(p, nd, &self.du, &self.sigma, t_now)
+                        .and_then(|_| nl.sim.reaccelerate().map_err(|e| e.to_string()));
+                    if let Err(e) = res {
                         r = Err(StepError::Diverged {
                             time: t_now,
                             message: format!(
@@ -1224,8 +1243,7 @@ impl PlantInstance for MechanismInstance {
                     } else {
                         t + h_sub * j as f64
                     };
-                    // the implicit step's evaluation time: the sub-step's end
-                    if let Err(e) = hold(nl, nd, t_next) {
+                    if let Err(e) = nl.hold(p, nd, &self.du, &self.sigma, t_next) {
                         r = Err(StepError::Diverged {
                             time: t_now,
                             message: e,
@@ -1472,7 +1490,6 @@ impl PlantInstance for MechanismInstance {
                     xd,
                 };
                 b.1.u.copy_from_slice(&u);
-                b.1.du.copy_from_slice(&self.du);
                 b.1.sim
                     .set_inputs(&u)
                     .and_then(|_| b.1.sim.restore_with_matrix(&s, &mp))
