@@ -13,10 +13,24 @@ fn flexplant(args: &[&str]) -> Output {
         .expect("runs")
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("flexplant-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
+/// A scratch directory of one test, removed when dropped (also on failure).
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn new(test: &str) -> Scratch {
+        let d = std::env::temp_dir().join(format!("flexplant-cli-{}-{test}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        Scratch(d)
+    }
+    fn file(&self, name: &str) -> PathBuf {
+        self.0.join(name)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
 }
 
 fn stderr(o: &Output) -> String {
@@ -43,7 +57,8 @@ fn help_lists_the_simulate_command_and_its_options() {
 
 #[test]
 fn simulate_writes_header_and_one_row_per_step_with_overrides_applied() {
-    let out = tmp("one_link.csv");
+    let dir = Scratch::new("overrides");
+    let out = dir.file("one_link.csv");
     let o = flexplant(&[
         "simulate",
         SCENE,
@@ -88,7 +103,8 @@ fn simulate_writes_header_and_one_row_per_step_with_overrides_applied() {
 
 #[test]
 fn scene_errors_print_file_line_and_field_and_exit_2() {
-    let bad = tmp("bad.toml");
+    let dir = Scratch::new("scene-errors");
+    let bad = dir.file("bad.toml");
     let text = std::fs::read_to_string(SCENE)
         .unwrap()
         .replace("rhoA = 1.2 ", "rhoA = \"heavy\" ");
@@ -98,7 +114,7 @@ fn scene_errors_print_file_line_and_field_and_exit_2() {
         "simulate",
         bad.to_str().unwrap(),
         "--out",
-        tmp("x.csv").to_str().unwrap(),
+        dir.file("x.csv").to_str().unwrap(),
     ]);
     assert_eq!(o.status.code(), Some(2));
     let e = stderr(&o);
@@ -110,8 +126,9 @@ fn scene_errors_print_file_line_and_field_and_exit_2() {
 
 #[test]
 fn perturbation_fidelity_writes_the_same_columns_as_nonlinear() {
+    let dir = Scratch::new("columns");
     let header = |f: &str| {
-        let out = tmp(&format!("columns-{f}.csv"));
+        let out = dir.file(&format!("columns-{f}.csv"));
         let o = flexplant(&[
             "simulate",
             SCENE,
@@ -156,4 +173,103 @@ fn usage_errors_exit_2_with_a_message() {
     let o = flexplant(&["simulate", "/nonexistent/scene.toml", "--out", "-"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("/nonexistent/scene.toml"));
+}
+
+#[test]
+fn perturbation_takes_the_run_options_of_the_nonlinear_run_and_both_write_exact_times() {
+    let dir = Scratch::new("run-options");
+    let run = |fidelity: &str| {
+        let out = dir.file(&format!("{fidelity}.csv"));
+        let o = flexplant(&[
+            "simulate",
+            SCENE,
+            "--fidelity",
+            fidelity,
+            "--out",
+            out.to_str().unwrap(),
+            "--t-end",
+            "0.77",
+            "--step",
+            "0.01",
+            "--elements",
+            "2",
+            "--mass",
+            "lumped",
+            "--rho-inf",
+            "0.8",
+            "--quiet",
+        ]);
+        assert_eq!(o.status.code(), Some(0), "{fidelity}: {}", stderr(&o));
+        assert!(stderr(&o).is_empty(), "--quiet: {}", stderr(&o));
+        let text = std::fs::read_to_string(&out).unwrap();
+        text.lines()
+            .skip(1)
+            .map(|l| l.split(',').map(|c| c.parse::<f64>().unwrap()).collect())
+            .collect::<Vec<Vec<f64>>>()
+    };
+    let (nl, pt) = (run("nonlinear"), run("perturbation"));
+    assert_eq!((nl.len(), pt.len()), (78, 78));
+    for rows in [&nl, &pt] {
+        for (k, r) in rows.iter().enumerate() {
+            // the output time, not a sum of steps (0.77, not 0.7699999…)
+            let t = if k == 77 { 0.77 } else { k as f64 * 0.01 };
+            assert_eq!(r[0], t, "row {k}");
+        }
+    }
+    // same model (2 lumped elements): the first-order tip deflection agrees
+    // with the nonlinear one early in the spin-up
+    let (v_nl, v_pt) = (nl[77][5], pt[77][5]);
+    assert!(v_nl.abs() > 1e-4, "{v_nl}");
+    assert!((v_nl - v_pt).abs() < 0.02 * v_nl.abs(), "{v_nl} vs {v_pt}");
+    // the perturbation model with another element count is another model
+    let out = dir.file("p4.csv");
+    let o = flexplant(&[
+        "simulate",
+        SCENE,
+        "--fidelity",
+        "perturbation",
+        "--out",
+        out.to_str().unwrap(),
+        "--t-end",
+        "0.77",
+        "--step",
+        "0.01",
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let last = std::fs::read_to_string(&out).unwrap();
+    let v4: f64 = last
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .nth(5)
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(
+        (v4 - v_pt).abs() > 1e-9,
+        "--elements/--mass ignored: {v4} = {v_pt}"
+    );
+}
+
+#[test]
+fn stiffening_is_checked_and_only_for_the_perturbation_fidelity() {
+    for args in [
+        vec![
+            "simulate",
+            SCENE,
+            "--out",
+            "-",
+            "--fidelity",
+            "perturbation",
+            "--stiffening",
+            "soft",
+        ],
+        vec!["simulate", SCENE, "--out", "-", "--stiffening", "full"],
+    ] {
+        let o = flexplant(&args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(stderr(&o).contains("--stiffening"), "{}", stderr(&o));
+    }
 }

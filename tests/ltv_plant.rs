@@ -10,9 +10,28 @@ use flexplant::scene::{build_plant, resource_files, Scene};
 
 static CASE: AtomicUsize = AtomicUsize::new(0);
 
+/// A scene file in a scratch directory that is removed when dropped.
+struct Case {
+    dir: PathBuf,
+    scene: PathBuf,
+}
+
+impl std::ops::Deref for Case {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.scene
+    }
+}
+
+impl Drop for Case {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
 /// A fresh directory holding `oscillator.npz` with `arrays` and a scene with
 /// `extra` appended to the `[plant]` table.
-fn case(arrays: &[(&str, NpyArray)], extra: &str) -> PathBuf {
+fn case(arrays: &[(&str, NpyArray)], extra: &str) -> Case {
     let dir = std::env::temp_dir().join(format!(
         "flexplant-ltv-{}-{}",
         std::process::id(),
@@ -27,7 +46,7 @@ fn case(arrays: &[(&str, NpyArray)], extra: &str) -> PathBuf {
         format!("[plant]\nkind = \"ltv\"\ndata = \"oscillator.npz\"\n{extra}\n"),
     )
     .unwrap();
-    scene
+    Case { dir, scene }
 }
 
 fn arr(shape: &[usize], data: &[f64]) -> NpyArray {

@@ -1,6 +1,6 @@
 //! The `flexplant` command line (see `flexplant --help`); the commands live in
-//! `flexplant::cli` (and `flexplant::perturbation::cli` for `modes` and
-//! `simulate --fidelity perturbation`, `flexplant::perturbation::chart` for `chart`).
+//! `flexplant::cli` (`simulate` in every fidelity), `flexplant::perturbation::cli`
+//! (`modes`) and `flexplant::perturbation::chart` (`chart`).
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     if let Some(code) = flexplant::perturbation::chart::main(&args[1..]) {

@@ -10,7 +10,8 @@ use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use crate::engine::output::{run_nonlinear, CsvWriter, Probe, Progress, RunOptions};
-use crate::engine::scene::{self as mscene, Overrides};
+use crate::engine::scene::{self as mscene, MechanismScene, Overrides};
+use crate::perturbation::{self, Stiffening};
 use crate::scene::{PlantKind, Scene};
 
 /// The text of `flexplant --help`.
@@ -36,10 +37,11 @@ COMMANDS:
 SIMULATE OPTIONS:
     --out FILE            result CSV (`-`: standard output)         [required]
     --fidelity F          nonlinear (default) | perturbation (the LTV model along
-                          the nominal rigid motion; ami runs through the FMU and
-                          `chart`)
+                          the nominal rigid motion, [perturbation] grid; ami runs
+                          through the FMU and `chart`); every option below applies
+                          to both
     --stiffening CASE     perturbation terms: full (default) | quasiStatic |
-                          noRotation | static | noGeometric
+                          noRotation | static | noGeometric (perturbation only)
     --t-end T             end time [s]          (default: [simulation] t_end)
     --step H              integrator step [s]   (default: [simulation] step)
     --elements N          elements of every [[links]] entry (default: the scene's)
@@ -67,6 +69,8 @@ pub struct SimulateArgs {
     pub t_end: Option<f64>,
     pub step: Option<f64>,
     pub rho_inf: Option<f64>,
+    /// Terms of the perturbation model (`--fidelity perturbation`).
+    pub stiffening: Option<Stiffening>,
     pub overrides: Overrides,
     pub quiet: bool,
 }
@@ -108,7 +112,7 @@ pub fn parse(args: &[String]) -> Result<Command, UsageError> {
     let mut scene = None;
     let mut out = None;
     let mut fidelity = Fidelity::Nonlinear;
-    let (mut t_end, mut step, mut rho_inf) = (None, None, None);
+    let (mut t_end, mut step, mut rho_inf, mut stiffening) = (None, None, None, None);
     let mut overrides = Overrides::default();
     let mut quiet = false;
     let mut it = args[1..].iter();
@@ -137,6 +141,15 @@ pub fn parse(args: &[String]) -> Result<Command, UsageError> {
                         ))
                     }
                 }
+            }
+            "--stiffening" => {
+                let v = value(flag)?;
+                stiffening = Some(Stiffening::from_name(&v).ok_or_else(|| {
+                    UsageError(format!(
+                        "--stiffening `{v}` (expected one of {})",
+                        Stiffening::ALL.map(Stiffening::name).join(", ")
+                    ))
+                })?)
             }
             "--t-end" => t_end = Some(positive(flag, &value(flag)?)?),
             "--step" => step = Some(positive(flag, &value(flag)?)?),
@@ -186,6 +199,7 @@ pub fn parse(args: &[String]) -> Result<Command, UsageError> {
         t_end,
         step,
         rho_inf,
+        stiffening,
         overrides,
         quiet,
     }))
@@ -228,19 +242,11 @@ pub fn main(args: Vec<String>) -> i32 {
 
 /// The `simulate` command; returns the exit code.
 pub fn simulate(a: &SimulateArgs) -> i32 {
-    match a.fidelity {
-        Fidelity::Nonlinear => {}
-        Fidelity::Perturbation => {
-            // Routed to `perturbation::cli` by the binary before this point.
-            eprintln!("flexplant: --fidelity perturbation is handled by `flexplant::perturbation::cli::main`");
-            return 2;
-        }
-        Fidelity::Ami => {
-            eprintln!(
-                "flexplant: --fidelity ami is not available in `simulate`: use the FMU (parameter fidelity = ami) or `flexplant chart`"
-            );
-            return 2;
-        }
+    if a.fidelity == Fidelity::Ami {
+        eprintln!(
+            "flexplant: --fidelity ami is not available in `simulate`: use the FMU (parameter fidelity = ami) or `flexplant chart`"
+        );
+        return 2;
     }
     let scene = match Scene::load(&a.scene) {
         Ok(s) => s,
@@ -263,10 +269,6 @@ pub fn simulate(a: &SimulateArgs) -> i32 {
             return 2;
         }
     };
-    let mut opts = RunOptions::from_scene(&ms);
-    opts.t_end = a.t_end.unwrap_or(opts.t_end);
-    opts.step = a.step.unwrap_or(opts.step);
-    opts.rho_inf = a.rho_inf.unwrap_or(opts.rho_inf);
     let sink: Box<dyn Write> = if a.out == Path::new("-") {
         Box::new(io::stdout().lock())
     } else {
@@ -278,6 +280,17 @@ pub fn simulate(a: &SimulateArgs) -> i32 {
             }
         }
     };
+    if a.fidelity == Fidelity::Perturbation {
+        return simulate_perturbation(a, &scene, &ms, sink);
+    }
+    if a.stiffening.is_some() {
+        eprintln!("flexplant: --stiffening applies to --fidelity perturbation only");
+        return 2;
+    }
+    let mut opts = RunOptions::from_scene(&ms);
+    opts.t_end = a.t_end.unwrap_or(opts.t_end);
+    opts.step = a.step.unwrap_or(opts.step);
+    opts.rho_inf = a.rho_inf.unwrap_or(opts.rho_inf);
     let names = Probe::new(&ms).names().to_vec();
     let mut csv = match CsvWriter::new(BufWriter::new(sink), &names) {
         Ok(w) => w,
@@ -334,6 +347,44 @@ pub fn simulate(a: &SimulateArgs) -> i32 {
         }
         (Ok(_), Err(e)) => {
             eprintln!("flexplant: cannot write {}: {e}", a.out.display());
+            1
+        }
+    }
+}
+
+/// `simulate --fidelity perturbation`: the scene's `[perturbation]` settings
+/// with the command line's `--stiffening`, `--t-end`, `--step`, `--rho-inf`
+/// (`--elements`, `--mass` are in the scene already).
+fn simulate_perturbation(
+    a: &SimulateArgs,
+    scene: &Scene,
+    ms: &MechanismScene,
+    sink: Box<dyn Write>,
+) -> i32 {
+    let mut settings = match perturbation::Settings::from_scene(scene) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("{e}");
+            return 2;
+        }
+    };
+    if let Some(s) = a.stiffening {
+        settings.stiffening = s;
+    }
+    let mut opts = perturbation::cli::RunOptions::from_scene(ms, &settings);
+    opts.t_end = a.t_end.unwrap_or(opts.t_end);
+    opts.step = a.step.unwrap_or(opts.step);
+    opts.config.rho_inf = a.rho_inf.unwrap_or(opts.config.rho_inf);
+    let mut w = BufWriter::new(sink);
+    match perturbation::cli::simulate(ms, &opts, &mut w) {
+        Ok(summary) => {
+            if !a.quiet {
+                eprintln!("flexplant: {summary}; wrote {}", a.out.display());
+            }
+            0
+        }
+        Err(e) => {
+            eprintln!("flexplant: {e} (rows up to the failure were written)");
             1
         }
     }

@@ -290,6 +290,13 @@ pub fn run_nonlinear(
         };
         advance(&mut sim, h, opts.max_halvings, &mut halvings).map_err(RunError::Sim)?;
         probe.sample(&sim, &u, &mut row);
+        // the time column is the output time k·step (the simulator sums the
+        // steps: 6.7699999… instead of 6.77)
+        row[0] = if k == n {
+            opts.t_end
+        } else {
+            k as f64 * opts.step
+        };
         sink(&row).map_err(RunError::Io)?;
         if k % every == 0 || k == n {
             progress(&Progress {

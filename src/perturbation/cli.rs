@@ -1,7 +1,8 @@
 //! The perturbation commands of the `flexplant` CLI, as library functions:
-//! [`simulate`] (`flexplant simulate SCENE --fidelity perturbation
-//! [--stiffening CASE]`) and [`modes`] (`flexplant modes SCENE --out
-//! FREQS.csv [--stiffening CASE] [--plot FILE.svg]`).
+//! [`simulate`] (`flexplant simulate SCENE --fidelity perturbation …`, its
+//! options parsed by [`crate::cli`] like the nonlinear run's) and [`modes`]
+//! (`flexplant modes SCENE --out FREQS.csv [--stiffening CASE] [--plot
+//! FILE.svg]`).
 //!
 //! The CSV columns of `simulate` are those of the nonlinear run
 //! ([`crate::engine::output::Probe`]): time, e[i], tau[i] per joint, P.x,
@@ -169,30 +170,25 @@ pub fn load(path: &Path, overrides: &Overrides) -> Result<(MechanismScene, Setti
     Ok((mech, settings))
 }
 
-/// `flexplant simulate SCENE --fidelity perturbation [--stiffening CASE]`:
-/// write the CSV to `out`; returns a one-line summary for stderr.
+/// `flexplant simulate SCENE --fidelity perturbation …` ([`crate::cli`]
+/// parses the options into `opts`): write the CSV to `out`; returns a
+/// one-line summary for stderr.
 ///
-/// Errors (message for the user, exit non-zero): scene errors, set-up
-/// failures, and divergence (naming the time and the negative stiffness).
+/// Errors (message for the user): set-up failures and divergence (naming
+/// the time and the negative stiffness; the rows up to it are written).
 pub fn simulate(
-    path: &Path,
-    overrides: &Overrides,
-    stiffening: Option<Stiffening>,
+    scene: &MechanismScene,
+    opts: &RunOptions,
     out: &mut dyn Write,
 ) -> Result<String, String> {
-    let (scene, mut settings) = load(path, overrides)?;
-    if let Some(s) = stiffening {
-        settings.stiffening = s;
-    }
-    let opts = RunOptions::from_scene(&scene, &settings);
-    let names = Probe::new(&scene).names().to_vec();
+    let names = Probe::new(scene).names().to_vec();
     let mut w = CsvWriter::new(out, &names).map_err(|e| e.to_string())?;
-    let res = run_perturbation(&scene, &opts, &mut |r| w.row(r));
+    let res = run_perturbation(scene, opts, &mut |r| w.row(r));
     w.finish().map_err(|e| e.to_string())?;
     let s = res.map_err(|e| e.to_string())?;
     Ok(format!(
         "perturbation ({}): nominal motion and {} linearisation points in {:.3} s, {} steps in {:.3} s",
-        settings.stiffening.name(),
+        opts.config.stiffening.name(),
         s.grid_points,
         s.setup.as_secs_f64(),
         s.steps,
@@ -453,9 +449,8 @@ pub fn parse_args(args: &[String]) -> Result<Args, String> {
     Ok(a)
 }
 
-/// Run `simulate --fidelity perturbation` or `modes`; `None` if the command
-/// is not one of these (e.g. the nonlinear `simulate`). The message is the
-/// summary (Ok) or the error (Err, exit non-zero).
+/// Run `modes`; `None` for another command (`simulate` is [`crate::cli`]'s).
+/// The message is the summary (Ok) or the error (Err, exit non-zero).
 pub fn run_command(a: &Args) -> Option<Result<String, String>> {
     let open = |p: &Option<std::path::PathBuf>| -> Result<Box<dyn Write>, String> {
         Ok(match p {
@@ -466,9 +461,6 @@ pub fn run_command(a: &Args) -> Option<Result<String, String>> {
         })
     };
     match a.command.as_str() {
-        "simulate" if a.fidelity.as_deref() == Some("perturbation") => Some(
-            open(&a.out).and_then(|mut w| simulate(&a.scene, &a.overrides, a.stiffening, &mut w)),
-        ),
         "modes" => Some(open(&a.out).and_then(|mut w| {
             modes(
                 &a.scene,
@@ -482,20 +474,10 @@ pub fn run_command(a: &Args) -> Option<Result<String, String>> {
     }
 }
 
-/// Entry point for the `flexplant` binary: handles `modes` and `simulate
-/// --fidelity perturbation` (returns the exit code), `None` for every other
-/// command line (left to [`crate::cli`]).
+/// Entry point for the `flexplant` binary: handles `modes` (returns the exit
+/// code), `None` for every other command line (left to [`crate::cli`]).
 pub fn main(args: &[String]) -> Option<i32> {
-    let mine = match args.first().map(String::as_str) {
-        Some("modes") => true,
-        Some("simulate") => {
-            args.windows(2)
-                .any(|w| w[0] == "--fidelity" && w[1] == "perturbation")
-                || args.iter().any(|a| a == "--fidelity=perturbation")
-        }
-        _ => false,
-    };
-    if !mine {
+    if args.first().map(String::as_str) != Some("modes") {
         return None;
     }
     let normalised: Vec<String> = args
