@@ -33,6 +33,20 @@ impl Drop for Scratch {
     }
 }
 
+/// `flexplant simulate SCENE --fidelity F --out OUT EXTRA…` on the one-link scene.
+fn simulate(fidelity: &str, out: &std::path::Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "simulate",
+        SCENE,
+        "--fidelity",
+        fidelity,
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    flexplant(&args)
+}
+
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
@@ -59,22 +73,20 @@ fn help_lists_the_simulate_command_and_its_options() {
 fn simulate_writes_header_and_one_row_per_step_with_overrides_applied() {
     let dir = Scratch::new("overrides");
     let out = dir.file("one_link.csv");
-    let o = flexplant(&[
-        "simulate",
-        SCENE,
-        "--fidelity",
+    let o = simulate(
         "nonlinear",
-        "--out",
-        out.to_str().unwrap(),
-        "--t-end",
-        "1.0",
-        "--step",
-        "0.02",
-        "--elements",
-        "2",
-        "--mass",
-        "lumped",
-    ]);
+        &out,
+        &[
+            "--t-end",
+            "1.0",
+            "--step",
+            "0.02",
+            "--elements",
+            "2",
+            "--mass",
+            "lumped",
+        ],
+    );
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let text = std::fs::read_to_string(&out).unwrap();
     let mut lines = text.lines();
@@ -129,14 +141,7 @@ fn perturbation_fidelity_writes_the_same_columns_as_nonlinear() {
     let dir = Scratch::new("columns");
     let header = |f: &str| {
         let out = dir.file(&format!("columns-{f}.csv"));
-        let o = flexplant(&[
-            "simulate",
-            SCENE,
-            "--fidelity",
-            f,
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+        let o = simulate(f, &out, &[]);
         assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
         let text = std::fs::read_to_string(&out).unwrap();
         text.lines().next().unwrap().to_string()
@@ -180,25 +185,23 @@ fn perturbation_takes_the_run_options_of_the_nonlinear_run_and_both_write_exact_
     let dir = Scratch::new("run-options");
     let run = |fidelity: &str| {
         let out = dir.file(&format!("{fidelity}.csv"));
-        let o = flexplant(&[
-            "simulate",
-            SCENE,
-            "--fidelity",
+        let o = simulate(
             fidelity,
-            "--out",
-            out.to_str().unwrap(),
-            "--t-end",
-            "0.77",
-            "--step",
-            "0.01",
-            "--elements",
-            "2",
-            "--mass",
-            "lumped",
-            "--rho-inf",
-            "0.8",
-            "--quiet",
-        ]);
+            &out,
+            &[
+                "--t-end",
+                "0.77",
+                "--step",
+                "0.01",
+                "--elements",
+                "2",
+                "--mass",
+                "lumped",
+                "--rho-inf",
+                "0.8",
+                "--quiet",
+            ],
+        );
         assert_eq!(o.status.code(), Some(0), "{fidelity}: {}", stderr(&o));
         assert!(stderr(&o).is_empty(), "--quiet: {}", stderr(&o));
         let text = std::fs::read_to_string(&out).unwrap();
@@ -223,19 +226,11 @@ fn perturbation_takes_the_run_options_of_the_nonlinear_run_and_both_write_exact_
     assert!((v_nl - v_pt).abs() < 0.02 * v_nl.abs(), "{v_nl} vs {v_pt}");
     // the perturbation model with another element count is another model
     let out = dir.file("p4.csv");
-    let o = flexplant(&[
-        "simulate",
-        SCENE,
-        "--fidelity",
+    let o = simulate(
         "perturbation",
-        "--out",
-        out.to_str().unwrap(),
-        "--t-end",
-        "0.77",
-        "--step",
-        "0.01",
-        "--quiet",
-    ]);
+        &out,
+        &["--t-end", "0.77", "--step", "0.01", "--quiet"],
+    );
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let last = std::fs::read_to_string(&out).unwrap();
     let v4: f64 = last
