@@ -234,13 +234,13 @@ impl AmiIntegrator {
         // z̈ jumps with the held input at the communication point (second-order
         // response to a zero-order-hold input, as in `LtvInstance`; an
         // unchanged input leaves z̈ consistent)
-        let sys = ReducedSystem {
-            tables: &self.tables,
-            model: &self.model,
-            u: &self.u,
-            buf: &self.buf,
-        };
         if jump {
+            let sys = ReducedSystem {
+                tables: &self.tables,
+                model: &self.model,
+                u: &self.u,
+                buf: &self.buf,
+            };
             if let Err(e) = self.stepper.reaccelerate(&sys, &mut self.state) {
                 return Err(StepError::Diverged {
                     time: t,

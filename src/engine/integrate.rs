@@ -295,6 +295,7 @@ impl Simulator {
             [false, false, true],
             &mut self.tan_m,
         )?;
+        self.stats.tangent_evaluations += 1;
         self.lu_m
             .factor(&self.tan_m.m)
             .map_err(|_| SimError::Singular {
