@@ -1,22 +1,36 @@
 //! The LTV `do_step` contract "no allocation": counted with a counting global
 //! allocator (this test binary only).
+//!
+//! The counter is per thread (a `const` thread-local `Cell`, no destructor,
+//! as in `fmi_no_alloc.rs`): the test harness's own threads may allocate
+//! while the test runs (a busy machine made a process-wide counter see 4).
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 use flexplant::plant::{NoLog, PlantModel};
 
 struct Counting;
 
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn allocations() -> usize {
+    ALLOCATIONS.with(Cell::get)
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        ALLOCATIONS.with(|c| c.set(c.get() + 1));
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.with(|c| c.set(c.get() + 1));
+        unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
 
@@ -35,13 +49,13 @@ fn do_step_does_not_allocate() {
         values[l.rho_inf] = rho;
         let mut inst = model.instantiate();
         inst.initialize(0.0, &mut values).unwrap();
-        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        let before = allocations();
         for i in 0..200 {
             values[l.u] = (i as f64 * 0.1).sin();
             inst.do_step(i as f64 * 0.05, 0.05, &mut values, &mut NoLog)
                 .unwrap();
         }
-        let after = ALLOCATIONS.load(Ordering::SeqCst);
+        let after = allocations();
         assert_eq!(
             after - before,
             0,
