@@ -137,7 +137,7 @@ impl<T: Scalar> Evaluator<T> {
                 gather(&el.coords, &self.kin.xd, &mut ve);
                 gather(&el.coords, &self.kin.xdd, &mut ae);
                 let mut fe = [T::zero(); MAX_COORDS];
-                let g = [mech.gravity[0] * load_scale, mech.gravity[1] * load_scale];
+                let g = mech.gravity.map(|c| c * load_scale);
                 if el.kind.inertia_force(
                     mech.mass_model,
                     g,
@@ -445,7 +445,7 @@ impl Directional {
     pub fn prepare(&mut self, mech: &Mechanism, ev: &Evaluator<f64>, load_scale: f64) {
         let kin = &ev.kin;
         let cubic = mech.mass_model == MassModel::Cubic;
-        let g = [mech.gravity[0] * load_scale, mech.gravity[1] * load_scale];
+        let g = mech.gravity.map(|c| c * load_scale);
         let mut x0 = [0.0; MAX_COORDS];
         let mut v0 = [0.0; MAX_COORDS];
         let mut a0 = [0.0; MAX_COORDS];

@@ -12,10 +12,11 @@
 use super::model::{BeamProps, MassModel};
 use super::scalar::{Jet, Scalar};
 
-/// Largest number of coordinates of one element (planar: 6).
-pub const MAX_COORDS: usize = 6;
-/// Largest number of deformations of one element (planar: 3).
-pub const MAX_DEFS: usize = 3;
+/// Largest number of coordinates of one element (planar: 6; spatial beam
+/// and hinge: 14 = two nodes of x, y, z, λ0..λ3).
+pub const MAX_COORDS: usize = 14;
+/// Largest number of deformations of one element (planar: 3; spatial beam: 6).
+pub const MAX_DEFS: usize = 6;
 
 /// The questions every element answers.
 ///
@@ -40,8 +41,9 @@ pub trait ElementModel {
     /// Constant mass matrix on the element's coordinates, `n_coords²`.
     fn mass(&self, model: MassModel, m: &mut [f64]);
     /// Work-equivalent nodal forces of the gravity acceleration g [m/s²]
+    /// (a global 3-vector; planar elements use its x and y components)
     /// (constant part; configuration-dependent gravity goes to `inertia_force`).
-    fn gravity_load(&self, g: [f64; 2], f: &mut [f64]);
+    fn gravity_load(&self, g: [f64; 3], f: &mut [f64]);
     /// Configuration-dependent inertia minus gravity forces, *added* to `f`
     /// (n_coords): ∫ δrᵀ(r̈ − g) dm for masses not in the constant matrix.
     /// `x`, `v`, `a`: element coordinates, velocities, accelerations.
@@ -49,7 +51,7 @@ pub trait ElementModel {
     fn inertia_force<T: Scalar>(
         &self,
         _model: MassModel,
-        _g: [f64; 2],
+        _g: [f64; 3],
         _x: &[T],
         _v: &[T],
         _a: &[T],
@@ -62,7 +64,7 @@ pub trait ElementModel {
     fn inertia_energy(
         &self,
         _model: MassModel,
-        _g: [f64; 2],
+        _g: [f64; 3],
         _x: &[f64],
         _v: &[f64],
     ) -> (f64, f64) {
@@ -340,7 +342,7 @@ impl ElementModel for PlanarBeam {
     }
     /// ρA l0 g/2 on each node (work-equivalent for linear interpolation);
     /// none for [`MassModel::Cubic`] (there gravity is in `inertia_force`).
-    fn gravity_load(&self, g: [f64; 2], f: &mut [f64]) {
+    fn gravity_load(&self, g: [f64; 3], f: &mut [f64]) {
         let h = self.props.rho_a * self.l0 / 2.0;
         f[..6].copy_from_slice(&[h * g[0], h * g[1], 0.0, h * g[0], h * g[1], 0.0]);
     }
@@ -349,7 +351,7 @@ impl ElementModel for PlanarBeam {
     fn inertia_force<T: Scalar>(
         &self,
         model: MassModel,
-        g: [f64; 2],
+        g: [f64; 3],
         x: &[T],
         v: &[T],
         a: &[T],
@@ -387,7 +389,7 @@ impl ElementModel for PlanarBeam {
         }
         true
     }
-    fn inertia_energy(&self, model: MassModel, g: [f64; 2], x: &[f64], v: &[f64]) -> (f64, f64) {
+    fn inertia_energy(&self, model: MassModel, g: [f64; 3], x: &[f64], v: &[f64]) -> (f64, f64) {
         if model != MassModel::Cubic {
             return (0.0, 0.0);
         }
@@ -459,7 +461,7 @@ impl ElementModel for PlanarHinge {
     fn mass(&self, _model: MassModel, m: &mut [f64]) {
         m[..36].fill(0.0);
     }
-    fn gravity_load(&self, _g: [f64; 2], f: &mut [f64]) {
+    fn gravity_load(&self, _g: [f64; 3], f: &mut [f64]) {
         f[..6].fill(0.0);
     }
 }
@@ -509,13 +511,13 @@ impl ElementModel for ElementKind {
     fn mass(&self, model: MassModel, m: &mut [f64]) {
         dispatch!(self, e => e.mass(model, m))
     }
-    fn gravity_load(&self, g: [f64; 2], f: &mut [f64]) {
+    fn gravity_load(&self, g: [f64; 3], f: &mut [f64]) {
         dispatch!(self, e => e.gravity_load(g, f))
     }
     fn inertia_force<T: Scalar>(
         &self,
         model: MassModel,
-        g: [f64; 2],
+        g: [f64; 3],
         x: &[T],
         v: &[T],
         a: &[T],
@@ -523,7 +525,7 @@ impl ElementModel for ElementKind {
     ) -> bool {
         dispatch!(self, e => e.inertia_force(model, g, x, v, a, f))
     }
-    fn inertia_energy(&self, model: MassModel, g: [f64; 2], x: &[f64], v: &[f64]) -> (f64, f64) {
+    fn inertia_energy(&self, model: MassModel, g: [f64; 3], x: &[f64], v: &[f64]) -> (f64, f64) {
         dispatch!(self, e => e.inertia_energy(model, g, x, v))
     }
 }

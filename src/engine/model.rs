@@ -281,7 +281,7 @@ pub struct MechanismBuilder {
     point_masses: Vec<(NodeId, f64, f64)>,
     loads: Vec<(NodeId, [f64; 3])>,
     fix_calls: Vec<(NodeId, [bool; 3])>,
-    gravity: [f64; 2],
+    gravity: [f64; 3],
     mass_model: MassModel,
     outputs: Vec<OutputPoint>,
 }
@@ -302,7 +302,7 @@ impl MechanismBuilder {
             point_masses: Vec::new(),
             loads: Vec::new(),
             fix_calls: Vec::new(),
-            gravity: [0.0, 0.0],
+            gravity: [0.0, 0.0, 0.0],
             mass_model: MassModel::Consistent,
             outputs: Vec::new(),
         }
@@ -378,7 +378,7 @@ impl MechanismBuilder {
 
     /// Gravity acceleration vector [m/s²], e.g. [0, −9.81].
     pub fn gravity(&mut self, g: [f64; 2]) {
-        self.gravity = g;
+        self.gravity = [g[0], g[1], 0.0];
     }
 
     pub fn mass_model(&mut self, m: MassModel) {
@@ -740,7 +740,7 @@ pub struct Mechanism {
     pub(crate) force: Vec<f64>,
     pub(crate) outputs: Vec<OutputPoint>,
     pub(crate) mass_model: MassModel,
-    pub(crate) gravity: [f64; 2],
+    pub(crate) gravity: [f64; 3],
     pub(crate) first_joint: Option<JointInfo>,
 }
 
@@ -794,7 +794,7 @@ impl Mechanism {
     pub fn mass_model(&self) -> MassModel {
         self.mass_model
     }
-    pub fn gravity(&self) -> [f64; 2] {
+    pub fn gravity(&self) -> [f64; 3] {
         self.gravity
     }
     /// Initial global coordinates.

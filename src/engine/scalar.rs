@@ -40,6 +40,9 @@ pub trait Scalar:
     fn sqrt(self) -> Self;
     fn sin(self) -> Self;
     fn cos(self) -> Self;
+    /// The four-quadrant angle of (x, y) = (`x`, `self`) [rad], in (−π, π];
+    /// derivative (x dy − y dx)/(x² + y²).
+    fn atan2(self, x: Self) -> Self;
     fn zero() -> Self {
         Self::from_f64(0.0)
     }
@@ -66,6 +69,10 @@ impl Scalar for f64 {
     #[inline]
     fn cos(self) -> Self {
         f64::cos(self)
+    }
+    #[inline]
+    fn atan2(self, x: Self) -> Self {
+        f64::atan2(self, x)
     }
 }
 
@@ -108,6 +115,10 @@ impl Scalar for Dual {
     #[inline]
     fn cos(self) -> Self {
         Dual::new(self.re.cos(), -self.du * self.re.sin())
+    }
+    fn atan2(self, x: Self) -> Self {
+        let r2 = x.re * x.re + self.re * self.re;
+        Dual::new(self.re.atan2(x.re), (x.re * self.du - self.re * x.du) / r2)
     }
 }
 
@@ -250,6 +261,16 @@ impl<T: Scalar> Scalar for Jet<T> {
         let (s, c) = (self.v.sin(), self.v.cos());
         Jet::new(c, -(s * self.d1), -(s * self.d2) - c * self.d1 * self.d1)
     }
+    /// φ' = (x y' − y x')/r², φ'' = (x y'' − y x'')/r² − φ' (2 x x' + 2 y y')/r².
+    fn atan2(self, x: Self) -> Self {
+        let y = self;
+        let r2 = x.v * x.v + y.v * y.v;
+        let n1 = x.v * y.d1 - y.v * x.d1;
+        let d1 = n1 / r2;
+        let dr2 = (x.v * x.d1 + y.v * y.d1) * 2.0;
+        let d2 = (x.v * y.d2 - y.v * x.d2) / r2 - d1 * dr2 / r2;
+        Jet::new(y.v.atan2(x.v), d1, d2)
+    }
 }
 
 impl<T: Scalar> Add for Jet<T> {
@@ -346,5 +367,22 @@ mod jet_tests {
         assert!((f.v - g(s0)).abs() < 1e-15);
         assert!((f.d1 - d1).abs() < 1e-8);
         assert!((f.d2 - d2).abs() < 1e-6, "{} vs {d2}", f.d2);
+    }
+
+    #[test]
+    fn jet_atan2_matches_finite_differences_in_every_quadrant() {
+        for &(x0, y0) in &[(0.7, 0.3), (-0.4, 0.9), (-0.8, -0.2), (0.3, -1.1)] {
+            let g = |s: f64| (y0 + 0.5 * s + 0.2 * s * s).atan2(x0 - 0.3 * s + 0.1 * s * s);
+            let js = Jet::new(0.0, 1.0, 0.0);
+            let f = (js * 0.5 + js * js * 0.2 + y0).atan2(js * -0.3 + js * js * 0.1 + x0);
+            let h = 1e-4;
+            let d1 = (g(h) - g(-h)) / (2.0 * h);
+            let d2 = (g(h) - 2.0 * g(0.0) + g(-h)) / (h * h);
+            assert!((f.v - g(0.0)).abs() < 1e-15);
+            assert!((f.d1 - d1).abs() < 1e-8, "{} vs {d1}", f.d1);
+            assert!((f.d2 - d2).abs() < 1e-6, "{} vs {d2}", f.d2);
+            let dd = Dual::new(y0, 0.5).atan2(Dual::new(x0, -0.3));
+            assert!((dd.du - d1).abs() < 1e-8);
+        }
     }
 }
