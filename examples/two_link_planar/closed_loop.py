@@ -36,9 +36,19 @@ import shutil
 import sys
 import time
 import zipfile
+from ctypes import byref
 
 from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (
+    FMU2Slave,
+    calloc,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    free,
+)
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from rigid_two_link import RigidTwoLink  # noqa: E402
@@ -65,11 +75,34 @@ def fidelity_item(md, name):
     raise FidelityUnavailable("the FMU has no Fidelity enumeration")
 
 
-def run(fmu_path, fidelity="perturbation", modes=None, h=1e-3, t_end=None, omega_b=12.0, zeta=0.8):
+def callbacks(messages):
+    """fmi2CallbackFunctions whose logger appends (status, category, message) to `messages`."""
+
+    def logger(env, name, status, category, message):
+        messages.append((status, category.decode() if category else "", message.decode(errors="replace")))
+
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(logger)
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    try:
+        from fmpy.logging import addLoggerProxy
+
+        addLoggerProxy(byref(cb))
+    except Exception:
+        pass
+    return cb
+
+
+def run(fmu_path, fidelity="perturbation", modes=None, h=1e-3, t_end=None, omega_b=12.0, zeta=0.8,
+        stop_on_failure=False):
     """Run the closed loop; return a dict with the time series and summary figures.
 
     h [s] communication step, t_end [s] (default: the FMU's default experiment),
-    omega_b [rad/s] bandwidth, zeta damping ratio.
+    omega_b [rad/s] bandwidth, zeta damping ratio. A failing fmi2DoStep
+    (fmi2Discard: e.g. a diverging loop) raises FMICallException, unless
+    stop_on_failure: then the run ends there and the result's `failure` is
+    (t [s] of the failed step, the FMU's last message); else `failure` is None.
     """
     md = read_model_description(fmu_path)
     vr = {v.name: v.valueReference for v in md.modelVariables}
@@ -97,8 +130,11 @@ def run(fmu_path, fidelity="perturbation", modes=None, h=1e-3, t_end=None, omega
         modelIdentifier=md.coSimulation.modelIdentifier,
         instanceName="two_link_closed_loop",
     )
+    messages = []
+    cb = callbacks(messages)
+    failure = None
     try:
-        fmu.instantiate()
+        fmu.instantiate(callbacks=cb)
         fmu.setupExperiment(startTime=0.0, stopTime=t_end)
         fmu.enterInitializationMode()
         fmu.setInteger([vr["fidelity"]], [item])
@@ -130,11 +166,21 @@ def run(fmu_path, fidelity="perturbation", modes=None, h=1e-3, t_end=None, omega
             if k == steps:
                 break
             fmu.setReal(du_vr, du)
-            fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+            try:
+                fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+            except FMICallException as e:
+                if not stop_on_failure:
+                    raise
+                reason = messages[-1][2] if messages else str(e)
+                failure = (t, reason)
+                rows[-1] = (t, list(de), [0.0] * n, list(tip))
+                break
         wall = time.perf_counter() - wall0
-        fmu.terminate()
+        if failure is None:
+            fmu.terminate()
     finally:
         fmu.freeInstance()
+        del cb
         shutil.rmtree(unzipdir, ignore_errors=True)
     max_de = max(abs(x) for r in rows for x in r[1])
     max_tip = max(abs(x) for r in rows for x in r[3])
@@ -153,6 +199,7 @@ def run(fmu_path, fidelity="perturbation", modes=None, h=1e-3, t_end=None, omega
         modes=modes,
         mee_source="FMU outputs Mee[i,j]" if has_mee else "rigid_two_link.py (FMU has no Mee outputs)",
         gains=(kp, ki, kd),
+        failure=failure,
     )
 
 
