@@ -1,17 +1,14 @@
 """Small helpers to drive an FMU with fmpy's FMU2Slave."""
+import pathlib
 import shutil
-from ctypes import byref
+import sys
 
 from fmpy import extract, read_model_description
-from fmpy.fmi2 import (
-    FMU2Slave,
-    calloc,
-    free,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-)
+from fmpy.fmi2 import FMU2Slave
+
+# the example importer's logger callbacks (one copy of that ctypes plumbing)
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "examples" / "two_link_planar"))
+from closed_loop import callbacks  # noqa: E402
 
 
 class Slave:
@@ -35,20 +32,7 @@ class Slave:
             instanceName=instance_name,
         )
         self.messages = []
-
-        def logger(env, name, status, category, message):
-            self.messages.append((status, category.decode() if category else "", message.decode()))
-
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:
-            from fmpy.logging import addLoggerProxy
-
-            addLoggerProxy(byref(cb))
-        except Exception:
-            pass
+        cb = callbacks(self.messages)
         self._callbacks = cb  # keep alive
         self.fmu.instantiate(callbacks=cb, loggingOn=logging_on)
         if logging_on and debug_categories:
