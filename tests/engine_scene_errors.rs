@@ -276,3 +276,41 @@ fn table_motion_files_are_listed_as_scene_resources() {
         .unwrap()
         .is_empty());
 }
+
+/// The one-link example with one more `[[motions]]` entry (`extra`, its lines).
+fn with_motion(extra: &str) -> String {
+    edit(
+        "[[motions]]\nname = \"spinup\"",
+        &format!("{extra}\n\n[[motions]]\nname = \"spinup\""),
+    )
+}
+
+const ARM_YAW: &str = "[[motions]]\nname = \"yaw\"\nkind = \"line_ik\"\nfrom = [0.536, 0.0, 0.0]\nto = [0.0, 1.3, 0.0]\nlink = 1.0\nangle = \"yaw\"\nt_acc = 0.2\nt_dec = 0.2\nduration = 1.0";
+
+#[test]
+fn line_ik_motion_reads_the_spatial_arm_path_of_issue_10() {
+    let text = with_motion(ARM_YAW);
+    let s = load(&scene(&text), &Overrides::default()).unwrap();
+    let (_, m) = s.motions.iter().find(|(n, _)| n == "yaw").unwrap();
+    let [e0, ..] = m.eval(0.0);
+    let [e1, ..] = m.eval(1.5);
+    assert_eq!(e0, 0.0);
+    assert!((e1 - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+    // the yaw turns counter-clockwise throughout the motion
+    assert!((1..10).all(|k| m.eval(0.1 * k as f64)[1] > 0.0));
+}
+
+#[test]
+fn line_ik_motion_errors_name_line_and_field() {
+    let t = with_motion(&ARM_YAW.replace("to = [0.0, 1.3, 0.0]", "to = [0.0, 2.5, 0.0]"));
+    let e = broken(&t, line_of(&t, "to = [0.0, 2.5"), "motions[0].to");
+    assert!(e.message.contains("cannot reach"), "{e}");
+    let t = with_motion(&ARM_YAW.replace("to = [0.0, 1.3, 0.0]", "to = [0.0, 1.3]"));
+    broken(&t, line_of(&t, "to = [0.0, 1.3]"), "motions[0].to");
+    let t = with_motion(&ARM_YAW.replace("angle = \"yaw\"\n", ""));
+    broken(&t, line_of(&t, "kind = \"line_ik\""), "motions[0].angle");
+    let t = with_motion(&ARM_YAW.replace("link = 1.0", "link = -1.0"));
+    broken(&t, line_of(&t, "link = -1.0"), "motions[0].link");
+    let t = with_motion(&ARM_YAW.replace("link = 1.0", "omega = 1.0\nlink = 1.0"));
+    broken(&t, line_of(&t, "omega = 1.0"), "motions[0].omega");
+}

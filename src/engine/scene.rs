@@ -55,6 +55,12 @@
 //!                              # trapezoid: e0, e1, t0 (default 0), t_acc, t_dec,
 //!                              #   duration [s], shape = "smooth" | "constant"
 //!                              # table: file = "motion.csv" (columns t, e)
+//!                              # line_ik: one joint angle of a two-link elbow-up
+//!                              #   arm (equal links `link` [m], base at the origin,
+//!                              #   z up) whose tip moves on the line `from` → `to`
+//!                              #   [m] with a trapezoid arc length (t0, t_acc,
+//!                              #   t_dec, duration, shape as above);
+//!                              #   angle = "yaw" | "elevation" | "elbow"
 //! [[outputs]]
 //! name = "tip"
 //! node = "tip"
@@ -75,7 +81,9 @@ use toml::Spanned;
 use super::model::{
     BeamProps, DefClass, ElementId, MassModel, Mechanism, MechanismBuilder, ModelError, NodeId,
 };
-use super::trajectory::{AccelShape, Quintic, SpinUp, Table, Trajectory, Trapezoid};
+use super::trajectory::{
+    AccelShape, IkAngle, LineIk, Quintic, SpinUp, Table, Trajectory, Trapezoid,
+};
 use crate::scene::{PlantKind, Scene, SceneError};
 
 #[derive(Deserialize)]
@@ -287,6 +295,16 @@ enum MotionKind {
     Poly,
     Trapezoid,
     Table,
+    #[serde(rename = "line_ik")]
+    LineIk,
+}
+
+#[derive(Deserialize, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+enum AngleChoice {
+    Yaw,
+    Elevation,
+    Elbow,
 }
 
 #[derive(Deserialize, Clone, Copy, PartialEq, Eq)]
@@ -314,6 +332,10 @@ struct MotionSpec {
     duration: Option<Spanned<f64>>,
     shape: Option<Spanned<ShapeChoice>>,
     file: Option<Spanned<String>>,
+    from: Option<Spanned<Vec<f64>>>,
+    to: Option<Spanned<Vec<f64>>>,
+    link: Option<Spanned<f64>>,
+    angle: Option<Spanned<AngleChoice>>,
 }
 
 #[derive(Deserialize)]
@@ -549,12 +571,16 @@ fn motion(ctx: &Ctx, path: &str, m: &MotionSpec) -> Result<Trajectory, SceneErro
         MotionKind::Poly => "poly",
         MotionKind::Trapezoid => "trapezoid",
         MotionKind::Table => "table",
+        MotionKind::LineIk => "line_ik",
     };
     let allowed: &[&str] = match kind {
         MotionKind::Spinup => &["omega", "T"],
         MotionKind::Poly => &["e0", "e1", "t0", "t1"],
         MotionKind::Trapezoid => &["e0", "e1", "t0", "t_acc", "t_dec", "duration", "shape"],
         MotionKind::Table => &["file"],
+        MotionKind::LineIk => &[
+            "from", "to", "link", "angle", "t0", "t_acc", "t_dec", "duration", "shape",
+        ],
     };
     let numbers = [
         ("omega", &m.omega),
@@ -576,6 +602,17 @@ fn motion(ctx: &Ctx, path: &str, m: &MotionSpec) -> Result<Trajectory, SceneErro
     }
     if let Some(f) = &m.file {
         present.push(("file", f.span()));
+    }
+    for (k, v) in [("from", &m.from), ("to", &m.to)] {
+        if let Some(v) = v {
+            present.push((k, v.span()));
+        }
+    }
+    if let Some(v) = &m.link {
+        present.push(("link", v.span()));
+    }
+    if let Some(v) = &m.angle {
+        present.push(("angle", v.span()));
     }
     for (k, span) in &present {
         if !allowed.contains(k) {
@@ -613,6 +650,40 @@ fn motion(ctx: &Ctx, path: &str, m: &MotionSpec) -> Result<Trajectory, SceneErro
             ))
         }
     };
+    // The accelerate–cruise–decelerate timing of kinds trapezoid and line_ik.
+    let trapezoid = |e0: f64, e1: f64| -> Result<Trapezoid, SceneError> {
+        let t0 = match &m.t0 {
+            Some(_) => need(&m.t0, "t0")?,
+            None => 0.0,
+        };
+        let t_acc = positive(&m.t_acc, "t_acc")?;
+        let t_dec = positive(&m.t_dec, "t_dec")?;
+        let duration = positive(&m.duration, "duration")?;
+        if t_acc + t_dec > duration * (1.0 + 1e-12) {
+            let span = m.duration.as_ref().map(Spanned::span).unwrap_or(0..0);
+            return Err(ctx.err(
+                span,
+                &format!("{path}.duration"),
+                format!(
+                    "{duration} s (expected ≥ t_acc + t_dec = {} s)",
+                    t_acc + t_dec
+                ),
+            ));
+        }
+        let shape = match m.shape.as_ref().map(|s| *s.get_ref()) {
+            Some(ShapeChoice::Constant) => AccelShape::Constant,
+            _ => AccelShape::Smooth,
+        };
+        Ok(Trapezoid {
+            e0,
+            e1,
+            t0,
+            t_acc,
+            t_dec,
+            duration,
+            shape,
+        })
+    };
     Ok(match kind {
         MotionKind::Spinup => Trajectory::SpinUp(SpinUp {
             omega: need(&m.omega, "omega")?,
@@ -636,37 +707,69 @@ fn motion(ctx: &Ctx, path: &str, m: &MotionSpec) -> Result<Trajectory, SceneErro
             })
         }
         MotionKind::Trapezoid => {
-            let t0 = match &m.t0 {
-                Some(_) => need(&m.t0, "t0")?,
-                None => 0.0,
+            Trajectory::Trapezoid(trapezoid(need(&m.e0, "e0")?, need(&m.e1, "e1")?)?)
+        }
+        MotionKind::LineIk => {
+            let point = |v: &Option<Spanned<Vec<f64>>>, k: &str| -> Result<[f64; 3], SceneError> {
+                match v {
+                    Some(v) => match v.get_ref().as_slice() {
+                        &[x, y, z] if x.is_finite() && y.is_finite() && z.is_finite() => {
+                            Ok([x, y, z])
+                        }
+                        other => Err(ctx.err(
+                            v.span(),
+                            &format!("{path}.{k}"),
+                            format!("{other:?} (expected a point [x, y, z] [m] of finite numbers)"),
+                        )),
+                    },
+                    None => Err(ctx.err(
+                        m.kind.span(),
+                        &format!("{path}.{k}"),
+                        format!("missing (kind \"{kname}\" needs: {})", allowed.join(", ")),
+                    )),
+                }
             };
-            let t_acc = positive(&m.t_acc, "t_acc")?;
-            let t_dec = positive(&m.t_dec, "t_dec")?;
-            let duration = positive(&m.duration, "duration")?;
-            if t_acc + t_dec > duration * (1.0 + 1e-12) {
-                let span = m.duration.as_ref().map(Spanned::span).unwrap_or(0..0);
+            let (from, to) = (point(&m.from, "from")?, point(&m.to, "to")?);
+            let link = need(&m.link, "link")?;
+            let span = |v: &Option<Spanned<f64>>| v.as_ref().map(Spanned::span).unwrap_or(0..0);
+            if link <= 0.0 {
                 return Err(ctx.err(
-                    span,
-                    &format!("{path}.duration"),
-                    format!(
-                        "{duration} s (expected ≥ t_acc + t_dec = {} s)",
-                        t_acc + t_dec
-                    ),
+                    span(&m.link),
+                    &format!("{path}.link"),
+                    format!("{link} m (expected a positive link length)"),
                 ));
             }
-            let shape = match m.shape.as_ref().map(|s| *s.get_ref()) {
-                Some(ShapeChoice::Constant) => AccelShape::Constant,
-                _ => AccelShape::Smooth,
+            let Some(angle) = &m.angle else {
+                return Err(ctx.err(
+                    m.kind.span(),
+                    &format!("{path}.angle"),
+                    "missing (expected \"yaw\", \"elevation\" or \"elbow\")",
+                ));
             };
-            Trajectory::Trapezoid(Trapezoid {
-                e0: need(&m.e0, "e0")?,
-                e1: need(&m.e1, "e1")?,
-                t0,
-                t_acc,
-                t_dec,
-                duration,
-                shape,
-            })
+            let angle = match angle.get_ref() {
+                AngleChoice::Yaw => IkAngle::Yaw,
+                AngleChoice::Elevation => IkAngle::Elevation,
+                AngleChoice::Elbow => IkAngle::Elbow,
+            };
+            let len = (0..3)
+                .map(|i| (to[i] - from[i]).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            let ik = LineIk {
+                from,
+                to,
+                link,
+                angle,
+                path: trapezoid(0.0, len)?,
+            };
+            ik.check_reachable().map_err(|e| {
+                ctx.err(
+                    m.to.as_ref().map(Spanned::span).unwrap_or(0..0),
+                    &format!("{path}.to"),
+                    e,
+                )
+            })?;
+            Trajectory::LineIk(ik)
         }
         MotionKind::Table => {
             let Some(file) = &m.file else {

@@ -394,6 +394,97 @@ fn not_a_knot_second_derivatives(t: &[f64], y: &[f64]) -> Vec<f64> {
     m
 }
 
+/// Which joint angle of a two-link elbow arm a [`LineIk`] motion gives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IkAngle {
+    /// Base yaw about +z [rad]: atan2(y, x) of the tip, counter-clockwise positive.
+    Yaw,
+    /// Elevation of the upper arm above the horizontal plane [rad].
+    Elevation,
+    /// Elbow angle of the forearm from the upper arm's direction [rad],
+    /// positive raising the forearm (negative for the elbow-up posture).
+    Elbow,
+}
+
+/// A joint angle of a spatial two-link elbow-up arm with equal links of
+/// length `link` whose tip moves on the straight line from `from` to `to`
+/// (global frame, z up, base joint at the origin), with the arc length s(t)
+/// given by `path` (a [`Trapezoid`] from 0 to |to − from|).
+///
+/// Inverse kinematics, with p the tip, r = |(p_x, p_y)|, d = |p| and
+/// c = d/(2L): yaw = atan2(p_y, p_x); elevation = atan2(p_z, r) +
+/// atan2(√(1 − c²), c); elbow = −2 atan2(√(1 − c²), c) (for p_z = 0 this is
+/// −2·elevation). Rates and accelerations are exact: the angle is evaluated on
+/// a second-order [`Jet`](super::scalar::Jet) in time along p(t), ṗ = u ṡ,
+/// p̈ = u s̈ (u the unit direction of the line).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LineIk {
+    /// Start point A [m].
+    pub from: [f64; 3],
+    /// End point B [m].
+    pub to: [f64; 3],
+    /// Length of each of the two links L [m].
+    pub link: f64,
+    pub angle: IkAngle,
+    /// Arc length s(t) [m] from 0 to |B − A|.
+    pub path: Trapezoid,
+}
+
+impl LineIk {
+    /// Where the tip is at arc length `s` must be reachable: 0 < d < 2L and
+    /// off the vertical axis (r > 0). Checks the whole segment; returns the
+    /// first offending point.
+    pub fn check_reachable(&self) -> Result<(), String> {
+        let n = 200;
+        let len = self.length();
+        for k in 0..=n {
+            let s = len * k as f64 / n as f64;
+            let p = self.point(s);
+            let r = p[0].hypot(p[1]);
+            let d = (r * r + p[2] * p[2]).sqrt();
+            if !(d < 2.0 * self.link && r > 1e-9) {
+                return Err(format!(
+                    "the tip path reaches ({:.4}, {:.4}, {:.4}) m, which a two-link arm of link \
+                     length {} m cannot reach off the base axis (expected 0 < |p| < 2L and p \
+                     not on the z axis)",
+                    p[0], p[1], p[2], self.link
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// |B − A| [m].
+    pub fn length(&self) -> f64 {
+        let d = [0, 1, 2].map(|i| self.to[i] - self.from[i]);
+        (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+    }
+
+    fn point(&self, s: f64) -> [f64; 3] {
+        let len = self.length();
+        [0, 1, 2].map(|i| self.from[i] + (self.to[i] - self.from[i]) * s / len)
+    }
+
+    /// `[e, ė, ë]` at time `t` [s].
+    pub fn eval(&self, t: f64) -> [f64; 3] {
+        use super::scalar::{Jet, Scalar};
+        let [s, sd, sdd] = self.path.eval(t);
+        let len = self.length();
+        let p = self.point(s);
+        let u = [0, 1, 2].map(|i| (self.to[i] - self.from[i]) / len);
+        let [x, y, z] = [0, 1, 2].map(|i| Jet::new(p[i], u[i] * sd, u[i] * sdd));
+        let r = (x * x + y * y).sqrt();
+        let c = (r * r + z * z).sqrt() / (2.0 * self.link);
+        let half = (-(c * c) + 1.0).sqrt().atan2(c);
+        let a = match self.angle {
+            IkAngle::Yaw => y.atan2(x),
+            IkAngle::Elevation => z.atan2(r) + half,
+            IkAngle::Elbow => -(half * 2.0),
+        };
+        [a.v, a.d1, a.d2]
+    }
+}
+
 /// A prescribed trajectory: the variants as data.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Trajectory {
@@ -401,6 +492,7 @@ pub enum Trajectory {
     Quintic(Quintic),
     Trapezoid(Trapezoid),
     Table(Table),
+    LineIk(LineIk),
 }
 
 impl Trajectory {
@@ -411,6 +503,7 @@ impl Trajectory {
             Trajectory::Quintic(p) => p.eval(t),
             Trajectory::Trapezoid(p) => p.eval(t),
             Trajectory::Table(p) => p.eval(t),
+            Trajectory::LineIk(p) => p.eval(t),
         }
     }
 }
@@ -673,5 +766,84 @@ mod tests {
         assert!(e.message.contains("increase"));
         let e = Table::from_csv_text(p, "t,e\n0,0\n").unwrap_err();
         assert!(e.to_string().contains("at least 2 rows"));
+    }
+    /// The spatial arm of issue 10: tip on the line A = (0.536, 0, 0) → B =
+    /// (0, 1.3, 0), L = 1 m, smooth trapezoid 0.2 / 0.2 / 1.0 s.
+    fn arm_line(angle: IkAngle) -> LineIk {
+        let from = [0.536, 0.0, 0.0];
+        let to = [0.0, 1.3, 0.0];
+        let len = (0.536f64 * 0.536 + 1.3 * 1.3).sqrt();
+        LineIk {
+            from,
+            to,
+            link: 1.0,
+            angle,
+            path: Trapezoid {
+                e0: 0.0,
+                e1: len,
+                t0: 0.0,
+                t_acc: 0.2,
+                t_dec: 0.2,
+                duration: 1.0,
+                shape: AccelShape::Smooth,
+            },
+        }
+    }
+
+    #[test]
+    fn line_ik_gives_the_joint_angles_of_issue_10_at_both_ends() {
+        let want_a = [0.0, 1.299480, -2.598960];
+        let want_b = [PI / 2.0, 0.863212, -1.726424];
+        for (k, angle) in [IkAngle::Yaw, IkAngle::Elevation, IkAngle::Elbow]
+            .into_iter()
+            .enumerate()
+        {
+            let m = arm_line(angle);
+            let a = m.eval(0.0);
+            let b = m.eval(2.0);
+            assert!((a[0] - want_a[k]).abs() < 1e-6, "{angle:?} at A: {}", a[0]);
+            assert!((b[0] - want_b[k]).abs() < 1e-6, "{angle:?} at B: {}", b[0]);
+            assert_eq!((a[1], a[2], b[1], b[2]), (0.0, 0.0, 0.0, 0.0));
+        }
+        // the slide's cruise speed 1.76 m/s: |AB|/0.8 s
+        assert!((arm_line(IkAngle::Yaw).path.cruise_rate() - 1.757704).abs() < 1e-6);
+    }
+
+    #[test]
+    fn line_ik_rates_and_accelerations_match_finite_differences() {
+        for angle in [IkAngle::Yaw, IkAngle::Elevation, IkAngle::Elbow] {
+            let m = arm_line(angle);
+            for k in 1..50 {
+                check_derivatives(&|t| m.eval(t), 0.0213 * k as f64, 10.0);
+            }
+        }
+    }
+
+    #[test]
+    fn line_ik_tip_by_forward_kinematics_stays_on_the_line() {
+        // forward kinematics of the three angles, independent of the IK formulas
+        let ms = [IkAngle::Yaw, IkAngle::Elevation, IkAngle::Elbow].map(arm_line);
+        for k in 0..=40 {
+            let t = 0.03 * k as f64;
+            let [yaw, el, elbow] = [0, 1, 2].map(|i| ms[i].eval(t)[0]);
+            let (c1, s1) = (yaw.cos(), yaw.sin());
+            let r = el.cos() + (el + elbow).cos();
+            let tip = [r * c1, r * s1, el.sin() + (el + elbow).sin()];
+            let s = ms[0].path.eval(t)[0];
+            let on = ms[0].point(s);
+            for i in 0..3 {
+                assert!((tip[i] - on[i]).abs() < 1e-12, "t = {t}: {tip:?} vs {on:?}");
+            }
+            // elbow up: the elbow is above the tip
+            assert!(el.sin() > tip[2]);
+        }
+    }
+
+    #[test]
+    fn line_ik_refuses_an_unreachable_path() {
+        let mut m = arm_line(IkAngle::Yaw);
+        m.to = [0.0, 2.5, 0.0];
+        assert!(m.check_reachable().unwrap_err().contains("cannot reach"));
+        assert!(arm_line(IkAngle::Yaw).check_reachable().is_ok());
     }
 }
