@@ -26,6 +26,7 @@ pub mod cli;
 pub mod linearize;
 pub mod modes;
 pub mod plant;
+pub mod rigid;
 pub mod solver;
 
 pub use linearize::{rigidify, LinearPoint, Linearizer, PerturbationError, Tables};

@@ -62,8 +62,9 @@ use crate::integrator::GenAlphaParams;
 use crate::plant::{substep_plan, PlantError, PlantInstance, PlantModel, SolverLog, StepError};
 use crate::scene::{Scene, SceneError};
 
-use super::ami::{AmiCore, AmiKey, AmiShared, NominalDynamics};
+use super::ami::{AmiCore, AmiKey, AmiShared};
 use super::linearize::{JointRole, Linearizer, Tables};
+use super::rigid::CachedNominal;
 use super::solver::{Config, Outputs, Perturbation};
 use super::{Settings, Stiffening};
 use crate::ami::Correction;
@@ -656,13 +657,13 @@ impl Nonlinear {
     fn hold(
         &mut self,
         p: &Perturbation,
-        nd: &mut NominalDynamics,
+        nd: &mut CachedNominal,
         du: &[f64],
         sigma: &[f64],
         t: f64,
     ) -> Result<(), String> {
         nd.eval(t, &p.lin.nominal)?;
-        for (u, (u0, d)) in self.u.iter_mut().zip(nd.u0.iter().zip(du)) {
+        for (u, (u0, d)) in self.u.iter_mut().zip(nd.u0().iter().zip(du)) {
             *u = u0 + d;
         }
         let mut flex = sigma.iter();
@@ -735,7 +736,7 @@ pub struct MechanismInstance {
     key: Option<Key>,
     ami_cache: AmiCache,
     /// Exact nominal u0(t), M̄ee0(t) (built with the first core).
-    nominal: Option<NominalDynamics>,
+    nominal: Option<CachedNominal>,
     pending_log: Option<String>,
     du: Vec<f64>,
     sigma: Vec<f64>,
@@ -857,7 +858,7 @@ impl MechanismInstance {
         if !reuse || self.nominal.is_none() {
             // Newton starts on the grid of the tables (module doc of
             // NominalDynamics: the same for an instance restored elsewhere)
-            self.nominal = Some(NominalDynamics::new(
+            self.nominal = Some(CachedNominal::new(
                 pert.lin.rigid.clone(),
                 &pert.lin.nominal,
                 pert.tab.t0,
@@ -990,8 +991,8 @@ impl MechanismInstance {
             };
             match (&self.nominal, nominal_ok) {
                 (Some(nd), true) => {
-                    values[l.mee..l.mee + l.n_act * l.n_act].copy_from_slice(&nd.mee);
-                    values[l.u0..l.u0 + l.n_act].copy_from_slice(&nd.u0);
+                    values[l.mee..l.mee + l.n_act * l.n_act].copy_from_slice(nd.mee());
+                    values[l.u0..l.u0 + l.n_act].copy_from_slice(nd.u0());
                 }
                 _ => values[l.mee..l.u0 + l.n_act].fill(f64::NAN),
             }
