@@ -12,6 +12,7 @@
 pub mod ami;
 pub mod cli;
 pub mod control;
+pub mod cputime;
 pub mod engine;
 pub mod fmi;
 pub mod integrator;
