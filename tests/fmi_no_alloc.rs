@@ -1,10 +1,12 @@
 //! The hot path allocates nothing: fmi2SetReal, fmi2DoStep and fmi2GetReal
-//! on an LTV instance (logging off) are counted by a test allocator.
+//! on an LTV instance and on the mechanism FMU in every fidelity (inputs
+//! that jump at every communication point, exact and tabulated Mee/u0;
+//! logging off) are counted by a test allocator.
 //!
 //! The counter is per thread (a `const` thread-local `Cell`, no destructor),
 //! so other tests of this binary cannot disturb it.
 
-use flexplant::fmi::abi::{Fmi2CallbackFunctions, FMI2_OK};
+use flexplant::fmi::abi::{Fmi2CallbackFunctions, Fmi2Component, FMI2_OK};
 use flexplant::fmi::exports::*;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -45,6 +47,30 @@ impl Drop for TempDir {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.0);
     }
+}
+
+/// A co-simulation instance of the FMU whose resources are in `res`
+/// (logging off).
+unsafe fn instantiate(res: &std::path::Path, guid: &CString) -> Fmi2Component {
+    let uri = CString::new(format!("file://{}", res.display())).unwrap();
+    let cb = Fmi2CallbackFunctions {
+        logger: None,
+        allocate_memory: None,
+        free_memory: None,
+        step_finished: None,
+        component_environment: null_mut(),
+    };
+    let c = fmi2Instantiate(
+        c"noalloc".as_ptr(),
+        1,
+        guid.as_ptr(),
+        uri.as_ptr(),
+        &cb,
+        0,
+        0,
+    );
+    assert!(!c.is_null());
+    c
 }
 
 #[test]
@@ -95,25 +121,8 @@ fn set_step_get_allocate_nothing() {
         .iter()
         .position(|v| v.name == "y[1]")
         .unwrap() as u32;
-    let uri = CString::new(format!("file://{}", res.display())).unwrap();
-    let cb = Fmi2CallbackFunctions {
-        logger: None,
-        allocate_memory: None,
-        free_memory: None,
-        step_finished: None,
-        component_environment: null_mut(),
-    };
     unsafe {
-        let c = fmi2Instantiate(
-            c"noalloc".as_ptr(),
-            1,
-            guid.as_ptr(),
-            uri.as_ptr(),
-            &cb,
-            0,
-            0,
-        );
-        assert!(!c.is_null());
+        let c = instantiate(res, &guid);
         assert_eq!(fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0), FMI2_OK);
         assert_eq!(fmi2EnterInitializationMode(c), FMI2_OK);
         assert_eq!(fmi2ExitInitializationMode(c), FMI2_OK);
@@ -132,4 +141,118 @@ fn set_step_get_allocate_nothing() {
         fmi2FreeInstance(c);
         assert_eq!(during, 0, "allocations in 149 set/step/get cycles");
     }
+}
+
+/// A parameter: name, kind ('i' Integer/Enumeration, 'b' Boolean, else
+/// Real), value.
+type Param<'a> = (&'a str, char, f64);
+
+/// Allocations in 100 set/step/get cycles (inputs jumping at every
+/// communication point) of the two-link mechanism FMU with the given
+/// (value reference name, kind, value) parameters, after one warm-up step.
+fn mechanism_allocations(params: &[Param]) -> usize {
+    let dir = TempDir(std::env::temp_dir().join(format!(
+        "flexplant-noalloc-mech-{}-{}",
+        std::process::id(),
+        params
+            .iter()
+            .map(|(n, _, v)| format!("{}{v}", n.len()))
+            .collect::<String>()
+    )));
+    let res = &dir.0;
+    std::fs::create_dir_all(res).unwrap();
+    let scene = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("examples/two_link_planar/scene.toml");
+    let text = std::fs::read_to_string(scene)
+        .unwrap()
+        .replace("t_end = 1.5 ", "t_end = 0.2 ");
+    std::fs::write(res.join("scene.toml"), text).unwrap();
+    let scene = flexplant::scene::Scene::load(&res.join("scene.toml")).unwrap();
+    let model = flexplant::scene::build_plant(&scene).unwrap();
+    let desc = flexplant::fmi::describe(&*model);
+    let guid = CString::new(desc.guid().unwrap()).unwrap();
+    let vr = |name: &str| desc.value_reference(name).unwrap() as u32;
+    let (du, de, mee, u0) = (
+        [vr("du[1]"), vr("du[2]")],
+        [vr("de[1]"), vr("de[2]")],
+        vr("Mee[1,1]"),
+        vr("u0[2]"),
+    );
+    let h = 1e-3;
+    unsafe {
+        let c = instantiate(res, &guid);
+        for &(name, kind, v) in params {
+            let r = vr(name);
+            let st = match kind {
+                'i' => fmi2SetInteger(c, &r, 1, &(v as i32)),
+                'b' => fmi2SetBoolean(c, &r, 1, &(v as i32)),
+                _ => fmi2SetReal(c, &r, 1, &v),
+            };
+            assert_eq!(st, FMI2_OK, "set {name}");
+        }
+        assert_eq!(fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0), FMI2_OK);
+        assert_eq!(fmi2EnterInitializationMode(c), FMI2_OK);
+        assert_eq!(fmi2ExitInitializationMode(c), FMI2_OK);
+        assert_eq!(fmi2DoStep(c, 0.0, h, 1), FMI2_OK);
+        let before = allocations();
+        let (mut e, mut m, mut u) = ([0.0; 2], 0.0, 0.0);
+        for k in 1..101 {
+            let d = [
+                0.3 * (k as f64 * 0.37).sin(),
+                -0.2 * (k as f64 * 0.53).cos(),
+            ];
+            assert_eq!(fmi2SetReal(c, du.as_ptr(), 2, d.as_ptr()), FMI2_OK);
+            assert_eq!(fmi2DoStep(c, k as f64 * h, h, 1), FMI2_OK, "step {k}");
+            assert_eq!(fmi2GetReal(c, de.as_ptr(), 2, e.as_mut_ptr()), FMI2_OK);
+            assert_eq!(fmi2GetReal(c, &mee, 1, &mut m), FMI2_OK);
+            assert_eq!(fmi2GetReal(c, &u0, 1, &mut u), FMI2_OK);
+        }
+        let during = allocations() - before;
+        assert!(
+            e[0] != 0.0 && e[0].is_finite() && m > 0.0 && u.is_finite(),
+            "the loop did something: de = {e:?}, Mee[1,1] = {m}, u0[2] = {u}"
+        );
+        fmi2FreeInstance(c);
+        during
+    }
+}
+
+#[test]
+fn mechanism_fmu_steps_allocate_nothing_in_every_fidelity() {
+    let cases: [(&str, &[Param]); 6] = [
+        ("nonlinear", &[("fidelity", 'i', 1.0)]),
+        ("perturbation", &[("fidelity", 'i', 2.0)]),
+        (
+            "perturbation, tabulated Mee/u0",
+            &[("fidelity", 'i', 2.0), ("exactNominalOutputs", 'b', 0.0)],
+        ),
+        (
+            "ami mdm, 2 modes",
+            &[
+                ("fidelity", 'i', 3.0),
+                ("modes", 'i', 2.0),
+                ("modeCorrection", 'i', 1.0),
+            ],
+        ),
+        (
+            "ami mam, 4 modes",
+            &[
+                ("fidelity", 'i', 3.0),
+                ("modes", 'i', 4.0),
+                ("modeCorrection", 'i', 2.0),
+            ],
+        ),
+        (
+            "ami mam, tabulated Mee/u0",
+            &[("fidelity", 'i', 3.0), ("exactNominalOutputs", 'b', 0.0)],
+        ),
+    ];
+    let counts: Vec<(&str, usize)> = cases
+        .iter()
+        .map(|(name, p)| (*name, mechanism_allocations(p)))
+        .collect();
+    assert!(
+        counts.iter().all(|(_, n)| *n == 0),
+        "allocations in 100 set/step/get cycles: {counts:?}"
+    );
 }

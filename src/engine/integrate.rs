@@ -116,7 +116,9 @@ impl From<KinematicsError> for SimError {
 
 /// The dynamic state: q, q̇, q̈, the generalised-α variable a, t, and the
 /// nodal coordinates x, ẋ (n_coords) of the last evaluation.
-#[derive(Clone, Debug, PartialEq)]
+/// `clone_from` reuses the vectors (no allocation between states of one
+/// mechanism: the simulator keeps the state at the start of every step).
+#[derive(Debug, PartialEq)]
 pub struct State {
     pub t: f64,
     pub q: Vec<f64>,
@@ -125,6 +127,29 @@ pub struct State {
     pub a: Vec<f64>,
     pub x: Vec<f64>,
     pub xd: Vec<f64>,
+}
+
+impl Clone for State {
+    fn clone(&self) -> State {
+        State {
+            t: self.t,
+            q: self.q.clone(),
+            qd: self.qd.clone(),
+            qdd: self.qdd.clone(),
+            a: self.a.clone(),
+            x: self.x.clone(),
+            xd: self.xd.clone(),
+        }
+    }
+    fn clone_from(&mut self, o: &State) {
+        self.t = o.t;
+        self.q.clone_from(&o.q);
+        self.qd.clone_from(&o.qd);
+        self.qdd.clone_from(&o.qdd);
+        self.a.clone_from(&o.a);
+        self.x.clone_from(&o.x);
+        self.xd.clone_from(&o.xd);
+    }
 }
 
 /// Nonlinear simulation of one mechanism.
