@@ -1,33 +1,51 @@
-//! Benchmark (not a test): CPU time of stepping one mechanism FMU plant over
-//! its default experiment in every fidelity — nonlinear, perturbation, and
-//! AMI with 1–6 modes (MDM and MAM) — as ratios to the perturbation run,
-//! measured in one run (minimum of 3 repetitions each; initialisation, i.e.
-//! nominal motion, tables and modal analysis, is not timed). Runs with
-//! `exactNominalOutputs = false` (Mee/u0 from the tables, the plant's own
-//! cost); the last rows repeat perturbation and AMI-4 with the exact
-//! per-step inverse dynamics of those outputs.
+//! Benchmark (not a test): CPU time of one mechanism FMU plant in every
+//! fidelity — nonlinear, perturbation, and AMI with 1–6 modes (MDM and MAM)
+//! — with the FMU defaults (exact Mee/u0 at every communication point), as
+//! ratios to the perturbation run, measured in one run, median of 5
+//! repetitions each:
 //!
-//! `cargo run --release --example bench_fidelities [SCENE] [--kp K1,K2,..] [--closed-loop]`
-//! (default: examples/two_link_planar/scene.toml, open loop δu = 0;
-//! `--closed-loop`: the decoupled PID of the example, ω_b = 12 rad/s, ζ = 0.8,
-//! [`flexplant::control::DecoupledPid`], in the timed loop: δu jumps at every
-//! communication point, so every fidelity also re-solves its accelerations).
+//! - per step: thread CPU time of the `do_step` loop over the default
+//!   experiment divided by the number of communication steps;
+//! - end to end: process CPU time (all threads) of loading the scene,
+//!   building the model, instantiating, initialising (nominal motion,
+//!   tables, modal analysis), the whole experiment and freeing it — what
+//!   one fmi2Instantiate … fmi2FreeInstance costs;
+//! - init: the part of end to end before the first step.
+//!
+//! `cargo run --release --example bench_fidelities [SCENE] [--kp K1,K2,..]
+//! [--closed-loop] [--tabulated]` (default: examples/two_link_planar/scene.toml,
+//! open loop δu = 0; `--closed-loop`: the decoupled PID of the example,
+//! ω_b = 12 rad/s, ζ = 0.8, [`flexplant::control::DecoupledPid`], in the
+//! timed loop: δu jumps at every communication point, so every fidelity
+//! also re-solves its accelerations; `--tabulated`: exactNominalOutputs =
+//! false, Mee/u0 from the linearisation tables).
 use std::path::PathBuf;
-use std::time::Instant;
 
 use flexplant::control::{DecoupledPid, PidGains};
+use flexplant::cputime::{median_of, process_seconds, thread_seconds};
 use flexplant::perturbation::plant::MechanismModel;
 use flexplant::plant::{NoLog, PlantModel};
 use flexplant::scene::Scene;
+
+/// Per step [s], end to end [s], initialisation [s] of one configuration
+/// (None: it failed, e.g. fmi2Discard of a diverging loop).
+#[derive(Clone, Copy)]
+struct Figures {
+    step: f64,
+    end_to_end: f64,
+    init: f64,
+}
 
 fn main() {
     let mut args = std::env::args().skip(1);
     let mut scene = PathBuf::from("examples/two_link_planar/scene.toml");
     let mut kp: Vec<f64> = Vec::new();
-    let mut closed = false;
+    let (mut closed, mut tabulated) = (false, false);
     while let Some(a) = args.next() {
         if a == "--closed-loop" {
             closed = true;
+        } else if a == "--tabulated" {
+            tabulated = true;
         } else if a == "--kp" {
             let v = args.next().expect("--kp K1,K2,..");
             kp = v.split(',').map(|x| x.parse().expect("a gain")).collect();
@@ -35,8 +53,8 @@ fn main() {
             scene = PathBuf::from(a);
         }
     }
-    let s = Scene::load(&scene).unwrap_or_else(|e| panic!("{e}"));
-    let m = MechanismModel::from_scene(&s).unwrap_or_else(|e| panic!("{e}"));
+    let m = MechanismModel::from_scene(&Scene::load(&scene).unwrap_or_else(|e| panic!("{e}")))
+        .unwrap_or_else(|e| panic!("{e}"));
     let d = m.description();
     let exp = d.default_experiment;
     let h = exp.step_size.unwrap_or(0.01);
@@ -53,65 +71,97 @@ fn main() {
         .flat_map(|i| (1..=na).map(move |j| (i, j)))
         .filter_map(|(i, j)| vr(&format!("Mee[{i},{j}]")))
         .collect();
-    let run = |params: &[(&str, f64)]| -> Option<f64> {
-        let mut best = f64::INFINITY;
-        for _ in 0..3 {
-            let mut values = m.start_values();
-            for (n, v) in params {
-                values[vr(n)?] = *v;
-            }
-            for (a, k) in kp.iter().enumerate() {
-                values[vr(&format!("Kp[{}]", a + 1))?] = *k;
-            }
-            if !params.iter().any(|(n, _)| *n == "exactNominalOutputs") {
-                values[vr("exactNominalOutputs")?] = 0.0;
-            }
-            let mut inst = m.instantiate();
-            inst.initialize(exp.start_time, &mut values).ok()?;
-            let mut pid = DecoupledPid::new(na, PidGains::from_bandwidth(12.0, 0.8), h);
-            let (mut de, mut mee, mut du) = (vec![0.0; na], vec![0.0; na * na], vec![0.0; na]);
-            let start = Instant::now();
-            for k in 0..steps {
-                if closed {
-                    for (x, &i) in de.iter_mut().zip(&de_i) {
-                        *x = values[i];
-                    }
-                    for (x, &i) in mee.iter_mut().zip(&mee_i) {
-                        *x = values[i];
-                    }
-                    pid.update(&de, &mee, &mut du);
-                    for (&x, &i) in du.iter().zip(&du_i) {
-                        values[i] = x;
-                    }
-                }
-                inst.do_step(exp.start_time + k as f64 * h, h, &mut values, &mut NoLog)
-                    .ok()?;
-            }
-            best = best.min(start.elapsed().as_secs_f64());
+    // one whole run: scene → model → instance → experiment → free
+    let once = |params: &[(&str, f64)]| -> Option<Figures> {
+        let start = process_seconds();
+        let s = Scene::load(&scene).ok()?;
+        let m = MechanismModel::from_scene(&s).ok()?;
+        let mut values = m.start_values();
+        for (n, v) in params {
+            values[vr(n)?] = *v;
         }
-        Some(best)
+        for (a, k) in kp.iter().enumerate() {
+            values[vr(&format!("Kp[{}]", a + 1))?] = *k;
+        }
+        if tabulated {
+            values[vr("exactNominalOutputs")?] = 0.0;
+        }
+        let mut inst = m.instantiate();
+        inst.initialize(exp.start_time, &mut values).ok()?;
+        let init = process_seconds() - start;
+        let mut pid = DecoupledPid::new(na, PidGains::from_bandwidth(12.0, 0.8), h);
+        let (mut de, mut mee, mut du) = (vec![0.0; na], vec![0.0; na * na], vec![0.0; na]);
+        let step_start = thread_seconds();
+        for k in 0..steps {
+            if closed {
+                for (x, &i) in de.iter_mut().zip(&de_i) {
+                    *x = values[i];
+                }
+                for (x, &i) in mee.iter_mut().zip(&mee_i) {
+                    *x = values[i];
+                }
+                pid.update(&de, &mee, &mut du);
+                for (&x, &i) in du.iter().zip(&du_i) {
+                    values[i] = x;
+                }
+            }
+            inst.do_step(exp.start_time + k as f64 * h, h, &mut values, &mut NoLog)
+                .ok()?;
+        }
+        let step = (thread_seconds() - step_start) / steps as f64;
+        drop(inst);
+        drop(m);
+        Some(Figures {
+            step,
+            end_to_end: process_seconds() - start,
+            init,
+        })
+    };
+    let run = |params: &[(&str, f64)]| -> Option<Figures> {
+        let runs: Vec<Figures> = (0..5).map(|_| once(params)).collect::<Option<_>>()?;
+        let med = |f: fn(&Figures) -> f64| {
+            let mut k = 0;
+            median_of(runs.len(), || {
+                k += 1;
+                f(&runs[k - 1])
+            })
+        };
+        Some(Figures {
+            step: med(|f| f.step),
+            end_to_end: med(|f| f.end_to_end),
+            init: med(|f| f.init),
+        })
     };
     println!(
-        "{}: {} communication steps of {h} s, Kp = {kp:?}, {}",
+        "{}: {steps} communication steps of {h} s, Kp = {kp:?}, {}, {} Mee/u0; CPU time, median of 5",
         scene.display(),
-        steps,
         if closed {
             "closed loop (decoupled PID)"
         } else {
             "open loop"
-        }
+        },
+        if tabulated { "tabulated" } else { "exact" }
+    );
+    println!(
+        "{:<20} {:>10} {:>8} {:>12} {:>8} {:>10}",
+        "", "per step", "ratio", "end to end", "ratio", "init"
     );
     let pert = run(&[("fidelity", 2.0)]).expect("perturbation run");
-    let row = |name: &str, t: Option<f64>| match t {
-        Some(t) => println!(
-            "{name:<22} {:>9.2} ms  {:>6.2} x perturbation",
-            1e3 * t,
-            t / pert
+    let row = |name: &str, f: Option<Figures>| match f {
+        Some(f) => println!(
+            "{name:<20} {:>7.2} µs {:>7.3}x {:>9.1} ms {:>7.3}x {:>7.1} ms",
+            1e6 * f.step,
+            f.step / pert.step,
+            1e3 * f.end_to_end,
+            f.end_to_end / pert.end_to_end,
+            1e3 * f.init
         ),
-        None => println!("{name:<22}    (failed or not available)"),
+        None => println!("{name:<20}    (failed or not available)"),
     };
-    row("nonlinear", run(&[("fidelity", 1.0)]));
+    let nonlinear = run(&[("fidelity", 1.0)]);
+    row("nonlinear", nonlinear);
     row("perturbation", Some(pert));
+    let mut ami4 = None;
     for n in 1..=6 {
         for (label, corr) in [("mdm", 1.0), ("mam", 2.0)] {
             let p = [
@@ -119,21 +169,20 @@ fn main() {
                 ("modes", n as f64),
                 ("modeCorrection", corr),
             ];
-            row(&format!("ami-{label} n = {n}"), run(&p));
+            let f = run(&p);
+            if n == 4 && corr == 2.0 {
+                ami4 = f;
+            }
+            row(&format!("ami-{label} n = {n}"), f);
         }
     }
-    let exact = ("exactNominalOutputs", 1.0);
-    row(
-        "perturbation, exact Mee/u0",
-        run(&[("fidelity", 2.0), exact]),
-    );
-    row(
-        "ami-mam n = 4, exact Mee/u0",
-        run(&[
-            ("fidelity", 3.0),
-            ("modes", 4.0),
-            ("modeCorrection", 2.0),
-            exact,
-        ]),
-    );
+    if let (Some(a), Some(nl)) = (ami4, nonlinear) {
+        println!(
+            "AMI-4 (MAM) : perturbation : nonlinear = 1 : {:.1} : {:.0} per step, 1 : {:.2} : {:.2} end to end",
+            pert.step / a.step,
+            nl.step / a.step,
+            pert.end_to_end / a.end_to_end,
+            nl.end_to_end / a.end_to_end
+        );
+    }
 }
