@@ -1,7 +1,8 @@
 //! Physics of the engine against independent references
 //! (/work/shared/reference/README.md, "Cantilever" section): linear tip
 //! deflection, the elastica table, clamped–free frequencies; and energy
-//! conservation of a free flexible pendulum.
+//! conservation of a free flexible pendulum, and its swing unchanged when
+//! spatial point nodes shift the planar coordinate addresses.
 
 use std::sync::Arc;
 
@@ -51,7 +52,7 @@ fn small_tip_load_deflects_cantilever_by_pl3_over_3ei() {
         let props = BeamProps::new(1e9, ei, 1.0);
         let (mech, tip) = cantilever(n, l, props, DefClass::Flexible, p, MassModel::Consistent);
         let sol = solve_static(&mech, 0.0, &[], StaticOptions::default()).unwrap();
-        let c = mech.node_coords(tip);
+        let c: Vec<usize> = mech.node_coords(tip).collect();
         let delta = -(sol.x[c[1]] - 0.0);
         let expect = p * l.powi(3) / (3.0 * ei);
         let rot = -sol.x[c[2]];
@@ -83,7 +84,7 @@ fn large_tip_load_reproduces_the_elastica_table() {
             ..StaticOptions::default()
         };
         let sol = solve_static(&mech, 0.0, &[], opts).unwrap();
-        let c = mech.node_coords(tip);
+        let c: Vec<usize> = mech.node_coords(tip).collect();
         let d = -sol.x[c[1]] / l;
         let s = (l - sol.x[c[0]]) / l;
         let a = -sol.x[c[2]];
@@ -207,13 +208,23 @@ fn free_undamped_flexible_pendulum_conserves_energy() {
     }
 }
 
-fn pendulum_energy(mass: MassModel) {
-    // hinge joint (no actuator torque) at the top, three flexible beams,
-    // released horizontally under gravity; trapezoidal rule (ρ∞ = 1).
+/// Hinge joint (no actuator torque) at the top, three flexible beams and a
+/// tip mass, horizontal under gravity; `extra`: with fully fixed spatial
+/// point nodes before and between the planar ones (they shift every planar
+/// coordinate address).
+fn flexible_pendulum(mass: MassModel, extra: bool) -> Mechanism {
     let mut b = MechanismBuilder::new();
+    if extra {
+        let a = b.point_node("anchor", [0.3, -0.2, 0.7]);
+        b.fix_coords(a, &[true; 3]);
+    }
     let top = b.node("top", 0.0, 0.0, 0.0);
     b.fix(top, true, true, true);
     let n0 = b.node("n0", 0.0, 0.0, 0.0);
+    if extra {
+        let a = b.point_node("marker", [0.1, 0.1, 0.1]);
+        b.fix_coords(a, &[true; 3]);
+    }
     b.hinge("pivot", top, n0, DefClass::Joint { actuator: None });
     let mut props = BeamProps::new(5e4, 40.0, 1.0);
     props.rho_i = 1e-4;
@@ -232,7 +243,13 @@ fn pendulum_energy(mass: MassModel) {
     b.point_mass(prev, 0.2, 0.0);
     b.gravity([0.0, -9.81]);
     b.mass_model(mass);
-    let mech = Arc::new(b.build().unwrap());
+    b.output("tip", prev);
+    b.build().unwrap()
+}
+
+fn pendulum_energy(mass: MassModel) {
+    // released horizontally under gravity; trapezoidal rule (ρ∞ = 1).
+    let mech = Arc::new(flexible_pendulum(mass, false));
     let mut sim = Simulator::new(
         mech.clone(),
         GenAlphaParams::trapezoidal(),
@@ -268,4 +285,44 @@ fn pendulum_energy(mass: MassModel) {
     );
     assert!(periods >= 10.0, "only {periods} periods");
     assert!(rel < 1e-4, "relative energy drift {rel}");
+}
+
+/// (q, tip x, tip y) every 50 steps of a 0.5 s free swing.
+fn swing(mech: Mechanism) -> Vec<(Vec<f64>, f64, f64)> {
+    let mech = Arc::new(mech);
+    let tip = mech.node_position(mech.outputs()[0].node);
+    let mut sim = Simulator::new(
+        mech.clone(),
+        GenAlphaParams::from_rho_inf(0.9).unwrap(),
+        NewtonOptions::default(),
+        0.0,
+    )
+    .unwrap();
+    let mut out = Vec::new();
+    for k in 1..=500 {
+        sim.step(1e-3).unwrap();
+        if k % 50 == 0 {
+            let st = sim.state();
+            let (x, y) = (st.x[tip[0].unwrap()], st.x[tip[1].unwrap()]);
+            out.push((st.q.clone(), x, y));
+        }
+    }
+    out
+}
+
+#[test]
+fn spatial_point_nodes_shift_addresses_without_changing_a_planar_swing() {
+    for mass in [MassModel::Consistent, MassModel::Cubic] {
+        let (a, b) = (
+            flexible_pendulum(mass, false),
+            flexible_pendulum(mass, true),
+        );
+        assert_eq!(b.n_coords(), a.n_coords() + 6);
+        assert_eq!(b.n_free(), a.n_free());
+        let (ra, rb) = (swing(a), swing(b));
+        // the swing moves (not a trivially equal rest state) ...
+        assert!((ra.last().unwrap().0[0]).abs() > 0.1);
+        // ... and the same arithmetic runs on shifted addresses
+        assert_eq!(ra, rb, "{mass:?}");
+    }
 }

@@ -183,7 +183,7 @@ fn closed_loop(
     let params = GenAlphaParams::from_rho_inf(s.simulation.rho_inf).unwrap();
     let mut sim = Simulator::new(mech.clone(), params, newton, 0.0).unwrap();
     let dofs = mech.actuated_joints().to_vec();
-    let tip = mech.node_coords(mech.node_id("tip").unwrap());
+    let tip = mech.node_xy(mech.node_id("tip").unwrap());
     let (mut integral, mut prev) = ([0.0; 2], [0.0; 2]);
     let mut run = Run {
         t: Vec::new(),

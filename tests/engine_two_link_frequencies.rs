@@ -82,7 +82,7 @@ fn node_position(s: &MechanismScene, e: &[f64], name: &str) -> [f64; 2] {
     let mut sim = Simulator::new(mech.clone(), params, NewtonOptions::default(), 0.0).unwrap();
     let q = config(s, e);
     sim.set_state(0.0, &q, &vec![0.0; q.len()]).unwrap();
-    let c = mech.node_coords(mech.node_id(name).expect("node"));
+    let c = mech.node_xy(mech.node_id(name).expect("node"));
     [sim.state().x[c[0]], sim.state().x[c[1]]]
 }
 

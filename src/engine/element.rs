@@ -9,7 +9,7 @@
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]
 
-use super::model::{BeamProps, MassModel};
+use super::model::{BeamProps, MassModel, ModelError, NodeKind};
 use super::scalar::{Jet, Scalar};
 
 /// Largest number of coordinates of one element (planar: 6; spatial beam
@@ -41,9 +41,27 @@ pub trait ElementModel {
     /// Constant mass matrix on the element's coordinates, `n_coords²`.
     fn mass(&self, model: MassModel, m: &mut [f64]);
     /// Work-equivalent nodal forces of the gravity acceleration g [m/s²]
-    /// (a global 3-vector; planar elements use its x and y components)
-    /// (constant part; configuration-dependent gravity goes to `inertia_force`).
-    fn gravity_load(&self, g: [f64; 3], f: &mut [f64]);
+    /// (a global 3-vector; planar elements use its x and y components) on the
+    /// constant masses of `mass(model)`; the gravity of the
+    /// configuration-dependent masses goes to `inertia_force`.
+    fn gravity_load(&self, model: MassModel, g: [f64; 3], f: &mut [f64]);
+    /// Whether the element has configuration-dependent masses under `model`
+    /// (then the engine calls `inertia_force` at every evaluation and
+    /// differentiates it in the tangent). Default: none.
+    fn has_configuration_mass(&self, _model: MassModel) -> bool {
+        false
+    }
+    /// The physical kind of deformation `i` (its unit and its stress's).
+    fn deformation_unit(&self, i: usize) -> DefUnit;
+    /// Half-range [m or rad] of flexible deformation `i` beyond which a
+    /// first-order (perturbation) model of it is meaningless.
+    fn flexible_bound(&self, i: usize) -> f64;
+    /// The large relative rotation of a hinge: (local deformation index,
+    /// unit rotation axis, global, in the initial configuration). None for
+    /// elements without one (beams, pseudo-elements).
+    fn joint_rotation(&self) -> Option<(usize, [f64; 3])> {
+        None
+    }
     /// Configuration-dependent inertia minus gravity forces, *added* to `f`
     /// (n_coords): ∫ δrᵀ(r̈ − g) dm for masses not in the constant matrix.
     /// `x`, `v`, `a`: element coordinates, velocities, accelerations.
@@ -69,6 +87,35 @@ pub trait ElementModel {
         _v: &[f64],
     ) -> (f64, f64) {
         (0.0, 0.0)
+    }
+}
+
+/// The physical kind of one deformation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DefUnit {
+    /// A length [m]; its stress is a force [N].
+    Length,
+    /// An angle [rad]; its stress is a moment [N m].
+    Angle,
+    /// A pure number (a normalisation); its stress is a work [N m].
+    Number,
+}
+
+impl DefUnit {
+    /// The unit symbol of the deformation (FMI style: `m`, `rad`, ``).
+    pub fn symbol(self) -> &'static str {
+        match self {
+            DefUnit::Length => "m",
+            DefUnit::Angle => "rad",
+            DefUnit::Number => "",
+        }
+    }
+    /// The unit symbol of its stress resultant σ (`N`, `N.m`).
+    pub fn stress_symbol(self) -> &'static str {
+        match self {
+            DefUnit::Length => "N",
+            DefUnit::Angle | DefUnit::Number => "N.m",
+        }
     }
 }
 
@@ -342,9 +389,26 @@ impl ElementModel for PlanarBeam {
     }
     /// ρA l0 g/2 on each node (work-equivalent for linear interpolation);
     /// none for [`MassModel::Cubic`] (there gravity is in `inertia_force`).
-    fn gravity_load(&self, g: [f64; 3], f: &mut [f64]) {
+    fn gravity_load(&self, model: MassModel, g: [f64; 3], f: &mut [f64]) {
+        if self.has_configuration_mass(model) {
+            f[..6].fill(0.0);
+            return;
+        }
         let h = self.props.rho_a * self.l0 / 2.0;
         f[..6].copy_from_slice(&[h * g[0], h * g[1], 0.0, h * g[0], h * g[1], 0.0]);
+    }
+    /// The cubic consistent mass ([`MassModel::Cubic`]) depends on the
+    /// configuration.
+    fn has_configuration_mass(&self, model: MassModel) -> bool {
+        model == MassModel::Cubic
+    }
+    /// All three deformations are lengths (ε2, ε3 = l0 θ).
+    fn deformation_unit(&self, _i: usize) -> DefUnit {
+        DefUnit::Length
+    }
+    /// 0.5 l0 (bending parameters ε = l0 θ: |θ| ≤ 0.5 rad).
+    fn flexible_bound(&self, _i: usize) -> f64 {
+        0.5 * self.l0
     }
     /// Cubic consistent mass: ρA l0 Σ_g w_g J_gᵀ (J_g a + vᵀD²r_g v − g),
     /// J_g = ∂r(ξ_g)/∂x, the convective term from a second-order jet along v.
@@ -357,7 +421,7 @@ impl ElementModel for PlanarBeam {
         a: &[T],
         f: &mut [T],
     ) -> bool {
-        if model != MassModel::Cubic {
+        if !self.has_configuration_mass(model) {
             return false;
         }
         let z = T::zero();
@@ -390,7 +454,7 @@ impl ElementModel for PlanarBeam {
         true
     }
     fn inertia_energy(&self, model: MassModel, g: [f64; 3], x: &[f64], v: &[f64]) -> (f64, f64) {
-        if model != MassModel::Cubic {
+        if !self.has_configuration_mass(model) {
             return (0.0, 0.0);
         }
         let m = self.props.rho_a * self.l0;
@@ -461,8 +525,24 @@ impl ElementModel for PlanarHinge {
     fn mass(&self, _model: MassModel, m: &mut [f64]) {
         m[..36].fill(0.0);
     }
-    fn gravity_load(&self, _g: [f64; 3], f: &mut [f64]) {
+    fn gravity_load(&self, _model: MassModel, _g: [f64; 3], f: &mut [f64]) {
         f[..6].fill(0.0);
+    }
+    /// The relative rotation is an angle, the two offsets lengths.
+    fn deformation_unit(&self, i: usize) -> DefUnit {
+        if i == 0 {
+            DefUnit::Angle
+        } else {
+            DefUnit::Length
+        }
+    }
+    /// 0.5 rad on the relative rotation.
+    fn flexible_bound(&self, _i: usize) -> f64 {
+        0.5
+    }
+    /// The relative rotation about the plane's normal z.
+    fn joint_rotation(&self) -> Option<(usize, [f64; 3])> {
+        Some((0, [0.0, 0.0, 1.0]))
     }
 }
 
@@ -511,8 +591,20 @@ impl ElementModel for ElementKind {
     fn mass(&self, model: MassModel, m: &mut [f64]) {
         dispatch!(self, e => e.mass(model, m))
     }
-    fn gravity_load(&self, g: [f64; 3], f: &mut [f64]) {
-        dispatch!(self, e => e.gravity_load(g, f))
+    fn gravity_load(&self, model: MassModel, g: [f64; 3], f: &mut [f64]) {
+        dispatch!(self, e => e.gravity_load(model, g, f))
+    }
+    fn has_configuration_mass(&self, model: MassModel) -> bool {
+        dispatch!(self, e => e.has_configuration_mass(model))
+    }
+    fn deformation_unit(&self, i: usize) -> DefUnit {
+        dispatch!(self, e => e.deformation_unit(i))
+    }
+    fn flexible_bound(&self, i: usize) -> f64 {
+        dispatch!(self, e => e.flexible_bound(i))
+    }
+    fn joint_rotation(&self) -> Option<(usize, [f64; 3])> {
+        dispatch!(self, e => e.joint_rotation())
     }
     fn inertia_force<T: Scalar>(
         &self,
@@ -527,5 +619,161 @@ impl ElementModel for ElementKind {
     }
     fn inertia_energy(&self, model: MassModel, g: [f64; 3], x: &[f64], v: &[f64]) -> (f64, f64) {
         dispatch!(self, e => e.inertia_energy(model, g, x, v))
+    }
+}
+
+/// What the builder holds of an element before it is built (the element's
+/// own parameters; its nodes and deformation classes are the builder's).
+#[derive(Clone, Debug, PartialEq)]
+pub enum ElementSpec {
+    /// A planar beam with its cross-section.
+    PlanarBeam(BeamProps),
+    /// A planar hinge with a torsion spring k [N m/rad] and damper
+    /// c [N m s/rad] on its relative rotation.
+    PlanarHinge { spring: f64, damping: f64 },
+}
+
+impl ElementSpec {
+    /// Set the spring k [N m/rad] and damper c [N m s/rad] on a hinge's
+    /// relative rotation (no effect on other elements).
+    pub fn set_spring(&mut self, k: f64, c: f64) {
+        if let ElementSpec::PlanarHinge { spring, damping } = self {
+            *spring = k;
+            *damping = c;
+        }
+    }
+
+    /// Number of nodes the element connects.
+    pub fn n_nodes(&self) -> usize {
+        2
+    }
+}
+
+/// A node as an element constructor sees it: its kind, the global index of
+/// its first coordinate (its coordinates are `adr..adr + kind.n_coords()`)
+/// and its initial coordinates.
+#[derive(Clone, Copy, Debug)]
+pub struct NodeView<'a> {
+    pub name: &'a str,
+    pub kind: NodeKind,
+    pub adr: usize,
+    pub x0: &'a [f64],
+}
+
+impl NodeView<'_> {
+    /// All global coordinate indices of the node.
+    pub fn coords(&self) -> std::ops::Range<usize> {
+        self.adr..self.adr + self.kind.n_coords()
+    }
+}
+
+/// The error of a node of the wrong kind for an element.
+fn node_kind_error(element: &str, node: &NodeView, expected: NodeKind) -> ModelError {
+    ModelError::NodeKind {
+        element: element.to_string(),
+        node: node.name.to_string(),
+        found: node.kind,
+        expected,
+    }
+}
+
+/// A non-negative finite property, or the error naming it.
+fn check_property(element: &str, property: &'static str, v: f64) -> Result<(), ModelError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(ModelError::BadProperty {
+            element: element.to_string(),
+            property,
+            value: v,
+        })
+    }
+}
+
+impl ElementKind {
+    /// Build the element `name` of `spec` on `nodes` (as many as
+    /// `spec.n_nodes()`) from their initial coordinates; `scale` [m] is the
+    /// model's length scale (zero-length tolerance 1e-9·scale). Returns the
+    /// element and its global coordinate indices (element coordinate order).
+    ///
+    /// Errors: nodes of the wrong kind, a zero-length beam, a hinge between
+    /// distinct points, a negative or non-finite property.
+    pub fn build(
+        name: &str,
+        spec: &ElementSpec,
+        nodes: &[NodeView],
+        scale: f64,
+    ) -> Result<(ElementKind, Vec<usize>), ModelError> {
+        let (p, q) = (&nodes[0], &nodes[1]);
+        for n in [p, q] {
+            if n.kind != NodeKind::Planar {
+                return Err(node_kind_error(name, n, NodeKind::Planar));
+            }
+        }
+        let (xp, xq) = (p.x0, q.x0);
+        let dx = xq[0] - xp[0];
+        let dy = xq[1] - xp[1];
+        let len = (dx * dx + dy * dy).sqrt();
+        let kind = match spec {
+            ElementSpec::PlanarBeam(props) => {
+                if len.is_nan() || len <= 1e-9 * scale {
+                    return Err(ModelError::ZeroLength {
+                        element: name.to_string(),
+                        length: len,
+                    });
+                }
+                for (property, v) in [
+                    ("EA", props.ea),
+                    ("EI", props.ei),
+                    ("rhoA", props.rho_a),
+                    ("rhoI", props.rho_i),
+                    ("damping", props.damping),
+                ] {
+                    check_property(name, property, v)?;
+                }
+                let alpha = dy.atan2(dx);
+                ElementKind::PlanarBeam(PlanarBeam {
+                    l0: len,
+                    psi_p: alpha - xp[2],
+                    psi_q: alpha - xq[2],
+                    props: *props,
+                })
+            }
+            ElementSpec::PlanarHinge { spring, damping } => {
+                if len > 1e-9 * scale {
+                    return Err(ModelError::HingeNotCoincident {
+                        element: name.to_string(),
+                        distance: len,
+                    });
+                }
+                check_property(name, "spring", *spring)?;
+                check_property(name, "damping", *damping)?;
+                ElementKind::PlanarHinge(PlanarHinge {
+                    dphi0: xq[2] - xp[2],
+                    spring: *spring,
+                    damping: *damping,
+                })
+            }
+        };
+        let coords = nodes.iter().flat_map(NodeView::coords).collect();
+        Ok((kind, coords))
+    }
+
+    /// The normalisation pseudo-element of a node with Euler parameters
+    /// (one rigid deformation ½(λᵀλ − 1) on its λ coordinates,
+    /// spatial.md §1.2) and its global coordinate indices. The builder adds
+    /// it once per such node whose λ are not all fixed, after the user's
+    /// elements.
+    ///
+    /// Error: the node has no Euler parameters, or the element is not in
+    /// this build.
+    pub fn normalisation(node: &NodeView) -> Result<(ElementKind, Vec<usize>), ModelError> {
+        Err(ModelError::Unsupported {
+            what: format!(
+                "node `{}` ({} node): Euler-parameter normalisation element not in this build",
+                node.name,
+                node.kind.name()
+            ),
+        })
     }
 }

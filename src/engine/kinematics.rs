@@ -97,11 +97,7 @@ impl<T: Scalar> KinematicsWork<T> {
     pub fn new(mech: &Mechanism) -> Self {
         let nc = mech.n_coords();
         let nf = mech.n_free();
-        let scale = mech
-            .x0
-            .chunks(3)
-            .map(|c| c[0].abs().max(c[1].abs()))
-            .fold(1.0, f64::max);
+        let scale = mech.length_scale();
         KinematicsWork {
             x: mech.x0.iter().map(|&v| T::from_f64(v)).collect(),
             xd: vec![T::zero(); nc],
@@ -146,14 +142,10 @@ impl<T: Scalar> KinematicsWork<T> {
 
     fn factor(&mut self, mech: &Mechanism, time: f64) -> Result<(), KinematicsError> {
         self.lu.factor(&self.dd).map_err(|col| {
-            let c = mech.free[col];
+            let (node, name) = mech.coordinate_name(mech.free[col]);
             KinematicsError::Singular {
                 time,
-                coordinate: format!(
-                    "{} of node `{}`",
-                    ["x", "y", "phi"][c % 3],
-                    mech.node_names[c / 3]
-                ),
+                coordinate: format!("{name} of node `{}`", mech.node_names[node.0]),
             }
         })
     }

@@ -1,9 +1,12 @@
 //! The immutable mechanism model and its builder.
 //!
-//! Nodes carry three coordinates (x [m], y [m], φ [rad]); the global
-//! coordinate vector concatenates them node by node (node k: `3k..3k+3`).
-//! Every coordinate is fixed or free. Elements see only their `coords` index
-//! list. Every element deformation has a class ([`DefClass`]); the DOFs q are
+//! Every node has a [`NodeKind`] with its own coordinates (planar: x [m],
+//! y [m], φ [rad]; spatial point: x, y, z [m]; spatial rigid: x, y, z [m],
+//! Euler parameters λ0..λ3). The global coordinate vector concatenates them
+//! node by node: node k owns `adr[k]..adr[k] + n_coords(kind[k])` (an address
+//! array, as MuJoCo's). Every coordinate is fixed or free. Elements see only
+//! their `coords` index list. Each node with Euler parameters gets one rigid
+//! normalisation pseudo-element ([`ElementKind::normalisation`]). Every element deformation has a class ([`DefClass`]); the DOFs q are
 //! the `Joint` deformations (first, in element order) followed by the
 //! `Flexible` ones (in element order).
 //!
@@ -14,7 +17,7 @@
 use std::fmt;
 use std::sync::Arc;
 
-use super::element::{ElementKind, ElementModel, PlanarBeam, PlanarHinge, MAX_COORDS};
+use super::element::{ElementKind, ElementModel, ElementSpec, NodeView, MAX_COORDS};
 
 /// A prescribed or nominal joint motion: value, rate, acceleration at t.
 pub trait Motion: Send + Sync {
@@ -24,6 +27,60 @@ pub trait Motion: Send + Sync {
 /// A node, by index in creation order.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct NodeId(pub usize);
+
+/// What a node is: its coordinates and their meaning.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum NodeKind {
+    /// x, y [m], φ [rad]: a point and an orientation in the x-y plane.
+    Planar,
+    /// x, y, z [m]: a point in space, without orientation.
+    SpatialPoint,
+    /// x, y, z [m], λ0..λ3 (Euler parameters, |λ| = 1): a point and an
+    /// orientation in space.
+    SpatialRigid,
+}
+
+impl NodeKind {
+    /// Number of coordinates of a node of this kind.
+    pub fn n_coords(self) -> usize {
+        match self {
+            NodeKind::Planar | NodeKind::SpatialPoint => 3,
+            NodeKind::SpatialRigid => 7,
+        }
+    }
+    /// Names of the coordinates (in coordinate order).
+    pub fn coord_names(self) -> &'static [&'static str] {
+        match self {
+            NodeKind::Planar => &["x", "y", "phi"],
+            NodeKind::SpatialPoint => &["x", "y", "z"],
+            NodeKind::SpatialRigid => &["x", "y", "z", "lambda0", "lambda1", "lambda2", "lambda3"],
+        }
+    }
+    /// Offsets of the position coordinates x, y, z within the node (planar
+    /// nodes have no z: z ≡ 0).
+    pub fn position_offsets(self) -> [Option<usize>; 3] {
+        match self {
+            NodeKind::Planar => [Some(0), Some(1), None],
+            NodeKind::SpatialPoint | NodeKind::SpatialRigid => [Some(0), Some(1), Some(2)],
+        }
+    }
+    /// Offset of the four Euler parameters λ0..λ3 within the node, if the
+    /// node has them.
+    pub fn euler_offset(self) -> Option<usize> {
+        match self {
+            NodeKind::SpatialRigid => Some(3),
+            NodeKind::Planar | NodeKind::SpatialPoint => None,
+        }
+    }
+    /// The scene/report name of the kind.
+    pub fn name(self) -> &'static str {
+        match self {
+            NodeKind::Planar => "planar",
+            NodeKind::SpatialPoint => "spatial point",
+            NodeKind::SpatialRigid => "spatial rigid",
+        }
+    }
+}
 
 /// An element, by index in creation order.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -144,6 +201,8 @@ pub struct Dof {
 pub struct ElementData {
     pub name: String,
     pub kind: ElementKind,
+    /// The nodes it connects (p, q for two-node elements).
+    pub nodes: Vec<NodeId>,
     /// Global coordinate indices of the element coordinates.
     pub coords: Vec<usize>,
     /// First global deformation index (its deformations are contiguous).
@@ -151,6 +210,9 @@ pub struct ElementData {
     /// S (n_def² row-major) and S_d.
     pub stiffness: Vec<f64>,
     pub damping: Vec<f64>,
+    /// The element has configuration-dependent masses under the model's
+    /// mass model ([`ElementModel::has_configuration_mass`]).
+    pub configuration_mass: bool,
 }
 
 /// A named output point.
@@ -167,6 +229,8 @@ pub struct JointInfo {
     pub p: NodeId,
     pub q: NodeId,
     pub deformation: usize,
+    /// Unit rotation axis (global, initial configuration; planar: z).
+    pub axis: [f64; 3],
     pub dof: Option<usize>,
     /// Index into the prescribed list if prescribed.
     pub prescribed: Option<usize>,
@@ -205,6 +269,22 @@ pub enum ModelError {
     },
     Actuators {
         message: String,
+    },
+    /// An element on a node of the wrong kind.
+    NodeKind {
+        element: String,
+        node: String,
+        found: NodeKind,
+        expected: NodeKind,
+    },
+    /// A fix mask, load or point inertia that does not fit the node.
+    NodeMismatch {
+        context: String,
+        message: String,
+    },
+    /// Something the engine cannot model yet.
+    Unsupported {
+        what: String,
     },
     Empty,
 }
@@ -255,6 +335,19 @@ impl fmt::Display for ModelError {
                 rigid + prescribed + dofs
             ),
             ModelError::Actuators { message } => write!(f, "actuators: {message}"),
+            ModelError::NodeKind {
+                element,
+                node,
+                found,
+                expected,
+            } => write!(
+                f,
+                "element `{element}`: node `{node}` is a {} node (expected a {} node)",
+                found.name(),
+                expected.name()
+            ),
+            ModelError::NodeMismatch { context, message } => write!(f, "{context}: {message}"),
+            ModelError::Unsupported { what } => write!(f, "{what}"),
             ModelError::Empty => f.write_str("the mechanism has no nodes (expected at least one)"),
         }
     }
@@ -264,23 +357,30 @@ impl std::error::Error for ModelError {}
 
 struct PendingElement {
     name: String,
-    beam: Option<BeamProps>,
-    p: NodeId,
-    q: NodeId,
-    classes: [DefClass; 3],
-    spring: f64,
-    spring_damping: f64,
+    spec: ElementSpec,
+    nodes: Vec<NodeId>,
+    classes: Vec<DefClass>,
+}
+
+/// A constant nodal load: force [N] and moment [N m], global 3-vectors.
+#[derive(Clone, Copy, Debug)]
+struct Load {
+    node: NodeId,
+    force: [f64; 3],
+    moment: [f64; 3],
 }
 
 /// Builds a [`Mechanism`]; every misuse is reported by [`MechanismBuilder::build`].
 pub struct MechanismBuilder {
     names: Vec<String>,
+    kinds: Vec<NodeKind>,
+    /// First global coordinate of each node.
+    adr: Vec<usize>,
     x0: Vec<f64>,
-    fixed: Vec<bool>,
     elements: Vec<PendingElement>,
     point_masses: Vec<(NodeId, f64, f64)>,
-    loads: Vec<(NodeId, [f64; 3])>,
-    fix_calls: Vec<(NodeId, [bool; 3])>,
+    loads: Vec<Load>,
+    fix_calls: Vec<(NodeId, Vec<bool>)>,
     gravity: [f64; 3],
     mass_model: MassModel,
     outputs: Vec<OutputPoint>,
@@ -296,8 +396,9 @@ impl MechanismBuilder {
     pub fn new() -> Self {
         MechanismBuilder {
             names: Vec::new(),
+            kinds: Vec::new(),
+            adr: Vec::new(),
             x0: Vec::new(),
-            fixed: Vec::new(),
             elements: Vec::new(),
             point_masses: Vec::new(),
             loads: Vec::new(),
@@ -308,17 +409,69 @@ impl MechanismBuilder {
         }
     }
 
-    /// A node at (x [m], y [m]) with angle φ [rad]; all coordinates free.
-    pub fn node(&mut self, name: &str, x: f64, y: f64, phi: f64) -> NodeId {
+    /// A node of `kind` with initial coordinates `x0` (`kind.n_coords()`
+    /// entries, in the order of [`NodeKind::coord_names`]); all coordinates
+    /// free.
+    fn add_node(&mut self, name: &str, kind: NodeKind, x0: &[f64]) -> NodeId {
+        debug_assert_eq!(x0.len(), kind.n_coords());
         self.names.push(name.to_string());
-        self.x0.extend_from_slice(&[x, y, phi]);
-        self.fixed.extend_from_slice(&[false; 3]);
+        self.kinds.push(kind);
+        self.adr.push(self.x0.len());
+        self.x0.extend_from_slice(x0);
         NodeId(self.names.len() - 1)
     }
 
-    /// Fix the chosen coordinates of a node (true = fixed).
+    /// A planar node at (x [m], y [m]) with angle φ [rad]; all coordinates free.
+    pub fn node(&mut self, name: &str, x: f64, y: f64, phi: f64) -> NodeId {
+        self.add_node(name, NodeKind::Planar, &[x, y, phi])
+    }
+
+    /// A spatial point node at r [m] (no orientation); all coordinates free.
+    pub fn point_node(&mut self, name: &str, r: [f64; 3]) -> NodeId {
+        self.add_node(name, NodeKind::SpatialPoint, &r)
+    }
+
+    /// A spatial rigid node at r [m] with orientation λ (Euler parameters;
+    /// normalised here, (1, 0, 0, 0) = the global axes); all coordinates
+    /// free. The builder adds its normalisation pseudo-element.
+    pub fn rigid_node(&mut self, name: &str, r: [f64; 3], lambda: [f64; 4]) -> NodeId {
+        let n = lambda.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let l = lambda.map(|v| v / n);
+        self.add_node(
+            name,
+            NodeKind::SpatialRigid,
+            &[r[0], r[1], r[2], l[0], l[1], l[2], l[3]],
+        )
+    }
+
+    /// Fix the chosen coordinates of a planar node (true = fixed).
     pub fn fix(&mut self, node: NodeId, x: bool, y: bool, phi: bool) {
-        self.fix_calls.push((node, [x, y, phi]));
+        self.fix_calls.push((node, vec![x, y, phi]));
+    }
+
+    /// Fix the chosen coordinates of any node: `mask` has one entry per
+    /// coordinate of the node (true = fixed), in the order of
+    /// [`NodeKind::coord_names`].
+    pub fn fix_coords(&mut self, node: NodeId, mask: &[bool]) {
+        self.fix_calls.push((node, mask.to_vec()));
+    }
+
+    /// An element of `spec` on `nodes` with the classes of its deformations
+    /// (in the element's deformation order).
+    pub fn element(
+        &mut self,
+        name: &str,
+        spec: ElementSpec,
+        nodes: &[NodeId],
+        classes: Vec<DefClass>,
+    ) -> ElementId {
+        self.elements.push(PendingElement {
+            name: name.to_string(),
+            spec,
+            nodes: nodes.to_vec(),
+            classes,
+        });
+        ElementId(self.elements.len() - 1)
     }
 
     /// A planar beam from p to q with the classes of [ε1, ε2, ε3].
@@ -330,55 +483,65 @@ impl MechanismBuilder {
         props: BeamProps,
         classes: [DefClass; 3],
     ) -> ElementId {
-        self.elements.push(PendingElement {
-            name: name.to_string(),
-            beam: Some(props),
-            p,
-            q,
-            classes,
-            spring: 0.0,
-            spring_damping: 0.0,
-        });
-        ElementId(self.elements.len() - 1)
+        self.element(
+            name,
+            ElementSpec::PlanarBeam(props),
+            &[p, q],
+            classes.to_vec(),
+        )
     }
 
     /// A planar hinge between coincident nodes p and q; `class` is that of the
     /// relative rotation (the two positional deformations are rigid).
     pub fn hinge(&mut self, name: &str, p: NodeId, q: NodeId, class: DefClass) -> ElementId {
-        self.elements.push(PendingElement {
-            name: name.to_string(),
-            beam: None,
-            p,
-            q,
-            classes: [class, DefClass::Rigid, DefClass::Rigid],
-            spring: 0.0,
-            spring_damping: 0.0,
-        });
-        ElementId(self.elements.len() - 1)
+        self.element(
+            name,
+            ElementSpec::PlanarHinge {
+                spring: 0.0,
+                damping: 0.0,
+            },
+            &[p, q],
+            vec![class, DefClass::Rigid, DefClass::Rigid],
+        )
     }
 
     /// Torsion spring k [N m/rad] and damper c [N m s/rad] on a hinge's
     /// relative rotation (ignored for beams).
     pub fn hinge_spring(&mut self, hinge: ElementId, k: f64, c: f64) {
         if let Some(e) = self.elements.get_mut(hinge.0) {
-            e.spring = k;
-            e.spring_damping = c;
+            e.spec.set_spring(k, c);
         }
     }
 
-    /// Point mass m [kg] and rotational inertia j [kg m²] at a node.
+    /// Point mass m [kg] and rotational inertia j [kg m²] (about the plane
+    /// normal; planar nodes only) at a node.
     pub fn point_mass(&mut self, node: NodeId, m: f64, j: f64) {
         self.point_masses.push((node, m, j));
     }
 
-    /// Constant nodal load: force (fx, fy) [N], moment mz [N m].
+    /// Constant planar nodal load: force (fx, fy) [N], moment mz [N m].
     pub fn load(&mut self, node: NodeId, fx: f64, fy: f64, mz: f64) {
-        self.loads.push((node, [fx, fy, mz]));
+        self.load_3d(node, [fx, fy, 0.0], [0.0, 0.0, mz]);
     }
 
-    /// Gravity acceleration vector [m/s²], e.g. [0, −9.81].
+    /// Constant nodal load: force [N] and moment [N m], global 3-vectors (a
+    /// planar node takes fx, fy, mz only).
+    pub fn load_3d(&mut self, node: NodeId, force: [f64; 3], moment: [f64; 3]) {
+        self.loads.push(Load {
+            node,
+            force,
+            moment,
+        });
+    }
+
+    /// Gravity acceleration vector [m/s²] in the plane, e.g. [0, −9.81].
     pub fn gravity(&mut self, g: [f64; 2]) {
         self.gravity = [g[0], g[1], 0.0];
+    }
+
+    /// Gravity acceleration vector [m/s²], global (planar elements use x, y).
+    pub fn gravity_3d(&mut self, g: [f64; 3]) {
+        self.gravity = g;
     }
 
     pub fn mass_model(&mut self, m: MassModel) {
@@ -405,7 +568,28 @@ impl MechanismBuilder {
         }
     }
 
-    /// Check and freeze the model.
+    fn view(&self, n: NodeId) -> NodeView<'_> {
+        let kind = self.kinds[n.0];
+        let adr = self.adr[n.0];
+        NodeView {
+            name: &self.names[n.0],
+            kind,
+            adr,
+            x0: &self.x0[adr..adr + kind.n_coords()],
+        }
+    }
+
+    /// Global indices of the position coordinates x, y, z of a node (None:
+    /// absent, z of planar nodes).
+    fn positions(&self, n: NodeId) -> [Option<usize>; 3] {
+        self.kinds[n.0]
+            .position_offsets()
+            .map(|o| o.map(|o| self.adr[n.0] + o))
+    }
+
+    /// Check and freeze the model: the user's elements (in creation order),
+    /// then one rigid normalisation pseudo-element per node whose Euler
+    /// parameters are not all fixed (named `NODE/norm`).
     pub fn build(self) -> Result<Mechanism, ModelError> {
         let nn = self.names.len();
         if nn == 0 {
@@ -428,19 +612,40 @@ impl MechanismBuilder {
                 .map(|o| o.name.clone())
                 .collect::<Vec<_>>(),
         )?;
-        let mut fixed = self.fixed.clone();
+        let nc = self.x0.len();
+        let mut fixed = vec![false; nc];
         for (n, f) in &self.fix_calls {
             self.check_node("fix", *n)?;
-            for k in 0..3 {
-                fixed[3 * n.0 + k] |= f[k];
+            let v = self.view(*n);
+            if f.len() != v.kind.n_coords() {
+                return Err(ModelError::NodeMismatch {
+                    context: format!("fix node `{}`", v.name),
+                    message: format!(
+                        "{} flags for a {} node (expected {}: {})",
+                        f.len(),
+                        v.kind.name(),
+                        v.kind.n_coords(),
+                        v.kind.coord_names().join(", ")
+                    ),
+                });
+            }
+            for (k, c) in v.coords().enumerate() {
+                fixed[c] |= f[k];
             }
         }
-        let nc = 3 * nn;
-        let scale = self
-            .x0
-            .chunks(3)
-            .map(|c| c[0].abs().max(c[1].abs()))
+        // length scale: the largest position component (at least 1 m)
+        let scale = (0..nn)
+            .map(|k| {
+                self.positions(NodeId(k))
+                    .iter()
+                    .flatten()
+                    .map(|&c| self.x0[c].abs())
+                    .fold(0.0, f64::max)
+            })
             .fold(1.0, f64::max);
+        let coord_node: Vec<usize> = (0..nn)
+            .flat_map(|k| std::iter::repeat_n(k, self.kinds[k].n_coords()))
+            .collect();
 
         let mut elements = Vec::new();
         let mut defs = Vec::new();
@@ -449,72 +654,51 @@ impl MechanismBuilder {
         let mut force = vec![0.0; nc];
         let mut me = [0.0; MAX_COORDS * MAX_COORDS];
         let mut fe = [0.0; MAX_COORDS];
-        for (ei, pe) in self.elements.iter().enumerate() {
-            self.check_node(&format!("element `{}`", pe.name), pe.p)?;
-            self.check_node(&format!("element `{}`", pe.name), pe.q)?;
-            let xp = &self.x0[3 * pe.p.0..3 * pe.p.0 + 3];
-            let xq = &self.x0[3 * pe.q.0..3 * pe.q.0 + 3];
-            let dx = xq[0] - xp[0];
-            let dy = xq[1] - xp[1];
-            let len = (dx * dx + dy * dy).sqrt();
-            let kind = match pe.beam {
-                Some(props) => {
-                    if len.is_nan() || len <= 1e-9 * scale {
-                        return Err(ModelError::ZeroLength {
-                            element: pe.name.clone(),
-                            length: len,
-                        });
-                    }
-                    for (name, v) in [
-                        ("EA", props.ea),
-                        ("EI", props.ei),
-                        ("rhoA", props.rho_a),
-                        ("rhoI", props.rho_i),
-                        ("damping", props.damping),
-                    ] {
-                        if !(v.is_finite() && v >= 0.0) {
-                            return Err(ModelError::BadProperty {
-                                element: pe.name.clone(),
-                                property: name,
-                                value: v,
-                            });
-                        }
-                    }
-                    let alpha = dy.atan2(dx);
-                    ElementKind::PlanarBeam(PlanarBeam {
-                        l0: len,
-                        psi_p: alpha - xp[2],
-                        psi_q: alpha - xq[2],
-                        props,
-                    })
-                }
-                None => {
-                    if len > 1e-9 * scale {
-                        return Err(ModelError::HingeNotCoincident {
-                            element: pe.name.clone(),
-                            distance: len,
-                        });
-                    }
-                    for (name, v) in [("spring", pe.spring), ("damping", pe.spring_damping)] {
-                        if !(v.is_finite() && v >= 0.0) {
-                            return Err(ModelError::BadProperty {
-                                element: pe.name.clone(),
-                                property: name,
-                                value: v,
-                            });
-                        }
-                    }
-                    ElementKind::PlanarHinge(PlanarHinge {
-                        dphi0: xq[2] - xp[2],
-                        spring: pe.spring,
-                        damping: pe.spring_damping,
-                    })
-                }
+        // the user's elements, then one normalisation per Euler node
+        type Built = (String, ElementKind, Vec<NodeId>, Vec<usize>, Vec<DefClass>);
+        let mut built: Vec<Built> = Vec::new();
+        for pe in &self.elements {
+            let context = format!("element `{}`", pe.name);
+            if pe.nodes.len() != pe.spec.n_nodes() {
+                return Err(ModelError::NodeMismatch {
+                    context,
+                    message: format!("{} nodes (expected {})", pe.nodes.len(), pe.spec.n_nodes()),
+                });
+            }
+            for &n in &pe.nodes {
+                self.check_node(&context, n)?;
+            }
+            let views: Vec<NodeView> = pe.nodes.iter().map(|&n| self.view(n)).collect();
+            let (kind, coords) = ElementKind::build(&pe.name, &pe.spec, &views, scale)?;
+            built.push((
+                pe.name.clone(),
+                kind,
+                pe.nodes.clone(),
+                coords,
+                pe.classes.clone(),
+            ));
+        }
+        for k in 0..nn {
+            let v = self.view(NodeId(k));
+            let Some(o) = v.kind.euler_offset() else {
+                continue;
             };
-            let coords: Vec<usize> = [pe.p, pe.q]
-                .iter()
-                .flat_map(|n| (0..3).map(move |k| 3 * n.0 + k))
-                .collect();
+            if (v.adr + o..v.adr + o + 4).all(|c| fixed[c]) {
+                continue;
+            }
+            {
+                let (kind, coords) = ElementKind::normalisation(&v)?;
+                let classes = vec![DefClass::Rigid; kind.n_defs()];
+                built.push((
+                    format!("{}/norm", v.name),
+                    kind,
+                    vec![NodeId(k)],
+                    coords,
+                    classes,
+                ));
+            }
+        }
+        for (ei, (name, kind, nodes, coords, classes)) in built.into_iter().enumerate() {
             let nd = kind.n_defs();
             let ncl = kind.n_coords();
             let mut s = vec![0.0; nd * nd];
@@ -522,11 +706,7 @@ impl MechanismBuilder {
             kind.stiffness(&mut s);
             kind.damping(&mut sd);
             kind.mass(self.mass_model, &mut me);
-            if self.mass_model == MassModel::Cubic && matches!(kind, ElementKind::PlanarBeam(_)) {
-                fe.fill(0.0);
-            } else {
-                kind.gravity_load(self.gravity, &mut fe);
-            }
+            kind.gravity_load(self.mass_model, self.gravity, &mut fe);
             for a in 0..ncl {
                 force[coords[a]] += fe[a];
                 for b in 0..ncl {
@@ -534,7 +714,7 @@ impl MechanismBuilder {
                 }
             }
             let def_start = defs.len();
-            for (local, class) in pe.classes.iter().enumerate().take(nd) {
+            for (local, class) in classes.iter().enumerate().take(nd) {
                 let kind = match class {
                     DefClass::Rigid => DefKind::Rigid,
                     DefClass::Flexible => DefKind::Flexible,
@@ -555,35 +735,95 @@ impl MechanismBuilder {
                     dof: None,
                 });
             }
+            let configuration_mass = kind.has_configuration_mass(self.mass_model);
             elements.push(ElementData {
-                name: pe.name.clone(),
+                name,
                 kind,
+                nodes,
                 coords,
                 def_start,
                 stiffness: s,
                 damping: sd,
+                configuration_mass,
             });
         }
         for (n, m, j) in &self.point_masses {
             self.check_node("point mass", *n)?;
-            for (k, v) in [*m, *m, *j].iter().enumerate() {
-                if !(v.is_finite() && *v >= 0.0) {
+            let v = self.view(*n);
+            let what = || format!("point mass at node `{}`", v.name);
+            for (k, val) in [*m, *j].iter().enumerate() {
+                if !(val.is_finite() && *val >= 0.0) {
                     return Err(ModelError::BadProperty {
-                        element: format!("point mass at node `{}`", self.names[n.0]),
-                        property: if k < 2 { "m" } else { "j" },
-                        value: *v,
+                        element: what(),
+                        property: if k == 0 { "m" } else { "j" },
+                        value: *val,
                     });
                 }
-                let c = 3 * n.0 + k;
-                mass[c * nc + c] += v;
             }
-            force[3 * n.0] += m * self.gravity[0];
-            force[3 * n.0 + 1] += m * self.gravity[1];
+            let pos = self.positions(*n);
+            for c in pos.iter().flatten() {
+                mass[c * nc + c] += m;
+            }
+            match v.kind {
+                NodeKind::Planar => {
+                    let c = v.adr + 2;
+                    mass[c * nc + c] += j;
+                }
+                _ if *j != 0.0 => {
+                    return Err(ModelError::Unsupported {
+                        what: format!(
+                            "{}: a rotational inertia j on a {} node (expected j = 0)",
+                            what(),
+                            v.kind.name()
+                        ),
+                    })
+                }
+                _ => {}
+            }
+            for (k, c) in pos.iter().enumerate() {
+                if let Some(c) = c {
+                    force[*c] += m * self.gravity[k];
+                }
+            }
         }
-        for (n, f) in &self.loads {
-            self.check_node("load", *n)?;
-            for k in 0..3 {
-                force[3 * n.0 + k] += f[k];
+        for l in &self.loads {
+            self.check_node("load", l.node)?;
+            let v = self.view(l.node);
+            let bad = |message: String| {
+                Err(ModelError::NodeMismatch {
+                    context: format!("load on node `{}`", v.name),
+                    message,
+                })
+            };
+            match v.kind {
+                NodeKind::Planar => {
+                    if l.force[2] != 0.0 || l.moment[0] != 0.0 || l.moment[1] != 0.0 {
+                        return bad("out-of-plane force or moment on a planar node \
+                                    (expected fz = mx = my = 0)"
+                            .to_string());
+                    }
+                    force[v.adr] += l.force[0];
+                    force[v.adr + 1] += l.force[1];
+                    force[v.adr + 2] += l.moment[2];
+                }
+                NodeKind::SpatialPoint | NodeKind::SpatialRigid => {
+                    if l.moment.iter().any(|&m| m != 0.0) {
+                        return if v.kind == NodeKind::SpatialPoint {
+                            bad("a moment on a point node (expected none)".to_string())
+                        } else {
+                            Err(ModelError::Unsupported {
+                                what: format!(
+                                    "load on node `{}`: moments on Euler-parameter nodes \
+                                     (configuration-dependent, 2 E(λ)ᵀM) are not modelled yet",
+                                    v.name
+                                ),
+                            })
+                        };
+                    }
+                    for k in 0..3 {
+                        force[v.adr + k] += l.force[k];
+                    }
+                }
             }
         }
         for o in &self.outputs {
@@ -663,18 +903,17 @@ impl MechanismBuilder {
             }
         }
         let first_joint = elements.iter().enumerate().find_map(|(ei, e)| {
-            let ElementKind::PlanarHinge(_) = e.kind else {
-                return None;
-            };
-            let d = &defs[e.def_start];
-            let prescribed_idx = prescribed.iter().position(|&p| p == e.def_start);
+            let (local, axis) = e.kind.joint_rotation()?;
+            let di = e.def_start + local;
+            let d = &defs[di];
+            let prescribed_idx = prescribed.iter().position(|&p| p == di);
             if d.dof.is_some() || prescribed_idx.is_some() {
-                let pe = &self.elements[ei];
                 Some(JointInfo {
                     element: ElementId(ei),
-                    p: pe.p,
-                    q: pe.q,
-                    deformation: e.def_start,
+                    p: e.nodes[0],
+                    q: e.nodes[1],
+                    deformation: di,
+                    axis,
                     dof: d.dof,
                     prescribed: prescribed_idx,
                 })
@@ -684,6 +923,10 @@ impl MechanismBuilder {
         });
         Ok(Mechanism {
             node_names: self.names,
+            node_kinds: self.kinds,
+            node_adr: self.adr,
+            coord_node,
+            scale,
             x0: self.x0,
             fixed,
             free,
@@ -722,6 +965,13 @@ fn unique(what: &'static str, names: &[String]) -> Result<(), ModelError> {
 #[derive(Clone)]
 pub struct Mechanism {
     pub(crate) node_names: Vec<String>,
+    pub(crate) node_kinds: Vec<NodeKind>,
+    /// First global coordinate of each node (address array).
+    pub(crate) node_adr: Vec<usize>,
+    /// The node of each global coordinate.
+    pub(crate) coord_node: Vec<usize>,
+    /// Length scale [m]: the largest initial position component, at least 1.
+    pub(crate) scale: f64,
     pub(crate) x0: Vec<f64>,
     pub(crate) fixed: Vec<bool>,
     pub(crate) free: Vec<usize>,
@@ -755,7 +1005,7 @@ impl fmt::Debug for Mechanism {
 }
 
 impl Mechanism {
-    /// Number of global coordinates (3 per node).
+    /// Number of global coordinates (the sum over the nodes).
     pub fn n_coords(&self) -> usize {
         self.x0.len()
     }
@@ -801,9 +1051,42 @@ impl Mechanism {
     pub fn initial_coords(&self) -> &[f64] {
         &self.x0
     }
-    /// Global coordinate indices [x, y, φ] of a node.
-    pub fn node_coords(&self, node: NodeId) -> [usize; 3] {
-        [3 * node.0, 3 * node.0 + 1, 3 * node.0 + 2]
+    pub fn n_nodes(&self) -> usize {
+        self.node_kinds.len()
+    }
+    pub fn node_kind(&self, node: NodeId) -> NodeKind {
+        self.node_kinds[node.0]
+    }
+    /// Global coordinate indices of a node (in [`NodeKind::coord_names`] order).
+    pub fn node_coords(&self, node: NodeId) -> std::ops::Range<usize> {
+        let a = self.node_adr[node.0];
+        a..a + self.node_kinds[node.0].n_coords()
+    }
+    /// Global indices of the position coordinates x, y, z of a node (None:
+    /// absent, z of planar nodes, which is 0).
+    pub fn node_position(&self, node: NodeId) -> [Option<usize>; 3] {
+        let a = self.node_adr[node.0];
+        self.node_kinds[node.0]
+            .position_offsets()
+            .map(|o| o.map(|o| a + o))
+    }
+    /// Global indices of x and y of a node (every node kind has them).
+    pub fn node_xy(&self, node: NodeId) -> [usize; 2] {
+        let a = self.node_adr[node.0];
+        [a, a + 1]
+    }
+    /// The node owning global coordinate `c` and the coordinate's name.
+    pub fn coordinate_name(&self, c: usize) -> (NodeId, &'static str) {
+        let n = self.coord_node[c];
+        (
+            NodeId(n),
+            self.node_kinds[n].coord_names()[c - self.node_adr[n]],
+        )
+    }
+    /// Length scale [m]: the largest initial position component, at least 1
+    /// (the kinematics tolerance is 1e-12 of it).
+    pub fn length_scale(&self) -> f64 {
+        self.scale
     }
     pub fn node_name(&self, node: NodeId) -> Option<&str> {
         self.node_names.get(node.0).map(String::as_str)

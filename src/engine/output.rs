@@ -87,12 +87,12 @@ impl Probe {
             .outputs()
             .iter()
             .map(|o| {
-                let c = mech.node_coords(o.node);
+                let c = mech.node_xy(o.node);
                 [c[0], c[1]]
             })
             .collect();
         let frame = mech.first_joint().map(|fj| {
-            let c = mech.node_coords(fj.p);
+            let c = mech.node_xy(fj.p);
             let node = [c[0], c[1]];
             let theta0 = outputs
                 .iter()

@@ -1176,7 +1176,8 @@ fn model_error(ctx: &Ctx, e: ModelError) -> SceneError {
     let element = match &e {
         ModelError::ZeroLength { element, .. }
         | ModelError::HingeNotCoincident { element, .. }
-        | ModelError::BadProperty { element, .. } => Some(element.clone()),
+        | ModelError::BadProperty { element, .. }
+        | ModelError::NodeKind { element, .. } => Some(element.clone()),
         ModelError::DuplicateName { name, .. } => Some(name.clone()),
         _ => None,
     };

@@ -309,11 +309,11 @@ impl Linearizer {
         let na = mech.n_actuators();
         let mut out_coords = Vec::new();
         for o in mech.outputs() {
-            let c = mech.node_coords(o.node);
+            let c = mech.node_xy(o.node);
             out_coords.extend_from_slice(&c[..2]);
         }
         match mech.first_joint() {
-            Some(fj) => out_coords.extend_from_slice(&mech.node_coords(fj.p)[..2]),
+            Some(fj) => out_coords.extend_from_slice(&mech.node_xy(fj.p)[..2]),
             None => out_coords.extend_from_slice(&[0, 1]),
         }
         let no = out_coords.len();

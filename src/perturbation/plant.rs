@@ -1072,7 +1072,7 @@ fn sample_nonlinear(p: &Perturbation, nl: &mut Nonlinear, u0: &[f64], out: &mut 
     let np = out.points.len();
     let (xj, yj) = match mech.first_joint() {
         Some(fj) => {
-            let c = mech.node_coords(fj.p);
+            let c = mech.node_xy(fj.p);
             (st.x[c[0]], st.x[c[1]])
         }
         None => (0.0, 0.0),
@@ -1080,7 +1080,7 @@ fn sample_nonlinear(p: &Perturbation, nl: &mut Nonlinear, u0: &[f64], out: &mut 
     let (sn, cs) = p.lin.frame_angle(t).sin_cos();
     let (xj0, yj0) = (tab.x0.lerp(i, w, 2 * np), tab.x0.lerp(i, w, 2 * np + 1));
     for (k, o) in mech.outputs().iter().enumerate() {
-        let c = mech.node_coords(o.node);
+        let c = mech.node_xy(o.node);
         let (x, y) = (st.x[c[0]], st.x[c[1]]);
         let (lx, ly) = (tab.x0.lerp(i, w, 2 * k), tab.x0.lerp(i, w, 2 * k + 1));
         let (x0, y0) = (xj0 + cs * lx - sn * ly, yj0 + sn * lx + cs * ly);

@@ -74,7 +74,7 @@
 use std::sync::Arc;
 
 use crate::engine::element::{ElementKind, ElementModel, MAX_COORDS};
-use crate::engine::model::{DefKind, MassModel, Mechanism, NodeId};
+use crate::engine::model::{DefKind, MassModel, Mechanism, NodeId, NodeKind};
 
 use super::ami::NominalDynamics;
 use super::linearize::NominalMotion;
@@ -166,7 +166,11 @@ impl RigidTree {
     /// the ground, or its mass matrix does not reduce exactly.
     pub fn from_mechanism(mech: &Mechanism) -> Result<RigidTree, String> {
         let nc = mech.n_coords();
-        let nn = nc / 3;
+        let nn = mech.n_nodes();
+        // planar nodes only: node n owns coordinates 3n..3n + 3
+        if (0..nn).any(|n| mech.node_kind(NodeId(n)) != NodeKind::Planar) {
+            return Err("the rigid-body reduction is planar (a node is not planar)".into());
+        }
         let defs = mech.deformations();
         let node = |c: usize| c / 3;
         let mut uf = UnionFind((0..nn).collect());
@@ -341,7 +345,8 @@ impl RigidTree {
                 let n = el.kind.n_coords();
                 el.kind.mass(MassModel::Consistent, &mut mc);
                 el.kind.mass(MassModel::Cubic, &mut mq);
-                el.kind.gravity_load(mech.gravity(), &mut fe);
+                el.kind
+                    .gravity_load(MassModel::Consistent, mech.gravity(), &mut fe);
                 for a in 0..n {
                     force[el.coords[a]] += fe[a];
                     for b in 0..n {

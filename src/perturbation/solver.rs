@@ -163,7 +163,7 @@ impl Frame {
         let x0 = mech.initial_coords();
         let (jx, jy) = match mech.first_joint() {
             Some(fj) => {
-                let c = mech.node_coords(fj.p);
+                let c = mech.node_xy(fj.p);
                 (x0[c[0]], x0[c[1]])
             }
             None => (0.0, 0.0),
@@ -172,7 +172,7 @@ impl Frame {
             .outputs()
             .iter()
             .map(|o| {
-                let c = mech.node_coords(o.node);
+                let c = mech.node_xy(o.node);
                 let (dx, dy) = (x0[c[0]] - jx, x0[c[1]] - jy);
                 if dx == 0.0 && dy == 0.0 {
                     0.0
