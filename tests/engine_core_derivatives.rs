@@ -1,6 +1,8 @@
 //! Finite-difference twins of every analytic derivative of the engine:
 //! element DD, Σσ D²D, vᵀD²Dv; kinematic DF and D²F; the dual-number tangent
-//! (M0, C0, K) of the residual; and the split K = Kεε + G0 + N0.
+//! (M0, C0, K) of the residual; and the split K = Kεε + G0 + N0. The
+//! analytic planar element derivatives equal the generic jet path from
+//! `deformations` alone (the default of every element).
 
 use std::sync::Arc;
 
@@ -8,7 +10,10 @@ use flexplant::engine::dynamics::{
     geometric_stiffness_hessian_form, stiffness_split, tangent, Evaluator, Inputs, Tangent,
     TangentWork,
 };
-use flexplant::engine::element::{ElementModel, PlanarBeam, PlanarHinge};
+use flexplant::engine::element::{
+    generic_directional_second, generic_hessian_contract, generic_jacobian, DefUnit, ElementModel,
+    PlanarBeam, PlanarHinge,
+};
 use flexplant::engine::kinematics::KinematicsWork;
 use flexplant::engine::model::{
     BeamProps, DefClass, MassModel, Mechanism, MechanismBuilder, Motion,
@@ -147,6 +152,73 @@ fn hinge_derivatives_match_central_differences() {
         damping: 0.0,
     };
     check_element(&h, &mut Lcg(11));
+}
+
+/// The analytic derivatives equal the generic ones from `deformations`
+/// through jets (in f64 and in dual numbers, as the tangent stage uses them).
+fn check_generic_path<E: ElementModel>(el: &E, rng: &mut Lcg) {
+    for _ in 0..20 {
+        let x = random_config(rng);
+        let v: Vec<f64> = (0..6).map(|_| rng.next()).collect();
+        let sigma: Vec<f64> = (0..3).map(|_| rng.next() * 10.0).collect();
+        let (mut a, mut g) = ([0.0; 18], [0.0; 18]);
+        el.jacobian(&x, &mut a);
+        generic_jacobian(el, &x, &mut g);
+        assert!(rel_err(&a, &g) < 1e-14, "DD {a:?} vs generic {g:?}");
+        let (mut a, mut g) = ([0.0; 36], [0.0; 36]);
+        el.hessian_contract(&x, &sigma, &mut a);
+        generic_hessian_contract(el, &x, &sigma, &mut g);
+        assert!(rel_err(&a, &g) < 1e-13, "Σσ D²D {a:?} vs generic {g:?}");
+        let (mut a, mut g) = ([0.0; 3], [0.0; 3]);
+        el.directional_second(&x, &v, &mut a);
+        generic_directional_second(el, &x, &v, &mut g);
+        assert!(rel_err(&a, &g) < 1e-13, "vᵀD²Dv {a:?} vs generic {g:?}");
+        // dual numbers along a random direction: the derivative parts agree
+        let xd: Vec<Dual> = (0..6).map(|k| Dual::new(x[k], v[k])).collect();
+        let (mut a, mut g) = ([Dual::default(); 18], [Dual::default(); 18]);
+        el.jacobian(&xd, &mut a);
+        generic_jacobian(el, &xd, &mut g);
+        let du = |m: &[Dual]| m.iter().map(|d| d.du).collect::<Vec<_>>();
+        assert!(rel_err(&du(&a), &du(&g)) < 1e-13);
+    }
+}
+
+#[test]
+fn analytic_planar_derivatives_equal_the_generic_jet_path() {
+    check_generic_path(&beam(), &mut Lcg(5));
+    let h = PlanarHinge {
+        dphi0: 0.2,
+        spring: 0.0,
+        damping: 0.0,
+    };
+    check_generic_path(&h, &mut Lcg(13));
+}
+
+#[test]
+fn planar_elements_state_units_bounds_joint_axis_and_configuration_mass() {
+    let b = beam();
+    assert!((0..3).all(|i| b.deformation_unit(i) == DefUnit::Length));
+    assert_eq!(b.deformation_unit(0).stress_symbol(), "N");
+    assert_eq!(b.flexible_bound(1), 0.4);
+    assert_eq!(b.joint_rotation(), None);
+    assert!(b.has_configuration_mass(MassModel::Cubic));
+    assert!(!b.has_configuration_mass(MassModel::Consistent));
+    // gravity on the constant masses only: none for the cubic mass
+    let mut f = [1.0; 6];
+    b.gravity_load(MassModel::Cubic, [0.0, -9.81, 0.0], &mut f);
+    assert_eq!(f, [0.0; 6]);
+    b.gravity_load(MassModel::Lumped, [0.0, -9.81, 0.0], &mut f);
+    assert_eq!(f[1], -0.8 * 2.0 * 9.81 / 2.0);
+    let h = PlanarHinge {
+        dphi0: 0.0,
+        spring: 1.0,
+        damping: 0.0,
+    };
+    assert_eq!(h.deformation_unit(0), DefUnit::Angle);
+    assert_eq!(h.deformation_unit(0).stress_symbol(), "N.m");
+    assert_eq!(h.deformation_unit(2), DefUnit::Length);
+    assert_eq!(h.joint_rotation(), Some((0, [0.0, 0.0, 1.0])));
+    assert!(!h.has_configuration_mass(MassModel::Cubic));
 }
 
 #[test]

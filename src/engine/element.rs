@@ -1,5 +1,12 @@
 //! Finite elements: every element type answers the same questions
-//! ([`ElementModel`]), analytically and generic over the [`Scalar`].
+//! ([`ElementModel`]), generic over the [`Scalar`]: its deformations, their
+//! derivatives (by default from `deformations` alone through second-order
+//! jets: [`generic_jacobian`], [`generic_hessian_contract`],
+//! [`generic_directional_second`]; the planar elements override them
+//! analytically), stiffness, mass, gravity, configuration-dependent inertia,
+//! units and bounds of its deformations, its joint rotation. The engine does
+//! not look at element kinds: a new element is a new [`ElementKind`]
+//! variant (with its [`ElementSpec`] and a case in [`ElementKind::build`]).
 //!
 //! Element coordinates are the element's slice of the global coordinate
 //! vector, in the order given by the element's `coords` list. Both planar
@@ -28,12 +35,21 @@ pub trait ElementModel {
     fn n_defs(&self) -> usize;
     /// Deformations D(x_e), `e.len() == n_defs`.
     fn deformations<T: Scalar>(&self, x: &[T], e: &mut [T]);
-    /// Jacobian DD = ∂D/∂x_e, `n_defs × n_coords` row-major.
-    fn jacobian<T: Scalar>(&self, x: &[T], dd: &mut [T]);
-    /// Σᵢ σᵢ ∂²Dᵢ/∂x², `n_coords × n_coords` row-major (symmetric).
-    fn hessian_contract<T: Scalar>(&self, x: &[T], sigma: &[T], out: &mut [T]);
+    /// Jacobian DD = ∂D/∂x_e, `n_defs × n_coords` row-major. Default:
+    /// [`generic_jacobian`] (jets through `deformations`).
+    fn jacobian<T: Scalar>(&self, x: &[T], dd: &mut [T]) {
+        generic_jacobian(self, x, dd)
+    }
+    /// Σᵢ σᵢ ∂²Dᵢ/∂x², `n_coords × n_coords` row-major (symmetric). Default:
+    /// [`generic_hessian_contract`].
+    fn hessian_contract<T: Scalar>(&self, x: &[T], sigma: &[T], out: &mut [T]) {
+        generic_hessian_contract(self, x, sigma, out)
+    }
     /// vᵀ ∂²Dᵢ/∂x² v for every deformation i, `out.len() == n_defs`.
-    fn directional_second<T: Scalar>(&self, x: &[T], v: &[T], out: &mut [T]);
+    /// Default: [`generic_directional_second`].
+    fn directional_second<T: Scalar>(&self, x: &[T], v: &[T], out: &mut [T]) {
+        generic_directional_second(self, x, v, out)
+    }
     /// Stiffness S (σ = S ε), `n_defs × n_defs`.
     fn stiffness(&self, s: &mut [f64]);
     /// Deformation damping S_d (σ_d = S_d ε̇), `n_defs × n_defs`.
@@ -87,6 +103,89 @@ pub trait ElementModel {
         _v: &[f64],
     ) -> (f64, f64) {
         (0.0, 0.0)
+    }
+}
+
+/// The deformations as second-order jets along the direction d(i) from x.
+fn jet_deformations<E: ElementModel + ?Sized, T: Scalar>(
+    el: &E,
+    x: &[T],
+    d: impl Fn(usize) -> T,
+    ej: &mut [Jet<T>; MAX_DEFS],
+) {
+    let z = T::zero();
+    let n = el.n_coords();
+    let mut xj = [Jet::new(z, z, z); MAX_COORDS];
+    for i in 0..n {
+        xj[i] = Jet::new(x[i], d(i), z);
+    }
+    el.deformations(&xj[..n], &mut ej[..el.n_defs()]);
+}
+
+/// 1 if i ∈ {a, b}, else 0.
+fn unit_pair<T: Scalar>(i: usize, a: usize, b: usize) -> T {
+    T::from_f64(if i == a || i == b { 1.0 } else { 0.0 })
+}
+
+/// DD from `deformations` alone: one second-order jet per coordinate k
+/// along the unit vector e_k (its first-order part is column k).
+pub fn generic_jacobian<E: ElementModel + ?Sized, T: Scalar>(el: &E, x: &[T], dd: &mut [T]) {
+    let (n, nd) = (el.n_coords(), el.n_defs());
+    let z = T::zero();
+    let mut ej = [Jet::new(z, z, z); MAX_DEFS];
+    for k in 0..n {
+        jet_deformations(el, x, |i| unit_pair(i, k, k), &mut ej);
+        for i in 0..nd {
+            dd[i * n + k] = ej[i].d1;
+        }
+    }
+}
+
+/// vᵀ D²Dᵢ v from `deformations` alone: the second-order part of one jet
+/// along v.
+pub fn generic_directional_second<E: ElementModel + ?Sized, T: Scalar>(
+    el: &E,
+    x: &[T],
+    v: &[T],
+    out: &mut [T],
+) {
+    let z = T::zero();
+    let mut ej = [Jet::new(z, z, z); MAX_DEFS];
+    jet_deformations(el, x, |i| v[i], &mut ej);
+    for i in 0..el.n_defs() {
+        out[i] = ej[i].d2;
+    }
+}
+
+/// Σᵢ σᵢ D²Dᵢ from `deformations` alone, by polarisation of second-order
+/// jets: H_aa from the jet along e_a, H_ab = (h(e_a + e_b) − H_aa − H_bb)/2
+/// with h(d) = dᵀ(Σσ D²D)d (n(n+1)/2 jets; exact up to rounding).
+pub fn generic_hessian_contract<E: ElementModel + ?Sized, T: Scalar>(
+    el: &E,
+    x: &[T],
+    sigma: &[T],
+    out: &mut [T],
+) {
+    let (n, nd) = (el.n_coords(), el.n_defs());
+    let z = T::zero();
+    let mut ej = [Jet::new(z, z, z); MAX_DEFS];
+    let mut h = |a: usize, b: usize| -> T {
+        jet_deformations(el, x, |i| unit_pair(i, a, b), &mut ej);
+        let mut s = z;
+        for i in 0..nd {
+            s += sigma[i] * ej[i].d2;
+        }
+        s
+    };
+    for a in 0..n {
+        out[a * n + a] = h(a, a);
+    }
+    for a in 0..n {
+        for b in a + 1..n {
+            let v = (h(a, b) - out[a * n + a] - out[b * n + b]) * 0.5;
+            out[a * n + b] = v;
+            out[b * n + a] = v;
+        }
     }
 }
 

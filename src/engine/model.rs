@@ -5,10 +5,14 @@
 //! Euler parameters λ0..λ3). The global coordinate vector concatenates them
 //! node by node: node k owns `adr[k]..adr[k] + n_coords(kind[k])` (an address
 //! array, as MuJoCo's). Every coordinate is fixed or free. Elements see only
-//! their `coords` index list. Each node with Euler parameters gets one rigid
-//! normalisation pseudo-element ([`ElementKind::normalisation`]). Every element deformation has a class ([`DefClass`]); the DOFs q are
-//! the `Joint` deformations (first, in element order) followed by the
-//! `Flexible` ones (in element order).
+//! their `coords` index list. Each node with free Euler parameters gets one
+//! rigid normalisation pseudo-element ([`ElementKind::normalisation`]).
+//! Elements answer every question about themselves ([`ElementModel`]): the
+//! engine does not look at their kind.
+//!
+//! Every element deformation has a class ([`DefClass`]); the DOFs q are the
+//! `Joint` deformations (first, in element order) followed by the `Flexible`
+//! ones (in element order).
 //!
 //! [`MechanismBuilder::build`] checks the SPACAR minimal-coordinate condition:
 //! the number of free coordinates equals the number of deformations (rigid +

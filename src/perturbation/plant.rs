@@ -52,7 +52,7 @@ use model_description::{
     Variable,
 };
 
-use crate::engine::element::ElementKind;
+use crate::engine::element::ElementModel;
 use crate::engine::integrate::{
     MatrixPoint, NewtonOptions, SimError, Simulator, State as SimState,
 };
@@ -186,9 +186,11 @@ impl MechanismModel {
             .dofs()
             .iter()
             .filter(|d| d.kind == DofKind::Flexible)
-            .map(|d| match mech.elements()[d.element.0].kind {
-                ElementKind::PlanarBeam(_) => "N",
-                ElementKind::PlanarHinge(_) => "N.m",
+            .map(|d| {
+                mech.elements()[d.element.0]
+                    .kind
+                    .deformation_unit(d.local)
+                    .stress_symbol()
             })
             .collect();
         let n_act = mech.n_actuators();

@@ -181,8 +181,8 @@ impl RigidTree {
             let kinds: Vec<DefKind> = (0..el.kind.n_defs())
                 .map(|k| defs[el.def_start + k].kind)
                 .collect();
-            match el.kind {
-                ElementKind::PlanarBeam(_) => {
+            match el.kind.joint_rotation() {
+                None => {
                     if kinds.iter().any(|k| *k != DefKind::Rigid) {
                         return Err(format!(
                             "beam `{}` has a non-rigid deformation in the rigidified model",
@@ -191,14 +191,14 @@ impl RigidTree {
                     }
                     uf.union(p, q);
                 }
-                ElementKind::PlanarHinge(_) => {
-                    if kinds[1..].iter().any(|k| *k != DefKind::Rigid) {
+                Some((r, _)) => {
+                    if (0..kinds.len()).any(|k| k != r && kinds[k] != DefKind::Rigid) {
                         return Err(format!(
                             "hinge `{}`: a positional deformation is not rigid",
                             el.name
                         ));
                     }
-                    match kinds[0] {
+                    match kinds[r] {
                         DefKind::Rigid => uf.union(p, q),
                         DefKind::Joint { .. } | DefKind::Prescribed { .. } => {
                             joints.push((ei, p, q))
