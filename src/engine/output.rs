@@ -1,6 +1,7 @@
 //! Results of a nonlinear run: what is sampled ([`Probe`]), how a run is
 //! driven ([`run_nonlinear`]) and how rows are written ([`CsvWriter`],
-//! [`Record`]).
+//! [`Record`]); and the output geometry every fidelity uses
+//! ([`OutputGeometry`]).
 //!
 //! Columns, in order:
 //! - `time` [s];
@@ -25,6 +26,142 @@ use super::model::{DefKind, Mechanism};
 use super::scene::{JointDrive, MechanismScene};
 use crate::integrator::GenAlphaParams;
 
+/// a·b.
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// a × b.
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+/// A unit vector normal to the unit vector a: the coordinate axis of a's
+/// smallest component (the first on ties), made normal to a (Gram–Schmidt).
+fn normal_to(a: [f64; 3]) -> [f64; 3] {
+    let mut k = 0;
+    for i in 1..3 {
+        if a[i].abs() < a[k].abs() {
+            k = i;
+        }
+    }
+    let mut u = [0.0; 3];
+    u[k] = 1.0;
+    let d = dot(u, a);
+    let n = (1.0 - d * d).sqrt();
+    [0, 1, 2].map(|i| (u[i] - d * a[i]) / n)
+}
+
+/// Value of a coordinate (0 if absent, as z of planar nodes).
+fn coord(x: &[f64], c: Option<usize>) -> f64 {
+    c.map_or(0.0, |c| x[c])
+}
+
+/// The output geometry of a mechanism, written once for every fidelity:
+/// output point positions r_P (3-vectors; planar nodes have z = 0), the
+/// frame of the first joint (its node r_J, its rotation e about the unit
+/// axis a, global in the initial configuration) and the transverse
+/// deflection v (module documentation). Without a first joint the frame is
+/// the origin with a = z and e ≡ 0.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OutputGeometry {
+    /// Global coordinates (x, y, z) of each output point (None: 0).
+    points: Vec<[Option<usize>; 3]>,
+    /// Global coordinates of the first joint's node (None: the origin).
+    joint: [Option<usize>; 3],
+    /// Global deformation index of the first joint's rotation.
+    deformation: Option<usize>,
+    /// The joint axis a and the basis (u1, u2 = a × u1) of its normal plane.
+    axis: [f64; 3],
+    u1: [f64; 3],
+    u2: [f64; 3],
+    /// Initial angle θ0 [rad] of r_P − r_J in (u1, u2) per point.
+    theta0: Vec<f64>,
+}
+
+impl OutputGeometry {
+    pub fn new(mech: &Mechanism) -> OutputGeometry {
+        let points: Vec<[Option<usize>; 3]> = mech
+            .outputs()
+            .iter()
+            .map(|o| mech.node_position(o.node))
+            .collect();
+        let fj = mech.first_joint();
+        let joint = fj.map_or([None; 3], |fj| mech.node_position(fj.p));
+        let axis = fj.map_or([0.0, 0.0, 1.0], |fj| fj.axis);
+        let u1 = normal_to(axis);
+        let u2 = cross(axis, u1);
+        let x0 = mech.initial_coords();
+        let rj = joint.map(|c| coord(x0, c));
+        let theta0 = points
+            .iter()
+            .map(|p| {
+                let d = [0, 1, 2].map(|i| coord(x0, p[i]) - rj[i]);
+                let (a, b) = (dot(d, u1), dot(d, u2));
+                if a == 0.0 && b == 0.0 {
+                    0.0
+                } else {
+                    b.atan2(a)
+                }
+            })
+            .collect();
+        OutputGeometry {
+            points,
+            joint,
+            deformation: fj.map(|fj| fj.deformation),
+            axis,
+            u1,
+            u2,
+            theta0,
+        }
+    }
+
+    pub fn n_points(&self) -> usize {
+        self.points.len()
+    }
+    /// Global deformation index of the first joint's rotation (None: no
+    /// first joint).
+    pub fn joint_deformation(&self) -> Option<usize> {
+        self.deformation
+    }
+    /// Global coordinates (x, y, z) of output point k (None: identically 0).
+    pub fn point_coords(&self, k: usize) -> [Option<usize>; 3] {
+        self.points[k]
+    }
+    /// Global coordinates (x, y, z) of the first joint's node (None: 0).
+    pub fn joint_coords(&self) -> [Option<usize>; 3] {
+        self.joint
+    }
+    /// Position r_P [m] of output point k in the global coordinates x.
+    pub fn point(&self, k: usize, x: &[f64]) -> [f64; 3] {
+        self.points[k].map(|c| coord(x, c))
+    }
+    /// Position r_J [m] of the first joint's node (the origin if none).
+    pub fn joint_origin(&self, x: &[f64]) -> [f64; 3] {
+        self.joint.map(|c| coord(x, c))
+    }
+    /// R(θ) v: v rotated by θ [rad] about the joint axis (Rodrigues:
+    /// v cos θ + (a × v) sin θ + a (a·v)(1 − cos θ)).
+    pub fn rotate(&self, theta: f64, v: [f64; 3]) -> [f64; 3] {
+        let (s, c) = theta.sin_cos();
+        let a = self.axis;
+        let w = cross(a, v);
+        let av = dot(a, v) * (1.0 - c);
+        [0, 1, 2].map(|i| v[i] * c + w[i] * s + a[i] * av)
+    }
+    /// Transverse deflection v [m] of point k at r (joint node at rj, joint
+    /// rotation e [rad]): (r − r_J)·n(θ0 + e), n(θ) = −sin θ u1 + cos θ u2.
+    pub fn transverse(&self, k: usize, r: [f64; 3], rj: [f64; 3], e: f64) -> f64 {
+        let d = [0, 1, 2].map(|i| r[i] - rj[i]);
+        let (s, c) = (self.theta0[k] + e).sin_cos();
+        -s * dot(d, self.u1) + c * dot(d, self.u2)
+    }
+}
+
 /// What one joint column pair reads.
 #[derive(Clone, Copy, Debug)]
 enum Torque {
@@ -42,23 +179,13 @@ struct JointProbe {
     torque: Torque,
 }
 
-/// The frame of the first joint: rotation deformation, joint node coordinates,
-/// and per output the initial angle θ0 of r_P − r_J.
-#[derive(Clone, Debug)]
-struct Frame {
-    deformation: usize,
-    node: [usize; 2],
-    theta0: Vec<f64>,
-}
-
 /// Samples one result row from a simulator; owns its scratch buffers so
 /// sampling does not allocate.
 #[derive(Clone, Debug)]
 pub struct Probe {
     names: Vec<String>,
     joints: Vec<JointProbe>,
-    outputs: Vec<[usize; 2]>,
-    frame: Option<Frame>,
+    geometry: OutputGeometry,
     reactions: Vec<f64>,
 }
 
@@ -82,35 +209,6 @@ impl Probe {
             names.push(format!("e[{}]", i + 1));
             names.push(format!("tau[{}]", i + 1));
         }
-        let x0 = mech.initial_coords();
-        let outputs: Vec<[usize; 2]> = mech
-            .outputs()
-            .iter()
-            .map(|o| {
-                let c = mech.node_xy(o.node);
-                [c[0], c[1]]
-            })
-            .collect();
-        let frame = mech.first_joint().map(|fj| {
-            let c = mech.node_xy(fj.p);
-            let node = [c[0], c[1]];
-            let theta0 = outputs
-                .iter()
-                .map(|o| {
-                    let (dx, dy) = (x0[o[0]] - x0[node[0]], x0[o[1]] - x0[node[1]]);
-                    if dx == 0.0 && dy == 0.0 {
-                        0.0
-                    } else {
-                        dy.atan2(dx)
-                    }
-                })
-                .collect();
-            Frame {
-                deformation: fj.deformation,
-                node,
-                theta0,
-            }
-        });
         for o in mech.outputs() {
             for s in ["x", "y", "v"] {
                 names.push(format!("{}.{s}", o.name));
@@ -119,8 +217,7 @@ impl Probe {
         Probe {
             names,
             joints,
-            outputs,
-            frame,
+            geometry: OutputGeometry::new(mech),
             reactions: vec![0.0; mech.n_prescribed()],
         }
     }
@@ -148,18 +245,16 @@ impl Probe {
             };
             k += 2;
         }
-        for (i, o) in self.outputs.iter().enumerate() {
-            let (x, y) = (st.x[o[0]], st.x[o[1]]);
-            let v = match &self.frame {
-                Some(f) => {
-                    let th = f.theta0[i] + ev.e[f.deformation];
-                    let (s, c) = th.sin_cos();
-                    -s * (x - st.x[f.node[0]]) + c * (y - st.x[f.node[1]])
-                }
+        let g = &self.geometry;
+        let rj = g.joint_origin(&st.x);
+        for i in 0..g.n_points() {
+            let r = g.point(i, &st.x);
+            let v = match g.joint_deformation() {
+                Some(d) => g.transverse(i, r, rj, ev.e[d]),
                 None => f64::NAN,
             };
-            row[k] = x;
-            row[k + 1] = y;
+            row[k] = r[0];
+            row[k + 1] = r[1];
             row[k + 2] = v;
             k += 3;
         }
@@ -405,4 +500,75 @@ pub fn record_nonlinear(
         &mut |_| {},
     )?;
     Ok((rec, summary))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A geometry with joint axis `a` and one output point (no mechanism).
+    fn geometry(a: [f64; 3]) -> OutputGeometry {
+        let u1 = normal_to(a);
+        OutputGeometry {
+            points: vec![[Some(0), Some(1), Some(2)]],
+            joint: [None; 3],
+            deformation: Some(0),
+            axis: a,
+            u1,
+            u2: cross(a, u1),
+            theta0: vec![0.3],
+        }
+    }
+
+    #[test]
+    fn rotation_about_the_joint_axis_is_proper_and_planar_about_z() {
+        let n = (1.0f64 + 4.0 + 0.25).sqrt();
+        let a = [1.0 / n, -2.0 / n, 0.5 / n];
+        let g = geometry(a);
+        let v = [0.3, -1.1, 0.7];
+        let th = 0.9;
+        let r = g.rotate(th, v);
+        // the axis is fixed, lengths and the angle to the axis are kept
+        let ra = g.rotate(th, a);
+        assert!((0..3).all(|i| (ra[i] - a[i]).abs() < 1e-15));
+        assert!((dot(r, r) - dot(v, v)).abs() < 1e-14);
+        assert!((dot(r, a) - dot(v, a)).abs() < 1e-15);
+        // the turn of the normal part is θ, right-handed about a
+        let vn = [0, 1, 2].map(|i| v[i] - dot(v, a) * a[i]);
+        let rn = [0, 1, 2].map(|i| r[i] - dot(r, a) * a[i]);
+        let c = dot(vn, rn) / dot(vn, vn);
+        let s = dot(cross(vn, rn), a) / dot(vn, vn);
+        assert!((s.atan2(c) - th).abs() < 1e-14);
+        // the inverse is the rotation by −θ
+        let back = g.rotate(-th, r);
+        assert!((0..3).all(|i| (back[i] - v[i]).abs() < 1e-15));
+        // the basis is orthonormal and right-handed
+        assert!(dot(g.u1, a).abs() < 1e-16 && (dot(g.u1, g.u1) - 1.0).abs() < 1e-15);
+        // about z: the planar formulas, to the bit
+        let z = geometry([0.0, 0.0, 1.0]);
+        assert_eq!((z.u1, z.u2), ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0]));
+        let (s, c) = th.sin_cos();
+        let (x, y) = (0.37, -1.3);
+        assert_eq!(
+            z.rotate(th, [x, y, 0.0]),
+            [c * x - s * y, s * x + c * y, 0.0]
+        );
+        let (s, c) = (0.3 + th).sin_cos();
+        assert_eq!(z.transverse(0, [x, y, 0.0], [0.0; 3], th), -s * x + c * y);
+    }
+
+    #[test]
+    fn transverse_deflection_is_the_normal_offset_in_the_joint_plane() {
+        // a point at angle θ0 + e in the plane normal to a, plus an offset
+        // δ along n(θ0 + e) and an offset along a: v = δ (a-part ignored)
+        let n = (1.0f64 + 1.0 + 1.0).sqrt();
+        let g = geometry([1.0 / n, 1.0 / n, 1.0 / n]);
+        let (e, rho, delta, h): (f64, f64, f64, f64) = (0.7, 1.4, 0.02, 0.5);
+        let th = 0.3 + e;
+        let radial = [0, 1, 2].map(|i| th.cos() * g.u1[i] + th.sin() * g.u2[i]);
+        let normal = [0, 1, 2].map(|i| -th.sin() * g.u1[i] + th.cos() * g.u2[i]);
+        let rj = [0.1, -0.2, 0.3];
+        let r = [0, 1, 2].map(|i| rj[i] + rho * radial[i] + delta * normal[i] + h * g.axis[i]);
+        assert!((g.transverse(0, r, rj, e) - delta).abs() < 1e-15);
+    }
 }

@@ -33,6 +33,7 @@ use std::sync::Arc;
 use crate::engine::dynamics::{Directional, Evaluator, Inputs};
 use crate::engine::element::ElementModel;
 use crate::engine::model::{DefKind, DofKind, Mechanism};
+use crate::engine::output::OutputGeometry;
 use crate::engine::scene::{JointDrive, MechanismScene};
 use crate::engine::trajectory::Trajectory;
 
@@ -240,10 +241,11 @@ pub struct LinearPoint {
     pub rm: Vec<f64>,
     pub rc: Vec<f64>,
     pub rk: Vec<f64>,
-    /// Nominal offsets r_P − r_J of the output points from the first joint's
-    /// node, in the frame of the first joint (rotated by −e0_J(t), so they
-    /// interpolate well while the mechanism turns), then the absolute position
-    /// of that node (last pair) [m].
+    /// Nominal offsets r_P − r_J (x, y, z) of the output points from the
+    /// first joint's node, in the frame of the first joint (rotated by
+    /// −e0_J(t) about its axis, so they interpolate well while the mechanism
+    /// turns), then the absolute position of that node (last triple) [m]
+    /// ([`OutputGeometry`]).
     pub x0: Vec<f64>,
     /// Their first-order transfer rows ∂(r_P − r_J)/∂q, same frame, then
     /// ∂r_J/∂q (same row order as `x0`).
@@ -270,8 +272,11 @@ pub struct Linearizer {
     zero_u: Vec<f64>,
     /// u0 of the current point (inputs of the flexible residual).
     u_nom: Vec<f64>,
-    /// Coordinate indices (x, y) of the output points, then of the frame node.
-    out_coords: Vec<usize>,
+    /// Positions of the output points and the first joint's frame.
+    pub geometry: OutputGeometry,
+    /// Coordinate indices (x, y, z; None: 0) of the output points, then of
+    /// the frame node.
+    out_coords: Vec<Option<usize>>,
     /// Joint column of the first joint (frame of the output offsets).
     frame_joint: Option<usize>,
     pub point: LinearPoint,
@@ -307,15 +312,12 @@ impl Linearizer {
         let nj = nominal.n_joint_dofs();
         let np = mech.n_prescribed();
         let na = mech.n_actuators();
+        let geometry = OutputGeometry::new(&mech);
         let mut out_coords = Vec::new();
-        for o in mech.outputs() {
-            let c = mech.node_xy(o.node);
-            out_coords.extend_from_slice(&c[..2]);
+        for k in 0..geometry.n_points() {
+            out_coords.extend_from_slice(&geometry.point_coords(k));
         }
-        match mech.first_joint() {
-            Some(fj) => out_coords.extend_from_slice(&mech.node_xy(fj.p)[..2]),
-            None => out_coords.extend_from_slice(&[0, 1]),
-        }
+        out_coords.extend_from_slice(&geometry.joint_coords());
         let no = out_coords.len();
         let nf = mech.n_free();
         let z = |k: usize| vec![0.0; k];
@@ -331,6 +333,7 @@ impl Linearizer {
             zero_u: z(na),
             u_nom: z(na),
             out_coords,
+            geometry,
             frame_joint: mech.first_joint().and_then(|fj| {
                 nominal
                     .joints
@@ -461,7 +464,7 @@ impl Linearizer {
                 }
             }
         }
-        let (s, co) = self.frame_angle(t).sin_cos();
+        let angle = self.frame_angle(t);
         let p = &mut self.point;
         // D0 from the element damping matrices; C0 = ∂R/∂q̇ − D0
         let dofs = mech.dofs();
@@ -481,29 +484,39 @@ impl Linearizer {
         // outputs: nominal positions and transfer rows in the joint frame
         // (the DOF transfer columns DD_f⁻¹ e_d tabulated by `prepare_units`)
         for (r, &c) in self.out_coords.iter().enumerate() {
-            p.x0[r] = self.ev.kin.x[c];
+            p.x0[r] = c.map_or(0.0, |c| self.ev.kin.x[c]);
             for j in 0..n {
-                p.dfx[r * n + j] = match mech.free_of[c] {
+                p.dfx[r * n + j] = match c.and_then(|c| mech.free_of[c]) {
                     Some(f) => self.dir.transfer_column(j)[f],
                     None => 0.0,
                 };
             }
         }
+        // offsets from the joint node, rotated back by e0_J(t)
         let nr = self.out_coords.len();
-        let (jx, jy) = (nr - 2, nr - 1);
-        for k in 0..nr / 2 - 1 {
-            let (a, b) = (2 * k, 2 * k + 1);
-            let (dx, dy) = (p.x0[a] - p.x0[jx], p.x0[b] - p.x0[jy]);
-            p.x0[a] = co * dx + s * dy;
-            p.x0[b] = -s * dx + co * dy;
+        let jr = nr - 3;
+        let back = |g: &OutputGeometry, v: &[f64], a: usize, stride: usize| {
+            let d = [0, 1, 2].map(|i| v[(a + i) * stride] - v[(jr + i) * stride]);
+            g.rotate(-angle, d)
+        };
+        for k in 0..nr / 3 - 1 {
+            let a = 3 * k;
+            let l = back(&self.geometry, &p.x0, a, 1);
+            p.x0[a..a + 3].copy_from_slice(&l);
             for j in 0..n {
-                let dx = p.dfx[a * n + j] - p.dfx[jx * n + j];
-                let dy = p.dfx[b * n + j] - p.dfx[jy * n + j];
-                p.dfx[a * n + j] = co * dx + s * dy;
-                p.dfx[b * n + j] = -s * dx + co * dy;
+                let l = back(&self.geometry, &p.dfx[j..], a, n);
+                for i in 0..3 {
+                    p.dfx[(a + i) * n + j] = l[i];
+                }
             }
         }
         Ok(&self.point)
+    }
+
+    /// Joint column (index into `nominal.joints`) of the first joint, the
+    /// frame of the output offsets (None: no first joint).
+    pub fn frame_joint(&self) -> Option<usize> {
+        self.frame_joint
     }
 
     /// Nominal rotation e0_J(t) [rad] of the first joint (0 if none): the

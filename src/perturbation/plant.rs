@@ -65,7 +65,7 @@ use crate::scene::{Scene, SceneError};
 use super::ami::{AmiCore, AmiKey, AmiShared};
 use super::linearize::{JointRole, Linearizer, Tables};
 use super::rigid::CachedNominal;
-use super::solver::{Config, Outputs, Perturbation};
+use super::solver::{Config, Outputs, Perturbation, PointOutput};
 use super::{Settings, Stiffening};
 use crate::ami::Correction;
 
@@ -1036,7 +1036,7 @@ impl MechanismInstance {
         values[l.de..l.de + l.n_joints].copy_from_slice(&self.out.de);
         values[l.dtau..l.dtau + l.n_joints].copy_from_slice(&self.out.dtau);
         for (k, p) in self.out.points.iter().enumerate() {
-            values[l.points + 5 * k..l.points + 5 * k + 5].copy_from_slice(p);
+            values[l.points + 5 * k..l.points + 5 * k + 5].copy_from_slice(&p.planar());
         }
         values[l.omega..l.omega + l.n_omega].copy_from_slice(&self.out.omega);
     }
@@ -1071,23 +1071,23 @@ fn sample_nonlinear(p: &Perturbation, nl: &mut Nonlinear, u0: &[f64], out: &mut 
             }
         }
     }
+    // nominal r_P0 = r_J0 + R(e0_J) l0 from the tabulated offsets
     let np = out.points.len();
-    let (xj, yj) = match mech.first_joint() {
-        Some(fj) => {
-            let c = mech.node_xy(fj.p);
-            (st.x[c[0]], st.x[c[1]])
-        }
-        None => (0.0, 0.0),
-    };
-    let (sn, cs) = p.lin.frame_angle(t).sin_cos();
-    let (xj0, yj0) = (tab.x0.lerp(i, w, 2 * np), tab.x0.lerp(i, w, 2 * np + 1));
-    for (k, o) in mech.outputs().iter().enumerate() {
-        let c = mech.node_xy(o.node);
-        let (x, y) = (st.x[c[0]], st.x[c[1]]);
-        let (lx, ly) = (tab.x0.lerp(i, w, 2 * k), tab.x0.lerp(i, w, 2 * k + 1));
-        let (x0, y0) = (xj0 + cs * lx - sn * ly, yj0 + sn * lx + cs * ly);
-        let v = p.frame().v(k, x, y, xj, yj, &out.e);
-        out.points[k] = [x, y, x - x0, y - y0, v];
+    let g = &p.lin.geometry;
+    let rj = g.joint_origin(&st.x);
+    let angle = p.lin.frame_angle(t);
+    let rj0: [f64; 3] = std::array::from_fn(|c| tab.x0.lerp(i, w, 3 * np + c));
+    let ej = p.lin.frame_joint().map_or(0.0, |j| out.e[j]);
+    for k in 0..np {
+        let r = g.point(k, &st.x);
+        let l0: [f64; 3] = std::array::from_fn(|c| tab.x0.lerp(i, w, 3 * k + c));
+        let o0 = g.rotate(angle, l0);
+        let dr = std::array::from_fn(|c| r[c] - (rj0[c] + o0[c]));
+        out.points[k] = PointOutput {
+            r,
+            dr,
+            v: g.transverse(k, r, rj, ej),
+        };
     }
     for (r, o) in out.omega.iter_mut().enumerate() {
         let a = p.modes.at(i, r);

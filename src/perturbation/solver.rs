@@ -21,7 +21,7 @@
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]
 
-use crate::engine::model::{DofKind, Mechanism};
+use crate::engine::model::DofKind;
 use crate::integrator::{GenAlpha, GenAlphaParams, GenAlphaState, SecondOrderSystem};
 
 use super::linearize::{validity_bounds, JointRole, Linearizer, PerturbationError, Tables};
@@ -108,6 +108,24 @@ impl SecondOrderSystem for System<'_> {
     }
 }
 
+/// The outputs of one point P ([`crate::engine::output::OutputGeometry`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PointOutput {
+    /// Absolute position r_P [m].
+    pub r: [f64; 3],
+    /// Deviation from the nominal rigid position [m].
+    pub dr: [f64; 3],
+    /// Transverse deflection in the frame of the first joint [m].
+    pub v: f64,
+}
+
+impl PointOutput {
+    /// The planar FMU outputs (x, y, dx, dy, v).
+    pub fn planar(&self) -> [f64; 5] {
+        [self.r[0], self.r[1], self.dr[0], self.dr[1], self.v]
+    }
+}
+
 /// Outputs of one sample (both fidelities write the same record).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Outputs {
@@ -116,8 +134,9 @@ pub struct Outputs {
     pub tau: Vec<f64>,
     pub de: Vec<f64>,
     pub dtau: Vec<f64>,
-    /// Per output point: x, y, dx, dy, v [m].
-    pub points: Vec<[f64; 5]>,
+    /// Per output point: position, deviation from the nominal, transverse
+    /// deflection.
+    pub points: Vec<PointOutput>,
     /// Lowest frequencies (signed: negative = growth rate of an instability)
     /// [rad/s].
     pub omega: Vec<f64>,
@@ -130,7 +149,7 @@ impl Outputs {
             tau: vec![0.0; n_joints],
             de: vec![0.0; n_joints],
             dtau: vec![0.0; n_joints],
-            points: vec![[0.0; 5]; n_points],
+            points: vec![PointOutput::default(); n_points],
             omega: vec![0.0; n_omega],
         }
     }
@@ -145,56 +164,8 @@ impl Outputs {
             row.push(*tau);
         }
         for p in &self.points {
-            row.extend_from_slice(&[p[0], p[1], p[4]]);
+            row.extend_from_slice(&[p.r[0], p.r[1], p.v]);
         }
-    }
-}
-
-/// Geometry of the v output: θ0 per point (initial angle of r_P − r_J) and
-/// the joint column of the first joint (its rotation e_J).
-#[derive(Clone, Debug, PartialEq)]
-pub struct Frame {
-    pub theta0: Vec<f64>,
-    pub joint: Option<usize>,
-}
-
-impl Frame {
-    pub fn new(mech: &Mechanism, lin: &Linearizer) -> Frame {
-        let x0 = mech.initial_coords();
-        let (jx, jy) = match mech.first_joint() {
-            Some(fj) => {
-                let c = mech.node_xy(fj.p);
-                (x0[c[0]], x0[c[1]])
-            }
-            None => (0.0, 0.0),
-        };
-        let theta0 = mech
-            .outputs()
-            .iter()
-            .map(|o| {
-                let c = mech.node_xy(o.node);
-                let (dx, dy) = (x0[c[0]] - jx, x0[c[1]] - jy);
-                if dx == 0.0 && dy == 0.0 {
-                    0.0
-                } else {
-                    dy.atan2(dx)
-                }
-            })
-            .collect();
-        let joint = mech.first_joint().and_then(|fj| {
-            lin.nominal
-                .joints
-                .iter()
-                .position(|j| j.deformation == fj.deformation)
-        });
-        Frame { theta0, joint }
-    }
-
-    /// v = (x − x_J)·n(θ0 + e_J), n(θ) = (−sin θ, cos θ).
-    pub fn v(&self, k: usize, x: f64, y: f64, xj: f64, yj: f64, e: &[f64]) -> f64 {
-        let ej = self.joint.map(|j| e[j]).unwrap_or(0.0);
-        let (s, c) = (self.theta0[k] + ej).sin_cos();
-        -s * (x - xj) + c * (y - yj)
     }
 }
 
@@ -220,7 +191,6 @@ pub struct Perturbation {
     active: Vec<usize>,
     bounds: Vec<f64>,
     dof_names: Vec<String>,
-    frame: Frame,
     stepper: GenAlpha,
     pub state: GenAlphaState,
     good: GenAlphaState,
@@ -259,7 +229,6 @@ impl Perturbation {
         let terms = cfg.stiffening.terms();
         let active = active_dofs(&flexible, &kp_dof);
         let modes = ModeTable::build(&tab, terms, &kp_dof, &active, cfg.n_omega)?;
-        let frame = Frame::new(&mech, &lin);
         let mut p = Perturbation {
             bounds: validity_bounds(&mech),
             dof_names: mech.dofs().iter().map(|d| d.name.clone()).collect(),
@@ -276,7 +245,6 @@ impl Perturbation {
             flexible,
             kp_dof,
             active,
-            frame,
         };
         let t0 = p.tab.t0;
         p.reset(t0)?;
@@ -512,27 +480,35 @@ impl Perturbation {
                 }
             }
         }
+        // r_P = r_J0 + δr_J + R(e0_J)(l0 + δl) from the tabulated offsets
+        // l0 and transfer rows (in the joint frame) and the joint node's
         let np = out.points.len();
-        let pos = |r: usize| -> (f64, f64) {
-            let mut d = 0.0;
-            for k in 0..n {
-                d += tab.dfx.lerp(i, w, r * n + k) * s.q[k];
+        let pos = |r: usize| -> ([f64; 3], [f64; 3]) {
+            let mut v0 = [0.0; 3];
+            let mut d = [0.0; 3];
+            for c in 0..3 {
+                v0[c] = tab.x0.lerp(i, w, 3 * r + c);
+                for k in 0..n {
+                    d[c] += tab.dfx.lerp(i, w, (3 * r + c) * n + k) * s.q[k];
+                }
             }
-            (tab.x0.lerp(i, w, r), d)
+            (v0, d)
         };
-        let (xj0, dxj) = pos(2 * np);
-        let (yj0, dyj) = pos(2 * np + 1);
-        let (sn, cs) = self.lin.frame_angle(t).sin_cos();
-        let rot = |a: f64, b: f64| (cs * a - sn * b, sn * a + cs * b);
+        let g = &self.lin.geometry;
+        let angle = self.lin.frame_angle(t);
+        let (rj0, drj) = pos(np);
+        let ej = self.lin.frame_joint().map_or(0.0, |j| out.e[j]);
         for k in 0..np {
-            let (lx0, ldx) = pos(2 * k);
-            let (ly0, ldy) = pos(2 * k + 1);
-            let (ox0, oy0) = rot(lx0, ly0);
-            let (odx, ody) = rot(ldx, ldy);
-            let (xj, yj) = (xj0 + dxj, yj0 + dyj);
-            let (x, y) = (xj + ox0 + odx, yj + oy0 + ody);
-            let v = self.frame.v(k, x, y, xj, yj, &out.e);
-            out.points[k] = [x, y, dxj + odx, dyj + ody, v];
+            let (l0, dl) = pos(k);
+            let (o0, od) = (g.rotate(angle, l0), g.rotate(angle, dl));
+            let rj = [0, 1, 2].map(|i| rj0[i] + drj[i]);
+            let r = [0, 1, 2].map(|i| rj[i] + o0[i] + od[i]);
+            let dr = [0, 1, 2].map(|i| drj[i] + od[i]);
+            out.points[k] = PointOutput {
+                r,
+                dr,
+                v: g.transverse(k, r, rj, ej),
+            };
         }
         for (r, o) in out.omega.iter_mut().enumerate() {
             *o = if r < self.modes.r {
@@ -543,9 +519,5 @@ impl Perturbation {
                 f64::NAN
             };
         }
-    }
-
-    pub fn frame(&self) -> &Frame {
-        &self.frame
     }
 }
