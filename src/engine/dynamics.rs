@@ -24,7 +24,7 @@
 
 use super::element::{ElementModel, MAX_COORDS, MAX_DEFS};
 use super::kinematics::{gather, targets, KinematicsError, KinematicsWork};
-use super::model::{DefKind, MassModel, Mechanism};
+use super::model::{DefKind, Mechanism};
 use super::scalar::{Dual, Scalar};
 
 /// σ_el = Σⱼ S_ij e_j + S_d,ij ė_j of deformation `d` (global index) from
@@ -127,11 +127,11 @@ impl<T: Scalar> Evaluator<T> {
             }
             self.w[i] = s;
         }
-        if mech.mass_model == MassModel::Cubic {
+        if mech.configuration_mass {
             let mut xe = [T::zero(); MAX_COORDS];
             let mut ve = [T::zero(); MAX_COORDS];
             let mut ae = [T::zero(); MAX_COORDS];
-            for el in &mech.elements {
+            for el in mech.elements.iter().filter(|e| e.configuration_mass) {
                 let ncl = el.kind.n_coords();
                 gather(&el.coords, &self.kin.x, &mut xe);
                 gather(&el.coords, &self.kin.xd, &mut ve);
@@ -326,8 +326,9 @@ struct ElementCache {
     /// ∂hᵢ/∂x_b and ∂hᵢ/∂ẋ_b of hᵢ = ẋᵀ D²Dᵢ ẋ.
     hx: [[f64; MAX_COORDS]; MAX_DEFS],
     hv: [[f64; MAX_COORDS]; MAX_DEFS],
-    /// The element has configuration-dependent inertia forces f (cubic mass).
-    cubic: bool,
+    /// The element has configuration-dependent inertia forces f
+    /// ([`ElementData::configuration_mass`](super::model::ElementData)).
+    config_mass: bool,
     /// ∂f_a/∂x_b, ∂f_a/∂ẋ_b, ∂f_a/∂ẍ_b.
     fx: [[f64; MAX_COORDS]; MAX_COORDS],
     fv: [[f64; MAX_COORDS]; MAX_COORDS],
@@ -348,7 +349,8 @@ fn dot6(a: &[f64; MAX_COORDS], b: &[f64; MAX_COORDS]) -> f64 {
 /// [`Evaluator::residual`]), [`Directional::eval`] writes the exact first
 /// derivatives (to rounding) of the pipeline's intermediate results:
 /// δx = DD_f⁻¹ δe, δẋ = DD_f⁻¹(δė − DD_f′ ẋ),
-/// δẍ = DD_f⁻¹(δë − δ[ẋᵀD²Dẋ] − DD_f′ ẍ), δw = (M δẍ)_f + δf_cubic,
+/// δẍ = DD_f⁻¹(δë − δ[ẋᵀD²Dẋ] − DD_f′ ẍ), δw = (M δẍ)_f + δf_c (f_c the
+/// configuration-dependent inertia forces of the elements that have them),
 /// δλ = DD_f⁻ᵀ(δw − DD_f′ᵀ λ) and δR = δλ_q + δσ_el, where DD_f′ = D²D[δx].
 /// The element second derivatives are tabulated once per point by
 /// [`Directional::prepare`] (element-local dual numbers along unit
@@ -444,7 +446,6 @@ impl Directional {
     /// [`Evaluator::residual`]); `load_scale` as in [`Inputs`].
     pub fn prepare(&mut self, mech: &Mechanism, ev: &Evaluator<f64>, load_scale: f64) {
         let kin = &ev.kin;
-        let cubic = mech.mass_model == MassModel::Cubic;
         let g = mech.gravity.map(|c| c * load_scale);
         let mut x0 = [0.0; MAX_COORDS];
         let mut v0 = [0.0; MAX_COORDS];
@@ -495,7 +496,7 @@ impl Directional {
                     c.hv[i][b] = he[i].du;
                 }
             }
-            if !cubic {
+            if !el.configuration_mass {
                 continue;
             }
             for which in 0..3 {
@@ -504,7 +505,7 @@ impl Directional {
                     seed(&mut ve, &v0, if which == 1 { Some(b) } else { None });
                     seed(&mut ae, &a0, if which == 2 { Some(b) } else { None });
                     let mut fe = [Dual::default(); MAX_COORDS];
-                    c.cubic = el.kind.inertia_force(
+                    c.config_mass = el.kind.inertia_force(
                         mech.mass_model,
                         g,
                         &xe[..ncl],
@@ -512,7 +513,7 @@ impl Directional {
                         &ae[..ncl],
                         &mut fe[..ncl],
                     );
-                    if !c.cubic {
+                    if !c.config_mass {
                         break;
                     }
                     let m = match which {
@@ -524,7 +525,7 @@ impl Directional {
                         m[a][b] = fe[a].du;
                     }
                 }
-                if !c.cubic {
+                if !c.config_mass {
                     break;
                 }
             }
@@ -730,11 +731,11 @@ impl Directional {
             self.rhs[i] = s;
         }
         // δ of the configuration-dependent inertia forces
-        let cubic = mech.mass_model == MassModel::Cubic;
+        let config_mass = mech.configuration_mass;
         self.fc.fill(0.0);
-        if cubic {
+        if config_mass {
             for (el, c) in mech.elements.iter().zip(&self.cache) {
-                if !c.cubic {
+                if !c.config_mass {
                     continue;
                 }
                 gather(&el.coords, &self.dx, &mut xl);
@@ -756,7 +757,7 @@ impl Directional {
                 *g = -l;
             }
             kin.lu.solve_transpose(&mut self.dlambda_geometric);
-            if cubic {
+            if config_mass {
                 self.dlambda.copy_from_slice(&self.fc);
                 kin.lu.solve_transpose(&mut self.dlambda);
             } else {

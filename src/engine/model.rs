@@ -935,7 +935,6 @@ impl MechanismBuilder {
             fixed,
             free,
             free_of,
-            elements,
             defs,
             motions,
             dofs,
@@ -947,6 +946,8 @@ impl MechanismBuilder {
             mass_model: self.mass_model,
             gravity: self.gravity,
             first_joint,
+            configuration_mass: elements.iter().any(|e| e.configuration_mass),
+            elements,
         })
     }
 }
@@ -996,6 +997,9 @@ pub struct Mechanism {
     pub(crate) mass_model: MassModel,
     pub(crate) gravity: [f64; 3],
     pub(crate) first_joint: Option<JointInfo>,
+    /// Some element has configuration-dependent masses (its
+    /// `inertia_force` runs at every evaluation).
+    pub(crate) configuration_mass: bool,
 }
 
 impl fmt::Debug for Mechanism {
