@@ -4,7 +4,7 @@
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]
 
-use nalgebra::{Cholesky, DMatrix, SymmetricEigen};
+use nalgebra::DMatrix;
 
 use crate::ltv::data::LtvData;
 
@@ -12,43 +12,9 @@ use crate::ltv::data::LtvData;
 /// reported ([`TrackEventKind::LowMac`]).
 pub const DEFAULT_MAC_THRESHOLD: f64 = 0.9;
 
-/// Generalised symmetric eigenproblem K φ = λ M φ by Cholesky reduction.
-///
-/// Contract: `k`, `m` row-major n×n; their symmetric parts ½(A + Aᵀ) are
-/// used; M must be positive definite (Err otherwise). Returns the eigenvalues
-/// λ = ω² [rad²/s²] ascending and the shapes as the columns of a row-major
-/// n×n matrix (shape j = column j), M-orthonormal (ΦᵀMΦ = I to round-off).
-/// Method: M = L Lᵀ, A = L⁻¹ K L⁻ᵀ (symmetrised), A = Y Λ Yᵀ (nalgebra
-/// `SymmetricEigen`), Φ = L⁻ᵀ Y.
-pub fn symmetric_modes(k: &[f64], m: &[f64], n: usize) -> Result<(Vec<f64>, Vec<f64>), String> {
-    let ks = DMatrix::from_fn(n, n, |i, j| 0.5 * (k[i * n + j] + k[j * n + i]));
-    let ms = DMatrix::from_fn(n, n, |i, j| 0.5 * (m[i * n + j] + m[j * n + i]));
-    let chol = Cholesky::new(ms).ok_or("mass matrix is not positive definite")?;
-    let l = chol.l();
-    let a1 = l
-        .solve_lower_triangular(&ks)
-        .ok_or("singular Cholesky factor")?;
-    let a = l
-        .solve_lower_triangular(&a1.transpose())
-        .ok_or("singular Cholesky factor")?;
-    let a = 0.5 * (&a + a.transpose());
-    let eig = SymmetricEigen::new(a);
-    let mut order: Vec<usize> = (0..n).collect();
-    order.sort_by(|&x, &y| eig.eigenvalues[x].total_cmp(&eig.eigenvalues[y]));
-    let y = DMatrix::from_fn(n, n, |i, j| eig.eigenvectors[(i, order[j])]);
-    let phi = l
-        .transpose()
-        .solve_upper_triangular(&y)
-        .ok_or("singular Cholesky factor")?;
-    let lambda = order.iter().map(|&i| eig.eigenvalues[i]).collect();
-    let mut shapes = vec![0.0; n * n];
-    for i in 0..n {
-        for j in 0..n {
-            shapes[i * n + j] = phi[(i, j)];
-        }
-    }
-    Ok((lambda, shapes))
-}
+/// The generalised symmetric eigensolver of the engine (one for engine,
+/// perturbation and AMI).
+pub use crate::engine::dense::symmetric_modes;
 
 /// What a tracking diagnostic reports.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

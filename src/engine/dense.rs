@@ -1,5 +1,9 @@
-//! A small dense LU with partial pivoting, generic over [`Scalar`].
+//! Dense numerics of the engine, perturbation and AMI: a small LU with
+//! partial pivoting, generic over [`Scalar`] ([`Lu`]), and the one symmetric
+//! generalised eigensolver by Cholesky reduction ([`symmetric_modes`],
+//! [`symmetric_eigenvalues`]).
 //!
+//! LU:
 //! Contract: [`Lu::factor`] computes P A = L U of a square row-major matrix
 //! (pivoting on the value part); it fails with the column whose pivot is
 //! below `1e-13 · max|A|` (value part). `solve` and `solve_transpose` then
@@ -8,6 +12,10 @@
 
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]
+
+use std::fmt;
+
+use nalgebra::{Cholesky, DMatrix, SymmetricEigen};
 
 use super::scalar::Scalar;
 
@@ -136,6 +144,78 @@ impl<T: Scalar> Lu<T> {
     }
 }
 
+/// Why the generalised eigenproblem K φ = λ M φ cannot be reduced.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EigenError {
+    /// M is not positive definite.
+    MassNotPositiveDefinite,
+    /// A triangular solve with the Cholesky factor failed.
+    SingularFactor,
+}
+
+impl fmt::Display for EigenError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            EigenError::MassNotPositiveDefinite => "mass matrix is not positive definite",
+            EigenError::SingularFactor => "singular Cholesky factor",
+        })
+    }
+}
+
+impl std::error::Error for EigenError {}
+
+/// The reduction of K φ = λ M φ: M = L Lᵀ and A = L⁻¹ K L⁻ᵀ (symmetrised),
+/// from the symmetric parts ½(X + Xᵀ) of the row-major n×n `k`, `m`.
+fn reduce(k: &[f64], m: &[f64], n: usize) -> Result<(DMatrix<f64>, DMatrix<f64>), EigenError> {
+    let ks = DMatrix::from_fn(n, n, |i, j| 0.5 * (k[i * n + j] + k[j * n + i]));
+    let ms = DMatrix::from_fn(n, n, |i, j| 0.5 * (m[i * n + j] + m[j * n + i]));
+    let chol = Cholesky::new(ms).ok_or(EigenError::MassNotPositiveDefinite)?;
+    let l = chol.l();
+    let a1 = l
+        .solve_lower_triangular(&ks)
+        .ok_or(EigenError::SingularFactor)?;
+    let a = l
+        .solve_lower_triangular(&a1.transpose())
+        .ok_or(EigenError::SingularFactor)?;
+    Ok((l, 0.5 * (&a + a.transpose())))
+}
+
+/// Generalised symmetric eigenproblem K φ = λ M φ by Cholesky reduction.
+///
+/// Contract: `k`, `m` row-major n×n; their symmetric parts ½(A + Aᵀ) are
+/// used; M must be positive definite (Err otherwise). Returns the eigenvalues
+/// λ = ω² [rad²/s²] ascending and the shapes as the columns of a row-major
+/// n×n matrix (shape j = column j), M-orthonormal (ΦᵀMΦ = I to round-off).
+/// Method: M = L Lᵀ, A = L⁻¹ K L⁻ᵀ (symmetrised), A = Y Λ Yᵀ (nalgebra
+/// `SymmetricEigen`), Φ = L⁻ᵀ Y.
+pub fn symmetric_modes(k: &[f64], m: &[f64], n: usize) -> Result<(Vec<f64>, Vec<f64>), EigenError> {
+    let (l, a) = reduce(k, m, n)?;
+    let eig = SymmetricEigen::new(a);
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&x, &y| eig.eigenvalues[x].total_cmp(&eig.eigenvalues[y]));
+    let y = DMatrix::from_fn(n, n, |i, j| eig.eigenvectors[(i, order[j])]);
+    let phi = l
+        .transpose()
+        .solve_upper_triangular(&y)
+        .ok_or(EigenError::SingularFactor)?;
+    let lambda = order.iter().map(|&i| eig.eigenvalues[i]).collect();
+    let mut shapes = vec![0.0; n * n];
+    for i in 0..n {
+        for j in 0..n {
+            shapes[i * n + j] = phi[(i, j)];
+        }
+    }
+    Ok((lambda, shapes))
+}
+
+/// The eigenvalues of [`symmetric_modes`] only (ascending).
+pub fn symmetric_eigenvalues(k: &[f64], m: &[f64], n: usize) -> Result<Vec<f64>, EigenError> {
+    let (_, a) = reduce(k, m, n)?;
+    let mut ev: Vec<f64> = SymmetricEigen::new(a).eigenvalues.iter().copied().collect();
+    ev.sort_by(f64::total_cmp);
+    Ok(ev)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -176,5 +256,34 @@ mod tests {
         let a = [1.0, 2.0, 2.0, 4.0];
         let mut lu = Lu::<f64>::new(2);
         assert_eq!(lu.factor(&a), Err(1));
+    }
+
+    #[test]
+    fn generalised_eigenpairs_of_a_two_mass_chain_are_analytic_and_m_orthonormal() {
+        // masses m1 = 1, m2 = 2 on springs k: K = k[[2, −1], [−1, 1]],
+        // det(K − λM) = 0: 2λ² − 5kλ + k² = 0, λ = k(5 ∓ √17)/4
+        let k = 3.0;
+        let kk = [2.0 * k, -k, -k, k];
+        let m = [1.0, 0.0, 0.0, 2.0];
+        let (lam, phi) = symmetric_modes(&kk, &m, 2).unwrap();
+        let r = 17f64.sqrt();
+        assert!((lam[0] - k * (5.0 - r) / 4.0).abs() < 1e-14);
+        assert!((lam[1] - k * (5.0 + r) / 4.0).abs() < 1e-14);
+        assert_eq!(symmetric_eigenvalues(&kk, &m, 2).unwrap(), lam);
+        for a in 0..2 {
+            for b in 0..2 {
+                let g: f64 = (0..2)
+                    .map(|i| phi[i * 2 + a] * m[i * 2 + i] * phi[i * 2 + b])
+                    .sum();
+                assert!(
+                    (g - if a == b { 1.0 } else { 0.0 }).abs() < 1e-14,
+                    "ΦᵀMΦ {g}"
+                );
+            }
+        }
+        assert_eq!(
+            symmetric_modes(&kk, &[1.0, 0.0, 0.0, -1.0], 2).unwrap_err(),
+            EigenError::MassNotPositiveDefinite
+        );
     }
 }

@@ -7,8 +7,7 @@
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]
 
-use nalgebra::{Cholesky, DMatrix, SymmetricEigen};
-
+use super::dense::{symmetric_modes, EigenError};
 use super::dynamics::{tangent, Evaluator, Inputs, Tangent, TangentWork};
 use super::integrate::SimError;
 use super::model::{DofKind, Mechanism};
@@ -85,49 +84,34 @@ pub fn modes_of(mech: &Mechanism, tan: &Tangent, t: f64) -> Result<Modes, SimErr
         .filter(|&k| mech.dofs()[k].kind == DofKind::Flexible)
         .collect();
     let m = dofs.len();
-    let kk = DMatrix::from_fn(m, m, |i, j| {
-        let (a, b) = (dofs[i], dofs[j]);
-        0.5 * (tan.k[a * n + b] + tan.k[b * n + a])
-    });
-    let mm = DMatrix::from_fn(m, m, |i, j| {
-        let (a, b) = (dofs[i], dofs[j]);
-        0.5 * (tan.m[a * n + b] + tan.m[b * n + a])
-    });
-    let chol = Cholesky::new(mm.clone()).ok_or(SimError::Singular {
-        time: t,
-        what: "flexible mass block M0 (not positive definite: add rotary inertia?)",
-    })?;
-    let l = chol.l();
-    let linv_k = l.solve_lower_triangular(&kk).ok_or(SimError::Singular {
-        time: t,
-        what: "Cholesky factor",
-    })?;
-    let c = l
-        .solve_lower_triangular(&linv_k.transpose())
-        .ok_or(SimError::Singular {
+    let block = |a: &[f64]| -> Vec<f64> {
+        (0..m * m)
+            .map(|ij| a[dofs[ij / m] * n + dofs[ij % m]])
+            .collect()
+    };
+    let (eigenvalues, phi) =
+        symmetric_modes(&block(&tan.k), &block(&tan.m), m).map_err(|e| SimError::Singular {
             time: t,
-            what: "Cholesky factor",
+            what: match e {
+                EigenError::MassNotPositiveDefinite => {
+                    "flexible mass block M0 (not positive definite: add rotary inertia?)"
+                }
+                EigenError::SingularFactor => "Cholesky factor",
+            },
         })?;
-    let c = 0.5 * (&c + c.transpose());
-    let eig = SymmetricEigen::new(c);
-    let mut order: Vec<usize> = (0..m).collect();
-    order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
-    let lt = l.transpose();
-    let mut eigenvalues = Vec::with_capacity(m);
-    let mut shapes = Vec::with_capacity(m);
-    for &i in &order {
-        eigenvalues.push(eig.eigenvalues[i]);
-        let y = eig.eigenvectors.column(i).into_owned();
-        let phi = lt.solve_upper_triangular(&y).ok_or(SimError::Singular {
-            time: t,
-            what: "Cholesky factor",
-        })?;
-        shapes.push(phi.iter().copied().collect());
-    }
+    let shapes = (0..m)
+        .map(|j| (0..m).map(|i| phi[i * m + j]).collect())
+        .collect();
+    let mass = (0..m * m)
+        .map(|ij| {
+            let (a, b) = (dofs[ij / m], dofs[ij % m]);
+            0.5 * (tan.m[a * n + b] + tan.m[b * n + a])
+        })
+        .collect();
     Ok(Modes {
         dofs,
         eigenvalues,
         shapes,
-        mass: mm.transpose().iter().copied().collect(),
+        mass,
     })
 }

@@ -10,7 +10,7 @@
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]
 
-use nalgebra::{Cholesky, DMatrix, SymmetricEigen};
+use crate::engine::dense::{symmetric_eigenvalues, EigenError};
 
 use super::linearize::{PerturbationError, Tables};
 use super::Terms;
@@ -64,29 +64,21 @@ pub fn eigenvalues_at(
     variant_stiffness(tab, i, terms, kp_dof, &mut k);
     let m = tab.m.at(i);
     let na = active.len();
-    let kk = DMatrix::from_fn(na, na, |r, c| {
-        let (a, b) = (active[r], active[c]);
-        0.5 * (k[a * n + b] + k[b * n + a])
-    });
-    let mm = DMatrix::from_fn(na, na, |r, c| {
-        let (a, b) = (active[r], active[c]);
-        0.5 * (m[a * n + b] + m[b * n + a])
-    });
+    let kk: Vec<f64> = (0..na * na)
+        .map(|rc| k[active[rc / na] * n + active[rc % na]])
+        .collect();
+    let mm: Vec<f64> = (0..na * na)
+        .map(|rc| m[active[rc / na] * n + active[rc % na]])
+        .collect();
     let t = tab.time(i);
-    let chol = Cholesky::new(mm).ok_or_else(|| {
-        PerturbationError(format!(
-            "t = {t} s: the mass matrix M0 of the active DOFs is not positive definite"
-        ))
-    })?;
-    let l = chol.l();
-    let a = l
-        .solve_lower_triangular(&kk)
-        .and_then(|x| l.solve_lower_triangular(&x.transpose()))
-        .ok_or_else(|| PerturbationError(format!("t = {t} s: singular Cholesky factor")))?;
-    let a = 0.5 * (&a + a.transpose());
-    let mut ev: Vec<f64> = SymmetricEigen::new(a).eigenvalues.iter().copied().collect();
-    ev.sort_by(f64::total_cmp);
-    Ok(ev)
+    symmetric_eigenvalues(&kk, &mm, na).map_err(|e| {
+        PerturbationError(match e {
+            EigenError::MassNotPositiveDefinite => {
+                format!("t = {t} s: the mass matrix M0 of the active DOFs is not positive definite")
+            }
+            EigenError::SingularFactor => format!("t = {t} s: singular Cholesky factor"),
+        })
+    })
 }
 
 /// The lowest `r` eigenvalues ω² of a variant at every grid point.
