@@ -73,7 +73,7 @@
 
 use std::sync::Arc;
 
-use crate::engine::element::{ElementKind, ElementModel, MAX_COORDS};
+use crate::engine::element::{ElementModel, MAX_COORDS};
 use crate::engine::model::{DefKind, MassModel, Mechanism, NodeId, NodeKind};
 
 use super::ami::NominalDynamics;
@@ -339,7 +339,7 @@ impl RigidTree {
             );
             let mut fe = [0.0; MAX_COORDS];
             for el in mech.elements() {
-                if !matches!(el.kind, ElementKind::PlanarBeam(_)) {
+                if !el.configuration_mass {
                     continue;
                 }
                 let n = el.kind.n_coords();
