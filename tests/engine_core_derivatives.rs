@@ -1,8 +1,8 @@
 //! Finite-difference twins of every analytic derivative of the engine:
 //! element DD, Σσ D²D, vᵀD²Dv; kinematic DF and D²F; the dual-number tangent
-//! (M0, C0, K) of the residual; and the split K = Kεε + G0 + N0. The
-//! analytic planar element derivatives equal the generic jet path from
-//! `deformations` alone (the default of every element).
+//! (M0, C0, K) of the residual; and the split K = Kεε + G0 + N0; what the
+//! planar elements say about themselves (units, bounds, joint axis,
+//! configuration-dependent mass).
 
 use std::sync::Arc;
 
@@ -10,10 +10,7 @@ use flexplant::engine::dynamics::{
     geometric_stiffness_hessian_form, stiffness_split, tangent, Evaluator, Inputs, Tangent,
     TangentWork,
 };
-use flexplant::engine::element::{
-    generic_directional_second, generic_hessian_contract, generic_jacobian, DefUnit, ElementModel,
-    PlanarBeam, PlanarHinge,
-};
+use flexplant::engine::element::{DefUnit, ElementModel, PlanarBeam, PlanarHinge};
 use flexplant::engine::kinematics::KinematicsWork;
 use flexplant::engine::model::{
     BeamProps, DefClass, MassModel, Mechanism, MechanismBuilder, Motion,
@@ -152,46 +149,6 @@ fn hinge_derivatives_match_central_differences() {
         damping: 0.0,
     };
     check_element(&h, &mut Lcg(11));
-}
-
-/// The analytic derivatives equal the generic ones from `deformations`
-/// through jets (in f64 and in dual numbers, as the tangent stage uses them).
-fn check_generic_path<E: ElementModel>(el: &E, rng: &mut Lcg) {
-    for _ in 0..20 {
-        let x = random_config(rng);
-        let v: Vec<f64> = (0..6).map(|_| rng.next()).collect();
-        let sigma: Vec<f64> = (0..3).map(|_| rng.next() * 10.0).collect();
-        let (mut a, mut g) = ([0.0; 18], [0.0; 18]);
-        el.jacobian(&x, &mut a);
-        generic_jacobian(el, &x, &mut g);
-        assert!(rel_err(&a, &g) < 1e-14, "DD {a:?} vs generic {g:?}");
-        let (mut a, mut g) = ([0.0; 36], [0.0; 36]);
-        el.hessian_contract(&x, &sigma, &mut a);
-        generic_hessian_contract(el, &x, &sigma, &mut g);
-        assert!(rel_err(&a, &g) < 1e-13, "Σσ D²D {a:?} vs generic {g:?}");
-        let (mut a, mut g) = ([0.0; 3], [0.0; 3]);
-        el.directional_second(&x, &v, &mut a);
-        generic_directional_second(el, &x, &v, &mut g);
-        assert!(rel_err(&a, &g) < 1e-13, "vᵀD²Dv {a:?} vs generic {g:?}");
-        // dual numbers along a random direction: the derivative parts agree
-        let xd: Vec<Dual> = (0..6).map(|k| Dual::new(x[k], v[k])).collect();
-        let (mut a, mut g) = ([Dual::default(); 18], [Dual::default(); 18]);
-        el.jacobian(&xd, &mut a);
-        generic_jacobian(el, &xd, &mut g);
-        let du = |m: &[Dual]| m.iter().map(|d| d.du).collect::<Vec<_>>();
-        assert!(rel_err(&du(&a), &du(&g)) < 1e-13);
-    }
-}
-
-#[test]
-fn analytic_planar_derivatives_equal_the_generic_jet_path() {
-    check_generic_path(&beam(), &mut Lcg(5));
-    let h = PlanarHinge {
-        dphi0: 0.2,
-        spring: 0.0,
-        damping: 0.0,
-    };
-    check_generic_path(&h, &mut Lcg(13));
 }
 
 #[test]

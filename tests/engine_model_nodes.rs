@@ -3,6 +3,7 @@
 //! not fit a node (a planar swing on shifted addresses is in
 //! `engine_core_physics`).
 
+use flexplant::engine::element::ElementKind;
 use flexplant::engine::model::{BeamProps, DefClass, MechanismBuilder, ModelError, NodeKind};
 
 #[test]
@@ -80,13 +81,63 @@ fn euler_parameter_nodes_get_a_normalisation_unless_their_parameters_are_fixed()
     let m = b.build().unwrap();
     assert_eq!(m.initial_coords(), &[0.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0]);
     assert!(m.elements().is_empty());
-    // a free one asks for the element by node name (until it is plugged in,
-    // refused rather than left without |λ| = 1)
+    // a free one gets one rigid normalisation on its λ, after the user's
+    // elements, carrying the node's point inertia: 7 free coordinates = 6
+    // hinge deformations + 1 normalisation
     let mut b = MechanismBuilder::new();
-    let r = b.rigid_node("hub", [0.0; 3], [1.0, 0.0, 0.0, 0.0]);
-    b.fix_coords(r, &[true, true, true, false, false, false, false]);
-    match b.build() {
-        Err(ModelError::Unsupported { what }) => assert!(what.contains("`hub`"), "{what}"),
-        other => panic!("expected Unsupported, got {other:?}"),
+    let g = b.rigid_node("ground", [0.0; 3], [1.0, 0.0, 0.0, 0.0]);
+    b.fix_coords(g, &[true; 7]);
+    let hub = b.rigid_node("hub", [0.0; 3], [1.0, 0.0, 0.0, 0.0]);
+    b.spatial_hinge(
+        "pivot",
+        g,
+        hub,
+        [0.0, 0.0, 1.0],
+        DefClass::Joint { actuator: None },
+    );
+    let j = [[1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 3.0]];
+    b.point_inertia(hub, j);
+    let m = b.build().unwrap();
+    let names: Vec<&str> = m.elements().iter().map(|e| e.name.as_str()).collect();
+    assert_eq!(names, ["pivot", "hub/norm"]);
+    let norm = &m.elements()[1];
+    assert_eq!(norm.coords, vec![10, 11, 12, 13]);
+    assert!(norm.configuration_mass);
+    assert!(m.deformations()[6].kind == flexplant::engine::model::DefKind::Rigid);
+    match &norm.kind {
+        ElementKind::EulerNorm(e) => assert_eq!(e.inertia.j, j),
+        k => panic!("expected the normalisation, got {k:?}"),
     }
+    // the first joint's axis is global (here the body frames are global)
+    assert_eq!(m.first_joint().unwrap().axis, [0.0, 0.0, 1.0]);
+    // a point inertia needs an orientation
+    let mut b = MechanismBuilder::new();
+    let p = b.point_node("p", [0.0; 3]);
+    b.point_inertia(p, j);
+    assert!(matches!(b.build(), Err(ModelError::NodeMismatch { .. })));
+}
+
+#[test]
+fn first_joint_axis_is_the_hinge_axis_in_global_axes_for_rotated_node_frames() {
+    // nodes whose body frames are turned 90° about x: the hinge axis given
+    // globally along y is stored in the body frame (along z there) and the
+    // first joint reports it back in global axes
+    let h = std::f64::consts::FRAC_1_SQRT_2;
+    let l = [h, h, 0.0, 0.0];
+    let mut b = MechanismBuilder::new();
+    let g = b.rigid_node("ground", [0.0; 3], l);
+    b.fix_coords(g, &[true; 7]);
+    let hub = b.rigid_node("hub", [0.0; 3], l);
+    b.spatial_hinge(
+        "pivot",
+        g,
+        hub,
+        [0.0, 1.0, 0.0],
+        DefClass::Joint { actuator: None },
+    );
+    let a = b.build().unwrap().first_joint().unwrap().axis;
+    assert!(
+        (a[0]).abs() < 1e-15 && (a[1] - 1.0).abs() < 1e-15 && a[2].abs() < 1e-15,
+        "{a:?}"
+    );
 }

@@ -1,9 +1,8 @@
 //! Finite elements: every element type answers the same questions
 //! ([`ElementModel`]), generic over the [`Scalar`]: its deformations, their
-//! derivatives (by default from `deformations` alone through second-order
-//! jets: [`generic_jacobian`], [`generic_hessian_contract`],
-//! [`generic_directional_second`]; the planar elements override them
-//! analytically), stiffness, mass, gravity, configuration-dependent inertia,
+//! derivatives (by default exact from `deformations` alone: [`ad_jacobian`],
+//! [`ad_hessian_contract`], [`ad_directional_second`]; the planar elements
+//! override them analytically), stiffness, mass, gravity, configuration-dependent inertia,
 //! units and bounds of its deformations, its joint rotation. The engine does
 //! not look at element kinds: a new element is a new [`ElementKind`]
 //! variant (with its [`ElementSpec`] and a case in [`ElementKind::build`]).
@@ -17,7 +16,10 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::model::{BeamProps, MassModel, ModelError, NodeKind};
-use super::scalar::{Jet, Scalar};
+use super::scalar::{Dual, HyperDual, Jet, Scalar};
+use super::spatial::{
+    EulerNorm, NodeInertia, SpatialBeam, SpatialBeamProps, SpatialError, SpatialHinge,
+};
 
 /// Largest number of coordinates of one element (planar: 6; spatial beam
 /// and hinge: 14 = two nodes of x, y, z, λ0..λ3).
@@ -35,20 +37,28 @@ pub trait ElementModel {
     fn n_defs(&self) -> usize;
     /// Deformations D(x_e), `e.len() == n_defs`.
     fn deformations<T: Scalar>(&self, x: &[T], e: &mut [T]);
-    /// Jacobian DD = ∂D/∂x_e, `n_defs × n_coords` row-major. Default:
-    /// [`generic_jacobian`] (jets through `deformations`).
+    /// Deformations D(x_e) with every multi-turn angle on the branch nearest
+    /// `reference` (`n_defs` entries, only the multi-turn ones are read: the
+    /// spatial hinge's e1). The kinematic Newton solve passes its targets
+    /// (see [`super::spatial::SpatialHinge`]); elements without multi-turn
+    /// angles ignore it (default).
+    fn deformations_near<T: Scalar>(&self, x: &[T], _reference: &[T], e: &mut [T]) {
+        self.deformations(x, e)
+    }
+    /// Jacobian DD = ∂D/∂x_e, `n_defs × n_coords` row-major. Default: exact,
+    /// from `deformations` by [`ad_jacobian`].
     fn jacobian<T: Scalar>(&self, x: &[T], dd: &mut [T]) {
-        generic_jacobian(self, x, dd)
+        ad_jacobian(self, x, dd)
     }
     /// Σᵢ σᵢ ∂²Dᵢ/∂x², `n_coords × n_coords` row-major (symmetric). Default:
-    /// [`generic_hessian_contract`].
+    /// exact, from `deformations` by [`ad_hessian_contract`].
     fn hessian_contract<T: Scalar>(&self, x: &[T], sigma: &[T], out: &mut [T]) {
-        generic_hessian_contract(self, x, sigma, out)
+        ad_hessian_contract(self, x, sigma, out)
     }
     /// vᵀ ∂²Dᵢ/∂x² v for every deformation i, `out.len() == n_defs`.
-    /// Default: [`generic_directional_second`].
+    /// Default: exact, from `deformations` by [`ad_directional_second`].
     fn directional_second<T: Scalar>(&self, x: &[T], v: &[T], out: &mut [T]) {
-        generic_directional_second(self, x, v, out)
+        ad_directional_second(self, x, v, out)
     }
     /// Stiffness S (σ = S ε), `n_defs × n_defs`.
     fn stiffness(&self, s: &mut [f64]);
@@ -79,9 +89,13 @@ pub trait ElementModel {
         None
     }
     /// Configuration-dependent inertia minus gravity forces, *added* to `f`
-    /// (n_coords): ∫ δrᵀ(r̈ − g) dm for masses not in the constant matrix.
-    /// `x`, `v`, `a`: element coordinates, velocities, accelerations.
-    /// Returns false (and adds nothing) if the element has none.
+    /// (n_coords): ∫ δrᵀ(r̈ − g) dm (Lagrange's d/dt ∂T/∂ẋ − ∂T/∂x) for
+    /// masses not in the constant matrix. `x`, `v`, `a`: element
+    /// coordinates, velocities, accelerations. Returns false (and adds
+    /// nothing) if the element has none. Not only for
+    /// [`MassModel::Cubic`]: rotary inertia of Euler nodes (spatial beams,
+    /// point inertias) is configuration-dependent under every mass model, so
+    /// the engine must call this for every element and use the return value.
     fn inertia_force<T: Scalar>(
         &self,
         _model: MassModel,
@@ -106,86 +120,182 @@ pub trait ElementModel {
     }
 }
 
-/// The deformations as second-order jets along the direction d(i) from x.
-fn jet_deformations<E: ElementModel + ?Sized, T: Scalar>(
-    el: &E,
-    x: &[T],
-    d: impl Fn(usize) -> T,
-    ej: &mut [Jet<T>; MAX_DEFS],
-) {
-    let z = T::zero();
-    let n = el.n_coords();
-    let mut xj = [Jet::new(z, z, z); MAX_COORDS];
-    for i in 0..n {
-        xj[i] = Jet::new(x[i], d(i), z);
+/// DD = ∂D/∂x (`n_defs × n_coords`, row-major) of any element, exact: one
+/// forward [`Dual`] pass of `deformations` per coordinate.
+pub fn ad_jacobian<E: ElementModel + ?Sized, T: Scalar>(el: &E, x: &[T], dd: &mut [T]) {
+    let (n, m) = (el.n_coords(), el.n_defs());
+    let mut xd = [Dual::constant(T::zero()); MAX_COORDS];
+    for (o, &v) in xd.iter_mut().zip(&x[..n]) {
+        *o = Dual::constant(v);
     }
-    el.deformations(&xj[..n], &mut ej[..el.n_defs()]);
-}
-
-/// 1 if i ∈ {a, b}, else 0.
-fn unit_pair<T: Scalar>(i: usize, a: usize, b: usize) -> T {
-    T::from_f64(if i == a || i == b { 1.0 } else { 0.0 })
-}
-
-/// DD from `deformations` alone: one second-order jet per coordinate k
-/// along the unit vector e_k (its first-order part is column k).
-pub fn generic_jacobian<E: ElementModel + ?Sized, T: Scalar>(el: &E, x: &[T], dd: &mut [T]) {
-    let (n, nd) = (el.n_coords(), el.n_defs());
-    let z = T::zero();
-    let mut ej = [Jet::new(z, z, z); MAX_DEFS];
+    let mut ed = [Dual::constant(T::zero()); MAX_DEFS];
     for k in 0..n {
-        jet_deformations(el, x, |i| unit_pair(i, k, k), &mut ej);
-        for i in 0..nd {
-            dd[i * n + k] = ej[i].d1;
+        xd[k].du = T::from_f64(1.0);
+        el.deformations(&xd[..n], &mut ed[..m]);
+        xd[k].du = T::zero();
+        for i in 0..m {
+            dd[i * n + k] = ed[i].du;
         }
     }
 }
 
-/// vᵀ D²Dᵢ v from `deformations` alone: the second-order part of one jet
-/// along v.
-pub fn generic_directional_second<E: ElementModel + ?Sized, T: Scalar>(
-    el: &E,
-    x: &[T],
-    v: &[T],
-    out: &mut [T],
-) {
-    let z = T::zero();
-    let mut ej = [Jet::new(z, z, z); MAX_DEFS];
-    jet_deformations(el, x, |i| v[i], &mut ej);
-    for i in 0..el.n_defs() {
-        out[i] = ej[i].d2;
-    }
-}
-
-/// Σᵢ σᵢ D²Dᵢ from `deformations` alone, by polarisation of second-order
-/// jets: H_aa from the jet along e_a, H_ab = (h(e_a + e_b) − H_aa − H_bb)/2
-/// with h(d) = dᵀ(Σσ D²D)d (n(n+1)/2 jets; exact up to rounding).
-pub fn generic_hessian_contract<E: ElementModel + ?Sized, T: Scalar>(
+/// Σᵢ σᵢ ∂²Dᵢ/∂x² (`n_coords²`, row-major, symmetric) of any element, exact:
+/// one [`HyperDual`] pass of `deformations` per pair a ≤ b (outer tangent
+/// along x_a, inner along x_b; the `du.du` part is ∂²Dᵢ/∂x_a∂x_b).
+pub fn ad_hessian_contract<E: ElementModel + ?Sized, T: Scalar>(
     el: &E,
     x: &[T],
     sigma: &[T],
     out: &mut [T],
 ) {
-    let (n, nd) = (el.n_coords(), el.n_defs());
+    let (n, m) = (el.n_coords(), el.n_defs());
     let z = T::zero();
-    let mut ej = [Jet::new(z, z, z); MAX_DEFS];
-    let mut h = |a: usize, b: usize| -> T {
-        jet_deformations(el, x, |i| unit_pair(i, a, b), &mut ej);
-        let mut s = z;
-        for i in 0..nd {
-            s += sigma[i] * ej[i].d2;
-        }
-        s
-    };
-    for a in 0..n {
-        out[a * n + a] = h(a, a);
+    let one = T::from_f64(1.0);
+    let zd = Dual::constant(z);
+    let mut xh: [HyperDual<T>; MAX_COORDS] = [Dual::constant(zd); MAX_COORDS];
+    for (o, &v) in xh.iter_mut().zip(&x[..n]) {
+        *o = Dual::constant(Dual::constant(v));
     }
+    let mut eh: [HyperDual<T>; MAX_DEFS] = [Dual::constant(zd); MAX_DEFS];
     for a in 0..n {
-        for b in a + 1..n {
-            let v = (h(a, b) - out[a * n + a] - out[b * n + b]) * 0.5;
-            out[a * n + b] = v;
-            out[b * n + a] = v;
+        xh[a].du.re = one;
+        for b in a..n {
+            xh[b].re.du = one;
+            el.deformations(&xh[..n], &mut eh[..m]);
+            xh[b].re.du = z;
+            let mut h = z;
+            for i in 0..m {
+                h += sigma[i] * eh[i].du.du;
+            }
+            out[a * n + b] = h;
+            out[b * n + a] = h;
         }
+        xh[a].du.re = z;
+    }
+}
+
+/// vᵀ ∂²Dᵢ/∂x² v for every deformation of any element, exact: one [`Jet`]
+/// pass of `deformations` along v (the `d2` part).
+pub fn ad_directional_second<E: ElementModel + ?Sized, T: Scalar>(
+    el: &E,
+    x: &[T],
+    v: &[T],
+    out: &mut [T],
+) {
+    let (n, m) = (el.n_coords(), el.n_defs());
+    let z = T::zero();
+    let mut xj = [Jet::new(z, z, z); MAX_COORDS];
+    for k in 0..n {
+        xj[k] = Jet::new(x[k], v[k], z);
+    }
+    let mut ej = [Jet::new(z, z, z); MAX_DEFS];
+    el.deformations(&xj[..n], &mut ej[..m]);
+    for i in 0..m {
+        out[i] = ej[i].d2;
+    }
+}
+
+/// Configuration-dependent translational inertia of a centre line r(ξ)
+/// (dimension `D`) with mass `mass` [kg] spread uniformly over ξ ∈ [0, 1],
+/// added to `f`: mass Σ_g w_g J_gᵀ (J_g a + vᵀD²r_g v − g), J_g = ∂r(ξ_g)/∂x
+/// (one [`Jet`] pass per coordinate), the convective term from a jet along
+/// v; 4-point Gauss. `r` evaluates the centre line (the planar and spatial
+/// cubic beams).
+pub(crate) fn centerline_inertia_force<T: Scalar, const D: usize>(
+    mass: f64,
+    g: [f64; 3],
+    x: &[T],
+    v: &[T],
+    a: &[T],
+    f: &mut [T],
+    r: impl Fn(&[Jet<T>], f64) -> [Jet<T>; D],
+) {
+    let n = x.len();
+    let z = T::zero();
+    let mut xj = [Jet::new(z, z, z); MAX_COORDS];
+    for &(xi, w) in &GAUSS4 {
+        let mut jac = [[z; MAX_COORDS]; D];
+        for k in 0..n {
+            for i in 0..n {
+                xj[i] = Jet::new(x[i], T::from_f64(if i == k { 1.0 } else { 0.0 }), z);
+            }
+            let rk = r(&xj[..n], xi);
+            for d in 0..D {
+                jac[d][k] = rk[d].d1;
+            }
+        }
+        for i in 0..n {
+            xj[i] = Jet::new(x[i], v[i], z);
+        }
+        let rc = r(&xj[..n], xi);
+        let mut acc = [z; D];
+        for d in 0..D {
+            acc[d] = rc[d].d2 - g[d];
+            for k in 0..n {
+                acc[d] += jac[d][k] * a[k];
+            }
+        }
+        for k in 0..n {
+            let mut s = z;
+            for d in 0..D {
+                s += jac[d][k] * acc[d];
+            }
+            f[k] += s * (mass * w);
+        }
+    }
+}
+
+/// Kinetic and gravity potential energy [J] of the centre line of
+/// [`centerline_inertia_force`]: (½ mass Σ w |ṙ|², −mass Σ w g·r).
+pub(crate) fn centerline_energy<const D: usize>(
+    mass: f64,
+    g: [f64; 3],
+    x: &[f64],
+    v: &[f64],
+    r: impl Fn(&[Jet<f64>], f64) -> [Jet<f64>; D],
+) -> (f64, f64) {
+    let n = x.len();
+    let mut xj = [Jet::new(0.0, 0.0, 0.0); MAX_COORDS];
+    for i in 0..n {
+        xj[i] = Jet::new(x[i], v[i], 0.0);
+    }
+    let (mut t, mut p) = (0.0, 0.0);
+    for &(xi, w) in &GAUSS4 {
+        let rc = r(&xj[..n], xi);
+        let (mut v2, mut gr) = (0.0, 0.0);
+        for d in 0..D {
+            v2 += rc[d].d1 * rc[d].d1;
+            gr += g[d] * rc[d].v;
+        }
+        t += 0.5 * mass * w * v2;
+        p -= mass * w * gr;
+    }
+    (t, p)
+}
+
+/// The constant translational mass of a two-node beam of mass `mt` [kg]
+/// into `m` (`n × n`, zeroed first): node p's `dim` position coordinates
+/// start at 0, node q's at n/2. Consistent (mt/6)[[2I, I], [I, 2I]], lumped
+/// mt/2 per node, none for [`MassModel::Cubic`] (configuration-dependent).
+pub(crate) fn two_node_translational_mass(
+    model: MassModel,
+    mt: f64,
+    n: usize,
+    dim: usize,
+    m: &mut [f64],
+) {
+    m[..n * n].fill(0.0);
+    let (d, o) = match model {
+        MassModel::Consistent => (mt / 3.0, mt / 6.0),
+        MassModel::Lumped => (mt / 2.0, 0.0),
+        MassModel::Cubic => (0.0, 0.0),
+    };
+    let q = n / 2;
+    for a in 0..dim {
+        m[n * a + a] = d;
+        m[n * (q + a) + q + a] = d;
+        m[n * a + q + a] = o;
+        m[n * (q + a) + a] = o;
     }
 }
 
@@ -469,19 +579,7 @@ impl ElementModel for PlanarBeam {
     /// Consistent: (ρA l0/6)[[2I, I], [I, 2I]] on the positions; lumped:
     /// ρA l0/2 per node. Rotary inertia ρI l0/2 lumped on each angle.
     fn mass(&self, model: MassModel, m: &mut [f64]) {
-        m[..36].fill(0.0);
-        let mt = self.props.rho_a * self.l0;
-        let (d, o) = match model {
-            MassModel::Consistent => (mt / 3.0, mt / 6.0),
-            MassModel::Lumped => (mt / 2.0, 0.0),
-            MassModel::Cubic => (0.0, 0.0),
-        };
-        for a in 0..2 {
-            m[6 * a + a] = d;
-            m[6 * (3 + a) + 3 + a] = d;
-            m[6 * a + 3 + a] = o;
-            m[6 * (3 + a) + a] = o;
-        }
+        two_node_translational_mass(model, self.props.rho_a * self.l0, 6, 2, m);
         let j = self.props.rho_i * self.l0 / 2.0;
         m[6 * 2 + 2] = j;
         m[6 * 5 + 5] = j;
@@ -523,33 +621,10 @@ impl ElementModel for PlanarBeam {
         if !self.has_configuration_mass(model) {
             return false;
         }
-        let z = T::zero();
         let m = self.props.rho_a * self.l0;
-        let mut xj = [Jet::new(z, z, z); 6];
-        for &(xi, w) in &GAUSS4 {
-            let mut jac = [[z; 6]; 2];
-            for k in 0..6 {
-                for i in 0..6 {
-                    xj[i] = Jet::new(x[i], T::from_f64(if i == k { 1.0 } else { 0.0 }), z);
-                }
-                let r = self.centerline(&xj, xi);
-                jac[0][k] = r[0].d1;
-                jac[1][k] = r[1].d1;
-            }
-            for i in 0..6 {
-                xj[i] = Jet::new(x[i], v[i], z);
-            }
-            let rc = self.centerline(&xj, xi);
-            let mut acc = [rc[0].d2 - g[0], rc[1].d2 - g[1]];
-            for (d, ad) in acc.iter_mut().enumerate() {
-                for k in 0..6 {
-                    *ad += jac[d][k] * a[k];
-                }
-            }
-            for k in 0..6 {
-                f[k] += (jac[0][k] * acc[0] + jac[1][k] * acc[1]) * (m * w);
-            }
-        }
+        centerline_inertia_force(m, g, &x[..6], &v[..6], &a[..6], &mut f[..6], |xj, xi| {
+            self.centerline(xj, xi)
+        });
         true
     }
     fn inertia_energy(&self, model: MassModel, g: [f64; 3], x: &[f64], v: &[f64]) -> (f64, f64) {
@@ -557,17 +632,7 @@ impl ElementModel for PlanarBeam {
             return (0.0, 0.0);
         }
         let m = self.props.rho_a * self.l0;
-        let mut xj = [Jet::new(0.0, 0.0, 0.0); 6];
-        for i in 0..6 {
-            xj[i] = Jet::new(x[i], v[i], 0.0);
-        }
-        let (mut t, mut p) = (0.0, 0.0);
-        for &(xi, w) in &GAUSS4 {
-            let r = self.centerline(&xj, xi);
-            t += 0.5 * m * w * (r[0].d1 * r[0].d1 + r[1].d1 * r[1].d1);
-            p -= m * w * (g[0] * r[0].v + g[1] * r[1].v);
-        }
-        (t, p)
+        centerline_energy(m, g, &x[..6], &v[..6], |xj, xi| self.centerline(xj, xi))
     }
 }
 
@@ -651,6 +716,9 @@ impl ElementModel for PlanarHinge {
 pub enum ElementKind {
     PlanarBeam(PlanarBeam),
     PlanarHinge(PlanarHinge),
+    SpatialBeam(SpatialBeam),
+    SpatialHinge(SpatialHinge),
+    EulerNorm(EulerNorm),
 }
 
 macro_rules! dispatch {
@@ -658,6 +726,9 @@ macro_rules! dispatch {
         match $s {
             ElementKind::PlanarBeam($e) => $body,
             ElementKind::PlanarHinge($e) => $body,
+            ElementKind::SpatialBeam($e) => $body,
+            ElementKind::SpatialHinge($e) => $body,
+            ElementKind::EulerNorm($e) => $body,
         }
     };
 }
@@ -671,6 +742,9 @@ impl ElementModel for ElementKind {
     }
     fn deformations<T: Scalar>(&self, x: &[T], out: &mut [T]) {
         dispatch!(self, e => e.deformations(x, out))
+    }
+    fn deformations_near<T: Scalar>(&self, x: &[T], reference: &[T], out: &mut [T]) {
+        dispatch!(self, e => e.deformations_near(x, reference, out))
     }
     fn jacobian<T: Scalar>(&self, x: &[T], dd: &mut [T]) {
         dispatch!(self, e => e.jacobian(x, dd))
@@ -730,15 +804,37 @@ pub enum ElementSpec {
     /// A planar hinge with a torsion spring k [N m/rad] and damper
     /// c [N m s/rad] on its relative rotation.
     PlanarHinge { spring: f64, damping: f64 },
+    /// A spatial beam between two spatial rigid nodes: its section, the
+    /// section's local y axis `orien` (global; None: the smallest-component
+    /// rule) and the second-order torsion correction flag.
+    SpatialBeam {
+        props: SpatialBeamProps,
+        orien: Option<[f64; 3]>,
+        torsion_correction: bool,
+    },
+    /// A spatial hinge between coincident spatial rigid nodes about the
+    /// global `axis` (initial configuration), with spring k [N m/rad] and
+    /// damper c [N m s/rad] on e1.
+    SpatialHinge {
+        axis: [f64; 3],
+        spring: f64,
+        damping: f64,
+    },
 }
 
 impl ElementSpec {
     /// Set the spring k [N m/rad] and damper c [N m s/rad] on a hinge's
     /// relative rotation (no effect on other elements).
     pub fn set_spring(&mut self, k: f64, c: f64) {
-        if let ElementSpec::PlanarHinge { spring, damping } = self {
-            *spring = k;
-            *damping = c;
+        match self {
+            ElementSpec::PlanarHinge { spring, damping }
+            | ElementSpec::SpatialHinge {
+                spring, damping, ..
+            } => {
+                *spring = k;
+                *damping = c;
+            }
+            ElementSpec::PlanarBeam(_) | ElementSpec::SpatialBeam { .. } => {}
         }
     }
 
@@ -760,6 +856,15 @@ pub struct NodeView<'a> {
 }
 
 impl NodeView<'_> {
+    /// A vector given in the node's body frame, in global axes in the
+    /// initial configuration: R(λ0) v for Euler nodes, v otherwise (planar
+    /// and point nodes have the global axes).
+    pub fn body_to_global(&self, v: [f64; 3]) -> [f64; 3] {
+        match self.kind.euler_offset() {
+            Some(o) => super::spatial::rotate(&self.x0[o..o + 4], v),
+            None => v,
+        }
+    }
     /// All global coordinate indices of the node.
     pub fn coords(&self) -> std::ops::Range<usize> {
         self.adr..self.adr + self.kind.n_coords()
@@ -804,10 +909,22 @@ impl ElementKind {
         scale: f64,
     ) -> Result<(ElementKind, Vec<usize>), ModelError> {
         let (p, q) = (&nodes[0], &nodes[1]);
+        let spatial = matches!(
+            spec,
+            ElementSpec::SpatialBeam { .. } | ElementSpec::SpatialHinge { .. }
+        );
+        let node_kind = if spatial {
+            NodeKind::SpatialRigid
+        } else {
+            NodeKind::Planar
+        };
         for n in [p, q] {
-            if n.kind != NodeKind::Planar {
-                return Err(node_kind_error(name, n, NodeKind::Planar));
+            if n.kind != node_kind {
+                return Err(node_kind_error(name, n, node_kind));
             }
+        }
+        if spatial {
+            return Self::build_spatial(name, spec, p, q, scale);
         }
         let (xp, xq) = (p.x0, q.x0);
         let dx = xq[0] - xp[0];
@@ -838,6 +955,9 @@ impl ElementKind {
                     props: *props,
                 })
             }
+            ElementSpec::SpatialBeam { .. } | ElementSpec::SpatialHinge { .. } => {
+                unreachable!("built by build_spatial")
+            }
             ElementSpec::PlanarHinge { spring, damping } => {
                 if len > 1e-9 * scale {
                     return Err(ModelError::HingeNotCoincident {
@@ -858,21 +978,83 @@ impl ElementKind {
         Ok((kind, coords))
     }
 
-    /// The normalisation pseudo-element of a node with Euler parameters
-    /// (one rigid deformation ½(λᵀλ − 1) on its λ coordinates,
-    /// spatial.md §1.2) and its global coordinate indices. The builder adds
-    /// it once per such node whose λ are not all fixed, after the user's
-    /// elements.
-    ///
-    /// Error: the node has no Euler parameters, or the element is not in
-    /// this build.
-    pub fn normalisation(node: &NodeView) -> Result<(ElementKind, Vec<usize>), ModelError> {
-        Err(ModelError::Unsupported {
-            what: format!(
-                "node `{}` ({} node): Euler-parameter normalisation element not in this build",
-                node.name,
-                node.kind.name()
+    /// The spatial elements (both nodes spatial rigid, checked).
+    fn build_spatial(
+        name: &str,
+        spec: &ElementSpec,
+        p: &NodeView,
+        q: &NodeView,
+        scale: f64,
+    ) -> Result<(ElementKind, Vec<usize>), ModelError> {
+        let pos = |n: &NodeView| [n.x0[0], n.x0[1], n.x0[2]];
+        let lam = |n: &NodeView| [n.x0[3], n.x0[4], n.x0[5], n.x0[6]];
+        let spatial_error = |e: SpatialError| ModelError::Element {
+            element: name.to_string(),
+            message: e.to_string(),
+        };
+        let kind = match spec {
+            ElementSpec::SpatialBeam {
+                props,
+                orien,
+                torsion_correction,
+            } => ElementKind::SpatialBeam(
+                SpatialBeam::new(pos(p), lam(p), pos(q), lam(q), *orien, *props)
+                    .map_err(spatial_error)?
+                    .with_torsion_correction(*torsion_correction),
             ),
-        })
+            ElementSpec::SpatialHinge {
+                axis,
+                spring,
+                damping,
+            } => {
+                let d = [0, 1, 2].map(|i| q.x0[i] - p.x0[i]);
+                let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                if len > 1e-9 * scale {
+                    return Err(ModelError::HingeNotCoincident {
+                        element: name.to_string(),
+                        distance: len,
+                    });
+                }
+                ElementKind::SpatialHinge(
+                    SpatialHinge::new(*axis, lam(p), lam(q), *spring, *damping)
+                        .map_err(spatial_error)?,
+                )
+            }
+            ElementSpec::PlanarBeam(_) | ElementSpec::PlanarHinge { .. } => {
+                unreachable!("planar elements are built by build")
+            }
+        };
+        let coords = p.coords().chain(q.coords()).collect();
+        Ok((kind, coords))
+    }
+
+    /// The normalisation pseudo-element of a node with Euler parameters
+    /// ([`EulerNorm`]: one rigid deformation ½(λᵀλ − 1) on its λ
+    /// coordinates, spatial.md §1.2), carrying the node's point inertia
+    /// J_b [kg m²] (body frame), with its global coordinate indices. The
+    /// builder adds it once per such node whose λ are not all fixed, after
+    /// the user's elements.
+    ///
+    /// Error: the node has no Euler parameters.
+    pub fn normalisation(
+        node: &NodeView,
+        inertia: [[f64; 3]; 3],
+    ) -> Result<(ElementKind, Vec<usize>), ModelError> {
+        let Some(o) = node.kind.euler_offset() else {
+            return Err(ModelError::Unsupported {
+                what: format!(
+                    "node `{}` ({} node) has no Euler parameters to normalise",
+                    node.name,
+                    node.kind.name()
+                ),
+            });
+        };
+        let a = node.adr + o;
+        Ok((
+            ElementKind::EulerNorm(EulerNorm {
+                inertia: NodeInertia { j: inertia },
+            }),
+            (a..a + 4).collect(),
+        ))
     }
 }

@@ -116,8 +116,10 @@ impl<T: Scalar> KinematicsWork<T> {
         self.tol
     }
 
-    /// Evaluate e = D(x) and DD_f at the current x.
-    pub fn assemble(&mut self, mech: &Mechanism) {
+    /// Evaluate e = D(x) and DD_f at the current x, every multi-turn angle
+    /// on the branch nearest its value in `reference` (all deformations;
+    /// the Newton targets: see [`ElementModel::deformations_near`]).
+    pub fn assemble(&mut self, mech: &Mechanism, reference: &[T]) {
         let nf = mech.n_free();
         self.dd.fill(T::zero());
         let mut xe = [T::zero(); MAX_COORDS];
@@ -126,8 +128,9 @@ impl<T: Scalar> KinematicsWork<T> {
             let nd = el.kind.n_defs();
             let ncl = el.kind.n_coords();
             gather(&el.coords, &self.x, &mut xe);
+            let r = el.def_start..el.def_start + nd;
             el.kind
-                .deformations(&xe[..ncl], &mut self.e[el.def_start..el.def_start + nd]);
+                .deformations_near(&xe[..ncl], &reference[r.clone()], &mut self.e[r]);
             el.kind.jacobian(&xe[..ncl], &mut de[..nd * ncl]);
             for i in 0..nd {
                 let row = (el.def_start + i) * nf;
@@ -163,7 +166,7 @@ impl<T: Scalar> KinematicsWork<T> {
         let mut it = 0;
         let mut from_converged = false;
         loop {
-            self.assemble(mech);
+            self.assemble(mech, target);
             let mut worst = (0.0f64, 0usize);
             for i in 0..nf {
                 self.rhs[i] = self.e[i] - target[i];

@@ -22,6 +22,7 @@ use std::fmt;
 use std::sync::Arc;
 
 use super::element::{ElementKind, ElementModel, ElementSpec, NodeView, MAX_COORDS};
+use super::spatial::SpatialBeamProps;
 
 /// A prescribed or nominal joint motion: value, rate, acceleration at t.
 pub trait Motion: Send + Sync {
@@ -286,6 +287,11 @@ pub enum ModelError {
         context: String,
         message: String,
     },
+    /// An element's own check failed (spatial elements).
+    Element {
+        element: String,
+        message: String,
+    },
     /// Something the engine cannot model yet.
     Unsupported {
         what: String,
@@ -351,6 +357,7 @@ impl fmt::Display for ModelError {
                 expected.name()
             ),
             ModelError::NodeMismatch { context, message } => write!(f, "{context}: {message}"),
+            ModelError::Element { element, message } => write!(f, "element `{element}`: {message}"),
             ModelError::Unsupported { what } => write!(f, "{what}"),
             ModelError::Empty => f.write_str("the mechanism has no nodes (expected at least one)"),
         }
@@ -383,6 +390,7 @@ pub struct MechanismBuilder {
     x0: Vec<f64>,
     elements: Vec<PendingElement>,
     point_masses: Vec<(NodeId, f64, f64)>,
+    point_inertias: Vec<(NodeId, [[f64; 3]; 3])>,
     loads: Vec<Load>,
     fix_calls: Vec<(NodeId, Vec<bool>)>,
     gravity: [f64; 3],
@@ -405,6 +413,7 @@ impl MechanismBuilder {
             x0: Vec::new(),
             elements: Vec::new(),
             point_masses: Vec::new(),
+            point_inertias: Vec::new(),
             loads: Vec::new(),
             fix_calls: Vec::new(),
             gravity: [0.0, 0.0, 0.0],
@@ -521,6 +530,63 @@ impl MechanismBuilder {
     /// normal; planar nodes only) at a node.
     pub fn point_mass(&mut self, node: NodeId, m: f64, j: f64) {
         self.point_masses.push((node, m, j));
+    }
+
+    /// Rotational point inertia J_b [kg m²] (symmetric, in the node's body
+    /// frame: the global tensor for λ0 = (1, 0, 0, 0)) at a spatial rigid
+    /// node; carried by the node's normalisation element.
+    pub fn point_inertia(&mut self, node: NodeId, j: [[f64; 3]; 3]) {
+        self.point_inertias.push((node, j));
+    }
+
+    /// A spatial beam from p to q (spatial rigid nodes) with the section
+    /// `props`, the section's local y axis `orien` (global; None: the
+    /// smallest-component rule) and the classes of [ε1, …, ε6] (elongation,
+    /// torsion, bending about y (ε3, ε4) and about z (ε5, ε6)).
+    pub fn spatial_beam(
+        &mut self,
+        name: &str,
+        p: NodeId,
+        q: NodeId,
+        props: SpatialBeamProps,
+        orien: Option<[f64; 3]>,
+        classes: [DefClass; 6],
+    ) -> ElementId {
+        self.element(
+            name,
+            ElementSpec::SpatialBeam {
+                props,
+                orien,
+                torsion_correction: false,
+            },
+            &[p, q],
+            classes.to_vec(),
+        )
+    }
+
+    /// A spatial hinge about the global `axis` between coincident spatial
+    /// rigid nodes p and q; `class` is that of the relative rotation e1 (the
+    /// bending angles e2, e3 and the offsets e4..e6 are rigid).
+    pub fn spatial_hinge(
+        &mut self,
+        name: &str,
+        p: NodeId,
+        q: NodeId,
+        axis: [f64; 3],
+        class: DefClass,
+    ) -> ElementId {
+        let mut classes = vec![DefClass::Rigid; 6];
+        classes[0] = class;
+        self.element(
+            name,
+            ElementSpec::SpatialHinge {
+                axis,
+                spring: 0.0,
+                damping: 0.0,
+            },
+            &[p, q],
+            classes,
+        )
     }
 
     /// Constant planar nodal load: force (fx, fy) [N], moment mz [N m].
@@ -647,6 +713,26 @@ impl MechanismBuilder {
                     .fold(0.0, f64::max)
             })
             .fold(1.0, f64::max);
+        for (n, j) in &self.point_inertias {
+            self.check_node("point inertia", *n)?;
+            let v = self.view(*n);
+            if v.kind != NodeKind::SpatialRigid {
+                return Err(ModelError::NodeMismatch {
+                    context: format!("point inertia at node `{}`", v.name),
+                    message: format!(
+                        "a {} node has no orientation (expected a spatial rigid node)",
+                        v.kind.name()
+                    ),
+                });
+            }
+            let symmetric = (0..3).all(|r| (0..3).all(|c| j[r][c] == j[c][r]));
+            if !(j.iter().flatten().all(|x| x.is_finite()) && symmetric) {
+                return Err(ModelError::NodeMismatch {
+                    context: format!("point inertia at node `{}`", v.name),
+                    message: format!("{j:?} (expected a finite symmetric tensor)"),
+                });
+            }
+        }
         let coord_node: Vec<usize> = (0..nn)
             .flat_map(|k| std::iter::repeat_n(k, self.kinds[k].n_coords()))
             .collect();
@@ -691,7 +777,15 @@ impl MechanismBuilder {
                 continue;
             }
             {
-                let (kind, coords) = ElementKind::normalisation(&v)?;
+                let mut j = [[0.0; 3]; 3];
+                for (_, jn) in self.point_inertias.iter().filter(|(n, _)| n.0 == k) {
+                    for r in 0..3 {
+                        for c in 0..3 {
+                            j[r][c] += jn[r][c];
+                        }
+                    }
+                }
+                let (kind, coords) = ElementKind::normalisation(&v, j)?;
                 let classes = vec![DefClass::Rigid; kind.n_defs()];
                 built.push((
                     format!("{}/norm", v.name),
@@ -776,7 +870,8 @@ impl MechanismBuilder {
                 _ if *j != 0.0 => {
                     return Err(ModelError::Unsupported {
                         what: format!(
-                            "{}: a rotational inertia j on a {} node (expected j = 0)",
+                            "{}: a planar rotational inertia j on a {} node (expected j = 0; \
+                             spatial rigid nodes take a tensor: point_inertia)",
                             what(),
                             v.kind.name()
                         ),
@@ -907,7 +1002,8 @@ impl MechanismBuilder {
             }
         }
         let first_joint = elements.iter().enumerate().find_map(|(ei, e)| {
-            let (local, axis) = e.kind.joint_rotation()?;
+            let (local, axis_p) = e.kind.joint_rotation()?;
+            let axis = self.view(e.nodes[0]).body_to_global(axis_p);
             let di = e.def_start + local;
             let d = &defs[di];
             let prescribed_idx = prescribed.iter().position(|&p| p == di);

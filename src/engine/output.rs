@@ -24,36 +24,13 @@ use std::time::{Duration, Instant};
 use super::integrate::{NewtonOptions, SimError, Simulator, Stats};
 use super::model::{DefKind, Mechanism};
 use super::scene::{JointDrive, MechanismScene};
+use super::spatial::{cross, dot, orthonormal, smallest_axis};
 use crate::integrator::GenAlphaParams;
 
-/// a·b.
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-/// a × b.
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-
-/// A unit vector normal to the unit vector a: the coordinate axis of a's
-/// smallest component (the first on ties), made normal to a (Gram–Schmidt).
+/// A unit vector normal to the unit vector a (the smallest-component rule
+/// of spatial.md §2.1: planar a = z gives x).
 fn normal_to(a: [f64; 3]) -> [f64; 3] {
-    let mut k = 0;
-    for i in 1..3 {
-        if a[i].abs() < a[k].abs() {
-            k = i;
-        }
-    }
-    let mut u = [0.0; 3];
-    u[k] = 1.0;
-    let d = dot(u, a);
-    let n = (1.0 - d * d).sqrt();
-    [0, 1, 2].map(|i| (u[i] - d * a[i]) / n)
+    orthonormal(a, smallest_axis(a)).unwrap_or_else(|| smallest_axis(a))
 }
 
 /// Value of a coordinate (0 if absent, as z of planar nodes).
