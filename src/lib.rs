@@ -7,7 +7,9 @@
 //! - [`integrator`]: generalised-α for M q̈ + C q̇ + K q = f;
 //! - [`fmi`]: the FMI 2.0 C ABI, a thin gate over [`plant`];
 //! - [`cli`]: the `flexplant` command line;
-//! - [`control`]: the discrete decoupled PID the examples close the loop with.
+//! - [`control`]: the discrete decoupled PID the examples close the loop with;
+//! - [`freq`]: frozen-time frequency responses, margins, the sampled closed loop;
+//! - [`mat`]: a MATLAB level 5 MAT-file writer (the linearisation export).
 
 pub mod ami;
 pub mod cli;
@@ -15,8 +17,10 @@ pub mod control;
 pub mod cputime;
 pub mod engine;
 pub mod fmi;
+pub mod freq;
 pub mod integrator;
 pub mod ltv;
+pub mod mat;
 pub mod npz;
 pub mod perturbation;
 pub mod plant;

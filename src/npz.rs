@@ -458,6 +458,28 @@ pub fn write_npz(path: &Path, arrays: &[(&str, &NpyArray)]) -> Result<(), NpzErr
 
 /// The bytes of a `.npz` holding `arrays`; `path` only names errors.
 pub fn npz_bytes(path: &Path, arrays: &[(&str, &NpyArray)]) -> Result<Vec<u8>, NpzError> {
+    npz_bytes_with_files(path, arrays, &[])
+}
+
+/// Write `arrays` and the raw members `files` (name with its extension,
+/// bytes; e.g. a JSON description) as a deflated `.npz` at `path`.
+/// [`read_npz`] ignores members not ending in `.npy`; `numpy.load` gives
+/// them as bytes.
+pub fn write_npz_with_files(
+    path: &Path,
+    arrays: &[(&str, &NpyArray)],
+    files: &[(&str, &[u8])],
+) -> Result<(), NpzError> {
+    let bytes = npz_bytes_with_files(path, arrays, files)?;
+    std::fs::write(path, bytes).map_err(|e| err(path, None, format!("cannot write: {e}")))
+}
+
+/// The bytes of a `.npz` holding `arrays` and the raw members `files`.
+pub fn npz_bytes_with_files(
+    path: &Path,
+    arrays: &[(&str, &NpyArray)],
+    files: &[(&str, &[u8])],
+) -> Result<Vec<u8>, NpzError> {
     let mut zipw = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
     let options = zip::write::SimpleFileOptions::default()
         .compression_method(zip::CompressionMethod::Deflated);
@@ -473,6 +495,19 @@ pub fn npz_bytes(path: &Path, arrays: &[(&str, &NpyArray)]) -> Result<Vec<u8>, N
         zipw.start_file(format!("{name}.npy"), options)
             .map_err(|e| err(path, Some(name), format!("zip error: {e}")))?;
         zipw.write_all(&npy_bytes(a))
+            .map_err(|e| err(path, Some(name), format!("zip error: {e}")))?;
+    }
+    for (name, bytes) in files {
+        if name.ends_with(".npy") || !seen.insert(*name) {
+            return Err(err(
+                path,
+                Some(name),
+                "raw member names must be unique and not end in .npy",
+            ));
+        }
+        zipw.start_file(*name, options)
+            .map_err(|e| err(path, Some(name), format!("zip error: {e}")))?;
+        zipw.write_all(bytes)
             .map_err(|e| err(path, Some(name), format!("zip error: {e}")))?;
     }
     let cursor = zipw

@@ -9,6 +9,10 @@ use std::fs::File;
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 
+pub mod bode;
+pub mod linearize;
+pub mod opts;
+
 use crate::engine::output::{run_nonlinear, CsvWriter, Probe, Progress, RunOptions};
 use crate::engine::scene::{self as mscene, MechanismScene, Overrides};
 use crate::perturbation::{self, Stiffening};
@@ -22,6 +26,8 @@ USAGE:
     flexplant simulate SCENE --out FILE [OPTIONS]
     flexplant modes SCENE --out FREQS.csv [--stiffening CASE] [--plot FILE.svg]
     flexplant chart SCENE --out DIR [--t-end T] [--step H] [--max-modes N] [--kp K1,K2]
+    flexplant linearize SCENE --out FILE.npz|FILE.mat [--stiffening CASE] [--kp K1,K2]
+    flexplant bode SCENE --out DIR [--time T...] [--input I] [--output J] [--controller FILE]
     flexplant --help
 
 COMMANDS:
@@ -33,6 +39,10 @@ COMMANDS:
                 number of AMI modes (MDM, MAM, frozen modes), with the perturbation
                 and nonlinear runs as references; writes DIR/chart.csv and chart.svg
                 (PNG: python3 examples/chart.py DIR)
+    linearize   the perturbation model along the trajectory as data (.npz with an
+                ltv scene beside it, or MATLAB .mat); `flexplant linearize --help`
+    bode        frequency response of the model frozen at times T, with a
+                controller: gain and phase margins; CSV + PNG (`flexplant bode --help`)
 
 SIMULATE OPTIONS:
     --out FILE            result CSV (`-`: standard output)         [required]
@@ -227,6 +237,11 @@ fn positive(flag: &str, v: &str) -> Result<f64, UsageError> {
 /// Never panics on bad input: every error is a message on standard error.
 pub fn main(args: Vec<String>) -> i32 {
     let rest = args.get(1..).unwrap_or(&[]);
+    match rest.first().map(String::as_str) {
+        Some("linearize") => return linearize::main(&rest[1..]),
+        Some("bode") => return bode::main(&rest[1..]),
+        _ => {}
+    }
     match parse(rest) {
         Ok(Command::Help) => {
             print!("{HELP}");

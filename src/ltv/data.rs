@@ -121,12 +121,46 @@ impl LtvData {
         LtvData::from_arrays(&file, arrays)
     }
 
+    /// [`LtvData::load`] with the arrays renamed by `map` (role → array
+    /// name in the file; roles not in it keep their name); with a map the
+    /// file's other arrays are ignored.
+    pub fn load_mapped(
+        path: &Path,
+        map: Option<&BTreeMap<String, String>>,
+    ) -> Result<LtvData, String> {
+        let Some(map) = map else {
+            return LtvData::load(path);
+        };
+        let file = path
+            .file_name()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| path.display().to_string());
+        if let Some(role) = map.keys().find(|k| !KNOWN.contains(&k.as_str())) {
+            return Err(format!(
+                "{file}: unknown role `{role}` in plant.arrays (known: {})",
+                KNOWN.join(", ")
+            ));
+        }
+        let mut all = crate::npz::read_npz(path).map_err(|e| e.to_string())?;
+        let mut arrays = BTreeMap::new();
+        for role in KNOWN {
+            let name = map.get(role).map_or(role, String::as_str);
+            if let Some(a) = all.remove(name) {
+                arrays.insert(role.to_string(), a);
+            } else if map.contains_key(role) {
+                return Err(format!(
+                    "{file}: missing array `{name}` (named for `{role}` in plant.arrays)"
+                ));
+            }
+        }
+        LtvData::from_arrays(&file, arrays)
+    }
+
     /// Check `arrays` read from `file` (used in messages).
     pub fn from_arrays(
         file: &str,
         mut arrays: BTreeMap<String, NpyArray>,
     ) -> Result<LtvData, String> {
-        const KNOWN: [&str; 10] = ["t", "M", "C", "K", "B", "Cy", "s", "y0", "q0", "qd0"];
         if let Some(unknown) = arrays.keys().find(|k| !KNOWN.contains(&k.as_str())) {
             return Err(format!(
                 "{file}: unexpected array `{unknown}` (known arrays: {})",
@@ -286,6 +320,9 @@ impl LtvData {
         self.mass.is_constant() && self.damping.is_constant() && self.stiffness.is_constant()
     }
 }
+
+/// The arrays an LTV plant reads.
+const KNOWN: [&str; 10] = ["t", "M", "C", "K", "B", "Cy", "s", "y0", "q0", "qd0"];
 
 enum Dim {
     Fixed(usize, &'static str),

@@ -15,6 +15,7 @@
 //! kind = "ltv"
 //! data = "oscillator.npz"
 //! name = "ltv_oscillator"        # optional model name (default "ltv")
+//! arrays = { K = "K_alt" }       # optional: array per role; others ignored
 //! description = "..."            # optional
 //! [integrator]                   # optional
 //! max_step = 0.001               # [s] start of parameter maxStep (default 1e-3)
@@ -80,6 +81,11 @@ struct PlantTable {
     data: String,
     name: Option<String>,
     description: Option<String>,
+    /// Which array of the data file plays each role (`M`, `C`, `K`, `B`,
+    /// `Cy`, `s`, `y0`, `q0`, `qd0`; unnamed roles keep their own name);
+    /// with it, the file's other arrays are ignored (the export of
+    /// `flexplant linearize` holds more than the LTV plant reads).
+    arrays: Option<std::collections::BTreeMap<String, String>>,
 }
 
 #[derive(Deserialize)]
@@ -217,7 +223,8 @@ impl LtvModel {
     pub fn from_scene(scene: &Scene) -> Result<LtvModel, SceneError> {
         let s: LtvScene = scene.parse()?;
         let path = scene.resolve(&s.plant.data);
-        let data = LtvData::load(&path).map_err(|m| SceneError::field(scene, "plant.data", m))?;
+        let data = LtvData::load_mapped(&path, s.plant.arrays.as_ref())
+            .map_err(|m| SceneError::field(scene, "plant.data", m))?;
         let it = &s.integrator;
         if !(it.max_step > 0.0 && it.max_step.is_finite()) {
             return Err(SceneError::field(

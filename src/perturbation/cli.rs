@@ -217,22 +217,71 @@ pub fn frequencies(
     stiffening: Stiffening,
     k: usize,
 ) -> Result<FrequencyTable, PerturbationError> {
+    let na = scene.mechanism.n_actuators();
+    frequencies_with(scene, grid, stiffening, k, &vec![0.0; na], false)
+}
+
+/// Which DOFs the frequencies of [`frequencies_with`] move (slide 18).
+pub fn mode_case(kp: &[f64], free: bool) -> &'static str {
+    if free {
+        "joints free"
+    } else if kp.iter().any(|k| *k > 0.0) {
+        "closed loop (Kp inside K)"
+    } else {
+        "joints locked"
+    }
+}
+
+/// Frequencies along the trajectory for the cases of slide 18: joints
+/// locked (`kp` = 0, `free` = false), closed loop (the symmetric K_S0 with
+/// diag(Kp) on the actuated joints, `kp` [N m/rad] per actuator: those
+/// joints move, joints without Kp stay locked), or joints free (`free`:
+/// every DOF moves, rigid-body joint modes included; |ω²| below 1e-9 of the
+/// largest is reported as 0).
+pub fn frequencies_with(
+    scene: &MechanismScene,
+    grid: f64,
+    stiffening: Stiffening,
+    k: usize,
+    kp_act: &[f64],
+    free: bool,
+) -> Result<FrequencyTable, PerturbationError> {
     let mut lin = Linearizer::new(scene)?;
     let tab = Tables::build(&mut lin, 0.0, grid, scene.simulation.t_end)?;
-    let flexible: Vec<bool> = scene
-        .mechanism
+    let mech = &scene.mechanism;
+    let flexible: Vec<bool> = mech
         .dofs()
         .iter()
         .map(|d| d.kind == crate::engine::model::DofKind::Flexible)
         .collect();
-    let kp = vec![0.0; flexible.len()];
-    let active = active_dofs(&flexible, &kp);
+    if kp_act.len() != mech.n_actuators() {
+        return Err(PerturbationError(format!(
+            "{} gains Kp given (expected one per actuator: {})",
+            kp_act.len(),
+            mech.n_actuators()
+        )));
+    }
+    let mut kp = vec![0.0; flexible.len()];
+    for (a, &d) in mech.actuated_joints().iter().enumerate() {
+        kp[d] = kp_act[a];
+    }
+    let active = if free {
+        (0..flexible.len()).collect()
+    } else {
+        active_dofs(&flexible, &kp)
+    };
     let k = k.min(active.len());
     let mut times = Vec::new();
     let mut omega = Vec::new();
     let mut first_unstable = None;
     for i in 0..tab.len() {
-        let ev = eigenvalues_at(&tab, i, stiffening.terms(), &kp, &active)?;
+        let mut ev = eigenvalues_at(&tab, i, stiffening.terms(), &kp, &active)?;
+        if free {
+            let big = ev.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+            for l in ev.iter_mut().filter(|l| l.abs() <= 1e-9 * big) {
+                *l = 0.0;
+            }
+        }
         if first_unstable.is_none() && ev[0] < 0.0 {
             first_unstable = Some((tab.time(i), ev[0]));
         }
@@ -362,29 +411,51 @@ pub fn modes(
     out: &mut dyn Write,
     plot: Option<&Path>,
 ) -> Result<String, String> {
+    modes_with(path, overrides, stiffening, None, false, out, plot)
+}
+
+/// [`modes`] for the cases of [`frequencies_with`] (`kp` per actuator
+/// [N m/rad], `free`).
+pub fn modes_with(
+    path: &Path,
+    overrides: &Overrides,
+    stiffening: Option<Stiffening>,
+    kp: Option<&[f64]>,
+    free: bool,
+    out: &mut dyn Write,
+    plot: Option<&Path>,
+) -> Result<String, String> {
     let (scene, settings) = load(path, overrides)?;
     let st = stiffening.unwrap_or(settings.stiffening);
-    let tab = frequencies(&scene, settings.grid, st, 6).map_err(|e| e.to_string())?;
+    let zeros = vec![0.0; scene.mechanism.n_actuators()];
+    let kp = kp.unwrap_or(&zeros);
+    let case = mode_case(kp, free);
+    let tab =
+        frequencies_with(&scene, settings.grid, st, 6, kp, free).map_err(|e| e.to_string())?;
     tab.write_csv(out).map_err(|e| e.to_string())?;
     if let Some(p) = plot {
         let mut curves = vec![tab.clone()];
         if st != Stiffening::NoGeometric {
             curves.push(
-                frequencies(&scene, settings.grid, Stiffening::NoGeometric, 1)
+                frequencies_with(&scene, settings.grid, Stiffening::NoGeometric, 1, kp, free)
                     .map_err(|e| e.to_string())?,
             );
         }
-        let title = format!("{}: first constrained natural frequency", scene.name);
+        let title = format!("{}: first natural frequency, {case}", scene.name);
         std::fs::write(p, plot_svg(&curves, &title))
             .map_err(|e| format!("{}: {e}", p.display()))?;
     }
     Ok(match tab.first_unstable {
         Some((t, l)) => format!(
-            "modes ({}): {} times; unstable from t = {t:.3} s (negative stiffness omega^2 = {l:.4} rad^2/s^2)",
+            "modes ({}, {case}): {} times; unstable from t = {t:.3} s (negative stiffness omega^2 = {l:.4} rad^2/s^2)",
             st.name(),
             tab.times.len()
         ),
-        None => format!("modes ({}): {} times, all stable", st.name(), tab.times.len()),
+        None => format!(
+            "modes ({}, {case}): {} times, all stable",
+            st.name(),
+            tab.times.len()
+        ),
     })
 }
 
@@ -399,6 +470,10 @@ pub struct Args {
     pub out: Option<std::path::PathBuf>,
     pub plot: Option<std::path::PathBuf>,
     pub overrides: Overrides,
+    /// `--kp K1,K2`: closed-loop frequencies [N m/rad per actuator].
+    pub kp: Option<Vec<f64>>,
+    /// `--free`: joints-free frequencies.
+    pub free: bool,
 }
 
 /// Parse `COMMAND SCENE [--option value]...`.
@@ -436,6 +511,23 @@ pub fn parse_args(args: &[String]) -> Result<Args, String> {
             }
             "--out" => a.out = Some(value()?.into()),
             "--plot" => a.plot = Some(value()?.into()),
+            "--kp" => {
+                let v = value()?;
+                a.kp = Some(
+                    v.split(',')
+                        .map(|x| {
+                            x.trim()
+                                .parse::<f64>()
+                                .ok()
+                                .filter(|k| *k >= 0.0 && k.is_finite())
+                        })
+                        .collect::<Option<Vec<f64>>>()
+                        .ok_or_else(|| {
+                            format!("--kp {v}: expected non-negative gains K1,K2,... [N m/rad]")
+                        })?,
+                )
+            }
+            "--free" => a.free = true,
             "--elements" => {
                 let v = value()?;
                 a.overrides.elements = Some(
@@ -462,10 +554,12 @@ pub fn run_command(a: &Args) -> Option<Result<String, String>> {
     };
     match a.command.as_str() {
         "modes" => Some(open(&a.out).and_then(|mut w| {
-            modes(
+            modes_with(
                 &a.scene,
                 &a.overrides,
                 a.stiffening,
+                a.kp.as_deref(),
+                a.free,
                 &mut w,
                 a.plot.as_deref(),
             )
@@ -474,11 +568,38 @@ pub fn run_command(a: &Args) -> Option<Result<String, String>> {
     }
 }
 
+/// The text of `flexplant modes --help`.
+pub const MODES_HELP: &str = "\
+flexplant modes: natural frequencies along the nominal trajectory (slides 10, 18)
+
+USAGE:
+    flexplant modes SCENE --out FREQS.csv [--stiffening CASE] [--kp K1,K2] [--free]
+                    [--plot FILE.svg] [--elements N]
+
+One row per grid time: time, omega[1..6] [rad/s] of det(-w^2 M0 + K_S) = 0 with
+K_S the symmetric part of the variant's stiffness (a negative value is the growth
+rate of an instability, negative stiffness). Cases (slide 18):
+    (default)             joints locked: constrained modes of the flexible DOFs
+    --kp K1,K2,...        closed loop: Kp [N m/rad] per actuator added to K_S on the
+                          actuated joints, which then move (joints without Kp stay locked)
+    --free                joints free: every DOF moves (rigid joint modes at 0)
+
+OPTIONS:
+    --out FILE            CSV (default: standard output)
+    --stiffening CASE     full | quasiStatic | noRotation | static | noGeometric
+    --plot FILE.svg       omega1 along the trajectory (and noGeometric for comparison)
+    --elements N          elements of every [[links]] entry
+";
+
 /// Entry point for the `flexplant` binary: handles `modes` (returns the exit
 /// code), `None` for every other command line (left to [`crate::cli`]).
 pub fn main(args: &[String]) -> Option<i32> {
     if args.first().map(String::as_str) != Some("modes") {
         return None;
+    }
+    if args.iter().any(|a| a == "--help" || a == "-h") {
+        print!("{MODES_HELP}");
+        return Some(0);
     }
     let normalised: Vec<String> = args
         .iter()

@@ -8,6 +8,7 @@
 //!   application (constrained / prescribed torque / controlled), integrated by
 //!   generalised-α ([`crate::integrator`]), and its outputs;
 //! - [`modes`]: natural frequencies along the trajectory (slide 10);
+//! - [`export`]: the linearisation along the trajectory as data (`.npz`, `.mat`);
 //! - [`plant`]: the mechanism FMU (`kind = "mechanism"`), fidelities
 //!   `nonlinear` and `perturbation`;
 //! - [`cli`]: the `simulate --fidelity perturbation` and `modes` commands.
@@ -23,6 +24,7 @@
 pub mod ami;
 pub mod chart;
 pub mod cli;
+pub mod export;
 pub mod linearize;
 pub mod modes;
 pub mod plant;
