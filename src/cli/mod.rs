@@ -24,7 +24,7 @@ flexplant: plant models of flexible manipulators
 
 USAGE:
     flexplant simulate SCENE --out FILE [OPTIONS]
-    flexplant modes SCENE --out FREQS.csv [--stiffening CASE] [--plot FILE.svg]
+    flexplant modes SCENE --out FREQS.csv [--stiffening CASE] [--kp K1,K2] [--free] [--plot FILE.svg]
     flexplant chart SCENE --out DIR [--t-end T] [--step H] [--max-modes N] [--kp K1,K2]
     flexplant linearize SCENE --out FILE.npz|FILE.mat [--stiffening CASE] [--kp K1,K2]
     flexplant bode SCENE --out DIR [--time T...] [--input I] [--output J] [--controller FILE]

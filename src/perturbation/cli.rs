@@ -1,8 +1,9 @@
 //! The perturbation commands of the `flexplant` CLI, as library functions:
 //! [`simulate`] (`flexplant simulate SCENE --fidelity perturbation …`, its
 //! options parsed by [`crate::cli`] like the nonlinear run's) and [`modes`]
-//! (`flexplant modes SCENE --out FREQS.csv [--stiffening CASE] [--plot
-//! FILE.svg]`).
+//! (`flexplant modes SCENE --out FREQS.csv [--stiffening CASE] [--kp K1,K2]
+//! [--free] [--plot FILE.svg]`: joints locked, closed loop with Kp, joints
+//! free, [`frequencies_with`]).
 //!
 //! The CSV columns of `simulate` are those of the nonlinear run
 //! ([`crate::engine::output::Probe`]): time, e[i], tau[i] per joint, P.x,
