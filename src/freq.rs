@@ -631,6 +631,59 @@ mod tests {
     }
 
     #[test]
+    fn controller_files_give_the_pid_its_pole_and_an_equal_transfer_function() {
+        let pid = Controller::parse(
+            "[controller]\nkind = \"pid\"\nomega_b = 10.0\nzeta = 0.5\n",
+            "pid.toml",
+        )
+        .unwrap();
+        assert_eq!(
+            pid.kind,
+            ControllerKind::Pid {
+                kp: 100.0,
+                ki: 100.0,
+                kd: 10.0
+            }
+        );
+        assert!(pid.decouple && pid.sample_time.is_none());
+        // (Kd s² + Kp s + Ki)/s, not decoupled by default
+        let tf = Controller::parse(
+            "[controller]\nkind = \"tf\"\nnum = [10.0, 100.0, 100.0]\nden = [1.0, 0.0]\n",
+            "tf.toml",
+        )
+        .unwrap();
+        assert!(!tf.decouple);
+        let pole = Controller::parse(
+            "[controller]\nkind = \"pid_pole\"\nkp = 100.0\nki = 100.0\nkd = 10.0\npole = 50.0\n",
+            "pole.toml",
+        )
+        .unwrap();
+        for w in [0.3, 7.0, 120.0] {
+            let s = C64::new(0.0, w);
+            let (a, b) = (pid.at(w), tf.at(w));
+            assert!((a - b).norm() <= 1e-13 * a.norm(), "{a} {b}");
+            let c = pole.at(w) * (s / 50.0 + 1.0);
+            assert!((c - a).norm() <= 1e-13 * a.norm(), "{c} {a}");
+        }
+        // the sampled law tends to the continuous one at low frequency
+        let sampled = Controller {
+            sample_time: Some(1e-4),
+            ..pid.clone()
+        };
+        let (a, b) = (pid.at(2.0), sampled.at(2.0));
+        assert!((a - b).norm() < 1e-3 * a.norm(), "{a} {b}");
+        for bad in [
+            "[controller]\nkind = \"pid_pole\"\nomega_b = 10.0\n",
+            "[controller]\nkind = \"tf\"\nnum = [1.0]\nden = [0.0, 1.0]\n",
+            "[controller]\nkind = \"lqr\"\n",
+            "[controller]\nkind = \"tf\"\nnum = [1.0]\nden = [1.0]\nsample_time = 0.001\n",
+        ] {
+            let e = Controller::parse(bad, "bad.toml").unwrap_err();
+            assert!(e.starts_with("bad.toml"), "{e}");
+        }
+    }
+
+    #[test]
     fn unwrap_follows_a_phase_through_minus_180() {
         let z: Vec<C64> = (0..10)
             .map(|k| C64::from_polar(1.0, -(100.0 + 20.0 * k as f64).to_radians()))

@@ -229,3 +229,50 @@ fn frozen_response_is_the_static_compliance_at_low_frequency_with_joints_held_by
     let p = fz.response(&b, 0, 1e-6).unwrap();
     assert!((p.re - x[0]).abs() < 1e-9 * x[0].abs(), "{p} vs {}", x[0]);
 }
+
+#[test]
+fn bode_command_writes_the_frozen_response_of_a_tip_coordinate() {
+    let dir = scratch("bode_cli");
+    let args: Vec<String> = [
+        "examples/two_link_planar/scene.toml",
+        "--time",
+        "0.5",
+        "--input",
+        "du[2]",
+        "--output",
+        "tip.dy",
+        "--points",
+        "50",
+        "--no-plot",
+        "--out",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .chain([dir.display().to_string()])
+    .collect();
+    let mut a = flexplant::cli::bode::parse(&args)
+        .unwrap()
+        .expect("not help");
+    a.scene = root().join(&a.scene);
+    flexplant::cli::bode::run(&a).unwrap();
+    let text = std::fs::read_to_string(dir.join("bode_t0p5.csv")).unwrap();
+    let mut lines = text.lines();
+    assert!(lines.next().unwrap().starts_with("omega,plant_re,plant_im"));
+    let (_, lz) = two_link_export();
+    let fz = Frozen::at(&lz, 0.5);
+    let out = fz.outputs.iter().position(|o| o == "tip.dy").unwrap();
+    let b = fz.input_direction(1, false);
+    let mut rows = 0;
+    for l in lines {
+        let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+        let p = fz.response(&b, out, v[0]).unwrap();
+        assert!((v[1] - p.re).abs() <= 1e-12 * p.norm() && (v[2] - p.im).abs() <= 1e-12 * p.norm());
+        rows += 1;
+    }
+    assert_eq!(rows, 50);
+    let help = flexplant::cli::bode::parse(&["--help".to_string()]).unwrap();
+    assert!(help.is_none());
+    let e = flexplant::cli::bode::parse(&["x.toml".to_string()]).unwrap_err();
+    assert!(e.contains("--out"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
