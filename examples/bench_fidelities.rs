@@ -10,7 +10,9 @@
 //!   building the model, instantiating, initialising (nominal motion,
 //!   tables, modal analysis), the whole experiment and freeing it — what
 //!   one fmi2Instantiate … fmi2FreeInstance costs;
-//! - init: the part of end to end before the first step.
+//! - init: the part of end to end before the first step;
+//! - a last table: initialisation of a further instance of the same model
+//!   with the same parameters (the set-up is shared by the instances).
 //!
 //! `cargo run --release --example bench_fidelities [SCENE] [--kp K1,K2,..]
 //! [--closed-loop] [--tabulated]` (default: examples/two_link_planar/scene.toml,
@@ -175,6 +177,30 @@ fn main() {
             }
             row(&format!("ami-{label} n = {n}"), f);
         }
+    }
+    println!("second instance of the same model and parameters, initialisation:");
+    for (name, p) in [
+        ("nonlinear", vec![("fidelity", 1.0)]),
+        ("perturbation", vec![("fidelity", 2.0)]),
+        (
+            "ami-mam n = 4",
+            vec![("fidelity", 3.0), ("modes", 4.0), ("modeCorrection", 2.0)],
+        ),
+    ] {
+        let init = |m: &MechanismModel| {
+            let mut values = m.start_values();
+            for (n, v) in &p {
+                values[d.value_reference(n).expect("variable")] = *v;
+            }
+            let start = process_seconds();
+            let mut inst = m.instantiate();
+            inst.initialize(exp.start_time, &mut values)
+                .expect("initialize");
+            process_seconds() - start
+        };
+        init(&m);
+        let t = median_of(5, || init(&m));
+        println!("{name:<20} {:>7.3} ms", 1e3 * t);
     }
     if let (Some(a), Some(nl)) = (ami4, nonlinear) {
         println!(

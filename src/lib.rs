@@ -22,6 +22,7 @@ pub mod integrator;
 pub mod ltv;
 pub mod mat;
 pub mod npz;
+pub mod parallel;
 pub mod perturbation;
 pub mod plant;
 pub mod scene;

@@ -268,3 +268,34 @@ fn rigidified_inverse_dynamics_gives_feedforward_and_internal_excitation() {
         });
     }
 }
+
+#[test]
+fn tables_are_the_same_bit_for_bit_on_one_and_on_several_threads() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("examples/two_link_planar/scene.toml");
+    let s = flexplant::scene::Scene::load(&path).expect("scene");
+    let ms = flexplant::engine::scene::load(&s, &Overrides::default()).expect("mechanism");
+    let build = |threads: usize| {
+        let mut lin = flexplant::perturbation::Linearizer::new(&ms).expect("linearizer");
+        flexplant::perturbation::Tables::build_threads(&mut lin, 0.0, 0.01, 0.6, threads)
+            .expect("tables")
+    };
+    let serial = build(1);
+    assert_eq!(serial.len(), 61);
+    for threads in [2, 3, 7] {
+        assert!(
+            build(threads) == serial,
+            "{threads} threads differ from one"
+        );
+    }
+    // and a point depends on its time only: the tables extended one point
+    // at a time from a shorter build equal the longer build
+    let mut lin = flexplant::perturbation::Linearizer::new(&ms).expect("linearizer");
+    let mut short = flexplant::perturbation::Tables::build_threads(&mut lin, 0.0, 0.01, 0.3, 2)
+        .expect("tables");
+    short.extend(&mut lin, 0.6).expect("extend");
+    assert!(
+        short == serial,
+        "extended tables differ from the one-pass build"
+    );
+}

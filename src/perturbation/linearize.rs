@@ -36,6 +36,8 @@ use crate::engine::model::{DefKind, DofKind, Mechanism};
 use crate::engine::scene::{JointDrive, MechanismScene};
 use crate::engine::trajectory::Trajectory;
 
+use super::rigid::RigidTree;
+
 /// An error of the perturbation method: what failed, at which time.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PerturbationError(pub String);
@@ -255,6 +257,14 @@ pub struct LinearPoint {
 
 /// Workspace of the linearisation along a nominal trajectory (allocated
 /// once; [`Linearizer::at`] does not allocate).
+///
+/// Newton starts: when the rigidified mechanism reduces to rigid bodies
+/// ([`RigidTree`]), the kinematics of every point start from the exact rigid
+/// configuration at e0(t) (the nominal ε = 0 configuration of both models),
+/// so a point depends on t only, not on the points before it (grid points
+/// can be computed in any order or in parallel, bit for bit the same);
+/// otherwise from the previous point extrapolated to t.
+#[derive(Clone)]
 pub struct Linearizer {
     pub mech: Arc<Mechanism>,
     pub rigid: Arc<Mechanism>,
@@ -279,6 +289,10 @@ pub struct Linearizer {
     /// (Newton predictor of the next point).
     t_rigid: Option<f64>,
     t_flex: Option<f64>,
+    /// The rigid-body reduction (exact Newton starts) and its workspaces.
+    tree: Option<Arc<RigidTree>>,
+    tree_work: Vec<[f64; 5]>,
+    presc: Vec<[f64; 3]>,
 }
 
 /// Longest step [s] over which the kinematics of the previous point are
@@ -303,6 +317,7 @@ impl Linearizer {
         let nominal = NominalMotion::from_scene(scene)?;
         let mech = Arc::new(scene.mechanism.clone());
         let rigid = Arc::new(rigidify(&mech));
+        let tree = RigidTree::from_mechanism(&rigid).ok().map(Arc::new);
         let n = mech.n_dofs();
         let nj = nominal.n_joint_dofs();
         let np = mech.n_prescribed();
@@ -356,6 +371,9 @@ impl Linearizer {
                 dfx: z(no * n),
                 sigma0: z(nf),
             },
+            tree_work: vec![[0.0; 5]; tree.as_ref().map_or(0, |t| t.bodies.len())],
+            presc: vec![[0.0; 3]; np],
+            tree,
             mech,
             rigid,
             nominal,
@@ -385,7 +403,15 @@ impl Linearizer {
             u: &self.zero_u,
             load_scale: 1.0,
         };
-        predict_to(&mut self.ev_rigid, rig, &mut self.t_rigid, t);
+        match &self.tree {
+            Some(tree) => {
+                rig.prescribed_motion(t, &mut self.presc);
+                let x0 = rig.initial_coords();
+                let x = &mut self.ev_rigid.kin.x;
+                tree.configuration(&self.q[..nj], &self.presc, x0, &mut self.tree_work, x);
+            }
+            None => predict_to(&mut self.ev_rigid, rig, &mut self.t_rigid, t),
+        }
         self.ev_rigid
             .residual(
                 rig,
@@ -428,7 +454,11 @@ impl Linearizer {
             u: &self.u_nom,
             load_scale: 1.0,
         };
-        predict_to(&mut self.ev, &mech, &mut self.t_flex, t);
+        match self.tree {
+            // the converged rigid configuration is the nominal one (ε = 0)
+            Some(_) => self.ev.kin.x.copy_from_slice(&self.ev_rigid.kin.x),
+            None => predict_to(&mut self.ev, &mech, &mut self.t_flex, t),
+        }
         self.ev
             .residual(&mech, &self.q, &self.qd, &self.qdd, inp, &mut self.r)
             .map_err(at_t)?;
@@ -616,6 +646,21 @@ impl Tables {
         dt: f64,
         t_end: f64,
     ) -> Result<Tables, PerturbationError> {
+        Self::build_threads(lin, t0, dt, t_end, crate::parallel::default_threads())
+    }
+
+    /// As [`Tables::build`] on up to `threads` threads: the grid points in
+    /// contiguous chunks, one [`Linearizer`] clone per chunk, when every
+    /// point depends on its time only (module doc of [`Linearizer`]: the
+    /// result is then the same bit for bit for every `threads`); serial
+    /// otherwise.
+    pub fn build_threads(
+        lin: &mut Linearizer,
+        t0: f64,
+        dt: f64,
+        t_end: f64,
+        threads: usize,
+    ) -> Result<Tables, PerturbationError> {
         if !(dt > 0.0 && dt.is_finite()) {
             return Err(err(format!("grid step {dt} s (expected > 0)")));
         }
@@ -644,7 +689,21 @@ impl Tables {
             kee: p0.kee.clone(),
         };
         tab.push(&p0)?;
-        tab.extend(lin, t0 + (count - 1) as f64 * dt)?;
+        if lin.tree.is_some() && threads > 1 {
+            let shared = &*lin;
+            let points = crate::parallel::map_chunks(
+                count - 1,
+                threads,
+                || shared.clone(),
+                |l, i| l.at(t0 + (i + 1) as f64 * dt).cloned(),
+                || err("a linearisation thread panicked"),
+            )?;
+            for p in &points {
+                tab.push(p)?;
+            }
+        } else {
+            tab.extend(lin, t0 + (count - 1) as f64 * dt)?;
+        }
         Ok(tab)
     }
 

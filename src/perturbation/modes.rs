@@ -106,12 +106,18 @@ impl ModeTable {
         r: usize,
     ) -> Result<ModeTable, PerturbationError> {
         let r = r.min(active.len());
-        let mut omega2 = Vec::with_capacity(r * tab.len());
-        for i in 0..tab.len() {
-            let ev = eigenvalues_at(tab, i, terms, kp_dof, active)?;
-            omega2.extend_from_slice(&ev[..r]);
-        }
-        Ok(ModeTable { r, omega2 })
+        // grid points are independent: in parallel, the same bit for bit
+        let per_point = crate::parallel::map_chunks(
+            tab.len(),
+            crate::parallel::default_threads(),
+            || (),
+            |_, i| eigenvalues_at(tab, i, terms, kp_dof, active).map(|ev| ev[..r].to_vec()),
+            || PerturbationError("a modal-analysis thread panicked".into()),
+        )?;
+        Ok(ModeTable {
+            r,
+            omega2: per_point.concat(),
+        })
     }
 
     /// Extend to the (longer) tables.

@@ -170,10 +170,33 @@ pub struct MechanismModel {
     joint_names: Vec<String>,
     /// AMI tables and modal tracks built so far, shared by the instances.
     ami_cache: AmiCache,
+    /// Linearisation and frequency tables built so far, shared likewise.
+    set_up: SetUpCache,
 }
 
 /// The per-model cache of [`AmiShared`] (one per [`super::ami::AmiKey`]).
 type AmiCache = Arc<Mutex<Vec<Arc<AmiShared>>>>;
+
+/// The per-model cache of the immutable set-up: linearisation tables per
+/// (grid, t0, length) and frequency tables per (tables, stiffening, Kp),
+/// and how many tables were built (what a second instance with the same
+/// parameters does not redo).
+type SetUpCache = Arc<Mutex<SetUp>>;
+
+/// A frequency table and what it was built from: tables, stiffening, Kp.
+type ModesEntry = (
+    Arc<Tables>,
+    Stiffening,
+    Vec<f64>,
+    Arc<super::modes::ModeTable>,
+);
+
+#[derive(Default)]
+struct SetUp {
+    tables: Vec<Arc<Tables>>,
+    modes: Vec<ModesEntry>,
+    table_builds: usize,
+}
 
 impl MechanismModel {
     /// Build the plant of a mechanism scene (errors name file, line, field).
@@ -240,7 +263,14 @@ impl MechanismModel {
             layout,
             sigma_units,
             ami_cache: Arc::new(Mutex::new(Vec::new())),
+            set_up: Arc::new(Mutex::new(SetUp::default())),
         })
+    }
+
+    /// Number of linearisation tables built by the instances of this model
+    /// so far (instances with the same grid and start share one).
+    pub fn table_builds(&self) -> usize {
+        self.set_up.lock().map(|s| s.table_builds).unwrap_or(0)
     }
 
     pub fn layout(&self) -> Layout {
@@ -517,7 +547,7 @@ impl PlantModel for MechanismModel {
         }
         v.push(par(
             "exactNominalOutputs",
-            "Mee[i,j], u0[i] in the perturbation and ami fidelities: true = exact rigid-link inverse dynamics at every communication point (costs about ten LTV steps); false = the linearisation tables (joint block of M0 and the tabulated u0), exact at grid points, interpolated linearly between. The nonlinear fidelity always uses the exact values (its u0 is the applied feedforward).",
+            "Mee[i,j], u0[i] in the perturbation and ami fidelities: true = exact rigid-link inverse dynamics at every communication point (the rigid bodies of the rigidified model, a fraction of an LTV step); false = the linearisation tables (joint block of M0 and the tabulated u0), exact at grid points, interpolated linearly between. The nonlinear fidelity always uses the exact values (its u0 is the applied feedforward).",
             Tunable,
             Kind::Boolean,
             None,
@@ -589,6 +619,7 @@ impl PlantModel for MechanismModel {
             tables: None,
             key: None,
             ami_cache: self.ami_cache.clone(),
+            set_up: self.set_up.clone(),
             nominal: None,
             pending_log: None,
             du: vec![0.0; self.layout.n_act],
@@ -732,9 +763,10 @@ pub struct MechanismInstance {
     horizon: f64,
     core: Option<Core>,
     /// Tables kept across re-configurations with the same grid.
-    tables: Option<(f64, Linearizer, Tables)>,
+    tables: Option<(f64, Linearizer, Arc<Tables>)>,
     key: Option<Key>,
     ami_cache: AmiCache,
+    set_up: SetUpCache,
     /// Exact nominal u0(t), M̄ee0(t) (built with the first core).
     nominal: Option<CachedNominal>,
     pending_log: Option<String>,
@@ -845,16 +877,54 @@ impl MechanismInstance {
             self.tables = Some((grid, lin, tab));
         }
         let reuse = matches!(&self.tables, Some((g, _, tab)) if *g == key.grid && tab.t0 == t0);
+        let poisoned = |_| "the set-up cache is poisoned".to_string();
         if !reuse {
             let mut lin = Linearizer::new(&self.scene).map_err(|e| e.0)?;
-            let tab = Tables::build(&mut lin, t0, key.grid, self.horizon.max(t0 + key.grid))
-                .map_err(|e| e.0)?;
+            let t_end = self.horizon.max(t0 + key.grid);
+            let count = (((t_end - t0) / key.grid) - 1e-9).ceil().max(1.0) as usize + 1;
+            let cached = {
+                let cache = self.set_up.lock().map_err(poisoned)?;
+                cache
+                    .tables
+                    .iter()
+                    .find(|t| t.dt == key.grid && t.t0 == t0 && t.len() == count)
+                    .cloned()
+            };
+            let tab = match cached {
+                Some(tab) => tab,
+                None => {
+                    let tab =
+                        Arc::new(Tables::build(&mut lin, t0, key.grid, t_end).map_err(|e| e.0)?);
+                    let mut cache = self.set_up.lock().map_err(poisoned)?;
+                    cache.table_builds += 1;
+                    cache.tables.push(tab.clone());
+                    recomputed = true;
+                    tab
+                }
+            };
             self.tables = Some((key.grid, lin, tab));
-            recomputed = true;
         }
         let (_, lin, tab) = self.tables.take().expect("tables");
         let n_points = tab.len();
-        let pert = Perturbation::new(lin, tab, key.config.clone()).map_err(|e| e.0)?;
+        let same_modes = |m: &&ModesEntry| {
+            Arc::ptr_eq(&m.0, &tab) && m.1 == key.config.stiffening && m.2 == key.config.kp
+        };
+        let modes = {
+            let cache = self.set_up.lock().map_err(poisoned)?;
+            cache.modes.iter().find(same_modes).map(|m| m.3.clone())
+        };
+        let known = modes.is_some();
+        let pert =
+            Perturbation::with_modes(lin, tab, key.config.clone(), modes).map_err(|e| e.0)?;
+        if !known {
+            let mut cache = self.set_up.lock().map_err(poisoned)?;
+            cache.modes.push((
+                pert.tab.clone(),
+                key.config.stiffening,
+                key.config.kp.clone(),
+                pert.modes.clone(),
+            ));
+        }
         if !reuse || self.nominal.is_none() {
             // Newton starts on the grid of the tables (module doc of
             // NominalDynamics: the same for an instance restored elsewhere)

@@ -134,6 +134,9 @@ pub struct RigidTree {
     pub prescribed_body: Vec<usize>,
     /// Joint DOF of each actuator.
     pub actuated: Vec<usize>,
+    /// Per node: its body (None: ground) and its offset ρ from the body's
+    /// reference point in the initial configuration [m].
+    pub nodes: Vec<(Option<usize>, [f64; 2])>,
 }
 
 struct UnionFind(Vec<usize>);
@@ -422,12 +425,63 @@ impl RigidTree {
             body.moment[1] -= rho[0] * f[0] + rho[1] * f[1];
             body.moment[2] += f[2];
         }
+        let nodes = (0..nn)
+            .map(|n| {
+                let b = body_of_node[n];
+                let o = b.map(|b| body_ref[b]).unwrap_or([0.0; 2]);
+                (b, [x0[3 * n] - o[0], x0[3 * n + 1] - o[1]])
+            })
+            .collect();
         Ok(RigidTree {
             bodies,
             dof_body,
             prescribed_body,
             actuated: mech.actuated_joints().to_vec(),
+            nodes,
         })
+    }
+
+    /// The nodal coordinates x (3 per node) of the rigid configuration with
+    /// joint DOFs `q` and prescribed joint values `presc` (their [e, ė, ë];
+    /// only e is used): ground nodes stay at `x0`, node n of body b at
+    /// r_O(b) + R(α_b) ρ_n with angle φ_n(0) + α_b (module doc); `work`
+    /// holds (cos α, sin α, α, r_O) per body. No allocation.
+    pub fn configuration(
+        &self,
+        q: &[f64],
+        presc: &[[f64; 3]],
+        x0: &[f64],
+        work: &mut [[f64; 5]],
+        x: &mut [f64],
+    ) {
+        for (b, body) in self.bodies.iter().enumerate() {
+            let e = match body.joint.drive {
+                JointDrive::Dof(k) => q[k],
+                JointDrive::Prescribed(i) => presc[i][0],
+            };
+            let (alpha_p, c, s, o) = match body.parent {
+                Some(p) => {
+                    let w = work[p];
+                    (w[2], w[0], w[1], [w[3], w[4]])
+                }
+                None => (0.0, 1.0, 0.0, [0.0; 2]),
+            };
+            let d = rot(c, s, body.joint.offset);
+            let alpha = alpha_p + body.joint.sign * e;
+            let (sn, cs) = alpha.sin_cos();
+            work[b] = [cs, sn, alpha, o[0] + d[0], o[1] + d[1]];
+        }
+        for (n, &(b, rho)) in self.nodes.iter().enumerate() {
+            let Some(b) = b else {
+                x[3 * n..3 * n + 3].copy_from_slice(&x0[3 * n..3 * n + 3]);
+                continue;
+            };
+            let w = work[b];
+            let r = rot(w[0], w[1], rho);
+            x[3 * n] = w[3] + r[0];
+            x[3 * n + 1] = w[4] + r[1];
+            x[3 * n + 2] = x0[3 * n + 2] + w[2];
+        }
     }
 }
 

@@ -21,6 +21,8 @@
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]
 
+use std::sync::Arc;
+
 use crate::engine::model::{DofKind, Mechanism};
 use crate::integrator::{GenAlpha, GenAlphaParams, GenAlphaState, SecondOrderSystem};
 
@@ -211,8 +213,10 @@ pub struct Diverged {
 /// extended beyond their end).
 pub struct Perturbation {
     pub lin: Linearizer,
-    pub tab: Tables,
-    pub modes: ModeTable,
+    /// The tables and the frequency table, shareable between simulations
+    /// (copied on write when [`Perturbation::cover`] extends them).
+    pub tab: Arc<Tables>,
+    pub modes: Arc<ModeTable>,
     cfg: Config,
     terms: Terms,
     flexible: Vec<bool>,
@@ -234,8 +238,20 @@ impl Perturbation {
     /// (δq = 0) at the first grid time.
     pub fn new(
         lin: Linearizer,
-        tab: Tables,
+        tab: impl Into<Arc<Tables>>,
         cfg: Config,
+    ) -> Result<Perturbation, PerturbationError> {
+        Self::with_modes(lin, tab.into(), cfg, None)
+    }
+
+    /// As [`Perturbation::new`] with the frequency table `modes` if given
+    /// (contract: built by [`ModeTable::build`] from the same `tab` and the
+    /// stiffening, Kp and n_omega of `cfg`; shared, not recomputed).
+    pub fn with_modes(
+        lin: Linearizer,
+        tab: Arc<Tables>,
+        cfg: Config,
+        modes: Option<Arc<ModeTable>>,
     ) -> Result<Perturbation, PerturbationError> {
         let mech = lin.mech.clone();
         let n = mech.n_dofs();
@@ -258,7 +274,16 @@ impl Perturbation {
         let params = GenAlphaParams::from_rho_inf(cfg.rho_inf).map_err(PerturbationError)?;
         let terms = cfg.stiffening.terms();
         let active = active_dofs(&flexible, &kp_dof);
-        let modes = ModeTable::build(&tab, terms, &kp_dof, &active, cfg.n_omega)?;
+        let modes = match modes {
+            Some(m) => m,
+            None => Arc::new(ModeTable::build(
+                &tab,
+                terms,
+                &kp_dof,
+                &active,
+                cfg.n_omega,
+            )?),
+        };
         let frame = Frame::new(&mech, &lin);
         let mut p = Perturbation {
             bounds: validity_bounds(&mech),
@@ -284,7 +309,7 @@ impl Perturbation {
     }
 
     /// Give back the linearizer and tables (to rebuild with another config).
-    pub fn into_parts(self) -> (Linearizer, Tables) {
+    pub fn into_parts(self) -> (Linearizer, Arc<Tables>) {
         (self.lin, self.tab)
     }
 
@@ -399,9 +424,13 @@ impl Perturbation {
     /// they must grow).
     pub fn cover(&mut self, t_end: f64) -> Result<(), PerturbationError> {
         if self.tab.t_last() < t_end - 1e-9 * self.tab.dt {
-            self.tab.extend(&mut self.lin, t_end)?;
-            self.modes
-                .extend(&self.tab, self.terms, &self.kp_dof, &self.active)?;
+            Arc::make_mut(&mut self.tab).extend(&mut self.lin, t_end)?;
+            Arc::make_mut(&mut self.modes).extend(
+                &self.tab,
+                self.terms,
+                &self.kp_dof,
+                &self.active,
+            )?;
         }
         Ok(())
     }

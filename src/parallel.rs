@@ -1,0 +1,56 @@
+//! Deterministic data parallelism on scoped threads (std only).
+
+/// Worker threads for data-parallel set-up work: the machine's available
+/// parallelism, at most 8.
+pub fn default_threads() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+        .min(8)
+}
+
+/// [f(s, i) for i in 0..n] in order, computed in up to `threads` contiguous
+/// chunks on scoped threads, each chunk with its own workspace s = init()
+/// (one chunk: on the calling thread). Contract: when f(s, i) depends on i
+/// only (not on what s went through before), the result is the same bit for
+/// bit for every `threads`. The first error in index order is returned; a
+/// panicking worker is reported as `panicked()`.
+pub fn map_chunks<S, T, E>(
+    n: usize,
+    threads: usize,
+    init: impl Fn() -> S + Sync,
+    f: impl Fn(&mut S, usize) -> Result<T, E> + Sync,
+    panicked: impl Fn() -> E,
+) -> Result<Vec<T>, E>
+where
+    T: Send,
+    E: Send,
+{
+    let run = |range: std::ops::Range<usize>| -> Result<Vec<T>, E> {
+        let mut s = init();
+        range.map(|i| f(&mut s, i)).collect()
+    };
+    let threads = threads.clamp(1, n.max(1));
+    if threads == 1 {
+        return run(0..n);
+    }
+    let chunk = n.div_ceil(threads);
+    let parts: Vec<Result<Vec<T>, E>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..threads)
+            .map(|k| {
+                let range = (k * chunk).min(n)..((k + 1) * chunk).min(n);
+                let run = &run;
+                scope.spawn(move || run(range))
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|_| Err(panicked())))
+            .collect()
+    });
+    let mut out = Vec::with_capacity(n);
+    for p in parts {
+        out.extend(p?);
+    }
+    Ok(out)
+}
