@@ -23,9 +23,10 @@ const STATE_TAG: f64 = 1.0e6 + 5.0;
 /// workspace, allocated in [`AmiIntegrator::new`].
 pub struct AmiIntegrator {
     tables: Arc<AmiTables>,
-    model: ReducedModel,
-    /// The precomputed MAM operator (with `Correction::Acceleration`).
-    mam: Option<MamOperator>,
+    /// The reduced model and the precomputed MAM operator (with
+    /// `Correction::Acceleration`): immutable, shareable by instances.
+    model: Arc<ReducedModel>,
+    mam: Option<Arc<MamOperator>>,
     config: AmiConfig,
     stepper: GenAlpha,
     state: GenAlphaState,
@@ -63,12 +64,29 @@ impl AmiIntegrator {
     ) -> Result<Self, String> {
         let model = ReducedModel::build(&tables, track, config.modes, config.frozen)?;
         let mam = match config.correction {
-            Correction::Acceleration => Some(MamOperator::build(&tables, &model)?),
+            Correction::Acceleration => Some(Arc::new(MamOperator::build(&tables, &model)?)),
             Correction::Displacement => None,
         };
+        Ok(Self::from_parts(tables, Arc::new(model), mam, config))
+    }
+
+    /// The immutable parts of this integrator (its reduced model and MAM
+    /// operator), for [`AmiIntegrator::from_parts`].
+    pub fn parts(&self) -> (Arc<ReducedModel>, Option<Arc<MamOperator>>) {
+        (self.model.clone(), self.mam.clone())
+    }
+
+    /// A new integrator on the parts of one built by [`AmiIntegrator::new`]
+    /// with the same `tables` and `config` (only the workspaces are new).
+    pub fn from_parts(
+        tables: Arc<AmiTables>,
+        model: Arc<ReducedModel>,
+        mam: Option<Arc<MamOperator>>,
+        config: AmiConfig,
+    ) -> Self {
         let (n, r, ns) = (model.n, model.r, model.modal.len());
         let m_in = tables.data.m;
-        Ok(AmiIntegrator {
+        AmiIntegrator {
             stepper: GenAlpha::new(r, config.params),
             state: GenAlphaState::zeros(r),
             good: GenAlphaState::zeros(r),
@@ -94,7 +112,7 @@ impl AmiIntegrator {
             model,
             mam,
             config,
-        })
+        }
     }
 
     pub fn model(&self) -> &ReducedModel {

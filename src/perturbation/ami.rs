@@ -62,7 +62,18 @@ pub struct AmiShared {
     pub track: ModalTrack,
     /// Wall time of building the LTV data and the modal analysis [s].
     pub analysis_seconds: f64,
+    /// Integrators built on these tables per (modes, correction, frozen):
+    /// their immutable parts, reused by later instances.
+    built: std::sync::Mutex<Vec<BuiltIntegrator>>,
 }
+
+/// (modes, correction, frozen), the integrator's configuration, its parts.
+type BuiltIntegrator = (
+    (usize, Correction, bool),
+    AmiConfig,
+    Arc<crate::ami::ReducedModel>,
+    Option<Arc<crate::ami::mam::MamOperator>>,
+);
 
 /// The DOFs replaced by modes: every DOF if each joint DOF has Kp > 0 in
 /// `kp_dof` (or there is no joint DOF), else the flexible ones.
@@ -190,6 +201,7 @@ impl AmiShared {
             tables,
             track,
             analysis_seconds: start.elapsed().as_secs_f64(),
+            built: std::sync::Mutex::new(Vec::new()),
         })
     }
 
@@ -272,18 +284,48 @@ impl AmiCore {
             frozen,
             params,
         };
-        // MAM with the joints physical: the basis carries the static
-        // correction of the joint coupling (module doc of `crate::ami`).
-        let joints_physical = shared.tables.modal.len() < pert.tab.n;
-        let integ = if correction == Correction::Acceleration && joints_physical {
-            let (track, extra) = augment_joint_coupling(&shared.tables, &shared.track, modes)?;
-            let config = AmiConfig {
-                modes: modes + extra,
-                ..config
-            };
-            AmiIntegrator::new(shared.tables.clone(), &track, config)?
-        } else {
-            AmiIntegrator::new(shared.tables.clone(), &shared.track, config)?
+        let choice = (modes, correction, frozen);
+        let cached = shared.built.lock().ok().and_then(|b| {
+            b.iter()
+                .find(|e| e.0 == choice)
+                .map(|e| (e.1, e.2.clone(), e.3.clone()))
+        });
+        let integ = match cached {
+            Some((built, model, mam)) => {
+                // the parts do not depend on ρ∞ (not in the key)
+                let config = AmiConfig {
+                    params: config.params,
+                    ..built
+                };
+                AmiIntegrator::from_parts(shared.tables.clone(), model, mam, config)
+            }
+            None => {
+                // MAM with the joints physical: the basis carries the static
+                // correction of the joint coupling (module doc of `crate::ami`).
+                let joints_physical = shared.tables.modal.len() < pert.tab.n;
+                let (integ, config) = if correction == Correction::Acceleration && joints_physical {
+                    let (track, extra) =
+                        augment_joint_coupling(&shared.tables, &shared.track, modes)?;
+                    let config = AmiConfig {
+                        modes: modes + extra,
+                        ..config
+                    };
+                    (
+                        AmiIntegrator::new(shared.tables.clone(), &track, config)?,
+                        config,
+                    )
+                } else {
+                    (
+                        AmiIntegrator::new(shared.tables.clone(), &shared.track, config)?,
+                        config,
+                    )
+                };
+                if let Ok(mut b) = shared.built.lock() {
+                    let (model, mam) = integ.parts();
+                    b.push((choice, config, model, mam));
+                }
+                integ
+            }
         };
         let n = pert.tab.n;
         let m = shared.tables.data.m;
