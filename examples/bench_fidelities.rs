@@ -10,7 +10,8 @@
 //!   building the model, instantiating, initialising (nominal motion,
 //!   tables, modal analysis), the whole experiment and freeing it — what
 //!   one fmi2Instantiate … fmi2FreeInstance costs;
-//! - init: the part of end to end before the first step;
+//! - init: the part of end to end before the first step (CPU, and wall
+//!   time: the set-up runs on the available cores);
 //! - a last table: initialisation of a further instance of the same model
 //!   with the same parameters (the set-up is shared by the instances).
 //!
@@ -36,6 +37,7 @@ struct Figures {
     step: f64,
     end_to_end: f64,
     init: f64,
+    init_wall: f64,
 }
 
 fn main() {
@@ -76,6 +78,7 @@ fn main() {
     // one whole run: scene → model → instance → experiment → free
     let once = |params: &[(&str, f64)]| -> Option<Figures> {
         let start = process_seconds();
+        let wall = std::time::Instant::now();
         let s = Scene::load(&scene).ok()?;
         let m = MechanismModel::from_scene(&s).ok()?;
         let mut values = m.start_values();
@@ -91,6 +94,7 @@ fn main() {
         let mut inst = m.instantiate();
         inst.initialize(exp.start_time, &mut values).ok()?;
         let init = process_seconds() - start;
+        let init_wall = wall.elapsed().as_secs_f64();
         let mut pid = DecoupledPid::new(na, PidGains::from_bandwidth(12.0, 0.8), h);
         let (mut de, mut mee, mut du) = (vec![0.0; na], vec![0.0; na * na], vec![0.0; na]);
         let step_start = thread_seconds();
@@ -117,6 +121,7 @@ fn main() {
             step,
             end_to_end: process_seconds() - start,
             init,
+            init_wall,
         })
     };
     let run = |params: &[(&str, f64)]| -> Option<Figures> {
@@ -132,6 +137,7 @@ fn main() {
             step: med(|f| f.step),
             end_to_end: med(|f| f.end_to_end),
             init: med(|f| f.init),
+            init_wall: med(|f| f.init_wall),
         })
     };
     println!(
@@ -145,18 +151,19 @@ fn main() {
         if tabulated { "tabulated" } else { "exact" }
     );
     println!(
-        "{:<20} {:>10} {:>8} {:>12} {:>8} {:>10}",
-        "", "per step", "ratio", "end to end", "ratio", "init"
+        "{:<20} {:>10} {:>8} {:>12} {:>8} {:>10} {:>10}",
+        "", "per step", "ratio", "end to end", "ratio", "init", "init wall"
     );
     let pert = run(&[("fidelity", 2.0)]).expect("perturbation run");
     let row = |name: &str, f: Option<Figures>| match f {
         Some(f) => println!(
-            "{name:<20} {:>7.2} µs {:>7.3}x {:>9.1} ms {:>7.3}x {:>7.1} ms",
+            "{name:<20} {:>7.2} µs {:>7.3}x {:>9.1} ms {:>7.3}x {:>7.1} ms {:>7.1} ms",
             1e6 * f.step,
             f.step / pert.step,
             1e3 * f.end_to_end,
             f.end_to_end / pert.end_to_end,
-            1e3 * f.init
+            1e3 * f.init,
+            1e3 * f.init_wall
         ),
         None => println!("{name:<20}    (failed or not available)"),
     };

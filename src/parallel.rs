@@ -54,3 +54,32 @@ where
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::map_chunks;
+
+    #[test]
+    fn chunked_map_is_in_order_for_every_thread_count_and_reports_the_first_error() {
+        let f = |s: &mut u64, i: usize| -> Result<f64, usize> {
+            *s += 1; // workspace state must not matter
+            if i == 13 || i == 29 {
+                Err(i)
+            } else {
+                Ok((i as f64).sqrt().sin())
+            }
+        };
+        let ok = |s: &mut u64, i: usize| f(s, i).or(Ok::<f64, usize>(-1.0));
+        let serial = map_chunks(40, 1, || 0u64, ok, || usize::MAX).unwrap();
+        assert_eq!(serial.len(), 40);
+        for threads in [2, 3, 5, 40, 64] {
+            let par = map_chunks(40, threads, || 0u64, ok, || usize::MAX).unwrap();
+            assert!(par
+                .iter()
+                .zip(&serial)
+                .all(|(a, b)| a.to_bits() == b.to_bits()));
+            assert_eq!(map_chunks(40, threads, || 0u64, f, || usize::MAX), Err(13));
+        }
+        assert_eq!(map_chunks(0, 4, || 0u64, f, || usize::MAX), Ok(vec![]));
+    }
+}

@@ -148,7 +148,7 @@ impl ModalTrack {
         let mut ms = vec![0.0; ns * ns];
         let mut mac = vec![0.0; ns * ns];
         let mut mpsi = vec![0.0; ns * ns];
-        for k in 0..nt {
+        let restrict = |k: usize, ks: &mut [f64], ms: &mut [f64]| {
             let (kf, mf) = (data.stiffness.slice(k), data.mass.slice(k));
             for i in 0..ns {
                 for j in 0..ns {
@@ -156,8 +156,22 @@ impl ModalTrack {
                     ms[i * ns + j] = mf[modal[i] * n + modal[j]];
                 }
             }
-            let (lam, psi) = symmetric_modes(&ks, &ms, ns)
-                .map_err(|e| format!("AMI modal analysis at t = {} s: {e}", t[k]))?;
+        };
+        // the eigenproblems of the grid points are independent: solved on
+        // the available cores (the same bit for bit), then tracked in order
+        let decompositions = crate::parallel::map_chunks(
+            nt,
+            crate::parallel::default_threads(),
+            || (vec![0.0; ns * ns], vec![0.0; ns * ns]),
+            |(ks, ms), k| {
+                restrict(k, ks, ms);
+                symmetric_modes(ks, ms, ns)
+                    .map_err(|e| format!("AMI modal analysis at t = {} s: {e}", t[k]))
+            },
+            || "an AMI modal-analysis thread panicked".to_string(),
+        )?;
+        for (k, (lam, psi)) in decompositions.into_iter().enumerate() {
+            restrict(k, &mut ks, &mut ms);
             if k == 0 {
                 omega2.extend_from_slice(&lam);
                 phi.extend_from_slice(&psi);
