@@ -10,7 +10,8 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::model::{BeamProps, MassModel};
-use super::scalar::{Jet, Scalar};
+use super::scalar::{Dual, HyperDual, Jet, Scalar};
+use super::spatial::{EulerNorm, SpatialBeam, SpatialHinge};
 
 /// Largest number of coordinates of one element (planar: 6; spatial beam
 /// and hinge: 14 = two nodes of x, y, z, λ0..λ3).
@@ -28,12 +29,29 @@ pub trait ElementModel {
     fn n_defs(&self) -> usize;
     /// Deformations D(x_e), `e.len() == n_defs`.
     fn deformations<T: Scalar>(&self, x: &[T], e: &mut [T]);
-    /// Jacobian DD = ∂D/∂x_e, `n_defs × n_coords` row-major.
-    fn jacobian<T: Scalar>(&self, x: &[T], dd: &mut [T]);
-    /// Σᵢ σᵢ ∂²Dᵢ/∂x², `n_coords × n_coords` row-major (symmetric).
-    fn hessian_contract<T: Scalar>(&self, x: &[T], sigma: &[T], out: &mut [T]);
+    /// Deformations D(x_e) with every multi-turn angle on the branch nearest
+    /// `reference` (`n_defs` entries, only the multi-turn ones are read: the
+    /// spatial hinge's e1). The kinematic Newton solve passes its targets
+    /// (see [`super::spatial::SpatialHinge`]); elements without multi-turn
+    /// angles ignore it (default).
+    fn deformations_near<T: Scalar>(&self, x: &[T], _reference: &[T], e: &mut [T]) {
+        self.deformations(x, e)
+    }
+    /// Jacobian DD = ∂D/∂x_e, `n_defs × n_coords` row-major. Default: exact,
+    /// from `deformations` by [`ad_jacobian`].
+    fn jacobian<T: Scalar>(&self, x: &[T], dd: &mut [T]) {
+        ad_jacobian(self, x, dd)
+    }
+    /// Σᵢ σᵢ ∂²Dᵢ/∂x², `n_coords × n_coords` row-major (symmetric). Default:
+    /// exact, from `deformations` by [`ad_hessian_contract`].
+    fn hessian_contract<T: Scalar>(&self, x: &[T], sigma: &[T], out: &mut [T]) {
+        ad_hessian_contract(self, x, sigma, out)
+    }
     /// vᵀ ∂²Dᵢ/∂x² v for every deformation i, `out.len() == n_defs`.
-    fn directional_second<T: Scalar>(&self, x: &[T], v: &[T], out: &mut [T]);
+    /// Default: exact, from `deformations` by [`ad_directional_second`].
+    fn directional_second<T: Scalar>(&self, x: &[T], v: &[T], out: &mut [T]) {
+        ad_directional_second(self, x, v, out)
+    }
     /// Stiffness S (σ = S ε), `n_defs × n_defs`.
     fn stiffness(&self, s: &mut [f64]);
     /// Deformation damping S_d (σ_d = S_d ε̇), `n_defs × n_defs`.
@@ -69,6 +87,185 @@ pub trait ElementModel {
         _v: &[f64],
     ) -> (f64, f64) {
         (0.0, 0.0)
+    }
+}
+
+/// DD = ∂D/∂x (`n_defs × n_coords`, row-major) of any element, exact: one
+/// forward [`Dual`] pass of `deformations` per coordinate.
+pub fn ad_jacobian<E: ElementModel + ?Sized, T: Scalar>(el: &E, x: &[T], dd: &mut [T]) {
+    let (n, m) = (el.n_coords(), el.n_defs());
+    let mut xd = [Dual::constant(T::zero()); MAX_COORDS];
+    for (o, &v) in xd.iter_mut().zip(&x[..n]) {
+        *o = Dual::constant(v);
+    }
+    let mut ed = [Dual::constant(T::zero()); MAX_DEFS];
+    for k in 0..n {
+        xd[k].du = T::from_f64(1.0);
+        el.deformations(&xd[..n], &mut ed[..m]);
+        xd[k].du = T::zero();
+        for i in 0..m {
+            dd[i * n + k] = ed[i].du;
+        }
+    }
+}
+
+/// Σᵢ σᵢ ∂²Dᵢ/∂x² (`n_coords²`, row-major, symmetric) of any element, exact:
+/// one [`HyperDual`] pass of `deformations` per pair a ≤ b (outer tangent
+/// along x_a, inner along x_b; the `du.du` part is ∂²Dᵢ/∂x_a∂x_b).
+pub fn ad_hessian_contract<E: ElementModel + ?Sized, T: Scalar>(
+    el: &E,
+    x: &[T],
+    sigma: &[T],
+    out: &mut [T],
+) {
+    let (n, m) = (el.n_coords(), el.n_defs());
+    let z = T::zero();
+    let one = T::from_f64(1.0);
+    let zd = Dual::constant(z);
+    let mut xh: [HyperDual<T>; MAX_COORDS] = [Dual::constant(zd); MAX_COORDS];
+    for (o, &v) in xh.iter_mut().zip(&x[..n]) {
+        *o = Dual::constant(Dual::constant(v));
+    }
+    let mut eh: [HyperDual<T>; MAX_DEFS] = [Dual::constant(zd); MAX_DEFS];
+    for a in 0..n {
+        xh[a].du.re = one;
+        for b in a..n {
+            xh[b].re.du = one;
+            el.deformations(&xh[..n], &mut eh[..m]);
+            xh[b].re.du = z;
+            let mut h = z;
+            for i in 0..m {
+                h += sigma[i] * eh[i].du.du;
+            }
+            out[a * n + b] = h;
+            out[b * n + a] = h;
+        }
+        xh[a].du.re = z;
+    }
+}
+
+/// vᵀ ∂²Dᵢ/∂x² v for every deformation of any element, exact: one [`Jet`]
+/// pass of `deformations` along v (the `d2` part).
+pub fn ad_directional_second<E: ElementModel + ?Sized, T: Scalar>(
+    el: &E,
+    x: &[T],
+    v: &[T],
+    out: &mut [T],
+) {
+    let (n, m) = (el.n_coords(), el.n_defs());
+    let z = T::zero();
+    let mut xj = [Jet::new(z, z, z); MAX_COORDS];
+    for k in 0..n {
+        xj[k] = Jet::new(x[k], v[k], z);
+    }
+    let mut ej = [Jet::new(z, z, z); MAX_DEFS];
+    el.deformations(&xj[..n], &mut ej[..m]);
+    for i in 0..m {
+        out[i] = ej[i].d2;
+    }
+}
+
+/// Configuration-dependent translational inertia of a centre line r(ξ)
+/// (dimension `D`) with mass `mass` [kg] spread uniformly over ξ ∈ [0, 1],
+/// added to `f`: mass Σ_g w_g J_gᵀ (J_g a + vᵀD²r_g v − g), J_g = ∂r(ξ_g)/∂x
+/// (one [`Jet`] pass per coordinate), the convective term from a jet along
+/// v; 4-point Gauss. `r` evaluates the centre line (the planar and spatial
+/// cubic beams).
+pub(crate) fn centerline_inertia_force<T: Scalar, const D: usize>(
+    mass: f64,
+    g: [f64; 3],
+    x: &[T],
+    v: &[T],
+    a: &[T],
+    f: &mut [T],
+    r: impl Fn(&[Jet<T>], f64) -> [Jet<T>; D],
+) {
+    let n = x.len();
+    let z = T::zero();
+    let mut xj = [Jet::new(z, z, z); MAX_COORDS];
+    for &(xi, w) in &GAUSS4 {
+        let mut jac = [[z; MAX_COORDS]; D];
+        for k in 0..n {
+            for i in 0..n {
+                xj[i] = Jet::new(x[i], T::from_f64(if i == k { 1.0 } else { 0.0 }), z);
+            }
+            let rk = r(&xj[..n], xi);
+            for d in 0..D {
+                jac[d][k] = rk[d].d1;
+            }
+        }
+        for i in 0..n {
+            xj[i] = Jet::new(x[i], v[i], z);
+        }
+        let rc = r(&xj[..n], xi);
+        let mut acc = [z; D];
+        for d in 0..D {
+            acc[d] = rc[d].d2 - g[d];
+            for k in 0..n {
+                acc[d] += jac[d][k] * a[k];
+            }
+        }
+        for k in 0..n {
+            let mut s = z;
+            for d in 0..D {
+                s += jac[d][k] * acc[d];
+            }
+            f[k] += s * (mass * w);
+        }
+    }
+}
+
+/// Kinetic and gravity potential energy [J] of the centre line of
+/// [`centerline_inertia_force`]: (½ mass Σ w |ṙ|², −mass Σ w g·r).
+pub(crate) fn centerline_energy<const D: usize>(
+    mass: f64,
+    g: [f64; 3],
+    x: &[f64],
+    v: &[f64],
+    r: impl Fn(&[Jet<f64>], f64) -> [Jet<f64>; D],
+) -> (f64, f64) {
+    let n = x.len();
+    let mut xj = [Jet::new(0.0, 0.0, 0.0); MAX_COORDS];
+    for i in 0..n {
+        xj[i] = Jet::new(x[i], v[i], 0.0);
+    }
+    let (mut t, mut p) = (0.0, 0.0);
+    for &(xi, w) in &GAUSS4 {
+        let rc = r(&xj[..n], xi);
+        let (mut v2, mut gr) = (0.0, 0.0);
+        for d in 0..D {
+            v2 += rc[d].d1 * rc[d].d1;
+            gr += g[d] * rc[d].v;
+        }
+        t += 0.5 * mass * w * v2;
+        p -= mass * w * gr;
+    }
+    (t, p)
+}
+
+/// The constant translational mass of a two-node beam of mass `mt` [kg]
+/// into `m` (`n × n`, zeroed first): node p's `dim` position coordinates
+/// start at 0, node q's at n/2. Consistent (mt/6)[[2I, I], [I, 2I]], lumped
+/// mt/2 per node, none for [`MassModel::Cubic`] (configuration-dependent).
+pub(crate) fn two_node_translational_mass(
+    model: MassModel,
+    mt: f64,
+    n: usize,
+    dim: usize,
+    m: &mut [f64],
+) {
+    m[..n * n].fill(0.0);
+    let (d, o) = match model {
+        MassModel::Consistent => (mt / 3.0, mt / 6.0),
+        MassModel::Lumped => (mt / 2.0, 0.0),
+        MassModel::Cubic => (0.0, 0.0),
+    };
+    let q = n / 2;
+    for a in 0..dim {
+        m[n * a + a] = d;
+        m[n * (q + a) + q + a] = d;
+        m[n * a + q + a] = o;
+        m[n * (q + a) + a] = o;
     }
 }
 
@@ -323,19 +520,7 @@ impl ElementModel for PlanarBeam {
     /// Consistent: (ρA l0/6)[[2I, I], [I, 2I]] on the positions; lumped:
     /// ρA l0/2 per node. Rotary inertia ρI l0/2 lumped on each angle.
     fn mass(&self, model: MassModel, m: &mut [f64]) {
-        m[..36].fill(0.0);
-        let mt = self.props.rho_a * self.l0;
-        let (d, o) = match model {
-            MassModel::Consistent => (mt / 3.0, mt / 6.0),
-            MassModel::Lumped => (mt / 2.0, 0.0),
-            MassModel::Cubic => (0.0, 0.0),
-        };
-        for a in 0..2 {
-            m[6 * a + a] = d;
-            m[6 * (3 + a) + 3 + a] = d;
-            m[6 * a + 3 + a] = o;
-            m[6 * (3 + a) + a] = o;
-        }
+        two_node_translational_mass(model, self.props.rho_a * self.l0, 6, 2, m);
         let j = self.props.rho_i * self.l0 / 2.0;
         m[6 * 2 + 2] = j;
         m[6 * 5 + 5] = j;
@@ -360,33 +545,10 @@ impl ElementModel for PlanarBeam {
         if model != MassModel::Cubic {
             return false;
         }
-        let z = T::zero();
         let m = self.props.rho_a * self.l0;
-        let mut xj = [Jet::new(z, z, z); 6];
-        for &(xi, w) in &GAUSS4 {
-            let mut jac = [[z; 6]; 2];
-            for k in 0..6 {
-                for i in 0..6 {
-                    xj[i] = Jet::new(x[i], T::from_f64(if i == k { 1.0 } else { 0.0 }), z);
-                }
-                let r = self.centerline(&xj, xi);
-                jac[0][k] = r[0].d1;
-                jac[1][k] = r[1].d1;
-            }
-            for i in 0..6 {
-                xj[i] = Jet::new(x[i], v[i], z);
-            }
-            let rc = self.centerline(&xj, xi);
-            let mut acc = [rc[0].d2 - g[0], rc[1].d2 - g[1]];
-            for (d, ad) in acc.iter_mut().enumerate() {
-                for k in 0..6 {
-                    *ad += jac[d][k] * a[k];
-                }
-            }
-            for k in 0..6 {
-                f[k] += (jac[0][k] * acc[0] + jac[1][k] * acc[1]) * (m * w);
-            }
-        }
+        centerline_inertia_force(m, g, &x[..6], &v[..6], &a[..6], &mut f[..6], |xj, xi| {
+            self.centerline(xj, xi)
+        });
         true
     }
     fn inertia_energy(&self, model: MassModel, g: [f64; 3], x: &[f64], v: &[f64]) -> (f64, f64) {
@@ -394,17 +556,7 @@ impl ElementModel for PlanarBeam {
             return (0.0, 0.0);
         }
         let m = self.props.rho_a * self.l0;
-        let mut xj = [Jet::new(0.0, 0.0, 0.0); 6];
-        for i in 0..6 {
-            xj[i] = Jet::new(x[i], v[i], 0.0);
-        }
-        let (mut t, mut p) = (0.0, 0.0);
-        for &(xi, w) in &GAUSS4 {
-            let r = self.centerline(&xj, xi);
-            t += 0.5 * m * w * (r[0].d1 * r[0].d1 + r[1].d1 * r[1].d1);
-            p -= m * w * (g[0] * r[0].v + g[1] * r[1].v);
-        }
-        (t, p)
+        centerline_energy(m, g, &x[..6], &v[..6], |xj, xi| self.centerline(xj, xi))
     }
 }
 
@@ -472,6 +624,9 @@ impl ElementModel for PlanarHinge {
 pub enum ElementKind {
     PlanarBeam(PlanarBeam),
     PlanarHinge(PlanarHinge),
+    SpatialBeam(SpatialBeam),
+    SpatialHinge(SpatialHinge),
+    EulerNorm(EulerNorm),
 }
 
 macro_rules! dispatch {
@@ -479,6 +634,9 @@ macro_rules! dispatch {
         match $s {
             ElementKind::PlanarBeam($e) => $body,
             ElementKind::PlanarHinge($e) => $body,
+            ElementKind::SpatialBeam($e) => $body,
+            ElementKind::SpatialHinge($e) => $body,
+            ElementKind::EulerNorm($e) => $body,
         }
     };
 }
@@ -492,6 +650,9 @@ impl ElementModel for ElementKind {
     }
     fn deformations<T: Scalar>(&self, x: &[T], out: &mut [T]) {
         dispatch!(self, e => e.deformations(x, out))
+    }
+    fn deformations_near<T: Scalar>(&self, x: &[T], reference: &[T], out: &mut [T]) {
+        dispatch!(self, e => e.deformations_near(x, reference, out))
     }
     fn jacobian<T: Scalar>(&self, x: &[T], dd: &mut [T]) {
         dispatch!(self, e => e.jacobian(x, dd))

@@ -15,5 +15,6 @@ pub mod modes;
 pub mod output;
 pub mod scalar;
 pub mod scene;
+pub mod spatial;
 pub mod statics;
 pub mod trajectory;

@@ -1,6 +1,9 @@
-//! Scalars the engine's generic routines run on: `f64` and the forward-mode
-//! dual number [`Dual`] (one tangent direction), so that every analytic
-//! routine written once also yields its exact first derivative.
+//! Scalars the engine's generic routines run on: `f64`, the forward-mode
+//! dual number [`Dual`] (one tangent direction, generic over its inner
+//! scalar, so `Dual<Dual<f64>>` = [`HyperDual`] gives exact mixed second
+//! derivatives) and the second-order directional [`Jet`], so that every
+//! analytic routine written once also yields its exact first and second
+//! derivatives.
 
 use std::fmt::Debug;
 use std::ops::{Add, AddAssign, Div, Mul, MulAssign, Neg, Sub, SubAssign};
@@ -76,37 +79,57 @@ impl Scalar for f64 {
     }
 }
 
-/// A forward-mode dual number `re + du·ε` with ε² = 0.
+/// A forward-mode dual number `re + du·ε` with ε² = 0, over an inner scalar
+/// `T` (default `f64`).
+///
+/// Contract: every operation propagates the first-order tangent `du` exactly
+/// (chain rule) on top of the inner scalar's own arithmetic. Nesting gives
+/// higher derivatives: in the hyper-dual [`HyperDual`] = `Dual<Dual<T>>`,
+/// seeded as `Dual::new(Dual::new(x, δ_j), Dual::new(δ_i, 0))`, the part
+/// `du.du` of a result f is the exact mixed second derivative ∂²f/∂x_i∂x_j,
+/// `re.du` is ∂f/∂x_j and `du.re` is ∂f/∂x_i (no truncation, no step size).
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
-pub struct Dual {
-    pub re: f64,
-    pub du: f64,
+pub struct Dual<T = f64> {
+    pub re: T,
+    pub du: T,
 }
 
-impl Dual {
-    pub const fn new(re: f64, du: f64) -> Self {
+/// The hyper-dual number `Dual<Dual<T>>` (mixed second derivatives, see
+/// [`Dual`]).
+pub type HyperDual<T = f64> = Dual<Dual<T>>;
+
+impl<T> Dual<T> {
+    pub const fn new(re: T, du: T) -> Self {
         Dual { re, du }
     }
+}
+
+impl<T: Scalar> Dual<T> {
     /// A constant (zero tangent).
-    pub const fn constant(re: f64) -> Self {
-        Dual { re, du: 0.0 }
+    pub fn constant(re: T) -> Self {
+        Dual { re, du: T::zero() }
     }
 }
 
-impl Scalar for Dual {
+impl<T: Scalar> Scalar for Dual<T> {
     const MIN_NEWTON_STEPS: usize = 1;
     #[inline]
     fn from_f64(v: f64) -> Self {
-        Dual::constant(v)
+        Dual::constant(T::from_f64(v))
     }
     #[inline]
     fn re(self) -> f64 {
-        self.re
+        self.re.re()
     }
     #[inline]
     fn sqrt(self) -> Self {
         let s = self.re.sqrt();
-        Dual::new(s, if s > 0.0 { self.du / (2.0 * s) } else { 0.0 })
+        let du = if s.re() > 0.0 {
+            self.du / (s * 2.0)
+        } else {
+            T::zero()
+        };
+        Dual::new(s, du)
     }
     #[inline]
     fn sin(self) -> Self {
@@ -114,7 +137,7 @@ impl Scalar for Dual {
     }
     #[inline]
     fn cos(self) -> Self {
-        Dual::new(self.re.cos(), -self.du * self.re.sin())
+        Dual::new(self.re.cos(), -(self.du * self.re.sin()))
     }
     fn atan2(self, x: Self) -> Self {
         let r2 = x.re * x.re + self.re * self.re;
@@ -122,85 +145,85 @@ impl Scalar for Dual {
     }
 }
 
-impl Add for Dual {
-    type Output = Dual;
+impl<T: Scalar> Add for Dual<T> {
+    type Output = Self;
     #[inline]
-    fn add(self, o: Dual) -> Dual {
+    fn add(self, o: Self) -> Self {
         Dual::new(self.re + o.re, self.du + o.du)
     }
 }
-impl Sub for Dual {
-    type Output = Dual;
+impl<T: Scalar> Sub for Dual<T> {
+    type Output = Self;
     #[inline]
-    fn sub(self, o: Dual) -> Dual {
+    fn sub(self, o: Self) -> Self {
         Dual::new(self.re - o.re, self.du - o.du)
     }
 }
-impl Mul for Dual {
-    type Output = Dual;
+impl<T: Scalar> Mul for Dual<T> {
+    type Output = Self;
     #[inline]
-    fn mul(self, o: Dual) -> Dual {
+    fn mul(self, o: Self) -> Self {
         Dual::new(self.re * o.re, self.du * o.re + self.re * o.du)
     }
 }
-impl Div for Dual {
-    type Output = Dual;
+impl<T: Scalar> Div for Dual<T> {
+    type Output = Self;
     #[inline]
-    fn div(self, o: Dual) -> Dual {
+    fn div(self, o: Self) -> Self {
         let r = self.re / o.re;
         Dual::new(r, (self.du - r * o.du) / o.re)
     }
 }
-impl Neg for Dual {
-    type Output = Dual;
+impl<T: Scalar> Neg for Dual<T> {
+    type Output = Self;
     #[inline]
-    fn neg(self) -> Dual {
+    fn neg(self) -> Self {
         Dual::new(-self.re, -self.du)
     }
 }
-impl AddAssign for Dual {
+impl<T: Scalar> AddAssign for Dual<T> {
     #[inline]
-    fn add_assign(&mut self, o: Dual) {
+    fn add_assign(&mut self, o: Self) {
         *self = *self + o;
     }
 }
-impl SubAssign for Dual {
+impl<T: Scalar> SubAssign for Dual<T> {
     #[inline]
-    fn sub_assign(&mut self, o: Dual) {
+    fn sub_assign(&mut self, o: Self) {
         *self = *self - o;
     }
 }
-impl MulAssign for Dual {
+impl<T: Scalar> MulAssign for Dual<T> {
     #[inline]
-    fn mul_assign(&mut self, o: Dual) {
+    fn mul_assign(&mut self, o: Self) {
         *self = *self * o;
     }
 }
-impl Add<f64> for Dual {
-    type Output = Dual;
+impl<T: Scalar> Add<f64> for Dual<T> {
+    type Output = Self;
     #[inline]
-    fn add(self, o: f64) -> Dual {
+    fn add(self, o: f64) -> Self {
         Dual::new(self.re + o, self.du)
     }
 }
-impl Sub<f64> for Dual {
-    type Output = Dual;
+impl<T: Scalar> Sub<f64> for Dual<T> {
+    type Output = Self;
     #[inline]
-    fn sub(self, o: f64) -> Dual {
+    fn sub(self, o: f64) -> Self {
         Dual::new(self.re - o, self.du)
     }
 }
-impl Mul<f64> for Dual {
-    type Output = Dual;
+impl<T: Scalar> Mul<f64> for Dual<T> {
+    type Output = Self;
     #[inline]
-    fn mul(self, o: f64) -> Dual {
+    fn mul(self, o: f64) -> Self {
         Dual::new(self.re * o, self.du * o)
     }
 }
-impl Div<f64> for Dual {
-    type Output = Dual;
+impl<T: Scalar> Div<f64> for Dual<T> {
+    type Output = Self;
     #[inline]
-    fn div(self, o: f64) -> Dual {
+    fn div(self, o: f64) -> Self {
         Dual::new(self.re / o, self.du / o)
     }
 }
@@ -384,5 +407,47 @@ mod jet_tests {
             let dd = Dual::new(y0, 0.5).atan2(Dual::new(x0, -0.3));
             assert!((dd.du - d1).abs() < 1e-8);
         }
+    }
+}
+
+#[cfg(test)]
+mod hyper_dual_tests {
+    use super::*;
+
+    /// f(x, y) = atan2(y sin x, √(x² + y)) · x / (1 + y²), generic.
+    fn f<T: Scalar>(x: T, y: T) -> T {
+        (y * x.sin()).atan2((x * x + y).sqrt()) * x / (y * y + 1.0)
+    }
+
+    #[test]
+    fn hyper_dual_mixed_second_derivative_matches_central_differences() {
+        let (x0, y0) = (0.7, 1.3);
+        let fx = |x: f64, y: f64| f(x, y);
+        let h = 1e-4;
+        let fxy = (fx(x0 + h, y0 + h) - fx(x0 + h, y0 - h) - fx(x0 - h, y0 + h)
+            + fx(x0 - h, y0 - h))
+            / (4.0 * h * h);
+        let fxx = (fx(x0 + h, y0) - 2.0 * fx(x0, y0) + fx(x0 - h, y0)) / (h * h);
+        let dfx = (fx(x0 + h, y0) - fx(x0 - h, y0)) / (2.0 * h);
+        let dfy = (fx(x0, y0 + h) - fx(x0, y0 - h)) / (2.0 * h);
+        // outer tangent along x, inner along y
+        let hx: HyperDual = Dual::new(Dual::new(x0, 0.0), Dual::new(1.0, 0.0));
+        let hy: HyperDual = Dual::new(Dual::new(y0, 1.0), Dual::new(0.0, 0.0));
+        let r = f(hx, hy);
+        assert!((r.re.re - fx(x0, y0)).abs() < 1e-15);
+        assert!((r.du.re - dfx).abs() < 1e-8);
+        assert!((r.re.du - dfy).abs() < 1e-8);
+        assert!((r.du.du - fxy).abs() < 1e-6, "{} vs {fxy}", r.du.du);
+        // both tangents along x: ∂²f/∂x²
+        let hxx: HyperDual = Dual::new(Dual::new(x0, 1.0), Dual::new(1.0, 0.0));
+        let hy0: HyperDual = Dual::constant(Dual::constant(y0));
+        let r = f(hxx, hy0);
+        assert!((r.du.du - fxx).abs() < 1e-6, "{} vs {fxx}", r.du.du);
+        // a jet over dual numbers agrees (d2 along x, tangent along y)
+        let jx = Jet::new(Dual::new(x0, 0.0), Dual::new(1.0, 0.0), Dual::constant(0.0));
+        let jy = Jet::new(Dual::new(y0, 1.0), Dual::constant(0.0), Dual::constant(0.0));
+        let rj = f(jx, jy);
+        assert!((rj.d2.re - fxx).abs() < 1e-6);
+        assert!((rj.d1.du - fxy).abs() < 1e-6);
     }
 }

@@ -568,7 +568,10 @@ pub fn validity_bounds(mech: &Mechanism) -> Vec<f64> {
             DofKind::Joint { .. } => std::f64::consts::PI,
             DofKind::Flexible => match &mech.elements()[d.element.0].kind {
                 ElementKind::PlanarBeam(b) => 0.5 * b.l0,
-                ElementKind::PlanarHinge(_) => 0.5,
+                ElementKind::SpatialBeam(b) => 0.5 * b.l0,
+                ElementKind::PlanarHinge(_)
+                | ElementKind::SpatialHinge(_)
+                | ElementKind::EulerNorm(_) => 0.5,
             },
         })
         .collect()

@@ -210,8 +210,9 @@ impl MechanismModel {
             .iter()
             .filter(|d| d.kind == DofKind::Flexible)
             .map(|d| match mech.elements()[d.element.0].kind {
-                ElementKind::PlanarBeam(_) => "N",
-                ElementKind::PlanarHinge(_) => "N.m",
+                ElementKind::PlanarBeam(_) | ElementKind::SpatialBeam(_) => "N",
+                ElementKind::PlanarHinge(_) | ElementKind::SpatialHinge(_) => "N.m",
+                ElementKind::EulerNorm(_) => "1",
             })
             .collect();
         let n_act = mech.n_actuators();
