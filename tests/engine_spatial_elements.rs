@@ -846,7 +846,7 @@ fn hinge_five_pi_of_rotation_in_eleven_samples_is_followed_exactly_with_lambda_f
 #[test]
 fn euler_norm_derivatives_match_central_differences_and_vanish_on_rotations() {
     let mut rng = Lcg(61);
-    let n = EulerNorm;
+    let n = EulerNorm::default();
     for _ in 0..10 {
         let l: Vec<f64> = (0..4).map(|_| rng.next()).collect();
         let (a, b) = fd_twin(&n, &l, &mut rng, 1.0);
@@ -991,7 +991,7 @@ fn cantilever(force: [f64; 3], moment: [f64; 3]) -> Cantilever {
     let beam = SpatialBeam::new([0.0; 3], id, [l, 0.0, 0.0], id, Some([0.0, 1.0, 0.0]), p).unwrap();
     let mut s = [0.0; 36];
     beam.stiffness(&mut s);
-    let norm = ElementKind::EulerNorm(EulerNorm);
+    let norm = ElementKind::EulerNorm(EulerNorm::default());
     let bk = ElementKind::SpatialBeam(beam.clone());
     let mut z = [l, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0];
     let mut tangent = vec![0.0; 49];
@@ -1545,8 +1545,23 @@ fn element_kinds_dispatch_to_the_spatial_elements() {
     let mut sd = [0.0; 36];
     k.damping(&mut sd);
     assert_eq!(sd[28], s[28] * b.props.damping);
-    let n = ElementKind::EulerNorm(EulerNorm);
+    let n = ElementKind::EulerNorm(EulerNorm::default());
     assert_eq!((n.n_coords(), n.n_defs()), (4, 1));
+    // the normalisation element carries its node's point inertia (any mass
+    // model); without one it has no inertia
+    let l = quat(rng.vec3(2.0));
+    let (ld, ldd) = ([0.1, -0.2, 0.3, 0.05], [0.2, 0.1, -0.3, 0.4]);
+    let mut f = [0.0; 4];
+    assert!(!n.inertia_force(MassModel::Lumped, [0.0; 3], &l, &ld, &ldd, &mut f));
+    assert_eq!(f, [0.0; 4]);
+    let jb = random_inertia(&mut rng);
+    let nj = ElementKind::EulerNorm(EulerNorm { inertia: jb });
+    assert!(nj.inertia_force(MassModel::Consistent, [0.0; 3], &l, &ld, &ldd, &mut f));
+    let mut fj = [0.0; 4];
+    jb.force(&l, &ld, &ldd, &mut fj);
+    assert_eq!(f, fj);
+    let t = nj.inertia_energy(MassModel::Lumped, [0.0; 3], &l, &ld);
+    assert_eq!(t, (jb.kinetic_energy(&l, &ld), 0.0));
     let _ = Scalar::re(1.0f64);
 }
 

@@ -63,9 +63,13 @@ pub trait ElementModel {
     /// (constant part; configuration-dependent gravity goes to `inertia_force`).
     fn gravity_load(&self, g: [f64; 3], f: &mut [f64]);
     /// Configuration-dependent inertia minus gravity forces, *added* to `f`
-    /// (n_coords): ∫ δrᵀ(r̈ − g) dm for masses not in the constant matrix.
-    /// `x`, `v`, `a`: element coordinates, velocities, accelerations.
-    /// Returns false (and adds nothing) if the element has none.
+    /// (n_coords): ∫ δrᵀ(r̈ − g) dm (Lagrange's d/dt ∂T/∂ẋ − ∂T/∂x) for
+    /// masses not in the constant matrix. `x`, `v`, `a`: element
+    /// coordinates, velocities, accelerations. Returns false (and adds
+    /// nothing) if the element has none. Not only for
+    /// [`MassModel::Cubic`]: rotary inertia of Euler nodes (spatial beams,
+    /// point inertias) is configuration-dependent under every mass model, so
+    /// the engine must call this for every element and use the return value.
     fn inertia_force<T: Scalar>(
         &self,
         _model: MassModel,

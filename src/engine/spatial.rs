@@ -260,7 +260,7 @@ fn check_unit(l: [f64; 4]) -> Result<(), SpatialError> {
 /// mass matrix). For a point mass `XM rotnode Ixx Ixy Ixz Iyy Iyz Izz` give
 /// its tensor in the node's body frame (equal to the global one when the
 /// node starts at λ = (1, 0, 0, 0)).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct NodeInertia {
     /// J_b [kg m²], body frame, symmetric.
     pub j: [[f64; 3]; 3],
@@ -771,10 +771,17 @@ impl ElementModel for SpatialHinge {
 /// one deformation e_n = ½(λᵀλ − 1) [-], always rigid; DD = λᵀ, D²D = I4
 /// (analytic). Its multiplier σ_n is not zero in general (R is quadratic in
 /// λ, so elastic λ-forces have a component along λ): it enters the tangent
-/// and G0 as σ_n I4 on the λ block through `hessian_contract`. Massless,
-/// no stiffness.
+/// and G0 as σ_n I4 on the λ block through `hessian_contract`. No
+/// stiffness.
+///
+/// It also carries the node's rigid-body inertia `inertia` (a point inertia
+/// tensor at the node, zero by default) as configuration-dependent inertia
+/// through `inertia_force` / `inertia_energy` (every mass model), so a
+/// point inertia needs no element of its own.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
-pub struct EulerNorm;
+pub struct EulerNorm {
+    pub inertia: NodeInertia,
+}
 
 impl ElementModel for EulerNorm {
     fn n_coords(&self) -> usize {
@@ -810,5 +817,24 @@ impl ElementModel for EulerNorm {
     }
     fn gravity_load(&self, _g: [f64; 3], f: &mut [f64]) {
         f[..4].fill(0.0);
+    }
+    /// M_λλ λ̈ + h_λ of the node's `inertia` (any mass model).
+    fn inertia_force<T: Scalar>(
+        &self,
+        _model: MassModel,
+        _g: [f64; 3],
+        x: &[T],
+        v: &[T],
+        a: &[T],
+        f: &mut [T],
+    ) -> bool {
+        if self.inertia.is_zero() {
+            return false;
+        }
+        self.inertia.force(&x[..4], &v[..4], &a[..4], &mut f[..4]);
+        true
+    }
+    fn inertia_energy(&self, _model: MassModel, _g: [f64; 3], x: &[f64], v: &[f64]) -> (f64, f64) {
+        (self.inertia.kinetic_energy(&x[..4], &v[..4]), 0.0)
     }
 }
