@@ -1725,3 +1725,57 @@ fn beam_hinge_and_mass_match_the_independent_numpy_reference_values() {
     hg.deformations(&x, &mut e);
     assert!(rel_err(&e[..3], &hinge) < 1e-14, "{e:?}");
 }
+
+#[test]
+fn nested_dual_paths_of_the_engine_agree_with_the_hyper_dual_hessian() {
+    // the engine differentiates DD and vᵀD²Dv once more with dual numbers
+    // (Dual<Dual> and Jet<Dual> here): both must equal the Hessian
+    let mut rng = Lcg(121);
+    for make_hinge in [false, true] {
+        let (el, x0) = if make_hinge {
+            let (h, x0, _) = random_hinge(&mut rng);
+            (ElementKind::SpatialHinge(h), x0)
+        } else {
+            let (b, x0) = random_beam(&mut rng, true);
+            (ElementKind::SpatialBeam(b), x0)
+        };
+        let x = perturb(&mut rng, &x0, 0.5);
+        let v: Vec<f64> = (0..14).map(|_| rng.next()).collect();
+        let sigma: Vec<f64> = (0..6).map(|_| rng.next()).collect();
+        let mut h = [0.0; 196];
+        el.hessian_contract(&x, &sigma, &mut h);
+        let mut worst = 0.0f64;
+        for b in 0..14 {
+            let xd: Vec<Dual> = (0..14)
+                .map(|k| Dual::new(x[k], if k == b { 1.0 } else { 0.0 }))
+                .collect();
+            let mut dd = [Dual::default(); 84];
+            el.jacobian(&xd, &mut dd);
+            for a in 0..14 {
+                let s: f64 = (0..6).map(|i| sigma[i] * dd[i * 14 + a].du).sum();
+                worst = worst.max((s - h[a * 14 + b]).abs() / (1.0 + h[a * 14 + b].abs()));
+            }
+            // ∂(vᵀD²Dᵢv)/∂x_b by a jet over duals vs FD of the f64 jet
+            let vd: Vec<Dual> = v.iter().map(|&c| Dual::constant(c)).collect();
+            let mut ds = [Dual::default(); 6];
+            el.directional_second(&xd, &vd, &mut ds);
+            let hh = 1e-6;
+            let (mut xp, mut xm) = (x, x);
+            xp[b] += hh;
+            xm[b] -= hh;
+            let (mut sp, mut sm) = ([0.0; 6], [0.0; 6]);
+            el.directional_second(&xp, &v, &mut sp);
+            el.directional_second(&xm, &v, &mut sm);
+            for i in 0..6 {
+                let fd = (sp[i] - sm[i]) / (2.0 * hh);
+                assert!((ds[i].re - sp[i].midpoint(sm[i])).abs() < 1e-8);
+                assert!(
+                    (ds[i].du - fd).abs() < 1e-6 * (1.0 + fd.abs()),
+                    "{} vs {fd}",
+                    ds[i].du
+                );
+            }
+        }
+        assert!(worst < 1e-12, "nested dual vs hyper-dual: {worst:e}");
+    }
+}
