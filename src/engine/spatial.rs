@@ -56,6 +56,23 @@ pub fn rotate<T: Scalar>(l: &[T], a: [f64; 3]) -> [T; 3] {
     r
 }
 
+/// R(λ) (rows) over any scalar.
+fn rotation_of<T: Scalar>(l: &[T]) -> [[T; 3]; 3] {
+    let (a, b, c, d) = (l[0], l[1], l[2], l[3]);
+    let (aa, bb, cc, dd) = (a * a, b * b, c * c, d * d);
+    let (ab, ac, ad) = (a * b, a * c, a * d);
+    let (bc, bd, cd) = (b * c, b * d, c * d);
+    [
+        [aa + bb - cc - dd, (bc - ad) * 2.0, (bd + ac) * 2.0],
+        [(bc + ad) * 2.0, aa - bb + cc - dd, (cd - ab) * 2.0],
+        [(bd - ac) * 2.0, (cd + ab) * 2.0, aa - bb - cc + dd],
+    ]
+}
+
+fn mat_vec<T: Scalar>(r: &[[T; 3]; 3], a: [f64; 3]) -> [T; 3] {
+    r.map(|row| row[0] * a[0] + row[1] * a[1] + row[2] * a[2])
+}
+
 /// The rotation matrix R(λ) (row-major rows).
 pub fn rotation_matrix(l: &[f64]) -> [[f64; 3]; 3] {
     let mut m = [[0.0; 3]; 3];
@@ -457,11 +474,11 @@ impl SpatialBeam {
 
     /// The current triads e^p_k = R(λp) a^p_k, e^q_k (k = x, y, z).
     fn triads<T: Scalar>(&self, x: &[T]) -> ([[T; 3]; 3], [[T; 3]; 3]) {
-        let lp = &x[3..7];
-        let lq = &x[10..14];
+        let rp = rotation_of(&x[3..7]);
+        let rq = rotation_of(&x[10..14]);
         (
-            self.a_p.map(|a| rotate(lp, a)),
-            self.a_q.map(|a| rotate(lq, a)),
+            self.a_p.map(|a| mat_vec(&rp, a)),
+            self.a_q.map(|a| mat_vec(&rq, a)),
         )
     }
 
