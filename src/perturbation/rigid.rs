@@ -207,6 +207,14 @@ impl RigidTree {
                         }
                     }
                 }
+                ElementKind::SpatialBeam(_)
+                | ElementKind::SpatialHinge(_)
+                | ElementKind::EulerNorm(_) => {
+                    return Err(format!(
+                        "element `{}` is spatial (the rigid-body reduction is planar)",
+                        el.name
+                    ))
+                }
             }
         }
         // ground: the components holding a fixed coordinate (each with a
