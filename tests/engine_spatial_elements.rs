@@ -973,6 +973,150 @@ fn solve(mut a: Vec<f64>, mut b: Vec<f64>) -> Vec<f64> {
     b
 }
 
+/// Internal force Σ DDᵀ S ε, elastic stiffness Σ DDᵀ S DD and geometric
+/// stiffness Σ Σσ D²D of a chain of beams (beam e joins nodes e, e + 1; 7
+/// coordinates per node), all coordinates.
+fn assemble(beams: &[SpatialBeam], x: &[f64]) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let nc = x.len();
+    let mut r = vec![0.0; nc];
+    let mut k = vec![0.0; nc * nc];
+    let mut g = vec![0.0; nc * nc];
+    for (e, b) in beams.iter().enumerate() {
+        let idx: Vec<usize> = (7 * e..7 * e + 14).collect();
+        let xe: Vec<f64> = idx.iter().map(|&i| x[i]).collect();
+        let mut st = [0.0; 36];
+        b.stiffness(&mut st);
+        let mut eps = [0.0; 6];
+        b.deformations(&xe, &mut eps);
+        let sig: Vec<f64> = (0..6)
+            .map(|i| (0..6).map(|j| st[6 * i + j] * eps[j]).sum())
+            .collect();
+        let mut dd = [0.0; 84];
+        b.jacobian(&xe, &mut dd);
+        let mut h = [0.0; 196];
+        b.hessian_contract(&xe, &sig, &mut h);
+        for a in 0..14 {
+            r[idx[a]] += (0..6).map(|i| dd[i * 14 + a] * sig[i]).sum::<f64>();
+            for c in 0..14 {
+                let mut v = 0.0;
+                for i in 0..6 {
+                    for j in 0..6 {
+                        v += dd[i * 14 + a] * st[6 * i + j] * dd[j * 14 + c];
+                    }
+                }
+                k[idx[a] * nc + idx[c]] += v;
+                g[idx[a] * nc + idx[c]] += h[a * 14 + c];
+            }
+        }
+    }
+    (r, k, g)
+}
+
+/// A solved chain: tip positions after every load step, the coordinates and
+/// multipliers σ_n at the end, and the tangent K + G + σ_n I4 − K_f on the
+/// free coordinates (row-major, of the last Newton iteration).
+struct Chain {
+    tips: Vec<[f64; 3]>,
+    x: Vec<f64>,
+    mu: Vec<f64>,
+    tangent: Vec<f64>,
+}
+
+/// Static equilibrium of a chain of spatial beams (node 0 clamped, every
+/// other node free with its normalisation) under a dead tip force and a
+/// global tip moment (f_λ = 2EᵀM with its load stiffness K_f), by Newton on
+/// [Σ DDᵀ S ε + σ_n λ − s f; e_n] with load steps s = k/steps; the test's
+/// own assembly of the element answers.
+fn chain_static(
+    beams: &[SpatialBeam],
+    x0: &[f64],
+    tip_force: [f64; 3],
+    tip_moment: [f64; 3],
+    steps: usize,
+) -> Chain {
+    let nn = beams.len() + 1;
+    let nc = 7 * nn;
+    let nf = nc - 7;
+    let nu = nf + (nn - 1);
+    let norm = EulerNorm::default();
+    let mut x = x0.to_vec();
+    let mut mu = vec![0.0; nn - 1];
+    let mut tips = Vec::new();
+    let mut tangent = vec![0.0; nf * nf];
+    for step in 1..=steps {
+        let s = step as f64 / steps as f64;
+        let mut converged = false;
+        for _ in 0..40 {
+            let (mut r, k, g) = assemble(beams, &x);
+            for a in 0..3 {
+                r[nc - 7 + a] -= s * tip_force[a];
+            }
+            let m = tip_moment.map(|v| s * v);
+            let fl = moment_force(&x[nc - 4..], m);
+            let mut kf = [0.0; 16];
+            moment_load_stiffness(m, &mut kf);
+            // restrict to the free coordinates, add the normalisations
+            let mut kk = vec![0.0; nu * nu];
+            let mut rr = vec![0.0; nu];
+            for a in 0..nf {
+                rr[a] = r[7 + a];
+                for c in 0..nf {
+                    let i = (7 + a) * nc + 7 + c;
+                    kk[a * nu + c] = k[i] + g[i];
+                }
+            }
+            for a in 0..4 {
+                rr[nf - 4 + a] -= fl[a];
+                for c in 0..4 {
+                    kk[(nf - 4 + a) * nu + nf - 4 + c] -= kf[4 * a + c];
+                }
+            }
+            for n in 0..nn - 1 {
+                let o = 7 * n + 3; // λ of free node n + 1 in the free numbering
+                let lam = &x[7 + o..7 + o + 4];
+                let mut en = [0.0];
+                norm.deformations(lam, &mut en);
+                let mut dn = [0.0; 4];
+                norm.jacobian(lam, &mut dn);
+                let mut hn = [0.0; 16];
+                norm.hessian_contract(lam, &[mu[n]], &mut hn);
+                for a in 0..4 {
+                    rr[o + a] += mu[n] * dn[a];
+                    for c in 0..4 {
+                        kk[(o + a) * nu + o + c] += hn[a * 4 + c];
+                    }
+                    kk[(o + a) * nu + nf + n] = dn[a];
+                    kk[(nf + n) * nu + o + a] = dn[a];
+                }
+                rr[nf + n] = en[0];
+            }
+            for a in 0..nf {
+                tangent[a * nf..(a + 1) * nf].copy_from_slice(&kk[a * nu..a * nu + nf]);
+            }
+            let d = solve(kk, rr);
+            for a in 0..nf {
+                x[7 + a] -= d[a];
+            }
+            for n in 0..nn - 1 {
+                mu[n] -= d[nf + n];
+            }
+            let scale = 1.0 + max_abs(&x);
+            if max_abs(&d[..nf]) < 1e-11 * scale {
+                converged = true;
+                break;
+            }
+        }
+        assert!(converged, "load step {step} did not converge");
+        tips.push([x[nc - 7], x[nc - 6], x[nc - 5]]);
+    }
+    Chain {
+        tips,
+        x,
+        mu,
+        tangent,
+    }
+}
+
 struct Cantilever {
     beam: SpatialBeam,
     /// free-node coordinates [x_q, λ_q] and the normalisation multiplier σ_n
@@ -983,82 +1127,30 @@ struct Cantilever {
 
 /// One element clamped at p (origin, λ = identity), free node q at (L, 0, 0)
 /// with 7 coordinates = 6 beam deformations (flexible) + 1 normalisation
-/// (rigid): Newton on DDᵀ S ε + σ_n ∂e_n/∂x = f(x), e_n = 0.
+/// (rigid), L = 1.3, EIy = 2e4, EIz = 5e4, GJ = 3e4 (verify3.py).
 fn cantilever(force: [f64; 3], moment: [f64; 3]) -> Cantilever {
     let (l, id) = (1.3, [1.0, 0.0, 0.0, 0.0]);
-    let mut p = props();
-    p.ea = 1e9;
-    let beam = SpatialBeam::new([0.0; 3], id, [l, 0.0, 0.0], id, Some([0.0, 1.0, 0.0]), p).unwrap();
-    let mut s = [0.0; 36];
-    beam.stiffness(&mut s);
-    let norm = ElementKind::EulerNorm(EulerNorm::default());
-    let bk = ElementKind::SpatialBeam(beam.clone());
-    let mut z = [l, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0];
-    let mut tangent = vec![0.0; 49];
-    for it in 0..60 {
-        let mut x = [0.0; 14];
-        x[3] = 1.0;
-        x[7..14].copy_from_slice(&z[..7]);
-        let mut e = [0.0; 6];
-        bk.deformations(&x, &mut e);
-        let sig: Vec<f64> = (0..6)
-            .map(|i| (0..6).map(|j| s[6 * i + j] * e[j]).sum())
-            .collect();
-        let mut dd = [0.0; 84];
-        bk.jacobian(&x, &mut dd);
-        let mut hb = [0.0; 196];
-        bk.hessian_contract(&x, &sig, &mut hb);
-        let lam = &z[3..7];
-        let mut en = [0.0];
-        norm.deformations(lam, &mut en);
-        let mut dn = [0.0; 4];
-        norm.jacobian(lam, &mut dn);
-        let mut hn = [0.0; 16];
-        norm.hessian_contract(lam, &[z[7]], &mut hn);
-        let fl = moment_force(lam, moment);
-        let mut kf = [0.0; 16];
-        moment_load_stiffness(moment, &mut kf);
-        // residual on the free coordinates 7..14 of the element
-        let mut r = vec![0.0; 8];
-        for a in 0..7 {
-            r[a] = (0..6).map(|i| dd[i * 14 + 7 + a] * sig[i]).sum::<f64>();
-        }
-        for a in 0..3 {
-            r[a] -= force[a];
-        }
-        for a in 0..4 {
-            r[3 + a] += z[7] * dn[a] - fl[a];
-        }
-        r[7] = en[0];
-        let mut k = vec![0.0; 64];
-        for a in 0..7 {
-            for b in 0..7 {
-                let mut v = hb[(7 + a) * 14 + 7 + b];
-                for i in 0..6 {
-                    for j in 0..6 {
-                        v += dd[i * 14 + 7 + a] * s[6 * i + j] * dd[j * 14 + 7 + b];
-                    }
-                }
-                if a >= 3 && b >= 3 {
-                    v += hn[(a - 3) * 4 + b - 3] - kf[(a - 3) * 4 + b - 3];
-                }
-                k[a * 8 + b] = v;
-                tangent[a * 7 + b] = v;
-            }
-        }
-        for a in 0..4 {
-            k[(3 + a) * 8 + 7] = dn[a];
-            k[7 * 8 + 3 + a] = dn[a];
-        }
-        let d = solve(k, r.clone());
-        for i in 0..8 {
-            z[i] -= d[i];
-        }
-        if max_abs(&d[..7]) < 1e-15 && it > 0 {
-            return Cantilever { beam, z, tangent };
-        }
+    let beam = SpatialBeam::new(
+        [0.0; 3],
+        id,
+        [l, 0.0, 0.0],
+        id,
+        Some([0.0, 1.0, 0.0]),
+        props(),
+    )
+    .unwrap();
+    let x0 = [
+        0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, l, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0,
+    ];
+    let c = chain_static(std::slice::from_ref(&beam), &x0, force, moment, 1);
+    let mut z = [0.0; 8];
+    z[..7].copy_from_slice(&c.x[7..14]);
+    z[7] = c.mu[0];
+    Cantilever {
+        beam,
+        z,
+        tangent: c.tangent,
     }
-    panic!("cantilever Newton did not converge");
 }
 
 #[test]
@@ -1778,4 +1870,135 @@ fn nested_dual_paths_of_the_engine_agree_with_the_hyper_dual_hessian() {
         }
         assert!(worst < 1e-12, "nested dual vs hyper-dual: {worst:e}");
     }
+}
+
+#[test]
+fn bathe_bolourchi_45_degree_bend_with_8_elements_matches_the_numpy_model_and_the_8_code_mean() {
+    // spec §7b: R = 100 from (0, 0, 0) to (29.29, 70.71, 0), E = 1e7, A = 1,
+    // I = 1/12, GJ = 8.333e5, dead tip load in z; the element's own numpy
+    // model (verify4.py): (22.235, 58.711, 40.279) at F = 300 and
+    // (15.630, 46.933, 53.661) at F = 600; 8-code mean (22.28, 58.74, 40.12)
+    // and (15.67, 46.99, 53.52), within 0.5 %
+    let (nel, r) = (8, 100.0);
+    let p = SpatialBeamProps {
+        ea: 1e7,
+        gj: 1e7 / 2.0 / 6.0,
+        ei_y: 1e7 / 12.0,
+        ei_z: 1e7 / 12.0,
+        ..Default::default()
+    };
+    let id = [1.0, 0.0, 0.0, 0.0];
+    let pos: Vec<[f64; 3]> = (0..=nel)
+        .map(|k| {
+            let th = k as f64 / nel as f64 * PI / 4.0;
+            [r - r * th.cos(), r * th.sin(), 0.0]
+        })
+        .collect();
+    let beams: Vec<SpatialBeam> = (0..nel)
+        .map(|k| SpatialBeam::new(pos[k], id, pos[k + 1], id, Some([0.0, 0.0, 1.0]), p).unwrap())
+        .collect();
+    let x0: Vec<f64> = pos
+        .iter()
+        .flat_map(|q| [q[0], q[1], q[2], 1.0, 0.0, 0.0, 0.0])
+        .collect();
+    let tips = chain_static(&beams, &x0, [0.0, 0.0, 600.0], [0.0; 3], 12).tips;
+    let (t300, t600) = (tips[5], tips[11]);
+    for (tip, numpy, mean) in [
+        (t300, [22.235, 58.711, 40.279], [22.28, 58.74, 40.12]),
+        (t600, [15.630, 46.933, 53.661], [15.67, 46.99, 53.52]),
+    ] {
+        eprintln!("45° bend tip {tip:?}");
+        for i in 0..3 {
+            assert!(
+                (tip[i] - numpy[i]).abs() < 6e-4,
+                "{tip:?} vs numpy {numpy:?}"
+            );
+            assert!(
+                (tip[i] / mean[i] - 1.0).abs() < 5e-3,
+                "{tip:?} vs mean {mean:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn buckling_of_an_8_element_cantilever_is_pi2_ei_over_4l2_in_both_planes() {
+    // spec §3 (verify8.py): L = 2, EIy = 1, EIz = 2, unit compressive tip
+    // load; eig(K0, −G0) on the tangent space of the Euler nodes (δλ = ½Eᵀδθ)
+    // with G0 = Σσ D²D + σ_n I4: 0.61686 (EIy) and 1.23372 (EIz) against
+    // π²EI/(4L²) = 0.61685, 1.23370 (within 0.01 %)
+    let (nel, l) = (8, 2.0);
+    let p = SpatialBeamProps {
+        ea: 1e5,
+        gj: 1.0,
+        ei_y: 1.0,
+        ei_z: 2.0,
+        ..Default::default()
+    };
+    let id = [1.0, 0.0, 0.0, 0.0];
+    let pos: Vec<[f64; 3]> = (0..=nel)
+        .map(|k| [k as f64 * l / nel as f64, 0.0, 0.0])
+        .collect();
+    let beams: Vec<SpatialBeam> = (0..nel)
+        .map(|k| SpatialBeam::new(pos[k], id, pos[k + 1], id, Some([0.0, 1.0, 0.0]), p).unwrap())
+        .collect();
+    let x0: Vec<f64> = pos
+        .iter()
+        .flat_map(|q| [q[0], q[1], q[2], 1.0, 0.0, 0.0, 0.0])
+        .collect();
+    let Chain { x, mu, .. } = chain_static(&beams, &x0, [-1.0, 0.0, 0.0], [0.0; 3], 1);
+    let (_, k, mut g) = assemble(&beams, &x);
+    let nc = x.len();
+    for (n, m) in mu.iter().enumerate() {
+        let o = 7 * (n + 1) + 3;
+        for a in 0..4 {
+            g[(o + a) * nc + o + a] += m;
+        }
+    }
+    // tangent basis T: positions and ½ E(λ)ᵀ e_i per free node
+    let nt = 6 * nel;
+    let mut t = vec![0.0; nc * nt];
+    for n in 1..=nel {
+        let c = 6 * (n - 1);
+        for i in 0..3 {
+            t[(7 * n + i) * nt + c + i] = 1.0;
+            let lam = [x[7 * n + 3], x[7 * n + 4], x[7 * n + 5], x[7 * n + 6]];
+            let mut e = [0.0; 4];
+            e[i + 1] = 1.0;
+            let col = qmul(e, lam).map(|v| 0.5 * v); // ½ Eᵀ e_i = ½ (0, e_i) ⊗ λ
+            for a in 0..4 {
+                t[(7 * n + 3 + a) * nt + c + 3 + i] = col[a];
+            }
+        }
+    }
+    let tmat = nalgebra::DMatrix::from_row_slice(nc, nt, &t);
+    let km = tmat.transpose() * nalgebra::DMatrix::from_row_slice(nc, nc, &k) * &tmat;
+    let gm = tmat.transpose() * nalgebra::DMatrix::from_row_slice(nc, nc, &g) * &tmat;
+    // K0 v = α (−G0) v with K0 = L Lᵀ: eigenvalues 1/α of L⁻¹(−G0)L⁻ᵀ
+    let chol = km.clone().cholesky().expect("K0 positive definite");
+    let linv = chol.l().try_inverse().unwrap();
+    let a = &linv * (-gm) * linv.transpose();
+    let a = (&a + a.transpose()) * 0.5;
+    let eig = nalgebra::SymmetricEigen::new(a);
+    let mut alphas: Vec<f64> = eig
+        .eigenvalues
+        .iter()
+        .filter(|&&v| v > 1e-9)
+        .map(|v| 1.0 / v)
+        .collect();
+    alphas.sort_by(f64::total_cmp);
+    let (py, pz) = (
+        PI * PI * p.ei_y / (4.0 * l * l),
+        PI * PI * p.ei_z / (4.0 * l * l),
+    );
+    eprintln!("buckling load factors {:?} vs {py}, {pz}", &alphas[..3]);
+    assert!((alphas[0] / py - 1.0).abs() < 1e-4, "{} vs {py}", alphas[0]);
+    let second = alphas
+        .iter()
+        .copied()
+        .find(|&v| (v / pz - 1.0).abs() < 1e-2)
+        .unwrap();
+    assert!((second / pz - 1.0).abs() < 1e-4, "{second} vs {pz}");
+    assert!((alphas[0] - 0.61686).abs() < 1e-5);
+    assert!((second - 1.23372).abs() < 1e-5);
 }
