@@ -2002,3 +2002,89 @@ fn buckling_of_an_8_element_cantilever_is_pi2_ei_over_4l2_in_both_planes() {
     assert!((alphas[0] - 0.61686).abs() < 1e-5);
     assert!((second - 1.23372).abs() < 1e-5);
 }
+
+#[test]
+fn cantilever_frequencies_with_cubic_mass_and_lumped_rotary_inertia_match_the_spec() {
+    // spec §7c (verify5.py): L = 1, EIy = 2, EIz = 3, GJ = 1, EA = 1e4,
+    // ρA = 1, ρJ = 0.01, ρIy = ρIz = 0, 8 elements, cubic mass: 4.9724,
+    // 6.0899, 15.6827, 31.1640, 38.1679 rad/s; the torsion mode equals the
+    // lumped chain value 2N √(GJ/ρJ)/L sin(π/4N) exactly, the first bending
+    // modes (βL)² √(EI/ρA L⁴) within 0.01 %.
+    let (nel, l) = (8usize, 1.0);
+    let p = SpatialBeamProps {
+        ea: 1e4,
+        gj: 1.0,
+        ei_y: 2.0,
+        ei_z: 3.0,
+        rho_a: 1.0,
+        rho_j: 0.01,
+        ..Default::default()
+    };
+    let id = [1.0, 0.0, 0.0, 0.0];
+    let pos: Vec<[f64; 3]> = (0..=nel)
+        .map(|k| [k as f64 * l / nel as f64, 0.0, 0.0])
+        .collect();
+    let beams: Vec<SpatialBeam> = (0..nel)
+        .map(|k| SpatialBeam::new(pos[k], id, pos[k + 1], id, Some([0.0, 1.0, 0.0]), p).unwrap())
+        .collect();
+    let x: Vec<f64> = pos
+        .iter()
+        .flat_map(|q| [q[0], q[1], q[2], 1.0, 0.0, 0.0, 0.0])
+        .collect();
+    let nc = x.len();
+    let (_, k, g) = assemble(&beams, &x);
+    let mut m = vec![0.0; nc * nc];
+    for (e, b) in beams.iter().enumerate() {
+        let me = inertia_mass(b, MassModel::Cubic, &x[7 * e..7 * e + 14]);
+        let mut mc = [0.0; 196];
+        b.mass(MassModel::Cubic, &mut mc);
+        for a in 0..14 {
+            for c in 0..14 {
+                m[(7 * e + a) * nc + 7 * e + c] += me[a * 14 + c] + mc[a * 14 + c];
+            }
+        }
+    }
+    // tangent basis of the free nodes (δλ = ½ Eᵀ δθ at λ = identity)
+    let nt = 6 * nel;
+    let mut t = vec![0.0; nc * nt];
+    for n in 1..=nel {
+        for i in 0..3 {
+            t[(7 * n + i) * nt + 6 * (n - 1) + i] = 1.0;
+            t[(7 * n + 4 + i) * nt + 6 * (n - 1) + 3 + i] = 0.5;
+        }
+    }
+    let tm = nalgebra::DMatrix::from_row_slice(nc, nt, &t);
+    let kk: Vec<f64> = k.iter().zip(&g).map(|(a, b)| a + b).collect();
+    let kr = tm.transpose() * nalgebra::DMatrix::from_row_slice(nc, nc, &kk) * &tm;
+    let mr = tm.transpose() * nalgebra::DMatrix::from_row_slice(nc, nc, &m) * &tm;
+    let linv = mr
+        .cholesky()
+        .expect("M positive definite")
+        .l()
+        .try_inverse()
+        .unwrap();
+    let a = &linv * kr * linv.transpose();
+    let a = (&a + a.transpose()) * 0.5;
+    let mut w: Vec<f64> = nalgebra::SymmetricEigen::new(a)
+        .eigenvalues
+        .iter()
+        .map(|v| v.sqrt())
+        .collect();
+    w.sort_by(f64::total_cmp);
+    eprintln!("cantilever frequencies {:?}", &w[..5]);
+    for (got, spec) in w.iter().zip([4.9724, 6.0899, 15.6827, 31.1640, 38.1679]) {
+        assert!((got - spec).abs() < 6e-5, "{got} vs {spec}");
+    }
+    let n = nel as f64;
+    let chain = 2.0 * n * (p.gj / p.rho_j).sqrt() / l * (PI / (4.0 * n)).sin();
+    assert!(
+        (w[2] / chain - 1.0).abs() < 1e-12,
+        "torsion {} vs {chain}",
+        w[2]
+    );
+    let bl: f64 = 1.875_104_068_711_961;
+    for (got, ei) in [(w[0], p.ei_y), (w[1], p.ei_z)] {
+        let exact = bl * bl * (ei / (p.rho_a * l.powi(4))).sqrt();
+        assert!((got / exact - 1.0).abs() < 1e-4, "{got} vs {exact}");
+    }
+}
