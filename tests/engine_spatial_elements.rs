@@ -1921,6 +1921,65 @@ fn bathe_bolourchi_45_degree_bend_with_8_elements_matches_the_numpy_model_and_th
     }
 }
 
+/// `nel` equal beams on the x axis from the origin, length `l` [m], orien
+/// = y, all nodes at λ = identity; and their coordinates.
+fn straight_chain(nel: usize, l: f64, p: SpatialBeamProps) -> (Vec<SpatialBeam>, Vec<f64>) {
+    let id = [1.0, 0.0, 0.0, 0.0];
+    let pos: Vec<[f64; 3]> = (0..=nel)
+        .map(|k| [k as f64 * l / nel as f64, 0.0, 0.0])
+        .collect();
+    let beams = (0..nel)
+        .map(|k| SpatialBeam::new(pos[k], id, pos[k + 1], id, Some([0.0, 1.0, 0.0]), p).unwrap())
+        .collect();
+    let x = pos
+        .iter()
+        .flat_map(|q| [q[0], q[1], q[2], 1.0, 0.0, 0.0, 0.0])
+        .collect();
+    (beams, x)
+}
+
+/// Sorted eigenvalues μ of Tᵀ A T v = μ Tᵀ B T v (B positive definite on
+/// the tangent space), T the tangent basis of the free nodes 1.. of `x`:
+/// positions and ½ E(λ)ᵀ e_i = ½ (0, e_i) ⊗ λ (δλ of a rotation δθ).
+fn tangent_space_eigenvalues(x: &[f64], a: &[f64], b: &[f64]) -> Vec<f64> {
+    let nc = x.len();
+    let nel = nc / 7 - 1;
+    let nt = 6 * nel;
+    let mut t = vec![0.0; nc * nt];
+    for n in 1..=nel {
+        let c = 6 * (n - 1);
+        let lam = [x[7 * n + 3], x[7 * n + 4], x[7 * n + 5], x[7 * n + 6]];
+        for i in 0..3 {
+            t[(7 * n + i) * nt + c + i] = 1.0;
+            let mut e = [0.0; 4];
+            e[i + 1] = 1.0;
+            let col = qmul(e, lam).map(|v| 0.5 * v);
+            for k in 0..4 {
+                t[(7 * n + 3 + k) * nt + c + 3 + i] = col[k];
+            }
+        }
+    }
+    let tm = nalgebra::DMatrix::from_row_slice(nc, nt, &t);
+    let ar = tm.transpose() * nalgebra::DMatrix::from_row_slice(nc, nc, a) * &tm;
+    let br = tm.transpose() * nalgebra::DMatrix::from_row_slice(nc, nc, b) * &tm;
+    // B = L Lᵀ: the eigenvalues of L⁻¹ A L⁻ᵀ
+    let linv = br
+        .cholesky()
+        .expect("B positive definite")
+        .l()
+        .try_inverse()
+        .unwrap();
+    let c = &linv * ar * linv.transpose();
+    let c = (&c + c.transpose()) * 0.5;
+    let mut mu: Vec<f64> = nalgebra::SymmetricEigen::new(c)
+        .eigenvalues
+        .iter()
+        .copied()
+        .collect();
+    mu.sort_by(f64::total_cmp);
+    mu
+}
+
 #[test]
 fn buckling_of_an_8_element_cantilever_is_pi2_ei_over_4l2_in_both_planes() {
     // spec §3 (verify8.py): L = 2, EIy = 1, EIz = 2, unit compressive tip
@@ -1935,17 +1994,7 @@ fn buckling_of_an_8_element_cantilever_is_pi2_ei_over_4l2_in_both_planes() {
         ei_z: 2.0,
         ..Default::default()
     };
-    let id = [1.0, 0.0, 0.0, 0.0];
-    let pos: Vec<[f64; 3]> = (0..=nel)
-        .map(|k| [k as f64 * l / nel as f64, 0.0, 0.0])
-        .collect();
-    let beams: Vec<SpatialBeam> = (0..nel)
-        .map(|k| SpatialBeam::new(pos[k], id, pos[k + 1], id, Some([0.0, 1.0, 0.0]), p).unwrap())
-        .collect();
-    let x0: Vec<f64> = pos
-        .iter()
-        .flat_map(|q| [q[0], q[1], q[2], 1.0, 0.0, 0.0, 0.0])
-        .collect();
+    let (beams, x0) = straight_chain(nel, l, p);
     let Chain { x, mu, .. } = chain_static(&beams, &x0, [-1.0, 0.0, 0.0], [0.0; 3], 1);
     let (_, k, mut g) = assemble(&beams, &x);
     let nc = x.len();
@@ -1955,35 +2004,11 @@ fn buckling_of_an_8_element_cantilever_is_pi2_ei_over_4l2_in_both_planes() {
             g[(o + a) * nc + o + a] += m;
         }
     }
-    // tangent basis T: positions and ½ E(λ)ᵀ e_i per free node
-    let nt = 6 * nel;
-    let mut t = vec![0.0; nc * nt];
-    for n in 1..=nel {
-        let c = 6 * (n - 1);
-        for i in 0..3 {
-            t[(7 * n + i) * nt + c + i] = 1.0;
-            let lam = [x[7 * n + 3], x[7 * n + 4], x[7 * n + 5], x[7 * n + 6]];
-            let mut e = [0.0; 4];
-            e[i + 1] = 1.0;
-            let col = qmul(e, lam).map(|v| 0.5 * v); // ½ Eᵀ e_i = ½ (0, e_i) ⊗ λ
-            for a in 0..4 {
-                t[(7 * n + 3 + a) * nt + c + 3 + i] = col[a];
-            }
-        }
-    }
-    let tmat = nalgebra::DMatrix::from_row_slice(nc, nt, &t);
-    let km = tmat.transpose() * nalgebra::DMatrix::from_row_slice(nc, nc, &k) * &tmat;
-    let gm = tmat.transpose() * nalgebra::DMatrix::from_row_slice(nc, nc, &g) * &tmat;
-    // K0 v = α (−G0) v with K0 = L Lᵀ: eigenvalues 1/α of L⁻¹(−G0)L⁻ᵀ
-    let chol = km.clone().cholesky().expect("K0 positive definite");
-    let linv = chol.l().try_inverse().unwrap();
-    let a = &linv * (-gm) * linv.transpose();
-    let a = (&a + a.transpose()) * 0.5;
-    let eig = nalgebra::SymmetricEigen::new(a);
-    let mut alphas: Vec<f64> = eig
-        .eigenvalues
-        .iter()
-        .filter(|&&v| v > 1e-9)
+    // −G0 v = (1/α) K0 v
+    let neg_g: Vec<f64> = g.iter().map(|v| -v).collect();
+    let mut alphas: Vec<f64> = tangent_space_eigenvalues(&x, &neg_g, &k)
+        .into_iter()
+        .filter(|&v| v > 1e-9)
         .map(|v| 1.0 / v)
         .collect();
     alphas.sort_by(f64::total_cmp);
@@ -2020,17 +2045,7 @@ fn cantilever_frequencies_with_cubic_mass_and_lumped_rotary_inertia_match_the_sp
         rho_j: 0.01,
         ..Default::default()
     };
-    let id = [1.0, 0.0, 0.0, 0.0];
-    let pos: Vec<[f64; 3]> = (0..=nel)
-        .map(|k| [k as f64 * l / nel as f64, 0.0, 0.0])
-        .collect();
-    let beams: Vec<SpatialBeam> = (0..nel)
-        .map(|k| SpatialBeam::new(pos[k], id, pos[k + 1], id, Some([0.0, 1.0, 0.0]), p).unwrap())
-        .collect();
-    let x: Vec<f64> = pos
-        .iter()
-        .flat_map(|q| [q[0], q[1], q[2], 1.0, 0.0, 0.0, 0.0])
-        .collect();
+    let (beams, x) = straight_chain(nel, l, p);
     let nc = x.len();
     let (_, k, g) = assemble(&beams, &x);
     let mut m = vec![0.0; nc * nc];
@@ -2044,33 +2059,11 @@ fn cantilever_frequencies_with_cubic_mass_and_lumped_rotary_inertia_match_the_sp
             }
         }
     }
-    // tangent basis of the free nodes (δλ = ½ Eᵀ δθ at λ = identity)
-    let nt = 6 * nel;
-    let mut t = vec![0.0; nc * nt];
-    for n in 1..=nel {
-        for i in 0..3 {
-            t[(7 * n + i) * nt + 6 * (n - 1) + i] = 1.0;
-            t[(7 * n + 4 + i) * nt + 6 * (n - 1) + 3 + i] = 0.5;
-        }
-    }
-    let tm = nalgebra::DMatrix::from_row_slice(nc, nt, &t);
     let kk: Vec<f64> = k.iter().zip(&g).map(|(a, b)| a + b).collect();
-    let kr = tm.transpose() * nalgebra::DMatrix::from_row_slice(nc, nc, &kk) * &tm;
-    let mr = tm.transpose() * nalgebra::DMatrix::from_row_slice(nc, nc, &m) * &tm;
-    let linv = mr
-        .cholesky()
-        .expect("M positive definite")
-        .l()
-        .try_inverse()
-        .unwrap();
-    let a = &linv * kr * linv.transpose();
-    let a = (&a + a.transpose()) * 0.5;
-    let mut w: Vec<f64> = nalgebra::SymmetricEigen::new(a)
-        .eigenvalues
+    let w: Vec<f64> = tangent_space_eigenvalues(&x, &kk, &m)
         .iter()
         .map(|v| v.sqrt())
         .collect();
-    w.sort_by(f64::total_cmp);
     eprintln!("cantilever frequencies {:?}", &w[..5]);
     for (got, spec) in w.iter().zip([4.9724, 6.0899, 15.6827, 31.1640, 38.1679]) {
         assert!((got - spec).abs() < 6e-5, "{got} vs {spec}");
