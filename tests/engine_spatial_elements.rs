@@ -106,6 +106,10 @@ fn dot3(a: [f64; 3], b: [f64; 3]) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
+fn id4() -> [f64; 4] {
+    [1.0, 0.0, 0.0, 0.0]
+}
+
 fn max_abs(a: &[f64]) -> f64 {
     a.iter().fold(0.0f64, |m, v| m.max(v.abs()))
 }
@@ -1637,6 +1641,14 @@ fn element_kinds_dispatch_to_the_spatial_elements() {
     let mut sd = [0.0; 36];
     k.damping(&mut sd);
     assert_eq!(sd[28], s[28] * b.props.damping);
+    // units and validity bounds (FMU variable table, perturbation bounds)
+    assert_eq!((k.deformation_unit(1), k.stress_unit(4)), ("m", "N"));
+    assert_eq!(k.validity_bound(2), 0.5 * b.l0);
+    let h = ElementKind::SpatialHinge(
+        SpatialHinge::new([0.0, 0.0, 1.0], id4(), id4(), 1.0, 0.0).unwrap(),
+    );
+    assert_eq!((h.deformation_unit(0), h.stress_unit(0)), ("rad", "N.m"));
+    assert_eq!((h.deformation_unit(4), h.stress_unit(4)), ("m", "N"));
     let n = ElementKind::EulerNorm(EulerNorm::default());
     assert_eq!((n.n_coords(), n.n_defs()), (4, 1));
     // the normalisation element carries its node's point inertia (any mass

@@ -52,6 +52,15 @@ pub trait ElementModel {
     fn directional_second<T: Scalar>(&self, x: &[T], v: &[T], out: &mut [T]) {
         ad_directional_second(self, x, v, out)
     }
+    /// Unit of deformation `local` (e.g. "m", "rad").
+    fn deformation_unit(&self, local: usize) -> &'static str;
+    /// Unit of the stress σ conjugate to deformation `local` (σ·ε is work
+    /// [J]: "N" for an ε in m, "N.m" for an angle).
+    fn stress_unit(&self, local: usize) -> &'static str;
+    /// Half-width of deformation `local` beyond which a first-order
+    /// perturbation about zero is meaningless (for beams 0.5 l0: bending
+    /// parameters ε = l0 θ with |θ| ≤ 0.5 rad; for hinge angles 0.5 rad).
+    fn validity_bound(&self, local: usize) -> f64;
     /// Stiffness S (σ = S ε), `n_defs × n_defs`.
     fn stiffness(&self, s: &mut [f64]);
     /// Deformation damping S_d (σ_d = S_d ε̇), `n_defs × n_defs`.
@@ -501,6 +510,15 @@ impl ElementModel for PlanarBeam {
             *o = s;
         }
     }
+    fn deformation_unit(&self, _local: usize) -> &'static str {
+        "m"
+    }
+    fn stress_unit(&self, _local: usize) -> &'static str {
+        "N"
+    }
+    fn validity_bound(&self, _local: usize) -> f64 {
+        0.5 * self.l0
+    }
     /// S = [[EA/l0, 0, 0], [0, 4EI/l0³, −2EI/l0³], [0, −2EI/l0³, 4EI/l0³]].
     fn stiffness(&self, s: &mut [f64]) {
         let l0 = self.l0;
@@ -606,6 +624,23 @@ impl ElementModel for PlanarHinge {
     fn directional_second<T: Scalar>(&self, _x: &[T], _v: &[T], out: &mut [T]) {
         out[..3].fill(T::zero());
     }
+    fn deformation_unit(&self, local: usize) -> &'static str {
+        if local == 0 {
+            "rad"
+        } else {
+            "m"
+        }
+    }
+    fn stress_unit(&self, local: usize) -> &'static str {
+        if local == 0 {
+            "N.m"
+        } else {
+            "N"
+        }
+    }
+    fn validity_bound(&self, _local: usize) -> f64 {
+        0.5
+    }
     fn stiffness(&self, s: &mut [f64]) {
         s[..9].fill(0.0);
         s[0] = self.spring;
@@ -666,6 +701,15 @@ impl ElementModel for ElementKind {
     }
     fn directional_second<T: Scalar>(&self, x: &[T], v: &[T], out: &mut [T]) {
         dispatch!(self, e => e.directional_second(x, v, out))
+    }
+    fn deformation_unit(&self, local: usize) -> &'static str {
+        dispatch!(self, e => e.deformation_unit(local))
+    }
+    fn stress_unit(&self, local: usize) -> &'static str {
+        dispatch!(self, e => e.stress_unit(local))
+    }
+    fn validity_bound(&self, local: usize) -> f64 {
+        dispatch!(self, e => e.validity_bound(local))
     }
     fn stiffness(&self, s: &mut [f64]) {
         dispatch!(self, e => e.stiffness(s))

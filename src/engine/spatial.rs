@@ -547,6 +547,16 @@ impl ElementModel for SpatialBeam {
         e[4] = e5;
         e[5] = e6;
     }
+    /// All six are lengths (torsion and bending parameters scaled by l0).
+    fn deformation_unit(&self, _local: usize) -> &'static str {
+        "m"
+    }
+    fn stress_unit(&self, _local: usize) -> &'static str {
+        "N"
+    }
+    fn validity_bound(&self, _local: usize) -> f64 {
+        0.5 * self.l0
+    }
     /// S = blockdiag(EA/l0, GJ/l0³, S_b(EIy), S_b(EIz)),
     /// S_b(EI) = (EI/l0³)[[4, −2], [−2, 4]] (σ [N] per ε [m]).
     fn stiffness(&self, s: &mut [f64]) {
@@ -766,6 +776,24 @@ impl ElementModel for SpatialHinge {
     fn deformations_near<T: Scalar>(&self, x: &[T], reference: &[T], e: &mut [T]) {
         self.defs(x, reference[0].re(), e)
     }
+    /// e1 [rad]; e2, e3 [-] (sines, rad for small values); e4..e6 [m].
+    fn deformation_unit(&self, local: usize) -> &'static str {
+        if local < 3 {
+            "rad"
+        } else {
+            "m"
+        }
+    }
+    fn stress_unit(&self, local: usize) -> &'static str {
+        if local < 3 {
+            "N.m"
+        } else {
+            "N"
+        }
+    }
+    fn validity_bound(&self, _local: usize) -> f64 {
+        0.5
+    }
     fn stiffness(&self, s: &mut [f64]) {
         s[..36].fill(0.0);
         s[0] = self.spring;
@@ -822,6 +850,15 @@ impl ElementModel for EulerNorm {
     }
     fn directional_second<T: Scalar>(&self, _x: &[T], v: &[T], out: &mut [T]) {
         out[0] = v[0] * v[0] + v[1] * v[1] + v[2] * v[2] + v[3] * v[3];
+    }
+    fn deformation_unit(&self, _local: usize) -> &'static str {
+        "1"
+    }
+    fn stress_unit(&self, _local: usize) -> &'static str {
+        "1"
+    }
+    fn validity_bound(&self, _local: usize) -> f64 {
+        0.5
     }
     fn stiffness(&self, s: &mut [f64]) {
         s[0] = 0.0;

@@ -47,7 +47,7 @@
 
 use std::path::Path;
 
-use crate::engine::element::ElementKind;
+use crate::engine::element::ElementModel;
 use crate::engine::model::DofKind;
 use crate::engine::scene::MechanismScene;
 use crate::mat::MatValue;
@@ -295,9 +295,10 @@ impl Linearization {
             name,
             unit: unit.to_string(),
         };
-        let elem_unit = |k: usize| match mech.elements()[dofs[k].element.0].kind {
-            ElementKind::PlanarBeam(_) => "N",
-            ElementKind::PlanarHinge(_) => "N.m",
+        let elem_unit = |k: usize| {
+            mech.elements()[dofs[k].element.0]
+                .kind
+                .stress_unit(dofs[k].local)
         };
         let dof_list = dofs
             .iter()
@@ -305,10 +306,9 @@ impl Linearization {
                 let el = &mech.elements()[d.element.0].name;
                 let unit = match d.kind {
                     DofKind::Joint { .. } => "rad",
-                    DofKind::Flexible => match mech.elements()[d.element.0].kind {
-                        ElementKind::PlanarBeam(_) => "m",
-                        ElementKind::PlanarHinge(_) => "rad",
-                    },
+                    DofKind::Flexible => {
+                        mech.elements()[d.element.0].kind.deformation_unit(d.local)
+                    }
                 };
                 named(
                     format!("{} ({el}, deformation {})", d.name, d.local + 1),

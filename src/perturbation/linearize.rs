@@ -31,7 +31,7 @@ use std::fmt;
 use std::sync::Arc;
 
 use crate::engine::dynamics::{Directional, Evaluator, Inputs};
-use crate::engine::element::{ElementKind, ElementModel};
+use crate::engine::element::ElementModel;
 use crate::engine::model::{DefKind, DofKind, Mechanism};
 use crate::engine::scene::{JointDrive, MechanismScene};
 use crate::engine::trajectory::Trajectory;
@@ -566,13 +566,7 @@ pub fn validity_bounds(mech: &Mechanism) -> Vec<f64> {
         .iter()
         .map(|d| match d.kind {
             DofKind::Joint { .. } => std::f64::consts::PI,
-            DofKind::Flexible => match &mech.elements()[d.element.0].kind {
-                ElementKind::PlanarBeam(b) => 0.5 * b.l0,
-                ElementKind::SpatialBeam(b) => 0.5 * b.l0,
-                ElementKind::PlanarHinge(_)
-                | ElementKind::SpatialHinge(_)
-                | ElementKind::EulerNorm(_) => 0.5,
-            },
+            DofKind::Flexible => mech.elements()[d.element.0].kind.validity_bound(d.local),
         })
         .collect()
 }

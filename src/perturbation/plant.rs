@@ -52,7 +52,7 @@ use model_description::{
     Variable,
 };
 
-use crate::engine::element::ElementKind;
+use crate::engine::element::ElementModel;
 use crate::engine::integrate::{
     MatrixPoint, NewtonOptions, SimError, Simulator, State as SimState,
 };
@@ -209,11 +209,7 @@ impl MechanismModel {
             .dofs()
             .iter()
             .filter(|d| d.kind == DofKind::Flexible)
-            .map(|d| match mech.elements()[d.element.0].kind {
-                ElementKind::PlanarBeam(_) | ElementKind::SpatialBeam(_) => "N",
-                ElementKind::PlanarHinge(_) | ElementKind::SpatialHinge(_) => "N.m",
-                ElementKind::EulerNorm(_) => "1",
-            })
+            .map(|d| mech.elements()[d.element.0].kind.stress_unit(d.local))
             .collect();
         let n_act = mech.n_actuators();
         let n_flex = sigma_units.len();
