@@ -10,7 +10,7 @@ use flexplant::engine::dynamics::{
     geometric_stiffness_hessian_form, stiffness_split, tangent, Evaluator, Inputs, Tangent,
     TangentWork,
 };
-use flexplant::engine::element::{DefUnit, ElementModel, PlanarBeam, PlanarHinge};
+use flexplant::engine::element::{ElementModel, PlanarBeam, PlanarHinge};
 use flexplant::engine::kinematics::KinematicsWork;
 use flexplant::engine::model::{
     BeamProps, DefClass, MassModel, Mechanism, MechanismBuilder, Motion,
@@ -154,9 +154,9 @@ fn hinge_derivatives_match_central_differences() {
 #[test]
 fn planar_elements_state_units_bounds_joint_axis_and_configuration_mass() {
     let b = beam();
-    assert!((0..3).all(|i| b.deformation_unit(i) == DefUnit::Length));
-    assert_eq!(b.deformation_unit(0).stress_symbol(), "N");
-    assert_eq!(b.flexible_bound(1), 0.4);
+    assert!((0..3).all(|i| b.deformation_unit(i) == "m"));
+    assert_eq!(b.stress_unit(0), "N");
+    assert_eq!(b.validity_bound(1), 0.4);
     assert_eq!(b.joint_rotation(), None);
     assert!(b.has_configuration_mass(MassModel::Cubic));
     assert!(!b.has_configuration_mass(MassModel::Consistent));
@@ -171,9 +171,9 @@ fn planar_elements_state_units_bounds_joint_axis_and_configuration_mass() {
         spring: 1.0,
         damping: 0.0,
     };
-    assert_eq!(h.deformation_unit(0), DefUnit::Angle);
-    assert_eq!(h.deformation_unit(0).stress_symbol(), "N.m");
-    assert_eq!(h.deformation_unit(2), DefUnit::Length);
+    assert_eq!(h.deformation_unit(0), "rad");
+    assert_eq!(h.stress_unit(0), "N.m");
+    assert_eq!(h.deformation_unit(2), "m");
     assert_eq!(h.joint_rotation(), Some((0, [0.0, 0.0, 1.0])));
     assert!(!h.has_configuration_mass(MassModel::Cubic));
 }

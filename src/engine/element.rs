@@ -60,6 +60,15 @@ pub trait ElementModel {
     fn directional_second<T: Scalar>(&self, x: &[T], v: &[T], out: &mut [T]) {
         ad_directional_second(self, x, v, out)
     }
+    /// Unit of deformation `local` (e.g. "m", "rad").
+    fn deformation_unit(&self, local: usize) -> &'static str;
+    /// Unit of the stress σ conjugate to deformation `local` (σ·ε is work
+    /// [J]: "N" for an ε in m, "N.m" for an angle).
+    fn stress_unit(&self, local: usize) -> &'static str;
+    /// Half-width of deformation `local` beyond which a first-order
+    /// perturbation about zero is meaningless (for beams 0.5 l0: bending
+    /// parameters ε = l0 θ with |θ| ≤ 0.5 rad; for hinge angles 0.5 rad).
+    fn validity_bound(&self, local: usize) -> f64;
     /// Stiffness S (σ = S ε), `n_defs × n_defs`.
     fn stiffness(&self, s: &mut [f64]);
     /// Deformation damping S_d (σ_d = S_d ε̇), `n_defs × n_defs`.
@@ -77,11 +86,6 @@ pub trait ElementModel {
     fn has_configuration_mass(&self, _model: MassModel) -> bool {
         false
     }
-    /// The physical kind of deformation `i` (its unit and its stress's).
-    fn deformation_unit(&self, i: usize) -> DefUnit;
-    /// Half-range [m or rad] of flexible deformation `i` beyond which a
-    /// first-order (perturbation) model of it is meaningless.
-    fn flexible_bound(&self, i: usize) -> f64;
     /// The large relative rotation of a hinge: (local deformation index,
     /// unit rotation axis, global, in the initial configuration). None for
     /// elements without one (beams, pseudo-elements).
@@ -296,35 +300,6 @@ pub(crate) fn two_node_translational_mass(
         m[n * (q + a) + q + a] = d;
         m[n * a + q + a] = o;
         m[n * (q + a) + a] = o;
-    }
-}
-
-/// The physical kind of one deformation.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum DefUnit {
-    /// A length [m]; its stress is a force [N].
-    Length,
-    /// An angle [rad]; its stress is a moment [N m].
-    Angle,
-    /// A pure number (a normalisation); its stress is a work [N m].
-    Number,
-}
-
-impl DefUnit {
-    /// The unit symbol of the deformation (FMI style: `m`, `rad`, ``).
-    pub fn symbol(self) -> &'static str {
-        match self {
-            DefUnit::Length => "m",
-            DefUnit::Angle => "rad",
-            DefUnit::Number => "",
-        }
-    }
-    /// The unit symbol of its stress resultant σ (`N`, `N.m`).
-    pub fn stress_symbol(self) -> &'static str {
-        match self {
-            DefUnit::Length => "N",
-            DefUnit::Angle | DefUnit::Number => "N.m",
-        }
     }
 }
 
@@ -556,6 +531,15 @@ impl ElementModel for PlanarBeam {
             *o = s;
         }
     }
+    fn deformation_unit(&self, _local: usize) -> &'static str {
+        "m"
+    }
+    fn stress_unit(&self, _local: usize) -> &'static str {
+        "N"
+    }
+    fn validity_bound(&self, _local: usize) -> f64 {
+        0.5 * self.l0
+    }
     /// S = [[EA/l0, 0, 0], [0, 4EI/l0³, −2EI/l0³], [0, −2EI/l0³, 4EI/l0³]].
     fn stiffness(&self, s: &mut [f64]) {
         let l0 = self.l0;
@@ -598,14 +582,6 @@ impl ElementModel for PlanarBeam {
     /// configuration.
     fn has_configuration_mass(&self, model: MassModel) -> bool {
         model == MassModel::Cubic
-    }
-    /// All three deformations are lengths (ε2, ε3 = l0 θ).
-    fn deformation_unit(&self, _i: usize) -> DefUnit {
-        DefUnit::Length
-    }
-    /// 0.5 l0 (bending parameters ε = l0 θ: |θ| ≤ 0.5 rad).
-    fn flexible_bound(&self, _i: usize) -> f64 {
-        0.5 * self.l0
     }
     /// Cubic consistent mass: ρA l0 Σ_g w_g J_gᵀ (J_g a + vᵀD²r_g v − g),
     /// J_g = ∂r(ξ_g)/∂x, the convective term from a second-order jet along v.
@@ -678,6 +654,23 @@ impl ElementModel for PlanarHinge {
     fn directional_second<T: Scalar>(&self, _x: &[T], _v: &[T], out: &mut [T]) {
         out[..3].fill(T::zero());
     }
+    fn deformation_unit(&self, local: usize) -> &'static str {
+        if local == 0 {
+            "rad"
+        } else {
+            "m"
+        }
+    }
+    fn stress_unit(&self, local: usize) -> &'static str {
+        if local == 0 {
+            "N.m"
+        } else {
+            "N"
+        }
+    }
+    fn validity_bound(&self, _local: usize) -> f64 {
+        0.5
+    }
     fn stiffness(&self, s: &mut [f64]) {
         s[..9].fill(0.0);
         s[0] = self.spring;
@@ -691,18 +684,6 @@ impl ElementModel for PlanarHinge {
     }
     fn gravity_load(&self, _model: MassModel, _g: [f64; 3], f: &mut [f64]) {
         f[..6].fill(0.0);
-    }
-    /// The relative rotation is an angle, the two offsets lengths.
-    fn deformation_unit(&self, i: usize) -> DefUnit {
-        if i == 0 {
-            DefUnit::Angle
-        } else {
-            DefUnit::Length
-        }
-    }
-    /// 0.5 rad on the relative rotation.
-    fn flexible_bound(&self, _i: usize) -> f64 {
-        0.5
     }
     /// The relative rotation about the plane's normal z.
     fn joint_rotation(&self) -> Option<(usize, [f64; 3])> {
@@ -755,6 +736,15 @@ impl ElementModel for ElementKind {
     fn directional_second<T: Scalar>(&self, x: &[T], v: &[T], out: &mut [T]) {
         dispatch!(self, e => e.directional_second(x, v, out))
     }
+    fn deformation_unit(&self, local: usize) -> &'static str {
+        dispatch!(self, e => e.deformation_unit(local))
+    }
+    fn stress_unit(&self, local: usize) -> &'static str {
+        dispatch!(self, e => e.stress_unit(local))
+    }
+    fn validity_bound(&self, local: usize) -> f64 {
+        dispatch!(self, e => e.validity_bound(local))
+    }
     fn stiffness(&self, s: &mut [f64]) {
         dispatch!(self, e => e.stiffness(s))
     }
@@ -769,12 +759,6 @@ impl ElementModel for ElementKind {
     }
     fn has_configuration_mass(&self, model: MassModel) -> bool {
         dispatch!(self, e => e.has_configuration_mass(model))
-    }
-    fn deformation_unit(&self, i: usize) -> DefUnit {
-        dispatch!(self, e => e.deformation_unit(i))
-    }
-    fn flexible_bound(&self, i: usize) -> f64 {
-        dispatch!(self, e => e.flexible_bound(i))
     }
     fn joint_rotation(&self) -> Option<(usize, [f64; 3])> {
         dispatch!(self, e => e.joint_rotation())

@@ -31,7 +31,7 @@ use std::f64::consts::PI;
 use std::fmt;
 
 use super::element::{
-    centerline_energy, centerline_inertia_force, two_node_translational_mass, DefUnit, ElementModel,
+    centerline_energy, centerline_inertia_force, two_node_translational_mass, ElementModel,
 };
 use super::model::MassModel;
 use super::scalar::{Jet, Scalar};
@@ -547,6 +547,16 @@ impl ElementModel for SpatialBeam {
         e[4] = e5;
         e[5] = e6;
     }
+    /// All six are lengths (torsion and bending parameters scaled by l0).
+    fn deformation_unit(&self, _local: usize) -> &'static str {
+        "m"
+    }
+    fn stress_unit(&self, _local: usize) -> &'static str {
+        "N"
+    }
+    fn validity_bound(&self, _local: usize) -> f64 {
+        0.5 * self.l0
+    }
     /// S = blockdiag(EA/l0, GJ/l0³, S_b(EIy), S_b(EIz)),
     /// S_b(EI) = (EI/l0³)[[4, −2], [−2, 4]] (σ [N] per ε [m]).
     fn stiffness(&self, s: &mut [f64]) {
@@ -597,14 +607,6 @@ impl ElementModel for SpatialBeam {
         (model == MassModel::Cubic && self.props.rho_a != 0.0)
             || !self.node_inertia(0).is_zero()
             || !self.node_inertia(1).is_zero()
-    }
-    /// All six deformations are lengths (ε2..ε6 = l0 × angle).
-    fn deformation_unit(&self, _i: usize) -> DefUnit {
-        DefUnit::Length
-    }
-    /// 0.5 l0 (ε = l0 θ: |θ| ≤ 0.5 rad).
-    fn flexible_bound(&self, _i: usize) -> f64 {
-        0.5 * self.l0
     }
     /// Rotary inertia at both nodes, always (M_λλ λ̈ + h_λ of
     /// [`SpatialBeam::node_inertia`]), plus for [`MassModel::Cubic`] the
@@ -784,6 +786,24 @@ impl ElementModel for SpatialHinge {
     fn deformations_near<T: Scalar>(&self, x: &[T], reference: &[T], e: &mut [T]) {
         self.defs(x, reference[0].re(), e)
     }
+    /// e1 [rad]; e2, e3 [-] (sines, rad for small values); e4..e6 [m].
+    fn deformation_unit(&self, local: usize) -> &'static str {
+        if local < 3 {
+            "rad"
+        } else {
+            "m"
+        }
+    }
+    fn stress_unit(&self, local: usize) -> &'static str {
+        if local < 3 {
+            "N.m"
+        } else {
+            "N"
+        }
+    }
+    fn validity_bound(&self, _local: usize) -> f64 {
+        0.5
+    }
     fn stiffness(&self, s: &mut [f64]) {
         s[..36].fill(0.0);
         s[0] = self.spring;
@@ -797,18 +817,6 @@ impl ElementModel for SpatialHinge {
     }
     fn gravity_load(&self, _model: MassModel, _g: [f64; 3], f: &mut [f64]) {
         f[..14].fill(0.0);
-    }
-    /// e1 and the bending angles e2, e3 are angles, e4..e6 lengths.
-    fn deformation_unit(&self, i: usize) -> DefUnit {
-        if i < 3 {
-            DefUnit::Angle
-        } else {
-            DefUnit::Length
-        }
-    }
-    /// 0.5 rad on the angles (0.5 m on the offsets, which are rigid).
-    fn flexible_bound(&self, _i: usize) -> f64 {
-        0.5
     }
     /// e1 about the axis, given in node p's body frame (`a_p`).
     fn joint_rotation(&self) -> Option<(usize, [f64; 3])> {
@@ -857,6 +865,15 @@ impl ElementModel for EulerNorm {
     fn directional_second<T: Scalar>(&self, _x: &[T], v: &[T], out: &mut [T]) {
         out[0] = v[0] * v[0] + v[1] * v[1] + v[2] * v[2] + v[3] * v[3];
     }
+    fn deformation_unit(&self, _local: usize) -> &'static str {
+        "1"
+    }
+    fn stress_unit(&self, _local: usize) -> &'static str {
+        "1"
+    }
+    fn validity_bound(&self, _local: usize) -> f64 {
+        0.5
+    }
     fn stiffness(&self, s: &mut [f64]) {
         s[0] = 0.0;
     }
@@ -872,14 +889,6 @@ impl ElementModel for EulerNorm {
     /// The node's point inertia, if any, depends on λ.
     fn has_configuration_mass(&self, _model: MassModel) -> bool {
         !self.inertia.is_zero()
-    }
-    /// e_n is a pure number.
-    fn deformation_unit(&self, _i: usize) -> DefUnit {
-        DefUnit::Number
-    }
-    /// Never flexible (always rigid); 0.5 as for the angles.
-    fn flexible_bound(&self, _i: usize) -> f64 {
-        0.5
     }
     /// M_λλ λ̈ + h_λ of the node's `inertia` (any mass model).
     fn inertia_force<T: Scalar>(
