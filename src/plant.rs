@@ -42,26 +42,43 @@ pub enum StepError {
     Diverged { time: f64, message: String },
 }
 
+/// The most sub-steps one communication step may take: the bound on the work
+/// of one `fmi2DoStep` (h / maxStep ≤ 1e5). A longer step or a smaller
+/// `maxStep` is refused before anything is integrated.
+pub const MAX_SUBSTEPS: f64 = 1e5;
+
+/// Check a `maxStep` [s] value where it is set (`fmi2SetReal`, the scene):
+/// positive and finite. (Its size relative to the communication step is
+/// checked per step by [`substep_plan`]: at most [`MAX_SUBSTEPS`].)
+pub fn check_max_step(max_step: f64) -> Result<(), String> {
+    if max_step > 0.0 && max_step.is_finite() {
+        Ok(())
+    } else {
+        Err(format!(
+            "maxStep = {max_step} s must be positive and finite"
+        ))
+    }
+}
+
 /// The sub-step plan of one communication step: `n = ceil(h / max_step)`
 /// equal sub-steps of `h / n` (so the last lands exactly on t + h).
 ///
 /// Errors (`StepError::Input`, nothing integrated): `max_step` [s] or `h` [s]
-/// not positive and finite, `t` not finite, or more than 1e8 sub-steps.
+/// not positive and finite, `t` not finite, or more than [`MAX_SUBSTEPS`]
+/// sub-steps.
 pub fn substep_plan(t: f64, h: f64, max_step: f64) -> Result<(usize, f64), StepError> {
-    if !(max_step > 0.0 && max_step.is_finite()) {
-        return Err(StepError::Input(format!(
-            "parameter maxStep = {max_step} s must be positive and finite"
-        )));
-    }
+    check_max_step(max_step).map_err(|m| StepError::Input(format!("parameter {m}")))?;
     if !(h > 0.0 && h.is_finite() && t.is_finite()) {
         return Err(StepError::Input(format!(
             "communication step h = {h} s at t = {t} s must be positive and finite"
         )));
     }
     let n_sub = crate::ltv::LtvInstance::substeps(h, max_step);
-    if n_sub > 1e8 {
+    if n_sub > MAX_SUBSTEPS {
         return Err(StepError::Input(format!(
-            "communication step h = {h} s needs {n_sub} sub-steps of maxStep = {max_step} s (more than 1e8)"
+            "communication step h = {h} s needs {n_sub:.0} sub-steps of maxStep = {max_step} s, \
+             more than the limit of {MAX_SUBSTEPS:.0} sub-steps per fmi2DoStep \
+             (use a shorter communication step or a larger maxStep)"
         )));
     }
     let n = n_sub as usize;
@@ -98,6 +115,15 @@ pub trait PlantModel: Send + Sync {
     /// A short HTML fragment for documentation/index.html: what the FMU models.
     fn documentation(&self) -> String {
         String::new()
+    }
+
+    /// Why `value` is not acceptable for the parameter or input at value
+    /// reference `vr`, if it is not (beyond the FMI layer's own checks:
+    /// finite Reals, enumeration items). Called where the value is set
+    /// (`fmi2SetReal`/`fmi2SetInteger`/`fmi2SetBoolean`, all-or-nothing) and
+    /// on every parameter and input of a deserialised FMU state.
+    fn check_value(&self, _vr: usize, _value: f64) -> Result<(), String> {
+        Ok(())
     }
 }
 

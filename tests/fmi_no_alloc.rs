@@ -110,7 +110,7 @@ fn set_step_get_allocate_nothing() {
     let scene = flexplant::scene::Scene::load(&res.join("scene.toml")).unwrap();
     let model = flexplant::scene::build_plant(&scene).unwrap();
     let desc = flexplant::fmi::describe(&*model);
-    let guid = CString::new(desc.guid().unwrap()).unwrap();
+    let guid = CString::new(flexplant::fmi::guid_and_xml(&*model, &scene).unwrap().0).unwrap();
     let vr_u = desc
         .variables
         .iter()

@@ -66,7 +66,7 @@ fn main() {
         std::fs::copy(dir.join(&f), to).unwrap();
     }
     let uri = CString::new(format!("file://{}", res.display())).unwrap();
-    let guid = CString::new(desc.guid().unwrap()).unwrap();
+    let guid = CString::new(flexplant::fmi::guid_and_xml(&*model, &scene).unwrap().0).unwrap();
     let cb = Fmi2CallbackFunctions {
         logger: None,
         allocate_memory: None,

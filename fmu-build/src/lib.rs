@@ -3,7 +3,9 @@
 //! The FMU's `modelDescription.xml` is written from
 //! `flexplant::fmi::describe(model)`, the same description the binary's
 //! `fmi2Instantiate` rebuilds from `resources/scene.toml` to check the GUID,
-//! so XML and binary always agree.
+//! so XML and binary always agree. The GUID fingerprints the description and
+//! the resources (scene text and data files, `flexplant::fmi::guid_and_xml`):
+//! FMUs of scenes that differ in physics have different GUIDs.
 //!
 //! Layout: `modelDescription.xml`, `binaries/linux64/flexplant.so`,
 //! `resources/scene.toml` + every file of
@@ -98,8 +100,7 @@ pub fn collect(scene_path: &Path, lib_path: &Path) -> Result<FmuContents, BuildE
     let scene = Scene::load(scene_path).map_err(|e| err(e.to_string()))?;
     let model = build_plant(&scene).map_err(|e| err(e.to_string()))?;
     let description = flexplant::fmi::describe(&*model);
-    let (guid, xml) = description
-        .to_xml_with_guid()
+    let (guid, xml) = flexplant::fmi::guid_and_xml(&*model, &scene)
         .map_err(|e| err(format!("{}: {e}", scene_path.display())))?;
     let read =
         |p: &Path| std::fs::read(p).map_err(|e| err(format!("{}: cannot read: {e}", p.display())));

@@ -275,3 +275,16 @@ fn fnv1a_128_matches_reference_vectors() {
     assert_eq!(fnv1a_128(b""), 0x6c62272e07bb014262b821756295c58d);
     assert_eq!(fnv1a_128(b"a"), 0xd228cb696f1a8caf78912b704e4a8964);
 }
+
+#[test]
+fn the_guid_changes_with_the_resources_and_not_without() {
+    let md = good();
+    let a = md.guid_with_resources(b"scene EI = 3025").unwrap();
+    let b = md.guid_with_resources(b"scene EI = 30").unwrap();
+    assert_ne!(a, b);
+    assert_eq!(a, md.guid_with_resources(b"scene EI = 3025").unwrap());
+    assert_eq!(md.guid_with_resources(&[]).unwrap(), md.guid().unwrap());
+    let (g, xml) = md.to_xml_with_resources(b"scene EI = 30").unwrap();
+    assert_eq!(g, b);
+    assert!(xml.contains(&format!(r#"guid="{b}""#)));
+}

@@ -126,14 +126,33 @@ impl ModelDescription {
 
     /// The GUID of this description: FNV-1a-128 of the XML written with a
     /// placeholder GUID, as `{8-4-4-4-12}`. Any change of content changes it.
+    /// (= [`ModelDescription::guid_with_resources`] of no resources.)
     pub fn guid(&self) -> Result<String, DescriptionError> {
-        let xml = self.to_xml(GUID_PLACEHOLDER)?;
-        Ok(format_guid(fnv1a_128(xml.as_bytes())))
+        self.guid_with_resources(&[])
+    }
+
+    /// The GUID of this description and the resources it was built from:
+    /// FNV-1a-128 of the XML written with a placeholder GUID followed by
+    /// `resources` (a fingerprint of the files the plant reads), as
+    /// `{8-4-4-4-12}`. A change of either changes it.
+    pub fn guid_with_resources(&self, resources: &[u8]) -> Result<String, DescriptionError> {
+        let mut bytes = self.to_xml(GUID_PLACEHOLDER)?.into_bytes();
+        bytes.extend_from_slice(resources);
+        Ok(format_guid(fnv1a_128(&bytes)))
     }
 
     /// The XML with its own content GUID: `(guid, xml)`.
     pub fn to_xml_with_guid(&self) -> Result<(String, String), DescriptionError> {
-        let guid = self.guid()?;
+        self.to_xml_with_resources(&[])
+    }
+
+    /// The XML with the GUID of [`ModelDescription::guid_with_resources`]:
+    /// `(guid, xml)`.
+    pub fn to_xml_with_resources(
+        &self,
+        resources: &[u8],
+    ) -> Result<(String, String), DescriptionError> {
+        let guid = self.guid_with_resources(resources)?;
         let xml = self.to_xml(&guid)?;
         Ok((guid, xml))
     }

@@ -221,7 +221,11 @@ unsafe fn instantiate(
         Ok(m) => m,
         Err(e) => return fail(&log, format!("cannot build the plant: {e}")),
     };
-    match Instance::new(log, model, &guid) {
+    let resources = match super::resource_fingerprint(&scene) {
+        Ok(r) => r,
+        Err(e) => return fail(&log, format!("cannot read the resources: {e}")),
+    };
+    match Instance::new(log, model, &resources, &guid) {
         Ok(inst) => {
             if inst.log.wants(Category::Calls) {
                 inst.log.emit(

@@ -29,6 +29,44 @@ pub fn describe(model: &dyn PlantModel) -> ModelDescription {
     d
 }
 
+/// The fingerprint of the resources an FMU of `scene` is built from: the
+/// scene text and every file of [`crate::scene::resource_files`] (by its
+/// relative path and bytes), FNV-1a-128 as 16 bytes. Part of the GUID
+/// ([`ModelDescription::guid_with_resources`]): FMUs of scenes that differ
+/// in anything (physics, trajectory, data) have different GUIDs, and an FMU
+/// state of one is refused by the other. Error: a resource file that cannot
+/// be read (naming it).
+pub fn resource_fingerprint(scene: &crate::scene::Scene) -> Result<[u8; 16], String> {
+    let mut bytes = Vec::new();
+    let mut add = |name: &str, content: &[u8]| {
+        for part in [name.as_bytes(), content] {
+            bytes.extend_from_slice(&(part.len() as u64).to_le_bytes());
+            bytes.extend_from_slice(part);
+        }
+    };
+    add("scene.toml", scene.text.as_bytes());
+    for r in crate::scene::resource_files(scene).map_err(|e| e.to_string())? {
+        let path = scene.resolve(&r);
+        let content =
+            std::fs::read(&path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+        add(&r, &content);
+    }
+    Ok(model_description::fnv1a_128(&bytes).to_le_bytes())
+}
+
+/// The GUID and `modelDescription.xml` of the FMU of `scene` with plant
+/// `model` ([`describe`] + [`resource_fingerprint`]): what `fmu-build` writes
+/// and `fmi2Instantiate` expects.
+pub fn guid_and_xml(
+    model: &dyn PlantModel,
+    scene: &crate::scene::Scene,
+) -> Result<(String, String), String> {
+    let fp = resource_fingerprint(scene)?;
+    describe(model)
+        .to_xml_with_resources(&fp)
+        .map_err(|e| e.to_string())
+}
+
 const INSTANCE_MAGIC: u64 = 0x464c_5850_494e_5354; // "FLXPINST"
 
 /// Base type as seen through the Get/Set functions (Enumeration via Integer).
@@ -84,18 +122,25 @@ pub struct Instance {
     /// `Some` slot of this registry.
     snapshots: Vec<Option<Box<Snapshot>>>,
     scratch: Vec<f64>,
+    /// `values` at the start of the current `fmi2DoStep` (preallocated).
+    before: Vec<f64>,
+    /// Value references of the Real outputs and locals (what the plant
+    /// computes).
+    computed: Vec<usize>,
 }
 
 impl Instance {
-    /// A fresh instance of `model`, after checking the importer's GUID
-    /// against the description's.
+    /// A fresh instance of `model` built from resources with fingerprint
+    /// `resources` ([`resource_fingerprint`]; empty for a plant without
+    /// files), after checking the importer's GUID against the description's.
     pub fn new(
         log: Log,
         model: Arc<dyn PlantModel>,
+        resources: &[u8],
         given_guid: &str,
     ) -> Result<Instance, (Log, String)> {
         let desc = describe(&*model);
-        let guid = match desc.guid() {
+        let guid = match desc.guid_with_resources(resources) {
             Ok(g) => g,
             Err(e) => return Err((log, format!("the plant's description is invalid: {e}"))),
         };
@@ -125,6 +170,17 @@ impl Instance {
             init_dirty: true,
             snapshots: Vec::new(),
             scratch: Vec::new(),
+            before: vec![0.0; desc.variables.len()],
+            computed: desc
+                .variables
+                .iter()
+                .enumerate()
+                .filter(|(_, v)| {
+                    v.kind == Kind::Real
+                        && matches!(v.causality, Causality::Output | Causality::Local)
+                })
+                .map(|(i, _)| i)
+                .collect(),
             desc,
             guid,
             model,
@@ -371,6 +427,43 @@ impl Instance {
         })
     }
 
+    /// Why `x` is not a valid value of variable `i`, if it is not: a Real
+    /// must be finite, an enumeration an item, and a parameter or input must
+    /// pass the plant's own check ([`PlantModel::check_value`], e.g. maxStep
+    /// > 0). The one rule for `fmi2Set*` and deserialised states.
+    fn bad_value(&self, i: usize, x: f64) -> Option<String> {
+        let v = &self.desc.variables[i];
+        let kind_problem = match &v.kind {
+            Kind::Real if !x.is_finite() => Some(format!("{} must be finite but was {x}", v.name)),
+            Kind::Enumeration(t) => {
+                let n = self
+                    .desc
+                    .enumerations
+                    .iter()
+                    .find(|e| &e.name == t)
+                    .map_or(0, |e| e.items.len());
+                (!(x >= 1.0 && x <= n as f64 && x.fract() == 0.0))
+                    .then(|| format!("{} must be an item of {t} (1..={n}) but was {x}", v.name))
+            }
+            Kind::Integer if !(x.fract() == 0.0 && x.abs() <= i32::MAX as f64) => {
+                Some(format!("{} must be an Integer but was {x}", v.name))
+            }
+            Kind::Boolean if !(x == 0.0 || x == 1.0) => {
+                Some(format!("{} must be a Boolean (0 or 1) but was {x}", v.name))
+            }
+            _ => None,
+        };
+        if kind_problem.is_some() {
+            return kind_problem;
+        }
+        if matches!(v.causality, Causality::Parameter | Causality::Input) {
+            if let Err(m) = self.model.check_value(i, x) {
+                return Some(format!("{} = {x} refused: {m}", v.name));
+            }
+        }
+        None
+    }
+
     /// Write `vrs` of type `want` from `value(k)`: all-or-nothing (every
     /// reference, permission and value is checked before anything is stored).
     pub fn set(&mut self, vrs: &[u32], want: VarType, value: impl Fn(usize) -> f64) -> Fmi2Status {
@@ -383,24 +476,7 @@ impl Instance {
             if let Some(msg) = self.may_not_set(v) {
                 return self.error(msg);
             }
-            let x = value(k);
-            let bad = match &v.kind {
-                Kind::Real if !x.is_finite() => {
-                    Some(format!("{} must be finite but was {x}", v.name))
-                }
-                Kind::Enumeration(t) => {
-                    let n = self
-                        .desc
-                        .enumerations
-                        .iter()
-                        .find(|e| &e.name == t)
-                        .map_or(0, |e| e.items.len());
-                    (x < 1.0 || x > n as f64)
-                        .then(|| format!("{} must be an item of {t} (1..={n}) but was {x}", v.name))
-                }
-                _ => None,
-            };
-            if let Some(msg) = bad {
+            if let Some(msg) = self.bad_value(i, value(k)) {
                 return self.error(msg);
             }
         }
@@ -439,8 +515,29 @@ impl Instance {
                 ));
             }
         }
+        if t_end == tc {
+            // a legal step too short to move t in floating point: nothing
+            // to integrate (the inputs are taken up by the next step)
+            return FMI2_OK;
+        }
+        self.before.copy_from_slice(&self.values);
         let mut sink = SolverSink(&self.log);
-        match self.plant.do_step(tc, hc, &mut self.values, &mut sink) {
+        let result = self.plant.do_step(tc, hc, &mut self.values, &mut sink);
+        let result = match result {
+            Ok(()) => match self.first_non_finite() {
+                // the safety net: never a non-finite output with fmi2OK
+                Some((i, x)) => Err(StepError::Diverged {
+                    time: tc,
+                    message: format!(
+                        "{} = {x} at t = {t_end} s is not finite",
+                        self.desc.variables[i].name
+                    ),
+                }),
+                None => Ok(()),
+            },
+            Err(e) => Err(e),
+        };
+        match result {
             Ok(()) => {
                 self.time = t_end;
                 self.last_successful_time = t_end;
@@ -448,14 +545,36 @@ impl Instance {
             }
             Err(StepError::Input(m)) => self.error(format!("the plant rejected its inputs: {m}")),
             Err(StepError::Diverged { time, message }) => {
+                // non-finite outputs left by the plant: back to tc's
+                let time = if self.first_non_finite().is_some() {
+                    tc
+                } else {
+                    time
+                };
                 self.terminated = true;
                 self.last_successful_time = time;
                 self.state = State::StepFailed;
+                if time == tc {
+                    // back at the communication point: the outputs there
+                    // are exactly those returned there (not the rolled-back
+                    // state combined with the rejected step's inputs)
+                    for &i in &self.computed {
+                        self.values[i] = self.before[i];
+                    }
+                }
                 self.discard(format!(
-                    "the plant diverged: {message}; last good time {time}, simulation terminated"
+                    "the plant diverged: {message}; last good time {time} s, simulation terminated"
                 ))
             }
         }
+    }
+
+    /// The first output or local (Real) that is not finite, with its value.
+    fn first_non_finite(&self) -> Option<(usize, f64)> {
+        self.computed
+            .iter()
+            .map(|&i| (i, self.values[i]))
+            .find(|(_, x)| !x.is_finite())
     }
 
     pub fn real_status(&mut self, kind: i32, value: &mut f64) -> Fmi2Status {
@@ -627,12 +746,65 @@ impl Instance {
     }
 
     pub fn deserialize(&mut self, bytes: &[u8], slot: &mut Fmi2FmuState) -> Fmi2Status {
-        match Snapshot::deserialize(bytes, &self.guid, self.values.len()) {
+        let checked = Snapshot::deserialize(bytes, &self.guid, self.values.len())
+            .and_then(|s| self.check_snapshot(&s).map(|()| s));
+        match checked {
             Ok(s) => {
                 *slot = self.store(s);
                 FMI2_OK
             }
             Err(e) => self.error(e),
         }
+    }
+
+    /// A deserialised state gets the checks of the values it carries where
+    /// they are set: a state code this FMU produces ([`Func::GetFmuState`]'s
+    /// states, never Fatal, StepInProgress or StepCanceled), finite times with
+    /// start ≤ time and start ≤ stop, every parameter and input as in
+    /// `fmi2Set*` ([`Instance::bad_value`]), finite outputs and locals, and a
+    /// finite plant state (the plant checks its structure itself when the
+    /// state is set).
+    fn check_snapshot(&self, s: &Snapshot) -> Result<(), String> {
+        let produced = Func::GetFmuState.is_allowed_in(s.state)
+            && !matches!(s.state, State::StepCanceled | State::StepInProgress);
+        if !produced {
+            return Err(format!(
+                "the state records the FMI state {}, which this FMU never saves",
+                s.state.name()
+            ));
+        }
+        let times = [
+            ("time", s.time),
+            ("startTime", s.start_time),
+            ("lastSuccessfulTime", s.last_successful_time),
+            ("stopTime", s.stop_time.unwrap_or(s.start_time)),
+        ];
+        if let Some((name, x)) = times.iter().find(|(_, x)| !x.is_finite()) {
+            return Err(format!("the state's {name} = {x} is not finite"));
+        }
+        if !(s.time >= s.start_time && s.stop_time.is_none_or(|st| st >= s.start_time)) {
+            return Err(format!(
+                "the state's times are inconsistent: startTime = {}, time = {}, stopTime = {:?}",
+                s.start_time, s.time, s.stop_time
+            ));
+        }
+        for (i, &x) in s.values.iter().enumerate() {
+            let v = &self.desc.variables[i];
+            let problem = if matches!(v.causality, Causality::Parameter | Causality::Input) {
+                self.bad_value(i, x)
+            } else {
+                (!x.is_finite()).then(|| format!("{} = {x} is not finite", v.name))
+            };
+            if let Some(m) = problem {
+                return Err(format!("the state's value of {m}"));
+            }
+        }
+        if let Some(k) = s.plant.iter().position(|x| !x.is_finite()) {
+            return Err(format!(
+                "the plant state holds a non-finite value ({} at position {k})",
+                s.plant[k]
+            ));
+        }
+        Ok(())
     }
 }

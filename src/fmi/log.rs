@@ -1,5 +1,13 @@
 //! Logging through the importer's `fmi2CallbackLogger`, filtered by the
 //! declared `<LogCategories>`.
+//!
+//! Contract: the reason of every fmi2Discard, fmi2Error and fmi2Fatal is
+//! always passed to the logger (categories `logStatusDiscard`,
+//! `logStatusError`, `logStatusFatal`), whatever `loggingOn` and
+//! `fmi2SetDebugLogging` say (the standard allows it; an importer with
+//! logging off, fmpy's default, would otherwise see a truncated run without
+//! a word). Only the debug categories (`logStatusWarning`, `logSolver`,
+//! `logCalls`) depend on `loggingOn` and the enabled categories.
 
 use super::abi::*;
 use crate::plant::SolverLog;
@@ -22,7 +30,7 @@ pub const LOG_CATEGORIES: [(&str, &str); 7] = [
     ("logStatusWarning", "Messages returned with fmi2Warning"),
     (
         "logStatusDiscard",
-        "Messages returned with fmi2Discard (e.g. a diverged step)",
+        "Messages returned with fmi2Discard (e.g. a diverged step; always logged)",
     ),
     (
         "logStatusError",
@@ -96,10 +104,13 @@ impl Log {
         }
     }
 
-    /// Whether a message of `cat` is passed on; errors and fatals always are.
+    /// Whether a message of `cat` is passed on; discards, errors and fatals
+    /// always are.
     pub fn wants(&self, cat: Category) -> bool {
-        matches!(cat, Category::StatusError | Category::StatusFatal)
-            || self.enabled & (cat.bit() | Category::All.bit()) != 0
+        matches!(
+            cat,
+            Category::StatusDiscard | Category::StatusError | Category::StatusFatal
+        ) || self.enabled & (cat.bit() | Category::All.bit()) != 0
     }
 
     /// Enable or disable categories (`None`: all of them).

@@ -21,7 +21,7 @@ mod log;
 pub mod state;
 pub mod uri;
 
-pub use instance::{describe, Instance};
+pub use instance::{describe, guid_and_xml, resource_fingerprint, Instance};
 pub use log::{Category, Log, LOG_CATEGORIES};
 
 #[cfg(test)]

@@ -194,7 +194,7 @@ impl Fmu {
         );
         let model: Arc<dyn PlantModel> = Arc::new(Osc);
         let guid = super::describe(&Osc).guid().unwrap();
-        let inst = Instance::new(log, model, &guid).ok().unwrap();
+        let inst = Instance::new(log, model, &[], &guid).ok().unwrap();
         Fmu {
             c: into_component(inst),
             lines,
@@ -543,7 +543,7 @@ fn debug_logging_filters_by_category_and_rejects_unknown_ones() {
 fn a_null_logger_does_not_crash() {
     let log = Log::new(None, null_mut(), "quiet", true);
     let guid = super::describe(&Osc).guid().unwrap();
-    let c = into_component(Instance::new(log, Arc::new(Osc), &guid).ok().unwrap());
+    let c = into_component(Instance::new(log, Arc::new(Osc), &[], &guid).ok().unwrap());
     unsafe {
         assert_eq!(fmi2DoStep(c, 0.0, 0.1, 1), FMI2_ERROR);
         fmi2FreeInstance(c);
@@ -555,7 +555,7 @@ fn a_null_logger_does_not_crash() {
 #[test]
 fn wrong_guid_is_refused_with_both_guids_named() {
     let log = Log::new(None, null_mut(), "x", false);
-    let Err((_, msg)) = Instance::new(log, Arc::new(Osc), "{nope}") else {
+    let Err((_, msg)) = Instance::new(log, Arc::new(Osc), &[], "{nope}") else {
         panic!("accepted a wrong GUID")
     };
     let guid = super::describe(&Osc).guid().unwrap();

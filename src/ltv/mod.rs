@@ -510,6 +510,16 @@ impl PlantModel for LtvModel {
         Box::new(LtvInstance::new(self))
     }
 
+    fn check_value(&self, vr: usize, x: f64) -> Result<(), String> {
+        if vr == self.layout.max_step {
+            crate::plant::check_max_step(x)
+        } else if vr == self.layout.rho_inf {
+            GenAlphaParams::from_rho_inf(x).map(|_| ())
+        } else {
+            Ok(())
+        }
+    }
+
     fn documentation(&self) -> String {
         let d = &self.data;
         let grid = if d.t.len() > 1 {
@@ -609,6 +619,8 @@ pub struct LtvInstance {
     layout: Layout,
     input_names: Vec<String>,
     stepper: GenAlpha,
+    /// ρ∞ of `stepper` [1]
+    rho_inf: f64,
     state: GenAlphaState,
     /// last good sub-step, for rollback
     good: GenAlphaState,
@@ -619,8 +631,8 @@ pub struct LtvInstance {
     y0: Vec<f64>,
 }
 
-/// Leading tag of a saved LTV state (format version 1).
-const STATE_TAG: f64 = 1.0e6 + 1.0;
+/// Leading tag of a saved LTV state (format version 2: with ρ∞).
+const STATE_TAG: f64 = 1.0e6 + 2.0;
 
 impl LtvInstance {
     fn new(model: &LtvModel) -> Self {
@@ -634,6 +646,7 @@ impl LtvInstance {
             layout: model.layout,
             input_names: model.inputs.iter().map(|s| s.name.clone()).collect(),
             stepper: GenAlpha::new(d.n, params),
+            rho_inf: model.rho_inf,
             good: state.clone(),
             state,
             u: vec![0.0; d.m],
@@ -702,6 +715,7 @@ impl PlantInstance for LtvInstance {
         if params != self.stepper.params() {
             self.stepper = GenAlpha::new(self.data.n, params);
         }
+        self.rho_inf = rho;
         self.stepper.reset_cache();
         self.read_inputs(values).map_err(PlantError::new)?;
         self.state.t = t0;
@@ -789,6 +803,9 @@ impl PlantInstance for LtvInstance {
         let s = &self.state;
         out.push(STATE_TAG);
         out.push(self.data.n as f64);
+        // the integrator's parameter: the state continues with it, also in
+        // an instance initialised with another rhoInf
+        out.push(self.rho_inf);
         out.push(s.t);
         out.extend_from_slice(&s.q);
         out.extend_from_slice(&s.qd);
@@ -798,16 +815,23 @@ impl PlantInstance for LtvInstance {
 
     fn restore_state(&mut self, state: &[f64]) -> Result<(), PlantError> {
         let n = self.data.n;
-        if state.len() != 3 + 4 * n || state[0] != STATE_TAG || state[1] != n as f64 {
+        if state.len() != 4 + 4 * n || state[0] != STATE_TAG || state[1] != n as f64 {
             return Err(PlantError::new(format!(
                 "not a saved state of this LTV plant (n = {n}): expected {} values starting with the LTV tag, got {}",
-                3 + 4 * n,
+                4 + 4 * n,
                 state.len()
             )));
         }
+        let params = GenAlphaParams::from_rho_inf(state[2])
+            .map_err(|m| PlantError::new(format!("saved rhoInf: {m}")))?;
+        if params != self.stepper.params() {
+            self.stepper = GenAlpha::new(n, params);
+        }
+        self.rho_inf = state[2];
+        self.stepper.reset_cache();
         let s = &mut self.state;
-        s.t = state[2];
-        let body = &state[3..];
+        s.t = state[3];
+        let body = &state[4..];
         s.q.copy_from_slice(&body[..n]);
         s.qd.copy_from_slice(&body[n..2 * n]);
         s.qdd.copy_from_slice(&body[2 * n..3 * n]);

@@ -152,6 +152,8 @@ pub struct Layout {
     pub u0: usize,
     /// `exactNominalOutputs` (appended last: earlier value references stay)
     pub exact_nominal: usize,
+    /// `maxDeviation` (appended after it)
+    pub max_deviation: usize,
     pub len: usize,
     pub n_act: usize,
     pub n_flex: usize,
@@ -246,7 +248,8 @@ impl MechanismModel {
             mee,
             u0,
             exact_nominal: u0 + n_act,
-            len: u0 + n_act + 1,
+            max_deviation: u0 + n_act + 1,
+            len: u0 + n_act + 2,
             n_act,
             n_flex,
             n_joints,
@@ -550,6 +553,14 @@ impl PlantModel for MechanismModel {
             None,
             1.0,
         ));
+        v.push(par(
+            "maxDeviation",
+            "validity bound of the deviations [1, a factor]: a step ends with fmi2Discard (naming time, DOF and value) when a deviation |dq_k| from the nominal motion exceeds maxDeviation times its bound b_k (pi rad for a joint, 0.5 rad for a flexible hinge, 0.5 l0 m for a beam deformation: bending angle 0.5 rad), in every fidelity; default 1, where the first-order model is meaningless",
+            Tunable,
+            Kind::Real,
+            Some("1"),
+            1.0,
+        ));
         debug_assert_eq!(v.len(), l.len);
         ModelDescription {
             model_name: self.scene.name.clone(),
@@ -607,6 +618,23 @@ impl PlantModel for MechanismModel {
         }
     }
 
+    fn check_value(&self, vr: usize, x: f64) -> Result<(), String> {
+        let l = self.layout;
+        if vr == l.max_step {
+            crate::plant::check_max_step(x)
+        } else if vr == l.rho_inf {
+            GenAlphaParams::from_rho_inf(x).map(|_| ())
+        } else if vr == l.max_deviation {
+            check_max_deviation(x)
+        } else if (l.kp..l.kp + l.n_act).contains(&vr) && x < 0.0 {
+            Err("a gain Kp must not be negative [N m/rad]".into())
+        } else if vr == l.grid && x <= 0.0 {
+            Err("grid must be positive [s]".into())
+        } else {
+            Ok(())
+        }
+    }
+
     fn instantiate(&self) -> Box<dyn PlantInstance> {
         Box::new(MechanismInstance {
             scene: self.scene.clone(),
@@ -653,6 +681,17 @@ impl PlantModel for MechanismModel {
     }
 }
 
+/// Check the parameter `maxDeviation` [1]: positive and finite.
+fn check_max_deviation(x: f64) -> Result<(), String> {
+    if x > 0.0 && x.is_finite() {
+        Ok(())
+    } else {
+        Err(format!(
+            "maxDeviation = {x} must be a positive, finite factor of the validity bounds"
+        ))
+    }
+}
+
 /// The configuration a core was built with.
 #[derive(Clone, Debug, PartialEq)]
 struct Key {
@@ -673,6 +712,43 @@ struct Nonlinear {
     /// Generalised forces on the DOFs: `sigma[j]` on the j-th flexible DOF.
     f_dof: Vec<f64>,
     reactions: Vec<f64>,
+    /// Workspace of the deviation check: q0(t), q̇0, q̈0 and δq = q − q0.
+    nominal_q: [Vec<f64>; 3],
+    dq: Vec<f64>,
+    /// The state at the start of the current sub-step.
+    good: SimState,
+}
+
+impl Nonlinear {
+    /// Keep the simulator's state as the last good one (no allocation).
+    fn keep_good(&mut self) {
+        let (g, s) = (&mut self.good, self.sim.state());
+        g.t = s.t;
+        for (d, v) in [
+            (&mut g.q, &s.q),
+            (&mut g.qd, &s.qd),
+            (&mut g.qdd, &s.qdd),
+            (&mut g.a, &s.a),
+            (&mut g.x, &s.x),
+            (&mut g.xd, &s.xd),
+        ] {
+            d.copy_from_slice(v);
+        }
+    }
+
+    /// The deviation δq = q − q0(t) of the simulator's state from the
+    /// nominal motion, checked against `maxDeviation` × the validity
+    /// bounds ([`Perturbation::deviation_violation`]). No allocation.
+    fn deviation_violation(&mut self, p: &Perturbation) -> Option<String> {
+        let st = self.sim.state();
+        let [q0, qd0, qdd0] = &mut self.nominal_q;
+        p.lin.nominal.eval(st.t, q0, qd0, qdd0);
+        for ((d, q), q0) in self.dq.iter_mut().zip(&st.q).zip(q0.iter()) {
+            *d = q - q0;
+        }
+        p.deviation_violation(&self.dq)
+            .map(|why| format!("nonlinear state at t = {} s: {why}", st.t))
+    }
 }
 
 impl Nonlinear {
@@ -774,6 +850,10 @@ pub struct MechanismInstance {
 
 /// Leading tag of a saved mechanism state (format version 1).
 const STATE_TAG: f64 = 1.0e6 + 4.0;
+
+/// The most grid points of the tables a restored state may ask for
+/// ((table end − t0) / grid; a bound on the allocation of a restore).
+const MAX_RESTORED_GRID_POINTS: f64 = 1e6;
 
 impl MechanismInstance {
     /// The common end of every saved state: the held inputs du, sigma and
@@ -993,6 +1073,7 @@ impl MechanismInstance {
                     }
                 }
                 sim.set_dof_springs(&kp_dof).map_err(|e| e.to_string())?;
+                let good = sim.state().clone();
                 Core::Nonlinear(Box::new((
                     pert,
                     Nonlinear {
@@ -1001,6 +1082,9 @@ impl MechanismInstance {
                         spring_ref: vec![0.0; n],
                         f_dof: vec![0.0; n],
                         reactions: vec![0.0; mech.n_prescribed()],
+                        nominal_q: [vec![0.0; n], vec![0.0; n], vec![0.0; n]],
+                        dq: vec![0.0; n],
+                        good,
                     },
                 )))
             }
@@ -1236,11 +1320,13 @@ impl PlantInstance for MechanismInstance {
         }
         let max_step = values[l.max_step];
         let (n_sub, h_sub) = substep_plan(t, h, max_step)?;
+        check_max_deviation(values[l.max_deviation]).map_err(StepError::Input)?;
         let jump = self.read_inputs(values).map_err(StepError::Input)?;
         let t_end = t + h;
         let Some(core) = self.core.as_mut() else {
             return Err(StepError::Input("the plant is not initialised".into()));
         };
+        core.pert_mut().set_bound_scale(values[l.max_deviation]);
         if let Core::Ami(a) = core {
             a.set_inputs(&self.du, &self.sigma);
             let r = a.step(t, h, max_step);
@@ -1318,10 +1404,22 @@ impl PlantInstance for MechanismInstance {
                         });
                         break;
                     }
+                    nl.keep_good();
                     if let Err(e) = advance(&mut nl.sim, t_next - t_now, 6) {
                         r = Err(StepError::Diverged {
                             time: t_now,
                             message: format!("nonlinear step to t = {t_next} s failed: {e}"),
+                        });
+                        break;
+                    }
+                    if let Some(why) = nl.deviation_violation(p) {
+                        let back = nl.sim.restore(&nl.good);
+                        r = Err(StepError::Diverged {
+                            time: t_now,
+                            message: match back {
+                                Ok(()) => why,
+                                Err(e) => format!("{why}; going back to t = {t_now} s: {e}"),
+                            },
                         });
                         break;
                     }
@@ -1388,8 +1486,10 @@ impl PlantInstance for MechanismInstance {
                 // the iteration matrix's point: bit-exact continuation
                 let mp = b.1.sim.matrix_point();
                 out.push(if mp.valid { 1.0 } else { 0.0 });
-                out.push(mp.t);
-                out.push(mp.h);
+                // (no matrix yet: t, h are NaN and unused; saved as 0 so
+                // that a saved state is all finite)
+                out.push(if mp.valid { mp.t } else { 0.0 });
+                out.push(if mp.valid { mp.h } else { 0.0 });
                 for v in [&mp.q, &mp.qd, &mp.qdd, &mp.x] {
                     out.extend_from_slice(v);
                 }
@@ -1441,6 +1541,20 @@ impl PlantInstance for MechanismInstance {
         let frozen = next("frozenModes")? != 0.0;
         if !(modes >= 1.0 && modes.fract() == 0.0 && modes <= 1e6) {
             return Err(bad("modes"));
+        }
+        // the checks of the parameters where they are set, and a bound on
+        // the tables the restore would build (a crafted grid or table end
+        // must not allocate without bound)
+        if GenAlphaParams::from_rho_inf(rho_inf).is_err()
+            || kp.iter().any(|k| !(k.is_finite() && *k >= 0.0))
+        {
+            return Err(bad("rhoInf or Kp out of range"));
+        }
+        let points = (t_last - t0) / grid;
+        if !(grid > 0.0 && t0.is_finite() && (0.0..=MAX_RESTORED_GRID_POINTS).contains(&points)) {
+            return Err(bad(&format!(
+                "grid = {grid} s, tables [{t0}, {t_last}] s: expected a positive grid and at most {MAX_RESTORED_GRID_POINTS:.0} grid points"
+            )));
         }
         let key = Key {
             fidelity,

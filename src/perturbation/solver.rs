@@ -223,6 +223,9 @@ pub struct Perturbation {
     kp_dof: Vec<f64>,
     active: Vec<usize>,
     bounds: Vec<f64>,
+    /// The parameter `maxDeviation` [1]: the bounds are `bound_scale`
+    /// times [`validity_bounds`].
+    bound_scale: f64,
     dof_names: Vec<String>,
     frame: Frame,
     stepper: GenAlpha,
@@ -287,6 +290,7 @@ impl Perturbation {
         let frame = Frame::new(&mech, &lin);
         let mut p = Perturbation {
             bounds: validity_bounds(&mech),
+            bound_scale: 1.0,
             dof_names: mech.dofs().iter().map(|d| d.name.clone()).collect(),
             stepper: GenAlpha::new(n, params),
             state: GenAlphaState::zeros(n),
@@ -461,22 +465,34 @@ impl Perturbation {
     }
 
     /// The first DOF of the state whose |δq| exceeds its validity bound
-    /// ([`validity_bounds`]: a diverging state), as a message; None if all
-    /// lie within.
+    /// ([`validity_bounds`] × `maxDeviation`: a diverging state), as a
+    /// message; None if all lie within.
     pub fn bound_violation(&self) -> Option<String> {
-        self.state
-            .q
-            .iter()
+        self.deviation_violation(&self.state.q)
+    }
+
+    /// [`Perturbation::bound_violation`] of any deviation δq (length n),
+    /// e.g. the nonlinear state minus the nominal one.
+    pub fn deviation_violation(&self, dq: &[f64]) -> Option<String> {
+        let s = self.bound_scale;
+        dq.iter()
             .enumerate()
-            .find(|(k, v)| v.is_nan() || v.abs() > self.bounds[*k])
+            .find(|(k, v)| v.is_nan() || v.abs() > s * self.bounds[*k])
             .map(|(k, v)| {
                 format!(
-                    "|{}| = {:.4} exceeds the bound {:.4} of the first-order perturbation",
+                    "|{}| = {:.4e} exceeds the bound {:.4} (maxDeviation = {s} times {:.4}) beyond which the first-order perturbation is meaningless",
                     self.dof_names[k],
                     v.abs(),
+                    s * self.bounds[k],
                     self.bounds[k]
                 )
             })
+    }
+
+    /// Set the parameter `maxDeviation` [1] (> 0): the validity bounds are
+    /// `scale` × [`validity_bounds`].
+    pub fn set_bound_scale(&mut self, scale: f64) {
+        self.bound_scale = scale;
     }
 
     /// "perturbation diverged in the step to t: why; what the stiffness
