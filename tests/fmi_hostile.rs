@@ -156,41 +156,6 @@ struct Fixture {
 unsafe impl Sync for Fixture {}
 unsafe impl Send for Fixture {}
 
-const LTV_SCENE: &str = r#"[plant]
-kind = "ltv"
-data = "osc.npz"
-name = "hostile_osc"
-description = "1-DOF oscillator, omega = 2 rad/s"
-[integrator]
-max_step = 1e-4
-[experiment]
-start_time = 0.0
-stop_time = 10.0
-step_size = 0.01
-[[inputs]]
-name = "force"
-unit = "N"
-[[outputs]]
-name = "x"
-unit = "m"
-"#;
-
-/// `examples/one_link/scene.toml` with 2 beam elements instead of 4 and
-/// t_end = 1 s instead of 30 s (the horizon of the nominal motion and the
-/// linearisation tables every initialisation computes), so that the ~250
-/// initialisations of this file stay cheap. Everything else is the example.
-fn one_link_scene() -> String {
-    let mut out = include_str!("../examples/one_link/scene.toml").to_string();
-    for (from, to) in [
-        ("\nelements = 4\n", "\nelements = 2\n"),
-        ("\nt_end = 30.0 ", "\nt_end = 1.0 "),
-    ] {
-        assert_eq!(out.matches(from).count(), 1, "{from:?} in one_link");
-        out = out.replace(from, to);
-    }
-    out
-}
-
 fn fixture(plant: Plant) -> &'static Fixture {
     static F: [OnceLock<Fixture>; 2] = [OnceLock::new(), OnceLock::new()];
     F[plant as usize].get_or_init(|| write_fixture(plant))
@@ -204,28 +169,7 @@ fn write_fixture(plant: Plant) -> Fixture {
     match plant {
         Plant::Ltv => {
             std::fs::write(res.join("scene.toml"), LTV_SCENE).unwrap();
-            use flexplant::npz::{write_npz, NpyArray};
-            let a = |shape: Vec<usize>, d: Vec<f64>| NpyArray::new(shape, d);
-            let t = a(vec![2], vec![0.0, 10.0]);
-            let m = a(vec![1, 1], vec![1.0]);
-            let c = a(vec![1, 1], vec![0.0]);
-            let k = a(vec![1, 1], vec![4.0]);
-            let b = a(vec![1, 1], vec![1.0]);
-            let cy = a(vec![1, 1], vec![1.0]);
-            let q0 = a(vec![1], vec![1.0]);
-            write_npz(
-                &res.join("osc.npz"),
-                &[
-                    ("t", &t),
-                    ("M", &m),
-                    ("C", &c),
-                    ("K", &k),
-                    ("B", &b),
-                    ("Cy", &cy),
-                    ("q0", &q0),
-                ],
-            )
-            .unwrap();
+            write_osc_npz(&res.join("osc.npz"));
         }
         Plant::Mechanism => std::fs::write(res.join("scene.toml"), one_link_scene()).unwrap(),
     }

@@ -545,8 +545,10 @@ impl Instance {
             }
             Err(StepError::Input(m)) => self.error(format!("the plant rejected its inputs: {m}")),
             Err(StepError::Diverged { time, message }) => {
-                // non-finite outputs left by the plant: back to tc's
-                let time = if self.first_non_finite().is_some() {
+                // non-finite outputs left by the plant: back to tc's; a
+                // plant time within the communication-point tolerance of tc
+                // is tc (the plant accumulates its own sub-step times)
+                let time = if self.first_non_finite().is_some() || (time - tc).abs() <= tol {
                     tc
                 } else {
                     time

@@ -183,3 +183,296 @@ pub fn file_uri(res: &std::path::Path) -> CString {
     ))
     .unwrap()
 }
+
+/// A 1-DOF LTV oscillator scene (data `osc.npz`, [`write_osc_npz`]): M = 1,
+/// C = 0, K = ω² = 4, B = 1, Cy = 1, δq(0) = 1, so x = cos 2t + (force
+/// response).
+pub const LTV_SCENE: &str = r#"[plant]
+kind = "ltv"
+data = "osc.npz"
+name = "hostile_osc"
+description = "1-DOF oscillator, omega = 2 rad/s"
+[integrator]
+max_step = 1e-4
+[experiment]
+start_time = 0.0
+stop_time = 10.0
+step_size = 0.01
+[[inputs]]
+name = "force"
+unit = "N"
+[[outputs]]
+name = "x"
+unit = "m"
+"#;
+
+/// `examples/one_link/scene.toml` with 2 beam elements instead of 4 and
+/// t_end = 1 s instead of 30 s (the horizon of the nominal motion and the
+/// linearisation tables every initialisation computes), so that the ~250
+/// initialisations of this file stay cheap. Everything else is the example.
+pub fn one_link_scene() -> String {
+    let mut out = include_str!("../../examples/one_link/scene.toml").to_string();
+    for (from, to) in [
+        ("\nelements = 4\n", "\nelements = 2\n"),
+        ("\nt_end = 30.0 ", "\nt_end = 1.0 "),
+    ] {
+        assert_eq!(out.matches(from).count(), 1, "{from:?} in one_link");
+        out = out.replace(from, to);
+    }
+    out
+}
+
+/// The data of [`LTV_SCENE`].
+pub fn write_osc_npz(path: &std::path::Path) {
+    write_osc_npz_with(path, 4.0)
+}
+
+/// The data of [`LTV_SCENE`] with stiffness `k` = ω² [N/m].
+pub fn write_osc_npz_with(path: &std::path::Path, k: f64) {
+    use flexplant::npz::{write_npz, NpyArray};
+    let a = |shape: Vec<usize>, d: Vec<f64>| NpyArray::new(shape, d);
+    let t = a(vec![2], vec![0.0, 10.0]);
+    let m = a(vec![1, 1], vec![1.0]);
+    let c = a(vec![1, 1], vec![0.0]);
+    let k = a(vec![1, 1], vec![k]);
+    let b = a(vec![1, 1], vec![1.0]);
+    let cy = a(vec![1, 1], vec![1.0]);
+    let q0 = a(vec![1], vec![1.0]);
+    write_npz(
+        path,
+        &[
+            ("t", &t),
+            ("M", &m),
+            ("C", &c),
+            ("K", &k),
+            ("B", &b),
+            ("Cy", &cy),
+            ("q0", &q0),
+        ],
+    )
+    .unwrap();
+}
+
+/// An unzipped FMU written by the test (modelDescription.xml with the GUID
+/// computed in process, resources/), and the in-process variable table.
+pub struct Unzipped {
+    pub res: PathBuf,
+    pub uri: CString,
+    pub guid: CString,
+    pub desc: model_description::ModelDescription,
+}
+
+unsafe impl Sync for Unzipped {}
+unsafe impl Send for Unzipped {}
+
+impl Unzipped {
+    /// Write `scene` and the `files` (name in resources/, source path)
+    /// below `dir`.
+    pub fn write(dir: &std::path::Path, scene: &str, files: &[(String, PathBuf)]) -> Unzipped {
+        let res = dir.join("resources");
+        std::fs::create_dir_all(&res).unwrap();
+        std::fs::write(res.join("scene.toml"), scene).unwrap();
+        for (name, from) in files {
+            let to = res.join(name);
+            std::fs::create_dir_all(to.parent().unwrap()).unwrap();
+            std::fs::copy(from, &to).unwrap();
+        }
+        let sc = flexplant::scene::Scene::load(&res.join("scene.toml")).unwrap();
+        let model = flexplant::scene::build_plant(&sc).unwrap();
+        let (guid, xml) = flexplant::fmi::guid_and_xml(&*model, &sc).unwrap();
+        std::fs::write(dir.join("modelDescription.xml"), xml).unwrap();
+        Unzipped {
+            uri: file_uri(&res),
+            res,
+            guid: CString::new(guid).unwrap(),
+            desc: flexplant::fmi::describe(&*model),
+        }
+    }
+
+    /// The scene at `scene` (e.g. an example) with its resource files.
+    pub fn of_scene(dir: &std::path::Path, scene: &std::path::Path) -> Unzipped {
+        let sc = flexplant::scene::Scene::load(scene).unwrap();
+        let files: Vec<(String, PathBuf)> = flexplant::scene::resource_files(&sc)
+            .unwrap()
+            .into_iter()
+            .map(|f| (f.clone(), sc.resolve(&f)))
+            .collect();
+        Unzipped::write(dir, &sc.text, &files)
+    }
+
+    /// Value reference of `name`.
+    pub fn vr(&self, name: &str) -> Vr {
+        self.desc
+            .value_reference(name)
+            .unwrap_or_else(|| panic!("no variable {name}")) as Vr
+    }
+}
+
+/// `<tmp>/flexplant-<tag>-<pid>`, removed when the process exits.
+pub fn scratch(tag: &str) -> PathBuf {
+    static DIRS: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+    extern "C" fn remove_all() {
+        if let Ok(d) = DIRS.lock() {
+            for p in d.iter() {
+                let _ = std::fs::remove_dir_all(p);
+            }
+        }
+    }
+    let d = std::env::temp_dir().join(format!("flexplant-{tag}-{}", std::process::id()));
+    let mut dirs = DIRS.lock().unwrap();
+    if dirs.is_empty() {
+        assert_eq!(unsafe { libc::atexit(remove_all) }, 0);
+    }
+    if !dirs.contains(&d) {
+        dirs.push(d.clone());
+    }
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// One instance of an [`Unzipped`] FMU with its own log.
+pub struct Fmu<'a> {
+    pub c: Comp,
+    pub lines: Box<Lines>,
+    pub u: &'a Unzipped,
+}
+
+impl<'a> Fmu<'a> {
+    /// Instantiate (NULL: panic with the log) with `logging_on`.
+    pub fn new(u: &'a Unzipped, logging_on: bool) -> Fmu<'a> {
+        let lines: Box<Lines> = Box::default();
+        let cb = callbacks(&lines);
+        let c = unsafe {
+            (api().fmi2Instantiate)(
+                c"fmu".as_ptr(),
+                CO_SIMULATION,
+                u.guid.as_ptr(),
+                u.uri.as_ptr(),
+                &cb,
+                0,
+                logging_on as c_int,
+            )
+        };
+        assert!(
+            !c.is_null(),
+            "instantiate failed: {:?}",
+            lines.lock().unwrap()
+        );
+        Fmu { c, lines, u }
+    }
+    /// [`Fmu::new`], then set `reals` and `ints` (by name) in Instantiated,
+    /// set up [0, stop] and initialise (each must succeed).
+    pub fn started(
+        u: &'a Unzipped,
+        logging_on: bool,
+        reals: &[(&str, f64)],
+        ints: &[(&str, c_int)],
+        stop: Option<f64>,
+    ) -> Fmu<'a> {
+        let f = Fmu::new(u, logging_on);
+        let a = api();
+        unsafe {
+            for (n, x) in reals {
+                assert_eq!(f.set(n, *x), OK, "{n}: {}", f.last());
+            }
+            for (n, x) in ints {
+                let vr = u.vr(n);
+                assert_eq!((a.fmi2SetInteger)(f.c, &vr, 1, x), OK, "{}", f.last());
+            }
+            let (def, s) = (stop.is_some() as c_int, stop.unwrap_or(0.0));
+            assert_eq!((a.fmi2SetupExperiment)(f.c, 0, 0.0, 0.0, def, s), OK);
+            assert_eq!((a.fmi2EnterInitializationMode)(f.c), OK);
+            assert_eq!((a.fmi2ExitInitializationMode)(f.c), OK, "{}", f.last());
+        }
+        f
+    }
+    pub fn set(&self, name: &str, x: f64) -> Status {
+        let vr = self.u.vr(name);
+        unsafe { (api().fmi2SetReal)(self.c, &vr, 1, &x) }
+    }
+    pub fn real(&self, name: &str) -> f64 {
+        let vr = self.u.vr(name);
+        let mut x = f64::NAN;
+        let s = unsafe { (api().fmi2GetReal)(self.c, &vr, 1, &mut x) };
+        assert_eq!(s, OK, "{}", self.last());
+        x
+    }
+    /// Every Real output, as bits.
+    pub fn outputs(&self) -> Vec<u64> {
+        self.u
+            .desc
+            .variables
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| {
+                v.causality == model_description::Causality::Output
+                    && v.kind == model_description::Kind::Real
+            })
+            .map(|(vr, _)| {
+                let mut x = f64::NAN;
+                let vr = vr as Vr;
+                assert_eq!(unsafe { (api().fmi2GetReal)(self.c, &vr, 1, &mut x) }, OK);
+                x.to_bits()
+            })
+            .collect()
+    }
+    pub fn step(&self, t: f64, h: f64) -> Status {
+        unsafe { (api().fmi2DoStep)(self.c, t, h, 1) }
+    }
+    pub fn last_successful_time(&self) -> f64 {
+        let mut t = f64::NAN;
+        assert_eq!(unsafe { (api().fmi2GetRealStatus)(self.c, 2, &mut t) }, OK);
+        t
+    }
+    /// The serialised current state.
+    pub fn serialise(&self) -> Vec<u8> {
+        let a = api();
+        unsafe {
+            let mut s: *mut c_void = std::ptr::null_mut();
+            assert_eq!((a.fmi2GetFMUstate)(self.c, &mut s), OK, "{}", self.last());
+            let mut n = 0usize;
+            assert_eq!((a.fmi2SerializedFMUstateSize)(self.c, s, &mut n), OK);
+            let mut b = vec![0u8; n];
+            assert_eq!(
+                (a.fmi2SerializeFMUstate)(self.c, s, b.as_mut_ptr() as *mut c_char, n),
+                OK
+            );
+            assert_eq!((a.fmi2FreeFMUstate)(self.c, &mut s), OK);
+            b
+        }
+    }
+    /// Deserialise `bytes` and set the state: the first non-OK status.
+    pub fn restore(&self, bytes: &[u8]) -> Status {
+        let a = api();
+        unsafe {
+            let mut s: *mut c_void = std::ptr::null_mut();
+            let st = (a.fmi2DeSerializeFMUstate)(
+                self.c,
+                bytes.as_ptr() as *const c_char,
+                bytes.len(),
+                &mut s,
+            );
+            if st != OK {
+                return st;
+            }
+            let st = (a.fmi2SetFMUstate)(self.c, s);
+            (a.fmi2FreeFMUstate)(self.c, &mut s);
+            st
+        }
+    }
+    /// The last message with status ≥ Discard.
+    pub fn last(&self) -> String {
+        let l = self.lines.lock().unwrap();
+        l.iter()
+            .rev()
+            .find(|x| x.0 >= DISCARD)
+            .map(|x| format!("[{}] {}", x.1, x.2))
+            .unwrap_or_else(|| format!("no error line in {l:?}"))
+    }
+}
+
+impl Drop for Fmu<'_> {
+    fn drop(&mut self) {
+        unsafe { (api().fmi2FreeInstance)(self.c) }
+    }
+}
