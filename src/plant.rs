@@ -85,6 +85,27 @@ pub fn substep_plan(t: f64, h: f64, max_step: f64) -> Result<(usize, f64), StepE
     Ok((n, h / n as f64))
 }
 
+/// The limits every FMU states in its `documentation/index.html` (an HTML
+/// fragment appended to [`PlantModel::documentation`] by the plants).
+pub fn limits_html() -> String {
+    format!(
+        "<h3>Limits and failure reporting</h3>\n<ul>\n\
+         <li>At most {MAX_SUBSTEPS:.0} internal sub-steps per fmi2DoStep (ceil(h/<code>maxStep</code>)); \
+         a longer communication step or a smaller <code>maxStep</code> is refused with fmi2Error before \
+         anything is integrated.</li>\n\
+         <li><code>maxStep</code> &gt; 0 and the other parameter ranges are checked by fmi2SetReal itself \
+         (fmi2Error with the reason).</li>\n\
+         <li>A step of legal size that does not move the time in floating point is a no-op (fmi2OK).</li>\n\
+         <li>The reason of every fmi2Discard, fmi2Error and fmi2Fatal is passed to the logger also with \
+         loggingOn = false; fmi2GetRealStatus(fmi2LastSuccessfulTime) gives the last good time. \
+         No output is returned non-finite with fmi2OK.</li>\n\
+         <li>FMU states: a deserialised state is checked like parameters and inputs (finite times, \
+         admissible parameters, a finite plant state, a state code this FMU saves) and must carry this \
+         FMU's GUID, which fingerprints the model description and the resources (scene and data files).</li>\n\
+         </ul>\n"
+    )
+}
+
 /// Sink for solver log lines (FMI category `logSolver`); cheap when disabled.
 pub trait SolverLog {
     /// Whether solver messages are wanted (check before formatting).

@@ -194,7 +194,7 @@ fn refused_quickly(f: &Fmu, bytes: &[u8], what: &str, expect: &str) {
 
 #[test]
 fn deserialised_states_get_the_range_checks_of_parameters_and_inputs() {
-    // LTV: plant state [tag, n, rhoInf, t, q, qd, qdd, a]
+    // LTV: plant state [tag, n, t, q, qd, qdd, a, rhoInf]
     let u = ltv();
     let src = Fmu::started(u, false, &[], &[], Some(10.0));
     assert_eq!(src.step(0.0, 0.01), OK);
@@ -236,7 +236,7 @@ fn deserialised_states_get_the_range_checks_of_parameters_and_inputs() {
         refused_quickly(&f, &c, expect, expect);
     }
     // NaN and inf in the plant's own state (q, then t)
-    for (k, x) in [(4, f64::NAN), (3, f64::INFINITY), (2, 7.0)] {
+    for (k, x) in [(3, f64::NAN), (2, f64::INFINITY), (7, 7.0)] {
         let c = with_f64(&good, l.plant + 8 * k, x);
         let expect = if x.is_finite() {
             "rhoInf"

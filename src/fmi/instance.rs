@@ -798,7 +798,7 @@ impl Instance {
                 (!x.is_finite()).then(|| format!("{} = {x} is not finite", v.name))
             };
             if let Some(m) = problem {
-                return Err(format!("the state's value of {m}"));
+                return Err(format!("in the state: {m}"));
             }
         }
         if let Some(k) = s.plant.iter().position(|x| !x.is_finite()) {

@@ -127,6 +127,12 @@ impl PlantInstance for OscState {
         if log.enabled() {
             log.log("osc step");
         }
+        if u == -9.0 {
+            // a defective plant: a non-finite output without an error
+            self.x = f64::NAN;
+            self.write(values);
+            return Ok(());
+        }
         let xe = u / (w * w);
         let (s, c) = (w * h).sin_cos();
         let d = self.x - xe;
@@ -602,4 +608,105 @@ fn unsupported_functions_and_status_kinds_report_why() {
         unsafe { CStr::from_ptr(fmi2GetTypesPlatform()) }.to_bytes(),
         b"default"
     );
+}
+
+#[test]
+fn a_discard_reason_reaches_the_logger_with_logging_off() {
+    let f = Fmu::new(false);
+    unsafe {
+        assert_eq!(fmi2SetupExperiment(f.c, 0, 0.0, 0.0, 1, 1.0), FMI2_OK);
+        assert_eq!(fmi2EnterInitializationMode(f.c), FMI2_OK);
+        assert_eq!(fmi2ExitInitializationMode(f.c), FMI2_OK);
+        assert_eq!(f.set(U, 1e7), FMI2_OK);
+        assert_eq!(fmi2DoStep(f.c, 0.0, 0.1, 1), FMI2_DISCARD);
+        // and with every category disabled explicitly
+        let cat = c"logStatusDiscard".as_ptr();
+        assert_eq!(fmi2SetDebugLogging(f.c, 0, 1, &cat), FMI2_OK);
+        let mut st = 0;
+        assert_eq!(
+            fmi2GetStatus(f.c, FMI2_DO_STEP_STATUS, &mut st),
+            FMI2_DISCARD
+        );
+    }
+    let lines = f.lines.lock().unwrap().clone();
+    assert_eq!(lines.len(), 2, "{lines:?}");
+    assert_eq!(lines[0].0, FMI2_DISCARD);
+    assert_eq!(lines[0].1, "logStatusDiscard");
+    assert!(lines[0].2.contains("x blew up"), "{lines:?}");
+    assert_eq!(lines[1].1, "logStatusDiscard");
+}
+
+#[test]
+fn a_non_finite_output_is_never_returned_with_ok() {
+    let f = Fmu::started();
+    unsafe {
+        assert_eq!(fmi2DoStep(f.c, 0.0, 0.1, 1), FMI2_OK);
+        let x = f.real(X);
+        assert_eq!(f.set(U, -9.0), FMI2_OK);
+        assert_eq!(fmi2DoStep(f.c, 0.1, 0.1, 1), FMI2_DISCARD);
+        assert!(
+            f.last_error()
+                .contains("x = NaN at t = 0.2 s is not finite"),
+            "{}",
+            f.last_error()
+        );
+        // back at the last good time, with the outputs returned there
+        let mut t = 0.0;
+        assert_eq!(
+            fmi2GetRealStatus(f.c, FMI2_LAST_SUCCESSFUL_TIME, &mut t),
+            FMI2_OK
+        );
+        assert_eq!(t, 0.1);
+        assert_eq!(f.real(X).to_bits(), x.to_bits());
+    }
+}
+
+#[test]
+fn a_zero_length_step_leaves_the_plant_untouched() {
+    let f = Fmu::started();
+    unsafe {
+        assert_eq!(fmi2DoStep(f.c, 0.0, 0.5, 1), FMI2_OK);
+        assert_eq!(fmi2DoStep(f.c, 0.5, 1e-17, 1), FMI2_OK);
+        let mut n = 0;
+        assert_eq!(fmi2GetInteger(f.c, &STEPS, 1, &mut n), FMI2_OK);
+        assert_eq!(n, 1, "the plant was not stepped");
+        assert_eq!(fmi2DoStep(f.c, 0.5, 0.5, 1), FMI2_OK);
+    }
+}
+
+#[test]
+fn a_deserialised_state_with_a_state_code_the_fmu_never_saves_is_refused() {
+    use super::gate::State;
+    use super::state::Snapshot;
+    let g = Fmu::started();
+    let guid = super::describe(&Osc).guid().unwrap();
+    for (state, ok) in [
+        (State::StepComplete, true),
+        (State::Fatal, false),
+        (State::StepInProgress, false),
+        (State::StartAndEnd, false),
+    ] {
+        let snap = Snapshot {
+            state,
+            terminated: false,
+            time: 0.0,
+            start_time: 0.0,
+            stop_time: Some(1.0),
+            last_successful_time: 0.0,
+            values: vec![0.0, 2.0, 1.0, 1.0, 0.0, 1.0, 0.0],
+            plant: vec![1.0, 0.0, 0.0],
+        };
+        let mut bytes = Vec::new();
+        snap.serialize(&guid, &mut bytes);
+        let mut s: Fmi2FmuState = null_mut();
+        let st = unsafe {
+            fmi2DeSerializeFMUstate(g.c, bytes.as_ptr() as *const c_char, bytes.len(), &mut s)
+        };
+        assert_eq!(st == FMI2_OK, ok, "{state:?}: {}", g.last_error());
+        if !ok {
+            assert!(g.last_error().contains("never saves"), "{}", g.last_error());
+            // g is in Error now; a fresh one for the next case
+            unsafe { assert_eq!(fmi2Reset(g.c), FMI2_OK) };
+        }
+    }
 }

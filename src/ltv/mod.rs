@@ -555,7 +555,7 @@ impl PlantModel for LtvModel {
              Arnold&ndash;Br&uuml;ls form), A-stable and second order; each communication step is split into \
              ceil(h/<code>maxStep</code>) equal sub-steps. Inputs are held constant over a communication step \
              (zero-order hold). A non-finite input is rejected (fmi2Error); a non-finite state ends the \
-             simulation at the last good time (fmi2Discard).</p>\n",
+             simulation at the last good time (fmi2Discard).</p>\n{limits}",
             name = html_escape(&self.name),
             desc = html_escape(&self.description),
             n = d.n,
@@ -564,6 +564,7 @@ impl PlantModel for LtvModel {
             file = html_escape(&self.data_file),
             inputs = list(&self.inputs),
             outputs = list(&self.outputs),
+            limits = crate::plant::limits_html(),
         )
     }
 }
@@ -803,14 +804,14 @@ impl PlantInstance for LtvInstance {
         let s = &self.state;
         out.push(STATE_TAG);
         out.push(self.data.n as f64);
-        // the integrator's parameter: the state continues with it, also in
-        // an instance initialised with another rhoInf
-        out.push(self.rho_inf);
         out.push(s.t);
         out.extend_from_slice(&s.q);
         out.extend_from_slice(&s.qd);
         out.extend_from_slice(&s.qdd);
         out.extend_from_slice(&s.a);
+        // the integrator's parameter: the state continues with it, also in
+        // an instance initialised with another rhoInf
+        out.push(self.rho_inf);
     }
 
     fn restore_state(&mut self, state: &[f64]) -> Result<(), PlantError> {
@@ -822,16 +823,17 @@ impl PlantInstance for LtvInstance {
                 state.len()
             )));
         }
-        let params = GenAlphaParams::from_rho_inf(state[2])
+        let rho = state[3 + 4 * n];
+        let params = GenAlphaParams::from_rho_inf(rho)
             .map_err(|m| PlantError::new(format!("saved rhoInf: {m}")))?;
         if params != self.stepper.params() {
             self.stepper = GenAlpha::new(n, params);
         }
-        self.rho_inf = state[2];
+        self.rho_inf = rho;
         self.stepper.reset_cache();
         let s = &mut self.state;
-        s.t = state[3];
-        let body = &state[4..];
+        s.t = state[2];
+        let body = &state[3..3 + 4 * n];
         s.q.copy_from_slice(&body[..n]);
         s.qd.copy_from_slice(&body[n..2 * n]);
         s.qdd.copy_from_slice(&body[2 * n..3 * n]);

@@ -669,14 +669,21 @@ impl PlantModel for MechanismModel {
              <p>Controller interface (slides 15&ndash;17): outputs <code>Mee[i,j]</code> [kg m&sup2;], the nominal              joint-space mass matrix M&#772;ee0(t) of the rigid-link model at e0(t), and <code>u0[i]</code> [N m], the              nominal feedforward (rigid-link inverse dynamics at t) that the plant applies itself, in every fidelity              (the nonlinear fidelity evaluates u0 exactly at every sub-step, independent of <code>grid</code>). An              external MIMO controller du = &minus;M&#772;ee0 H(s) de decouples the joints. <b>When <code>Kp[i]</code> is              set inside the plant (du = du_d &minus; Kp de), the external controller omits the proportional action              on that joint</b> and supplies only the integral and derivative parts.</p>\n\
              <p>A diverging perturbation state (e.g. <code>noGeometric</code> once the rotation rate exceeds the first \
              bending frequency) ends the simulation with fmi2Discard and fmi2Terminated; the log names the time and \
-             the negative stiffness.</p>\n",
+             the negative stiffness.</p>\n\
+             <p><code>maxDeviation</code> [1]: in every fidelity a step ends with fmi2Discard (the message names the \
+             time, the DOF and its value) when a deviation |dq_k| from the nominal motion exceeds <code>maxDeviation</code> \
+             times its bound b_k: &pi; rad for a joint, 0.5 rad for a flexible hinge, 0.5 l0 m for a beam deformation \
+             (a bending angle of 0.5 rad), where the first-order model is meaningless (default 1). The nonlinear \
+             fidelity checks dq = q &minus; q0(t) after every sub-step, the perturbation fidelity its state after every \
+             sub-step, the ami fidelity at every communication point.</p>\n{}",
             self.scene.name,
             self.scene.description,
             Stiffening::ALL
                 .iter()
                 .map(|s| format!("<code>{}</code> ({})", s.name(), s.description()))
                 .collect::<Vec<_>>()
-                .join("; ")
+                .join("; "),
+            crate::plant::limits_html()
         )
     }
 }
