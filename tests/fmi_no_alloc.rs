@@ -170,7 +170,7 @@ fn mechanism_allocations(params: &[Param]) -> usize {
     let scene = flexplant::scene::Scene::load(&res.join("scene.toml")).unwrap();
     let model = flexplant::scene::build_plant(&scene).unwrap();
     let desc = flexplant::fmi::describe(&*model);
-    let guid = CString::new(desc.guid().unwrap()).unwrap();
+    let guid = CString::new(flexplant::fmi::guid_and_xml(&*model, &scene).unwrap().0).unwrap();
     let vr = |name: &str| desc.value_reference(name).unwrap() as u32;
     let (du, de, mee, u0) = (
         [vr("du[1]"), vr("du[2]")],
