@@ -28,7 +28,7 @@
 //!
 //! Every target runs in a child process (this test binary re-executed on the
 //! ignored `fuzz_child`), so an abort or a signal is caught and reported with
-//! its seed, and a hang is killed after [`CHILD_TIMEOUT`]. Budget:
+//! its seed, and a hang is killed after [`child_timeout`]. Budget:
 //! `FLEXPLANT_FUZZ_SEQUENCES` sequences per target (default
 //! [`default_sequences`]), seeds from `FLEXPLANT_FUZZ_SEED` (default 1); the
 //! long run: `FLEXPLANT_FUZZ_SEQUENCES=2000 cargo test --release --test
@@ -48,14 +48,17 @@ use std::time::{Duration, Instant};
 /// and cost the most.
 fn default_sequences(target: &str) -> u64 {
     match target {
-        "ltv_osc" | "ltv_oscillator" => 300,
-        "one_link_short" => 150,
-        _ => 8,
+        "ltv_osc" | "ltv_oscillator" => 1500,
+        "one_link_short" => 600,
+        _ => 60,
     }
 }
 const CALLS_PER_SEQUENCE: usize = 60;
 const SLOW_CALL: Duration = Duration::from_secs(20);
-const CHILD_TIMEOUT: Duration = Duration::from_secs(600);
+/// The time limit of a child running `n` sequences (a hang is reported).
+fn child_timeout(n: u64) -> Duration {
+    Duration::from_secs(300 + 2 * n)
+}
 
 /// Deterministic xorshift64*.
 struct Rng(u64);
@@ -695,7 +698,11 @@ fn fuzz_child() {
     let mut findings = Vec::new();
     let start = Instant::now();
     for k in 0..n {
-        let seed = seed0.wrapping_add(k * 7919);
+        // distinct seeds per target
+        let salt = name
+            .bytes()
+            .fold(0u64, |h, b| h.wrapping_mul(131).wrapping_add(b as u64));
+        let seed = seed0.wrapping_add(k * 7919).wrapping_add(salt << 20);
         findings.extend(sequence(&t, seed));
     }
     let c = *COUNTS.lock().unwrap();
@@ -720,6 +727,7 @@ fn every_target_survives_random_call_sequences() {
     let mut failed = false;
     for name in TARGETS {
         let start = Instant::now();
+        let limit = child_timeout(env_u64("FLEXPLANT_FUZZ_SEQUENCES", default_sequences(name)));
         let mut child = std::process::Command::new(&exe)
             .args([
                 "--ignored",
@@ -737,7 +745,7 @@ fn every_target_survives_random_call_sequences() {
             if let Some(s) = child.try_wait().unwrap() {
                 break Some(s);
             }
-            if start.elapsed() > CHILD_TIMEOUT {
+            if start.elapsed() > limit {
                 let _ = child.kill();
                 let _ = child.wait();
                 break None;
@@ -758,7 +766,7 @@ fn every_target_survives_random_call_sequences() {
         match status {
             None => {
                 failed = true;
-                report.push(format!("{name}: HANG (killed after {CHILD_TIMEOUT:?})"));
+                report.push(format!("{name}: HANG (killed after {limit:?})"));
             }
             Some(s) if !s.success() => {
                 failed = true;
