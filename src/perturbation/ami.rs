@@ -35,7 +35,7 @@ use crate::ami::{AmiConfig, AmiIntegrator, AmiTables, Correction, ModalTrack, Tr
 use crate::engine::dynamics::{Evaluator, Inputs};
 use crate::engine::model::{DofKind, Mechanism};
 use crate::integrator::GenAlphaParams;
-use crate::ltv::data::{LtvData, Table};
+use crate::ltv::data::{GridPoint, LtvData, Table};
 use crate::plant::StepError;
 
 use super::linearize::{NominalMotion, Tables};
@@ -67,13 +67,199 @@ pub struct AmiShared {
     built: std::sync::Mutex<Vec<BuiltIntegrator>>,
 }
 
-/// (modes, correction, frozen), the integrator's configuration, its parts.
+/// (modes, correction, frozen), the integrator's configuration, its parts
+/// and its output map.
 type BuiltIntegrator = (
     (usize, Correction, bool),
     AmiConfig,
     Arc<crate::ami::ReducedModel>,
     Option<Arc<crate::ami::mam::MamOperator>>,
+    Arc<OutputMap>,
 );
+
+/// The output rows of the perturbation ([`Perturbation::output_rows_at`])
+/// as a map of the modal state x = (z, ż, z̈, u, 1), so that an AMI step
+/// forms only those rows instead of δq, δq̇, δq̈ (r reduced coordinates, m
+/// inputs, nx = 3r + m + 1).
+///
+/// With δq = Q_q(t) x, δq̇ = Q_q̇(t) x, δq̈ = Q_q̈(t) x (MDM: Q_q = [T 0 0 0 0],
+/// Q_q̇ = [Ṫ T 0 0 0], Q_q̈ = [T̈ 2Ṫ T 0 0]; MAM: the modal rows of Q_q are
+/// [A_z A_ż A_z̈ G B_S G s_S] of [`crate::ami::mam::MamOperator`]) and the
+/// rows y = C_q δq + C_q̇ δq̇ + C_q̈ δq̈, where every C and Q is interpolated
+/// linearly on the same grid (weight w in [t_k, t_k+1]), the product is the
+/// quadratic y = (P_k + w a1_k + w² a2_k) x with P_kl = Σ_v C_v,k Q_v,l,
+/// X_k = P_k,k+1 + P_k+1,k, a1 = X − 2P_kk, a2 = P_kk + P_k+1,k+1 − X:
+/// the same rows as the full reconstruction, up to round-off, at every t.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OutputMap {
+    /// Output rows, state length nx.
+    pub rows: usize,
+    pub nx: usize,
+    /// Per grid record k: a0 = P_kk, a1, a2 (each nx × rows, entry
+    /// j·rows + l; the last record has a1 = a2 = 0).
+    coef: Vec<f64>,
+    /// The blocks of x: z, ż, z̈, u, 1 (start offsets, then nx).
+    blocks: [usize; 6],
+    /// ρ_a,B = max over the grid of ‖block B of row a of Q_q‖₂ (n × 5):
+    /// |δq_a(t)| ≤ Σ_B ρ_a,B ‖x_B‖₂ at every t (an interpolated row is a
+    /// convex combination of two grid rows).
+    pub rho: Vec<f64>,
+}
+
+impl OutputMap {
+    /// The map of `pert`'s output rows for the integrator's reduced model
+    /// (MAM operator if `Some`) on the grid `grid` of its tables, m inputs.
+    pub fn build(
+        pert: &Perturbation,
+        model: &crate::ami::ReducedModel,
+        mam: Option<&crate::ami::mam::MamOperator>,
+        m_in: usize,
+        nt: usize,
+    ) -> OutputMap {
+        let (n, r) = (model.n, model.r);
+        let nx = 3 * r + m_in + 1;
+        let rows = pert.output_row_count();
+        let c_at = |k: usize| {
+            let mut c = [
+                vec![0.0; rows * n],
+                vec![0.0; rows * n],
+                vec![0.0; rows * n],
+            ];
+            let [cq, cqd, cqdd] = &mut c;
+            pert.output_rows_at(k, cq, cqd, cqdd);
+            c
+        };
+        let q_at = |k: usize| {
+            let at = GridPoint { i: k, w: 0.0 };
+            let mut q = [vec![0.0; n * nx], vec![0.0; n * nx], vec![0.0; n * nx]];
+            for a in 0..n {
+                for i in 0..r {
+                    let e = a * r + i;
+                    let (t0, t1, t2) = (
+                        model.basis.value(at, e),
+                        model.basis_d.value(at, e),
+                        model.basis_dd.value(at, e),
+                    );
+                    q[0][a * nx + i] = t0;
+                    q[1][a * nx + i] = t1;
+                    q[1][a * nx + r + i] = t0;
+                    q[2][a * nx + i] = t2;
+                    q[2][a * nx + r + i] = 2.0 * t1;
+                    q[2][a * nx + 2 * r + i] = t0;
+                }
+            }
+            if let Some(op) = mam {
+                for (si, &a) in model.modal.iter().enumerate() {
+                    let row = &mut q[0][a * nx..(a + 1) * nx];
+                    for j in 0..3 * r {
+                        row[j] = op.state_map.value(at, si * 3 * r + j);
+                    }
+                    for j in 0..m_in {
+                        row[3 * r + j] = op.input.value(at, si * m_in + j);
+                    }
+                    row[3 * r + m_in] = op.excitation.as_ref().map_or(0.0, |e| e.value(at, si));
+                }
+            }
+            q
+        };
+        let product = |c: &[Vec<f64>; 3], q: &[Vec<f64>; 3], p: &mut [f64]| {
+            for v in 0..3 {
+                for l in 0..rows {
+                    for a in 0..n {
+                        let cv = c[v][l * n + a];
+                        if cv != 0.0 {
+                            let qa = &q[v][a * nx..(a + 1) * nx];
+                            for j in 0..nx {
+                                p[j * rows + l] += cv * qa[j];
+                            }
+                        }
+                    }
+                }
+            }
+        };
+        let len = rows * nx;
+        let mut coef = vec![0.0; 3 * len * nt];
+        let blocks = [0, r, 2 * r, 3 * r, 3 * r + m_in, nx];
+        let mut rho = vec![0.0f64; 5 * n];
+        let (mut c, mut q) = (c_at(0), q_at(0));
+        let mut p = vec![0.0; len];
+        product(&c, &q, &mut p);
+        for k in 0..nt {
+            for a in 0..n {
+                for b in 0..5 {
+                    let row = &q[0][a * nx + blocks[b]..a * nx + blocks[b + 1]];
+                    let norm = row.iter().map(|v| v * v).sum::<f64>().sqrt();
+                    rho[5 * a + b] = rho[5 * a + b].max(norm);
+                }
+            }
+            let block = &mut coef[3 * len * k..3 * len * (k + 1)];
+            block[..len].copy_from_slice(&p);
+            if k + 1 == nt {
+                break;
+            }
+            let (c1, q1) = (c_at(k + 1), q_at(k + 1));
+            let mut p1 = vec![0.0; len];
+            product(&c1, &q1, &mut p1);
+            let mut x = vec![0.0; len];
+            product(&c, &q1, &mut x);
+            product(&c1, &q, &mut x);
+            for e in 0..len {
+                block[len + e] = x[e] - 2.0 * p[e];
+                block[2 * len + e] = p[e] + p1[e] - x[e];
+            }
+            (c, q, p) = (c1, q1, p1);
+        }
+        OutputMap {
+            rows,
+            nx,
+            coef,
+            blocks,
+            rho,
+        }
+    }
+
+    /// y = the output rows at `at` for the state x (length nx) into `y`
+    /// (length rows). No allocation.
+    pub fn apply(&self, at: GridPoint, x: &[f64], y: &mut [f64]) {
+        let (rows, len) = (self.rows, self.rows * self.nx);
+        let block = &self.coef[3 * len * at.i..3 * len * (at.i + 1)];
+        let (a0, rest) = block.split_at(len);
+        let (a1, a2) = rest.split_at(len);
+        let (w, w2) = (at.w, at.w * at.w);
+        y.fill(0.0);
+        for (j, &xj) in x.iter().enumerate() {
+            if xj == 0.0 {
+                continue;
+            }
+            let o = j * rows;
+            if w == 0.0 {
+                for l in 0..rows {
+                    y[l] += a0[o + l] * xj;
+                }
+            } else {
+                for l in 0..rows {
+                    y[l] += (a0[o + l] + w * a1[o + l] + w2 * a2[o + l]) * xj;
+                }
+            }
+        }
+    }
+
+    /// True if no |δq_a| can exceed bounds[a] for the state x: x finite and
+    /// Σ_B ρ_a,B ‖x_B‖₂ ≤ (1 − 1e-9) bounds[a] for every DOF a (a
+    /// sufficient test; the margin covers the round-off of the computed δq).
+    pub fn within(&self, x: &[f64], bounds: &[f64]) -> bool {
+        let mut norms = [0.0; 5];
+        for (b, v) in norms.iter_mut().enumerate() {
+            let xb = &x[self.blocks[b]..self.blocks[b + 1]];
+            *v = xb.iter().map(|v| v * v).sum::<f64>().sqrt();
+        }
+        norms.iter().all(|v| v.is_finite())
+            && self.rho.chunks_exact(5).zip(bounds).all(|(rho, &b)| {
+                let s: f64 = rho.iter().zip(&norms).map(|(r, x)| r * x).sum();
+                s <= (1.0 - 1e-9) * b
+            })
+    }
+}
 
 /// The DOFs replaced by modes: every DOF if each joint DOF has Kp > 0 in
 /// `kp_dof` (or there is no joint DOF), else the flexible ones.
@@ -254,6 +440,10 @@ pub struct AmiCore {
     dq: Vec<f64>,
     /// The parameter `modes` (without the static-correction vectors).
     modes: usize,
+    /// The output rows from the modal state, its state x and the rows y.
+    map: Arc<OutputMap>,
+    x: Vec<f64>,
+    rows: Vec<f64>,
 }
 
 impl AmiCore {
@@ -288,16 +478,19 @@ impl AmiCore {
         let cached = shared.built.lock().ok().and_then(|b| {
             b.iter()
                 .find(|e| e.0 == choice)
-                .map(|e| (e.1, e.2.clone(), e.3.clone()))
+                .map(|e| (e.1, e.2.clone(), e.3.clone(), e.4.clone()))
         });
-        let integ = match cached {
-            Some((built, model, mam)) => {
+        let (integ, map) = match cached {
+            Some((built, model, mam, map)) => {
                 // the parts do not depend on ρ∞ (not in the key)
                 let config = AmiConfig {
                     params: config.params,
                     ..built
                 };
-                AmiIntegrator::from_parts(shared.tables.clone(), model, mam, config)
+                (
+                    AmiIntegrator::from_parts(shared.tables.clone(), model, mam, config),
+                    map,
+                )
             }
             None => {
                 // MAM with the joints physical: the basis carries the static
@@ -320,11 +513,18 @@ impl AmiCore {
                         config,
                     )
                 };
+                let (model, mam) = integ.parts();
+                let map = Arc::new(OutputMap::build(
+                    &pert,
+                    &model,
+                    mam.as_deref(),
+                    shared.tables.data.m,
+                    shared.tables.data.t.len(),
+                ));
                 if let Ok(mut b) = shared.built.lock() {
-                    let (model, mam) = integ.parts();
-                    b.push((choice, config, model, mam));
+                    b.push((choice, config, model, mam, map.clone()));
                 }
-                integ
+                (integ, map)
             }
         };
         let n = pert.tab.n;
@@ -336,6 +536,9 @@ impl AmiCore {
             integ,
             u: vec![0.0; m],
             dq: vec![0.0; n],
+            x: vec![0.0; map.nx],
+            rows: vec![0.0; map.rows],
+            map,
         };
         let t0 = core.pert.tab.t0;
         core.reset(t0)?;
@@ -373,14 +576,19 @@ impl AmiCore {
         let r = self.integ.step(t, h, max_step, &u);
         self.u = u;
         r?;
+        self.sync_rows();
+        // a diverging modal solution (e.g. an unstable sampled loop around a
+        // truncated model) is stopped where the first-order perturbation
+        // loses its meaning, like the perturbation fidelity's (checked at
+        // the communication points; the state goes back to t); δq itself
+        // only when the bound ρ‖x‖ of the output map does not exclude it
+        if self.map.within(&self.x, self.pert.bounds()) {
+            return Ok(());
+        }
         self.sync().map_err(|message| StepError::Diverged {
             time: t + h,
             message,
         })?;
-        // a diverging modal solution (e.g. an unstable sampled loop around a
-        // truncated model) is stopped where the first-order perturbation
-        // loses its meaning, like the perturbation fidelity's (checked at
-        // the communication points; the state goes back to t)
         if let Some(why) = self.pert.bound_violation() {
             let message = self.pert.divergence_message(t + h, &why);
             self.integ.undo_step();
@@ -402,8 +610,26 @@ impl AmiCore {
         self.sync()
     }
 
-    /// δq (by the correction), δq̇, δq̈ (MDM) into the perturbation state.
+    /// The output rows at the integrator's time from the modal state (the
+    /// perturbation state's time set to it, its δq left as it was).
+    fn sync_rows(&mut self) {
+        let s = self.integ.state();
+        let r = s.q.len();
+        let m = self.u.len();
+        self.x[..r].copy_from_slice(&s.q);
+        self.x[r..2 * r].copy_from_slice(&s.qd);
+        self.x[2 * r..3 * r].copy_from_slice(&s.qdd);
+        self.x[3 * r..3 * r + m].copy_from_slice(&self.u);
+        self.x[3 * r + m] = 1.0;
+        self.pert.state.t = s.t;
+        let at = self.shared.tables.data.locate(s.t);
+        self.map.apply(at, &self.x, &mut self.rows);
+    }
+
+    /// δq (by the correction), δq̇, δq̈ (MDM) into the perturbation state,
+    /// and the output rows.
     fn sync(&mut self) -> Result<(), String> {
+        self.sync_rows();
         self.integ.delta_q(&mut self.dq)?;
         let s = &mut self.pert.state;
         s.t = self.integ.time();
@@ -414,8 +640,17 @@ impl AmiCore {
         Ok(())
     }
 
+    /// The outputs at the integrator's time from the output rows.
     pub fn sample(&self, out: &mut Outputs) {
+        self.pert.sample_rows(&self.rows, out);
+    }
+
+    /// The outputs by the full reconstruction of δq, δq̇, δq̈ (the reference
+    /// of [`AmiCore::sample`]). Error: a singular K0,SS (MAM).
+    pub fn sample_full(&mut self, out: &mut Outputs) -> Result<(), String> {
+        self.sync()?;
         self.pert.sample(out);
+        Ok(())
     }
 }
 

@@ -476,15 +476,68 @@ impl Perturbation {
     }
 
     /// Write the outputs at the current state's time.
+    /// The validity bound of every DOF (|δq_k| above it: diverged) [m or rad].
+    pub fn bounds(&self) -> &[f64] {
+        &self.bounds
+    }
+
+    /// Number of output rows linear in the state ([`Perturbation::output_rows_at`]):
+    /// one per joint column (scene order), then the 3·(points + 1) rows of
+    /// the position deviations (x, y, z per output point in the joint
+    /// frame, then the joint node J).
+    pub fn output_row_count(&self) -> usize {
+        self.lin.nominal.joints.len() + self.tab.dfx.width / self.tab.n.max(1)
+    }
+
+    /// The output rows at grid record i as y = C_q δq + C_q̇ δq̇ + C_q̈ δq̈
+    /// (each rows × n, row-major, overwritten): a prescribed joint's δτ =
+    /// rk δq + rc δq̇ + rm δq̈ (rc, rm only where the variant integrates the
+    /// DOF's dynamics), an actuated joint's δe = δq_dof, the position rows
+    /// dfx δq. Interpolated linearly in t, these give [`Perturbation::sample`].
+    pub fn output_rows_at(&self, i: usize, cq: &mut [f64], cqd: &mut [f64], cqdd: &mut [f64]) {
+        let tab = &self.tab;
+        let n = tab.n;
+        cq.fill(0.0);
+        cqd.fill(0.0);
+        cqdd.fill(0.0);
+        let nj = self.lin.nominal.joints.len();
+        for (c, j) in self.lin.nominal.joints.iter().enumerate() {
+            match j.role {
+                JointRole::Prescribed { index } => {
+                    for k in 0..n {
+                        let e = index * n + k;
+                        cq[c * n + k] = tab.rk.at(i)[e];
+                        if self.terms.flexible_dynamics || !self.flexible[k] {
+                            cqd[c * n + k] = tab.rc.at(i)[e];
+                            cqdd[c * n + k] = tab.rm.at(i)[e];
+                        }
+                    }
+                }
+                JointRole::Actuated { dof, .. } => cq[c * n + dof] = 1.0,
+            }
+        }
+        let dfx = tab.dfx.at(i);
+        cq[nj * n..nj * n + dfx.len()].copy_from_slice(dfx);
+    }
+
     pub fn sample(&self, out: &mut Outputs) {
         let t = self.state.t;
         let tab = &self.tab;
         let n = tab.n;
         let (i, w) = tab.locate(t);
         let s = &self.state;
+        let nj = self.lin.nominal.joints.len();
+        let mut rows = [0.0; 64];
+        let mut rows_vec = Vec::new();
+        let count = self.output_row_count();
+        let lin: &mut [f64] = if count <= rows.len() {
+            &mut rows[..count]
+        } else {
+            rows_vec.resize(count, 0.0);
+            &mut rows_vec
+        };
         for (c, j) in self.lin.nominal.joints.iter().enumerate() {
-            let e0 = j.motion.eval(t)[0];
-            match j.role {
+            lin[c] = match j.role {
                 JointRole::Prescribed { index } => {
                     let mut d = 0.0;
                     for k in 0..n {
@@ -494,13 +547,41 @@ impl Perturbation {
                             d += tab.rc.lerp(i, w, e) * s.qd[k] + tab.rm.lerp(i, w, e) * s.qdd[k];
                         }
                     }
+                    d
+                }
+                JointRole::Actuated { dof, .. } => s.q[dof],
+            };
+        }
+        for r in 0..count - nj {
+            let mut d = 0.0;
+            for k in 0..n {
+                d += tab.dfx.lerp(i, w, r * n + k) * s.q[k];
+            }
+            lin[nj + r] = d;
+        }
+        self.sample_rows(lin, out);
+    }
+
+    /// The outputs at the state's time from the values of the output rows
+    /// ([`Perturbation::output_rows_at`], interpolated at that time) and the
+    /// held inputs.
+    pub fn sample_rows(&self, lin: &[f64], out: &mut Outputs) {
+        let t = self.state.t;
+        let tab = &self.tab;
+        let (i, w) = tab.locate(t);
+        let nj = self.lin.nominal.joints.len();
+        for (c, j) in self.lin.nominal.joints.iter().enumerate() {
+            let e0 = j.motion.eval(t)[0];
+            match j.role {
+                JointRole::Prescribed { index } => {
+                    let d = lin[c];
                     out.de[c] = 0.0;
                     out.dtau[c] = d;
                     out.e[c] = e0;
                     out.tau[c] = tab.tau0.lerp(i, w, index) + d;
                 }
-                JointRole::Actuated { actuator, dof } => {
-                    let de = s.q[dof];
+                JointRole::Actuated { actuator, .. } => {
+                    let de = lin[c];
                     let du = self.du[actuator] - self.cfg.kp[actuator] * de;
                     out.de[c] = de;
                     out.dtau[c] = du;
@@ -513,14 +594,8 @@ impl Perturbation {
         // l0 and transfer rows (in the joint frame) and the joint node's
         let np = out.points.len();
         let pos = |r: usize| -> ([f64; 3], [f64; 3]) {
-            let mut v0 = [0.0; 3];
-            let mut d = [0.0; 3];
-            for c in 0..3 {
-                v0[c] = tab.x0.lerp(i, w, 3 * r + c);
-                for k in 0..n {
-                    d[c] += tab.dfx.lerp(i, w, (3 * r + c) * n + k) * s.q[k];
-                }
-            }
+            let v0 = [0, 1, 2].map(|c| tab.x0.lerp(i, w, 3 * r + c));
+            let d = [0, 1, 2].map(|c| lin[nj + 3 * r + c]);
             (v0, d)
         };
         let g = &self.lin.geometry;
