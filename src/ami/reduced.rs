@@ -228,8 +228,11 @@ impl SecondOrderSystem for ReducedSystem<'_> {
                 Some(s) => s.value(at, i),
                 None => 0.0,
             };
+            // held inputs are mostly zero (σ_in): skip them (0·b adds nothing)
             for (j, &uj) in self.u.iter().enumerate() {
-                acc += md.input.value(at, i * nu + j) * uj;
+                if uj != 0.0 {
+                    acc += md.input.value(at, i * nu + j) * uj;
+                }
             }
             *fi = acc;
         }
