@@ -247,7 +247,8 @@ impl OutputMap {
     /// True if no |δq_a| can exceed bounds[a] for the state x: x finite and
     /// Σ_B ρ_a,B ‖x_B‖₂ ≤ (1 − 1e-9) bounds[a] for every DOF a (a
     /// sufficient test; the margin covers the round-off of the computed δq).
-    pub fn within(&self, x: &[f64], bounds: &[f64]) -> bool {
+    /// `scale`: the parameter `maxDeviation` [1] the bounds are multiplied by.
+    pub fn within(&self, x: &[f64], bounds: &[f64], scale: f64) -> bool {
         let mut norms = [0.0; 5];
         for (b, v) in norms.iter_mut().enumerate() {
             let xb = &x[self.blocks[b]..self.blocks[b + 1]];
@@ -256,7 +257,7 @@ impl OutputMap {
         norms.iter().all(|v| v.is_finite())
             && self.rho.chunks_exact(5).zip(bounds).all(|(rho, &b)| {
                 let s: f64 = rho.iter().zip(&norms).map(|(r, x)| r * x).sum();
-                s <= (1.0 - 1e-9) * b
+                s <= (1.0 - 1e-9) * scale * b
             })
     }
 }
@@ -582,7 +583,10 @@ impl AmiCore {
         // loses its meaning, like the perturbation fidelity's (checked at
         // the communication points; the state goes back to t); δq itself
         // only when the bound ρ‖x‖ of the output map does not exclude it
-        if self.map.within(&self.x, self.pert.bounds()) {
+        if self
+            .map
+            .within(&self.x, self.pert.bounds(), self.pert.bound_scale())
+        {
             return Ok(());
         }
         self.sync().map_err(|message| StepError::Diverged {

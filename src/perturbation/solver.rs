@@ -463,6 +463,11 @@ impl Perturbation {
         self.bound_scale = scale;
     }
 
+    /// The parameter `maxDeviation` [1] the validity bounds are scaled by.
+    pub fn bound_scale(&self) -> f64 {
+        self.bound_scale
+    }
+
     /// "perturbation diverged in the step to t: why; what the stiffness
     /// eigenvalues say" (the first negative ω² along the tables, if any).
     pub fn divergence_message(&self, t: f64, why: &str) -> String {
