@@ -911,7 +911,7 @@ pub fn geometric_stiffness_hessian_form(mech: &Mechanism, ev: &Evaluator<f64>) -
     let mut h = vec![0.0; nf * nf];
     let mut xe = [0.0; MAX_COORDS];
     let mut he = [0.0; MAX_COORDS * MAX_COORDS];
-    let mut sig = [0.0; 3];
+    let mut sig = [0.0; MAX_DEFS];
     for el in &mech.elements {
         let nd = el.kind.n_defs();
         let ncl = el.kind.n_coords();

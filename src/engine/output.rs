@@ -10,7 +10,8 @@
 //!   a prescribed hinge the reaction torque the drive applies, for an actuated
 //!   joint the actuator input u, for a passive joint the torque of its spring
 //!   and damper;
-//! - per output point P: `P.x`, `P.y` [m] (global position) and `P.v` [m],
+//! - per output point P: `P.x`, `P.y` [m] (global position; `P.z` [m] too
+//!   if P is a spatial node) and `P.v` [m],
 //!   the transverse deflection in the frame of the first joint:
 //!   v = (r_P − r_J)·n(θ0 + e), n(θ) = (−sin θ, cos θ), r_J the position of
 //!   the first joint's node, e its rotation and θ0 the initial direction from
@@ -163,6 +164,8 @@ pub struct Probe {
     names: Vec<String>,
     joints: Vec<JointProbe>,
     geometry: OutputGeometry,
+    /// Per output point: it has a z column (a spatial node).
+    has_z: Vec<bool>,
     reactions: Vec<f64>,
 }
 
@@ -186,14 +189,23 @@ impl Probe {
             names.push(format!("e[{}]", i + 1));
             names.push(format!("tau[{}]", i + 1));
         }
+        let mut has_z = Vec::new();
         for o in mech.outputs() {
-            for s in ["x", "y", "v"] {
+            let z = mech.node_position(o.node)[2].is_some();
+            has_z.push(z);
+            let cols: &[&str] = if z {
+                &["x", "y", "z", "v"]
+            } else {
+                &["x", "y", "v"]
+            };
+            for s in cols {
                 names.push(format!("{}.{s}", o.name));
             }
         }
         Probe {
             names,
             joints,
+            has_z,
             geometry: OutputGeometry::new(mech),
             reactions: vec![0.0; mech.n_prescribed()],
         }
@@ -232,8 +244,13 @@ impl Probe {
             };
             row[k] = r[0];
             row[k + 1] = r[1];
-            row[k + 2] = v;
-            k += 3;
+            k += 2;
+            if self.has_z[i] {
+                row[k] = r[2];
+                k += 1;
+            }
+            row[k] = v;
+            k += 1;
         }
     }
 }

@@ -78,9 +78,11 @@ use std::sync::Arc;
 use serde::Deserialize;
 use toml::Spanned;
 
+use super::element::ElementSpec;
 use super::model::{
     BeamProps, DefClass, ElementId, MassModel, Mechanism, MechanismBuilder, ModelError, NodeId,
 };
+use super::spatial::SpatialBeamProps;
 use super::trajectory::{
     AccelShape, IkAngle, LineIk, Quintic, SpinUp, Table, Trajectory, Trapezoid,
 };
@@ -130,9 +132,36 @@ struct PlantSpec {
 #[serde(deny_unknown_fields)]
 struct ModelSpec {
     #[serde(default)]
-    gravity: [f64; 2],
+    space: Option<Spanned<Space>>,
+    gravity: Option<Spanned<Vec<f64>>>,
     #[serde(default)]
     mass: MassChoice,
+}
+
+/// `[model] space`: planar (x, y, φ nodes, planar elements) or spatial
+/// (x, y, z, λ0..λ3 nodes, spatial elements).
+#[derive(Deserialize, Default, Clone, Copy, PartialEq, Eq, Debug)]
+#[serde(rename_all = "lowercase")]
+pub enum Space {
+    #[default]
+    Planar,
+    Spatial,
+}
+
+impl Space {
+    fn name(self) -> &'static str {
+        match self {
+            Space::Planar => "planar",
+            Space::Spatial => "spatial",
+        }
+    }
+    /// Components of a position, force or gravity vector.
+    fn dim(self) -> usize {
+        match self {
+            Space::Planar => 2,
+            Space::Spatial => 3,
+        }
+    }
 }
 
 #[derive(Deserialize, Default, Clone, Copy)]
@@ -159,18 +188,32 @@ impl From<MassChoice> for MassModel {
 enum Coord {
     X,
     Y,
+    Z,
     Phi,
+    Rotation,
+}
+
+impl Coord {
+    fn name(self) -> &'static str {
+        match self {
+            Coord::X => "x",
+            Coord::Y => "y",
+            Coord::Z => "z",
+            Coord::Phi => "phi",
+            Coord::Rotation => "rotation",
+        }
+    }
 }
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct NodeSpec {
     name: Spanned<String>,
-    position: [f64; 2],
-    #[serde(default)]
-    angle: f64,
-    #[serde(default)]
-    fixed: Vec<Coord>,
+    position: Spanned<Vec<f64>>,
+    angle: Option<Spanned<f64>>,
+    /// Spatial: initial Euler parameters λ0..λ3 (default (1, 0, 0, 0)).
+    lambda: Option<Spanned<Vec<f64>>>,
+    fixed: Option<Spanned<Vec<Coord>>>,
 }
 
 #[derive(Deserialize, Clone, Copy, PartialEq, Eq)]
@@ -191,6 +234,8 @@ struct HingeSpec {
     motion: Option<Spanned<String>>,
     stiffness: Option<Spanned<f64>>,
     damping: Option<Spanned<f64>>,
+    /// Spatial: the rotation axis (global, initial configuration).
+    axis: Option<Spanned<Vec<f64>>>,
 }
 
 #[derive(Deserialize, Clone, Copy, PartialEq, Eq, Default)]
@@ -221,43 +266,157 @@ struct BeamSpec {
     #[serde(rename = "EA")]
     ea: Spanned<f64>,
     #[serde(rename = "EI")]
-    ei: Spanned<f64>,
+    ei: Option<Spanned<f64>>,
     #[serde(rename = "rhoA")]
     rho_a: Spanned<f64>,
     #[serde(rename = "rhoI")]
     rho_i: Option<Spanned<f64>>,
+    #[serde(rename = "GJ")]
+    gj: Option<Spanned<f64>>,
+    #[serde(rename = "EIy")]
+    ei_y: Option<Spanned<f64>>,
+    #[serde(rename = "EIz")]
+    ei_z: Option<Spanned<f64>>,
+    #[serde(rename = "rhoJ")]
+    rho_j: Option<Spanned<f64>>,
+    #[serde(rename = "rhoIy")]
+    rho_iy: Option<Spanned<f64>>,
+    #[serde(rename = "rhoIz")]
+    rho_iz: Option<Spanned<f64>>,
+    /// Spatial: the cross-section's local y axis (global).
+    orien: Option<Spanned<Vec<f64>>>,
+    /// Spatial: the second-order torsion correction ε2* (default false).
+    torsion_correction: Option<Spanned<bool>>,
     damping: Option<Spanned<f64>>,
     elongation: Option<BeamClass>,
+    torsion: Option<Spanned<BeamClass>>,
     bending: Option<BeamClass>,
-    /// Classes of [ε1, ε2, ε3], instead of `elongation`/`bending`.
-    classes: Option<Spanned<[BeamClass; 3]>>,
+    /// Classes of [ε1, ε2, ε3] (planar) or [ε1, …, ε6] (spatial), instead of
+    /// `elongation`/`torsion`/`bending`.
+    classes: Option<Spanned<Vec<BeamClass>>>,
 }
 
 impl BeamSpec {
-    /// Deformation classes [ε1, ε2, ε3] of every element of the entry.
-    fn classes(&self, ctx: &Ctx, path: &str) -> Result<[DefClass; 3], SceneError> {
-        match (&self.classes, self.elongation, self.bending) {
-            (Some(c), None, None) => Ok(c.get_ref().map(BeamClass::class)),
-            (Some(c), _, _) => Err(ctx.err(
+    /// Deformation classes of every element of the entry: [ε1, ε2, ε3]
+    /// (planar) or [ε1, …, ε6] (spatial: elongation, torsion, bending ×4).
+    fn classes(&self, ctx: &Ctx, path: &str) -> Result<Vec<DefClass>, SceneError> {
+        let n = match ctx.space {
+            Space::Planar => 3,
+            Space::Spatial => 6,
+        };
+        if let (Space::Planar, Some(t)) = (ctx.space, &self.torsion) {
+            return Err(ctx.spatial_only(t.span(), &format!("{path}.torsion")));
+        }
+        match (&self.classes, self.elongation, self.bending, &self.torsion) {
+            (Some(c), None, None, None) => {
+                if c.get_ref().len() != n {
+                    return Err(ctx.err(
+                        c.span(),
+                        &format!("{path}.classes"),
+                        format!(
+                            "{} classes (expected {n} in a {} scene)",
+                            c.get_ref().len(),
+                            ctx.space.name()
+                        ),
+                    ));
+                }
+                Ok(c.get_ref().iter().map(|c| c.class()).collect())
+            }
+            (Some(c), _, _, _) => Err(ctx.err(
                 c.span(),
                 &format!("{path}.classes"),
-                "give either `classes` or `elongation`/`bending`, not both",
+                "give either `classes` or `elongation`/`torsion`/`bending`, not both",
             )),
-            (None, e, bend) => {
+            (None, e, bend, t) => {
                 let bend = bend.unwrap_or_default().class();
-                Ok([e.unwrap_or_default().class(), bend.clone(), bend])
+                let mut v = vec![e.unwrap_or_default().class()];
+                if ctx.space == Space::Spatial {
+                    v.push(t.as_ref().map(|t| *t.get_ref()).unwrap_or_default().class());
+                }
+                while v.len() < n {
+                    v.push(bend.clone());
+                }
+                Ok(v)
             }
         }
     }
 
-    /// Section properties, checked.
-    fn props(&self, ctx: &Ctx, path: &str) -> Result<BeamProps, SceneError> {
-        ctx.section(
-            path,
-            [&self.ea, &self.ei, &self.rho_a],
-            &self.rho_i,
-            &self.damping,
-        )
+    /// Keys of the other space, present: the first one's name and span.
+    fn foreign_key(&self, space: Space) -> Option<(&'static str, Range<usize>)> {
+        let f = |k: &'static str, v: &Option<Spanned<f64>>| v.as_ref().map(|v| (k, v.span()));
+        match space {
+            Space::Spatial => f("EI", &self.ei).or_else(|| f("rhoI", &self.rho_i)),
+            Space::Planar => f("GJ", &self.gj)
+                .or_else(|| f("EIy", &self.ei_y))
+                .or_else(|| f("EIz", &self.ei_z))
+                .or_else(|| f("rhoJ", &self.rho_j))
+                .or_else(|| f("rhoIy", &self.rho_iy))
+                .or_else(|| f("rhoIz", &self.rho_iz))
+                .or_else(|| self.orien.as_ref().map(|v| ("orien", v.span())))
+                .or_else(|| {
+                    self.torsion_correction
+                        .as_ref()
+                        .map(|v| ("torsion_correction", v.span()))
+                }),
+        }
+    }
+
+    /// The element of the entry, checked: a planar beam or a spatial beam.
+    fn spec(&self, ctx: &Ctx, path: &str) -> Result<ElementSpec, SceneError> {
+        if let Some((k, span)) = self.foreign_key(ctx.space) {
+            let field = format!("{path}.{k}");
+            return Err(match ctx.space {
+                Space::Planar => ctx.spatial_only(span, &field),
+                Space::Spatial => ctx.planar_only(span, &field),
+            });
+        }
+        let need = |v: &Option<Spanned<f64>>, k: &str, unit: &str| match v {
+            Some(v) => ctx.number(v, &format!("{path}.{k}"), true, unit),
+            None => Err(ctx.err(
+                self.name.span(),
+                &format!("{path}.{k}"),
+                format!(
+                    "missing field `{k}` (a {} beam needs {k} [{unit}])",
+                    ctx.space.name()
+                ),
+            )),
+        };
+        let opt = |v: &Option<Spanned<f64>>, k: &str, unit: &str| {
+            ctx.optional(v, &format!("{path}.{k}"), unit)
+        };
+        match ctx.space {
+            Space::Planar => Ok(ElementSpec::PlanarBeam(BeamProps {
+                ea: ctx.number(&self.ea, &format!("{path}.EA"), true, "N")?,
+                ei: need(&self.ei, "EI", "N m²")?,
+                rho_a: ctx.number(&self.rho_a, &format!("{path}.rhoA"), false, "kg/m")?,
+                rho_i: opt(&self.rho_i, "rhoI", "kg m")?,
+                damping: opt(&self.damping, "damping", "s")?,
+            })),
+            Space::Spatial => {
+                let orien = match &self.orien {
+                    Some(v) => Some(ctx.vector3(v, &format!("{path}.orien"), "")?),
+                    None => None,
+                };
+                Ok(ElementSpec::SpatialBeam {
+                    props: SpatialBeamProps {
+                        ea: ctx.number(&self.ea, &format!("{path}.EA"), true, "N")?,
+                        gj: need(&self.gj, "GJ", "N m²")?,
+                        ei_y: need(&self.ei_y, "EIy", "N m²")?,
+                        ei_z: need(&self.ei_z, "EIz", "N m²")?,
+                        rho_a: ctx.number(&self.rho_a, &format!("{path}.rhoA"), false, "kg/m")?,
+                        rho_j: opt(&self.rho_j, "rhoJ", "kg m")?,
+                        rho_iy: opt(&self.rho_iy, "rhoIy", "kg m")?,
+                        rho_iz: opt(&self.rho_iz, "rhoIz", "kg m")?,
+                        damping: opt(&self.damping, "damping", "s")?,
+                    },
+                    orien,
+                    torsion_correction: self
+                        .torsion_correction
+                        .as_ref()
+                        .is_some_and(|v| *v.get_ref()),
+                })
+            }
+        }
     }
 }
 
@@ -267,18 +426,19 @@ struct MassSpec {
     node: Spanned<String>,
     #[serde(default)]
     m: f64,
-    #[serde(rename = "J", default)]
-    j: f64,
+    /// Planar: a number [kg m²]; spatial: principal moments [Jx, Jy, Jz] or
+    /// a 3×3 tensor (node body frame).
+    #[serde(rename = "J")]
+    j: Option<Spanned<toml::Value>>,
 }
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct LoadSpec {
     node: Spanned<String>,
-    #[serde(default)]
-    force: [f64; 2],
-    #[serde(default)]
-    moment: f64,
+    force: Option<Spanned<Vec<f64>>>,
+    /// Planar: mz [N m]; spatial: [mx, my, mz].
+    moment: Option<Spanned<toml::Value>>,
 }
 
 #[derive(Deserialize)]
@@ -455,13 +615,90 @@ type Actuation = (usize, Option<Arc<Trajectory>>, Range<usize>);
 /// Translation state: the scene (for errors) and the name tables.
 struct Ctx<'a> {
     scene: &'a Scene,
-    nodes: HashMap<String, (NodeId, [f64; 2], f64)>,
+    space: Space,
+    /// Node name → (id, position [m], planar angle φ [rad] or Euler
+    /// parameters λ).
+    nodes: HashMap<String, (NodeId, [f64; 3], NodeOrientation)>,
     motions: HashMap<String, Arc<Trajectory>>,
     /// Element name → (field path, span) for errors reported by the builder.
     origin: HashMap<String, (String, Range<usize>)>,
 }
 
+/// The initial orientation of a scene node.
+#[derive(Clone, Copy)]
+enum NodeOrientation {
+    Angle(f64),
+    Euler([f64; 4]),
+}
+
 impl Ctx<'_> {
+    fn spatial_only(&self, span: Range<usize>, field: &str) -> SceneError {
+        self.err(
+            span,
+            field,
+            "a spatial-only key in a planar scene (set `[model] space = \"spatial\"`)",
+        )
+    }
+
+    fn planar_only(&self, span: Range<usize>, field: &str) -> SceneError {
+        self.err(
+            span,
+            field,
+            "a planar-only key in a spatial scene (spatial scenes use GJ, EIy, EIz, \
+             rhoJ, rhoIy, rhoIz, 3-vectors and fixed = x, y, z, rotation)",
+        )
+    }
+
+    /// A vector of finite numbers with as many components as the space has
+    /// (2 planar, 3 spatial).
+    fn vector(
+        &self,
+        v: &Spanned<Vec<f64>>,
+        field: &str,
+        unit: &str,
+    ) -> Result<[f64; 3], SceneError> {
+        let d = self.space.dim();
+        let x = v.get_ref();
+        if x.len() != d || x.iter().any(|c| !c.is_finite()) {
+            let extra = if self.space == Space::Planar && x.len() == 3 {
+                " (a 3-component vector needs `[model] space = \"spatial\"`)"
+            } else {
+                ""
+            };
+            return Err(self.err(
+                v.span(),
+                field,
+                format!(
+                    "{x:?} (expected {d} finite components{} in a {} scene){extra}",
+                    if unit.is_empty() {
+                        String::new()
+                    } else {
+                        format!(" [{unit}]")
+                    },
+                    self.space.name()
+                ),
+            ));
+        }
+        Ok([x[0], x[1], if d == 3 { x[2] } else { 0.0 }])
+    }
+
+    /// A 3-vector of finite numbers (any space).
+    fn vector3(
+        &self,
+        v: &Spanned<Vec<f64>>,
+        field: &str,
+        unit: &str,
+    ) -> Result<[f64; 3], SceneError> {
+        match v.get_ref().as_slice() {
+            &[a, b, c] if a.is_finite() && b.is_finite() && c.is_finite() => Ok([a, b, c]),
+            x => Err(self.err(
+                v.span(),
+                field,
+                format!("{x:?} (expected 3 finite components{unit})"),
+            )),
+        }
+    }
+
     fn err(&self, span: Range<usize>, field: &str, message: impl Into<String>) -> SceneError {
         SceneError {
             file: self.scene.path.clone(),
@@ -544,22 +781,6 @@ impl Ctx<'_> {
         v.as_ref()
             .map(|v| self.number(v, field, false, unit))
             .unwrap_or(Ok(0.0))
-    }
-
-    fn section(
-        &self,
-        path: &str,
-        s: [&Spanned<f64>; 3],
-        rho_i: &Option<Spanned<f64>>,
-        damping: &Option<Spanned<f64>>,
-    ) -> Result<BeamProps, SceneError> {
-        Ok(BeamProps {
-            ea: self.number(s[0], &format!("{path}.EA"), true, "N")?,
-            ei: self.number(s[1], &format!("{path}.EI"), true, "N m²")?,
-            rho_a: self.number(s[2], &format!("{path}.rhoA"), false, "kg/m")?,
-            rho_i: self.optional(rho_i, &format!("{path}.rhoI"), "kg m")?,
-            damping: self.optional(damping, &format!("{path}.damping"), "s")?,
-        })
     }
 }
 
@@ -853,8 +1074,15 @@ pub fn resource_files(scene: &Scene) -> Result<Vec<String>, SceneError> {
 /// text can be located) and the field (e.g. `hinges[0].nodes`).
 pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, SceneError> {
     let spec = parse(scene)?;
+    let space = spec
+        .model
+        .space
+        .as_ref()
+        .map(|s| *s.get_ref())
+        .unwrap_or_default();
     let mut ctx = Ctx {
         scene,
+        space,
         nodes: HashMap::new(),
         motions: HashMap::new(),
         origin: HashMap::new(),
@@ -890,7 +1118,9 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
     }
 
     let mut b = MechanismBuilder::new();
-    b.gravity(spec.model.gravity);
+    if let Some(g) = &spec.model.gravity {
+        b.gravity_3d(ctx.vector(g, "model.gravity", "m/s²")?);
+    }
     b.mass_model(overrides.mass.unwrap_or(spec.model.mass.into()));
 
     // Nodes.
@@ -900,12 +1130,73 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
     for (i, n) in spec.nodes.iter().enumerate() {
         let path = format!("nodes[{i}]");
         let key = n.name.get_ref().clone();
-        if n.position.iter().any(|v| !v.is_finite()) || !n.angle.is_finite() {
-            return Err(ctx.err(
-                n.name.span(),
-                &format!("{path}.position"),
-                "expected finite position and angle",
-            ));
+        let position = ctx.vector(&n.position, &format!("{path}.position"), "m")?;
+        let orientation = match space {
+            Space::Planar => {
+                if let Some(l) = &n.lambda {
+                    return Err(ctx.spatial_only(l.span(), &format!("{path}.lambda")));
+                }
+                let angle = n.angle.as_ref().map(|a| *a.get_ref()).unwrap_or(0.0);
+                if !angle.is_finite() {
+                    let span = n.angle.as_ref().map(Spanned::span).unwrap_or(0..0);
+                    return Err(ctx.err(
+                        span,
+                        &format!("{path}.angle"),
+                        "expected a finite angle [rad]",
+                    ));
+                }
+                NodeOrientation::Angle(angle)
+            }
+            Space::Spatial => {
+                if let Some(a) = &n.angle {
+                    return Err(ctx.planar_only(a.span(), &format!("{path}.angle")));
+                }
+                match &n.lambda {
+                    None => NodeOrientation::Euler([1.0, 0.0, 0.0, 0.0]),
+                    Some(l) => match l.get_ref().as_slice() {
+                        &[a, b, c, d]
+                            if [a, b, c, d].iter().all(|v| v.is_finite())
+                                && a * a + b * b + c * c + d * d > 0.0 =>
+                        {
+                            NodeOrientation::Euler([a, b, c, d])
+                        }
+                        x => {
+                            return Err(ctx.err(
+                                l.span(),
+                                &format!("{path}.lambda"),
+                                format!("{x:?} (expected 4 finite Euler parameters, not all 0)"),
+                            ))
+                        }
+                    },
+                }
+            }
+        };
+        let no_fix: &[Coord] = &[];
+        let fixed: &[Coord] = n
+            .fixed
+            .as_ref()
+            .map(|f| f.get_ref().as_slice())
+            .unwrap_or(no_fix);
+        for c in fixed {
+            let ok = match space {
+                Space::Planar => matches!(c, Coord::X | Coord::Y | Coord::Phi),
+                Space::Spatial => matches!(c, Coord::X | Coord::Y | Coord::Z | Coord::Rotation),
+            };
+            if !ok {
+                let field = format!("{path}.fixed");
+                let span = n.fixed.as_ref().map(Spanned::span).unwrap_or(0..0);
+                return Err(match space {
+                    Space::Planar => ctx.spatial_only(span, &field),
+                    Space::Spatial => ctx.err(
+                        span,
+                        &field,
+                        format!(
+                            "`{}` is planar-only (a spatial node fixes x, y, z and rotation)",
+                            c.name()
+                        ),
+                    ),
+                });
+            }
         }
         if ctx.nodes.contains_key(&key) {
             return Err(ctx.err(
@@ -914,12 +1205,21 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
                 format!("node `{key}` is defined twice (expected unique names)"),
             ));
         }
-        let id = b.node(&key, n.position[0], n.position[1], n.angle);
-        if !n.fixed.is_empty() {
-            let has = |c| n.fixed.contains(&c);
-            b.fix(id, has(Coord::X), has(Coord::Y), has(Coord::Phi));
+        let id = add_node(&mut b, &key, position, orientation);
+        if !fixed.is_empty() {
+            let has = |c| fixed.contains(&c);
+            match space {
+                Space::Planar => b.fix(id, has(Coord::X), has(Coord::Y), has(Coord::Phi)),
+                Space::Spatial => {
+                    let r = has(Coord::Rotation);
+                    b.fix_coords(
+                        id,
+                        &[has(Coord::X), has(Coord::Y), has(Coord::Z), r, r, r, r],
+                    )
+                }
+            }
         }
-        ctx.nodes.insert(key, (id, n.position, n.angle));
+        ctx.nodes.insert(key, (id, position, orientation));
     }
 
     // Actuators: hinge name → (index, nominal motion).
@@ -949,7 +1249,7 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
         let lname = l.name.get_ref().clone();
         let p = ctx.node(&l.nodes[0], &format!("{path}.nodes"))?;
         let q = ctx.node(&l.nodes[1], &format!("{path}.nodes"))?;
-        let (_, xp, phi_p) = ctx.nodes[l.nodes[0].get_ref().as_str()];
+        let (_, xp, orient_p) = ctx.nodes[l.nodes[0].get_ref().as_str()];
         let (_, xq, _) = ctx.nodes[l.nodes[1].get_ref().as_str()];
         let n = match (overrides.elements, &l.elements) {
             (Some(n), _) => n as i64,
@@ -965,7 +1265,7 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
             ));
         }
         let n = n as usize;
-        let props = l.props(&ctx, &path)?;
+        let element = l.spec(&ctx, &path)?;
         let classes = l.classes(&ctx, &path)?;
         let mut prev = p;
         for k in 1..=n {
@@ -981,15 +1281,15 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
                         format!("generated node `{nname}` clashes with a [[nodes]] name"),
                     ));
                 }
-                let pos = [xp[0] + s * (xq[0] - xp[0]), xp[1] + s * (xq[1] - xp[1])];
-                let id = b.node(&nname, pos[0], pos[1], phi_p);
-                ctx.nodes.insert(nname, (id, pos, phi_p));
+                let pos: [f64; 3] = std::array::from_fn(|c| xp[c] + s * (xq[c] - xp[c]));
+                let id = add_node(&mut b, &nname, pos, orient_p);
+                ctx.nodes.insert(nname, (id, pos, orient_p));
                 id
             };
             let ename = format!("{lname}/{k}");
             ctx.origin
                 .insert(ename.clone(), (path.clone(), l.name.span()));
-            b.beam(&ename, prev, next, props, classes.clone());
+            b.element(&ename, element.clone(), &[prev, next], classes.clone());
             prev = next;
         }
     }
@@ -1006,12 +1306,12 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
                 "a [[beams]] entry is one element (use [[links]] for a chain)",
             ));
         }
-        let props = bs.props(&ctx, &path)?;
+        let element = bs.spec(&ctx, &path)?;
         let classes = bs.classes(&ctx, &path)?;
         let ename = bs.name.get_ref().clone();
         ctx.origin
             .insert(ename.clone(), (path.clone(), bs.name.span()));
-        b.beam(&ename, p, q, props, classes);
+        b.element(&ename, element, &[p, q], classes);
     }
 
     // Hinges.
@@ -1088,7 +1388,30 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
         };
         ctx.origin
             .insert(hname.clone(), (path.clone(), h.name.span()));
-        let id = b.hinge(&hname, p, q, def);
+        let id = match (space, &h.axis) {
+            (Space::Planar, None) => b.hinge(&hname, p, q, def),
+            (Space::Planar, Some(a)) => {
+                return Err(ctx.spatial_only(a.span(), &format!("{path}.axis")))
+            }
+            (Space::Spatial, Some(a)) => {
+                let axis = ctx.vector3(a, &format!("{path}.axis"), "")?;
+                if axis.iter().map(|v| v * v).sum::<f64>() == 0.0 {
+                    return Err(ctx.err(
+                        a.span(),
+                        &format!("{path}.axis"),
+                        "a zero axis (expected a direction)",
+                    ));
+                }
+                b.spatial_hinge(&hname, p, q, axis, def)
+            }
+            (Space::Spatial, None) => {
+                return Err(ctx.err(
+                    h.name.span(),
+                    &format!("{path}.axis"),
+                    "missing (a spatial hinge needs its rotation axis [x, y, z])",
+                ))
+            }
+        };
         let k = match &h.stiffness {
             Some(v) => ctx.number(v, &format!("{path}.stiffness"), false, "N m/rad")?,
             None => 0.0,
@@ -1128,13 +1451,66 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
         let n = ctx.node(&m.node, &format!("{path}.node"))?;
         ctx.origin.insert(
             format!("point mass at node `{}`", m.node.get_ref()),
-            (path, m.node.span()),
+            (path.clone(), m.node.span()),
         );
-        b.point_mass(n, m.m, m.j);
+        let field = format!("{path}.J");
+        match (space, &m.j) {
+            (_, None) => b.point_mass(n, m.m, 0.0),
+            (Space::Planar, Some(j)) => match j.get_ref() {
+                toml::Value::Float(_) | toml::Value::Integer(_) => {
+                    b.point_mass(n, m.m, number_value(j.get_ref()).unwrap_or(f64::NAN))
+                }
+                _ => return Err(ctx.spatial_only(j.span(), &field)),
+            },
+            (Space::Spatial, Some(j)) => {
+                let t = inertia_tensor(j.get_ref()).ok_or_else(|| {
+                    ctx.err(
+                        j.span(),
+                        &field,
+                        "expected principal moments [Jx, Jy, Jz] or a symmetric 3×3 tensor \
+                         [kg m²] (a number is the planar form)",
+                    )
+                })?;
+                b.point_mass(n, m.m, 0.0);
+                b.point_inertia(n, t);
+            }
+        }
     }
     for (i, l) in spec.loads.iter().enumerate() {
-        let n = ctx.node(&l.node, &format!("loads[{i}].node"))?;
-        b.load(n, l.force[0], l.force[1], l.moment);
+        let path = format!("loads[{i}]");
+        let n = ctx.node(&l.node, &format!("{path}.node"))?;
+        let force = match &l.force {
+            Some(f) => ctx.vector(f, &format!("{path}.force"), "N")?,
+            None => [0.0; 3],
+        };
+        let moment = match (space, &l.moment) {
+            (_, None) => [0.0; 3],
+            (Space::Planar, Some(m)) => match number_value(m.get_ref()) {
+                Some(mz) => [0.0, 0.0, mz],
+                None => {
+                    return Err(ctx.err(
+                        m.span(),
+                        &format!("{path}.moment"),
+                        "expected a number mz [N m]",
+                    ))
+                }
+            },
+            (Space::Spatial, Some(m)) => match vector_value(m.get_ref()) {
+                Some(v) => v,
+                None => {
+                    return Err(ctx.err(
+                        m.span(),
+                        &format!("{path}.moment"),
+                        "expected a moment [mx, my, mz] [N m] (a number is the planar form)",
+                    ))
+                }
+            },
+        };
+        ctx.origin.insert(
+            format!("load on node `{}`", l.node.get_ref()),
+            (path, l.node.span()),
+        );
+        b.load_3d(n, force, moment);
     }
     for (i, o) in spec.outputs.iter().enumerate() {
         let n = ctx.node(&o.node, &format!("outputs[{i}].node"))?;
@@ -1168,6 +1544,50 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
         joints,
         motions,
     })
+}
+
+/// A scene node of the scene's space: planar (angle) or spatial rigid (λ).
+fn add_node(b: &mut MechanismBuilder, name: &str, r: [f64; 3], o: NodeOrientation) -> NodeId {
+    match o {
+        NodeOrientation::Angle(phi) => b.node(name, r[0], r[1], phi),
+        NodeOrientation::Euler(l) => b.rigid_node(name, r, l),
+    }
+}
+
+/// A finite TOML number (integer or float).
+fn number_value(v: &toml::Value) -> Option<f64> {
+    let x = match v {
+        toml::Value::Float(x) => *x,
+        toml::Value::Integer(i) => *i as f64,
+        _ => return None,
+    };
+    x.is_finite().then_some(x)
+}
+
+/// A TOML array of three finite numbers.
+fn vector_value(v: &toml::Value) -> Option<[f64; 3]> {
+    match v.as_array()?.as_slice() {
+        [a, b, c] => Some([number_value(a)?, number_value(b)?, number_value(c)?]),
+        _ => None,
+    }
+}
+
+/// An inertia tensor from principal moments [Jx, Jy, Jz] or a symmetric
+/// 3×3 array, all finite.
+fn inertia_tensor(v: &toml::Value) -> Option<[[f64; 3]; 3]> {
+    if let Some(d) = vector_value(v) {
+        return Some([[d[0], 0.0, 0.0], [0.0, d[1], 0.0], [0.0, 0.0, d[2]]]);
+    }
+    let rows = v.as_array()?;
+    if rows.len() != 3 {
+        return None;
+    }
+    let mut j = [[0.0; 3]; 3];
+    for (r, row) in rows.iter().enumerate() {
+        j[r] = vector_value(row)?;
+    }
+    let symmetric = (0..3).all(|r| (0..3).all(|c| j[r][c] == j[c][r]));
+    symmetric.then_some(j)
 }
 
 /// A builder error as a scene error, located at the entry it came from.
