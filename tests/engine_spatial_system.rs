@@ -4,10 +4,13 @@
 //! ρI = spatial ρIz), whose own validation is tests/engine_spinup_validation.
 
 use std::path::Path;
+use std::sync::Arc;
 
+use flexplant::engine::integrate::{NewtonOptions, Simulator};
 use flexplant::engine::model::MassModel;
-use flexplant::engine::output::{record_nonlinear, Record, RunOptions};
+use flexplant::engine::output::{record_nonlinear, Probe, Record, RunOptions};
 use flexplant::engine::scene::{load, MechanismScene, Overrides};
+use flexplant::integrator::GenAlphaParams;
 use flexplant::scene::Scene;
 
 fn root(rel: &str) -> String {
@@ -71,4 +74,162 @@ fn spinup_beam_as_spatial_scene_equals_planar_and_stays_in_plane() {
         println!("{mass:?}");
         same_histories(&rp, &rs, 1e-9);
     }
+}
+
+/// Rows of the Probe columns of `s` driven by constant actuator inputs `u`
+/// [N m] from rest, `steps` steps of `h` [s].
+fn driven(s: &MechanismScene, u: &[f64], h: f64, steps: usize) -> Record {
+    let mech = Arc::new(s.mechanism.clone());
+    let params = GenAlphaParams::from_rho_inf(s.simulation.rho_inf).unwrap();
+    let mut sim = Simulator::new(mech, params, NewtonOptions::default(), 0.0).unwrap();
+    sim.set_inputs(u).unwrap();
+    let mut probe = Probe::new(s);
+    let mut rec = Record {
+        names: probe.names().to_vec(),
+        rows: Vec::new(),
+    };
+    let mut row = vec![0.0; rec.names.len()];
+    for _ in 0..steps {
+        sim.step(h).unwrap();
+        probe.sample(&sim, u, &mut row);
+        rec.rows.push(row.clone());
+    }
+    rec
+}
+
+#[test]
+fn two_link_arm_as_spatial_scene_equals_planar_and_stays_in_plane() {
+    // EIy = 2 EI and rhoIy ≠ rhoIz in the spatial scene: the in-plane
+    // bending must take EIz (a swapped pairing changes every history)
+    let u = [0.8, -0.3];
+    for mass in [MassModel::Lumped, MassModel::Consistent, MassModel::Cubic] {
+        let p = scene("examples/two_link_planar/scene.toml", Some(3), Some(mass));
+        let s = scene("tests/data/two_link_spatial.toml", Some(3), Some(mass));
+        let (rp, rs) = (driven(&p, &u, 2e-3, 250), driven(&s, &u, 2e-3, 250));
+        let e1 = rp.column("e[1]").unwrap();
+        assert!(e1.last().unwrap().abs() > 0.1, "the arm moves: {e1:?}");
+        println!("{mass:?}");
+        same_histories(&rp, &rs, 1e-9);
+    }
+}
+
+/// The error of loading the text of `rel` with `from` replaced by `to`.
+fn error_of(rel: &str, from: &str, to: &str) -> flexplant::scene::SceneError {
+    let path = root(rel);
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert!(text.contains(from), "{from}");
+    let text = text.replacen(from, to, 1);
+    let s = Scene::from_text(Path::new("edited.toml"), text).expect("toml");
+    match load(&s, &Overrides::default()) {
+        Ok(_) => panic!("{from} -> {to}: accepted"),
+        Err(e) => e,
+    }
+}
+
+#[test]
+fn keys_of_the_other_space_are_errors_naming_file_line_and_field() {
+    let planar = "examples/one_link/scene.toml";
+    let spatial = "tests/data/one_link_spatial.toml";
+    let cases = [
+        (
+            planar,
+            "gravity = [0.0, 0.0] ",
+            "gravity = [0.0, 0.0, -9.81] ",
+            "model.gravity",
+            "space = \"spatial\"",
+        ),
+        (
+            planar,
+            "EI = 1.4e4",
+            "GJ = 1.0\nEI = 1.4e4",
+            "links[0].GJ",
+            "spatial-only",
+        ),
+        (
+            planar,
+            "motion = \"spinup\"",
+            "motion = \"spinup\"\naxis = [0.0, 0.0, 1.0]",
+            "hinges[0].axis",
+            "spatial-only",
+        ),
+        (
+            spatial,
+            "EIy = 1.4e4",
+            "EI = 1.4e4\nEIy = 1.4e4",
+            "links[0].EI",
+            "planar-only",
+        ),
+        (
+            spatial,
+            "rhoIz = 6e-4",
+            "rhoIz = 6e-4\nrhoI = 6e-4",
+            "links[0].rhoI",
+            "planar-only",
+        ),
+        (
+            spatial,
+            "fixed = [\"x\", \"y\", \"z\", \"rotation\"]",
+            "fixed = [\"x\", \"y\", \"phi\"]",
+            "nodes[0].fixed",
+            "planar-only",
+        ),
+        (
+            spatial,
+            "gravity = [0.0, 0.0, 0.0]",
+            "gravity = [0.0, 0.0]",
+            "model.gravity",
+            "3 finite components",
+        ),
+        (
+            spatial,
+            "axis = [0.0, 0.0, 1.0]\n",
+            "",
+            "hinges[0].axis",
+            "missing",
+        ),
+        (
+            spatial,
+            "GJ = 1.1e4\n",
+            "",
+            "links[0].GJ",
+            "missing field `GJ`",
+        ),
+    ];
+    for (file, from, to, field, says) in cases {
+        let e = error_of(file, from, to);
+        let shown = e.to_string();
+        println!("{shown}");
+        assert_eq!(e.field.as_deref(), Some(field), "{shown}");
+        assert!(e.line.is_some(), "{shown}");
+        assert!(shown.starts_with("edited.toml:"), "{shown}");
+        assert!(shown.contains(says), "{shown}");
+    }
+}
+
+#[test]
+fn spatial_masses_take_principal_moments_or_a_tensor_and_moments_are_3_vectors() {
+    let s = "tests/data/two_link_spatial.toml";
+    let e = error_of(s, "J = [0.05, 0.05, 0.05]", "J = 0.05");
+    assert_eq!(e.field.as_deref(), Some("masses[0].J"), "{e}");
+    let e = error_of(
+        s,
+        "J = [0.05, 0.05, 0.05]",
+        "J = [[1.0, 0.1, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]",
+    );
+    assert!(e.to_string().contains("symmetric"), "{e}");
+    // a symmetric tensor loads
+    let path = root(s);
+    let text = std::fs::read_to_string(&path).unwrap().replacen(
+        "J = [0.05, 0.05, 0.05]",
+        "J = [[0.05, 0.01, 0.0], [0.01, 0.05, 0.0], [0.0, 0.0, 0.05]]",
+        1,
+    );
+    let sc = Scene::from_text(Path::new(&path), text).unwrap();
+    assert!(load(&sc, &Overrides::default()).is_ok());
+    let e = error_of(
+        "examples/one_link/scene.toml",
+        "[[outputs]]",
+        "[[loads]]\nnode = \"tip\"\nmoment = [0.0, 0.0, 1.0]\n[[outputs]]",
+    );
+    assert_eq!(e.field.as_deref(), Some("loads[0].moment"), "{e}");
 }
