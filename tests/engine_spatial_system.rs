@@ -6,10 +6,13 @@
 use std::path::Path;
 use std::sync::Arc;
 
+use flexplant::engine::dense::symmetric_eigenvalues;
+use flexplant::engine::dynamics::{stiffness_split, Evaluator, Inputs, TangentWork};
 use flexplant::engine::integrate::{NewtonOptions, Simulator};
 use flexplant::engine::model::MassModel;
 use flexplant::engine::output::{record_nonlinear, Probe, Record, RunOptions};
 use flexplant::engine::scene::{load, MechanismScene, Overrides};
+use flexplant::engine::statics::{solve_static, StaticOptions};
 use flexplant::integrator::GenAlphaParams;
 use flexplant::scene::Scene;
 
@@ -232,4 +235,42 @@ fn spatial_masses_take_principal_moments_or_a_tensor_and_moments_are_3_vectors()
         "[[loads]]\nnode = \"tip\"\nmoment = [0.0, 0.0, 1.0]\n[[outputs]]",
     );
     assert_eq!(e.field.as_deref(), Some("loads[0].moment"), "{e}");
+}
+
+#[test]
+fn spatial_cantilever_buckles_at_pi2_ei_over_4l2_in_both_planes_via_eig_k0_g0() {
+    // eig(−K0, G0) at the statically loaded state (unit compression P):
+    // G0 v = ν K0 v, P_cr = −P/ν for the negative ν (K0 = Kεε is positive
+    // definite on the deformation DOFs, G0 only semi-definite)
+    let s = scene("tests/data/cantilever_spatial.toml", None, None);
+    let mech = &s.mechanism;
+    let sol = solve_static(mech, 0.0, &[], StaticOptions::default()).unwrap();
+    let n = mech.n_dofs();
+    let (z, u) = (vec![0.0; n], vec![0.0; mech.n_actuators()]);
+    let inp = Inputs {
+        t: 0.0,
+        u: &u,
+        load_scale: 1.0,
+    };
+    let mut ev = Evaluator::<f64>::new(mech);
+    let mut r = vec![0.0; n];
+    ev.residual(mech, &sol.q, &z, &z, inp, &mut r).unwrap();
+    let rmax = r.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    assert!(rmax < 1e-9, "static residual {rmax}");
+    let mut tw = TangentWork::new(mech);
+    let split = stiffness_split(mech, &ev, &mut tw, &sol.q, &z, &z, 0.0).unwrap();
+    let nu = symmetric_eigenvalues(&split.geometric, &split.elastic, n).unwrap();
+    let mut p_cr: Vec<f64> = nu.iter().filter(|&&v| v < 0.0).map(|v| -1.0 / v).collect();
+    p_cr.sort_by(f64::total_cmp);
+    let pi2 = std::f64::consts::PI.powi(2);
+    // EIy = 2 bends in x-z (first), EIz = 3 in x-y
+    for (k, ei) in [(0, 2.0), (1, 3.0)] {
+        let exact = pi2 * ei / 4.0;
+        let rel = (p_cr[k] - exact) / exact;
+        println!(
+            "P_cr {k}: {:.6} (π²EI/4L² = {exact:.6}, {rel:.2e})",
+            p_cr[k]
+        );
+        assert!(rel.abs() < 1e-4, "P_cr = {} vs {exact}", p_cr[k]);
+    }
 }
