@@ -10,6 +10,7 @@ use flexplant::engine::dense::symmetric_eigenvalues;
 use flexplant::engine::dynamics::{stiffness_split, Evaluator, Inputs, TangentWork};
 use flexplant::engine::integrate::{NewtonOptions, Simulator};
 use flexplant::engine::model::MassModel;
+use flexplant::engine::modes::{modes_at_rest, Frequency};
 use flexplant::engine::output::{record_nonlinear, Probe, Record, RunOptions};
 use flexplant::engine::scene::{load, MechanismScene, Overrides};
 use flexplant::engine::statics::{solve_static, StaticOptions};
@@ -272,5 +273,56 @@ fn spatial_cantilever_buckles_at_pi2_ei_over_4l2_in_both_planes_via_eig_k0_g0() 
             p_cr[k]
         );
         assert!(rel.abs() < 1e-4, "P_cr = {} vs {exact}", p_cr[k]);
+    }
+}
+
+#[test]
+fn spatial_cantilever_frequencies_match_spec_table_and_analytic_values() {
+    // spatial.md §7c: L = 1, EIy = 2, EIz = 3, GJ = 1, ρA = 1, ρJ = 0.01,
+    // ρIy = ρIz = 0, cubic mass, 8 elements (verify5.py): 4.9724, 6.0899,
+    // 15.6827, 31.1640, 38.1679 [rad/s]; analytic bending (βL)²√(EI/ρAL⁴),
+    // torsion π/(2L)√(GJ/ρJ)
+    let path = root("tests/data/cantilever_spatial.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let unloaded = text.split("[[loads]]").next().unwrap().to_string()
+        + "[[outputs]]\nname = \"tip\"\nnode = \"tip\"\n";
+    let s = load(
+        &Scene::from_text(Path::new(&path), unloaded).unwrap(),
+        &Overrides::default(),
+    )
+    .unwrap();
+    let modes = modes_at_rest(&s.mechanism).unwrap();
+    let w: Vec<f64> = (0..5)
+        .map(|i| match modes.frequency(i) {
+            Frequency::Stable(w) => w,
+            f => panic!("mode {i}: {f:?}"),
+        })
+        .collect();
+    println!("ω = {w:?}");
+    let table = [4.9724, 6.0899, 15.6827, 31.1640, 38.1679];
+    let bl = [1.875104f64, 4.694091];
+    let analytic = [
+        bl[0].powi(2) * 2f64.sqrt(),
+        bl[0].powi(2) * 3f64.sqrt(),
+        std::f64::consts::FRAC_PI_2 * 100f64.sqrt(),
+        bl[1].powi(2) * 2f64.sqrt(),
+        bl[1].powi(2) * 3f64.sqrt(),
+    ];
+    for i in 0..5 {
+        assert!(
+            (w[i] - table[i]).abs() < 1.5e-4,
+            "mode {i}: {} vs table {}",
+            w[i],
+            table[i]
+        );
+        let rel = (w[i] - analytic[i]) / analytic[i];
+        // bending converges from above to < 1e-4, torsion (lumped rotary
+        // inertia) from below to −0.16 % on 8 elements
+        assert!(
+            rel.abs() < 2e-3,
+            "mode {i}: {} vs analytic {}",
+            w[i],
+            analytic[i]
+        );
     }
 }
