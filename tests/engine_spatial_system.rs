@@ -326,3 +326,45 @@ fn spatial_cantilever_frequencies_match_spec_table_and_analytic_values() {
         );
     }
 }
+
+#[test]
+fn hub_driven_through_five_turns_keeps_e1_continuous_and_equal_to_planar() {
+    // the hub angle runs 0 → 10π (quintic, 4 s): the hinge's e1 must follow
+    // the multi-turn branch through ±π, 2π, … (spatial.md §5), equal the
+    // prescribed motion and the planar engine's history
+    let turns = "kind = \"poly\"\ne0 = 0.0\ne1 = 31.41592653589793\nt0 = 0.0\nt1 = 4.0";
+    let with_turns = |rel: &str| {
+        let path = root(rel);
+        let text = std::fs::read_to_string(&path).unwrap();
+        // the motion's parameters (kind … up to [[outputs]]) replaced
+        let a = text.find("kind = \"spinup\"").unwrap();
+        let b = text[a..].find("[[outputs]]").unwrap() + a;
+        let text = format!("{}{turns}\n\n{}", &text[..a], &text[b..]);
+        let s = Scene::from_text(Path::new(&path), text).unwrap();
+        load(
+            &s,
+            &Overrides {
+                elements: Some(4),
+                mass: None,
+            },
+        )
+        .unwrap()
+    };
+    let (p, s) = (
+        with_turns("examples/one_link/scene.toml"),
+        with_turns("tests/data/one_link_spatial.toml"),
+    );
+    let (rp, rs) = (run(&p, 4.5), run(&s, 4.5));
+    let e = rs.column("e[1]").unwrap();
+    let t = rs.column("time").unwrap();
+    assert!(
+        (e.last().unwrap() - 10.0 * std::f64::consts::PI).abs() < 1e-9,
+        "{}",
+        e.last().unwrap()
+    );
+    for k in 1..e.len() {
+        let de = e[k] - e[k - 1];
+        assert!((0.0..0.3).contains(&de), "e jumps by {de} at t = {}", t[k]);
+    }
+    same_histories(&rp, &rs, 1e-9);
+}
