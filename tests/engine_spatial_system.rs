@@ -10,7 +10,7 @@ use flexplant::engine::dense::symmetric_eigenvalues;
 use flexplant::engine::dynamics::{stiffness_split, Evaluator, Inputs, TangentWork};
 use flexplant::engine::integrate::{NewtonOptions, Simulator};
 use flexplant::engine::model::MassModel;
-use flexplant::engine::modes::{modes_at_rest, Frequency};
+use flexplant::engine::modes::{modes_at, modes_at_rest, Frequency};
 use flexplant::engine::output::{record_nonlinear, Probe, Record, RunOptions};
 use flexplant::engine::scene::{load, MechanismScene, Overrides};
 use flexplant::engine::statics::{solve_static, StaticOptions};
@@ -367,4 +367,56 @@ fn hub_driven_through_five_turns_keeps_e1_continuous_and_equal_to_planar() {
         assert!((0.0..0.3).contains(&de), "e jumps by {de} at t = {}", t[k]);
     }
     same_histories(&rp, &rs, 1e-9);
+}
+
+#[test]
+fn rotating_spatial_cantilever_flap_frequency_matches_table_and_lag_is_flap_minus_omega2() {
+    // spatial.md §7d (verify6.py, 10 elements, cubic): flap 1 at Ω = 1, 2,
+    // 4, 6, 10; Coriolis neglected (modes of K0, M0 at the steady state)
+    let path = root("tests/data/rotating_cantilever_spatial.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    for (omega, flap, lag_table) in [
+        (1.0, 3.6816, 3.5432),
+        (2.0, 4.1373, 3.6218),
+        (4.0, 5.5850, 3.8977),
+        (6.0, 7.3604, 4.2633),
+        (10.0, 11.2025, 5.0495),
+    ] {
+        let edited = text.replace("omega = 1.0 ", &format!("omega = {omega:.1} "));
+        let s = load(
+            &Scene::from_text(Path::new(&path), edited).unwrap(),
+            &Overrides::default(),
+        )
+        .unwrap();
+        let mech = &s.mechanism;
+        let t = 1.0;
+        let sol = solve_static(mech, t, &[], StaticOptions::default()).unwrap();
+        let z = vec![0.0; mech.n_dofs()];
+        let modes = modes_at(mech, &sol.q, &z, &z, t, &[]).unwrap();
+        let w: Vec<f64> = (0..4)
+            .map(|i| match modes.frequency(i) {
+                Frequency::Stable(w) => w,
+                f => panic!("Ω = {omega}, mode {i}: {f:?}"),
+            })
+            .collect();
+        println!("Ω = {omega}: ω = {w:?}");
+        // lag (in the rotation plane) first, then flap
+        let (lag, fl) = (w[0], w[1]);
+        assert!(
+            (fl - flap).abs() / flap < 1e-4,
+            "Ω = {omega}: flap {fl} vs {flap}"
+        );
+        let lag2 = fl * fl - omega * omega;
+        // the relation is exact for an inextensible beam; EA = 1e7 and the
+        // table's 4 decimals leave ~1e-4
+        assert!(
+            (lag - lag_table).abs() / lag_table < 1e-4,
+            "Ω = {omega}: lag {lag} vs {lag_table}"
+        );
+        assert!(
+            (lag * lag - lag2).abs() < 2e-4 * lag2,
+            "Ω = {omega}: lag² {} vs flap² − Ω² {lag2}",
+            lag * lag
+        );
+    }
 }
