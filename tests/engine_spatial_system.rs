@@ -10,7 +10,7 @@ use flexplant::engine::dense::symmetric_eigenvalues;
 use flexplant::engine::dynamics::{stiffness_split, Evaluator, Inputs, TangentWork};
 use flexplant::engine::integrate::{NewtonOptions, Simulator};
 use flexplant::engine::model::MassModel;
-use flexplant::engine::modes::{modes_at, modes_at_rest, Frequency};
+use flexplant::engine::modes::{modes_at, modes_at_rest, Frequency, Modes};
 use flexplant::engine::output::{record_nonlinear, Probe, Record, RunOptions};
 use flexplant::engine::scene::{load, MechanismScene, Overrides};
 use flexplant::engine::statics::{solve_static, StaticOptions};
@@ -276,6 +276,16 @@ fn spatial_cantilever_buckles_at_pi2_ei_over_4l2_in_both_planes_via_eig_k0_g0() 
     }
 }
 
+/// The `k` lowest frequencies ω [rad/s], all stable.
+fn lowest(modes: &Modes, k: usize) -> Vec<f64> {
+    (0..k)
+        .map(|i| match modes.frequency(i) {
+            Frequency::Stable(w) => w,
+            f => panic!("mode {i}: {f:?}"),
+        })
+        .collect()
+}
+
 #[test]
 fn spatial_cantilever_frequencies_match_spec_table_and_analytic_values() {
     // spatial.md §7c: L = 1, EIy = 2, EIz = 3, GJ = 1, ρA = 1, ρJ = 0.01,
@@ -292,12 +302,7 @@ fn spatial_cantilever_frequencies_match_spec_table_and_analytic_values() {
     )
     .unwrap();
     let modes = modes_at_rest(&s.mechanism).unwrap();
-    let w: Vec<f64> = (0..5)
-        .map(|i| match modes.frequency(i) {
-            Frequency::Stable(w) => w,
-            f => panic!("mode {i}: {f:?}"),
-        })
-        .collect();
+    let w = lowest(&modes, 5);
     println!("ω = {w:?}");
     let table = [4.9724, 6.0899, 15.6827, 31.1640, 38.1679];
     let bl = [1.875104f64, 4.694091];
@@ -393,12 +398,7 @@ fn rotating_spatial_cantilever_flap_frequency_matches_table_and_lag_is_flap_minu
         let sol = solve_static(mech, t, &[], StaticOptions::default()).unwrap();
         let z = vec![0.0; mech.n_dofs()];
         let modes = modes_at(mech, &sol.q, &z, &z, t, &[]).unwrap();
-        let w: Vec<f64> = (0..4)
-            .map(|i| match modes.frequency(i) {
-                Frequency::Stable(w) => w,
-                f => panic!("Ω = {omega}, mode {i}: {f:?}"),
-            })
-            .collect();
+        let w = lowest(&modes, 4);
         println!("Ω = {omega}: ω = {w:?}");
         // lag (in the rotation plane) first, then flap
         let (lag, fl) = (w[0], w[1]);
