@@ -69,6 +69,51 @@
 //! step = 0.01                  # [s], default 0.01
 //! rho_inf = 0.9                # generalised-α spectral radius, default 0.9
 //! ```
+//!
+//! Spatial scenes (`[model] space = "spatial"`; the default `"planar"` is the
+//! format above) use spatial rigid nodes (x, y, z, Euler parameters λ0..λ3),
+//! spatial beams (spatial.md §2–§4) and spatial hinges (§5). What differs:
+//!
+//! ```toml
+//! [model]
+//! space = "spatial"
+//! gravity = [0.0, 0.0, -9.81]  # [m/s²], 3 components
+//! [[nodes]]
+//! name = "base"
+//! position = [0.0, 0.0, 0.0]   # [m], 3 components
+//! lambda = [1.0, 0.0, 0.0, 0.0]  # initial Euler parameters, optional (normalised)
+//! fixed = ["x", "y", "z", "rotation"]  # any of x, y, z, rotation (all four λ)
+//! [[hinges]]
+//! axis = [0.0, 0.0, 1.0]       # required: rotation axis (global, initial)
+//! [[links]]                    # and [[beams]]
+//! EA = 2.8e7                   # [N]
+//! GJ = 1.1e4                   # torsion [N m²]
+//! EIy = 1.4e4                  # bending about local y (ε3, ε4) [N m²]
+//! EIz = 1.4e4                  # bending about local z (ε5, ε6) [N m²]
+//! rhoA = 1.2                   # [kg/m]
+//! rhoJ = 1.2e-3                # polar rotary inertia per length [kg m], optional
+//! rhoIy = 6e-4                 # rotary inertia about local y [kg m], optional
+//! rhoIz = 6e-4                 # about local z (the planar rhoI) [kg m], optional
+//! orien = [0.0, 1.0, 0.0]      # section local y axis (global), optional
+//! torsion_correction = false   # second-order torsion ε2* (spatial.md §2.5)
+//! elongation = "flexible"      # as planar; also torsion = "flexible" | "rigid"
+//! classes = ["flexible", "rigid", "flexible", "flexible", "flexible", "flexible"]
+//!                              # instead: classes of [ε1, …, ε6]
+//! [[masses]]
+//! J = [1e-3, 1e-3, 2e-3]       # principal moments (node frame) [kg m²], or a
+//!                              # symmetric 3×3 array [[Jxx, Jxy, Jxz], …]
+//! [[loads]]
+//! force = [0.0, 0.0, -10.0]    # [N]
+//! moment = [0.0, 0.0, 1.0]     # [N m] (rejected by the builder: not modelled yet)
+//! ```
+//!
+//! A spatial scene with a planar-only key (`EI`, `rhoI`, `angle`, `fixed`
+//! `phi`, a scalar `J` or `moment`, 2-component vectors) and a planar scene
+//! with a spatial-only key (`GJ`, `EIy`, `EIz`, `rhoJ`, `rhoIy`, `rhoIz`,
+//! `orien`, `torsion_correction`, `torsion`, `lambda`, `axis`, 3-component
+//! vectors) are errors naming file, line and field. The spatial form of a
+//! planar mechanism (spatial.md §7f) has orien = the in-plane normal of each
+//! link, hinge axes along z and spatial rhoIz = planar rhoI.
 
 use std::collections::HashMap;
 use std::ops::Range;
