@@ -189,10 +189,8 @@ impl Probe {
             names.push(format!("e[{}]", i + 1));
             names.push(format!("tau[{}]", i + 1));
         }
-        let mut has_z = Vec::new();
-        for o in mech.outputs() {
-            let z = mech.node_position(o.node)[2].is_some();
-            has_z.push(z);
+        let has_z = z_columns(mech);
+        for (o, &z) in mech.outputs().iter().zip(&has_z) {
             let cols: &[&str] = if z {
                 &["x", "y", "z", "v"]
             } else {
@@ -253,6 +251,15 @@ impl Probe {
             k += 1;
         }
     }
+}
+
+/// Per output point: whether its result columns include `P.z` (its node is
+/// spatial).
+pub fn z_columns(mech: &Mechanism) -> Vec<bool> {
+    mech.outputs()
+        .iter()
+        .map(|o| mech.node_position(o.node)[2].is_some())
+        .collect()
 }
 
 /// Position of deformation `d` among the prescribed deformations.

@@ -119,8 +119,9 @@ pub fn run_perturbation(
         opts.config.n_omega,
     );
     let mut row = Vec::new();
+    let has_z = crate::engine::output::z_columns(mech);
     p.sample(&mut out);
-    out.csv_row(0.0, &mut row);
+    out.csv_row(0.0, &has_z, &mut row);
     sink(&row).map_err(RunError::Io)?;
     let n = ((opts.t_end / opts.step) - 1e-9).ceil().max(1.0) as usize;
     for k in 1..=n {
@@ -135,7 +136,7 @@ pub fn run_perturbation(
             message: d.message,
         })?;
         p.sample(&mut out);
-        out.csv_row(p.state.t, &mut row);
+        out.csv_row(p.state.t, &has_z, &mut row);
         sink(&row).map_err(RunError::Io)?;
     }
     Ok(Summary {

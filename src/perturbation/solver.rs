@@ -157,16 +157,21 @@ impl Outputs {
     }
 
     /// The CSV row of [`crate::engine::output::Probe`]'s columns: time,
-    /// (e, tau) per joint, (x, y, v) per point.
-    pub fn csv_row(&self, t: f64, row: &mut Vec<f64>) {
+    /// (e, tau) per joint, (x, y, v) per point, (x, y, z, v) where
+    /// `has_z` (see [`crate::engine::output::z_columns`]).
+    pub fn csv_row(&self, t: f64, has_z: &[bool], row: &mut Vec<f64>) {
         row.clear();
         row.push(t);
         for (e, tau) in self.e.iter().zip(&self.tau) {
             row.push(*e);
             row.push(*tau);
         }
-        for p in &self.points {
-            row.extend_from_slice(&[p.r[0], p.r[1], p.v]);
+        for (p, &z) in self.points.iter().zip(has_z) {
+            if z {
+                row.extend_from_slice(&[p.r[0], p.r[1], p.r[2], p.v]);
+            } else {
+                row.extend_from_slice(&[p.r[0], p.r[1], p.v]);
+            }
         }
     }
 }
