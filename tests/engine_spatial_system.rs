@@ -420,3 +420,62 @@ fn rotating_spatial_cantilever_flap_frequency_matches_table_and_lag_is_flap_minu
         );
     }
 }
+
+/// The FMU plant of `rel` in fidelity `fidelity` (1 nonlinear, 2
+/// perturbation) stepped `n` × 10 ms from rest: the variable names and the
+/// values after each step.
+fn plant_run(rel: &str, fidelity: f64, n: usize) -> (Vec<String>, Vec<Vec<f64>>) {
+    use flexplant::plant::NoLog;
+    let sc = Scene::load(Path::new(&root(rel))).unwrap();
+    let model = flexplant::scene::build_plant(&sc).unwrap();
+    let desc = flexplant::fmi::describe(&*model);
+    let names: Vec<String> = desc.variables.iter().map(|v| v.name.clone()).collect();
+    let mut values: Vec<f64> = desc
+        .variables
+        .iter()
+        .map(|v| v.start.unwrap_or(0.0))
+        .collect();
+    values[names.iter().position(|n| n == "fidelity").unwrap()] = fidelity;
+    let mut plant = model.instantiate();
+    plant.initialize(0.0, &mut values).unwrap();
+    let mut rows = Vec::new();
+    for k in 0..n {
+        plant
+            .do_step(k as f64 * 0.01, 0.01, &mut values, &mut NoLog)
+            .unwrap();
+        rows.push(values.clone());
+    }
+    (names, rows)
+}
+
+#[test]
+fn spatial_fmu_has_z_outputs_that_stay_zero_and_planar_outputs_equal_the_planar_fmu() {
+    // nonlinear and perturbation; the ami fidelity is left out: on this
+    // scene it moves the tip out of the plane by 17 µm in 3 s (an open
+    // defect of the ami fidelity on spatial scenes, not of the outputs)
+    for fidelity in [1.0, 2.0] {
+        let (np, rp) = plant_run("examples/one_link/scene.toml", fidelity, 300);
+        let (ns, rs) = plant_run("tests/data/one_link_spatial.toml", fidelity, 300);
+        assert!(!np.iter().any(|n| n == "tip.z" || n == "tip.dz"));
+        for z in ["tip.z", "tip.dz"] {
+            let i = ns.iter().position(|n| n == z).expect(z);
+            let zmax = rs.iter().fold(0.0f64, |m, r| m.max(r[i].abs()));
+            println!("fidelity {fidelity}: max |{z}| = {zmax:.2e} m");
+            assert!(zmax == 0.0, "fidelity {fidelity}: {z} = {zmax:e}");
+        }
+        for name in ["tip.x", "tip.y", "tip.dx", "tip.dy", "tip.v"] {
+            let (ip, is) = (
+                np.iter().position(|n| n == name).unwrap(),
+                ns.iter().position(|n| n == name).unwrap(),
+            );
+            let a: Vec<f64> = rs.iter().map(|r| r[is]).collect();
+            let b: Vec<f64> = rp.iter().map(|r| r[ip]).collect();
+            let d = rel_diff(&a, &b, 1e-12);
+            println!("fidelity {fidelity}: {name} relative difference {d:.2e}");
+            // perturbation: the spatial tables (FE evaluation of Mee/u0,
+            // no rigid reduction) differ at 5e-8 relative
+            let tol = if fidelity == 1.0 { 1e-9 } else { 1e-6 };
+            assert!(d <= tol, "fidelity {fidelity}: {name} {d:.3e}");
+        }
+    }
+}

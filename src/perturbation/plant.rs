@@ -19,6 +19,7 @@
 //! | `dtau[i]` | output | Real [N.m] | torque perturbation: reaction of a prescribed joint, δu_d − Kp δe of an actuated one |
 //! | `P.x`, `P.y` | output | Real [m] | absolute position of output point P |
 //! | `P.dx`, `P.dy` | output | Real [m] | deviation from the nominal rigid position |
+//! | `P.z`, `P.dz` | output | Real [m] | spatial scenes only (after `P.y`, `P.dy`): z position and its deviation |
 //! | `P.v` | output | Real [m] | transverse deflection in the frame of the first joint |
 //! | `omega[r]` | output | Real [rad/s] | lowest natural frequencies at t (negative: growth rate of an instability) |
 //!
@@ -139,8 +140,10 @@ pub struct Layout {
     pub sigma: usize,
     pub de: usize,
     pub dtau: usize,
-    /// 5 per output point: x, y, dx, dy, v
+    /// `point_stride` per output point: x, y, dx, dy, v (planar) or x, y,
+    /// z, dx, dy, dz, v (a scene with a spatial output point)
     pub points: usize,
+    pub point_stride: usize,
     pub omega: usize,
     /// `modes`, `modeCorrection`, `frozenModes` (after the omega outputs, so
     /// that the earlier value references are those of the first release)
@@ -224,7 +227,9 @@ impl MechanismModel {
         let de = sigma + n_flex;
         let dtau = de + n_joints;
         let points = dtau + n_joints;
-        let omega = points + 5 * n_points;
+        let spatial = crate::engine::output::z_columns(mech).contains(&true);
+        let point_stride = if spatial { 7 } else { 5 };
+        let omega = points + point_stride * n_points;
         let modes = omega + n_omega;
         let mee = modes + 3;
         let u0 = mee + n_act * n_act;
@@ -241,6 +246,7 @@ impl MechanismModel {
             de,
             dtau,
             points,
+            point_stride,
             omega,
             modes,
             mode_correction: modes + 1,
@@ -473,14 +479,27 @@ impl PlantModel for MechanismModel {
                 "N.m",
             ));
         }
-        for o in mech.outputs() {
-            for (s, d) in [
+        let columns: &[(&str, &str)] = if l.point_stride == 7 {
+            &[
+                ("x", "absolute x position"),
+                ("y", "absolute y position"),
+                ("z", "absolute z position"),
+                ("dx", "x deviation from the nominal rigid position"),
+                ("dy", "y deviation from the nominal rigid position"),
+                ("dz", "z deviation from the nominal rigid position"),
+                ("v", "transverse deflection in the frame of the first joint"),
+            ]
+        } else {
+            &[
                 ("x", "absolute x position"),
                 ("y", "absolute y position"),
                 ("dx", "x deviation from the nominal rigid position"),
                 ("dy", "y deviation from the nominal rigid position"),
                 ("v", "transverse deflection in the frame of the first joint"),
-            ] {
+            ]
+        };
+        for o in mech.outputs() {
+            for &(s, d) in columns {
                 v.push(out(
                     format!("{}.{s}", o.name),
                     format!("{d} of output point `{}`", o.name),
@@ -1192,7 +1211,14 @@ impl MechanismInstance {
         values[l.de..l.de + l.n_joints].copy_from_slice(&self.out.de);
         values[l.dtau..l.dtau + l.n_joints].copy_from_slice(&self.out.dtau);
         for (k, p) in self.out.points.iter().enumerate() {
-            values[l.points + 5 * k..l.points + 5 * k + 5].copy_from_slice(&p.planar());
+            let at = l.points + l.point_stride * k;
+            if l.point_stride == 7 {
+                values[at..at + 3].copy_from_slice(&p.r);
+                values[at + 3..at + 6].copy_from_slice(&p.dr);
+                values[at + 6] = p.v;
+            } else {
+                values[at..at + 5].copy_from_slice(&p.planar());
+            }
         }
         values[l.omega..l.omega + l.n_omega].copy_from_slice(&self.out.omega);
     }
