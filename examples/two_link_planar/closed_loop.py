@@ -75,16 +75,42 @@ def fidelity_item(md, name):
     raise FidelityUnavailable("the FMU has no Fidelity enumeration")
 
 
+# fmpy's native logger proxy (fmpy.logging.addLoggerProxy: it formats the
+# variadic message and calls the Python logger) keeps ONE process-wide pointer
+# to the last Python logger registered with it. A logger that is garbage
+# collected while that pointer still refers to it crashes the process at the
+# next message of any FMU (fmpy's default callbacks go through the same
+# proxy). So there is one logger for the whole process, never freed, and it
+# routes each message by the callbacks' componentEnvironment to the list of
+# the run that registered it (messages of other FMUs are printed as fmpy does).
+_ROUTES = {}
+_NEXT_KEY = [1]
+
+
+def _route(env, name, status, category, message):
+    text = message.decode(errors="replace") if message else ""
+    sink = _ROUTES.get(env or 0)
+    if sink is None:
+        label = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"][status] if 0 <= status < 6 else status
+        print(f"[{label}] {text}")
+    else:
+        sink.append((status, category.decode() if category else "", text))
+
+
+_LOGGER = fmi2CallbackLoggerTYPE(_route)
+
+
 def callbacks(messages):
-    """fmi2CallbackFunctions whose logger appends (status, category, message) to `messages`."""
-
-    def logger(env, name, status, category, message):
-        messages.append((status, category.decode() if category else "", message.decode(errors="replace")))
-
+    """fmi2CallbackFunctions whose logger appends (status, category, message) to `messages`
+    (until release(cb))."""
+    key = _NEXT_KEY[0]
+    _NEXT_KEY[0] += 1
+    _ROUTES[key] = messages
     cb = fmi2CallbackFunctions()
-    cb.logger = fmi2CallbackLoggerTYPE(logger)
+    cb.logger = _LOGGER
     cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
     cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    cb.componentEnvironment = key
     try:
         from fmpy.logging import addLoggerProxy
 
@@ -92,6 +118,11 @@ def callbacks(messages):
     except Exception:
         pass
     return cb
+
+
+def release(cb):
+    """Stop routing the messages of `cb` (after fmi2FreeInstance)."""
+    _ROUTES.pop(cb.componentEnvironment or 0, None)
 
 
 def run(fmu_path, fidelity="perturbation", modes=None, h=1e-3, t_end=None, omega_b=12.0, zeta=0.8,
@@ -180,7 +211,7 @@ def run(fmu_path, fidelity="perturbation", modes=None, h=1e-3, t_end=None, omega
             fmu.terminate()
     finally:
         fmu.freeInstance()
-        del cb
+        release(cb)
         shutil.rmtree(unzipdir, ignore_errors=True)
     max_de = max(abs(x) for r in rows for x in r[1])
     max_tip = max(abs(x) for r in rows for x in r[3])

@@ -8,7 +8,7 @@ from fmpy.fmi2 import FMU2Slave
 
 # the example importer's logger callbacks (one copy of that ctypes plumbing)
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "examples" / "two_link_planar"))
-from closed_loop import callbacks  # noqa: E402
+from closed_loop import callbacks, release  # noqa: E402
 
 
 class Slave:
@@ -60,5 +60,6 @@ class Slave:
     def close(self):
         try:
             self.fmu.freeInstance()
+            release(self._callbacks)
         finally:
             shutil.rmtree(self.unzipdir, ignore_errors=True)
