@@ -14,6 +14,12 @@
 //!   transposed into C order on reading, so [`NpyArray::data`] is always C
 //!   order.
 //! - Errors ([`NpzError`]) name the file and, where there is one, the array.
+//! - Limits (checked before anything is allocated): an array holds at most
+//!   [`MAX_ARRAY_BYTES`] (1 GiB) of data, the shape's element count is
+//!   computed with checked multiplication (a shape that overflows is an
+//!   error), a `.npz` file or a decompressed member is at most
+//!   [`MAX_ARRAY_BYTES`] plus its header; a member's declared size is not
+//!   trusted for allocation.
 //! - [`write_npz`] writes little-endian `<f8` C-order arrays in NPY 1.0
 //!   format, deflate-compressed, readable by `numpy.load`.
 
@@ -95,10 +101,34 @@ fn err(file: &Path, array: Option<&str>, message: impl Into<String>) -> NpzError
     }
 }
 
+/// Most bytes of data of one array (a documented limit: 1 GiB).
+pub const MAX_ARRAY_BYTES: usize = 1 << 30;
+
+/// Most bytes of a `.npz`/`.npy` file or of one decompressed member: an
+/// array's data plus room for its header.
+const MAX_FILE_BYTES: u64 = MAX_ARRAY_BYTES as u64 + (1 << 20);
+
+/// Read a whole file of at most [`MAX_FILE_BYTES`].
+fn read_bounded(path: &Path) -> Result<Vec<u8>, NpzError> {
+    let f = std::fs::File::open(path).map_err(|e| err(path, None, format!("cannot read: {e}")))?;
+    let mut bytes = Vec::new();
+    f.take(MAX_FILE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| err(path, None, format!("cannot read: {e}")))?;
+    if bytes.len() as u64 > MAX_FILE_BYTES {
+        return Err(err(
+            path,
+            None,
+            format!("file larger than the limit of {MAX_FILE_BYTES} bytes"),
+        ));
+    }
+    Ok(bytes)
+}
+
 /// Read every `.npy` member of the `.npz` file at `path` (see the module
 /// contract). Members not ending in `.npy` are ignored.
 pub fn read_npz(path: &Path) -> Result<BTreeMap<String, NpyArray>, NpzError> {
-    let bytes = std::fs::read(path).map_err(|e| err(path, None, format!("cannot read: {e}")))?;
+    let bytes = read_bounded(path)?;
     read_npz_bytes(path, &bytes)
 }
 
@@ -116,10 +146,22 @@ pub fn read_npz_bytes(path: &Path, bytes: &[u8]) -> Result<BTreeMap<String, NpyA
             continue;
         };
         let array = array.to_string();
-        let mut buf = Vec::with_capacity(member.size() as usize);
-        member
+        // the declared size is not trusted: at most what the archive could
+        // hold at a generous compression ratio, and never above the limit
+        let declared = member.size().min(MAX_FILE_BYTES);
+        let plausible = (bytes.len() as u64).saturating_mul(1024);
+        let mut buf = Vec::with_capacity(declared.min(plausible) as usize);
+        (&mut member)
+            .take(MAX_FILE_BYTES + 1)
             .read_to_end(&mut buf)
             .map_err(|e| err(path, Some(&array), format!("cannot decompress: {e}")))?;
+        if buf.len() as u64 > MAX_FILE_BYTES {
+            return Err(err(
+                path,
+                Some(&array),
+                format!("decompressed member larger than the limit of {MAX_FILE_BYTES} bytes"),
+            ));
+        }
         let parsed = parse_npy(&buf).map_err(|m| err(path, Some(&array), m))?;
         out.insert(array, parsed);
     }
@@ -128,7 +170,7 @@ pub fn read_npz_bytes(path: &Path, bytes: &[u8]) -> Result<BTreeMap<String, NpyA
 
 /// Read a single `.npy` file.
 pub fn read_npy(path: &Path) -> Result<NpyArray, NpzError> {
-    let bytes = std::fs::read(path).map_err(|e| err(path, None, format!("cannot read: {e}")))?;
+    let bytes = read_bounded(path)?;
     parse_npy(&bytes).map_err(|m| err(path, None, m))
 }
 
@@ -178,11 +220,23 @@ pub fn parse_npy(bytes: &[u8]) -> Result<NpyArray, String> {
         .map_err(|_| "NPY header is not valid text".to_string())?;
     let header = Header::parse(header)?;
     let (dtype, big_endian) = parse_descr(&header.descr)?;
-    let count: usize = header.shape.iter().product();
+    let too_big = || {
+        format!(
+            "shape {} of {} is larger than the limit of {MAX_ARRAY_BYTES} bytes of data",
+            shape_string(&header.shape),
+            header.descr
+        )
+    };
+    let count = header
+        .shape
+        .iter()
+        .try_fold(1usize, |a, &d| a.checked_mul(d))
+        .ok_or_else(too_big)?;
     let body = &bytes[end..];
     let need = count
         .checked_mul(dtype.size())
-        .ok_or("array size overflows")?;
+        .filter(|&b| b <= MAX_ARRAY_BYTES)
+        .ok_or_else(too_big)?;
     if body.len() < need {
         return Err(format!(
             "data truncated: shape {} of {} needs {need} bytes, found {}",
@@ -648,6 +702,71 @@ mod tests {
             e.to_string().starts_with("data.npz: not a valid .npz"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn shapes_that_overflow_or_exceed_the_limit_are_refused_before_allocating() {
+        // 2^32 · 2^32 wraps to 0 in unchecked usize arithmetic: an "empty"
+        // array that is not
+        for shape in [
+            "(4294967296, 4294967296)",
+            "(18446744073709551615,)",
+            "(3, 6148914691236517206)",
+        ] {
+            let b = npy_with_header(
+                &format!("{{'descr': '<f8', 'fortran_order': False, 'shape': {shape}, }}"),
+                &[0; 8],
+                1,
+            );
+            let e = parse_npy(&b).unwrap_err();
+            assert!(e.contains("larger than the limit"), "{shape}: {e}");
+        }
+        // 1 GiB + 8 bytes of declared data
+        let b = npy_with_header(
+            "{'descr': '<f8', 'fortran_order': False, 'shape': (134217729,), }",
+            &[0; 8],
+            1,
+        );
+        assert!(parse_npy(&b).unwrap_err().contains("larger than the limit"));
+        // a zero-sized dimension with a finite product is a valid empty array
+        let b = npy_with_header(
+            "{'descr': '<f8', 'fortran_order': False, 'shape': (0, 3), }",
+            &[],
+            1,
+        );
+        assert_eq!(parse_npy(&b).unwrap().data.len(), 0);
+    }
+
+    #[test]
+    fn a_zip_member_declaring_4_gb_is_not_preallocated() {
+        // a stored member whose local and central headers claim 4 GB - 1
+        let a = NpyArray::new(vec![2], vec![1.0, 2.0]);
+        let p = Path::new("big.npz");
+        let mut bytes = npz_bytes(p, &[("a", &a)]).unwrap();
+        let npy_len = npy_bytes(&a).len() as u32;
+        // patch every uncompressed-size field equal to the true size
+        let sig_local = [0x50, 0x4b, 0x03, 0x04];
+        let sig_central = [0x50, 0x4b, 0x01, 0x02];
+        let mut patched = 0;
+        for i in 0..bytes.len().saturating_sub(30) {
+            let off = if bytes[i..i + 4] == sig_local {
+                22
+            } else if bytes[i..i + 4] == sig_central {
+                24
+            } else {
+                continue;
+            };
+            if u32::from_le_bytes(bytes[i + off..i + off + 4].try_into().unwrap()) == npy_len {
+                bytes[i + off..i + off + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+                patched += 1;
+            }
+        }
+        assert!(patched >= 1, "no size field patched");
+        // an error or the array: never an allocation of 4 GB (the test
+        // process would abort)
+        if let Ok(m) = read_npz_bytes(p, &bytes) {
+            assert_eq!(m["a"], a);
+        }
     }
 
     #[test]

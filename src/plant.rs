@@ -159,6 +159,12 @@ pub trait PlantInstance: Send {
     /// Also the place to (re)compute anything that depends on parameters.
     fn initialize(&mut self, t0: f64, values: &mut [f64]) -> Result<(), PlantError>;
 
+    /// The experiment (`fmi2SetupExperiment`), told before
+    /// [`PlantInstance::initialize`]: start time [s] and stop time [s], None
+    /// for an open-ended experiment. A plant that tabulates along time up
+    /// front builds for it. Default: ignored.
+    fn set_experiment(&mut self, _start: f64, _stop: Option<f64>) {}
+
     /// Integrate from `t` to exactly `t + h` with the inputs in `values`, then
     /// write outputs and locals. Must not allocate.
     fn do_step(

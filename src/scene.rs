@@ -78,6 +78,31 @@ mod tests {
     }
 
     #[test]
+    fn a_field_of_an_array_entry_is_found_in_that_entry() {
+        let text = "[plant]\nkind = \"ltv\"\n[[inputs]]\nunit = \"N\"\n[[outputs]]\nunit = \"m\"\n[[outputs]]\nname = \"b\"\nunit = \"furlong\"\n";
+        let s = Scene::from_text(Path::new("s.toml"), text.to_string()).unwrap();
+        assert_eq!(s.line_of_key("outputs[1].unit"), Some(9));
+        assert_eq!(s.line_of_key("outputs[0].unit"), Some(6));
+        assert_eq!(s.line_of_key("inputs[0].unit"), Some(4));
+        assert_eq!(s.line_of_key("plant.kind"), Some(2));
+    }
+
+    #[test]
+    fn non_utf8_scene_is_reported_at_its_line_and_column() {
+        let dir = std::env::temp_dir().join(format!("flexplant-utf8-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("bad.toml");
+        std::fs::write(&p, b"[plant]\nkind = \"ltv\"\nname = \"a\xff\"\n").unwrap();
+        let e = Scene::load(&p).unwrap_err();
+        std::fs::remove_dir_all(&dir).ok();
+        assert_eq!(e.line, Some(3), "{e}");
+        assert!(
+            e.message.contains("column 10") && e.message.contains("UTF-8"),
+            "{e}"
+        );
+    }
+
+    #[test]
     fn unknown_plant_kind_is_reported_at_its_line() {
         let e = err("[plant]\n\nkind = \"robot\"\n");
         assert_eq!(e.line, Some(3), "{e}");
@@ -118,11 +143,26 @@ pub struct Scene {
 impl Scene {
     /// Read and classify a scene file.
     pub fn load(path: &Path) -> Result<Scene, SceneError> {
-        let text = std::fs::read_to_string(path).map_err(|e| SceneError {
+        let bytes = std::fs::read(path).map_err(|e| SceneError {
             file: path.to_path_buf(),
             line: None,
             field: None,
             message: format!("cannot read scene file: {e}"),
+        })?;
+        let text = String::from_utf8(bytes).map_err(|e| {
+            let good = &e.as_bytes()[..e.utf8_error().valid_up_to()];
+            let line = good.iter().filter(|&&b| b == b'\n').count() + 1;
+            let column =
+                good.len() - good.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1) + 1;
+            SceneError {
+                file: path.to_path_buf(),
+                line: Some(line),
+                field: None,
+                message: format!(
+                    "column {column}: the scene is not UTF-8 text (invalid byte 0x{:02x})",
+                    e.as_bytes()[good.len()]
+                ),
+            }
         })?;
         Scene::from_text(path, text)
     }
@@ -194,22 +234,76 @@ impl Scene {
         (!key.is_empty() && !key.starts_with('#')).then(|| key.to_string())
     }
 
-    /// 1-based line where the last component of a dotted key (`plant.data`)
-    /// is assigned, if it can be found.
+    /// 1-based line where the last component of a dotted key (`plant.data`,
+    /// `outputs[1].unit`) is assigned, if it can be found: inside its table
+    /// (the `[plant]` table, the second `[[outputs]]` entry) when the path
+    /// names one that exists, else the first assignment of the key anywhere.
     pub fn line_of_key(&self, dotted: &str) -> Option<usize> {
-        let key = dotted.rsplit('.').next()?;
+        let (table, key) = match dotted.rsplit_once('.') {
+            Some((t, k)) => (Some(t), k),
+            None => (None, dotted),
+        };
         let key = key.split('[').next()?;
-        self.text
-            .lines()
-            .position(|l| {
-                let t = l.trim_start();
-                t.strip_prefix(key)
-                    .map(|rest| rest.trim_start().starts_with('='))
-                    .unwrap_or(false)
-            })
-            .map(|i| i + 1)
+        let assigns = |l: &str| {
+            l.trim_start()
+                .strip_prefix(key)
+                .map(|rest| rest.trim_start().starts_with('='))
+                .unwrap_or(false)
+        };
+        let lines: Vec<&str> = self.text.lines().collect();
+        if let Some(start) = table.and_then(|t| table_line(&lines, t)) {
+            for (i, l) in lines.iter().enumerate().skip(start + 1) {
+                if l.trim_start().starts_with('[') {
+                    break;
+                }
+                if assigns(l) {
+                    return Some(i + 1);
+                }
+            }
+        }
+        lines.iter().position(|l| assigns(l)).map(|i| i + 1)
     }
 }
+
+/// 0-based line of the header of table `path` (`plant`, `outputs[1]`: the
+/// second `[[outputs]]`), if there is one.
+fn table_line(lines: &[&str], path: &str) -> Option<usize> {
+    let (name, index) = match path.strip_suffix(']').and_then(|p| p.split_once('[')) {
+        Some((n, i)) => (n, Some(i.parse::<usize>().ok()?)),
+        None => (path, None),
+    };
+    let mut seen = 0;
+    for (i, l) in lines.iter().enumerate() {
+        let t = l.trim();
+        match index {
+            Some(k) => {
+                if t.strip_prefix("[[")
+                    .and_then(|r| r.split("]]").next())
+                    .map(str::trim)
+                    == Some(name)
+                {
+                    if seen == k {
+                        return Some(i);
+                    }
+                    seen += 1;
+                }
+            }
+            None => {
+                if !t.starts_with("[[")
+                    && t.strip_prefix('[')
+                        .and_then(|r| r.split(']').next())
+                        .map(str::trim)
+                        == Some(name)
+                {
+                    return Some(i);
+                }
+            }
+        }
+    }
+    None
+}
+
+impl Scene {}
 
 fn backticked(message: &str) -> Option<String> {
     let start = message.find('`')? + 1;

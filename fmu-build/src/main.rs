@@ -1,5 +1,8 @@
 //! `fmu-build SCENE.toml -o OUT.fmu [--lib PATH]`: package a scene as an
 //! FMI 2.0 co-simulation FMU (see the `fmu_build` library).
+//!
+//! Exit codes: 0 success, 1 packaging failed, 2 a usage or scene error
+//! (scene errors read `file:line: field `name`: message`, as `flexplant`).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -30,6 +33,14 @@ fn main() -> ExitCode {
         eprintln!("fmu-build: expected a scene file and -o OUT.fmu\n{USAGE}");
         return ExitCode::from(2);
     };
+    // scene errors first (exit 2, as `flexplant`), before the library is
+    // built: they name file:line:field
+    if let Err(e) = flexplant::scene::Scene::load(&scene)
+        .and_then(|s| flexplant::scene::build_plant(&s).map(|_| ()))
+    {
+        eprintln!("{e}");
+        return ExitCode::from(2);
+    }
     let result = lib
         .map(Ok)
         .unwrap_or_else(fmu_build::build_cdylib)

@@ -263,6 +263,14 @@ impl Simulator {
         Ok(sim)
     }
 
+    /// Newton start of the next kinematics solve: nodal coordinates `x`
+    /// (length `n_coords`) near the configuration of the next
+    /// [`Simulator::set_state`], e.g. the nominal configuration at a late
+    /// start time reached by continuation along the nominal motion.
+    pub fn seed_coordinates(&mut self, x: &[f64]) {
+        self.ev.kin.x.copy_from_slice(x);
+    }
+
     /// Set q, q̇ (and t) and recompute consistent accelerations.
     pub fn set_state(&mut self, t: f64, q: &[f64], qd: &[f64]) -> Result<(), SimError> {
         self.state.q.copy_from_slice(q);

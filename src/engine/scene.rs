@@ -129,8 +129,8 @@ struct PlantSpec {
 #[derive(Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 struct ModelSpec {
-    #[serde(default)]
-    gravity: [f64; 2],
+    /// [m/s²], two components (planar)
+    gravity: Option<Spanned<Vec<f64>>>,
     #[serde(default)]
     mass: MassChoice,
 }
@@ -166,9 +166,8 @@ enum Coord {
 #[serde(deny_unknown_fields)]
 struct NodeSpec {
     name: Spanned<String>,
-    position: [f64; 2],
-    #[serde(default)]
-    angle: f64,
+    position: Spanned<Vec<f64>>,
+    angle: Option<Spanned<f64>>,
     #[serde(default)]
     fixed: Vec<Coord>,
 }
@@ -265,20 +264,17 @@ impl BeamSpec {
 #[serde(deny_unknown_fields)]
 struct MassSpec {
     node: Spanned<String>,
-    #[serde(default)]
-    m: f64,
-    #[serde(rename = "J", default)]
-    j: f64,
+    m: Option<Spanned<f64>>,
+    #[serde(rename = "J")]
+    j: Option<Spanned<f64>>,
 }
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct LoadSpec {
     node: Spanned<String>,
-    #[serde(default)]
-    force: [f64; 2],
-    #[serde(default)]
-    moment: f64,
+    force: Option<Spanned<Vec<f64>>>,
+    moment: Option<Spanned<f64>>,
 }
 
 #[derive(Deserialize)]
@@ -420,6 +416,22 @@ pub struct Overrides {
     pub mass: Option<MassModel>,
 }
 
+/// Most degrees of freedom of a mechanism (a documented limit: the
+/// linearisation, the modes and the nonlinear iteration are dense n×n).
+pub const MAX_DOFS: usize = 500;
+
+/// Most beam elements of a mechanism (a documented limit).
+pub const MAX_ELEMENTS: usize = 10_000;
+
+/// Largest magnitude accepted for a physical number of a scene (masses
+/// [kg], inertias [kg m²], section properties, loads [N, N m], gravity
+/// [m/s²], spring and damper constants): finite values beyond it are
+/// refused as unphysical (the iteration tolerances are relative to them).
+pub const MAX_MAGNITUDE: f64 = 1e15;
+
+/// Largest accepted |coordinate| of a node [m].
+pub const MAX_POSITION: f64 = 1e6;
+
 /// The scene/CLI name of a mass model (`consistent`, `lumped`, `cubic`).
 pub fn mass_model_name(m: MassModel) -> &'static str {
     match m {
@@ -522,7 +534,7 @@ impl Ctx<'_> {
         unit: &str,
     ) -> Result<f64, SceneError> {
         let x = *v.get_ref();
-        let ok = x.is_finite() && if positive { x > 0.0 } else { x >= 0.0 };
+        let ok = x.is_finite() && x <= MAX_MAGNITUDE && if positive { x > 0.0 } else { x >= 0.0 };
         if ok {
             Ok(x)
         } else {
@@ -530,9 +542,71 @@ impl Ctx<'_> {
             Err(self.err(
                 v.span(),
                 field,
-                format!("{x} {unit} (expected a finite, {what} value)"),
+                format!(
+                    "{x} {unit} (expected a finite, {what} value of at most {MAX_MAGNITUDE:e})"
+                ),
             ))
         }
+    }
+
+    /// A finite number of magnitude at most `max` (0 if absent).
+    fn finite(
+        &self,
+        v: &Option<Spanned<f64>>,
+        field: &str,
+        max: f64,
+        unit: &str,
+    ) -> Result<f64, SceneError> {
+        match v {
+            None => Ok(0.0),
+            Some(v) => {
+                let x = *v.get_ref();
+                if x.is_finite() && x.abs() <= max {
+                    Ok(x)
+                } else {
+                    Err(self.err(
+                        v.span(),
+                        field,
+                        format!(
+                            "{x} {unit} (expected a finite value of magnitude at most {max:e})"
+                        ),
+                    ))
+                }
+            }
+        }
+    }
+
+    /// A planar vector: exactly two finite components of magnitude at most
+    /// `max` ([0, 0] if absent).
+    fn planar(
+        &self,
+        v: &Option<Spanned<Vec<f64>>>,
+        field: &str,
+        max: f64,
+        unit: &str,
+    ) -> Result<[f64; 2], SceneError> {
+        let Some(v) = v else {
+            return Ok([0.0, 0.0]);
+        };
+        let c = v.get_ref();
+        if c.len() != 2 {
+            return Err(self.err(
+                v.span(),
+                field,
+                format!(
+                    "{} components (expected 2, [x, y] {unit}: the scene is planar)",
+                    c.len()
+                ),
+            ));
+        }
+        if let Some(x) = c.iter().find(|x| !(x.is_finite() && x.abs() <= max)) {
+            return Err(self.err(
+                v.span(),
+                field,
+                format!("component {x} {unit} (expected finite components of magnitude at most {max:e})"),
+            ));
+        }
+        Ok([c[0], c[1]])
     }
 
     fn optional(
@@ -890,7 +964,7 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
     }
 
     let mut b = MechanismBuilder::new();
-    b.gravity(spec.model.gravity);
+    b.gravity(ctx.planar(&spec.model.gravity, "model.gravity", MAX_MAGNITUDE, "m/s²")?);
     b.mass_model(overrides.mass.unwrap_or(spec.model.mass.into()));
 
     // Nodes.
@@ -900,13 +974,13 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
     for (i, n) in spec.nodes.iter().enumerate() {
         let path = format!("nodes[{i}]");
         let key = n.name.get_ref().clone();
-        if n.position.iter().any(|v| !v.is_finite()) || !n.angle.is_finite() {
-            return Err(ctx.err(
-                n.name.span(),
-                &format!("{path}.position"),
-                "expected finite position and angle",
-            ));
-        }
+        let position = ctx.planar(
+            &Some(n.position.clone()),
+            &format!("{path}.position"),
+            MAX_POSITION,
+            "m",
+        )?;
+        let angle = ctx.finite(&n.angle, &format!("{path}.angle"), 1e3, "rad")?;
         if ctx.nodes.contains_key(&key) {
             return Err(ctx.err(
                 n.name.span(),
@@ -914,12 +988,12 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
                 format!("node `{key}` is defined twice (expected unique names)"),
             ));
         }
-        let id = b.node(&key, n.position[0], n.position[1], n.angle);
+        let id = b.node(&key, position[0], position[1], angle);
         if !n.fixed.is_empty() {
             let has = |c| n.fixed.contains(&c);
             b.fix(id, has(Coord::X), has(Coord::Y), has(Coord::Phi));
         }
-        ctx.nodes.insert(key, (id, n.position, n.angle));
+        ctx.nodes.insert(key, (id, position, angle));
     }
 
     // Actuators: hinge name → (index, nominal motion).
@@ -943,7 +1017,15 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
         }
     }
 
-    // Links: chains of beams with generated intermediate nodes.
+    // Links: chains of beams with generated intermediate nodes; the DOF
+    // count (flexible deformations and joint hinges) is checked before the
+    // mechanism is built.
+    let (mut elements, mut dofs) = (0usize, 0usize);
+    for h in &spec.hinges {
+        if matches!(h.class.get_ref(), HingeClass::Joint | HingeClass::Flexible) {
+            dofs += 1;
+        }
+    }
     for (i, l) in spec.links.iter().enumerate() {
         let path = format!("links[{i}]");
         let lname = l.name.get_ref().clone();
@@ -964,9 +1046,35 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
                 format!("{n} (expected at least 1 element)"),
             ));
         }
+        let span = l.elements.as_ref().map_or(l.name.span(), Spanned::span);
+        let via = if overrides.elements.is_some() {
+            " (set by --elements)"
+        } else {
+            ""
+        };
+        if n as u64 > (MAX_ELEMENTS - elements) as u64 {
+            return Err(ctx.err(
+                span,
+                &format!("{path}.elements"),
+                format!(
+                    "{n}{via}: more than {MAX_ELEMENTS} beam elements in the scene (the limit)"
+                ),
+            ));
+        }
         let n = n as usize;
         let props = l.props(&ctx, &path)?;
         let classes = l.classes(&ctx, &path)?;
+        elements += n;
+        dofs += n * flexible_count(&classes);
+        if dofs > MAX_DOFS {
+            return Err(ctx.err(
+                span,
+                &format!("{path}.elements"),
+                format!(
+                    "{n}{via}: the mechanism would have {dofs} or more degrees of freedom, more than the limit of {MAX_DOFS} (dense linear algebra)"
+                ),
+            ));
+        }
         let mut prev = p;
         for k in 1..=n {
             let next = if k == n {
@@ -1008,6 +1116,15 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
         }
         let props = bs.props(&ctx, &path)?;
         let classes = bs.classes(&ctx, &path)?;
+        elements += 1;
+        dofs += flexible_count(&classes);
+        if elements > MAX_ELEMENTS || dofs > MAX_DOFS {
+            return Err(ctx.err(
+                bs.name.span(),
+                &path,
+                format!("the mechanism would have {elements} beam elements and {dofs} or more degrees of freedom, more than the limits {MAX_ELEMENTS} and {MAX_DOFS}"),
+            ));
+        }
         let ename = bs.name.get_ref().clone();
         ctx.origin
             .insert(ename.clone(), (path.clone(), bs.name.span()));
@@ -1021,6 +1138,16 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
         let hname = h.name.get_ref().clone();
         let p = ctx.node(&h.nodes[0], &format!("{path}.nodes"))?;
         let q = ctx.node(&h.nodes[1], &format!("{path}.nodes"))?;
+        if p == q {
+            return Err(ctx.err(
+                h.nodes[1].span(),
+                &format!("{path}.nodes"),
+                format!(
+                    "hinge `{hname}` joins node `{}` to itself (expected two different, coincident nodes)",
+                    h.nodes[0].get_ref()
+                ),
+            ));
+        }
         let class = *h.class.get_ref();
         let motion = match &h.motion {
             Some(m) => Some(ctx.motion(m, &format!("{path}.motion"))?),
@@ -1126,22 +1253,29 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
     for (i, m) in spec.masses.iter().enumerate() {
         let path = format!("masses[{i}]");
         let n = ctx.node(&m.node, &format!("{path}.node"))?;
+        let mass = ctx.optional(&m.m, &format!("{path}.m"), "kg")?;
+        let inertia = ctx.optional(&m.j, &format!("{path}.J"), "kg m²")?;
         ctx.origin.insert(
             format!("point mass at node `{}`", m.node.get_ref()),
             (path, m.node.span()),
         );
-        b.point_mass(n, m.m, m.j);
+        b.point_mass(n, mass, inertia);
     }
     for (i, l) in spec.loads.iter().enumerate() {
         let n = ctx.node(&l.node, &format!("loads[{i}].node"))?;
-        b.load(n, l.force[0], l.force[1], l.moment);
+        let f = ctx.planar(&l.force, &format!("loads[{i}].force"), MAX_MAGNITUDE, "N")?;
+        let moment = ctx.finite(
+            &l.moment,
+            &format!("loads[{i}].moment"),
+            MAX_MAGNITUDE,
+            "N m",
+        )?;
+        b.load(n, f[0], f[1], moment);
     }
     for (i, o) in spec.outputs.iter().enumerate() {
         let n = ctx.node(&o.node, &format!("outputs[{i}].node"))?;
-        ctx.origin.insert(
-            o.name.get_ref().clone(),
-            (format!("outputs[{i}]"), o.name.span()),
-        );
+        // (not in `origin`: an output may share its name with a hinge or a
+        // beam, whose errors must stay at their own entries)
         b.output(o.name.get_ref(), n);
     }
 
@@ -1168,6 +1302,14 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
         joints,
         motions,
     })
+}
+
+/// Number of flexible deformations among a beam's classes.
+fn flexible_count(classes: &[DefClass; 3]) -> usize {
+    classes
+        .iter()
+        .filter(|c| matches!(c, DefClass::Flexible))
+        .count()
 }
 
 /// A builder error as a scene error, located at the entry it came from.

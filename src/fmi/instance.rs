@@ -298,6 +298,7 @@ impl Instance {
     }
 
     fn initialize_plant(&mut self) -> Fmi2Status {
+        self.plant.set_experiment(self.start_time, self.stop_time);
         match self.plant.initialize(self.start_time, &mut self.values) {
             Ok(()) => {
                 self.init_dirty = false;

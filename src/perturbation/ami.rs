@@ -563,12 +563,13 @@ impl AmiCore {
 
     /// Integrate t → t + h in sub-steps of at most `max_step` (no allocation).
     /// Error [`StepError::Input`] if t + h lies beyond the tables (the AMI
-    /// needs them up front: the default experiment's stop time).
+    /// needs them up front: to the experiment's stop time, or to the end of
+    /// the nominal motion if it comes to rest, when the tables hold).
     pub fn step(&mut self, t: f64, h: f64, max_step: f64) -> Result<(), StepError> {
         let last = self.pert.tab.t_last();
-        if t + h > last + 1e-9 * self.pert.tab.dt {
+        if !self.pert.tab.covers(t + h) {
             return Err(StepError::Input(format!(
-                "fidelity ami: t + h = {} s lies beyond the modal tables, built up front for [{}, {last}] s (the default experiment)",
+                "fidelity ami: t + h = {} s lies beyond the modal tables, built up front for [{}, {last}] s (the experiment's stopTime given to fmi2SetupExperiment, else the default experiment's; the nominal motion does not come to rest)",
                 t + h,
                 self.pert.tab.t0
             )));
@@ -694,7 +695,8 @@ pub fn augment_joint_coupling(
 /// round-off because R is linear in q̈. The result depends on t only, not on
 /// earlier evaluations: the Newton iteration of the rigid kinematics starts
 /// from the nominal nodal coordinates at the grid time t_k ≤ t (t_k = t0 +
-/// k Δt, solved once by continuation from the initial configuration), so a
+/// k Δt, solved once by continuation along the nominal motion from t = 0, at
+/// most up to the first grid point at rest), so a
 /// restored instance reproduces the original bit for bit. Allocation-free
 /// after [`NominalDynamics::new`] within the grid (it extends by
 /// continuation beyond).
@@ -711,6 +713,13 @@ pub struct NominalDynamics {
     t0: f64,
     dt: f64,
     starts: Vec<f64>,
+    /// Newton start of grid point 0: the nominal configuration at t0
+    /// continued from t = 0 ([`super::linearize::continue_kinematics`]).
+    first: Vec<f64>,
+    /// Last grid point with a start of its own: the first one after which
+    /// the nominal motion is at rest (later times start from it, so nothing
+    /// more is stored).
+    k_rest: usize,
     /// u0 per actuator [N m], M̄ee0 (n_act × n_act, row-major) [kg m²].
     pub u0: Vec<f64>,
     pub mee: Vec<f64>,
@@ -739,12 +748,30 @@ impl NominalDynamics {
             t0,
             dt,
             starts: Vec::with_capacity(points * rigid.n_coords()),
+            first: Vec::new(),
+            k_rest: nominal.rest_time().map_or(usize::MAX, |tr| {
+                ((tr - t0) / dt).ceil().clamp(0.0, usize::MAX as f64 / 2.0) as usize
+            }),
             u0: vec![0.0; na],
             mee: vec![0.0; na * na],
             rigid,
         };
-        nd.cover(points.max(1) - 1, nominal)?;
+        super::linearize::continue_kinematics(&mut nd.ev, &nd.rigid, nominal, t0)
+            .map_err(|e| e.0)?;
+        nd.first = nd.ev.kin.x.clone();
+        nd.cover((points.max(1) - 1).min(nd.k_rest), nominal)?;
         Ok(nd)
+    }
+
+    /// The rigid nodal coordinates of the nominal configuration at t0 (the
+    /// nodes of the flexible mechanism at ε = 0).
+    pub fn start_coords(&self) -> &[f64] {
+        &self.first
+    }
+
+    /// Number of grid points with a stored Newton start.
+    pub fn grid_points(&self) -> usize {
+        self.starts.len() / self.rigid.n_coords().max(1)
     }
 
     /// Make sure the start of grid point k exists (continuation).
@@ -754,7 +781,7 @@ impl NominalDynamics {
             let j = self.starts.len() / nc;
             let t = self.t0 + self.dt * j as f64;
             let from = match j {
-                0 => self.rigid.initial_coords(),
+                0 => &self.first,
                 _ => &self.starts[(j - 1) * nc..j * nc],
             };
             self.ev.kin.x.copy_from_slice(from);
@@ -781,7 +808,7 @@ impl NominalDynamics {
     /// Evaluate u0(t), M̄ee0(t) into `self.u0`, `self.mee`. Error: the
     /// kinematics of the rigid mechanism fails at t.
     pub fn eval(&mut self, t: f64, nominal: &NominalMotion) -> Result<(), String> {
-        let k = ((t - self.t0) / self.dt).floor().max(0.0) as usize;
+        let k = (((t - self.t0) / self.dt).floor().max(0.0) as usize).min(self.k_rest);
         self.cover(k, nominal)?;
         let nc = self.rigid.n_coords();
         self.ev

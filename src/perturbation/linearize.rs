@@ -193,6 +193,29 @@ impl NominalMotion {
         Ok(NominalMotion { dof_motion, joints })
     }
 
+    /// The time [s] from which every nominal joint motion (prescribed and
+    /// actuated) is at rest for good (constant, zero rate and acceleration),
+    /// if there is one: the nominal configuration, u0, σ0 and every matrix of
+    /// the linearisation are then constant (the loads and gravity are).
+    pub fn rest_time(&self) -> Option<f64> {
+        self.joints
+            .iter()
+            .try_fold(f64::NEG_INFINITY, |t, j| Some(t.max(j.motion.rest_time()?)))
+    }
+
+    /// Largest nominal joint travel max_j |e0_j(b) − e0_j(a)| [rad] between
+    /// times a and b [s].
+    pub fn travel(&self, a: f64, b: f64) -> f64 {
+        self.joints.iter().fold(0.0, |m, j| {
+            let d = (j.motion.eval(b)[0] - j.motion.eval(a)[0]).abs();
+            if d.is_nan() {
+                f64::INFINITY
+            } else {
+                m.max(d)
+            }
+        })
+    }
+
     /// Number of joint DOFs (the first entries of q).
     pub fn n_joint_dofs(&self) -> usize {
         self.dof_motion.len()
@@ -316,7 +339,116 @@ fn predict_to(ev: &mut Evaluator<f64>, mech: &Mechanism, from: &mut Option<f64>,
     *from = None;
 }
 
+/// Largest nominal joint travel [rad] between two points of the
+/// continuation of [`continue_kinematics`].
+pub const CONTINUATION_TRAVEL: f64 = 0.1;
+
+/// Most points of one continuation of [`continue_kinematics`] (a documented
+/// limit: a start time whose nominal joints travel more than about
+/// `CONTINUATION_TRAVEL · MAX_CONTINUATION_POINTS` = 10⁴ rad from t = 0 is
+/// refused).
+pub const MAX_CONTINUATION_POINTS: usize = 100_000;
+
+/// Converge the kinematics of `ev` (of `mech`: the rigidified mechanism or
+/// the flexible one at ε = 0, whose nodal coordinates are the same) at the
+/// nominal configuration of time `t` [s] by continuation along the nominal
+/// motion from t = 0: the first solve starts from the scene's initial
+/// configuration at t = 0 (as a direct solve at t = 0 does), each next one
+/// from the previous solution, at times whose nominal joint travel from the
+/// previous one is at most [`CONTINUATION_TRAVEL`] (steps halved on a
+/// failed Newton iteration, doubled after a success). Only the nominal
+/// joint values matter (the rigid configuration is a function of e0), so
+/// the steps are long where the motion rests.
+///
+/// Errors: the kinematics fails at t = 0 or cannot be continued (a
+/// singular configuration on the way), or more than
+/// [`MAX_CONTINUATION_POINTS`] points are needed. Allocates (set-up only).
+pub fn continue_kinematics(
+    ev: &mut Evaluator<f64>,
+    mech: &Mechanism,
+    nominal: &NominalMotion,
+    t: f64,
+) -> Result<(), PerturbationError> {
+    if !t.is_finite() {
+        return Err(err(format!("start time {t} s (expected a finite time)")));
+    }
+    let n = mech.n_dofs();
+    let (mut q, mut qd, mut qdd) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let mut solve = |ev: &mut Evaluator<f64>, s: f64| {
+        nominal.eval(s, &mut q, &mut qd, &mut qdd);
+        ev.kinematics(mech, &q, &qd, &qdd, s)
+    };
+    ev.kin.x.copy_from_slice(mech.initial_coords());
+    solve(ev, 0.0).map_err(|e| err(format!("nominal kinematics at t = 0 s: {e}")))?;
+    let mut s = 0.0f64;
+    let mut dt = t.abs();
+    let mut good = ev.kin.x.clone();
+    let mut points = 1usize;
+    while s != t {
+        let mut next = if (t - s).abs() <= dt {
+            t
+        } else {
+            s + dt.copysign(t)
+        };
+        let mut halvings = 0;
+        while nominal.travel(s, next) > CONTINUATION_TRAVEL && halvings < 200 {
+            dt *= 0.5;
+            next = s + dt.copysign(t);
+            halvings += 1;
+        }
+        if next == s || dt <= 1e-12 * t.abs().max(1.0) {
+            return Err(err(format!(
+                "start time t = {t} s: the nominal kinematics cannot be continued from t = 0 s beyond t = {s} s (a singular configuration or a jump of the nominal motion)"
+            )));
+        }
+        match solve(ev, next) {
+            Ok(()) => {
+                s = next;
+                good.copy_from_slice(&ev.kin.x);
+                dt *= 2.0;
+                points += 1;
+            }
+            Err(_) => {
+                ev.kin.x.copy_from_slice(&good);
+                dt *= 0.5;
+            }
+        }
+        if points > MAX_CONTINUATION_POINTS {
+            return Err(err(format!(
+                "start time t = {t} s: continuing the nominal kinematics from t = 0 s needs more than {MAX_CONTINUATION_POINTS} points of at most {CONTINUATION_TRAVEL} rad joint travel (reached t = {s} s; the limit is about 10⁴ rad of nominal joint travel)"
+            )));
+        }
+    }
+    Ok(())
+}
+
 impl Linearizer {
+    /// Converge both evaluators' kinematics at the nominal configuration of
+    /// the start time t0 [s] by [`continue_kinematics`] (the Newton start of
+    /// the first [`Linearizer::at`]). Allocates (set-up only).
+    pub fn start_at(&mut self, t0: f64) -> Result<(), PerturbationError> {
+        let rigid = self.rigid.clone();
+        continue_kinematics(&mut self.ev_rigid, &rigid, &self.nominal, t0)?;
+        self.ev.kin.x.copy_from_slice(&self.ev_rigid.kin.x);
+        self.t_rigid = None;
+        self.t_flex = None;
+        Ok(())
+    }
+
+    /// Bytes of one grid point of the [`Tables`] of this linearizer.
+    pub fn bytes_per_point(&self) -> usize {
+        let p = &self.point;
+        8 * (4 * p.m.len()
+            + p.sigma.len()
+            + p.u0.len()
+            + p.tau0.len()
+            + p.rm.len()
+            + p.rc.len()
+            + p.rk.len()
+            + p.x0.len()
+            + p.dfx.len())
+    }
+
     /// A linearizer of the scene's mechanism along its nominal motion.
     pub fn new(scene: &MechanismScene) -> Result<Linearizer, PerturbationError> {
         let nominal = NominalMotion::from_scene(scene)?;
@@ -641,15 +773,53 @@ pub struct Tables {
     /// D0, Kεε (constant along the trajectory).
     pub d: Vec<f64>,
     pub kee: Vec<f64>,
+    /// The last grid time [s] worth tabulating: two grid steps after the
+    /// first grid time at which the nominal motion is at rest for good
+    /// (None: it never rests).
+    pub rest_end: Option<f64>,
+    /// Most grid points (see [`Tables::max_points`]).
+    max_points: usize,
 }
+
+/// The error of tables that would need `count` grid points.
+fn too_many_points(
+    count: f64,
+    dt: f64,
+    t0: f64,
+    t_end: f64,
+    max_points: usize,
+    lin: &Linearizer,
+) -> PerturbationError {
+    err(format!(
+        "the linearisation tables over [{t0}, {t_end}] s on a grid of {dt} s need {count:.4e} grid points of {} bytes, more than the limit of {max_points} points ({MAX_GRID_POINTS} points, {} MiB): choose a coarser grid or a shorter experiment",
+        lin.bytes_per_point(),
+        MAX_TABLE_BYTES >> 20
+    ))
+}
+
+/// Most grid points of one set of linearisation [`Tables`] (a documented
+/// limit).
+pub const MAX_GRID_POINTS: usize = 1_000_000;
+
+/// Most bytes of one set of linearisation [`Tables`] (a documented limit:
+/// 256 MiB; the `ami` fidelity holds about twice as much again).
+pub const MAX_TABLE_BYTES: usize = 256 << 20;
 
 impl Tables {
     /// Linearise at t0, t0 + dt, … until t_end is covered (at least two
-    /// points).
+    /// points), or, once the nominal motion is at rest for good
+    /// ([`NominalMotion::rest_time`]), until two grid points past the first
+    /// one at rest: every later record would be the same, and [`Tables::locate`]
+    /// holds the last one (the constant rest values, with zero slopes also in
+    /// grid differences).
     ///
     /// Contract: records the exact linearisation ([`Linearizer::at`]) at
-    /// every grid time; fails with the time if the kinematics fails or if
-    /// Kεε changes along the trajectory (it must not: it is ∂σ_el/∂q).
+    /// every grid time, the kinematics continued from t = 0 to t0
+    /// ([`Linearizer::start_at`]); fails with the time if the kinematics
+    /// fails or if Kεε changes along the trajectory (it must not: it is
+    /// ∂σ_el/∂q). The number of grid points is checked before anything is
+    /// allocated: more than [`Tables::max_points`] (the limits
+    /// [`MAX_GRID_POINTS`] and [`MAX_TABLE_BYTES`]) is an error naming them.
     pub fn build(
         lin: &mut Linearizer,
         t0: f64,
@@ -674,8 +844,24 @@ impl Tables {
         if !(dt > 0.0 && dt.is_finite()) {
             return Err(err(format!("grid step {dt} s (expected > 0)")));
         }
+        if !(t0.is_finite() && t_end.is_finite()) {
+            return Err(err(format!(
+                "tables over [{t0}, {t_end}] s (expected finite times)"
+            )));
+        }
         let n = lin.n();
-        let count = (((t_end - t0) / dt) - 1e-9).ceil().max(1.0) as usize + 1;
+        let rest_end = lin
+            .nominal
+            .rest_time()
+            .map(|tr| t0 + (((tr - t0) / dt).ceil().max(0.0) + 2.0) * dt);
+        let t_cover = rest_end.map_or(t_end, |r| t_end.min(r));
+        let max_points = (MAX_TABLE_BYTES / lin.bytes_per_point().max(1)).min(MAX_GRID_POINTS);
+        let count_f = (((t_cover - t0) / dt) - 1e-9).ceil().max(1.0) + 1.0;
+        if count_f > max_points as f64 {
+            return Err(too_many_points(count_f, dt, t0, t_cover, max_points, lin));
+        }
+        let count = count_f as usize;
+        lin.start_at(t0)?;
         let p0 = lin.at(t0)?.clone();
         let np = p0.tau0.len();
         let mk = |w: usize| Series::new(w, count);
@@ -683,6 +869,8 @@ impl Tables {
             n,
             t0,
             dt,
+            rest_end,
+            max_points,
             m: mk(n * n),
             c: mk(n * n),
             g: mk(n * n),
@@ -715,6 +903,21 @@ impl Tables {
             tab.extend(lin, t0 + (count - 1) as f64 * dt)?;
         }
         Ok(tab)
+    }
+
+    /// Most grid points these tables may hold: [`MAX_GRID_POINTS`], or
+    /// fewer so that they stay within [`MAX_TABLE_BYTES`].
+    pub fn max_points(&self) -> usize {
+        self.max_points
+    }
+
+    /// Whether the tables hold every time from t on: t lies within them, or
+    /// beyond their end where the nominal motion is at rest.
+    pub fn covers(&self, t: f64) -> bool {
+        t <= self.t_last() + 1e-9 * self.dt
+            || self
+                .rest_end
+                .is_some_and(|r| self.t_last() >= r - 1e-9 * self.dt)
     }
 
     fn push(&mut self, p: &LinearPoint) -> Result<(), PerturbationError> {
@@ -763,8 +966,23 @@ impl Tables {
         self.time(self.len() - 1)
     }
 
-    /// Append grid points until `t_end` is covered (allocates).
+    /// Append grid points until `t_end` is covered (allocates), or up to
+    /// the end of the motion's rest (see [`Tables::build`]: nothing more is
+    /// stored once the nominal motion is at rest). Error: more than
+    /// [`Tables::max_points`] points would be needed (nothing appended).
     pub fn extend(&mut self, lin: &mut Linearizer, t_end: f64) -> Result<(), PerturbationError> {
+        let t_end = self.rest_end.map_or(t_end, |r| t_end.min(r));
+        let count_f = (((t_end - self.t0) / self.dt) - 1e-9).ceil().max(1.0) + 1.0;
+        if count_f > self.max_points as f64 {
+            return Err(too_many_points(
+                count_f,
+                self.dt,
+                self.t0,
+                t_end,
+                self.max_points,
+                lin,
+            ));
+        }
         while self.t_last() < t_end - 1e-9 * self.dt {
             let t = self.time(self.len());
             let p = lin.at(t)?.clone();

@@ -988,7 +988,12 @@ impl MechanismInstance {
             };
             self.tables = Some((key.grid, lin, tab));
         }
-        let (_, lin, tab) = self.tables.take().expect("tables");
+        let (_, mut lin, mut tab) = self.tables.take().expect("tables");
+        // the experiment may be longer than the one the tables were built for
+        let horizon = self.horizon.max(t0 + key.grid);
+        if !tab.covers(horizon) {
+            tab.extend(&mut lin, horizon).map_err(|e| e.0)?;
+        }
         let n_points = tab.len();
         let same_modes = |m: &&ModesEntry| {
             Arc::ptr_eq(&m.0, &tab) && m.1 == key.config.stiffening && m.2 == key.config.kp
@@ -1066,11 +1071,16 @@ impl MechanismInstance {
                 let mech = pert.lin.mech.clone();
                 let params =
                     GenAlphaParams::from_rho_inf(key.config.rho_inf).map_err(|m| m.to_string())?;
-                let mut sim = Simulator::new(mech.clone(), params, NewtonOptions::default(), t0)
+                // at rest in the initial configuration at t = 0, then at the
+                // nominal state of t0 (kinematics continued from t = 0)
+                let mut sim = Simulator::new(mech.clone(), params, NewtonOptions::default(), 0.0)
                     .map_err(|e| e.to_string())?;
                 let n = mech.n_dofs();
                 let (mut q, mut qd, mut qdd) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
                 pert.lin.nominal.eval(t0, &mut q, &mut qd, &mut qdd);
+                if let Some(nd) = &self.nominal {
+                    sim.seed_coordinates(nd.start_coords());
+                }
                 sim.set_state(t0, &q, &qd).map_err(|e| e.to_string())?;
                 // Kp inside the plant: an implicit joint spring towards e0(t)
                 let mut kp_dof = vec![0.0; n];
@@ -1275,8 +1285,12 @@ impl PlantInstance for MechanismInstance {
         }
         let key = self.read_key(values).map_err(PlantError::new)?;
         let _ = self.read_inputs(values).map_err(PlantError::new)?;
+        let horizon = self.horizon;
         let same = self.key.as_ref() == Some(&key)
-            && self.core.as_ref().is_some_and(|c| c.pert().tab.t0 == t0);
+            && self
+                .core
+                .as_ref()
+                .is_some_and(|c| c.pert().tab.t0 == t0 && c.pert().tab.covers(horizon));
         if !same {
             self.build(&key, t0).map_err(PlantError::new)?;
         }
@@ -1302,6 +1316,7 @@ impl PlantInstance for MechanismInstance {
                 let n = p.tab.n;
                 let (mut q, mut qd, mut qdd) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
                 p.lin.nominal.eval(t0, &mut q, &mut qd, &mut qdd);
+                nl.sim.seed_coordinates(nd.start_coords());
                 nl.sim
                     .set_state(t0, &q, &qd)
                     .map_err(|e| PlantError::new(e.to_string()))?;
@@ -1310,6 +1325,14 @@ impl PlantInstance for MechanismInstance {
         }
         self.write_outputs(values);
         Ok(())
+    }
+
+    /// The tables are built over [start, stop] (the AMI's up front; the
+    /// other fidelities extend theirs lazily beyond); without a stop time
+    /// over the default experiment's, the AMI then refusing to step beyond
+    /// it unless the nominal motion has come to rest.
+    fn set_experiment(&mut self, _start: f64, stop: Option<f64>) {
+        self.horizon = stop.unwrap_or(self.scene.simulation.t_end);
     }
 
     fn do_step(
