@@ -32,7 +32,9 @@ USAGE:
 
 COMMANDS:
     simulate    integrate a mechanism scene ([plant] kind = \"mechanism\") from rest
-                and write the result as CSV
+                and write the result as CSV; the nonlinear run is the FMU's
+                nonlinear fidelity: actuators driven by the feedforward u0(t)
+                of the nominal motion (held at u = 0 when a joint has none)
     modes       natural frequencies along the nominal trajectory (time, omega[1..k]
                 [rad/s]); a negative stiffness is reported as instability
     chart       speed versus accuracy: maximum tip error and CPU time versus the
@@ -284,6 +286,20 @@ pub fn simulate(a: &SimulateArgs) -> i32 {
             return 2;
         }
     };
+    // the documented limits (steps, table points) before anything is built
+    let settings = match perturbation::Settings::from_scene(&scene) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("{e}");
+            return 2;
+        }
+    };
+    let t_end = a.t_end.unwrap_or(ms.simulation.t_end);
+    let step = a.step.unwrap_or(ms.simulation.step);
+    if let Err(e) = perturbation::cli::check_run(&scene, &ms, &settings, t_end, step) {
+        eprintln!("{e}");
+        return 2;
+    }
     let sink: Box<dyn Write> = if a.out == Path::new("-") {
         Box::new(io::stdout().lock())
     } else {
@@ -326,6 +342,14 @@ pub fn simulate(a: &SimulateArgs) -> i32 {
         );
     }
     let quiet = a.quiet;
+    match perturbation::cli::feedforward(&ms) {
+        // the FMU's nonlinear fidelity: u = u0(t) + δu, δu = 0
+        Ok(()) => return simulate_with_feedforward(a, &ms, &settings, &opts, csv),
+        Err(why) if ms.mechanism.n_actuators() > 0 && !quiet => eprintln!(
+            "flexplant: note: no feedforward, the actuator inputs are held at u = 0: {why}"
+        ),
+        Err(_) => {}
+    }
     let result = run_nonlinear(&ms, &opts, &mut |row| csv.row(row), &mut |p: &Progress| {
         // Progress only for runs long enough to wait for.
         if !quiet && p.wall.as_secs_f64() > 0.5 {
@@ -351,6 +375,59 @@ pub fn simulate(a: &SimulateArgs) -> i32 {
                     s.halvings,
                     s.stats.newton_iterations,
                     s.stats.factorizations,
+                    a.out.display()
+                );
+            }
+            0
+        }
+        (Err(e), _) => {
+            eprintln!("flexplant: {e} (rows up to the failure were written)");
+            1
+        }
+        (Ok(_), Err(e)) => {
+            eprintln!("flexplant: cannot write {}: {e}", a.out.display());
+            1
+        }
+    }
+}
+
+/// `simulate --fidelity nonlinear` of a scene with a nominal motion for
+/// every joint: the FMU's nonlinear fidelity
+/// ([`perturbation::cli::run_nonlinear_plant`]).
+fn simulate_with_feedforward<W: Write>(
+    a: &SimulateArgs,
+    ms: &MechanismScene,
+    settings: &perturbation::Settings,
+    opts: &RunOptions,
+    mut csv: CsvWriter<W>,
+) -> i32 {
+    let start = std::time::Instant::now();
+    let quiet = a.quiet;
+    let result = perturbation::cli::run_nonlinear_plant(
+        ms,
+        settings,
+        opts.t_end,
+        opts.step,
+        opts.rho_inf,
+        &mut |row| csv.row(row),
+        &mut |t| {
+            if !quiet && start.elapsed().as_secs_f64() > 0.5 {
+                eprintln!(
+                    "flexplant: t = {t:.3}/{} s ({:.0} %), wall {:.2} s",
+                    opts.t_end,
+                    100.0 * t / opts.t_end,
+                    start.elapsed().as_secs_f64()
+                );
+            }
+        },
+    );
+    let finished = csv.finish();
+    match (result, finished) {
+        (Ok(steps), Ok(_)) => {
+            if !quiet {
+                eprintln!(
+                    "flexplant: done in {:.2} s: {steps} steps, actuators driven by the feedforward u0(t); wrote {}",
+                    start.elapsed().as_secs_f64(),
                     a.out.display()
                 );
             }

@@ -509,13 +509,14 @@ impl Trajectory {
 
     /// The time [s] from which the motion is at rest for good (e constant,
     /// ė = ë = 0 for every later t), if there is one: the end of a `poly`
-    /// or `trapezoid` motion; −∞ for a spin-up to Ω = 0; the end of a table
+    /// or `trapezoid` motion and of the path of a `line` motion; −∞ for a spin-up to Ω = 0; the end of a table
     /// whose spline ends with zero rate exactly (it continues linearly).
     pub fn rest_time(&self) -> Option<f64> {
         match self {
             Trajectory::SpinUp(p) => (p.omega == 0.0).then_some(f64::NEG_INFINITY),
             Trajectory::Quintic(p) => Some(p.t1),
             Trajectory::Trapezoid(p) => Some(p.t0 + p.duration),
+            Trajectory::LineIk(p) => Some(p.path.t0 + p.path.duration),
             Trajectory::Table(p) => {
                 let last = p.span().1;
                 (p.eval(last)[1] == 0.0).then_some(last)

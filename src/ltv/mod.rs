@@ -259,7 +259,7 @@ impl LtvModel {
                     if !valid_structured_name(&name) {
                         return Err(SceneError::field(
                             scene,
-                            &format!("{field}.name"),
+                            &format!("{field}[{i}].name"),
                             format!("`{name}` is not a structured FMI name (e.g. force, tip.x, u[1])"),
                         ));
                     }
@@ -267,7 +267,7 @@ impl LtvModel {
                     if unit_definition(&unit).is_none() {
                         return Err(SceneError::field(
                             scene,
-                            &format!("{field}.unit"),
+                            &format!("{field}[{i}].unit"),
                             format!("unknown unit `{unit}` (known: 1, s, m, rad, rad/s, m/s, N, N.m, kg, kg.m2)"),
                         ));
                     }

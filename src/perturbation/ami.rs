@@ -763,12 +763,6 @@ impl NominalDynamics {
         Ok(nd)
     }
 
-    /// The rigid nodal coordinates of the nominal configuration at t0 (the
-    /// nodes of the flexible mechanism at ε = 0).
-    pub fn start_coords(&self) -> &[f64] {
-        &self.first
-    }
-
     /// Number of grid points with a stored Newton start.
     pub fn grid_points(&self) -> usize {
         self.starts.len() / self.rigid.n_coords().max(1)

@@ -512,6 +512,15 @@ pub fn main(args: &[String]) -> Option<i32> {
     if args.first().map(String::as_str) != Some("chart") {
         return None;
     }
+    // scene errors as `simulate` reports them (file:line: field, exit 2),
+    // from the scene as written (`compute` re-serialises it for --t-end)
+    if let Ok(o) = parse(&args[1..]) {
+        let checked = Scene::load(&o.scene).and_then(|s| MechanismModel::from_scene(&s));
+        if let Err(e) = checked {
+            eprintln!("{e}");
+            return Some(2);
+        }
+    }
     Some(match parse(&args[1..]).and_then(|o| run(&o)) {
         Ok(s) => {
             eprintln!("flexplant: {s}");

@@ -163,6 +163,122 @@ pub fn record_perturbation(
     (rec, res)
 }
 
+/// Most steps of one `flexplant simulate` run (a documented limit:
+/// `t_end / step` ≤ 10⁶).
+pub const MAX_RUN_STEPS: f64 = 1e6;
+
+/// Check a run of `t_end` [s] in steps of `step` [s] against the documented
+/// limits before anything is built: at most [`MAX_RUN_STEPS`] steps and, if
+/// the scene has a nominal motion for every joint (the perturbation tables
+/// are built, also for the nonlinear run's feedforward), at most
+/// [`Tables::point_limit`] grid points of `[perturbation] grid`. Errors name
+/// the scene file, the line and the field (`simulation.t_end`,
+/// `perturbation.grid`; the values may come from the command line).
+pub fn check_run(
+    scene: &Scene,
+    ms: &MechanismScene,
+    settings: &Settings,
+    t_end: f64,
+    step: f64,
+) -> Result<(), crate::scene::SceneError> {
+    let steps = (t_end / step).ceil();
+    if steps.is_nan() || steps > MAX_RUN_STEPS {
+        return Err(crate::scene::SceneError::field(
+            scene,
+            "simulation.t_end",
+            format!(
+                "t_end = {t_end} s in steps of {step} s is {steps:e} steps, more than the limit of {MAX_RUN_STEPS:e} (choose a larger step or a shorter run)"
+            ),
+        ));
+    }
+    if let Ok(lin) = Linearizer::new(ms) {
+        let points = Tables::planned_points(&lin.nominal, 0.0, settings.grid, t_end);
+        let limit = Tables::point_limit(lin.bytes_per_point());
+        if points.is_nan() || points > limit as f64 {
+            return Err(crate::scene::SceneError::field(
+                scene,
+                "perturbation.grid",
+                format!(
+                    "grid = {} s over t_end = {t_end} s needs {points:.4e} grid points of the linearisation tables ({} bytes each), more than the limit of {limit} (choose a coarser grid or a shorter run)",
+                    settings.grid,
+                    lin.bytes_per_point()
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Whether the nonlinear run can apply the feedforward: every joint has a
+/// nominal motion (else the reason: the scene is then run with the
+/// actuator inputs held at 0).
+pub fn feedforward(ms: &MechanismScene) -> Result<(), String> {
+    super::linearize::NominalMotion::from_scene(ms)
+        .map(|_| ())
+        .map_err(|e| e.0)
+}
+
+/// `flexplant simulate --fidelity nonlinear` of a scene with a nominal
+/// motion for every joint: the FMU's `nonlinear` fidelity
+/// ([`super::plant::MechanismModel`], Kp = 0), u = u0(t) + δu with δu = 0
+/// on the actuated joints (u0 the exact rigid-link inverse dynamics of the
+/// nominal motion), prescribed joints prescribed, started on the nominal
+/// motion at t = 0, stepped with communication step = internal step =
+/// `step` [s] (the last one shortened to end at `t_end`), ρ∞ = `rho_inf`.
+/// Calls `sink` with every CSV row (t = 0 included) and `progress` with
+/// the simulated time about every 10 % of the steps. Returns the number of
+/// steps; errors (with the rows up to the last good time written): the
+/// set-up, a failed step.
+pub fn run_nonlinear_plant(
+    ms: &MechanismScene,
+    settings: &Settings,
+    t_end: f64,
+    step: f64,
+    rho_inf: f64,
+    sink: &mut dyn FnMut(&[f64]) -> io::Result<()>,
+    progress: &mut dyn FnMut(f64),
+) -> Result<usize, String> {
+    use crate::plant::{NoLog, PlantInstance, PlantModel};
+    let model = super::plant::MechanismModel::from_parts(ms.clone(), *settings)
+        .map_err(|e| format!("nonlinear set-up failed: {e}"))?;
+    let d = model.description();
+    let vr = |name: &str| {
+        d.value_reference(name)
+            .ok_or_else(|| format!("internal: no variable {name}"))
+    };
+    let mut values = model.start_values();
+    values[vr("fidelity")?] = super::plant::Fidelity::Nonlinear.item();
+    values[vr("maxStep")?] = step;
+    values[vr("rhoInf")?] = rho_inf;
+    let mut inst = model.new_instance();
+    inst.set_experiment(0.0, Some(t_end));
+    inst.initialize(0.0, &mut values)
+        .map_err(|e| format!("nonlinear set-up failed: {e}"))?;
+    let mut row = Vec::new();
+    inst.csv_row(0.0, &mut row);
+    sink(&row).map_err(|e| format!("cannot write results: {e}"))?;
+    let n = ((t_end / step) - 1e-9).ceil().max(1.0) as usize;
+    let every = n.div_ceil(10).max(1);
+    let mut t = 0.0;
+    for k in 1..=n {
+        let t_next = if k == n { t_end } else { k as f64 * step };
+        inst.do_step(t, t_next - t, &mut values, &mut NoLog)
+            .map_err(|e| match e {
+                crate::plant::StepError::Input(m) => m,
+                crate::plant::StepError::Diverged { time, message } => {
+                    format!("simulation failed at t = {time} s: {message}")
+                }
+            })?;
+        t = t_next;
+        inst.csv_row(t, &mut row);
+        sink(&row).map_err(|e| format!("cannot write results: {e}"))?;
+        if k % every == 0 || k == n {
+            progress(t);
+        }
+    }
+    Ok(n)
+}
+
 /// Load a mechanism scene with overrides and its `[perturbation]` settings.
 pub fn load(path: &Path, overrides: &Overrides) -> Result<(MechanismScene, Settings), String> {
     let scene = Scene::load(path).map_err(|e| e.to_string())?;

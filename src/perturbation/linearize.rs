@@ -321,6 +321,8 @@ pub struct Linearizer {
     tree: Option<Arc<RigidTree>>,
     tree_work: Vec<[f64; 5]>,
     presc: Vec<[f64; 3]>,
+    /// See [`Linearizer::start_coords`].
+    start_x: Vec<f64>,
 }
 
 /// Longest step [s] over which the kinematics of the previous point are
@@ -430,9 +432,17 @@ impl Linearizer {
         let rigid = self.rigid.clone();
         continue_kinematics(&mut self.ev_rigid, &rigid, &self.nominal, t0)?;
         self.ev.kin.x.copy_from_slice(&self.ev_rigid.kin.x);
+        self.start_x.clone_from(&self.ev_rigid.kin.x);
         self.t_rigid = None;
         self.t_flex = None;
         Ok(())
+    }
+
+    /// The nodal coordinates of the nominal configuration at the start time
+    /// of the last [`Linearizer::start_at`] (the same for the rigidified and
+    /// the flexible mechanism at ε = 0; the initial ones before).
+    pub fn start_coords(&self) -> &[f64] {
+        &self.start_x
     }
 
     /// Bytes of one grid point of the [`Tables`] of this linearizer.
@@ -508,6 +518,7 @@ impl Linearizer {
             },
             tree_work: vec![[0.0; 5]; tree.as_ref().map_or(0, |t| t.bodies.len())],
             presc: vec![[0.0; 3]; np],
+            start_x: mech.initial_coords().to_vec(),
             tree,
             mech,
             rigid,
@@ -781,6 +792,13 @@ pub struct Tables {
     max_points: usize,
 }
 
+/// The last grid time worth tabulating (see [`Tables::rest_end`]).
+fn rest_end(nominal: &NominalMotion, t0: f64, dt: f64) -> Option<f64> {
+    nominal
+        .rest_time()
+        .map(|tr| t0 + (((tr - t0) / dt).ceil().max(0.0) + 2.0) * dt)
+}
+
 /// The error of tables that would need `count` grid points.
 fn too_many_points(
     count: f64,
@@ -850,13 +868,10 @@ impl Tables {
             )));
         }
         let n = lin.n();
-        let rest_end = lin
-            .nominal
-            .rest_time()
-            .map(|tr| t0 + (((tr - t0) / dt).ceil().max(0.0) + 2.0) * dt);
+        let rest_end = rest_end(&lin.nominal, t0, dt);
         let t_cover = rest_end.map_or(t_end, |r| t_end.min(r));
-        let max_points = (MAX_TABLE_BYTES / lin.bytes_per_point().max(1)).min(MAX_GRID_POINTS);
-        let count_f = (((t_cover - t0) / dt) - 1e-9).ceil().max(1.0) + 1.0;
+        let max_points = Tables::point_limit(lin.bytes_per_point());
+        let count_f = Tables::planned_points(&lin.nominal, t0, dt, t_end);
         if count_f > max_points as f64 {
             return Err(too_many_points(count_f, dt, t0, t_cover, max_points, lin));
         }
@@ -903,6 +918,19 @@ impl Tables {
             tab.extend(lin, t0 + (count - 1) as f64 * dt)?;
         }
         Ok(tab)
+    }
+
+    /// Grid points [`Tables::build`] would tabulate over [t0, t_end] on a
+    /// grid of dt [s] (as f64: it may be astronomically large).
+    pub fn planned_points(nominal: &NominalMotion, t0: f64, dt: f64, t_end: f64) -> f64 {
+        let t_cover = rest_end(nominal, t0, dt).map_or(t_end, |r| t_end.min(r));
+        (((t_cover - t0) / dt) - 1e-9).ceil().max(1.0) + 1.0
+    }
+
+    /// Most grid points of tables of `bytes_per_point` bytes each
+    /// ([`MAX_GRID_POINTS`], [`MAX_TABLE_BYTES`]).
+    pub fn point_limit(bytes_per_point: usize) -> usize {
+        (MAX_TABLE_BYTES / bytes_per_point.max(1)).min(MAX_GRID_POINTS)
     }
 
     /// Most grid points these tables may hold: [`MAX_GRID_POINTS`], or

@@ -64,7 +64,7 @@ use crate::scene::{Scene, SceneError};
 
 use super::ami::{AmiCore, AmiKey, AmiShared};
 use super::linearize::{JointRole, Linearizer, Tables};
-use super::rigid::CachedNominal;
+use super::rigid::{CachedNominal, NominalJointDynamics};
 use super::solver::{Config, Outputs, Perturbation, PointOutput};
 use super::{Settings, Stiffening};
 use crate::ami::Correction;
@@ -205,7 +205,19 @@ impl MechanismModel {
     pub fn from_scene(scene: &Scene) -> Result<MechanismModel, SceneError> {
         let settings = Settings::from_scene(scene)?;
         let ms = crate::engine::scene::load(scene, &Overrides::default())?;
-        let lin = Linearizer::new(&ms).map_err(|e| SceneError::field(scene, "hinges", e.0))?;
+        MechanismModel::from_parts(ms, settings)
+            .map_err(|e| SceneError::field(scene, "hinges", e.0))
+    }
+
+    /// The plant of a loaded mechanism scene (e.g. with command-line
+    /// overrides) and its `[perturbation]` settings. Error: a joint without
+    /// a nominal motion (the perturbation method needs e0(t) for every
+    /// joint).
+    pub fn from_parts(
+        ms: MechanismScene,
+        settings: Settings,
+    ) -> Result<MechanismModel, super::PerturbationError> {
+        let lin = Linearizer::new(&ms)?;
         let mech = &ms.mechanism;
         let sigma_units: Vec<&'static str> = mech
             .dofs()
@@ -636,25 +648,7 @@ impl PlantModel for MechanismModel {
     }
 
     fn instantiate(&self) -> Box<dyn PlantInstance> {
-        Box::new(MechanismInstance {
-            scene: self.scene.clone(),
-            layout: self.layout,
-            horizon: self.scene.simulation.t_end,
-            core: None,
-            tables: None,
-            key: None,
-            ami_cache: self.ami_cache.clone(),
-            set_up: self.set_up.clone(),
-            nominal: None,
-            pending_log: None,
-            du: vec![0.0; self.layout.n_act],
-            sigma: vec![0.0; self.layout.n_flex],
-            out: Outputs::new(
-                self.layout.n_joints,
-                self.layout.n_points,
-                self.layout.n_omega,
-            ),
-        })
+        Box::new(self.new_instance())
     }
 
     fn documentation(&self) -> String {
@@ -696,6 +690,32 @@ fn check_max_deviation(x: f64) -> Result<(), String> {
         Err(format!(
             "maxDeviation = {x} must be a positive, finite factor of the validity bounds"
         ))
+    }
+}
+
+impl MechanismModel {
+    /// A fresh instance at its start values (as [`PlantModel::instantiate`],
+    /// with the concrete type).
+    pub fn new_instance(&self) -> MechanismInstance {
+        MechanismInstance {
+            scene: self.scene.clone(),
+            layout: self.layout,
+            horizon: self.scene.simulation.t_end,
+            core: None,
+            tables: None,
+            key: None,
+            ami_cache: self.ami_cache.clone(),
+            set_up: self.set_up.clone(),
+            nominal: None,
+            pending_log: None,
+            du: vec![0.0; self.layout.n_act],
+            sigma: vec![0.0; self.layout.n_flex],
+            out: Outputs::new(
+                self.layout.n_joints,
+                self.layout.n_points,
+                self.layout.n_omega,
+            ),
+        }
     }
 }
 
@@ -863,6 +883,26 @@ const STATE_TAG: f64 = 1.0e6 + 4.0;
 const MAX_RESTORED_GRID_POINTS: f64 = 1e6;
 
 impl MechanismInstance {
+    /// The result row of `flexplant simulate` (the columns of
+    /// [`crate::engine::output::Probe`]: time, e[i], tau[i], P.x, P.y, P.v)
+    /// of the outputs last written, at time t [s].
+    pub fn csv_row(&self, t: f64, row: &mut Vec<f64>) {
+        self.out.csv_row(t, row);
+    }
+
+    /// What the instance has stored along time: the grid points of its
+    /// linearisation tables and of its nominal dynamics' Newton starts (0
+    /// before initialisation).
+    pub fn stored_points(&self) -> (usize, usize) {
+        (
+            self.core.as_ref().map_or(0, |c| c.pert().tab.len()),
+            match self.nominal.as_ref().map(|n| &n.dynamics) {
+                Some(NominalJointDynamics::FiniteElement(nd)) => nd.grid_points(),
+                _ => 0,
+            },
+        )
+    }
+
     /// The common end of every saved state: the held inputs du, sigma and
     /// nothing after them; then the core is rebuilt if its configuration
     /// (`key`, t0) differs from the current one.
@@ -965,13 +1005,14 @@ impl MechanismInstance {
         if !reuse {
             let mut lin = Linearizer::new(&self.scene).map_err(|e| e.0)?;
             let t_end = self.horizon.max(t0 + key.grid);
-            let count = (((t_end - t0) / key.grid) - 1e-9).ceil().max(1.0) as usize + 1;
+            // (as f64: a tiny grid is refused by Tables::build, not here)
+            let count = Tables::planned_points(&lin.nominal, t0, key.grid, t_end);
             let cached = {
                 let cache = self.set_up.lock().map_err(poisoned)?;
                 cache
                     .tables
                     .iter()
-                    .find(|t| t.dt == key.grid && t.t0 == t0 && t.len() == count)
+                    .find(|t| t.dt == key.grid && t.t0 == t0 && t.len() as f64 == count)
                     .cloned()
             };
             let tab = match cached {
@@ -992,7 +1033,9 @@ impl MechanismInstance {
         // the experiment may be longer than the one the tables were built for
         let horizon = self.horizon.max(t0 + key.grid);
         if !tab.covers(horizon) {
-            tab.extend(&mut lin, horizon).map_err(|e| e.0)?;
+            Arc::make_mut(&mut tab)
+                .extend(&mut lin, horizon)
+                .map_err(|e| e.0)?;
         }
         let n_points = tab.len();
         let same_modes = |m: &&ModesEntry| {
@@ -1078,9 +1121,7 @@ impl MechanismInstance {
                 let n = mech.n_dofs();
                 let (mut q, mut qd, mut qdd) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
                 pert.lin.nominal.eval(t0, &mut q, &mut qd, &mut qdd);
-                if let Some(nd) = &self.nominal {
-                    sim.seed_coordinates(nd.start_coords());
-                }
+                sim.seed_coordinates(pert.lin.start_coords());
                 sim.set_state(t0, &q, &qd).map_err(|e| e.to_string())?;
                 // Kp inside the plant: an implicit joint spring towards e0(t)
                 let mut kp_dof = vec![0.0; n];
@@ -1316,7 +1357,7 @@ impl PlantInstance for MechanismInstance {
                 let n = p.tab.n;
                 let (mut q, mut qd, mut qdd) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
                 p.lin.nominal.eval(t0, &mut q, &mut qd, &mut qdd);
-                nl.sim.seed_coordinates(nd.start_coords());
+                nl.sim.seed_coordinates(p.lin.start_coords());
                 nl.sim
                     .set_state(t0, &q, &qd)
                     .map_err(|e| PlantError::new(e.to_string()))?;
