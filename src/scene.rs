@@ -200,7 +200,9 @@ impl Scene {
             } else {
                 line.and_then(|l| self.key_on_line(l))
                     .or_else(|| backticked(&message))
-            };
+            }
+            // a syntax error off any key: the table it is in
+            .or_else(|| line.map(|l| self.table_at(l).unwrap_or_else(|| "(top level)".into())));
             SceneError {
                 file: self.path.clone(),
                 line,
@@ -224,6 +226,24 @@ impl Scene {
     pub fn line_of_offset(&self, offset: usize) -> usize {
         let end = offset.min(self.text.len());
         self.text[..end].bytes().filter(|&b| b == b'\n').count() + 1
+    }
+
+    /// The table (`plant`, `links[1]`) whose body holds 1-based `line`, if
+    /// any.
+    pub fn table_at(&self, line: usize) -> Option<String> {
+        let mut counts: std::collections::HashMap<&str, usize> = Default::default();
+        let mut table = None;
+        for raw in self.text.lines().take(line) {
+            let l = raw.trim();
+            if let Some(name) = l.strip_prefix("[[").and_then(|r| r.split("]]").next()) {
+                let c = counts.entry(name.trim()).or_insert(0);
+                table = Some(format!("{}[{c}]", name.trim()));
+                *c += 1;
+            } else if let Some(name) = l.strip_prefix('[').and_then(|r| r.split(']').next()) {
+                table = Some(name.trim().to_string());
+            }
+        }
+        table
     }
 
     /// The key assigned on 1-based `line` (`key = value`), if any.
@@ -261,12 +281,16 @@ impl Scene {
                 }
             }
         }
-        lines.iter().position(|l| assigns(l)).map(|i| i + 1)
+        lines
+            .iter()
+            .position(|l| assigns(l))
+            .or_else(|| table_line(&lines, dotted))
+            .map(|i| i + 1)
     }
 }
 
 /// 0-based line of the header of table `path` (`plant`, `outputs[1]`: the
-/// second `[[outputs]]`), if there is one.
+/// second `[[outputs]]`, `outputs`: the first), if there is one.
 fn table_line(lines: &[&str], path: &str) -> Option<usize> {
     let (name, index) = match path.strip_suffix(']').and_then(|p| p.split_once('[')) {
         Some((n, i)) => (n, Some(i.parse::<usize>().ok()?)),
@@ -289,6 +313,10 @@ fn table_line(lines: &[&str], path: &str) -> Option<usize> {
                 }
             }
             None => {
+                let array = t.strip_prefix("[[").and_then(|r| r.split("]]").next());
+                if array.map(str::trim) == Some(name) {
+                    return Some(i);
+                }
                 if !t.starts_with("[[")
                     && t.strip_prefix('[')
                         .and_then(|r| r.split(']').next())

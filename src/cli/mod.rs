@@ -312,6 +312,11 @@ pub fn simulate(a: &SimulateArgs) -> i32 {
         }
     };
     if a.fidelity == Fidelity::Perturbation {
+        // a joint without a nominal motion is a scene error of this fidelity
+        if let Err(why) = perturbation::cli::feedforward(&ms) {
+            eprintln!("{}", crate::scene::SceneError::field(&scene, "hinges", why));
+            return 2;
+        }
         return simulate_perturbation(a, &scene, &ms, sink);
     }
     if a.stiffening.is_some() {

@@ -429,6 +429,10 @@ pub const MAX_ELEMENTS: usize = 10_000;
 /// refused as unphysical (the iteration tolerances are relative to them).
 pub const MAX_MAGNITUDE: f64 = 1e15;
 
+/// Largest accepted magnitude of a motion parameter (angles [rad], rates
+/// [rad/s], times [s]).
+pub const MAX_MOTION_VALUE: f64 = 1e9;
+
 /// Largest accepted |coordinate| of a node [m].
 pub const MAX_POSITION: f64 = 1e6;
 
@@ -474,10 +478,17 @@ struct Ctx<'a> {
 }
 
 impl Ctx<'_> {
+    /// An error at `span`; without one (a missing entry or key, a default)
+    /// at the field's table or key if it is in the file, else at line 1.
     fn err(&self, span: Range<usize>, field: &str, message: impl Into<String>) -> SceneError {
+        let line = if span.end > 0 {
+            self.scene.line_of_offset(span.start)
+        } else {
+            self.scene.line_of_key(field).unwrap_or(1)
+        };
         SceneError {
             file: self.scene.path.clone(),
-            line: (span.end > 0).then(|| self.scene.line_of_offset(span.start)),
+            line: Some(line),
             field: Some(field.to_string()),
             message: message.into(),
         }
@@ -702,8 +713,17 @@ fn motion(ctx: &Ctx, path: &str, m: &MotionSpec) -> Result<Trajectory, SceneErro
     }
     let need = |v: &Option<Spanned<f64>>, k: &str| -> Result<f64, SceneError> {
         match v {
-            Some(v) if v.get_ref().is_finite() => Ok(*v.get_ref()),
-            Some(v) => Err(ctx.err(v.span(), &format!("{path}.{k}"), "expected a finite number")),
+            Some(v) if v.get_ref().is_finite() && v.get_ref().abs() <= MAX_MOTION_VALUE => {
+                Ok(*v.get_ref())
+            }
+            Some(v) => Err(ctx.err(
+                v.span(),
+                &format!("{path}.{k}"),
+                format!(
+                    "{} (expected a finite number of magnitude at most {MAX_MOTION_VALUE:e})",
+                    v.get_ref()
+                ),
+            )),
             None => Err(ctx.err(
                 m.kind.span(),
                 &format!("{path}.{k}"),
@@ -1331,10 +1351,5 @@ fn model_error(ctx: &Ctx, e: ModelError) -> SceneError {
         ModelError::Actuators { .. } => "actuators",
         _ => "nodes",
     };
-    SceneError {
-        file: ctx.scene.path.clone(),
-        line: None,
-        field: Some(field.to_string()),
-        message,
-    }
+    ctx.err(0..0, field, message)
 }
