@@ -23,7 +23,8 @@
 //! | `omega[r]` | output | Real [rad/s] | lowest natural frequencies at t (negative: growth rate of an instability) |
 //!
 //! Initialisation computes the nominal motion and the linearisation tables
-//! over the default experiment (both fidelities: the nonlinear one uses them
+//! over the experiment of `fmi2SetupExperiment` ([`PlantInstance::set_experiment`];
+//! without a stop time the default experiment's; every fidelity: the nonlinear one uses them
 //! for u0(t), the nominal outputs and ω); the time it took is logged
 //! (category logSolver) at the first step. Changing a parameter that
 //! affects them (grid) recomputes them; changing the variant, Kp or ρ∞ only
@@ -659,7 +660,8 @@ impl PlantModel for MechanismModel {
              perturbation of the nominal rigid-link motion, M0 dq'' + (C0 + D0) dq' + (Kee + N0 + G0) dq = [du; sigma_em0], \
              tables on a grid of <code>grid</code> s, linear interpolation, generalised-&alpha;). \
              Variants <code>stiffening</code>: {}.</p>\n\
-             <p><code>ami</code>: Adaptive Modal Integration of the perturbation model (slides 11&ndash;14) with              <code>modes</code> modes tracked along the trajectory (modal analysis of K<sub>S0</sub> = &frac12;(K0 + K0<sup>T</sup>)              incl. <code>Kp</code>, mass-normalised, ordered by MAC, built once per configuration over the default              experiment and shared by the instances; its time and any mode crossing or veering are logged, category              logSolver). The modal set is every DOF when the joints are prescribed or every actuated joint has              <code>Kp</code> &gt; 0, else the flexible DOFs with the joints kept physical.              <code>modeCorrection</code>: <code>displacement</code> (dq = &Phi;&eta;) or <code>acceleration</code>              (dq = K0<sup>-1</sup>(r &minus; M0 dq'' &minus; C0 dq') with the modal dq', dq''). <code>frozenModes</code>: the              modes of the initial configuration without d&Phi;/dt, d&sup2;&Phi;/dt&sup2;. The AMI tables end at the default              experiment's stop time.</p>\n\
+             <p><code>ami</code>: Adaptive Modal Integration of the perturbation model (slides 11&ndash;14) with              <code>modes</code> modes tracked along the trajectory (modal analysis of K<sub>S0</sub> = &frac12;(K0 + K0<sup>T</sup>)              incl. <code>Kp</code>, mass-normalised, ordered by MAC, built once per configuration over the default              experiment and shared by the instances; its time and any mode crossing or veering are logged, category              logSolver). The modal set is every DOF when the joints are prescribed or every actuated joint has              <code>Kp</code> &gt; 0, else the flexible DOFs with the joints kept physical.              <code>modeCorrection</code>: <code>displacement</code> (dq = &Phi;&eta;) or <code>acceleration</code>              (dq = K0<sup>-1</sup>(r &minus; M0 dq'' &minus; C0 dq') with the modal dq', dq''). <code>frozenModes</code>: the              modes of the initial configuration without d&Phi;/dt, d&sup2;&Phi;/dt&sup2;. The AMI tables end at the stop time              given to fmi2SetupExperiment (without one: the default experiment's) unless the nominal motion comes to rest              before, when they hold its rest values for any later time.</p>\n\
+             <p>Limits: at most {} degrees of freedom; linearisation tables of at most {} grid points and {} MiB              over [startTime, stopTime] (a finer <code>grid</code> is refused at initialisation with the reason); the              perturbation and nonlinear fidelities extend their tables lazily beyond stopTime within these limits; once              the nominal motion is at rest nothing more is stored. Any start time is accepted whose nominal configuration              is reached from t = 0 by continuation (at most {} steps of {} rad of joint travel).</p>\n\
              <p>Controller interface (slides 15&ndash;17): outputs <code>Mee[i,j]</code> [kg m&sup2;], the nominal              joint-space mass matrix M&#772;ee0(t) of the rigid-link model at e0(t), and <code>u0[i]</code> [N m], the              nominal feedforward (rigid-link inverse dynamics at t) that the plant applies itself, in every fidelity              (the nonlinear fidelity evaluates u0 exactly at every sub-step, independent of <code>grid</code>). An              external MIMO controller du = &minus;M&#772;ee0 H(s) de decouples the joints. <b>When <code>Kp[i]</code> is              set inside the plant (du = du_d &minus; Kp de), the external controller omits the proportional action              on that joint</b> and supplies only the integral and derivative parts.</p>\n\
              <p>A diverging perturbation state (e.g. <code>noGeometric</code> once the rotation rate exceeds the first \
              bending frequency) ends the simulation with fmi2Discard and fmi2Terminated; the log names the time and \
@@ -677,6 +679,11 @@ impl PlantModel for MechanismModel {
                 .map(|s| format!("<code>{}</code> ({})", s.name(), s.description()))
                 .collect::<Vec<_>>()
                 .join("; "),
+            crate::engine::scene::MAX_DOFS,
+            super::linearize::MAX_GRID_POINTS,
+            super::linearize::MAX_TABLE_BYTES >> 20,
+            super::linearize::MAX_CONTINUATION_POINTS,
+            super::linearize::CONTINUATION_TRAVEL,
             crate::plant::limits_html()
         )
     }
