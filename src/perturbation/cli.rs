@@ -223,8 +223,9 @@ pub fn feedforward(ms: &MechanismScene) -> Result<(), String> {
 /// ([`super::plant::MechanismModel`], Kp = 0), u = u0(t) + δu with δu = 0
 /// on the actuated joints (u0 the exact rigid-link inverse dynamics of the
 /// nominal motion), prescribed joints prescribed, started on the nominal
-/// motion at t = 0, stepped with communication step = internal step =
-/// `step` [s] (the last one shortened to end at `t_end`), ρ∞ = `rho_inf`.
+/// motion at t = 0, stepped from t to t + h with communication step =
+/// internal step h = `step` [s] (t accumulated; the last step ends at
+/// `t_end`), ρ∞ = `rho_inf`; the time column is k·step.
 /// Calls `sink` with every CSV row (t = 0 included) and `progress` with
 /// the simulated time about every 10 % of the steps. Returns the number of
 /// steps; errors (with the rows up to the last good time written): the
@@ -261,8 +262,12 @@ pub fn run_nonlinear_plant(
     let every = n.div_ceil(10).max(1);
     let mut t = 0.0;
     for k in 1..=n {
-        let t_next = if k == n { t_end } else { k as f64 * step };
-        inst.do_step(t, t_next - t, &mut values, &mut NoLog)
+        // the same h every step (the iteration matrix is reused while h is
+        // unchanged; an importer stepping t += h takes the same steps), the
+        // last one to t_end
+        let h = if k < n { step } else { t_end - t };
+        let t_next = t + h;
+        inst.do_step(t, h, &mut values, &mut NoLog)
             .map_err(|e| match e {
                 crate::plant::StepError::Input(m) => m,
                 crate::plant::StepError::Diverged { time, message } => {
@@ -270,7 +275,8 @@ pub fn run_nonlinear_plant(
                 }
             })?;
         t = t_next;
-        inst.csv_row(t, &mut row);
+        // the time column is the output time k·step
+        inst.csv_row(if k == n { t_end } else { k as f64 * step }, &mut row);
         sink(&row).map_err(|e| format!("cannot write results: {e}"))?;
         if k % every == 0 || k == n {
             progress(t);

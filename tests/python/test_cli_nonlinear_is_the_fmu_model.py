@@ -42,10 +42,8 @@ def test_cli_nonlinear_run_equals_the_fmu_nonlinear_fidelity(fmu_factory, tmp_pa
     try:
         rows = [m.get(*names)]
         for k in range(1, n + 1):
-            # the CLI's step sequence: from (k - 1) h to k h (the last one
-            # to t_end), so that both take bit-identical steps
-            t0, t1 = (k - 1) * h, (t_end if k == n else k * h)
-            m.fmu.doStep(currentCommunicationPoint=t0, communicationStepSize=t1 - t0)
+            # an importer's steps t += h, the last one to t_end (the CLI's)
+            m.step(h if k < n else t_end - m.t)
             rows.append(m.get(*names))
         tau_end = [sum(m.get(f"dtau[{i + 1}]")) for i in range(len(joints))]
         u0_end = [sum(m.get(f"u0[{i + 1}]")) for i in range(len(joints))] if "u0[1]" in m.vr else None
