@@ -1023,7 +1023,12 @@ impl MechanismInstance {
                     .cloned()
             };
             let tab = match cached {
-                Some(tab) => tab,
+                Some(tab) => {
+                    // this linearizer's own start (the nonlinear fidelity's
+                    // Newton start at t0, continued from t = 0)
+                    lin.start_at(t0).map_err(|e| e.0)?;
+                    tab
+                }
                 None => {
                     let tab =
                         Arc::new(Tables::build(&mut lin, t0, key.grid, t_end).map_err(|e| e.0)?);
