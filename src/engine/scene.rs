@@ -178,6 +178,7 @@ struct PlantSpec {
 struct ModelSpec {
     #[serde(default)]
     space: Option<Spanned<Space>>,
+    /// [m/s²], 2 components (planar) or 3 (spatial)
     gravity: Option<Spanned<Vec<f64>>>,
     #[serde(default)]
     mass: MassChoice,
@@ -469,8 +470,7 @@ impl BeamSpec {
 #[serde(deny_unknown_fields)]
 struct MassSpec {
     node: Spanned<String>,
-    #[serde(default)]
-    m: f64,
+    m: Option<Spanned<f64>>,
     /// Planar: a number [kg m²]; spatial: principal moments [Jx, Jy, Jz] or
     /// a 3×3 tensor (node body frame).
     #[serde(rename = "J")]
@@ -625,6 +625,26 @@ pub struct Overrides {
     pub mass: Option<MassModel>,
 }
 
+/// Most degrees of freedom of a mechanism (a documented limit: the
+/// linearisation, the modes and the nonlinear iteration are dense n×n).
+pub const MAX_DOFS: usize = 500;
+
+/// Most beam elements of a mechanism (a documented limit).
+pub const MAX_ELEMENTS: usize = 10_000;
+
+/// Largest magnitude accepted for a physical number of a scene (masses
+/// [kg], inertias [kg m²], section properties, loads [N, N m], gravity
+/// [m/s²], spring and damper constants): finite values beyond it are
+/// refused as unphysical (the iteration tolerances are relative to them).
+pub const MAX_MAGNITUDE: f64 = 1e15;
+
+/// Largest accepted magnitude of a motion parameter (angles [rad], rates
+/// [rad/s], times [s]).
+pub const MAX_MOTION_VALUE: f64 = 1e9;
+
+/// Largest accepted |coordinate| of a node [m].
+pub const MAX_POSITION: f64 = 1e6;
+
 /// The scene/CLI name of a mass model (`consistent`, `lumped`, `cubic`).
 pub fn mass_model_name(m: MassModel) -> &'static str {
     match m {
@@ -704,9 +724,15 @@ impl Ctx<'_> {
     ) -> Result<[f64; 3], SceneError> {
         let d = self.space.dim();
         let x = v.get_ref();
-        if x.len() != d || x.iter().any(|c| !c.is_finite()) {
+        // positions within MAX_POSITION, other vectors within MAX_MAGNITUDE
+        let max = if unit == "m" {
+            MAX_POSITION
+        } else {
+            MAX_MAGNITUDE
+        };
+        if x.len() != d || x.iter().any(|c| !c.is_finite() || c.abs() > max) {
             let extra = if self.space == Space::Planar && x.len() == 3 {
-                " (a 3-component vector needs `[model] space = \"spatial\"`)"
+                " (3 components need `[model] space = \"spatial\"`)"
             } else {
                 ""
             };
@@ -714,7 +740,7 @@ impl Ctx<'_> {
                 v.span(),
                 field,
                 format!(
-                    "{x:?} (expected {d} finite components{} in a {} scene){extra}",
+                    "{x:?} (expected {d} finite components of at most {max:e}{} in a {} scene){extra}",
                     if unit.is_empty() {
                         String::new()
                     } else {
@@ -744,10 +770,17 @@ impl Ctx<'_> {
         }
     }
 
+    /// An error at `span`; without one (a missing entry or key, a default)
+    /// at the field's table or key if it is in the file, else at line 1.
     fn err(&self, span: Range<usize>, field: &str, message: impl Into<String>) -> SceneError {
+        let line = if span.end > 0 {
+            self.scene.line_of_offset(span.start)
+        } else {
+            self.scene.line_of_key(field).unwrap_or(1)
+        };
         SceneError {
             file: self.scene.path.clone(),
-            line: (span.end > 0).then(|| self.scene.line_of_offset(span.start)),
+            line: Some(line),
             field: Some(field.to_string()),
             message: message.into(),
         }
@@ -804,7 +837,7 @@ impl Ctx<'_> {
         unit: &str,
     ) -> Result<f64, SceneError> {
         let x = *v.get_ref();
-        let ok = x.is_finite() && if positive { x > 0.0 } else { x >= 0.0 };
+        let ok = x.is_finite() && x <= MAX_MAGNITUDE && if positive { x > 0.0 } else { x >= 0.0 };
         if ok {
             Ok(x)
         } else {
@@ -812,8 +845,37 @@ impl Ctx<'_> {
             Err(self.err(
                 v.span(),
                 field,
-                format!("{x} {unit} (expected a finite, {what} value)"),
+                format!(
+                    "{x} {unit} (expected a finite, {what} value of at most {MAX_MAGNITUDE:e})"
+                ),
             ))
+        }
+    }
+
+    /// A finite number of magnitude at most `max` (0 if absent).
+    fn finite(
+        &self,
+        v: &Option<Spanned<f64>>,
+        field: &str,
+        max: f64,
+        unit: &str,
+    ) -> Result<f64, SceneError> {
+        match v {
+            None => Ok(0.0),
+            Some(v) => {
+                let x = *v.get_ref();
+                if x.is_finite() && x.abs() <= max {
+                    Ok(x)
+                } else {
+                    Err(self.err(
+                        v.span(),
+                        field,
+                        format!(
+                            "{x} {unit} (expected a finite value of magnitude at most {max:e})"
+                        ),
+                    ))
+                }
+            }
         }
     }
 
@@ -894,8 +956,17 @@ fn motion(ctx: &Ctx, path: &str, m: &MotionSpec) -> Result<Trajectory, SceneErro
     }
     let need = |v: &Option<Spanned<f64>>, k: &str| -> Result<f64, SceneError> {
         match v {
-            Some(v) if v.get_ref().is_finite() => Ok(*v.get_ref()),
-            Some(v) => Err(ctx.err(v.span(), &format!("{path}.{k}"), "expected a finite number")),
+            Some(v) if v.get_ref().is_finite() && v.get_ref().abs() <= MAX_MOTION_VALUE => {
+                Ok(*v.get_ref())
+            }
+            Some(v) => Err(ctx.err(
+                v.span(),
+                &format!("{path}.{k}"),
+                format!(
+                    "{} (expected a finite number of magnitude at most {MAX_MOTION_VALUE:e})",
+                    v.get_ref()
+                ),
+            )),
             None => Err(ctx.err(
                 m.kind.span(),
                 &format!("{path}.{k}"),
@@ -1181,16 +1252,12 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
                 if let Some(l) = &n.lambda {
                     return Err(ctx.spatial_only(l.span(), &format!("{path}.lambda")));
                 }
-                let angle = n.angle.as_ref().map(|a| *a.get_ref()).unwrap_or(0.0);
-                if !angle.is_finite() {
-                    let span = n.angle.as_ref().map(Spanned::span).unwrap_or(0..0);
-                    return Err(ctx.err(
-                        span,
-                        &format!("{path}.angle"),
-                        "expected a finite angle [rad]",
-                    ));
-                }
-                NodeOrientation::Angle(angle)
+                NodeOrientation::Angle(ctx.finite(
+                    &n.angle,
+                    &format!("{path}.angle"),
+                    1e3,
+                    "rad",
+                )?)
             }
             Space::Spatial => {
                 if let Some(a) = &n.angle {
@@ -1288,7 +1355,15 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
         }
     }
 
-    // Links: chains of beams with generated intermediate nodes.
+    // Links: chains of beams with generated intermediate nodes; the DOF
+    // count (flexible deformations and joint hinges) is checked before the
+    // mechanism is built.
+    let (mut elements, mut dofs) = (0usize, 0usize);
+    for h in &spec.hinges {
+        if matches!(h.class.get_ref(), HingeClass::Joint | HingeClass::Flexible) {
+            dofs += 1;
+        }
+    }
     for (i, l) in spec.links.iter().enumerate() {
         let path = format!("links[{i}]");
         let lname = l.name.get_ref().clone();
@@ -1309,9 +1384,35 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
                 format!("{n} (expected at least 1 element)"),
             ));
         }
+        let span = l.elements.as_ref().map_or(l.name.span(), Spanned::span);
+        let via = if overrides.elements.is_some() {
+            " (set by --elements)"
+        } else {
+            ""
+        };
+        if n as u64 > (MAX_ELEMENTS - elements) as u64 {
+            return Err(ctx.err(
+                span,
+                &format!("{path}.elements"),
+                format!(
+                    "{n}{via}: more than {MAX_ELEMENTS} beam elements in the scene (the limit)"
+                ),
+            ));
+        }
         let n = n as usize;
         let element = l.spec(&ctx, &path)?;
         let classes = l.classes(&ctx, &path)?;
+        elements += n;
+        dofs += n * flexible_count(&classes);
+        if dofs > MAX_DOFS {
+            return Err(ctx.err(
+                span,
+                &format!("{path}.elements"),
+                format!(
+                    "{n}{via}: the mechanism would have {dofs} or more degrees of freedom, more than the limit of {MAX_DOFS} (dense linear algebra)"
+                ),
+            ));
+        }
         let mut prev = p;
         for k in 1..=n {
             let next = if k == n {
@@ -1353,6 +1454,15 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
         }
         let element = bs.spec(&ctx, &path)?;
         let classes = bs.classes(&ctx, &path)?;
+        elements += 1;
+        dofs += flexible_count(&classes);
+        if elements > MAX_ELEMENTS || dofs > MAX_DOFS {
+            return Err(ctx.err(
+                bs.name.span(),
+                &path,
+                format!("the mechanism would have {elements} beam elements and {dofs} or more degrees of freedom, more than the limits {MAX_ELEMENTS} and {MAX_DOFS}"),
+            ));
+        }
         let ename = bs.name.get_ref().clone();
         ctx.origin
             .insert(ename.clone(), (path.clone(), bs.name.span()));
@@ -1366,6 +1476,16 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
         let hname = h.name.get_ref().clone();
         let p = ctx.node(&h.nodes[0], &format!("{path}.nodes"))?;
         let q = ctx.node(&h.nodes[1], &format!("{path}.nodes"))?;
+        if p == q {
+            return Err(ctx.err(
+                h.nodes[1].span(),
+                &format!("{path}.nodes"),
+                format!(
+                    "hinge `{hname}` joins node `{}` to itself (expected two different, coincident nodes)",
+                    h.nodes[0].get_ref()
+                ),
+            ));
+        }
         let class = *h.class.get_ref();
         let motion = match &h.motion {
             Some(m) => Some(ctx.motion(m, &format!("{path}.motion"))?),
@@ -1494,29 +1614,39 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
     for (i, m) in spec.masses.iter().enumerate() {
         let path = format!("masses[{i}]");
         let n = ctx.node(&m.node, &format!("{path}.node"))?;
+        let mass = ctx.optional(&m.m, &format!("{path}.m"), "kg")?;
         ctx.origin.insert(
             format!("point mass at node `{}`", m.node.get_ref()),
             (path.clone(), m.node.span()),
         );
         let field = format!("{path}.J");
         match (space, &m.j) {
-            (_, None) => b.point_mass(n, m.m, 0.0),
+            (_, None) => b.point_mass(n, mass, 0.0),
             (Space::Planar, Some(j)) => match j.get_ref() {
-                toml::Value::Float(_) | toml::Value::Integer(_) => {
-                    b.point_mass(n, m.m, number_value(j.get_ref()).unwrap_or(f64::NAN))
-                }
+                toml::Value::Float(x) => b.point_mass(
+                    n,
+                    mass,
+                    ctx.number(&Spanned::new(j.span(), *x), &field, false, "kg m²")?,
+                ),
+                toml::Value::Integer(x) => b.point_mass(
+                    n,
+                    mass,
+                    ctx.number(&Spanned::new(j.span(), *x as f64), &field, false, "kg m²")?,
+                ),
                 _ => return Err(ctx.spatial_only(j.span(), &field)),
             },
             (Space::Spatial, Some(j)) => {
-                let t = inertia_tensor(j.get_ref()).ok_or_else(|| {
-                    ctx.err(
-                        j.span(),
-                        &field,
-                        "expected principal moments [Jx, Jy, Jz] or a symmetric 3×3 tensor \
+                let t = inertia_tensor(j.get_ref())
+                    .filter(|t| t.iter().flatten().all(|v| v.abs() <= MAX_MAGNITUDE))
+                    .ok_or_else(|| {
+                        ctx.err(
+                            j.span(),
+                            &field,
+                            "expected principal moments [Jx, Jy, Jz] or a symmetric 3×3 tensor \
                          [kg m²] (a number is the planar form)",
-                    )
-                })?;
-                b.point_mass(n, m.m, 0.0);
+                        )
+                    })?;
+                b.point_mass(n, mass, 0.0);
                 b.point_inertia(n, t);
             }
         }
@@ -1530,17 +1660,21 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
         };
         let moment = match (space, &l.moment) {
             (_, None) => [0.0; 3],
-            (Space::Planar, Some(m)) => match number_value(m.get_ref()) {
-                Some(mz) => [0.0, 0.0, mz],
-                None => {
-                    return Err(ctx.err(
-                        m.span(),
-                        &format!("{path}.moment"),
-                        "expected a number mz [N m]",
-                    ))
+            (Space::Planar, Some(m)) => {
+                match number_value(m.get_ref()).filter(|v| v.abs() <= MAX_MAGNITUDE) {
+                    Some(mz) => [0.0, 0.0, mz],
+                    None => {
+                        return Err(ctx.err(
+                            m.span(),
+                            &format!("{path}.moment"),
+                            "expected a number mz [N m]",
+                        ))
+                    }
                 }
-            },
-            (Space::Spatial, Some(m)) => match vector_value(m.get_ref()) {
+            }
+            (Space::Spatial, Some(m)) => match vector_value(m.get_ref())
+                .filter(|v| v.iter().all(|c| c.abs() <= MAX_MAGNITUDE))
+            {
                 Some(v) => v,
                 None => {
                     return Err(ctx.err(
@@ -1559,10 +1693,8 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
     }
     for (i, o) in spec.outputs.iter().enumerate() {
         let n = ctx.node(&o.node, &format!("outputs[{i}].node"))?;
-        ctx.origin.insert(
-            o.name.get_ref().clone(),
-            (format!("outputs[{i}]"), o.name.span()),
-        );
+        // (not in `origin`: an output may share its name with a hinge or a
+        // beam, whose errors must stay at their own entries)
         b.output(o.name.get_ref(), n);
     }
 
@@ -1635,6 +1767,14 @@ fn inertia_tensor(v: &toml::Value) -> Option<[[f64; 3]; 3]> {
     symmetric.then_some(j)
 }
 
+/// Number of flexible deformations among a beam's classes.
+fn flexible_count(classes: &[DefClass]) -> usize {
+    classes
+        .iter()
+        .filter(|c| matches!(c, DefClass::Flexible))
+        .count()
+}
+
 /// A builder error as a scene error, located at the entry it came from.
 fn model_error(ctx: &Ctx, e: ModelError) -> SceneError {
     let message = e.to_string();
@@ -1654,10 +1794,5 @@ fn model_error(ctx: &Ctx, e: ModelError) -> SceneError {
         ModelError::Actuators { .. } => "actuators",
         _ => "nodes",
     };
-    SceneError {
-        file: ctx.scene.path.clone(),
-        line: None,
-        field: Some(field.to_string()),
-        message,
-    }
+    ctx.err(0..0, field, message)
 }

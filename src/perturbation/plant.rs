@@ -24,7 +24,8 @@
 //! | `omega[r]` | output | Real [rad/s] | lowest natural frequencies at t (negative: growth rate of an instability) |
 //!
 //! Initialisation computes the nominal motion and the linearisation tables
-//! over the default experiment (both fidelities: the nonlinear one uses them
+//! over the experiment of `fmi2SetupExperiment` ([`PlantInstance::set_experiment`];
+//! without a stop time the default experiment's; every fidelity: the nonlinear one uses them
 //! for u0(t), the nominal outputs and ω); the time it took is logged
 //! (category logSolver) at the first step. Changing a parameter that
 //! affects them (grid) recomputes them; changing the variant, Kp or ρ∞ only
@@ -65,7 +66,7 @@ use crate::scene::{Scene, SceneError};
 
 use super::ami::{AmiCore, AmiKey, AmiShared};
 use super::linearize::{JointRole, Linearizer, Tables};
-use super::rigid::CachedNominal;
+use super::rigid::{CachedNominal, NominalJointDynamics};
 use super::solver::{Config, Outputs, Perturbation, PointOutput};
 use super::{Settings, Stiffening};
 use crate::ami::Correction;
@@ -208,7 +209,19 @@ impl MechanismModel {
     pub fn from_scene(scene: &Scene) -> Result<MechanismModel, SceneError> {
         let settings = Settings::from_scene(scene)?;
         let ms = crate::engine::scene::load(scene, &Overrides::default())?;
-        let lin = Linearizer::new(&ms).map_err(|e| SceneError::field(scene, "hinges", e.0))?;
+        MechanismModel::from_parts(ms, settings)
+            .map_err(|e| SceneError::field(scene, "hinges", e.0))
+    }
+
+    /// The plant of a loaded mechanism scene (e.g. with command-line
+    /// overrides) and its `[perturbation]` settings. Error: a joint without
+    /// a nominal motion (the perturbation method needs e0(t) for every
+    /// joint).
+    pub fn from_parts(
+        ms: MechanismScene,
+        settings: Settings,
+    ) -> Result<MechanismModel, super::PerturbationError> {
+        let lin = Linearizer::new(&ms)?;
         let mech = &ms.mechanism;
         let sigma_units: Vec<&'static str> = mech
             .dofs()
@@ -655,25 +668,7 @@ impl PlantModel for MechanismModel {
     }
 
     fn instantiate(&self) -> Box<dyn PlantInstance> {
-        Box::new(MechanismInstance {
-            scene: self.scene.clone(),
-            layout: self.layout,
-            horizon: self.scene.simulation.t_end,
-            core: None,
-            tables: None,
-            key: None,
-            ami_cache: self.ami_cache.clone(),
-            set_up: self.set_up.clone(),
-            nominal: None,
-            pending_log: None,
-            du: vec![0.0; self.layout.n_act],
-            sigma: vec![0.0; self.layout.n_flex],
-            out: Outputs::new(
-                self.layout.n_joints,
-                self.layout.n_points,
-                self.layout.n_omega,
-            ),
-        })
+        Box::new(self.new_instance())
     }
 
     fn documentation(&self) -> String {
@@ -684,7 +679,8 @@ impl PlantModel for MechanismModel {
              perturbation of the nominal rigid-link motion, M0 dq'' + (C0 + D0) dq' + (Kee + N0 + G0) dq = [du; sigma_em0], \
              tables on a grid of <code>grid</code> s, linear interpolation, generalised-&alpha;). \
              Variants <code>stiffening</code>: {}.</p>\n\
-             <p><code>ami</code>: Adaptive Modal Integration of the perturbation model (slides 11&ndash;14) with              <code>modes</code> modes tracked along the trajectory (modal analysis of K<sub>S0</sub> = &frac12;(K0 + K0<sup>T</sup>)              incl. <code>Kp</code>, mass-normalised, ordered by MAC, built once per configuration over the default              experiment and shared by the instances; its time and any mode crossing or veering are logged, category              logSolver). The modal set is every DOF when the joints are prescribed or every actuated joint has              <code>Kp</code> &gt; 0, else the flexible DOFs with the joints kept physical.              <code>modeCorrection</code>: <code>displacement</code> (dq = &Phi;&eta;) or <code>acceleration</code>              (dq = K0<sup>-1</sup>(r &minus; M0 dq'' &minus; C0 dq') with the modal dq', dq''). <code>frozenModes</code>: the              modes of the initial configuration without d&Phi;/dt, d&sup2;&Phi;/dt&sup2;. The AMI tables end at the default              experiment's stop time.</p>\n\
+             <p><code>ami</code>: Adaptive Modal Integration of the perturbation model (slides 11&ndash;14) with              <code>modes</code> modes tracked along the trajectory (modal analysis of K<sub>S0</sub> = &frac12;(K0 + K0<sup>T</sup>)              incl. <code>Kp</code>, mass-normalised, ordered by MAC, built once per configuration over the default              experiment and shared by the instances; its time and any mode crossing or veering are logged, category              logSolver). The modal set is every DOF when the joints are prescribed or every actuated joint has              <code>Kp</code> &gt; 0, else the flexible DOFs with the joints kept physical.              <code>modeCorrection</code>: <code>displacement</code> (dq = &Phi;&eta;) or <code>acceleration</code>              (dq = K0<sup>-1</sup>(r &minus; M0 dq'' &minus; C0 dq') with the modal dq', dq''). <code>frozenModes</code>: the              modes of the initial configuration without d&Phi;/dt, d&sup2;&Phi;/dt&sup2;. The AMI tables end at the stop time              given to fmi2SetupExperiment (without one: the default experiment's) unless the nominal motion comes to rest              before, when they hold its rest values for any later time.</p>\n\
+             <p>Limits: at most {} degrees of freedom; linearisation tables of at most {} grid points and {} MiB              over [startTime, stopTime] (a finer <code>grid</code> is refused at initialisation with the reason); the              perturbation and nonlinear fidelities extend their tables lazily beyond stopTime within these limits; once              the nominal motion is at rest nothing more is stored. Any start time is accepted whose nominal configuration              is reached from t = 0 by continuation (at most {} steps of {} rad of joint travel).</p>\n\
              <p>Controller interface (slides 15&ndash;17): outputs <code>Mee[i,j]</code> [kg m&sup2;], the nominal              joint-space mass matrix M&#772;ee0(t) of the rigid-link model at e0(t), and <code>u0[i]</code> [N m], the              nominal feedforward (rigid-link inverse dynamics at t) that the plant applies itself, in every fidelity              (the nonlinear fidelity evaluates u0 exactly at every sub-step, independent of <code>grid</code>). An              external MIMO controller du = &minus;M&#772;ee0 H(s) de decouples the joints. <b>When <code>Kp[i]</code> is              set inside the plant (du = du_d &minus; Kp de), the external controller omits the proportional action              on that joint</b> and supplies only the integral and derivative parts.</p>\n\
              <p>A diverging perturbation state (e.g. <code>noGeometric</code> once the rotation rate exceeds the first \
              bending frequency) ends the simulation with fmi2Discard and fmi2Terminated; the log names the time and \
@@ -702,6 +698,11 @@ impl PlantModel for MechanismModel {
                 .map(|s| format!("<code>{}</code> ({})", s.name(), s.description()))
                 .collect::<Vec<_>>()
                 .join("; "),
+            crate::engine::scene::MAX_DOFS,
+            super::linearize::MAX_GRID_POINTS,
+            super::linearize::MAX_TABLE_BYTES >> 20,
+            super::linearize::MAX_CONTINUATION_POINTS,
+            super::linearize::CONTINUATION_TRAVEL,
             crate::plant::limits_html()
         )
     }
@@ -715,6 +716,32 @@ fn check_max_deviation(x: f64) -> Result<(), String> {
         Err(format!(
             "maxDeviation = {x} must be a positive, finite factor of the validity bounds"
         ))
+    }
+}
+
+impl MechanismModel {
+    /// A fresh instance at its start values (as [`PlantModel::instantiate`],
+    /// with the concrete type).
+    pub fn new_instance(&self) -> MechanismInstance {
+        MechanismInstance {
+            scene: self.scene.clone(),
+            layout: self.layout,
+            horizon: self.scene.simulation.t_end,
+            core: None,
+            tables: None,
+            key: None,
+            ami_cache: self.ami_cache.clone(),
+            set_up: self.set_up.clone(),
+            nominal: None,
+            pending_log: None,
+            du: vec![0.0; self.layout.n_act],
+            sigma: vec![0.0; self.layout.n_flex],
+            out: Outputs::new(
+                self.layout.n_joints,
+                self.layout.n_points,
+                self.layout.n_omega,
+            ),
+        }
     }
 }
 
@@ -882,6 +909,27 @@ const STATE_TAG: f64 = 1.0e6 + 4.0;
 const MAX_RESTORED_GRID_POINTS: f64 = 1e6;
 
 impl MechanismInstance {
+    /// The result row of `flexplant simulate` (the columns of
+    /// [`crate::engine::output::Probe`]: time, e[i], tau[i], P.x, P.y, P.v)
+    /// of the outputs last written, at time t [s]; P.z where `has_z`
+    /// ([`crate::engine::output::z_columns`]).
+    pub fn csv_row(&self, t: f64, has_z: &[bool], row: &mut Vec<f64>) {
+        self.out.csv_row(t, has_z, row);
+    }
+
+    /// What the instance has stored along time: the grid points of its
+    /// linearisation tables and of its nominal dynamics' Newton starts (0
+    /// before initialisation).
+    pub fn stored_points(&self) -> (usize, usize) {
+        (
+            self.core.as_ref().map_or(0, |c| c.pert().tab.len()),
+            match self.nominal.as_ref().map(|n| &n.dynamics) {
+                Some(NominalJointDynamics::FiniteElement(nd)) => nd.grid_points(),
+                _ => 0,
+            },
+        )
+    }
+
     /// The common end of every saved state: the held inputs du, sigma and
     /// nothing after them; then the core is rebuilt if its configuration
     /// (`key`, t0) differs from the current one.
@@ -984,17 +1032,23 @@ impl MechanismInstance {
         if !reuse {
             let mut lin = Linearizer::new(&self.scene).map_err(|e| e.0)?;
             let t_end = self.horizon.max(t0 + key.grid);
-            let count = (((t_end - t0) / key.grid) - 1e-9).ceil().max(1.0) as usize + 1;
+            // (as f64: a tiny grid is refused by Tables::build, not here)
+            let count = Tables::planned_points(&lin.nominal, t0, key.grid, t_end);
             let cached = {
                 let cache = self.set_up.lock().map_err(poisoned)?;
                 cache
                     .tables
                     .iter()
-                    .find(|t| t.dt == key.grid && t.t0 == t0 && t.len() == count)
+                    .find(|t| t.dt == key.grid && t.t0 == t0 && t.len() as f64 == count)
                     .cloned()
             };
             let tab = match cached {
-                Some(tab) => tab,
+                Some(tab) => {
+                    // this linearizer's own start (the nonlinear fidelity's
+                    // Newton start at t0, continued from t = 0)
+                    lin.start_at(t0).map_err(|e| e.0)?;
+                    tab
+                }
                 None => {
                     let tab =
                         Arc::new(Tables::build(&mut lin, t0, key.grid, t_end).map_err(|e| e.0)?);
@@ -1007,7 +1061,14 @@ impl MechanismInstance {
             };
             self.tables = Some((key.grid, lin, tab));
         }
-        let (_, lin, tab) = self.tables.take().expect("tables");
+        let (_, mut lin, mut tab) = self.tables.take().expect("tables");
+        // the experiment may be longer than the one the tables were built for
+        let horizon = self.horizon.max(t0 + key.grid);
+        if !tab.covers(horizon) {
+            Arc::make_mut(&mut tab)
+                .extend(&mut lin, horizon)
+                .map_err(|e| e.0)?;
+        }
         let n_points = tab.len();
         let same_modes = |m: &&ModesEntry| {
             Arc::ptr_eq(&m.0, &tab) && m.1 == key.config.stiffening && m.2 == key.config.kp
@@ -1085,11 +1146,14 @@ impl MechanismInstance {
                 let mech = pert.lin.mech.clone();
                 let params =
                     GenAlphaParams::from_rho_inf(key.config.rho_inf).map_err(|m| m.to_string())?;
-                let mut sim = Simulator::new(mech.clone(), params, NewtonOptions::default(), t0)
+                // at rest in the initial configuration at t = 0, then at the
+                // nominal state of t0 (kinematics continued from t = 0)
+                let mut sim = Simulator::new(mech.clone(), params, NewtonOptions::default(), 0.0)
                     .map_err(|e| e.to_string())?;
                 let n = mech.n_dofs();
                 let (mut q, mut qd, mut qdd) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
                 pert.lin.nominal.eval(t0, &mut q, &mut qd, &mut qdd);
+                sim.seed_coordinates(pert.lin.start_coords());
                 sim.set_state(t0, &q, &qd).map_err(|e| e.to_string())?;
                 // Kp inside the plant: an implicit joint spring towards e0(t)
                 let mut kp_dof = vec![0.0; n];
@@ -1301,8 +1365,12 @@ impl PlantInstance for MechanismInstance {
         }
         let key = self.read_key(values).map_err(PlantError::new)?;
         let _ = self.read_inputs(values).map_err(PlantError::new)?;
+        let horizon = self.horizon;
         let same = self.key.as_ref() == Some(&key)
-            && self.core.as_ref().is_some_and(|c| c.pert().tab.t0 == t0);
+            && self
+                .core
+                .as_ref()
+                .is_some_and(|c| c.pert().tab.t0 == t0 && c.pert().tab.covers(horizon));
         if !same {
             self.build(&key, t0).map_err(PlantError::new)?;
         }
@@ -1328,6 +1396,7 @@ impl PlantInstance for MechanismInstance {
                 let n = p.tab.n;
                 let (mut q, mut qd, mut qdd) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
                 p.lin.nominal.eval(t0, &mut q, &mut qd, &mut qdd);
+                nl.sim.seed_coordinates(p.lin.start_coords());
                 nl.sim
                     .set_state(t0, &q, &qd)
                     .map_err(|e| PlantError::new(e.to_string()))?;
@@ -1336,6 +1405,14 @@ impl PlantInstance for MechanismInstance {
         }
         self.write_outputs(values);
         Ok(())
+    }
+
+    /// The tables are built over [start, stop] (the AMI's up front; the
+    /// other fidelities extend theirs lazily beyond); without a stop time
+    /// over the default experiment's, the AMI then refusing to step beyond
+    /// it unless the nominal motion has come to rest.
+    fn set_experiment(&mut self, _start: f64, stop: Option<f64>) {
+        self.horizon = stop.unwrap_or(self.scene.simulation.t_end);
     }
 
     fn do_step(
