@@ -94,13 +94,61 @@ pub fn checked_resource_path(relative: &str) -> Result<String, BuildError> {
     Ok(parts.join("/"))
 }
 
+/// `generationDateAndTime` of the FMU: `SOURCE_DATE_EPOCH` (seconds since
+/// 1970-01-01 UTC, the reproducible-builds convention) as `xs:dateTime`
+/// in UTC if it is set, else none (the attribute is optional in FMI 2.0,
+/// and a wall-clock time would make two builds of the same inputs differ).
+/// A malformed value is an error.
+pub fn generation_date_and_time() -> Result<Option<String>, BuildError> {
+    match std::env::var("SOURCE_DATE_EPOCH") {
+        Err(_) => Ok(None),
+        Ok(v) => v
+            .trim()
+            .parse::<i64>()
+            .ok()
+            .filter(|&s| s >= 0)
+            .map(|s| Some(utc_date_time(s)))
+            .ok_or_else(|| {
+                err(format!(
+                    "SOURCE_DATE_EPOCH = `{v}`: expected whole seconds since 1970-01-01 UTC"
+                ))
+            }),
+    }
+}
+
+/// Seconds since 1970-01-01T00:00:00Z (>= 0) as `YYYY-MM-DDThh:mm:ssZ`
+/// (proleptic Gregorian calendar; days to civil date after H. Hinnant).
+pub fn utc_date_time(secs: i64) -> String {
+    let (days, rem) = (secs.div_euclid(86400), secs.rem_euclid(86400));
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
+}
+
 /// Gather everything an FMU of `scene_path` needs, with the shared library
 /// at `lib_path`.
 pub fn collect(scene_path: &Path, lib_path: &Path) -> Result<FmuContents, BuildError> {
     let scene = Scene::load(scene_path).map_err(|e| err(e.to_string()))?;
     let model = build_plant(&scene).map_err(|e| err(e.to_string()))?;
-    let description = flexplant::fmi::describe(&*model);
-    let (guid, xml) = flexplant::fmi::guid_and_xml(&*model, &scene)
+    let mut description = flexplant::fmi::describe(&*model);
+    // (not part of the GUID: the binary's check never sees it)
+    description.info.generation_date_and_time = generation_date_and_time()?;
+    let (guid, _) = flexplant::fmi::guid_and_xml(&*model, &scene)
+        .map_err(|e| err(format!("{}: {e}", scene_path.display())))?;
+    let xml = description
+        .to_xml(&guid)
         .map_err(|e| err(format!("{}: {e}", scene_path.display())))?;
     let read =
         |p: &Path| std::fs::read(p).map_err(|e| err(format!("{}: cannot read: {e}", p.display())));
@@ -261,6 +309,20 @@ mod tests {
         assert_eq!(checked_resource_path("a/./b.npz").unwrap(), "a/b.npz");
         for bad in ["../x.npz", "/etc/passwd", "a/../../b", ""] {
             assert!(checked_resource_path(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn utc_date_time_matches_known_dates() {
+        // reference values: `date -u -d @SECS +%FT%TZ`
+        for (secs, want) in [
+            (0, "1970-01-01T00:00:00Z"),
+            (951_782_400, "2000-02-29T00:00:00Z"),
+            (1_781_481_600, "2026-06-15T00:00:00Z"),
+            (4_107_542_399, "2100-02-28T23:59:59Z"),
+            (1_700_000_000, "2023-11-14T22:13:20Z"),
+        ] {
+            assert_eq!(utc_date_time(secs), want, "{secs}");
         }
     }
 }

@@ -65,6 +65,57 @@ pub struct Variable {
     pub unit: Option<String>,
     /// Start value (required for parameters and inputs, forbidden for calculated).
     pub start: Option<f64>,
+    /// Bounds `min`/`max` (in `unit`); the FMI layer refuses values outside them.
+    pub min: Option<f64>,
+    pub max: Option<f64>,
+    /// Display unit, one of `unit`'s in [`unit_definition`]; `None`: its first.
+    pub display_unit: Option<String>,
+    /// `ModelStructure/Outputs` dependencies: value references of the inputs
+    /// this output depends on directly at a communication point (`Some(vec![])`
+    /// = no direct feedthrough, `dependencies=""`); `None` = attribute
+    /// omitted (may depend on every input).
+    pub depends_on: Option<Vec<usize>>,
+    /// `ModelStructure/InitialUnknowns` dependencies: value references of the
+    /// knowns in Initialization Mode (inputs, parameters with initial exact
+    /// or approx) this initial value depends on; `None` = omitted (all).
+    pub initial_depends_on: Option<Vec<usize>>,
+}
+
+impl Variable {
+    /// With bounds `min..=max` (in the variable's unit).
+    pub fn with_range(mut self, min: Option<f64>, max: Option<f64>) -> Self {
+        self.min = min;
+        self.max = max;
+        self
+    }
+
+    /// With the display unit `name` (one of the unit's display units).
+    pub fn with_display_unit(mut self, name: &str) -> Self {
+        self.display_unit = Some(name.to_string());
+        self
+    }
+
+    /// With the output dependencies: `step` at a communication point,
+    /// `initial` in Initialization Mode (value references, see the fields).
+    pub fn with_dependencies(mut self, step: Vec<usize>, initial: Vec<usize>) -> Self {
+        self.depends_on = Some(step);
+        self.initial_depends_on = Some(initial);
+        self
+    }
+}
+
+/// Header attributes of `fmiModelDescription` that are not part of the
+/// variable table; `None` = attribute omitted.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Info {
+    pub version: Option<String>,
+    pub author: Option<String>,
+    pub license: Option<String>,
+    pub copyright: Option<String>,
+    /// `generationDateAndTime` (xs:dateTime). Not part of the GUID
+    /// ([`ModelDescription::guid`]), so an FMU rebuilt at another time from
+    /// the same inputs keeps its GUID.
+    pub generation_date_and_time: Option<String>,
 }
 
 /// An enumeration type (`TypeDefinitions/SimpleType/Enumeration`); item values are 1, 2, ...
@@ -94,12 +145,17 @@ pub struct ModelDescription {
     /// (name, description) of every log category.
     pub log_categories: Vec<(String, String)>,
     pub default_experiment: DefaultExperiment,
+    pub info: Info,
 }
 
+/// 1/(2 pi): the DisplayUnit factor of Hz for a value in rad/s.
+const HZ_PER_RAD_S: f64 = 0.15915494309189535;
+
 /// SI definition of a unit symbol used in the table: exponents (kg, m, s, rad)
-/// and an optional display unit (name, factor). `None` for an unknown symbol.
+/// and its display units (name, factor: display = factor * value). `None`
+/// for an unknown symbol.
 pub fn unit_definition(symbol: &str) -> Option<UnitDefinition> {
-    let u = |kg, m, s, rad, display: Option<(&'static str, f64)>| {
+    let u = |kg, m, s, rad, display: &'static [(&'static str, f64)]| {
         Some(UnitDefinition {
             kg,
             m,
@@ -109,16 +165,23 @@ pub fn unit_definition(symbol: &str) -> Option<UnitDefinition> {
         })
     };
     match symbol {
-        "1" => u(0, 0, 0, 0, None),
-        "s" => u(0, 0, 1, 0, None),
-        "m" => u(0, 1, 0, 0, Some(("mm", 1000.0))),
-        "rad" => u(0, 0, 0, 1, Some(("deg", 57.29577951308232))),
-        "rad/s" => u(0, 0, -1, 1, Some(("deg/s", 57.29577951308232))),
-        "m/s" => u(0, 1, -1, 0, None),
-        "N" => u(1, 1, -2, 0, None),
-        "N.m" => u(1, 2, -2, 0, None),
-        "kg" => u(1, 0, 0, 0, None),
-        "kg.m2" => u(1, 2, 0, 0, None),
+        "1" => u(0, 0, 0, 0, &[]),
+        "s" => u(0, 0, 1, 0, &[]),
+        "m" => u(0, 1, 0, 0, &[("mm", 1000.0)]),
+        "rad" => u(0, 0, 0, 1, &[("deg", 57.29577951308232)]),
+        "rad/s" => u(
+            0,
+            0,
+            -1,
+            1,
+            &[("deg/s", 57.29577951308232), ("Hz", HZ_PER_RAD_S)],
+        ),
+        "m/s" => u(0, 1, -1, 0, &[]),
+        "N" => u(1, 1, -2, 0, &[]),
+        "N.m" => u(1, 2, -2, 0, &[]),
+        "N.m/rad" => u(1, 2, -2, -1, &[]),
+        "kg" => u(1, 0, 0, 0, &[]),
+        "kg.m2" => u(1, 2, 0, 0, &[]),
         _ => None,
     }
 }
@@ -130,7 +193,8 @@ pub struct UnitDefinition {
     pub m: i32,
     pub s: i32,
     pub rad: i32,
-    pub display: Option<(&'static str, f64)>,
+    /// (name, factor); the first is the default display unit.
+    pub display: &'static [(&'static str, f64)],
 }
 
 #[cfg(test)]

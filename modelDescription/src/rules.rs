@@ -265,6 +265,7 @@ fn check_variable(md: &ModelDescription, vr: usize, v: &Variable, p: &mut Vec<St
             ));
         }
     }
+    check_range_and_dependencies(md, v, p);
     if let Kind::Enumeration(t) = &v.kind {
         match md.enumerations.iter().find(|e| &e.name == t) {
             None => p.push(format!(
@@ -280,6 +281,87 @@ fn check_variable(md: &ModelDescription, vr: usize, v: &Variable, p: &mut Vec<St
                     }
                 }
             }
+        }
+    }
+}
+
+/// Whether a value reference is a known of a dependency list.
+type Known<'a> = &'a dyn Fn(&usize) -> bool;
+
+/// Bounds (finite, min <= start <= max, Real or Integer), the display unit
+/// (one of the unit's) and the ModelStructure dependencies (sorted, unique;
+/// Outputs on inputs, InitialUnknowns on inputs and exact/approx parameters).
+fn check_range_and_dependencies(md: &ModelDescription, v: &Variable, p: &mut Vec<String>) {
+    let n = &v.name;
+    if v.min.is_some() || v.max.is_some() {
+        if !matches!(v.kind, Kind::Real | Kind::Integer) {
+            p.push(format!(
+                "variable `{n}`: only Real and Integer variables take min/max here"
+            ));
+        }
+        let (lo, hi) = (v.min.unwrap_or(f64::MIN), v.max.unwrap_or(f64::MAX));
+        if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+            p.push(format!(
+                "variable `{n}`: expected finite min <= max but was {lo} .. {hi}"
+            ));
+        } else if let Some(s) = v.start.filter(|s| !(lo..=hi).contains(s)) {
+            p.push(format!(
+                "variable `{n}`: start = {s} is outside min..max = {lo} .. {hi}"
+            ));
+        }
+    }
+    if let Some(d) = &v.display_unit {
+        let ok = v
+            .unit
+            .as_deref()
+            .and_then(unit_definition)
+            .is_some_and(|u| u.display.iter().any(|x| x.0 == d));
+        if !ok {
+            p.push(format!(
+                "variable `{n}`: display unit `{d}` is not a display unit of its unit {:?}",
+                v.unit
+            ));
+        }
+    }
+    let known_step = |i: &usize| {
+        md.variables
+            .get(*i)
+            .is_some_and(|k| k.causality == Causality::Input)
+    };
+    let known_init = |i: &usize| {
+        md.variables.get(*i).is_some_and(|k| {
+            k.causality == Causality::Input
+                || (k.causality != Causality::CalculatedParameter
+                    && matches!(
+                        k.effective_initial(),
+                        Some(Initial::Exact | Initial::Approx)
+                    ))
+        })
+    };
+    let lists: [(&Option<Vec<usize>>, &str, Known); 2] = [
+        (&v.depends_on, "an input", &known_step),
+        (
+            &v.initial_depends_on,
+            "an input or a parameter with initial exact/approx",
+            &known_init,
+        ),
+    ];
+    for (deps, what, known) in lists {
+        let Some(d) = deps else { continue };
+        if v.causality != Causality::Output {
+            p.push(format!(
+                "variable `{n}`: only outputs declare dependencies here"
+            ));
+        }
+        if d.windows(2).any(|w| w[0] >= w[1]) {
+            p.push(format!(
+                "variable `{n}`: dependencies must be sorted and unique but were {d:?}"
+            ));
+        }
+        for i in d.iter().filter(|i| !known(i)) {
+            p.push(format!(
+                "variable `{n}`: dependency on value reference {i}: expected {what}"
+            ));
         }
     }
 }

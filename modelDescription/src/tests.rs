@@ -12,6 +12,11 @@ fn var(name: &str, c: Causality, v: Variability, start: Option<f64>) -> Variable
         kind: Kind::Real,
         unit: Some("rad".to_string()),
         start,
+        min: None,
+        max: None,
+        display_unit: None,
+        depends_on: None,
+        initial_depends_on: None,
     }
 }
 
@@ -46,6 +51,7 @@ fn good() -> ModelDescription {
             stop_time: 1.0,
             step_size: Some(1e-3),
         },
+        info: Info::default(),
     }
 }
 
@@ -287,4 +293,117 @@ fn the_guid_changes_with_the_resources_and_not_without() {
     let (g, xml) = md.to_xml_with_resources(b"scene EI = 30").unwrap();
     assert_eq!(g, b);
     assert!(xml.contains(&format!(r#"guid="{b}""#)));
+}
+
+#[test]
+fn output_dependencies_are_written_as_one_based_indices() {
+    let mut md = good();
+    // arm.theta (vr 1): no direct feedthrough; initially on u[1] (vr 0) and k (vr 2)
+    md.variables[1] = md.variables[1]
+        .clone()
+        .with_dependencies(vec![], vec![0, 2]);
+    let xml = md.to_xml("{g}").unwrap();
+    let structure = &xml[xml.find("<ModelStructure>").unwrap()..];
+    assert!(
+        structure.contains(
+            r#"<Outputs>
+      <Unknown index="2" dependencies=""/>"#
+        ),
+        "{structure}"
+    );
+    assert!(
+        structure.contains(
+            r#"<InitialUnknowns>
+      <Unknown index="2" dependencies="1 3"/>"#
+        ),
+        "{structure}"
+    );
+    // None: the attribute is omitted (depends on every known)
+    let plain = good().to_xml("{g}").unwrap();
+    assert!(!plain.contains("dependencies"));
+}
+
+#[test]
+fn dependencies_on_non_knowns_or_unsorted_are_rejected() {
+    let mut md = good();
+    // vr 6 is a local: not a known of the Outputs
+    md.variables[1] = md.variables[1].clone().with_dependencies(vec![6], vec![]);
+    fails_with(&md, "dependency on value reference 6: expected an input");
+    let mut md = good();
+    md.variables[1] = md.variables[1]
+        .clone()
+        .with_dependencies(vec![], vec![2, 0]);
+    fails_with(&md, "sorted and unique");
+    let mut md = good();
+    // a calculated parameter is not a known of the InitialUnknowns
+    md.variables[1] = md.variables[1].clone().with_dependencies(vec![], vec![5]);
+    fails_with(&md, "dependency on value reference 5");
+    let mut md = good();
+    md.variables[2] = md.variables[2].clone().with_dependencies(vec![0], vec![0]);
+    fails_with(&md, "only outputs declare dependencies");
+}
+
+#[test]
+fn bounds_are_written_and_a_start_outside_them_is_rejected() {
+    let mut md = good();
+    md.variables[4] = md.variables[4].clone().with_range(Some(1.0), Some(8.0));
+    md.variables[2] = md.variables[2].clone().with_range(Some(0.0), None);
+    let xml = md.to_xml("{g}").unwrap();
+    assert!(
+        xml.contains(r#"<Integer min="1" max="8" start="3"/>"#),
+        "{xml}"
+    );
+    assert!(xml.contains(r#"min="0.0" start="1.5"/>"#), "{xml}");
+    md.variables[4].max = Some(2.0);
+    fails_with(&md, "start = 3 is outside min..max = 1 .. 2");
+    md.variables[4].max = Some(f64::NAN);
+    fails_with(&md, "expected finite min <= max");
+}
+
+#[test]
+fn a_display_unit_must_belong_to_the_unit() {
+    let mut md = good();
+    md.variables[2].unit = Some("rad/s".into());
+    md.variables[2] = md.variables[2].clone().with_display_unit("Hz");
+    let xml = md.to_xml("{g}").unwrap();
+    assert!(xml.contains(r#"unit="rad/s" displayUnit="Hz""#), "{xml}");
+    // 1 Hz = 2 pi rad/s: the factor maps 2 pi rad/s to 1 Hz
+    let f = unit_definition("rad/s").unwrap().display[1];
+    assert_eq!(f.0, "Hz");
+    assert!((f.1 * 2.0 * std::f64::consts::PI - 1.0).abs() < 1e-15);
+    md.variables[2] = md.variables[2].clone().with_display_unit("mm");
+    fails_with(&md, "display unit `mm` is not a display unit");
+}
+
+#[test]
+fn header_fields_are_written_and_the_date_does_not_change_the_guid() {
+    let mut md = good();
+    md.info = Info {
+        version: Some("0.1.0".into()),
+        author: Some("flexplant".into()),
+        license: Some("MIT OR Apache-2.0".into()),
+        copyright: None,
+        generation_date_and_time: Some("2026-12-15T00:00:00Z".into()),
+    };
+    let (guid, xml) = md.to_xml_with_guid().unwrap();
+    for a in [
+        r#"author="flexplant""#,
+        r#"version="0.1.0""#,
+        r#"license="MIT OR Apache-2.0""#,
+        r#"generationDateAndTime="2026-12-15T00:00:00Z""#,
+    ] {
+        assert!(xml.contains(a), "{a} in {xml}");
+    }
+    let mut later = md.clone();
+    later.info.generation_date_and_time = Some("2027-01-01T00:00:00Z".into());
+    assert_eq!(later.guid().unwrap(), guid);
+    let mut other = md.clone();
+    other.info.version = Some("0.2.0".into());
+    assert_ne!(other.guid().unwrap(), guid);
+}
+
+#[test]
+fn gain_unit_has_the_si_exponents_of_torque_per_angle() {
+    let d = unit_definition("N.m/rad").unwrap();
+    assert_eq!((d.kg, d.m, d.s, d.rad), (1, 2, -2, -1));
 }

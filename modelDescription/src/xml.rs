@@ -65,6 +65,12 @@ fn initial_str(i: Initial) -> &'static str {
     }
 }
 
+/// Value references as the 1-based, space-separated `dependencies` list.
+fn indices(vrs: &[usize]) -> String {
+    let s: Vec<String> = vrs.iter().map(|i| (i + 1).to_string()).collect();
+    s.join(" ")
+}
+
 /// A finite f64 as an `xs:double` that parses back to the same value.
 fn real_str(x: f64) -> String {
     format!("{x:?}")
@@ -113,10 +119,10 @@ impl ModelDescription {
     ///
     /// Element order follows the FMI 2.0 schema (CoSimulation, UnitDefinitions,
     /// TypeDefinitions, LogCategories, DefaultExperiment, ModelVariables,
-    /// ModelStructure); empty lists are omitted. Outputs carry no
-    /// `dependencies` attribute (= may depend on every known: the conservative,
-    /// always-true statement for a co-simulation plant); InitialUnknowns are
-    /// listed the same way.
+    /// ModelStructure); empty lists are omitted. Outputs carry
+    /// `dependencies` from [`crate::Variable::depends_on`] and InitialUnknowns
+    /// from [`crate::Variable::initial_depends_on`] (1-based indices; the
+    /// attribute is omitted for `None` = may depend on every known).
     pub fn to_xml(&self, guid: &str) -> Result<String, DescriptionError> {
         self.validate()?;
         self.write_xml(guid).map_err(|e| DescriptionError {
@@ -134,11 +140,22 @@ impl ModelDescription {
     /// The GUID of this description and the resources it was built from:
     /// FNV-1a-128 of the XML written with a placeholder GUID followed by
     /// `resources` (a fingerprint of the files the plant reads), as
-    /// `{8-4-4-4-12}`. A change of either changes it.
+    /// `{8-4-4-4-12}`. A change of either changes it; `generationDateAndTime`
+    /// is left out (a rebuild from the same inputs at another time keeps it).
     pub fn guid_with_resources(&self, resources: &[u8]) -> Result<String, DescriptionError> {
-        let mut bytes = self.to_xml(GUID_PLACEHOLDER)?.into_bytes();
+        let mut bytes = self.to_xml_for_hash()?.into_bytes();
         bytes.extend_from_slice(resources);
         Ok(format_guid(fnv1a_128(&bytes)))
+    }
+
+    /// The XML the GUID hashes: placeholder GUID, no generationDateAndTime.
+    fn to_xml_for_hash(&self) -> Result<String, DescriptionError> {
+        if self.info.generation_date_and_time.is_none() {
+            return self.to_xml(GUID_PLACEHOLDER);
+        }
+        let mut md = self.clone();
+        md.info.generation_date_and_time = None;
+        md.to_xml(GUID_PLACEHOLDER)
     }
 
     /// The XML with its own content GUID: `(guid, xml)`.
@@ -160,13 +177,28 @@ impl ModelDescription {
     fn write_xml(&self, guid: &str) -> io::Result<String> {
         let mut w = Writer::new_with_indent(Vec::new(), b' ', 2);
         w.write_event(Event::Decl(BytesDecl::new("1.0", Some("UTF-8"), None)))?;
-        w.create_element("fmiModelDescription")
+        let mut root = w
+            .create_element("fmiModelDescription")
             .with_attribute(("fmiVersion", "2.0"))
             .with_attribute(("modelName", self.model_name.as_str()))
             .with_attribute(("guid", guid))
-            .with_attribute(("description", self.description.as_str()))
-            .with_attribute(("generationTool", "flexplant"))
-            .with_attribute(("variableNamingConvention", "structured"))
+            .with_attribute(("description", self.description.as_str()));
+        let i = &self.info;
+        for (k, v) in [
+            ("author", &i.author),
+            ("version", &i.version),
+            ("copyright", &i.copyright),
+            ("license", &i.license),
+        ] {
+            if let Some(v) = v {
+                root = root.with_attribute((k, v.as_str()));
+            }
+        }
+        root = root.with_attribute(("generationTool", "flexplant"));
+        if let Some(d) = &i.generation_date_and_time {
+            root = root.with_attribute(("generationDateAndTime", d.as_str()));
+        }
+        root.with_attribute(("variableNamingConvention", "structured"))
             .with_attribute(("numberOfEventIndicators", "0"))
             .write_inner_content(|w| self.write_body(w))?;
         let mut s = String::from_utf8(w.into_inner()).map_err(io::Error::other)?;
@@ -202,7 +234,7 @@ impl ModelDescription {
                                     }
                                 }
                                 base.write_empty()?;
-                                if let Some((name, factor)) = d.display {
+                                for &(name, factor) in d.display {
                                     w.create_element("DisplayUnit")
                                         .with_attribute(("name", name))
                                         .with_attribute(("factor", real_str(factor).as_str()))
@@ -283,8 +315,18 @@ impl ModelDescription {
                         }
                         if let Some(u) = &v.unit {
                             t = t.with_attribute(("unit", u.as_str()));
-                            if let Some((dn, _)) = unit_definition(u).and_then(|d| d.display) {
+                            let first = unit_definition(u).and_then(|d| d.display.first());
+                            if let Some(dn) = v.display_unit.as_deref().or(first.map(|d| d.0)) {
                                 t = t.with_attribute(("displayUnit", dn));
+                            }
+                        }
+                        let bound = |x: f64| match &v.kind {
+                            Kind::Real => real_str(x),
+                            _ => (x as i64).to_string(),
+                        };
+                        for (k, b) in [("min", v.min), ("max", v.max)] {
+                            if let Some(b) = b {
+                                t = t.with_attribute((k, bound(b).as_str()));
                             }
                         }
                         if let Some(s) = v.start {
@@ -307,15 +349,30 @@ impl ModelDescription {
         let initial = self.initial_unknowns();
         w.create_element("ModelStructure")
             .write_inner_content(|w| {
-                for (tag, list) in [("Outputs", &outputs), ("InitialUnknowns", &initial)] {
+                for (tag, list, step) in [
+                    ("Outputs", &outputs, true),
+                    ("InitialUnknowns", &initial, false),
+                ] {
                     if list.is_empty() {
                         continue;
                     }
                     w.create_element(tag).write_inner_content(|w| {
                         for &i in list.iter() {
-                            w.create_element("Unknown")
-                                .with_attribute(("index", (i + 1).to_string().as_str()))
-                                .write_empty()?;
+                            let v = &self.variables[i];
+                            let deps = if step {
+                                &v.depends_on
+                            } else {
+                                &v.initial_depends_on
+                            };
+                            let mut u = w
+                                .create_element("Unknown")
+                                .with_attribute(("index", (i + 1).to_string().as_str()));
+                            let text;
+                            if let Some(d) = deps {
+                                text = indices(d);
+                                u = u.with_attribute(("dependencies", text.as_str()));
+                            }
+                            u.write_empty()?;
                         }
                         Ok(())
                     })?;

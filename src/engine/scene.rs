@@ -116,6 +116,10 @@ struct FileSpec {
     #[serde(default)]
     #[allow(dead_code)]
     perturbation: Option<toml::Table>,
+    /// `[fmu]` settings, read by `crate::perturbation::Settings`.
+    #[serde(default)]
+    #[allow(dead_code)]
+    fmu: Option<toml::Table>,
 }
 
 #[derive(Deserialize)]

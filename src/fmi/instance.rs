@@ -22,6 +22,9 @@ use std::sync::Arc;
 /// description both `fmu-build` (XML) and `fmi2Instantiate` (GUID check) use.
 pub fn describe(model: &dyn PlantModel) -> ModelDescription {
     let mut d = model.description();
+    d.info.version = Some(env!("CARGO_PKG_VERSION").to_string());
+    d.info.author = Some("flexplant".to_string());
+    d.info.license = Some(env!("CARGO_PKG_LICENSE").to_string());
     d.log_categories = LOG_CATEGORIES
         .iter()
         .map(|(n, s)| (n.to_string(), s.to_string()))
@@ -65,6 +68,22 @@ pub fn guid_and_xml(
     describe(model)
         .to_xml_with_resources(&fp)
         .map_err(|e| e.to_string())
+}
+
+/// Why `x` is outside the declared `min`/`max` of `v`, if it is.
+fn out_of_range(v: &Variable, x: f64) -> Option<String> {
+    let unit = v.unit.as_deref().map_or(String::new(), |u| format!(" {u}"));
+    match (v.min, v.max) {
+        (Some(lo), _) if x < lo => Some(format!(
+            "{} = {x}{unit} is below its minimum {lo}{unit}",
+            v.name
+        )),
+        (_, Some(hi)) if x > hi => Some(format!(
+            "{} = {x}{unit} is above its maximum {hi}{unit}",
+            v.name
+        )),
+        _ => None,
+    }
 }
 
 const INSTANCE_MAGIC: u64 = 0x464c_5850_494e_5354; // "FLXPINST"
@@ -455,6 +474,9 @@ impl Instance {
         };
         if kind_problem.is_some() {
             return kind_problem;
+        }
+        if let Some(m) = out_of_range(v, x) {
+            return Some(m);
         }
         if matches!(v.causality, Causality::Parameter | Causality::Input) {
             if let Err(m) = self.model.check_value(i, x) {

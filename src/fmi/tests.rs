@@ -37,6 +37,11 @@ fn v(
         kind: Kind::Real,
         unit: unit.map(str::to_string),
         start,
+        min: None,
+        max: None,
+        display_unit: None,
+        depends_on: None,
+        initial_depends_on: None,
     }
 }
 
@@ -53,7 +58,8 @@ impl PlantModel for Osc {
             description: "exact oscillator".into(),
             variables: vec![
                 v("u", Input, Continuous, Some("N"), Some(0.0)),
-                v("omega", Parameter, Tunable, Some("rad/s"), Some(2.0)),
+                v("omega", Parameter, Tunable, Some("rad/s"), Some(2.0))
+                    .with_range(Some(0.0), Some(100.0)),
                 v("x0", Parameter, Fixed, Some("m"), Some(1.0)),
                 v("x", Output, Continuous, Some("m"), None),
                 v("v", Output, Continuous, Some("m/s"), None),
@@ -70,6 +76,7 @@ impl PlantModel for Osc {
                 stop_time: 1.0,
                 step_size: Some(0.01),
             },
+            info: Default::default(),
         }
     }
     fn instantiate(&self) -> Box<dyn PlantInstance> {
@@ -335,6 +342,22 @@ fn set_is_all_or_nothing() {
         FMI2_ERROR
     );
     assert_eq!(f.real(U), 0.0);
+}
+
+#[test]
+fn a_value_outside_min_max_is_refused_with_the_bound_and_nothing_is_set() {
+    let f = Fmu::started();
+    assert_eq!(f.set(OMEGA, 100.5), FMI2_ERROR);
+    assert_eq!(
+        f.last_error(),
+        "fmi2SetReal: omega = 100.5 rad/s is above its maximum 100 rad/s"
+    );
+    let f = Fmu::started();
+    assert_eq!(f.set(OMEGA, -1.0), FMI2_ERROR);
+    assert!(f.last_error().contains("is below its minimum 0 rad/s"));
+    assert_eq!(f.real(OMEGA), 2.0);
+    let f = Fmu::started();
+    assert_eq!(f.set(OMEGA, 100.0), FMI2_OK);
 }
 
 #[test]

@@ -429,16 +429,21 @@ impl PlantModel for LtvModel {
             kind: Kind::Real,
             unit: unit.map(str::to_string),
             start,
+            min: None,
+            max: None,
+            display_unit: None,
+            depends_on: None,
+            initial_depends_on: None,
         };
         vars.push(real(
             "maxStep".into(),
-            "largest internal generalised-alpha step [s]; each communication step h is split into ceil(h/maxStep) equal sub-steps".into(),
+            "largest internal generalised-alpha step [s], > 0; each communication step h is split into ceil(h/maxStep) equal sub-steps".into(),
             Causality::Parameter,
             Variability::Tunable,
             Some(Initial::Exact),
             Some("s"),
             Some(self.max_step),
-        ));
+        ).with_range(Some(0.0), None));
         vars.push(real(
             "rhoInf".into(),
             "generalised-alpha spectral radius at infinity in [0, 1] (1: trapezoidal, no numerical damping)".into(),
@@ -447,7 +452,7 @@ impl PlantModel for LtvModel {
             Some(Initial::Exact),
             Some("1"),
             Some(self.rho_inf),
-        ));
+        ).with_range(Some(0.0), Some(1.0)));
         for s in &self.inputs {
             vars.push(real(
                 s.name.clone(),
@@ -462,16 +467,21 @@ impl PlantModel for LtvModel {
                 Some(0.0),
             ));
         }
+        // y = Cy(t) dq + y0(t): no direct feedthrough of u, and at t0
+        // (dq = 0) y0(t0) depends on no input or parameter
         for s in &self.outputs {
-            vars.push(real(
-                s.name.clone(),
-                s.description.clone(),
-                Causality::Output,
-                Variability::Continuous,
-                Some(Initial::Calculated),
-                Some(&s.unit),
-                None,
-            ));
+            vars.push(
+                real(
+                    s.name.clone(),
+                    s.description.clone(),
+                    Causality::Output,
+                    Variability::Continuous,
+                    Some(Initial::Calculated),
+                    Some(&s.unit),
+                    None,
+                )
+                .with_dependencies(vec![], vec![]),
+            );
         }
         for j in 0..d.n {
             vars.push(real(
@@ -503,6 +513,7 @@ impl PlantModel for LtvModel {
             enumerations: Vec::new(),
             log_categories: Vec::new(),
             default_experiment: self.experiment,
+            info: Default::default(),
         }
     }
 

@@ -125,6 +125,9 @@ pub struct Settings {
     /// Linearisation grid step [s].
     pub grid: f64,
     pub stiffening: Stiffening,
+    /// `[fmu] sigma_inputs`: whether the FMU has the `sigma[j]` inputs (extra
+    /// stress resultants on the flexible DOFs); without them they are zero.
+    pub sigma_inputs: bool,
 }
 
 /// Default grid step [s] of the linearisation tables.
@@ -135,6 +138,7 @@ impl Default for Settings {
         Settings {
             grid: DEFAULT_GRID,
             stiffening: Stiffening::Full,
+            sigma_inputs: false,
         }
     }
 }
@@ -143,6 +147,15 @@ impl Default for Settings {
 struct SettingsFile {
     #[serde(default)]
     perturbation: Option<SettingsTable>,
+    #[serde(default)]
+    fmu: Option<FmuTable>,
+}
+
+/// `[fmu]`: what the FMU of a mechanism scene exposes.
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FmuTable {
+    sigma_inputs: Option<bool>,
 }
 
 #[derive(serde::Deserialize)]
@@ -153,7 +166,7 @@ struct SettingsTable {
 }
 
 impl Settings {
-    /// The `[perturbation]` table of a scene (defaults where absent).
+    /// The `[perturbation]` and `[fmu]` tables of a scene (defaults where absent).
     pub fn from_scene(scene: &crate::scene::Scene) -> Result<Settings, crate::scene::SceneError> {
         let f: SettingsFile =
             toml::from_str(&scene.text).map_err(|e| crate::scene::SceneError {
@@ -163,6 +176,9 @@ impl Settings {
                 message: e.message().to_string(),
             })?;
         let mut s = Settings::default();
+        if let Some(v) = f.fmu.and_then(|t| t.sigma_inputs) {
+            s.sigma_inputs = v;
+        }
         if let Some(t) = f.perturbation {
             if let Some(g) = t.grid {
                 if !(g > 0.0 && g.is_finite()) {

@@ -157,6 +157,8 @@ pub struct Layout {
     pub len: usize,
     pub n_act: usize,
     pub n_flex: usize,
+    /// number of `sigma[j]` inputs: `n_flex` with `[fmu] sigma_inputs = true`, else 0
+    pub n_sigma: usize,
     pub n_joints: usize,
     pub n_points: usize,
     pub n_omega: usize,
@@ -215,13 +217,14 @@ impl MechanismModel {
             .collect();
         let n_act = mech.n_actuators();
         let n_flex = sigma_units.len();
+        let n_sigma = if settings.sigma_inputs { n_flex } else { 0 };
         let n_joints = lin.nominal.joints.len();
         let n_points = mech.outputs().len();
         let n_omega = n_flex.min(3);
         let kp = 6;
         let du = kp + n_act;
         let sigma = du + n_act;
-        let de = sigma + n_flex;
+        let de = sigma + n_sigma;
         let dtau = de + n_joints;
         let points = dtau + n_joints;
         let omega = points + 5 * n_points;
@@ -252,6 +255,7 @@ impl MechanismModel {
             len: u0 + n_act + 2,
             n_act,
             n_flex,
+            n_sigma,
             n_joints,
             n_points,
             n_omega,
@@ -284,6 +288,12 @@ impl MechanismModel {
         super::ami::modal_set(mech, &vec![0.0; mech.n_dofs()]).len()
     }
 
+    /// The largest `modes` any Kp allows: every DOF of the mechanism (the
+    /// modal set when Kp > 0 on every joint or the joints are prescribed).
+    pub fn max_modes(&self) -> usize {
+        self.scene.mechanism.n_dofs().max(1)
+    }
+
     /// Start values of every variable (value reference = index).
     pub fn start_values(&self) -> Vec<f64> {
         self.description()
@@ -314,6 +324,11 @@ fn var(
         kind,
         unit: unit.map(str::to_string),
         start,
+        min: None,
+        max: None,
+        display_unit: None,
+        depends_on: None,
+        initial_depends_on: None,
     }
 }
 
@@ -339,15 +354,25 @@ impl PlantModel for MechanismModel {
         };
         v.push(par(
             "fidelity",
-            "model fidelity: nonlinear (full flexible multibody engine with u0(t) + du) or perturbation (LTV model along the nominal rigid motion)",
+            "model fidelity (enumeration Fidelity): 1 nonlinear (full flexible multibody engine with u0(t) + du), 2 perturbation (default; linear time-varying model along the nominal rigid motion), 3 ami (adaptive modal integration of the perturbation model with `modes` tracked modes)",
             Fixed,
             Kind::Enumeration("Fidelity".into()),
             None,
             Fidelity::Perturbation.item(),
         ));
+        let stiffening = format!(
+            "superposition variant of the perturbation model (slides 8-9; enumeration Stiffening): {} (default from the scene's [perturbation] stiffening: {})",
+            Stiffening::ALL
+                .iter()
+                .enumerate()
+                .map(|(k, s)| format!("{} {}", k + 1, s.name()))
+                .collect::<Vec<_>>()
+                .join(", "),
+            self.settings.stiffening.name()
+        );
         v.push(par(
             "stiffening",
-            "superposition variant of the perturbation model (slides 8-9): full, quasiStatic, noRotation, static, noGeometric",
+            &stiffening,
             Fixed,
             Kind::Enumeration("Stiffening".into()),
             None,
@@ -359,7 +384,7 @@ impl PlantModel for MechanismModel {
         ));
         v.push(par(
             "internalExcitation",
-            "apply the nominal stress resultants sigma_em0(t) as internal excitation (false: they must come in through sigma[j])",
+            "apply the nominal stress resultants sigma_em0(t) as internal excitation (default true; false: they must come in through the sigma[j] inputs of a scene with [fmu] sigma_inputs = true, else they are zero)",
             Fixed,
             Kind::Boolean,
             None,
@@ -367,40 +392,44 @@ impl PlantModel for MechanismModel {
         ));
         v.push(par(
             "maxStep",
-            "largest internal integration step [s]; each communication step h is split into ceil(h/maxStep) equal sub-steps",
+            "largest internal integration step [s], > 0 (default: the scene's simulation step); each communication step h is split into ceil(h/maxStep) equal sub-steps",
             Tunable,
             Kind::Real,
             Some("s"),
             sim.step,
-        ));
+        )
+        .with_range(Some(0.0), None));
         v.push(par(
             "rhoInf",
-            "generalised-alpha spectral radius at infinity in [0, 1]",
+            "generalised-alpha spectral radius at infinity in [0, 1] (default: the scene's simulation rho_inf; 1: trapezoidal, no numerical damping)",
             Fixed,
             Kind::Real,
             Some("1"),
             sim.rho_inf,
-        ));
+        )
+        .with_range(Some(0.0), Some(1.0)));
         v.push(par(
             "grid",
-            "time step of the linearisation grid along the nominal trajectory [s]",
+            "time step of the linearisation grid along the nominal trajectory [s], > 0 (default: the scene's [perturbation] grid)",
             Fixed,
             Kind::Real,
             Some("s"),
             self.settings.grid,
-        ));
+        )
+        .with_range(Some(0.0), None));
         for a in 0..l.n_act {
             v.push(par(
                 &format!("Kp[{}]", a + 1),
                 &format!(
-                    "proportional gain of actuator {} inside the plant [N m/rad]: du = du_d - Kp de",
+                    "proportional gain of actuator {} inside the plant [N m/rad], >= 0 (default 0): dtau = du - Kp de",
                     a + 1
                 ),
                 Fixed,
                 Kind::Real,
-                None,
+                Some("N.m/rad"),
                 0.0,
-            ));
+            )
+            .with_range(Some(0.0), None));
         }
         for a in 0..l.n_act {
             v.push(var(
@@ -429,7 +458,7 @@ impl PlantModel for MechanismModel {
                 )
             })
             .collect();
-        for (j, unit) in self.sigma_units.iter().enumerate() {
+        for (j, unit) in self.sigma_units.iter().enumerate().take(l.n_sigma) {
             v.push(var(
                 format!("sigma[{}]", j + 1),
                 format!(
@@ -492,23 +521,33 @@ impl PlantModel for MechanismModel {
             v.push(out(
                 format!("omega[{}]", r + 1),
                 format!(
-                    "natural frequency {} of the linearisation at the current time (constrained joints; negative: growth rate of an instability)",
+                    "natural frequency {} of the linearisation at the current time (constrained joints; negative: growth rate of an instability) [rad/s, displayed in Hz]",
                     r + 1
                 ),
                 "rad/s",
-            ));
+            )
+            .with_display_unit("Hz"));
         }
-        v.push(par(
-            "modes",
-            "fidelity ami: number of tracked modes (1 to the number of modal DOFs: all DOFs with prescribed joints or Kp > 0 on every joint, else the flexible DOFs)",
-            Fixed,
-            Kind::Integer,
-            None,
-            DEFAULT_MODES.min(self.n_modal()) as f64,
-        ));
+        let n_modal = self.n_modal();
+        let modes = format!(
+            "fidelity ami: number of tracked modes, 1 to {} (default {}; the upper bound is the number of modal DOFs: all DOFs with prescribed joints or Kp > 0 on every joint, else the flexible DOFs)",
+            self.max_modes(),
+            DEFAULT_MODES.min(n_modal)
+        );
+        v.push(
+            par(
+                "modes",
+                &modes,
+                Fixed,
+                Kind::Integer,
+                None,
+                DEFAULT_MODES.min(n_modal) as f64,
+            )
+            .with_range(Some(1.0), Some(self.max_modes() as f64)),
+        );
         v.push(par(
             "modeCorrection",
-            "fidelity ami: output of dq by the mode-displacement (dq = Phi eta) or the mode-acceleration method (slide 14)",
+            "fidelity ami: output of dq (enumeration ModeCorrection): 1 displacement (mode-displacement method, dq = Phi eta), 2 acceleration (default; mode-acceleration method, slide 14)",
             Fixed,
             Kind::Enumeration("ModeCorrection".into()),
             None,
@@ -516,7 +555,7 @@ impl PlantModel for MechanismModel {
         ));
         v.push(par(
             "frozenModes",
-            "fidelity ami: use the modes of the initial configuration without their time derivatives (shows what the adaptive part buys)",
+            "fidelity ami: use the modes of the initial configuration without their time derivatives (default false; shows what the adaptive part buys)",
             Fixed,
             Kind::Boolean,
             None,
@@ -547,7 +586,7 @@ impl PlantModel for MechanismModel {
         }
         v.push(par(
             "exactNominalOutputs",
-            "Mee[i,j], u0[i] in the perturbation and ami fidelities: true = exact rigid-link inverse dynamics at every communication point (the rigid bodies of the rigidified model, a fraction of an LTV step); false = the linearisation tables (joint block of M0 and the tabulated u0), exact at grid points, interpolated linearly between. The nonlinear fidelity always uses the exact values (its u0 is the applied feedforward).",
+            "Mee[i,j], u0[i] in the perturbation and ami fidelities: true (default) = exact rigid-link inverse dynamics at every communication point (the rigid bodies of the rigidified model, a fraction of an LTV step); false = the linearisation tables (joint block of M0 and the tabulated u0), exact at grid points, interpolated linearly between. The nonlinear fidelity always uses the exact values (its u0 is the applied feedforward).",
             Tunable,
             Kind::Boolean,
             None,
@@ -562,6 +601,7 @@ impl PlantModel for MechanismModel {
             1.0,
         ));
         debug_assert_eq!(v.len(), l.len);
+        declare_dependencies(&mut v, l);
         ModelDescription {
             model_name: self.scene.name.clone(),
             description: if self.scene.description.is_empty() {
@@ -570,6 +610,7 @@ impl PlantModel for MechanismModel {
                 self.scene.description.clone()
             },
             variables: v,
+            info: Default::default(),
             enumerations: vec![
                 Enumeration {
                     name: "Fidelity".into(),
@@ -696,6 +737,38 @@ fn check_max_deviation(x: f64) -> Result<(), String> {
         Err(format!(
             "maxDeviation = {x} must be a positive, finite factor of the validity bounds"
         ))
+    }
+}
+
+/// The `ModelStructure` dependencies of the outputs. At a communication
+/// point no output depends directly on an input: the outputs are computed
+/// by `fmi2DoStep` from the state and the inputs held over the step, and
+/// setting an input afterwards does not change them (`dependencies=""`).
+/// In Initialization Mode the outputs are computed from the parameters
+/// (all listed) and, for `dtau[i]`, also from the inputs (du - Kp de with
+/// de = 0 if actuated; the reaction of the accelerations consistent with
+/// du, sigma if prescribed).
+fn declare_dependencies(v: &mut [Variable], l: Layout) {
+    let params: Vec<usize> = (0..v.len())
+        .filter(|&i| v[i].causality == Causality::Parameter)
+        .collect();
+    let mut with_inputs: Vec<usize> = params
+        .iter()
+        .copied()
+        .chain(l.du..l.du + l.n_act)
+        .chain(l.sigma..l.sigma + l.n_sigma)
+        .collect();
+    with_inputs.sort_unstable();
+    for (i, x) in v.iter_mut().enumerate() {
+        if x.causality == Causality::Output {
+            let init = if (l.dtau..l.dtau + l.n_joints).contains(&i) {
+                &with_inputs
+            } else {
+                &params
+            };
+            x.depends_on = Some(Vec::new());
+            x.initial_depends_on = Some(init.clone());
+        }
     }
 }
 
@@ -1121,16 +1194,17 @@ impl MechanismInstance {
     fn read_inputs(&mut self, values: &[f64]) -> Result<bool, String> {
         let l = self.layout;
         let du = &values[l.du..l.du + l.n_act];
-        let sg = &values[l.sigma..l.sigma + l.n_flex];
+        // without sigma inputs the held sigma stays zero
+        let sg = &values[l.sigma..l.sigma + l.n_sigma];
         if let Some(i) = du.iter().position(|v| !v.is_finite()) {
             return Err(format!("input du[{}] = {} is not finite", i + 1, du[i]));
         }
         if let Some(i) = sg.iter().position(|v| !v.is_finite()) {
             return Err(format!("input sigma[{}] = {} is not finite", i + 1, sg[i]));
         }
-        let changed = self.du != du || self.sigma != sg;
+        let changed = self.du != du || self.sigma[..l.n_sigma] != *sg;
         self.du.copy_from_slice(du);
-        self.sigma.copy_from_slice(sg);
+        self.sigma[..l.n_sigma].copy_from_slice(sg);
         Ok(changed)
     }
 

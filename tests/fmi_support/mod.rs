@@ -219,6 +219,8 @@ pub fn one_link_scene() -> String {
         assert_eq!(out.matches(from).count(), 1, "{from:?} in one_link");
         out = out.replace(from, to);
     }
+    // the stepping checks drive the sigma[2] input
+    out.push_str("\n[fmu]\nsigma_inputs = true\n");
     out
 }
 
