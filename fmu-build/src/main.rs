@@ -4,7 +4,19 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-const USAGE: &str = "usage: fmu-build SCENE.toml -o OUT.fmu [--lib path/to/libflexplant.so]";
+const USAGE: &str = "usage: fmu-build SCENE.toml -o OUT.fmu [--lib path/to/libflexplant.so]
+
+Package a flexplant scene as an FMI 2.0 Co-Simulation FMU (linux64).
+
+  SCENE.toml          the scene (mechanism or ltv); its data files go to resources/
+  -o, --output PATH   the .fmu to write
+  --lib PATH          use this libflexplant.so instead of building it (cargo build --release -p flexplant)
+  -h, --help          this text
+  -V, --version       the version
+
+Environment: SOURCE_DATE_EPOCH (seconds since 1970 UTC) sets generationDateAndTime;
+unset, the attribute is omitted (the GUID never depends on it).
+Exit codes: 0 success, 1 packaging failed, 2 usage or scene error.";
 
 fn main() -> ExitCode {
     let mut scene = None;
@@ -17,6 +29,10 @@ fn main() -> ExitCode {
             "--lib" => lib = args.next().map(PathBuf::from),
             "-h" | "--help" => {
                 println!("{USAGE}");
+                return ExitCode::SUCCESS;
+            }
+            "-V" | "--version" => {
+                println!("fmu-build {}", env!("CARGO_PKG_VERSION"));
                 return ExitCode::SUCCESS;
             }
             _ if scene.is_none() && !a.starts_with('-') => scene = Some(PathBuf::from(a)),

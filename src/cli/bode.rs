@@ -51,8 +51,13 @@ OPTIONS:
     --no-plot             CSV only (no PNG)
     --python EXE          interpreter for the PNG (default: $FLEXPLANT_PYTHON,
                           target/venv/bin/python, python3)
-    --stiffening CASE, --kp K1,K2, --grid DT, --t-end T, --elements N, --mass M
-                          as for `flexplant linearize`
+    --stiffening CASE     perturbation terms: full (default: the scene's) |
+                          quasiStatic | noRotation | static | noGeometric
+    --kp K1,K2,...        Kp [N m/rad] per actuator inside the plant (default 0)
+    --grid DT             linearisation grid step [s] (default: [perturbation] grid)
+    --t-end T             end of the trajectory [s] (default: [simulation] t_end)
+    --elements N          elements of every [[links]] entry (default: the scene's)
+    --mass M              beam mass model: consistent | lumped | cubic
     -h, --help            this text
 ";
 
@@ -419,5 +424,16 @@ pub fn describe(m: &Margins) -> String {
 
 /// `flexplant bode …`; returns the exit code.
 pub fn main(args: &[String]) -> i32 {
-    super::opts::command_main(parse(args), HELP, run)
+    super::opts::command_main(
+        parse(args),
+        HELP,
+        |a| {
+            super::opts::check_scene(&a.scene, &a.common.overrides, a.common.kp.as_deref())?;
+            match &a.controller {
+                Some(p) => Controller::load(p).map(|_| ()),
+                None => Ok(()),
+            }
+        },
+        run,
+    )
 }

@@ -154,5 +154,10 @@ pub fn run(a: &Args) -> Result<String, String> {
 
 /// `flexplant linearize …`; returns the exit code.
 pub fn main(args: &[String]) -> i32 {
-    super::opts::command_main(parse(args), HELP, run)
+    super::opts::command_main(
+        parse(args),
+        HELP,
+        |a| super::opts::check_scene(&a.scene, &a.common.overrides, a.common.kp.as_deref()),
+        run,
+    )
 }

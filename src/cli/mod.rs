@@ -28,7 +28,8 @@ USAGE:
     flexplant chart SCENE --out DIR [--t-end T] [--step H] [--max-modes N] [--kp K1,K2]
     flexplant linearize SCENE --out FILE.npz|FILE.mat [--stiffening CASE] [--kp K1,K2]
     flexplant bode SCENE --out DIR [--time T...] [--input I] [--output J] [--controller FILE]
-    flexplant --help
+    flexplant COMMAND --help      every option of COMMAND
+    flexplant --help | --version
 
 COMMANDS:
     simulate    integrate a mechanism scene ([plant] kind = \"mechanism\") from rest
@@ -59,12 +60,21 @@ SIMULATE OPTIONS:
                           cubic (configuration-dependent) (default: [model] mass)
     --rho-inf R           generalised-alpha spectral radius in [0, 1]
                           (default: [simulation] rho_inf)
+    --newton-tol R        Newton convergence of the nonlinear run: every
+                          |dq_k| <= R/10 + R |q_k| [m or rad] (default 1e-9,
+                          i.e. atol 1e-10, rtol 1e-9; nonlinear only)
     --quiet               no progress lines on standard error
+    -h, --help            this text
 
 RESULT COLUMNS:
     time [s]; per joint hinge i: e[i] [rad] and tau[i] [N m] (reaction torque of a
     prescribed hinge, input of an actuated one); per output point P: P.x, P.y [m]
     and P.v [m], the transverse deflection in the frame of the first joint.
+
+EXIT CODES:
+    0 success; 1 the run failed (the rows up to the failure are written) or the
+    result could not be written; 2 a usage or scene error (scene errors read
+    `file:line: field `name`: message`). The same in every command.
 
 EXAMPLE:
     flexplant simulate examples/one_link/scene.toml --fidelity nonlinear --out one_link.csv
@@ -81,6 +91,8 @@ pub struct SimulateArgs {
     pub rho_inf: Option<f64>,
     /// Terms of the perturbation model (`--fidelity perturbation`).
     pub stiffening: Option<Stiffening>,
+    /// `--newton-tol R`: Newton rtol = R, atol = R/10 [m or rad] (nonlinear).
+    pub newton_tol: Option<f64>,
     pub overrides: Overrides,
     pub quiet: bool,
 }
@@ -101,6 +113,7 @@ pub struct UsageError(pub String);
 #[derive(Clone, Debug, PartialEq)]
 pub enum Command {
     Help,
+    Version,
     Simulate(SimulateArgs),
 }
 
@@ -112,6 +125,7 @@ pub fn parse(args: &[String]) -> Result<Command, UsageError> {
     };
     match cmd.as_str() {
         "-h" | "--help" | "help" => return Ok(Command::Help),
+        "-V" | "--version" => return Ok(Command::Version),
         "simulate" => {}
         other => {
             return err(format!(
@@ -123,6 +137,7 @@ pub fn parse(args: &[String]) -> Result<Command, UsageError> {
     let mut out = None;
     let mut fidelity = Fidelity::Nonlinear;
     let (mut t_end, mut step, mut rho_inf, mut stiffening) = (None, None, None, None);
+    let mut newton_tol = None;
     let mut overrides = Overrides::default();
     let mut quiet = false;
     let mut it = args[1..].iter();
@@ -163,6 +178,7 @@ pub fn parse(args: &[String]) -> Result<Command, UsageError> {
             }
             "--t-end" => t_end = Some(positive(flag, &value(flag)?)?),
             "--step" => step = Some(positive(flag, &value(flag)?)?),
+            "--newton-tol" => newton_tol = Some(positive(flag, &value(flag)?)?),
             "--rho-inf" => {
                 let v = number(flag, &value(flag)?)?;
                 if !(0.0..=1.0).contains(&v) {
@@ -210,6 +226,7 @@ pub fn parse(args: &[String]) -> Result<Command, UsageError> {
         step,
         rho_inf,
         stiffening,
+        newton_tol,
         overrides,
         quiet,
     }))
@@ -247,6 +264,10 @@ pub fn main(args: Vec<String>) -> i32 {
             print!("{HELP}");
             0
         }
+        Ok(Command::Version) => {
+            println!("flexplant {}", env!("CARGO_PKG_VERSION"));
+            0
+        }
         Ok(Command::Simulate(a)) => simulate(&a),
         Err(UsageError(m)) => {
             eprintln!("flexplant: {m}");
@@ -261,6 +282,10 @@ pub fn simulate(a: &SimulateArgs) -> i32 {
         eprintln!(
             "flexplant: --fidelity ami is not available in `simulate`: use the FMU (parameter fidelity = ami) or `flexplant chart`"
         );
+        return 2;
+    }
+    if a.newton_tol.is_some() && a.fidelity != Fidelity::Nonlinear {
+        eprintln!("flexplant: --newton-tol applies to --fidelity nonlinear only");
         return 2;
     }
     let scene = match Scene::load(&a.scene) {
@@ -303,6 +328,10 @@ pub fn simulate(a: &SimulateArgs) -> i32 {
         return 2;
     }
     let mut opts = RunOptions::from_scene(&ms);
+    if let Some(r) = a.newton_tol {
+        opts.newton.rtol = r;
+        opts.newton.atol = r / 10.0;
+    }
     opts.t_end = a.t_end.unwrap_or(opts.t_end);
     opts.step = a.step.unwrap_or(opts.step);
     opts.rho_inf = a.rho_inf.unwrap_or(opts.rho_inf);
@@ -316,13 +345,15 @@ pub fn simulate(a: &SimulateArgs) -> i32 {
     };
     if !a.quiet {
         eprintln!(
-            "flexplant: {} ({} DOFs, {} mass), t_end = {} s, step = {} s, rho_inf = {}",
+            "flexplant: {} ({} DOFs, {} mass), t_end = {} s, step = {} s, rho_inf = {}, Newton atol = {:e}, rtol = {:e}",
             ms.name,
             ms.mechanism.n_dofs(),
             mscene::mass_model_name(ms.mechanism.mass_model()),
             opts.t_end,
             opts.step,
-            opts.rho_inf
+            opts.rho_inf,
+            opts.newton.atol,
+            opts.newton.rtol
         );
     }
     let quiet = a.quiet;

@@ -1,7 +1,7 @@
 //! Small option parsing shared by the `linearize` and `bode` commands:
 //! `--flag value` or `--flag=value`, numbers and comma-separated lists.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use crate::engine::scene::{self as mscene, Overrides};
 use crate::perturbation::Stiffening;
@@ -132,14 +132,42 @@ impl SceneOptions {
     }
 }
 
+/// The scene errors of a command (exit code 2), found before it runs: the
+/// file loads, is a mechanism scene, its `[perturbation]`/`[fmu]` tables and
+/// its mechanism (with `overrides`) are valid, and `kp` has one gain per
+/// actuator. The message names file, line and field.
+pub fn check_scene(path: &Path, overrides: &Overrides, kp: Option<&[f64]>) -> Result<(), String> {
+    let scene = crate::scene::Scene::load(path).map_err(|e| e.to_string())?;
+    if scene.kind != crate::scene::PlantKind::Mechanism {
+        return Err(format!(
+            "{}: field `plant.kind`: this command needs kind = \"mechanism\"",
+            scene.path.display()
+        ));
+    }
+    let (ms, _) = crate::perturbation::cli::load(path, overrides)?;
+    let na = ms.mechanism.n_actuators();
+    match kp {
+        Some(k) if k.len() != na => Err(format!(
+            "--kp: {} gains given, the scene has {na} actuators",
+            k.len()
+        )),
+        _ => Ok(()),
+    }
+}
+
 /// The `main` of a command: `parse` gives Ok(None) for `--help` (print
-/// `help`, exit 0), a usage error exits 2, a failed `run` 1.
+/// `help`, exit 0); a usage error or an error of `check` (the scene, see
+/// [`check_scene`]) exits 2, a failed `run` 1.
 pub fn command_main<A>(
     parsed: Result<Option<A>, String>,
     help: &str,
+    check: fn(&A) -> Result<(), String>,
     run: fn(&A) -> Result<String, String>,
 ) -> i32 {
-    match parsed {
+    match parsed.and_then(|a| match a {
+        Some(a) => check(&a).map(|_| Some(a)),
+        None => Ok(None),
+    }) {
         Ok(None) => {
             print!("{help}");
             0

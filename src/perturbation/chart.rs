@@ -507,23 +507,65 @@ pub fn parse(args: &[String]) -> Result<ChartOptions, String> {
     Ok(o)
 }
 
+/// The text of `flexplant chart --help`.
+pub const CHART_HELP: &str = "\
+flexplant chart: speed versus accuracy of the AMI fidelity
+
+USAGE:
+    flexplant chart SCENE --out DIR [--t-end T] [--step H] [--max-modes N] [--kp K1,K2,...]
+
+Runs the FMU plant of the scene from rest with du = 0 (the open-loop feedforward
+response) in the nonlinear fidelity (the reference), the perturbation fidelity and
+the ami fidelity with 1..N modes by MDM, MAM and frozen-mode MAM; writes
+DIR/chart.csv (columns method, modes, err_vs_nonlinear_m, err_vs_perturbation_m,
+err_v_vs_nonlinear_m, err_v_vs_perturbation_m: max position and transverse error
+of the first output point [m]; cpu_s: CPU time of the stepping [s]) and
+DIR/chart.svg (PNG: python3 examples/chart.py DIR).
+
+OPTIONS:
+    --out DIR         directory for chart.csv and chart.svg (created)   [required]
+    --t-end T         end time [s] (default: the scene's [simulation] t_end)
+    --step H          communication step [s] (default: the scene's default
+                      experiment step, else 0.01 s)
+    --max-modes N     largest number of AMI modes, N >= 1 (default 12; capped at
+                      the number of modal DOFs)
+    --kp K1,K2,...    proportional gains [N m/rad], one per actuator, >= 0 (default:
+                      none; with Kp > 0 on every joint all DOFs are modal)
+    -h, --help        this text
+
+Exit codes: 0 success, 1 a run failed or the files could not be written,
+2 a usage or scene error.
+";
+
 /// Entry point for the binary: `Some(exit code)` for `chart …`, else `None`.
 pub fn main(args: &[String]) -> Option<i32> {
     if args.first().map(String::as_str) != Some("chart") {
         return None;
     }
-    Some(match parse(&args[1..]).and_then(|o| run(&o)) {
+    if args[1..].iter().any(|a| a == "--help" || a == "-h") {
+        print!("{CHART_HELP}");
+        return Some(0);
+    }
+    // usage and scene errors exit 2, a failed run 1
+    let checked = parse(&args[1..]).and_then(|o| {
+        let kp = (!o.kp.is_empty()).then_some(o.kp.as_slice());
+        crate::cli::opts::check_scene(&o.scene, &Default::default(), kp).map(|_| o)
+    });
+    let o = match checked {
+        Ok(o) => o,
+        Err(e) => {
+            eprintln!("flexplant: {e}");
+            return Some(2);
+        }
+    };
+    Some(match run(&o) {
         Ok(s) => {
             eprintln!("flexplant: {s}");
             0
         }
         Err(e) => {
             eprintln!("flexplant: {e}");
-            if e.starts_with("chart:") {
-                2
-            } else {
-                1
-            }
+            1
         }
     })
 }

@@ -460,13 +460,12 @@ pub fn modes_with(
     })
 }
 
-/// Options shared by the commands: `--elements N`, `--stiffening CASE`,
-/// `--fidelity F`, `--out FILE`, `--plot FILE`.
+/// Options of `modes`: `--elements N`, `--stiffening CASE`, `--kp K1,K2`,
+/// `--free`, `--out FILE`, `--plot FILE`.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Args {
     pub command: String,
     pub scene: std::path::PathBuf,
-    pub fidelity: Option<String>,
     pub stiffening: Option<Stiffening>,
     pub out: Option<std::path::PathBuf>,
     pub plot: Option<std::path::PathBuf>,
@@ -500,7 +499,6 @@ pub fn parse_args(args: &[String]) -> Result<Args, String> {
                 .ok_or_else(|| format!("{flag}: expected a value"))
         };
         match flag.as_str() {
-            "--fidelity" => a.fidelity = Some(value()?),
             "--stiffening" => {
                 let v = value()?;
                 a.stiffening = Some(Stiffening::from_name(&v).ok_or_else(|| {
@@ -609,9 +607,18 @@ pub fn main(args: &[String]) -> Option<i32> {
             _ => vec![a.clone()],
         })
         .collect();
-    let result = parse_args(&normalised).and_then(|a| {
-        run_command(&a).unwrap_or_else(|| Err(format!("unknown command `{}`", a.command)))
+    // usage and scene errors exit 2, a failed run 1
+    let checked = parse_args(&normalised).and_then(|a| {
+        crate::cli::opts::check_scene(&a.scene, &a.overrides, a.kp.as_deref()).map(|_| a)
     });
+    let a = match checked {
+        Ok(a) => a,
+        Err(e) => {
+            eprintln!("flexplant: {e}");
+            return Some(2);
+        }
+    };
+    let result = run_command(&a).unwrap_or_else(|| Err(format!("unknown command `{}`", a.command)));
     Some(match result {
         Ok(summary) => {
             eprintln!("flexplant: {summary}");
