@@ -462,9 +462,15 @@ impl PlantModel for MechanismModel {
             v.push(var(
                 format!("sigma[{}]", j + 1),
                 format!(
-                    "extra internal excitation (stress resultant) on flexible DOF {} ({})",
+                    "extra internal excitation (stress resultant) on flexible DOF {} ({}) [{}]{}",
                     j + 1,
-                    flex[j]
+                    flex[j],
+                    unit,
+                    if *unit == "N" {
+                        ": a beam's deformations (elongation, bending e2, e3 = l0 x end rotation) are lengths [m], so a bending sigma is the end moment / l0"
+                    } else {
+                        ": a flexible hinge's moment"
+                    }
                 ),
                 Input,
                 Continuous,
