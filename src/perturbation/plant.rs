@@ -467,9 +467,9 @@ impl PlantModel for MechanismModel {
                     flex[j],
                     unit,
                     if *unit == "N" {
-                        ": a beam's deformations (elongation, bending e2, e3 = l0 x end rotation) are lengths [m], so a bending sigma is the end moment / l0"
+                        ": conjugate to a length deformation [m]; a beam's bending deformations are l0 x end rotation, so a bending sigma is the end moment / l0"
                     } else {
-                        ": a flexible hinge's moment"
+                        ": a moment, conjugate to an angle deformation [rad]"
                     }
                 ),
                 Input,
