@@ -475,15 +475,14 @@ impl Instance {
         if kind_problem.is_some() {
             return kind_problem;
         }
-        if let Some(m) = out_of_range(v, x) {
-            return Some(m);
-        }
         if matches!(v.causality, Causality::Parameter | Causality::Input) {
             if let Err(m) = self.model.check_value(i, x) {
                 return Some(format!("{} = {x} refused: {m}", v.name));
             }
         }
-        None
+        // the declared min/max (after the plant's own check, whose message
+        // is more specific)
+        out_of_range(v, x)
     }
 
     /// Write `vrs` of type `want` from `value(k)`: all-or-nothing (every
