@@ -70,8 +70,14 @@ pub fn guid_and_xml(
         .map_err(|e| e.to_string())
 }
 
-/// Why `x` is outside the declared `min`/`max` of `v`, if it is.
+/// Why `x` is outside the declared `min`/`max` of `v`, if it is (allocates
+/// only then: fmi2SetReal of a good value allocates nothing).
 fn out_of_range(v: &Variable, x: f64) -> Option<String> {
+    let below = v.min.is_some_and(|lo| x < lo);
+    let above = v.max.is_some_and(|hi| x > hi);
+    if !(below || above) {
+        return None;
+    }
     let unit = v.unit.as_deref().map_or(String::new(), |u| format!(" {u}"));
     match (v.min, v.max) {
         (Some(lo), _) if x < lo => Some(format!(
