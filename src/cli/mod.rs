@@ -439,9 +439,13 @@ fn simulate_with_feedforward<W: Write>(
 ) -> i32 {
     let start = std::time::Instant::now();
     let quiet = a.quiet;
+    let settings = perturbation::Settings {
+        newton_rtol: opts.newton.rtol,
+        ..*settings
+    };
     let result = perturbation::cli::run_nonlinear_plant(
         ms,
-        settings,
+        &settings,
         opts.t_end,
         opts.step,
         opts.rho_inf,
@@ -459,10 +463,10 @@ fn simulate_with_feedforward<W: Write>(
     );
     let finished = csv.finish();
     match (result, finished) {
-        (Ok(steps), Ok(_)) => {
+        (Ok((steps, newton)), Ok(_)) => {
             if !quiet {
                 eprintln!(
-                    "flexplant: done in {:.2} s: {steps} steps, actuators driven by the feedforward u0(t); wrote {}",
+                    "flexplant: done in {:.2} s: {steps} steps, {newton} Newton iterations, actuators driven by the feedforward u0(t); wrote {}",
                     start.elapsed().as_secs_f64(),
                     a.out.display()
                 );

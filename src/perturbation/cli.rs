@@ -239,7 +239,7 @@ pub fn run_nonlinear_plant(
     rho_inf: f64,
     sink: &mut dyn FnMut(&[f64]) -> io::Result<()>,
     progress: &mut dyn FnMut(f64),
-) -> Result<usize, String> {
+) -> Result<(usize, usize), String> {
     use crate::plant::{NoLog, PlantInstance, PlantModel};
     let model = super::plant::MechanismModel::from_parts(ms.clone(), *settings)
         .map_err(|e| format!("nonlinear set-up failed: {e}"))?;
@@ -288,7 +288,7 @@ pub fn run_nonlinear_plant(
             progress(t);
         }
     }
-    Ok(n)
+    Ok((n, inst.newton_iterations().unwrap_or(0)))
 }
 
 /// Load a mechanism scene with overrides and its `[perturbation]` settings.

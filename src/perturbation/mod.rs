@@ -128,6 +128,9 @@ pub struct Settings {
     /// `[fmu] sigma_inputs`: whether the FMU has the `sigma[j]` inputs (extra
     /// stress resultants on the flexible DOFs); without them they are zero.
     pub sigma_inputs: bool,
+    /// Newton convergence of the nonlinear fidelity: |Δq_k| ≤ rtol/10 +
+    /// rtol·|q_k| [m or rad] (`flexplant simulate --newton-tol`).
+    pub newton_rtol: f64,
 }
 
 /// Default grid step [s] of the linearisation tables.
@@ -139,6 +142,7 @@ impl Default for Settings {
             grid: DEFAULT_GRID,
             stiffening: Stiffening::Full,
             sigma_inputs: false,
+            newton_rtol: 1e-9,
         }
     }
 }

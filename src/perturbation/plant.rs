@@ -773,6 +773,7 @@ impl MechanismModel {
         MechanismInstance {
             scene: self.scene.clone(),
             layout: self.layout,
+            newton_rtol: self.settings.newton_rtol,
             horizon: self.scene.simulation.t_end,
             core: None,
             tables: None,
@@ -964,6 +965,8 @@ impl Core {
 pub struct MechanismInstance {
     scene: Arc<MechanismScene>,
     layout: Layout,
+    /// Newton rtol of the nonlinear fidelity ([`Settings::newton_rtol`]).
+    newton_rtol: f64,
     /// End of the tables built at initialisation [s].
     horizon: f64,
     core: Option<Core>,
@@ -994,6 +997,15 @@ impl MechanismInstance {
     /// ([`crate::engine::output::z_columns`]).
     pub fn csv_row(&self, t: f64, has_z: &[bool], row: &mut Vec<f64>) {
         self.out.csv_row(t, has_z, row);
+    }
+
+    /// Newton iterations of the nonlinear fidelity so far (None for the
+    /// other fidelities).
+    pub fn newton_iterations(&self) -> Option<usize> {
+        match &self.core {
+            Some(Core::Nonlinear(b)) => Some(b.1.sim.stats().newton_iterations),
+            _ => None,
+        }
     }
 
     /// What the instance has stored along time: the grid points of its
@@ -1227,8 +1239,14 @@ impl MechanismInstance {
                     GenAlphaParams::from_rho_inf(key.config.rho_inf).map_err(|m| m.to_string())?;
                 // at rest in the initial configuration at t = 0, then at the
                 // nominal state of t0 (kinematics continued from t = 0)
-                let mut sim = Simulator::new(mech.clone(), params, NewtonOptions::default(), 0.0)
-                    .map_err(|e| e.to_string())?;
+                let r = self.newton_rtol;
+                let newton = NewtonOptions {
+                    rtol: r,
+                    atol: r / 10.0,
+                    ..NewtonOptions::default()
+                };
+                let mut sim =
+                    Simulator::new(mech.clone(), params, newton, 0.0).map_err(|e| e.to_string())?;
                 let n = mech.n_dofs();
                 let (mut q, mut qd, mut qdd) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
                 pert.lin.nominal.eval(t0, &mut q, &mut qd, &mut qdd);
