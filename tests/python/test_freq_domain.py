@@ -107,8 +107,10 @@ def test_bode_csv_equals_python_control_on_the_exported_matrices(export, tmp_pat
     npz = np.load(export / "two.npz")
     t = npz["t"]
     out = tmp_path / "bode"
+    # at the first and last exported grid times (the tables end two grid
+    # points after the motion has come to rest)
     flexplant("bode", SCENE, "--controller", EX / controller, "--out", out, "--no-plot",
-              "--omega-max", 3000)
+              "--omega-max", 3000, "--time", repr(float(t[0])), repr(float(t[-1])))
     for i in (0, len(t) - 1):
         tag = f"{t[i]:g}".replace(".", "p")
         rows = read_csv(out / f"bode_t{tag}.csv")
