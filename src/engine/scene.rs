@@ -719,21 +719,17 @@ impl Ctx<'_> {
     }
 
     /// A vector of finite numbers with as many components as the space has
-    /// (2 planar, 3 spatial).
+    /// (2 planar, 3 spatial), each of magnitude at most `max` (MAX_POSITION
+    /// for positions, MAX_MAGNITUDE for forces and accelerations).
     fn vector(
         &self,
         v: &Spanned<Vec<f64>>,
         field: &str,
+        max: f64,
         unit: &str,
     ) -> Result<[f64; 3], SceneError> {
         let d = self.space.dim();
         let x = v.get_ref();
-        // positions within MAX_POSITION, other vectors within MAX_MAGNITUDE
-        let max = if unit == "m" {
-            MAX_POSITION
-        } else {
-            MAX_MAGNITUDE
-        };
         if x.len() != d || x.iter().any(|c| !c.is_finite() || c.abs() > max) {
             let extra = if self.space == Space::Planar && x.len() == 3 {
                 " (3 components need `[model] space = \"spatial\"`)"
@@ -1239,7 +1235,7 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
 
     let mut b = MechanismBuilder::new();
     if let Some(g) = &spec.model.gravity {
-        b.gravity_3d(ctx.vector(g, "model.gravity", "m/s²")?);
+        b.gravity_3d(ctx.vector(g, "model.gravity", MAX_MAGNITUDE, "m/s²")?);
     }
     b.mass_model(overrides.mass.unwrap_or(spec.model.mass.into()));
 
@@ -1250,7 +1246,7 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
     for (i, n) in spec.nodes.iter().enumerate() {
         let path = format!("nodes[{i}]");
         let key = n.name.get_ref().clone();
-        let position = ctx.vector(&n.position, &format!("{path}.position"), "m")?;
+        let position = ctx.vector(&n.position, &format!("{path}.position"), MAX_POSITION, "m")?;
         let orientation = match space {
             Space::Planar => {
                 if let Some(l) = &n.lambda {
@@ -1659,7 +1655,7 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
         let path = format!("loads[{i}]");
         let n = ctx.node(&l.node, &format!("{path}.node"))?;
         let force = match &l.force {
-            Some(f) => ctx.vector(f, &format!("{path}.force"), "N")?,
+            Some(f) => ctx.vector(f, &format!("{path}.force"), MAX_MAGNITUDE, "N")?,
             None => [0.0; 3],
         };
         let moment = match (space, &l.moment) {
