@@ -2093,3 +2093,43 @@ fn cantilever_frequencies_with_cubic_mass_and_lumped_rotary_inertia_match_the_sp
         assert!((got / exact - 1.0).abs() < 1e-4, "{got} vs {exact}");
     }
 }
+
+#[test]
+fn hinge_initial_angle_offsets_e1_and_its_branch_but_not_the_derivatives() {
+    // e1 = e1_0 + rotation since the start: with e1_0 = 3.0 rad a further
+    // 0.5 rad about the axis gives 3.5 (not 3.5 − 2π, as the branch nearest
+    // 0 of the raw angle would), and the reference picks the branch as for
+    // a hinge without offset.
+    let mut rng = Lcg(54);
+    for _ in 0..4 {
+        let (h0, x0, a) = random_hinge(&mut rng);
+        let e10 = 3.0;
+        let h = h0.clone().with_initial_angle(e10);
+        let mut e = [0.0; 6];
+        h.deformations(&x0, &mut e);
+        assert!((e[0] - e10).abs() < 1e-14, "{e:?}");
+        for (phi, reference) in [(0.5, 3.4), (0.5 + 2.0 * PI, 3.4 + 2.0 * PI), (-7.0, -4.0)] {
+            let mut x = x0;
+            let lq = qmul(quat(a.map(|v| v * phi)), [x0[10], x0[11], x0[12], x0[13]]);
+            x[10..14].copy_from_slice(&lq);
+            let mut r = [0.0; 6];
+            r[0] = reference;
+            let mut e = [0.0; 6];
+            h.deformations_near(&x, &r, &mut e);
+            assert!(
+                (e[0] - (e10 + phi)).abs() < 1e-12,
+                "φ = {phi}: e1 = {}",
+                e[0]
+            );
+            let mut e_plain = [0.0; 6];
+            r[0] = reference - e10;
+            h0.deformations_near(&x, &r, &mut e_plain);
+            assert!((e[0] - e10 - e_plain[0]).abs() < 1e-12);
+            assert_eq!(&e[1..], &e_plain[1..]);
+            let xd = rng.vec3(1.0);
+            let mut v = [0.0; 14];
+            v[10..13].copy_from_slice(&xd);
+            assert_eq!(dd_times(&h, &x, &v), dd_times(&h0, &x, &v));
+        }
+    }
+}

@@ -157,6 +157,20 @@ fn keys_of_the_other_space_are_errors_naming_file_line_and_field() {
             "spatial-only",
         ),
         (
+            planar,
+            "motion = \"spinup\"",
+            "motion = \"spinup\"\ninitial_angle = 1.0",
+            "hinges[0].initial_angle",
+            "spatial-only",
+        ),
+        (
+            spatial,
+            "axis = [0.0, 0.0, 1.0]\n",
+            "axis = [0.0, 0.0, 1.0]\ninitial_angle = nan\n",
+            "hinges[0].initial_angle",
+            "finite",
+        ),
+        (
             spatial,
             "EIy = 1.4e4",
             "EI = 1.4e4\nEIy = 1.4e4",

@@ -803,6 +803,8 @@ pub enum ElementSpec {
         axis: [f64; 3],
         spring: f64,
         damping: f64,
+        /// e1 in the initial configuration [rad].
+        initial_angle: f64,
     },
 }
 
@@ -990,6 +992,7 @@ impl ElementKind {
                 axis,
                 spring,
                 damping,
+                initial_angle,
             } => {
                 let d = [0, 1, 2].map(|i| q.x0[i] - p.x0[i]);
                 let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
@@ -1001,7 +1004,8 @@ impl ElementKind {
                 }
                 ElementKind::SpatialHinge(
                     SpatialHinge::new(*axis, lam(p), lam(q), *spring, *damping)
-                        .map_err(spatial_error)?,
+                        .map_err(spatial_error)?
+                        .with_initial_angle(*initial_angle),
                 )
             }
             ElementSpec::PlanarBeam(_) | ElementSpec::PlanarHinge { .. } => {

@@ -526,6 +526,16 @@ impl MechanismBuilder {
         }
     }
 
+    /// The value [rad] of a spatial hinge's relative rotation e1 in the
+    /// initial configuration (default 0; ignored for other elements).
+    pub fn hinge_initial_angle(&mut self, hinge: ElementId, angle: f64) {
+        if let Some(e) = self.elements.get_mut(hinge.0) {
+            if let ElementSpec::SpatialHinge { initial_angle, .. } = &mut e.spec {
+                *initial_angle = angle;
+            }
+        }
+    }
+
     /// Point mass m [kg] and rotational inertia j [kg m²] (about the plane
     /// normal; planar nodes only) at a node.
     pub fn point_mass(&mut self, node: NodeId, m: f64, j: f64) {
@@ -583,6 +593,7 @@ impl MechanismBuilder {
                 axis,
                 spring: 0.0,
                 damping: 0.0,
+                initial_angle: 0.0,
             },
             &[p, q],
             classes,

@@ -85,6 +85,9 @@
 //! fixed = ["x", "y", "z", "rotation"]  # any of x, y, z, rotation (all four λ)
 //! [[hinges]]
 //! axis = [0.0, 0.0, 1.0]       # required: rotation axis (global, initial)
+//! initial_angle = 0.0          # [rad] e1 in the initial configuration, optional
+//!                              # (e1 is then the joint angle, not the rotation
+//!                              # since the start; a spring stays relaxed at 0)
 //! [[links]]                    # and [[beams]]
 //! EA = 2.8e7                   # [N]
 //! GJ = 1.1e4                   # torsion [N m²]
@@ -110,7 +113,7 @@
 //! A spatial scene with a planar-only key (`EI`, `rhoI`, `angle`, `fixed`
 //! `phi`, a scalar `J` or `moment`, 2-component vectors) and a planar scene
 //! with a spatial-only key (`GJ`, `EIy`, `EIz`, `rhoJ`, `rhoIy`, `rhoIz`,
-//! `orien`, `torsion_correction`, `torsion`, `lambda`, `axis`, 3-component
+//! `orien`, `torsion_correction`, `torsion`, `lambda`, `axis`, `initial_angle`, 3-component
 //! vectors) are errors naming file, line and field. The spatial form of a
 //! planar mechanism (spatial.md §7f) has orien = the in-plane normal of each
 //! link, hinge axes along z and spatial rhoIz = planar rhoI.
@@ -286,6 +289,8 @@ struct HingeSpec {
     damping: Option<Spanned<f64>>,
     /// Spatial: the rotation axis (global, initial configuration).
     axis: Option<Spanned<Vec<f64>>>,
+    /// Spatial: e1 in the initial configuration [rad].
+    initial_angle: Option<Spanned<f64>>,
 }
 
 #[derive(Deserialize, Clone, Copy, PartialEq, Eq, Default)]
@@ -1594,6 +1599,13 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
         }
         if k > 0.0 || c > 0.0 {
             b.hinge_spring(id, k, c);
+        }
+        if let Some(a) = &h.initial_angle {
+            if space == Space::Planar {
+                return Err(ctx.spatial_only(a.span(), &format!("{path}.initial_angle")));
+            }
+            let field = format!("{path}.initial_angle");
+            b.hinge_initial_angle(id, ctx.finite(&h.initial_angle, &field, 1e3, "rad")?);
         }
         if let Some(drive) = drive {
             joints.push(Joint {

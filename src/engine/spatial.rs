@@ -674,10 +674,13 @@ impl ElementModel for SpatialBeam {
 /// With μ = λp* ⊗ λq ⊗ μ0* (the relative rotation since the initial state,
 /// p body frame):
 /// ```text
-/// e1 = 2 atan2(μv·a_p, μ0) + 2πk      relative rotation about the axis [rad]
+/// e1 = e1_0 + 2 atan2(μv·a_p, μ0) + 2πk   rotation about the axis [rad]
 /// e2 = −c^p·a^q,  e3 = b^p·a^q         bending of the axis [-] (normally rigid)
 /// e4..e6 = x_q − x_p                   coincidence [m] (rigid)
 /// ```
+/// e1_0 is the value of e1 in the initial configuration ([`Self::with_initial_angle`],
+/// default 0): it lets e1 be the physical joint angle (e.g. the elevation of
+/// an arm that starts raised) instead of the rotation since the start.
 /// **Branch (multi-turn).** The raw 2·atan2 lies in (−2π, 2π] and a sign
 /// flip of λp or λq shifts it by 2π. The integer k is not element state: it
 /// is chosen at every evaluation so that |e1 − e_ref| ≤ π, where e_ref is
@@ -706,6 +709,8 @@ pub struct SpatialHinge {
     pub spring: f64,
     /// Viscous damping c [N m s/rad] on e1.
     pub damping: f64,
+    /// e1 in the initial configuration, e1_0 [rad].
+    pub initial_angle: f64,
 }
 
 impl SpatialHinge {
@@ -741,7 +746,15 @@ impl SpatialHinge {
             mu0: quat_mul(quat_conj(lp0), lq0),
             spring,
             damping,
+            initial_angle: 0.0,
         })
+    }
+
+    /// The same hinge with e1 = `angle` [rad] in the initial configuration
+    /// (the spring, if any, stays relaxed at e1 = 0).
+    pub fn with_initial_angle(mut self, angle: f64) -> Self {
+        self.initial_angle = angle;
+        self
     }
 
     /// The integer k that puts `raw` + 2πk within π of `reference` [rad].
@@ -758,8 +771,8 @@ impl SpatialHinge {
         );
         let s = mu[1] * self.a_p[0] + mu[2] * self.a_p[1] + mu[3] * self.a_p[2];
         let raw = s.atan2(mu[0]) * 2.0;
-        let k = Self::branch(raw.re(), reference);
-        e[0] = raw + 2.0 * PI * k as f64;
+        let k = Self::branch(raw.re(), reference - self.initial_angle);
+        e[0] = raw + (2.0 * PI * k as f64 + self.initial_angle);
         let aq = rotate(&lq, self.a_q);
         let bp = rotate(&lp, self.b_p);
         let cp = rotate(&lp, self.c_p);
