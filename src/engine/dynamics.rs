@@ -370,7 +370,8 @@ pub struct Directional {
     /// δλ (all deformations; δσ = −δλ).
     pub dlambda: Vec<f64>,
     /// With `split`: the geometric part −DD_f⁻ᵀ DD_f′ᵀ λ (w held fixed) and
-    /// the dynamic part DD_f⁻ᵀ (M δẍ)_f of δλ.
+    /// the dynamic part DD_f⁻ᵀ (M δẍ + δf_c)_f of δλ (f_c: the
+    /// configuration-dependent inertia forces; the two sum to δλ).
     pub dlambda_geometric: Vec<f64>,
     pub dlambda_dynamic: Vec<f64>,
     /// δR (n_dofs) and its elastic part δσ_el on the DOFs.
@@ -751,20 +752,18 @@ impl Directional {
         }
         // δλ = DD_f⁻ᵀ(δw − DD_f′ᵀ λ)
         if split {
-            self.dlambda_dynamic.copy_from_slice(&self.rhs);
+            // the dynamic part: δ of M ẍ and of the configuration-dependent
+            // inertia forces (rotary inertia on Euler nodes, cubic mass)
+            for i in 0..nf {
+                self.dlambda_dynamic[i] = self.rhs[i] + self.fc[i];
+            }
             kin.lu.solve_transpose(&mut self.dlambda_dynamic);
             for (g, &l) in self.dlambda_geometric.iter_mut().zip(&self.jl) {
                 *g = -l;
             }
             kin.lu.solve_transpose(&mut self.dlambda_geometric);
-            if config_mass {
-                self.dlambda.copy_from_slice(&self.fc);
-                kin.lu.solve_transpose(&mut self.dlambda);
-            } else {
-                self.dlambda.fill(0.0);
-            }
             for i in 0..self.dlambda.len() {
-                self.dlambda[i] += self.dlambda_geometric[i] + self.dlambda_dynamic[i];
+                self.dlambda[i] = self.dlambda_geometric[i] + self.dlambda_dynamic[i];
             }
         } else {
             for i in 0..self.dlambda.len() {
