@@ -493,3 +493,81 @@ fn spatial_fmu_has_z_outputs_that_stay_zero_and_planar_outputs_equal_the_planar_
         }
     }
 }
+
+#[test]
+fn spinup_with_hub_axis_and_beam_tilted_30_degrees_about_x_deflects_the_same_in_the_rotated_frame()
+{
+    // the whole scene rotated by R = Rx(30°): hub axis R z, section axis R y,
+    // every node's initial orientation λ = (cos 15°, sin 15°, 0, 0) (the
+    // nodes on the x axis keep their positions); no gravity, so the tilted
+    // history is R times the upright one
+    let (c, s) = (30f64.to_radians().cos(), 30f64.to_radians().sin());
+    let (ch, sh) = (15f64.to_radians().cos(), 15f64.to_radians().sin());
+    let path = root("tests/data/one_link_spatial.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let mut tilted = text
+        .replacen(
+            "axis = [0.0, 0.0, 1.0]",
+            &format!("axis = [0.0, {:?}, {c:?}]", -s),
+            1,
+        )
+        .replacen(
+            "orien = [0.0, 1.0, 0.0]",
+            &format!("orien = [0.0, {c:?}, {s:?}]"),
+            1,
+        );
+    for p in ["[0.0, 0.0, 0.0]\n", "[10.0, 0.0, 0.0]\n"] {
+        tilted = tilted.replace(
+            &format!("position = {p}"),
+            &format!("position = {p}lambda = [{ch:?}, {sh:?}, 0.0, 0.0]\n"),
+        );
+    }
+    assert_eq!(tilted.matches("lambda").count(), 3);
+    let load_text = |t: String| {
+        let sc = Scene::from_text(Path::new(&path), t).unwrap();
+        load(
+            &sc,
+            &Overrides {
+                elements: Some(4),
+                mass: None,
+            },
+        )
+        .unwrap()
+    };
+    // Newton converged to 1e-12 (the default 1e-9 leaves differences of
+    // that order between the two rounding paths: 7.7e-9 on tau)
+    let tight = |s: &MechanismScene| {
+        let mut o = RunOptions::from_scene(s);
+        o.t_end = 8.0;
+        o.newton.atol = 1e-13;
+        o.newton.rtol = 1e-12;
+        record_nonlinear(s, &o).expect("simulates").0
+    };
+    let (ru, rt) = (tight(&load_text(text)), tight(&load_text(tilted)));
+    let col = |r: &Record, n: &str| r.column(n).unwrap();
+    let (x, y, z) = (col(&rt, "tip.x"), col(&rt, "tip.y"), col(&rt, "tip.z"));
+    // Rᵀ p of the tilted tip against the upright tip
+    let back = [
+        x.clone(),
+        (0..x.len())
+            .map(|k| c * y[k] + s * z[k])
+            .collect::<Vec<_>>(),
+        (0..x.len())
+            .map(|k| -s * y[k] + c * z[k])
+            .collect::<Vec<_>>(),
+    ];
+    let v = col(&ru, "tip.v");
+    let vmax = v.iter().fold(0.0f64, |m, a| m.max(a.abs()));
+    assert!(vmax > 0.1, "the beam deflects: {vmax} m");
+    for (k, name) in ["tip.x", "tip.y", "tip.z"].iter().enumerate() {
+        // against the tip radius (10 m): z is 0 upright
+        let d = rel_diff(&back[k], &col(&ru, name), 10.0);
+        println!("Rᵀ {name}: relative difference {d:.2e}");
+        assert!(d <= 1e-9, "{name}: {d:e}");
+    }
+    for name in ["e[1]", "tau[1]", "tip.v"] {
+        let d = rel_diff(&col(&rt, name), &col(&ru, name), 1e-12);
+        println!("{name}: relative difference {d:.2e}");
+        assert!(d <= 1e-9, "{name}: {d:e}");
+    }
+}
