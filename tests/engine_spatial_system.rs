@@ -3,6 +3,8 @@
 //! mechanism (spatial.md §7f: orien = in-plane normal, hinge axis z, planar
 //! ρI = spatial ρIz), whose own validation is tests/engine_spinup_validation.
 
+mod fmi_support;
+
 use std::path::Path;
 use std::sync::Arc;
 
@@ -346,20 +348,26 @@ fn spatial_cantilever_frequencies_match_spec_table_and_analytic_values() {
     }
 }
 
+/// The scene text of `rel` (a spin-up scene) with its motion replaced by
+/// five full turns of the hub: 0 → 10π rad, quintic rest to rest over
+/// `duration` [s].
+fn five_turns_text(rel: &str, duration: f64) -> String {
+    let turns =
+        format!("kind = \"poly\"\ne0 = 0.0\ne1 = 31.41592653589793\nt0 = 0.0\nt1 = {duration:?}");
+    let text = std::fs::read_to_string(root(rel)).unwrap();
+    // the motion's parameters (kind … up to [[outputs]]) replaced
+    let a = text.find("kind = \"spinup\"").unwrap();
+    let b = text[a..].find("[[outputs]]").unwrap() + a;
+    format!("{}{turns}\n\n{}", &text[..a], &text[b..])
+}
+
 #[test]
 fn hub_driven_through_five_turns_keeps_e1_continuous_and_equal_to_planar() {
     // the hub angle runs 0 → 10π (quintic, 4 s): the hinge's e1 must follow
     // the multi-turn branch through ±π, 2π, … (spatial.md §5), equal the
     // prescribed motion and the planar engine's history
-    let turns = "kind = \"poly\"\ne0 = 0.0\ne1 = 31.41592653589793\nt0 = 0.0\nt1 = 4.0";
     let with_turns = |rel: &str| {
-        let path = root(rel);
-        let text = std::fs::read_to_string(&path).unwrap();
-        // the motion's parameters (kind … up to [[outputs]]) replaced
-        let a = text.find("kind = \"spinup\"").unwrap();
-        let b = text[a..].find("[[outputs]]").unwrap() + a;
-        let text = format!("{}{turns}\n\n{}", &text[..a], &text[b..]);
-        let s = Scene::from_text(Path::new(&path), text).unwrap();
+        let s = Scene::from_text(Path::new(&root(rel)), five_turns_text(rel, 4.0)).unwrap();
         load(
             &s,
             &Overrides {
@@ -569,5 +577,88 @@ fn spinup_with_hub_axis_and_beam_tilted_30_degrees_about_x_deflects_the_same_in_
         let d = rel_diff(&col(&rt, name), &col(&ru, name), 1e-12);
         println!("{name}: relative difference {d:.2e}");
         assert!(d <= 1e-9, "{name}: {d:e}");
+    }
+}
+
+#[test]
+fn hub_through_five_turns_in_the_fmu_is_continuous_and_a_mid_turn_state_restores_bit_exactly() {
+    // the five turns of the spatial spin-up beam over 20 s (within the
+    // perturbation model's validity; the 4 s of the engine test bend it by
+    // 0.5 rad per element) as an FMU driven through the C API
+    // (tests/fmi_support), in every fidelity: the tip turns continuously
+    // through ±π, 2π, … (per step by less than 0.3 rad, 10π in all); the
+    // state got at t = 11 s (hub at 5.93π, just before the Euler
+    // parameters' 4π-periodic raw hinge angle wraps at 6π), continued to
+    // 21 s, set back (fmi2SetFMUstate) and continued again gives the same
+    // outputs bit for bit, as does its serialised form in a new instance
+    use fmi_support::{api, scratch, Fmu, Unzipped, OK};
+    let text = five_turns_text("tests/data/one_link_spatial.toml", 20.0);
+    let text = text.replacen("t_end = 30.0", "t_end = 21.0", 1);
+    let u = Unzipped::write(&scratch("spatial-turns").join("one_link"), &text, &[]);
+    let (h, n, k_save) = (0.01, 2100, 1100);
+    let a = api();
+    for (name, fid) in [("nonlinear", 1), ("perturbation", 2), ("ami", 3)] {
+        let f = Fmu::started(&u, false, &[], &[("fidelity", fid)], Some(21.0));
+        let tip_of = |f: &Fmu| [f.real("tip.x"), f.real("tip.y"), f.real("tip.v")];
+        // (all outputs as bits, tip x, y, v [m]) after each step from k0
+        let run = |f: &Fmu, k0: usize| -> Vec<(Vec<u64>, [f64; 3])> {
+            (k0..n)
+                .map(|k| {
+                    assert_eq!(f.step(k as f64 * h, h), OK, "{name} step {k}: {}", f.last());
+                    (f.outputs(), tip_of(f))
+                })
+                .collect()
+        };
+        let mut tip = vec![tip_of(&f)];
+        for k in 0..k_save {
+            assert_eq!(f.step(k as f64 * h, h), OK, "{name} step {k}: {}", f.last());
+            tip.push(tip_of(&f));
+        }
+        let mut saved = std::ptr::null_mut();
+        assert_eq!(unsafe { (a.fmi2GetFMUstate)(f.c, &mut saved) }, OK);
+        let bytes = f.serialise();
+        let first = run(&f, k_save);
+        tip.extend(first.iter().map(|r| r.1));
+        assert_eq!(
+            unsafe { (a.fmi2SetFMUstate)(f.c, saved) },
+            OK,
+            "{}",
+            f.last()
+        );
+        let again = run(&f, k_save);
+        assert!(
+            again == first,
+            "{name}: outputs after fmi2SetFMUstate differ"
+        );
+        assert_eq!(unsafe { (a.fmi2FreeFMUstate)(f.c, &mut saved) }, OK);
+        let g = Fmu::started(&u, false, &[], &[("fidelity", fid)], Some(21.0));
+        assert_eq!(g.restore(&bytes), OK, "{}", g.last());
+        assert!(
+            run(&g, k_save) == first,
+            "{name}: deserialised state differs"
+        );
+        // the tip's turning angle, step by step
+        let mut total = 0.0;
+        for w in tip.windows(2) {
+            let ([x0, y0, v0], [x1, y1, v1]) = (w[0], w[1]);
+            let d = (x0 * y1 - y0 * x1).atan2(x0 * x1 + y0 * y1);
+            // (backwards only by the tip's vibration: it lags the hub's
+            // start by non-minimum-phase bending, and rings after the stop)
+            assert!(
+                (-1e-3..0.3).contains(&d),
+                "{name}: the tip turns by {d} rad"
+            );
+            assert!((v1 - v0).abs() < 0.05, "{name}: v jumps {v0} -> {v1}");
+            total += d;
+        }
+        let v_end = tip.last().unwrap()[2];
+        println!(
+            "{name}: tip turned {:.6}π rad in all, v at 21 s {v_end:.3e} m",
+            total / std::f64::consts::PI
+        );
+        assert!(
+            (total - 10.0 * std::f64::consts::PI).abs() < 0.05,
+            "{name}: {total}"
+        );
     }
 }
