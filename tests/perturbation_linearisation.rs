@@ -15,9 +15,13 @@ use linearisation_support::{
 };
 
 fn spinup() -> MechanismScene {
+    spinup_with(Overrides::default())
+}
+
+fn spinup_with(o: Overrides) -> MechanismScene {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/one_link/scene.toml");
     let sc = Scene::load(&path).unwrap();
-    flexplant::engine::scene::load(&sc, &Overrides::default()).unwrap()
+    flexplant::engine::scene::load(&sc, &o).unwrap()
 }
 
 /// An actuated flexible arm under gravity (controlled motion, slide 6 case 3).
@@ -85,6 +89,21 @@ fn linearised_matrices_match_finite_differences_of_the_nonlinear_residual() {
             assert_linearisation_matches_finite_differences(lin, p);
         });
     }
+}
+
+/// With the cubic mass model the beam's inertia forces depend on the
+/// configuration beyond M ẍ (the centre line bends with ε2, ε3): their
+/// derivative belongs to N0, so the split Kεε + G0 + N0 still equals the
+/// finite-difference stiffness (and the dual tangent's K).
+#[test]
+fn linearised_matrices_with_cubic_mass_match_finite_differences_and_split_into_kee_g0_n0() {
+    let scene = spinup_with(Overrides {
+        elements: None,
+        mass: Some(flexplant::engine::model::MassModel::Cubic),
+    });
+    at_times(&scene, &[3.0, 7.0, 12.0], 0.05, |lin, p| {
+        assert_linearisation_matches_finite_differences(lin, p);
+    });
 }
 
 /// G0 = DFᵀ[Σ σ0ᵢ D²Dᵢ]DF is linear in σ0: a central difference in the
