@@ -71,6 +71,7 @@ fn free_beam() -> FreeBeam {
             axis: [0.0, 0.0, 1.0],
             spring: 0.0,
             damping: 0.0,
+            initial_angle: 0.0,
         },
         &[ground, nodes[N / 2]],
         classes,
