@@ -31,6 +31,9 @@ const N: usize = 4;
 const LENGTH: f64 = 1.0;
 const SPIN: f64 = 2.0 * std::f64::consts::PI;
 
+/// ρIz > ρIy: the spin axis z is the axis of the largest moment of inertia
+/// (about the intermediate one, ρIy > ρIz, the spin is unstable and the beam
+/// tumbles within 5 s, beyond the free joint's tilt coordinates).
 fn props() -> SpatialBeamProps {
     SpatialBeamProps {
         ea: 1e7,
