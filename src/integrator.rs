@@ -94,6 +94,30 @@ pub trait SecondOrderSystem {
     fn time_invariant(&self) -> bool {
         false
     }
+
+    /// M(t), C(t), K(t) and f(t) in new vectors (set-up code; allocates).
+    fn dense_at(&self, t: f64) -> DenseSystem {
+        let n = self.dofs();
+        let mut d = DenseSystem {
+            m: vec![0.0; n * n],
+            c: vec![0.0; n * n],
+            k: vec![0.0; n * n],
+            f: vec![0.0; n],
+        };
+        self.matrices(t, &mut d.m, &mut d.c, &mut d.k);
+        self.force(t, &mut d.f);
+        d
+    }
+}
+
+/// A [`SecondOrderSystem`] at one time ([`SecondOrderSystem::dense_at`]):
+/// row-major n×n M, C, K and the load f.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DenseSystem {
+    pub m: Vec<f64>,
+    pub c: Vec<f64>,
+    pub k: Vec<f64>,
+    pub f: Vec<f64>,
 }
 
 /// The dynamic state of a generalised-α integration: everything needed to

@@ -12,7 +12,9 @@ use super::mam::MamOperator;
 use super::modal::ModalTrack;
 use super::reduced::{ReducedModel, ReducedSystem};
 use super::{AmiConfig, AmiTables, Correction};
-use crate::integrator::{lu_factor, lu_solve, GenAlpha, GenAlphaState, StepFailure};
+use crate::integrator::{
+    lu_factor, lu_solve, GenAlpha, GenAlphaState, SecondOrderSystem, StepFailure,
+};
 use crate::ltv::LtvInstance;
 use crate::plant::StepError;
 
@@ -203,6 +205,36 @@ impl AmiIntegrator {
         lu_solve(&self.lu_r, r, &self.piv_r, &mut self.rhs[..r]);
         self.state.qd.copy_from_slice(&self.rhs[..r]);
         self.state.t = t0;
+        self.accelerate_start(t0)
+    }
+
+    /// Start at rest in the static equilibrium of the reduced model at `t0`
+    /// ([`crate::perturbation::statics`]): K̂(t0) z0 = σ̂(t0) with the
+    /// input u = 0 (its neutral coordinates held at 0), ż0 = 0, then the
+    /// consistent z̈0 for the held input `u` (0 for u = 0). Allocates
+    /// (set-up only).
+    pub fn initialize_static(&mut self, t0: f64, u: &[f64]) -> Result<(), String> {
+        self.read_inputs(u)?;
+        self.stepper.reset_cache();
+        let r = self.model.r;
+        let zero_u = vec![0.0; self.u.len()];
+        let sys = ReducedSystem {
+            tables: &self.tables,
+            model: &self.model,
+            u: &zero_u,
+            buf: &self.buf,
+        };
+        let d = sys.dense_at(t0);
+        let z = crate::engine::statics::linear_static(&d.k, r, &d.f)
+            .map_err(|e| format!("AMI static start at t = {t0} s: {e}"))?;
+        self.state = GenAlphaState::zeros(r);
+        self.state.q.copy_from_slice(&z);
+        self.state.t = t0;
+        self.accelerate_start(t0)
+    }
+
+    /// The consistent z̈ at t0 of the state set by an initialisation.
+    fn accelerate_start(&mut self, t0: f64) -> Result<(), String> {
         let sys = ReducedSystem {
             tables: &self.tables,
             model: &self.model,

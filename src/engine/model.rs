@@ -1162,6 +1162,10 @@ impl Mechanism {
     pub fn gravity(&self) -> [f64; 3] {
         self.gravity
     }
+    /// Whether the mechanism carries gravity or constant nodal loads.
+    pub fn has_loads(&self) -> bool {
+        self.gravity.iter().chain(&self.force).any(|&v| v != 0.0)
+    }
     /// Initial global coordinates.
     pub fn initial_coords(&self) -> &[f64] {
         &self.x0

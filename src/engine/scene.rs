@@ -68,6 +68,9 @@
 //! t_end = 30.0                 # [s], default 10
 //! step = 0.01                  # [s], default 0.01
 //! rho_inf = 0.9                # generalised-α spectral radius, default 0.9
+//! start = "static"             # or "undeformed": initial state when the nominal
+//!                              #   motion starts at rest under gravity or loads
+//!                              #   (default static equilibrium with u = u0(t0))
 //! ```
 //!
 //! Spatial scenes (`[model] space = "spatial"`; the default `"planar"` is the
@@ -568,6 +571,8 @@ struct SimulationSpec {
     step: Spanned<f64>,
     #[serde(default = "default_rho_inf")]
     rho_inf: Spanned<f64>,
+    #[serde(default)]
+    start: Option<Spanned<String>>,
 }
 
 fn default_t_end() -> Spanned<f64> {
@@ -586,6 +591,7 @@ impl Default for SimulationSpec {
             t_end: default_t_end(),
             step: default_step(),
             rho_inf: default_rho_inf(),
+            start: None,
         }
     }
 }
@@ -599,6 +605,23 @@ pub struct Simulation {
     pub step: f64,
     /// Generalised-α spectral radius at infinite frequency ρ∞ ∈ [0, 1].
     pub rho_inf: f64,
+    /// The initial state when the nominal motion starts at rest.
+    pub start: Start,
+}
+
+/// `[simulation] start`: the initial state of every fidelity when the
+/// nominal motion is at rest at the start time t0 (ė0 = ë0 = 0) and the
+/// mechanism carries gravity or constant loads
+/// ([`crate::perturbation::statics`]); otherwise the start is always the
+/// undeformed nominal configuration.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Start {
+    /// Static equilibrium under the loads with the actuators at u0(t0)
+    /// (default).
+    #[default]
+    Static,
+    /// The undeformed nominal configuration q0(t0) at rest.
+    Undeformed,
 }
 
 /// How a joint hinge is driven.
@@ -1715,6 +1738,20 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
         t_end: ctx.number(&sim.t_end, "simulation.t_end", true, "s")?,
         step: ctx.number(&sim.step, "simulation.step", true, "s")?,
         rho_inf: ctx.number(&sim.rho_inf, "simulation.rho_inf", false, "")?,
+        start: match &sim.start {
+            None => Start::Static,
+            Some(s) => match s.get_ref().as_str() {
+                "static" => Start::Static,
+                "undeformed" => Start::Undeformed,
+                other => {
+                    return Err(ctx.err(
+                        s.span(),
+                        "simulation.start",
+                        format!("`{other}` (expected \"static\" or \"undeformed\")"),
+                    ))
+                }
+            },
+        },
     };
     if simulation.rho_inf > 1.0 {
         return Err(ctx.err(

@@ -1,6 +1,10 @@
 //! Statics: Newton on R(q, 0, 0, t) = 0 with the stiffness tangent
 //! K = ∂R/∂q, stepping the constant loads (and gravity) from 0 to 1 in equal
-//! increments (halving an increment whose Newton solve fails).
+//! increments (halving an increment whose Newton solve fails)
+//! ([`solve_static`]); the static start of a plant from a given
+//! configuration with DOF springs and neutral DOFs held
+//! ([`nonlinear_static`], [`linear_static`]; contract in
+//! [`crate::perturbation::statics`]).
 
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]
@@ -137,4 +141,129 @@ pub fn solve_static(
         stresses,
         iterations: total,
     })
+}
+
+/// Relative size below which a stiffness row and column count as zero
+/// (a neutral DOF).
+pub const NEUTRAL_RATIO: f64 = 1e-10;
+
+/// The neutral DOFs of the n×n stiffness `k` (row-major): column below
+/// [`NEUTRAL_RATIO`] · max |K| (K x does not depend on x_k: x_k is held at
+/// 0 and its equation dropped; for a symmetric K the row vanishes too, and
+/// a reduced model with basis rates, e.g. the AMI's K̂ = TᵀK0T + TᵀC0Ṫ +
+/// TᵀM0T̈ with a constant column of T, keeps only a small residual there).
+pub fn neutral_dofs(k: &[f64], n: usize) -> Vec<bool> {
+    let scale = k.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    (0..n)
+        .map(|i| (0..n).all(|j| k[j * n + i].abs() <= NEUTRAL_RATIO * scale))
+        .collect()
+}
+
+/// Solve K x = f in place (`f` becomes x) with the `held` DOFs at x = 0
+/// (their rows and columns replaced by the identity). Error: singular.
+pub fn solve_held(k: &[f64], n: usize, held: &[bool], f: &mut [f64]) -> Result<(), String> {
+    let mut a = k.to_vec();
+    for i in 0..n {
+        if held[i] {
+            for j in 0..n {
+                a[i * n + j] = 0.0;
+                a[j * n + i] = 0.0;
+            }
+            a[i * n + i] = 1.0;
+            f[i] = 0.0;
+        }
+    }
+    let mut lu = Lu::new(n);
+    lu.factor(&a)
+        .map_err(|_| "singular static stiffness (a DOF without stiffness that is not neutral: unrestrained or buckled)".to_string())?;
+    lu.solve(f);
+    if f.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err("non-finite static deflection".to_string())
+    }
+}
+
+/// The linear static deflection: K δq = f with the neutral DOFs of K held
+/// (δq_k = 0). Returns δq. Error: singular K.
+pub fn linear_static(k: &[f64], n: usize, f: &[f64]) -> Result<Vec<f64>, String> {
+    let held = neutral_dofs(k, n);
+    let mut x = f.to_vec();
+    solve_held(k, n, &held, &mut x)?;
+    Ok(x)
+}
+
+/// The nonlinear static equilibrium at t [s] with actuator inputs `u`
+/// [N m] and DOF springs k_i (q_i − r_i) (`spring_k` [N m/rad or N/m],
+/// `spring_ref`): Newton on R(q, 0, 0, t; u) + k (q − r) = 0 from `q`
+/// (in/out), the kinematics started from the nodal coordinates `x_seed`;
+/// the neutral DOFs of the tangent at the start are held at their start
+/// values. Converged when max |Δq_k| / (1 + |q_k|) ≤ 1e-14, or accepted at
+/// the round-off floor (≤ 1e-10 after 30 iterations). Returns the iterations.
+pub fn nonlinear_static(
+    mech: &Mechanism,
+    t: f64,
+    u: &[f64],
+    spring_k: &[f64],
+    spring_ref: &[f64],
+    q: &mut [f64],
+    x_seed: &[f64],
+) -> Result<usize, String> {
+    let n = mech.n_dofs();
+    let mut ev = Evaluator::<f64>::new(mech);
+    let mut tw = TangentWork::new(mech);
+    let mut tan = Tangent::new(n);
+    let zero = vec![0.0; n];
+    let mut r = vec![0.0; n];
+    let mut held: Option<Vec<bool>> = None;
+    ev.kin.x.copy_from_slice(x_seed);
+    let inp = Inputs {
+        t,
+        u,
+        load_scale: 1.0,
+    };
+    let mut last = f64::INFINITY;
+    for it in 1..=30 {
+        ev.residual(mech, q, &zero, &zero, inp, &mut r)
+            .map_err(|e| format!("static start at t = {t} s: kinematics: {e}"))?;
+        tangent_parts(
+            mech,
+            &ev,
+            &mut tw,
+            q,
+            &zero,
+            &zero,
+            inp,
+            [true, false, false],
+            &mut tan,
+        )
+        .map_err(|e| format!("static start at t = {t} s: kinematics: {e}"))?;
+        for i in 0..n {
+            r[i] = -(r[i] + spring_k[i] * (q[i] - spring_ref[i]));
+            tan.k[i * n + i] += spring_k[i];
+        }
+        let h = held.get_or_insert_with(|| neutral_dofs(&tan.k, n));
+        solve_held(&tan.k, n, h, &mut r).map_err(|e| format!("static start at t = {t} s: {e}"))?;
+        let mut err = 0.0f64;
+        for i in 0..n {
+            q[i] += r[i];
+            err = err.max(r[i].abs() / (1.0 + q[i].abs()));
+        }
+        if !err.is_finite() {
+            return Err(format!(
+                "static start at t = {t} s: the Newton iteration diverged"
+            ));
+        }
+        if err <= 1e-14 || (err <= 1e-10 && err >= last) {
+            return Ok(it);
+        }
+        last = err;
+    }
+    if last <= 1e-10 {
+        Ok(30)
+    } else {
+        Err(format!(
+            "static start at t = {t} s: no convergence in 30 Newton iterations (last relative correction {last:e})"
+        ))
+    }
 }

@@ -554,9 +554,17 @@ impl AmiCore {
         self.u[na..].copy_from_slice(sigma);
     }
 
-    /// Start from δq = δq̇ = 0 at t0 with the held inputs.
+    /// Start at t0 with the held inputs: at rest from δq = 0, or, where the
+    /// static start applies ([`super::statics`]), from the static
+    /// equilibrium of the reduced model
+    /// ([`AmiIntegrator::initialize_static`]; δq its reconstruction).
     pub fn reset(&mut self, t0: f64) -> Result<(), String> {
-        self.integ.initialize(t0, &self.u)?;
+        let p = &self.pert;
+        if super::statics::applies(p.lin.start, &p.lin.mech, &p.lin.nominal, t0) {
+            self.integ.initialize_static(t0, &self.u)?;
+        } else {
+            self.integ.initialize(t0, &self.u)?;
+        }
         self.pert.reset(t0).map_err(|e| e.0)?;
         self.sync()
     }

@@ -34,7 +34,7 @@ use crate::engine::dynamics::{Directional, Evaluator, Inputs};
 use crate::engine::element::ElementModel;
 use crate::engine::model::{DefKind, DofKind, Mechanism};
 use crate::engine::output::OutputGeometry;
-use crate::engine::scene::{JointDrive, MechanismScene};
+use crate::engine::scene::{JointDrive, MechanismScene, Start};
 use crate::engine::trajectory::Trajectory;
 
 use super::rigid::RigidTree;
@@ -323,6 +323,8 @@ pub struct Linearizer {
     presc: Vec<[f64; 3]>,
     /// See [`Linearizer::start_coords`].
     start_x: Vec<f64>,
+    /// The scene's `[simulation] start` ([`super::statics`]).
+    pub start: Start,
 }
 
 /// Longest step [s] over which the kinematics of the previous point are
@@ -519,6 +521,7 @@ impl Linearizer {
             tree_work: vec![[0.0; 5]; tree.as_ref().map_or(0, |t| t.bodies.len())],
             presc: vec![[0.0; 3]; np],
             start_x: mech.initial_coords().to_vec(),
+            start: scene.simulation.start,
             tree,
             mech,
             rigid,

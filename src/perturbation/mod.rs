@@ -30,6 +30,7 @@ pub mod modes;
 pub mod plant;
 pub mod rigid;
 pub mod solver;
+pub mod statics;
 
 pub use linearize::{rigidify, LinearPoint, Linearizer, PerturbationError, Tables};
 

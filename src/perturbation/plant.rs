@@ -983,6 +983,9 @@ pub struct MechanismInstance {
     out: Outputs,
 }
 
+/// A state of a plant core: time [s], q, q̇, q̈ ([`MechanismInstance::core_state`]).
+pub type CoreState<'a> = (f64, &'a [f64], &'a [f64], &'a [f64]);
+
 /// Leading tag of a saved mechanism state (format version 1).
 const STATE_TAG: f64 = 1.0e6 + 4.0;
 
@@ -1001,6 +1004,24 @@ impl MechanismInstance {
 
     /// Newton iterations of the nonlinear fidelity so far (None for the
     /// other fidelities).
+    /// The current state of the core (diagnostics, tests): time [s] and
+    /// q, q̇, q̈ of the nonlinear fidelity (absolute), δq, δq̇, δq̈ of the
+    /// others (the AMI's reconstructed by its mode correction); None before
+    /// initialisation.
+    pub fn core_state(&self) -> Option<CoreState<'_>> {
+        Some(match self.core.as_ref()? {
+            Core::Nonlinear(b) => {
+                let s = b.1.sim.state();
+                (s.t, &s.q[..], &s.qd[..], &s.qdd[..])
+            }
+            Core::Perturbation(p) => (p.state.t, &p.state.q[..], &p.state.qd[..], &p.state.qdd[..]),
+            Core::Ami(a) => {
+                let s = &a.pert.state;
+                (s.t, &s.q[..], &s.qd[..], &s.qdd[..])
+            }
+        })
+    }
+
     pub fn newton_iterations(&self) -> Option<usize> {
         match &self.core {
             Some(Core::Nonlinear(b)) => Some(b.1.sim.stats().newton_iterations),
@@ -1440,6 +1461,58 @@ fn sample_nonlinear(p: &Perturbation, nl: &mut Nonlinear, u0: &[f64], out: &mut 
     }
 }
 
+/// The nonlinear fidelity's start q at t0 (at rest): the nominal q0(t0),
+/// or, where the static start applies ([`super::statics`]), the static
+/// equilibrium from it with u = u0(t0) (exact rigid inverse dynamics) and
+/// the Kp springs (gains `kp` per actuator [N m/rad]) towards e0(t0).
+/// Allocates (set-up only).
+fn nonlinear_start(
+    p: &Perturbation,
+    nd: &mut CachedNominal,
+    kp: &[f64],
+    t0: f64,
+) -> Result<Vec<f64>, String> {
+    let n = p.tab.n;
+    let (mut q, mut qd, mut qdd) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    p.lin.nominal.eval(t0, &mut q, &mut qd, &mut qdd);
+    if super::statics::applies(p.lin.start, &p.lin.mech, &p.lin.nominal, t0) {
+        nd.eval(t0, &p.lin.nominal)?;
+        let u0 = nd.u0().to_vec();
+        let mut k = vec![0.0; n];
+        for j in &p.lin.nominal.joints {
+            if let JointRole::Actuated { actuator, dof } = j.role {
+                k[dof] = kp[actuator];
+            }
+        }
+        let reference = q.clone();
+        crate::engine::statics::nonlinear_static(
+            &p.lin.mech,
+            t0,
+            &u0,
+            &k,
+            &reference,
+            &mut q,
+            p.lin.start_coords(),
+        )?;
+    }
+    Ok(q)
+}
+
+/// The log line of the start state at t0 ([`super::statics`]).
+fn start_note(p: &Perturbation, t0: f64) -> String {
+    use crate::engine::scene::Start;
+    let l = &p.lin;
+    if super::statics::applies(l.start, &l.mech, &l.nominal, t0) {
+        format!(
+            "start at t0 = {t0} s: at rest in static equilibrium under the loads with u = u0(t0)"
+        )
+    } else if l.start == Start::Static && l.mech.has_loads() {
+        format!("start at t0 = {t0} s: the nominal motion is not at rest, so the start is the undeformed nominal state (not the static equilibrium)")
+    } else {
+        format!("start at t0 = {t0} s: the undeformed nominal state")
+    }
+}
+
 /// One nonlinear step of h with step halving (depth ≤ 6).
 fn advance(sim: &mut Simulator, h: f64, depth: u32) -> Result<(), SimError> {
     match sim.step(h) {
@@ -1490,16 +1563,27 @@ impl PlantInstance for MechanismInstance {
                     .nominal
                     .as_mut()
                     .ok_or_else(|| PlantError::new("internal: no nominal dynamics"))?;
+                let kp = &self
+                    .key
+                    .as_ref()
+                    .ok_or_else(|| PlantError::new("internal: no key after the build"))?
+                    .config
+                    .kp;
+                let q = nonlinear_start(p, nd, kp, t0).map_err(PlantError::new)?;
                 nl.hold(p, nd, du, sg, t0).map_err(PlantError::new)?;
-                let n = p.tab.n;
-                let (mut q, mut qd, mut qdd) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-                p.lin.nominal.eval(t0, &mut q, &mut qd, &mut qdd);
+                let qd = vec![0.0; q.len()];
                 nl.sim.seed_coordinates(p.lin.start_coords());
                 nl.sim
                     .set_state(t0, &q, &qd)
                     .map_err(|e| PlantError::new(e.to_string()))?;
             }
             None => return Err(PlantError::new("internal: no plant core after the build")),
+        }
+        if let Some(why) = self.core.as_ref().map(|c| start_note(c.pert(), t0)) {
+            self.pending_log = Some(match self.pending_log.take() {
+                Some(l) => format!("{l}; {why}"),
+                None => why,
+            });
         }
         self.write_outputs(values);
         Ok(())

@@ -24,7 +24,7 @@
 use std::sync::Arc;
 
 use crate::engine::model::DofKind;
-use crate::integrator::{GenAlpha, GenAlphaParams, GenAlphaState, SecondOrderSystem};
+use crate::integrator::{DenseSystem, GenAlpha, GenAlphaParams, GenAlphaState, SecondOrderSystem};
 
 use super::linearize::{validity_bounds, JointRole, Linearizer, PerturbationError, Tables};
 use super::modes::{active_dofs, ModeTable};
@@ -313,12 +313,37 @@ impl Perturbation {
         (&mut self.stepper, &mut self.state, sys)
     }
 
-    /// δq = δq̇ = 0 at t0, consistent accelerations (for the quasi-static
-    /// variants: q̈ = 0 on flexible DOFs and M0ee q̈e = f_e − K_e δq on the
-    /// joints).
+    /// The static deflection at t0 if the static start applies there
+    /// ([`super::statics`]): K(t0) δq_s = σεm0(t0) (if `internalExcitation`)
+    /// with this variant's stiffness, K = Kεε + N0·[dynamic] +
+    /// G0·[geometric] + diag(Kp), δu = σ_in = 0, the neutral DOFs held at 0;
+    /// None if it does not apply. Allocates (set-up only).
+    pub fn static_deflection(&mut self, t0: f64) -> Result<Option<Vec<f64>>, PerturbationError> {
+        if !super::statics::applies(self.lin.start, &self.lin.mech, &self.lin.nominal, t0) {
+            return Ok(None);
+        }
+        let n = self.tab.n;
+        let input = self.input.clone();
+        let mut d = self.parts().2.dense_at(t0);
+        // the load without the held inputs
+        for (f, i) in d.f.iter_mut().zip(&input) {
+            *f -= i;
+        }
+        crate::engine::statics::linear_static(&d.k, n, &d.f)
+            .map(Some)
+            .map_err(|e| PerturbationError(format!("static start at t = {t0} s: {e}")))
+    }
+
+    /// δq̇ = 0 and δq = 0 at t0 (the static deflection of
+    /// [`Perturbation::static_deflection`] where the static start applies),
+    /// consistent accelerations (for the quasi-static variants: q̈ = 0 on
+    /// flexible DOFs and M0ee q̈e = f_e − K_e δq on the joints).
     pub fn reset(&mut self, t0: f64) -> Result<(), PerturbationError> {
         self.state = GenAlphaState::zeros(self.tab.n);
         self.state.t = t0;
+        if let Some(dq) = self.static_deflection(t0)? {
+            self.state.q.copy_from_slice(&dq);
+        }
         self.stepper.reset_cache();
         let (stepper, state, sys) = self.parts();
         if sys.terms.flexible_dynamics {
@@ -331,18 +356,11 @@ impl Perturbation {
             let joints: Vec<usize> = (0..n).filter(|&k| !sys.flexible[k]).collect();
             let nj = joints.len();
             if nj > 0 {
-                let (mut m, mut c, mut k, mut f) = (
-                    vec![0.0; n * n],
-                    vec![0.0; n * n],
-                    vec![0.0; n * n],
-                    vec![0.0; n],
-                );
-                sys.matrices(t0, &mut m, &mut c, &mut k);
-                sys.force(t0, &mut f);
+                let DenseSystem { m, k, f, .. } = sys.dense_at(t0);
                 let mut a = vec![0.0; nj * nj];
                 let mut b = vec![0.0; nj];
                 for (r, &i) in joints.iter().enumerate() {
-                    b[r] = f[i];
+                    b[r] = f[i] - (0..n).map(|j| k[i * n + j] * state.q[j]).sum::<f64>();
                     for (s, &j) in joints.iter().enumerate() {
                         a[r * nj + s] = m[i * n + j];
                     }

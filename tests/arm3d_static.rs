@@ -1,0 +1,254 @@
+//! Static start of the spatial arm (issue 10, `[simulation] start =
+//! "static"`, the default): the arm starts at rest in static equilibrium
+//! under gravity with the actuators at u0(0) in every fidelity of the
+//! mechanism FMU. Claims:
+//! - nonlinear: the accelerations at t = 0 are zero to round-off (against
+//!   those of the undeformed start) and, with the nominal motion held (it
+//!   starts at 1 s), the state stays put for 0.1 s;
+//! - perturbation: its static δq is the first-order solution of the same
+//!   problem: the tip deflection agrees with the nonlinear one to a few %
+//!   and the nonlinear static residual at q0 + δq is second order (O(g δq²):
+//!   relative to R(q0) it falls by 4 when gravity is halved);
+//! - AMI: starts at rest (z̈ = 0) with the reconstructed deflection;
+//! - a late start t0 > 0 at rest is the same static start;
+//! - `start = "undeformed"` keeps the undeformed start.
+
+use flexplant::engine::dynamics::{Evaluator, Inputs};
+use flexplant::engine::scene::{load, Overrides};
+use flexplant::perturbation::linearize::NominalMotion;
+use flexplant::perturbation::plant::{MechanismInstance, MechanismModel};
+use flexplant::plant::{NoLog, PlantInstance, PlantModel};
+use flexplant::scene::Scene;
+
+fn scene(variant: &str, edit: &dyn Fn(String) -> String) -> Scene {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("examples/arm3d")
+        .join(variant);
+    let mut s = Scene::load(&path).expect("scene");
+    s.text = edit(s.text);
+    s
+}
+
+/// The nominal motion held until 1 s (the line motions start at t0 = 1 s).
+fn held(s: String) -> String {
+    s.replace("t_acc = 0.2", "t0 = 1.0\nt_acc = 0.2")
+}
+
+fn vr(m: &MechanismModel, name: &str) -> usize {
+    m.description()
+        .value_reference(name)
+        .unwrap_or_else(|| panic!("no variable {name}"))
+}
+
+/// An instance of `fidelity` (1 nonlinear, 2 perturbation, 3 ami)
+/// initialised at t0 with the experiment [t0, t0 + 0.2].
+fn start(
+    m: &MechanismModel,
+    fidelity: f64,
+    t0: f64,
+    max_step: f64,
+) -> (MechanismInstance, Vec<f64>) {
+    let mut values = m.start_values();
+    values[vr(m, "fidelity")] = fidelity;
+    values[vr(m, "maxStep")] = max_step;
+    let mut inst = m.new_instance();
+    inst.set_experiment(t0, Some(t0 + 0.2));
+    inst.initialize(t0, &mut values).expect("initialize");
+    (inst, values)
+}
+
+fn max_abs(v: &[f64]) -> f64 {
+    v.iter().fold(0.0, |m, x| m.max(x.abs()))
+}
+
+/// (tip.dx, tip.dy, tip.dz) [m] of the outputs.
+fn tip(m: &MechanismModel, v: &[f64]) -> [f64; 3] {
+    ["tip.dx", "tip.dy", "tip.dz"].map(|n| v[vr(m, n)])
+}
+
+/// de[1..3] [rad].
+fn de(m: &MechanismModel, v: &[f64]) -> [f64; 3] {
+    ["de[1]", "de[2]", "de[3]"].map(|n| v[vr(m, n)])
+}
+
+#[test]
+fn nonlinear_static_start_has_zero_accelerations_and_stays_put_for_0_1_s_with_the_motion_held() {
+    for variant in ["scene.toml", "stiff.toml"] {
+        let m = MechanismModel::from_scene(&scene(variant, &held)).expect("model");
+        let und = MechanismModel::from_scene(&scene(variant, &|s| {
+            held(s).replace("rho_inf = 0.9", "rho_inf = 0.9\nstart = \"undeformed\"")
+        }))
+        .expect("model");
+        let (iu, _) = start(&und, 1.0, 0.0, 1e-3);
+        let a_undeformed = max_abs(iu.core_state().expect("state").3);
+        let (mut inst, mut values) = start(&m, 1.0, 0.0, 1e-3);
+        let (_, q_s, qd_s, qdd_s) = inst.core_state().expect("state");
+        let (q_s, a_s) = (q_s.to_vec(), max_abs(qdd_s));
+        assert_eq!(max_abs(qd_s), 0.0);
+        let dtip = tip(&m, &values);
+        eprintln!(
+            "{variant}: max |q̈(0)| static {a_s:.3e}, undeformed {a_undeformed:.3e}; static tip deflection {dtip:?} m, δe {:?} rad",
+            de(&m, &values)
+        );
+        assert!(
+            a_s <= 1e-9 * a_undeformed,
+            "{variant}: static start accelerations {a_s:e} vs undeformed {a_undeformed:e}"
+        );
+        for k in 0..100 {
+            inst.do_step(k as f64 * 1e-3, 1e-3, &mut values, &mut NoLog)
+                .expect("step");
+        }
+        let (t, q, qd, _) = inst.core_state().expect("state");
+        let drift = q
+            .iter()
+            .zip(&q_s)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        let deflection = max_abs(&q_s[3..]);
+        eprintln!(
+            "{variant}: after {t} s held: max |q − q_s| = {drift:.3e} (flexible deflection {deflection:.3e}), max |q̇| = {:.3e}",
+            max_abs(qd)
+        );
+        assert!((t - 0.1).abs() < 1e-12);
+        assert!(
+            drift <= 1e-9 * deflection,
+            "{variant}: drift {drift:e} of a deflection {deflection:e}"
+        );
+    }
+}
+
+/// The nonlinear residual R(q, 0, 0, 0; u0(0)) (max |R_k|) of `variant` at q.
+fn residual(s: &Scene, q: &[f64], u0: &[f64]) -> f64 {
+    let ms = load(s, &Overrides::default()).expect("scene");
+    let mech = &ms.mechanism;
+    let mut ev = Evaluator::<f64>::new(mech);
+    ev.kin.x.copy_from_slice(mech.initial_coords());
+    let n = mech.n_dofs();
+    let zero = vec![0.0; n];
+    let mut r = vec![0.0; n];
+    ev.residual(
+        mech,
+        q,
+        &zero,
+        &zero,
+        Inputs {
+            t: 0.0,
+            u: u0,
+            load_scale: 1.0,
+        },
+        &mut r,
+    )
+    .expect("residual");
+    max_abs(&r)
+}
+
+#[test]
+fn perturbation_static_deflection_is_the_first_order_nonlinear_one() {
+    for variant in ["scene.toml", "stiff.toml"] {
+        let mut ratios = Vec::new();
+        for g in [9.81, 4.905] {
+            let s = scene(variant, &|s| s.replace("-9.81]", &format!("-{g}]")));
+            let m = MechanismModel::from_scene(&s).expect("model");
+            let (nl, vn) = start(&m, 1.0, 0.0, 1e-3);
+            let (pe, vp) = start(&m, 2.0, 0.0, 1e-3);
+            let (am, va) = start(&m, 3.0, 0.0, 1e-3);
+            let (tn, tp, ta) = (tip(&m, &vn), tip(&m, &vp), tip(&m, &va));
+            let (dn, dp) = (de(&m, &vn), de(&m, &vp));
+            let da = de(&m, &va);
+            eprintln!(
+                "{variant}, g = {g}: tip deflection NL {tn:?}, pert {tp:?}, AMI-4 {ta:?} m; δe NL {dn:?}, pert {dp:?}, AMI-4 {da:?} rad"
+            );
+            let size = max_abs(&tn);
+            assert!(size > 1e-7, "{variant}: a deflection under gravity");
+            for k in 0..3 {
+                assert!(
+                    (tn[k] - tp[k]).abs() <= 0.03 * size,
+                    "{variant}: tip {k}: NL {} vs pert {}",
+                    tn[k],
+                    tp[k]
+                );
+                assert!(
+                    (dn[k] - dp[k]).abs() <= 0.03 * max_abs(&dn) + 1e-15,
+                    "{variant}: δe {k}: NL {} vs pert {}",
+                    dn[k],
+                    dp[k]
+                );
+            }
+            // the AMI (4 modes) starts at rest with its reconstruction
+            let (_, _, qd, qdd) = am.core_state().expect("state");
+            eprintln!(
+                "{variant}, g = {g}: AMI-4 start max |δq̇| = {:.3e}, max |δq̈| = {:.3e}; nonlinear max |q̈| = {:.3e}",
+                max_abs(qd),
+                max_abs(qdd),
+                max_abs(nl.core_state().expect("state").3)
+            );
+            // rest up to the basis-rate floor (finite differences of the
+            // modes on the grid at t0) against 4.4e4 rad/s² of the
+            // undeformed start; the joint offsets of the reduced static
+            // problem within 2 % of the full one's
+            assert!(max_abs(qd) <= 1e-7 && max_abs(qdd) <= 0.05, "AMI at rest");
+            for k in 0..3 {
+                assert!(
+                    (da[k] - dp[k]).abs() <= 0.02 * max_abs(&dp),
+                    "{variant}: AMI δe {k}: {} vs pert {}",
+                    da[k],
+                    dp[k]
+                );
+            }
+            // the nonlinear residual at q0 + δq (second order) and at q0
+            let ms = load(&s, &Overrides::default()).expect("scene");
+            let nominal = NominalMotion::from_scene(&ms).expect("nominal");
+            let n = ms.mechanism.n_dofs();
+            let (mut q0, mut qd0, mut qdd0) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+            nominal.eval(0.0, &mut q0, &mut qd0, &mut qdd0);
+            let dq = pe.core_state().expect("state").1.to_vec();
+            let q1: Vec<f64> = q0.iter().zip(&dq).map(|(a, b)| a + b).collect();
+            let u0: Vec<f64> = (1..=3).map(|i| vp[vr(&m, &format!("u0[{i}]"))]).collect();
+            let (r0, r1) = (residual(&s, &q0, &u0), residual(&s, &q1, &u0));
+            eprintln!("{variant}, g = {g}: max |R(q0)| = {r0:.4e}, max |R(q0 + δq)| = {r1:.4e}");
+            ratios.push(r1 / r0);
+        }
+        let halving = ratios[0] / ratios[1];
+        eprintln!("{variant}: |R(q0 + δq)|/|R(q0)| {ratios:?}, ratio at g / g/2 = {halving:.4}");
+        assert!(
+            ratios[0] < 0.05,
+            "{variant}: the residual falls by the linear solve"
+        );
+        // R is linear in the deformations (the DOFs) and the loads: what the
+        // linear solve leaves is O(g · δq²) = O(g³), so R(q0 + δq)/R(q0)
+        // falls as g² (at least second order in δq)
+        assert!(
+            (3.6..4.4).contains(&halving),
+            "{variant}: second-order residual (ratio {halving})"
+        );
+    }
+}
+
+#[test]
+fn late_start_at_rest_is_the_static_start_and_undeformed_start_is_kept_on_request() {
+    let m = MechanismModel::from_scene(&scene("scene.toml", &|s| s)).expect("model");
+    // at rest from 1.0 s at B: the late start at 1.5 s is static there
+    for fidelity in [1.0, 2.0] {
+        let (inst, v) = start(&m, fidelity, 1.5, 1e-3);
+        let dz = tip(&m, &v)[2];
+        let a = max_abs(inst.core_state().unwrap().3);
+        eprintln!("late start 1.5 s, fidelity {fidelity}: tip.dz = {dz:.4e} m, max |q̈| = {a:.3e}");
+        assert!(dz < -1e-5, "static sag at B");
+        if fidelity == 1.0 {
+            assert!(a < 1e-6, "at rest: {a}");
+        }
+    }
+    // in motion at 0.5 s: the undeformed nominal start
+    let (_, v) = start(&m, 2.0, 0.5, 1e-3);
+    assert_eq!(tip(&m, &v), [0.0; 3]);
+    let u = MechanismModel::from_scene(&scene("scene.toml", &|s| {
+        s.replace("rho_inf = 0.9", "rho_inf = 0.9\nstart = \"undeformed\"")
+    }))
+    .expect("model");
+    // (the AMI's MAM output at z = 0 is the static correction of the
+    // excitation with the joints locked: not zero)
+    for fidelity in [1.0, 2.0] {
+        let (_, v) = start(&u, fidelity, 0.0, 1e-3);
+        assert!(max_abs(&tip(&u, &v)) <= 1e-12, "fidelity {fidelity}");
+    }
+}
