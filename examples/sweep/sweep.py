@@ -136,8 +136,8 @@ def run_dask(client, fmus, omegas, payloads, fidelity, t_end, h, script_dir, sho
     """The cases as Dask tasks on `client`, in case order."""
     from distributed import progress
 
-    for name in ("rigid_two_link.py", "closed_loop.py"):
-        p = os.path.join(script_dir, name)
+    shared_loop = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "fmi_loop.py")
+    for p in [shared_loop] + [os.path.join(script_dir, n) for n in ("rigid_two_link.py", "closed_loop.py")]:
         if os.path.exists(p):
             client.upload_file(p)
     shared = {m: client.scatter(b, broadcast=True) for m, b in fmus.items()}

@@ -1,0 +1,222 @@
+#!/usr/bin/env python3
+"""Closed loop around the spatial two-link arm FMU (issue 10, slides 15–23).
+
+usage: closed_loop.py FMU [--variant soft|stiff] [--fidelity nonlinear|perturbation|ami]
+                          [--modes N] [--mode-correction mdm|mam] [--kp-in-plant | --no-kp-in-plant]
+                          [--max-step S] [--t-end T] [--csv OUT] [--png OUT]
+
+Build the FMUs with
+    cargo run --release -p fmu-build -- examples/arm3d/scene.toml -o arm3d.fmu         (soft)
+    cargo run --release -p fmu-build -- examples/arm3d/stiff.toml -o arm3d_stiff.fmu   (stiff)
+
+u = u0(t) + δu: the FMU applies the rigid-link feedforward u0(t) (inverse
+dynamics of the nominal straight-line motion, gravity included) itself; this
+script closes the loop on its three joints (yaw, shoulder, elbow) with
+
+    δu = −M̄ee0(t) H(s) δe,   H(s) = Kp + Ki/s + Kd s on each joint,
+    Kp = ω_b², Kd = 1.6 ω_b, Ki = ω_b³/10   (unit-inertia gains),
+
+sampled at the communication step h (δu held over the step), integral by the
+rectangle rule including the current sample, derivative by the backward
+difference (zero at the first sample), M̄ee0(t) [kg m²] from the FMU outputs
+Mee[i,j]. Variants: soft (ω_b = 12 rad/s, h = 1 ms) and stiff (ω_b = 60 rad/s,
+h = 0.5 ms). The loop is examples/fmi_loop.py, shared with the planar arm.
+
+The FMU's internal step maxStep is set to h/4 (--max-step): with one
+generalised-α step per communication step (maxStep = h, the scene default),
+the sampled derivative action makes the integration of the stiff elbow
+coupling diverge within 0.05 s in every fidelity, whereas two or more
+sub-steps per communication step are stable (README, main job).
+
+AMI (--fidelity ami, 4 modes and the displacement correction MDM by
+default): the proportional action goes inside the plant, Kp[i] = ω_b² M̄ee0,ii(0)
+[N m/rad] (slide 17: the modal basis then holds the three closed-loop joint
+modes), and the controller subtracts it from its unchanged law
+(fmi_loop kp_split), so every fidelity sees the same total control law.
+--no-kp-in-plant runs the AMI without it; --kp-in-plant puts it inside the
+plant of any fidelity.
+
+Prints a short summary; --csv writes time, de[1..3] [rad], du[1..3] [N m],
+tip.dx, tip.dy, tip.dz [m]; --png draws slide 20 (δe_i and the tip
+deviations) for nonlinear, perturbation and AMI with 4 modes (it runs the
+other two fidelities too).
+"""
+import argparse
+import os
+import sys
+import zipfile
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+import fmi_loop  # noqa: E402
+
+VARIANTS = {
+    # ω_b [rad/s], communication step h [s]
+    "soft": (12.0, 1e-3),
+    "stiff": (60.0, 5e-4),
+}
+ZETA = 0.8  # Kd = 2 ζ ω_b = 1.6 ω_b
+CORRECTION = {"mdm": 1, "mam": 2}
+
+
+def mee_at_start(fmu_path):
+    """M̄ee0(0) [kg m²] (3×3 rows) from the FMU outputs Mee[i,j] after initialisation."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    import shutil
+
+    md = read_model_description(fmu_path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    n = sum(1 for v in vr if v.startswith("du["))
+    unzipdir = extract(fmu_path)
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir, modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName="arm3d_mee")
+    messages = []
+    cb = fmi_loop.callbacks(messages)
+    try:
+        fmu.instantiate(callbacks=cb)
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        m = fmu.getReal([vr[f"Mee[{i + 1},{j + 1}]"] for i in range(n) for j in range(n)])
+        fmu.terminate()
+    finally:
+        fmu.freeInstance()
+        fmi_loop.release(cb)
+        shutil.rmtree(unzipdir, ignore_errors=True)
+    return [m[i * n:(i + 1) * n] for i in range(n)]
+
+
+def plant_kp(fmu_path, omega_b):
+    """Kp[i] = ω_b² M̄ee0,ii(0) [N m/rad]: the proportional action inside the plant."""
+    mee = mee_at_start(fmu_path)
+    return [omega_b * omega_b * mee[i][i] for i in range(len(mee))]
+
+
+def run(fmu_path, variant="soft", fidelity="perturbation", modes=None, correction="mdm", kp_in_plant=None,
+        max_step=None, t_end=None, stop_on_failure=False, params=None):
+    """One closed-loop run of `variant`; the result dict of fmi_loop.run plus
+    `variant`, `max_step` [s], `kp_plant` [N m/rad] and `label`.
+
+    modes: AMI mode count (default 4); correction: AMI output mdm|mam;
+    kp_in_plant: proportional action inside the plant (default: for ami only),
+    subtracted from the controller's law; max_step [s]: the FMU's maxStep
+    (default h/4)."""
+    omega_b, h = VARIANTS[variant]
+    if max_step is None:
+        max_step = h / 4
+    p = {"maxStep": max_step}
+    if fidelity == "ami":
+        if modes is None:
+            modes = 4
+        p["modeCorrection"] = CORRECTION[correction]
+    if kp_in_plant is None:
+        kp_in_plant = fidelity == "ami"
+    kp = plant_kp(fmu_path, omega_b) if kp_in_plant else None
+    if kp:
+        p.update({f"Kp[{i + 1}]": k for i, k in enumerate(kp)})
+    p.update(params or {})
+    r = fmi_loop.run(fmu_path, fidelity, modes, h, t_end, omega_b, ZETA, stop_on_failure=stop_on_failure,
+                     params=p, instance_name=f"arm3d_{variant}", kp_split=True)
+    r.update(variant=variant, max_step=max_step, label=label(fidelity, modes, correction if fidelity == "ami" else None))
+    return r
+
+
+def label(fidelity, modes=None, correction=None):
+    if fidelity == "ami":
+        return f"AMI, {modes} modes ({(correction or 'mdm').upper()})"
+    return {"nonlinear": "non-linear method", "perturbation": "perturbation method"}.get(fidelity, fidelity)
+
+
+def write_csv(r, path):
+    fmi_loop.write_csv(r, path, time_column="time")
+
+
+def plot_slide20(runs, title, path):
+    """Slide 20/22: δe_i [mrad] and tip δx, δy, δz [mm] of several runs (two panels, legends inside)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.4))
+    styles = ["-", "--", ":", "-."]
+    for k, r in enumerate(runs):
+        t = r["t"]
+        for i in range(3):
+            a1.plot(t, [1e3 * d[i] for d in r["de"]], styles[k % 4], color=f"C{i}",
+                    label=f"δe{i + 1}, {r['label']}")
+        for i, name in enumerate(r["tip_names"]):
+            a2.plot(t, [1e3 * d[i] for d in r["tip"]], styles[k % 4], color=f"C{i + 3}",
+                    label=f"δ{name[-1]}tip, {r['label']}")
+    a1.set(xlabel="t [s]", ylabel="δe [mrad]", title="Actuator rotations")
+    a2.set(xlabel="t [s]", ylabel="δxyz tip [mm]", title="Tip co-ordinates")
+    for a in (a1, a2):
+        a.grid(True, alpha=0.3)
+        a.legend(fontsize=6, loc="best", ncol=2)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def summary(r):
+    kp, ki, kd = r["gains"]
+    d = [max(abs(x[i]) for x in r["de"]) for i in range(3)]
+    tp = [max(abs(x[i]) for x in r["tip"]) for i in range(len(r["tip_names"]))]
+    lines = [
+        f"arm3d {r['variant']} closed loop, {r['label']}: Kp {kp:g}, Ki {ki:g}, Kd {kd:g}; M̄ee0 from {r['mee_source']}; "
+        f"maxStep {r['max_step']:g} s" + (f"; Kp in plant {[round(k, 2) for k in r['kp_plant']]} N m/rad"
+                                          if any(r["kp_plant"]) else ""),
+        "  max |de_i| = [" + ", ".join(f"{1e3 * x:.4f}" for x in d) + "] mrad, max |tip dx, dy, dz| = ["
+        + ", ".join(f"{1e3 * x:.4f}" for x in tp) + "] mm",
+        "  final de = [" + ", ".join(f"{1e3 * x:.4f}" for x in r["final_de"]) + "] mrad, final tip deviation = ["
+        + ", ".join(f"{1e3 * x:.4f}" for x in r["final_tip"]) + f"] mm at t = {r['t'][-1]:g} s",
+        f"  {r['steps']} steps, loop CPU time {r['cpu_time']:.2f} s, wall {r['wall_time']:.2f} s",
+    ]
+    if r["failure"]:
+        lines.append(f"  FAILED at t = {r['failure'][0]:g} s: {r['failure'][1]}")
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("fmu")
+    p.add_argument("--variant", default="soft", choices=sorted(VARIANTS))
+    p.add_argument("--fidelity", default="perturbation", choices=["nonlinear", "perturbation", "ami"])
+    p.add_argument("--modes", type=int, default=None, help="number of modes (fidelity ami; default 4)")
+    p.add_argument("--mode-correction", default="mdm", choices=sorted(CORRECTION), help="AMI output (default mdm)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--kp-in-plant", dest="kp_in_plant", action="store_true", default=None,
+                   help="proportional action inside the plant (default: for ami only)")
+    g.add_argument("--no-kp-in-plant", dest="kp_in_plant", action="store_false")
+    p.add_argument("--max-step", type=float, default=None, help="FMU maxStep [s] (default h/4)")
+    p.add_argument("--t-end", type=float, default=None, help="end time [s] (default: the FMU's, 2 s)")
+    p.add_argument("--csv", default=None, help="write the time series to this CSV file")
+    p.add_argument("--png", default=None, help="draw slide 20: nonlinear, perturbation and AMI-4 (runs all three)")
+    a = p.parse_args(argv)
+    if not zipfile.is_zipfile(a.fmu):
+        p.error(f"{a.fmu} is not an FMU (zip) file")
+    try:
+        r = run(a.fmu, a.variant, a.fidelity, a.modes, a.mode_correction, a.kp_in_plant, a.max_step, a.t_end,
+                stop_on_failure=True)
+    except fmi_loop.FidelityUnavailable as e:
+        print(f"closed_loop: {e}", file=sys.stderr)
+        return 2
+    print(summary(r))
+    if a.csv:
+        write_csv(r, a.csv)
+    if a.png:
+        runs = {r["fidelity"]: r}
+        for fid in ["nonlinear", "perturbation", "ami"]:
+            if fid not in runs:
+                runs[fid] = run(a.fmu, a.variant, fid, None, a.mode_correction, None, a.max_step, a.t_end,
+                                stop_on_failure=True)
+                print(summary(runs[fid]))
+        plot_slide20([runs[f] for f in ["nonlinear", "perturbation", "ami"]],
+                     f"arm3d ({a.variant}): deviations from the nominal trajectory", a.png)
+        print(f"closed_loop: wrote {a.png}")
+    return 1 if r["failure"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
