@@ -18,7 +18,10 @@
 //! written with the time it stopped.
 //!
 //!   cargo run --release --example arm3d_chart -- SCENE --omega-b W --step H [--t-end T]
-//!       [--max-modes N] [--max-step S] [--out CSV]
+//!       [--max-modes N] [--max-step S] [--grid G] [--no-ami] [--tabulated] [--out CSV]
+//!
+//! (`--grid`: the FMU's linearisation grid [s]; `--no-ami`: the nonlinear and perturbation runs only; `--tabulated`:
+//! exactNominalOutputs = false, Mee and u0 from the linearisation tables.)
 //!
 //! CSV columns: method (nonlinear, perturbation, ami-mdm, ami-mam), modes,
 //! err_x_m, err_y_m, err_z_m, err_de1_rad, err_de2_rad, err_de3_rad,
@@ -43,6 +46,10 @@ struct Run {
 }
 
 struct Setup {
+    /// FMU `grid` [s] (None: the scene's).
+    grid: Option<f64>,
+    /// exactNominalOutputs = false (Mee, u0 from the tables).
+    tabulated: bool,
     omega_b: f64,
     h: f64,
     max_step: f64,
@@ -55,20 +62,28 @@ fn vr(m: &MechanismModel, name: &str) -> usize {
         .unwrap_or_else(|| panic!("no variable {name}"))
 }
 
+/// Number of actuated joints (inputs du[i]).
+fn joints(m: &MechanismModel) -> usize {
+    let d = m.description();
+    (1..)
+        .take_while(|i| d.value_reference(&format!("du[{i}]")).is_some())
+        .count()
+}
+
 /// One closed loop; `kp` inside the plant (added back by the controller).
 fn run(m: &MechanismModel, s: &Setup, params: &[(&str, f64)], kp: &[f64]) -> Run {
-    let na = (1..)
-        .take_while(|i| {
-            m.description()
-                .value_reference(&format!("du[{i}]"))
-                .is_some()
-        })
-        .count();
+    let na = joints(m);
     let mut values = m.start_values();
     for (name, v) in params {
         values[vr(m, name)] = *v;
     }
     values[vr(m, "maxStep")] = s.max_step;
+    if s.tabulated {
+        values[vr(m, "exactNominalOutputs")] = 0.0;
+    }
+    if let Some(g) = s.grid {
+        values[vr(m, "grid")] = g;
+    }
     for (i, k) in kp.iter().enumerate() {
         values[vr(m, &format!("Kp[{}]", i + 1))] = *k;
     }
@@ -146,6 +161,8 @@ fn main() {
     let (mut omega_b, mut h) = (12.0, 1e-3);
     let (mut t_end, mut max_modes, mut max_step) = (None, usize::MAX, None);
     let mut out = PathBuf::from("arm3d_chart.csv");
+    let mut tabulated = false;
+    let mut grid = None;
     let num = |a: Option<String>, what: &str| -> f64 {
         a.and_then(|s| s.parse().ok())
             .unwrap_or_else(|| panic!("{what} needs a number"))
@@ -158,6 +175,9 @@ fn main() {
             "--max-modes" => max_modes = num(args.next(), "--max-modes") as usize,
             "--max-step" => max_step = Some(num(args.next(), "--max-step")),
             "--out" => out = PathBuf::from(args.next().expect("--out CSV")),
+            "--no-ami" => max_modes = 0,
+            "--tabulated" => tabulated = true,
+            "--grid" => grid = Some(num(args.next(), "--grid")),
             _ => scene = PathBuf::from(a),
         }
     }
@@ -165,6 +185,8 @@ fn main() {
         .unwrap_or_else(|e| panic!("{e}"));
     let t_end = t_end.unwrap_or(m.description().default_experiment.stop_time);
     let s = Setup {
+        grid,
+        tabulated,
         omega_b,
         h,
         max_step: max_step.unwrap_or(h / 4.0),
@@ -174,13 +196,7 @@ fn main() {
     let mut values = m.start_values();
     let mut inst = m.instantiate();
     inst.initialize(0.0, &mut values).expect("initialize");
-    let na = (1..)
-        .take_while(|i| {
-            m.description()
-                .value_reference(&format!("du[{i}]"))
-                .is_some()
-        })
-        .count();
+    let na = joints(&m);
     let kp: Vec<f64> = (1..=na)
         .map(|i| omega_b * omega_b * values[vr(&m, &format!("Mee[{i},{i}]"))])
         .collect();

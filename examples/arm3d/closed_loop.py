@@ -20,7 +20,8 @@ sampled at the communication step h (δu held over the step), integral by the
 rectangle rule including the current sample, derivative by the backward
 difference (zero at the first sample), M̄ee0(t) [kg m²] from the FMU outputs
 Mee[i,j]. Variants: soft (ω_b = 12 rad/s, h = 1 ms) and stiff (ω_b = 60 rad/s,
-h = 0.5 ms). The loop is examples/fmi_loop.py, shared with the planar arm.
+h = 0.5 ms, linearisation grid 1 ms instead of the scene's 5 ms: see GRID).
+The loop is examples/fmi_loop.py, shared with the planar arm.
 
 The FMU's internal step maxStep is set to h/4 (--max-step): with one
 generalised-α step per communication step (maxStep = h, the scene default),
@@ -54,6 +55,12 @@ VARIANTS = {
     "soft": (12.0, 1e-3),
     "stiff": (60.0, 5e-4),
 }
+# FMU `grid` [s] of the linearisation tables per variant (None: the scene's
+# 5 ms). The rigid nominal tip position behind tip.dx, tip.dy is interpolated
+# linearly between grid points, an error of about g² a / 8 (a: the nominal
+# tip acceleration, up to 17.6 m/s²): 0.05 mm at 5 ms, a fifth of the stiff
+# arm's peak tip deviation; 1 ms makes it 25 times smaller.
+GRID = {"soft": None, "stiff": 1e-3}
 ZETA = 0.8  # Kd = 2 ζ ω_b = 1.6 ω_b
 CORRECTION = {"mdm": 1, "mam": 2}
 
@@ -105,6 +112,8 @@ def run(fmu_path, variant="soft", fidelity="perturbation", modes=None, correctio
     if max_step is None:
         max_step = h / 4
     p = {"maxStep": max_step}
+    if GRID[variant]:
+        p["grid"] = GRID[variant]
     if fidelity == "ami":
         if modes is None:
             modes = 4
