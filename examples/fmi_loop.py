@@ -263,11 +263,12 @@ def run(fmu_path, fidelity="perturbation", modes=None, h=1e-3, t_end=None, omega
     )
 
 
-def write_csv(r, path, time_column="t"):
-    """The run's time series: time, de[i] [rad], du[i] [N m], the tip deviations [m]."""
+def write_csv(r, path, time_column="t", fmt=repr):
+    """The run's time series: time, de[i] [rad], du[i] [N m], the tip deviations [m]
+    (numbers written by fmt: repr round-trips exactly)."""
     n = len(r["de"][0])
     with open(path, "w") as f:
         cols = [time_column] + [f"de[{i + 1}]" for i in range(n)] + [f"du[{i + 1}]" for i in range(n)] + r["tip_names"]
         f.write(",".join(cols) + "\n")
         for t, de, du, tip in zip(r["t"], r["de"], r["du"], r["tip"]):
-            f.write(",".join(repr(x) for x in [t, *de, *du, *tip]) + "\n")
+            f.write(",".join(fmt(x) for x in [t, *de, *du, *tip]) + "\n")

@@ -136,8 +136,8 @@ def label(fidelity, modes=None, correction=None):
     return {"nonlinear": "non-linear method", "perturbation": "perturbation method"}.get(fidelity, fidelity)
 
 
-def write_csv(r, path):
-    fmi_loop.write_csv(r, path, time_column="time")
+def write_csv(r, path, fmt=repr):
+    fmi_loop.write_csv(r, path, time_column="time", fmt=fmt)
 
 
 def plot_slide20(runs, title, path):

@@ -186,7 +186,7 @@ def slide20(variant, fmu, out, number):
     runs = []
     for fid in FIDELITIES:
         r = closed_loop.run(fmu, variant, fid, stop_on_failure=True)
-        closed_loop.write_csv(r, os.path.join(out, f"loop_{variant}_{fid}.csv"))
+        closed_loop.write_csv(r, os.path.join(out, f"loop_{variant}_{fid}.csv"), fmt=lambda x: f"{x:.8g}")
         say(closed_loop.summary(r))
         runs.append(r)
     closed_loop.plot_slide20(runs, f"arm3d ({variant}, ω_b = {closed_loop.VARIANTS[variant][0]:g} rad/s, "

@@ -129,9 +129,10 @@ def test_ami_with_every_mode_is_the_perturbation_method(ami_errors, variant):
 
 
 @pytest.mark.xfail(strict=True, reason="issue 10 claim not met: the AMI with 4 modes (MDM, Kp inside the plant) "
-                                       "misses the quasi-static gravity sag along the path (soft: 2.6 mm tip.dz error "
-                                       "against a 0.04 mm perturbation-nonlinear difference); MAM diverges in the "
-                                       "sampled loop (README, main job)")
+                                       "misses the quasi-static gravity sag along the path, which lies in the 6th closed-loop "
+                                       "mode (92 % of its energy; soft: 2.56 mm tip.dz error against a 0.04 mm "
+                                       "perturbation-nonlinear difference); MAM diverges in the sampled loop "
+                                       "(README, main job)")
 @pytest.mark.parametrize("variant", ["soft", "stiff"])
 def test_ami_4_modes_with_kp_in_plant_is_within_the_perturbation_nonlinear_difference(runs, variant):
     nl, pm, ami = runs(variant, "nonlinear"), runs(variant, "perturbation"), runs(variant, "ami", 4)
