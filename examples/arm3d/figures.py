@@ -159,9 +159,9 @@ def slide18(variant, fmu, out):
         a1.plot(t, [float(r[f"omega[{i}]"]) for r in a], label=f"ωc,{i}")
     for i in range(1, 4):
         a2.plot([float(r["time"]) for r in b], [float(r[f"omega[{i}]"]) for r in b], label=f"ω{i}")
-    a1.set(xlabel="t [s]", ylabel="nat. cons. freq. [rad/s]", title="Four lowest constrained frequencies (joints locked)")
+    a1.set(xlabel="t [s]", ylabel="nat. cons. freq. [rad/s]", title="Four lowest constrained (joints locked)")
     a2.set(xlabel="t [s]", ylabel="nat. sym. freq. [rad/s]",
-           title=f"Three lowest closed-loop frequencies, Kp = ω_b² M̄ee0,ii(0), ω_b = {omega_b:g}")
+           title=f"Three lowest closed-loop ones (Kp = ω_b² M̄ee0,ii(0), ω_b = {omega_b:g})")
     for ax in (a1, a2):
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8, loc="best")

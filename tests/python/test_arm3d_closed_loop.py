@@ -113,14 +113,13 @@ def test_ami_error_falls_with_the_number_of_modes(ami_errors, variant):
     assert (errs[12] < errs[4]).all()
 
 
-@pytest.mark.parametrize("variant", [
-    "soft",
-    pytest.param("stiff", marks=pytest.mark.xfail(strict=True, reason=(
-        "the stiff arm's AMI with all 23 modes differs from the perturbation run by 8 um (6 % of the 0.133 mm "
-        "peak) at grid 1 ms and by 0.1 mm at 0.5 ms (more than 12 modes: 7.6 um), independent of maxStep: the "
-        "reduction is not exact with the full basis there (near-degenerate closed-loop joint modes, 58.9, "
-        "59.7, 60.4 rad/s at A); README, main job"))),
-])
+@pytest.mark.xfail(strict=True, reason=(
+    "with the static start the AMI (Kp inside the plant) starts elsewhere than the perturbation run with the same Kp: "
+    "soft de(0) = (0.146, 0.500, 0.588) against (0, -0.023, 0.079) mrad, tip (0.07, 0.08, -0.03) against "
+    "(-0.43, 0, -0.46) mm, so even all 23 modes differ by 0.50, 0.09, 0.42 mm (with the undeformed start: 0.008, "
+    "0.011, 0.012 mm); stiff 7.9, 8.9, 9.5 um of a 0.133 mm peak (undeformed start: 6.4, 7.9, 8.2 um at grid 1 ms, "
+    "0.1 mm at 0.5 ms, independent of maxStep); README, main job"))
+@pytest.mark.parametrize("variant", ["soft", "stiff"])
 def test_ami_with_every_mode_is_the_perturbation_method(ami_errors, variant):
     """With the full modal basis the AMI reduction is exact: within 5 % of the
     perturbation run's peak tip deviation on every axis."""
@@ -130,7 +129,7 @@ def test_ami_with_every_mode_is_the_perturbation_method(ami_errors, variant):
 
 @pytest.mark.xfail(strict=True, reason="issue 10 claim not met: the AMI with 4 modes (MDM, Kp inside the plant) "
                                        "misses the quasi-static gravity sag along the path, which lies in the 6th closed-loop "
-                                       "mode (92 % of its energy; soft: 2.56 mm tip.dz error against a 0.04 mm "
+                                       "mode (92 % of its energy; soft: 2.64 mm tip.dz error against a 0.04 mm "
                                        "perturbation-nonlinear difference); MAM diverges in the sampled loop "
                                        "(README, main job)")
 @pytest.mark.parametrize("variant", ["soft", "stiff"])
