@@ -23,11 +23,13 @@ Mee[i,j]. Variants: soft (ω_b = 12 rad/s, h = 1 ms) and stiff (ω_b = 60 rad/s,
 h = 0.5 ms, linearisation grid 1 ms instead of the scene's 5 ms: see GRID).
 The loop is examples/fmi_loop.py, shared with the planar arm.
 
-The FMU's internal step maxStep is set to h/4 (--max-step): with one
-generalised-α step per communication step (maxStep = h, the scene default),
-the sampled derivative action makes the integration of the stiff elbow
-coupling diverge within 0.05 s in every fidelity, whereas two or more
-sub-steps per communication step are stable (README, main job).
+The FMU's internal step maxStep is set to h/4 (--max-step; also the FMU's
+default, the scenes' [simulation] max_step): with one generalised-alpha step
+per communication step (maxStep = h) the sampled derivative action excites
+the integrator's sign-alternating spurious roots of the unresolved stiff
+modes and the loop diverges within 0.05 s in every fidelity, whereas two or
+more sub-steps per communication step are stable (README, "Why maxStep =
+h/4"; examples/arm3d/discrete_map.py).
 
 AMI (--fidelity ami, 4 modes and the displacement correction MDM by
 default): the proportional action goes inside the plant, Kp[i] = ω_b² M̄ee0,ii(0)
@@ -107,11 +109,11 @@ def run(fmu_path, variant="soft", fidelity="perturbation", modes=None, correctio
     modes: AMI mode count (default 4); correction: AMI output mdm|mam;
     kp_in_plant: proportional action inside the plant (default: for ami only),
     subtracted from the controller's law; max_step [s]: the FMU's maxStep
-    (default h/4)."""
+    (default h/4; "fmu": not set, the scene's [simulation] max_step)."""
     omega_b, h = VARIANTS[variant]
     if max_step is None:
         max_step = h / 4
-    p = {"maxStep": max_step}
+    p = {} if max_step == "fmu" else {"maxStep": max_step}
     if GRID[variant]:
         p["grid"] = GRID[variant]
     if fidelity == "ami":

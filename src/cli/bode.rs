@@ -272,7 +272,7 @@ pub fn run(a: &Args) -> Result<String, String> {
         Some(p) => Some(Controller::load(p)?),
         None => None,
     };
-    let (lz, (_, _, t_end)) = super::linearize::export(&a.scene, &a.common, true)?;
+    let (lz, _, t_end) = super::linearize::export(&a.scene, &a.common, true)?;
     let na = lz.array("Bu").shape[1];
     let input = input_index(&a.input, na)?;
     let names: Vec<String> = lz.outputs.iter().map(|o| o.name.clone()).collect();

@@ -89,13 +89,13 @@ pub fn parse(args: &[String]) -> Result<Option<Args>, String> {
 }
 
 /// Build the export of a scene with the common options (also used by
-/// `bode`). Returns the export and the scene's simulation settings (step
-/// [s], ρ∞, t_end [s]).
+/// `bode`). Returns the export, the scene's simulation settings and the
+/// end time t_end [s] of the grid.
 pub fn export(
     scene: &Path,
     common: &SceneOptions,
     excitation: bool,
-) -> Result<(Linearization, (f64, f64, f64)), String> {
+) -> Result<(Linearization, crate::engine::scene::Simulation, f64), String> {
     let (ms, settings) = perturbation::cli::load(scene, &common.overrides)?;
     let na = ms.mechanism.n_actuators();
     let kp = common.kp.clone().unwrap_or_else(|| vec![0.0; na]);
@@ -114,12 +114,12 @@ pub fn export(
         t_end,
     };
     let lz = Linearization::build(&ms, &opts).map_err(|e| e.to_string())?;
-    Ok((lz, (ms.simulation.step, ms.simulation.rho_inf, t_end)))
+    Ok((lz, ms.simulation, t_end))
 }
 
 /// Run `linearize`; the summary line or the error.
 pub fn run(a: &Args) -> Result<String, String> {
-    let (lz, (step, rho, t_end)) = export(&a.scene, &a.common, a.excitation)?;
+    let (lz, sim, t_end) = export(&a.scene, &a.common, a.excitation)?;
     let t = lz.array("t");
     let n = lz.array("M").shape[1];
     let mut extra = String::new();
@@ -133,8 +133,11 @@ pub fn run(a: &Args) -> Result<String, String> {
             .file_name()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default();
-        std::fs::write(&scene_path, lz.ltv_scene(&data, step, rho, t_end, step))
-            .map_err(|e| format!("{}: cannot write: {e}", scene_path.display()))?;
+        std::fs::write(
+            &scene_path,
+            lz.ltv_scene(&data, sim.max_step, sim.rho_inf, t_end, sim.step),
+        )
+        .map_err(|e| format!("{}: cannot write: {e}", scene_path.display()))?;
         extra = format!(" and the ltv scene {}", scene_path.display());
         if matches!(lz.stiffening, Stiffening::QuasiStatic | Stiffening::Static) {
             extra += " (quasi-static variant: M is singular, an ltv plant cannot step it)";

@@ -68,6 +68,9 @@
 //! t_end = 30.0                 # [s], default 10
 //! step = 0.01                  # [s], default 0.01
 //! rho_inf = 0.9                # generalised-α spectral radius, default 0.9
+//! max_step = 0.0025            # [s], default `step`: the FMU's default maxStep
+//!                              #   (each communication step h is split into
+//!                              #   ceil(h/maxStep) generalised-α steps)
 //! start = "static"             # or "undeformed": initial state when the nominal
 //!                              #   motion starts at rest under gravity or loads
 //!                              #   (default static equilibrium with u = u0(t0))
@@ -572,6 +575,8 @@ struct SimulationSpec {
     #[serde(default = "default_rho_inf")]
     rho_inf: Spanned<f64>,
     #[serde(default)]
+    max_step: Option<Spanned<f64>>,
+    #[serde(default)]
     start: Option<Spanned<String>>,
 }
 
@@ -591,6 +596,7 @@ impl Default for SimulationSpec {
             t_end: default_t_end(),
             step: default_step(),
             rho_inf: default_rho_inf(),
+            max_step: None,
             start: None,
         }
     }
@@ -605,6 +611,10 @@ pub struct Simulation {
     pub step: f64,
     /// Generalised-α spectral radius at infinite frequency ρ∞ ∈ [0, 1].
     pub rho_inf: f64,
+    /// Default largest internal step of the FMU (`maxStep`) [s]; `step`
+    /// unless `[simulation] max_step` says otherwise. Each communication
+    /// step h is split into ceil(h/max_step) equal generalised-α steps.
+    pub max_step: f64,
     /// The initial state when the nominal motion starts at rest.
     pub start: Start,
 }
@@ -1738,6 +1748,10 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
         t_end: ctx.number(&sim.t_end, "simulation.t_end", true, "s")?,
         step: ctx.number(&sim.step, "simulation.step", true, "s")?,
         rho_inf: ctx.number(&sim.rho_inf, "simulation.rho_inf", false, "")?,
+        max_step: match &sim.max_step {
+            Some(m) => ctx.number(m, "simulation.max_step", true, "s")?,
+            None => ctx.number(&sim.step, "simulation.step", true, "s")?,
+        },
         start: match &sim.start {
             None => Start::Static,
             Some(s) => match s.get_ref().as_str() {

@@ -411,11 +411,11 @@ impl PlantModel for MechanismModel {
         ));
         v.push(par(
             "maxStep",
-            "largest internal integration step [s], > 0 (default: the scene's simulation step); each communication step h is split into ceil(h/maxStep) equal sub-steps",
+            "largest internal integration step [s], > 0 (default: the scene's simulation max_step, else its step); each communication step h is split into ceil(h/maxStep) equal sub-steps",
             Tunable,
             Kind::Real,
             Some("s"),
-            sim.step,
+            sim.max_step,
         )
         .with_range(Some(0.0), None));
         v.push(par(

@@ -140,3 +140,22 @@ def test_ami_4_modes_with_kp_in_plant_is_within_the_perturbation_nonlinear_diffe
     print(f"\n{variant}: AMI-4 − nonlinear {mm(dde)} mrad, {mm(dtip)} mm; perturbation − nonlinear "
           f"{mm(ref_de)} mrad, {mm(ref_tip)} mm")
     assert dtip.max() <= ref_tip.max() and dde.max() <= ref_de.max()
+
+
+@pytest.mark.parametrize("variant", ["soft", "stiff"])
+def test_loop_with_the_fmu_default_max_step_is_stable_and_converged(runs, fmus, variant):
+    """An importer that sets nothing (maxStep = the scene's [simulation]
+    max_step = h/4) gets the stable loop, within 0.5 % of each peak of the
+    run at maxStep = h/16 (one step per sample, maxStep = h, diverges)."""
+    h = closed_loop.VARIANTS[variant][1]
+    default = closed_loop.run(fmus[variant], variant, "perturbation", max_step="fmu", stop_on_failure=True)
+    fine = closed_loop.run(fmus[variant], variant, "perturbation", max_step=h / 16, stop_on_failure=True)
+    assert default["failure"] is None and fine["failure"] is None
+    de_peak, tip_peak = peaks(fine)
+    dde, dtip = gaps(default, fine)
+    print(f"\n{variant}: default maxStep − h/16: {mm(dde)} mrad, {mm(dtip)} mm "
+          f"({', '.join(f'{100 * x:.3f}' for x in np.r_[dde / de_peak, dtip / tip_peak])} %)")
+    assert (dde <= 5e-3 * de_peak).all() and (dtip <= 5e-3 * tip_peak).all()
+    one = closed_loop.run(fmus[variant], variant, "perturbation", max_step=h, t_end=0.1, stop_on_failure=True)
+    assert one["failure"] is not None or np.abs(np.array(one["de"])).max() > 100 * de_peak.max(), \
+        "one step per sample was expected to diverge (README: why maxStep = h/4)"
