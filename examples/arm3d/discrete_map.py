@@ -18,7 +18,10 @@ Generalised alpha (src/integrator.rs, Arnold-Bruls form, rho_inf R): state
 [q, q', q'', a]; at each sample du_k is computed from de_k, q'' re-solved
 from the equation of motion, a treated by the input-jump rule, then N equal
 sub-steps with du_k held. Jump rules: reaccelerate (the FMU's: a += dq''),
-keep (a unchanged), reset (a = q''), stale (no re-solve: first order).
+keep (a unchanged: first order in the sub-step for O(1) input jumps), reset
+(a = q''), stale (no re-solve: first order), filtered (a += S^-1 M dq'',
+S = M + g' C + b' K the step's matrix: dq'' for the resolved modes, second
+order, about 1/(b' w²) of it for the unresolved ones: a candidate fix).
 
 Prints the largest |z| of each closed-loop map (> 1: the loop diverges).
 Independent of the Rust code: only numpy/scipy and the exported tables.
@@ -97,6 +100,8 @@ class Loop:
                 qdd = new
             elif jump == "reset":
                 a, qdd = new, new
+            elif jump == "filtered":
+                a, qdd = a + S @ (M @ (new - qdd)), new
             elif jump != "stale":
                 raise ValueError(jump)
             for _ in range(substeps):
