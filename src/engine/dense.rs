@@ -1,14 +1,28 @@
-//! Dense numerics of the engine, perturbation and AMI: a small LU with
-//! partial pivoting, generic over [`Scalar`] ([`Lu`]), and the one symmetric
-//! generalised eigensolver by Cholesky reduction ([`symmetric_modes`],
+//! Dense numerics of the engine, perturbation and AMI: the one LU with
+//! partial pivoting, generic over [`Scalar`] ([`Lu`]), dense or banded after
+//! a reordering ([`LuOrdering`]), and the one symmetric generalised
+//! eigensolver by Cholesky reduction ([`symmetric_modes`],
 //! [`symmetric_eigenvalues`]).
 //!
 //! LU:
-//! Contract: [`Lu::factor`] computes P A = L U of a square row-major matrix
-//! (pivoting on the value part); it fails with the column whose pivot is
-//! below `1e-13 · max|A|` (value part). `solve` and `solve_transpose` then
-//! overwrite b with A⁻¹ b and A⁻ᵀ b. For dual numbers the result is the exact
-//! derivative of the f64 solve. No allocation after [`Lu::new`].
+//! Contract: [`Lu::factor`] factors a square row-major matrix A given in
+//! full (n×n); it fails with the (original) column whose pivot is below
+//! `1e-13 · max|A|` (value part; max over the entries the factorisation
+//! reads). `solve` and `solve_transpose` then overwrite b with A⁻¹ b and
+//! A⁻ᵀ b. For dual numbers the result is the exact derivative of the f64
+//! solve. No allocation after construction.
+//!
+//! Two storage schemes behind the same contract:
+//! - dense ([`Lu::new`]): P A = L U over the whole matrix, O(n³/3) flops;
+//! - banded ([`Lu::with_ordering`]): the rows and columns are first reordered,
+//!   A′ = A[r, c] (A′ᵢⱼ = A_{rᵢ cⱼ}), so that A′ᵢⱼ = 0 outside
+//!   i − k_l ≤ j ≤ i + k_u; then L_{n−1}P_{n−1}⋯L₀P₀ A′ = U with row
+//!   interchanges inside the band (LAPACK `gbtrf`): L has k_l sub-diagonals,
+//!   U has k_l + k_u super-diagonals, O(n k_l (k_l + k_u)) flops, and a solve
+//!   O(n (2k_l + k_u)). Entries of A outside the declared pattern are not
+//!   read (the caller guarantees they are zero). A x = b is solved as
+//!   A′ y = b[r], x[c] = y; Aᵀ x = b as A′ᵀ z = b[c], x[r] = z (the
+//!   permutations applied in place along their cycles).
 
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]
@@ -19,24 +33,311 @@ use nalgebra::{Cholesky, DMatrix, SymmetricEigen};
 
 use super::scalar::Scalar;
 
+/// A permutation p of 0..n applied in place: `gather` b ← b[p] (bᵢ ← b_{pᵢ}),
+/// `scatter` b[p] ← b; cycles precomputed, no allocation when applied.
+#[derive(Clone, Debug, PartialEq)]
+struct Perm {
+    p: Vec<usize>,
+    inv: Vec<usize>,
+    /// One index of every cycle longer than 1.
+    starts: Vec<usize>,
+}
+
+impl Perm {
+    fn new(p: Vec<usize>) -> Self {
+        let n = p.len();
+        let mut inv = vec![0; n];
+        for (i, &j) in p.iter().enumerate() {
+            inv[j] = i;
+        }
+        let mut seen = vec![false; n];
+        let mut starts = Vec::new();
+        for s in 0..n {
+            if seen[s] || p[s] == s {
+                seen[s] = true;
+                continue;
+            }
+            starts.push(s);
+            let mut i = s;
+            while !seen[i] {
+                seen[i] = true;
+                i = p[i];
+            }
+        }
+        Perm { p, inv, starts }
+    }
+
+    /// bᵢ ← b_{p(i)} along each cycle of `p`.
+    fn apply<T: Copy>(p: &[usize], starts: &[usize], b: &mut [T]) {
+        for &s in starts {
+            let tmp = b[s];
+            let mut i = s;
+            loop {
+                let j = p[i];
+                if j == s {
+                    b[i] = tmp;
+                    break;
+                }
+                b[i] = b[j];
+                i = j;
+            }
+        }
+    }
+
+    fn gather<T: Copy>(&self, b: &mut [T]) {
+        Self::apply(&self.p, &self.starts, b);
+    }
+
+    /// b_{p(i)} ← bᵢ (the gather of the inverse; the cycles are shared).
+    fn scatter<T: Copy>(&self, b: &mut [T]) {
+        Self::apply(&self.inv, &self.starts, b);
+    }
+}
+
+/// The (rows, columns) of each block of a block-assembled matrix.
+pub type Blocks = [(Vec<usize>, Vec<usize>)];
+
+/// The reordering and bandwidths of a banded [`Lu`].
+///
+/// Contract: `rows`, `cols` are permutations of 0..n and, for every nonzero
+/// A_{ij} of the pattern, the positions i′ of i in `rows` and j′ of j in
+/// `cols` satisfy i′ − k_l ≤ j′ ≤ i′ + k_u.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LuOrdering {
+    n: usize,
+    kl: usize,
+    ku: usize,
+    rows: Perm,
+    cols: Perm,
+}
+
+impl LuOrdering {
+    /// The ordering of a matrix assembled from blocks: `blocks` lists, for
+    /// each block (an element), its rows and its columns; every entry of A
+    /// outside the union of the blocks' row × column products is zero.
+    ///
+    /// Method: the blocks are ordered by reverse Cuthill–McKee on the graph
+    /// of blocks that share a column (from a pseudo-peripheral block of least
+    /// degree), or by its reverse (Cuthill–McKee); rows and columns take the
+    /// position of the first block that holds them. Of these two and the
+    /// natural order (identity) the one of least band cost n k_l (k_l + k_u)
+    /// is kept (the first on a tie). Returns None when the band
+    /// would cost more than the dense factorisation (n³/3).
+    pub fn from_blocks(n: usize, blocks: &Blocks) -> Option<LuOrdering> {
+        if n == 0 {
+            return None;
+        }
+        let rcm = Self::rcm(n, blocks);
+        let cm: Vec<usize> = rcm.iter().rev().copied().collect();
+        let best = [
+            Self::with_order(n, blocks, &[], true),
+            Self::with_order(n, blocks, &rcm, false),
+            Self::with_order(n, blocks, &cm, false),
+        ]
+        .into_iter()
+        .flatten()
+        .min_by(|a, b| a.cost().total_cmp(&b.cost()))?;
+        let dense = (n * n * n) as f64 / 3.0;
+        (best.cost() < dense).then_some(best)
+    }
+
+    /// n k_l (k_l + k_u): the multiply-adds of the banded factorisation.
+    fn cost(&self) -> f64 {
+        (self.n * self.kl.max(1) * (self.kl + self.ku + 1)) as f64
+    }
+
+    /// Lower and upper bandwidths k_l, k_u.
+    pub fn bandwidths(&self) -> (usize, usize) {
+        (self.kl, self.ku)
+    }
+
+    /// Reverse Cuthill–McKee order of the blocks (graph: blocks sharing a
+    /// column), component by component.
+    fn rcm(n: usize, blocks: &Blocks) -> Vec<usize> {
+        let nb = blocks.len();
+        let mut of_col: Vec<Vec<usize>> = vec![Vec::new(); n];
+        for (b, (_, cols)) in blocks.iter().enumerate() {
+            for &c in cols {
+                of_col[c].push(b);
+            }
+        }
+        let mut adj: Vec<Vec<usize>> = vec![Vec::new(); nb];
+        for (b, (_, cols)) in blocks.iter().enumerate() {
+            for &c in cols {
+                adj[b].extend(of_col[c].iter().copied().filter(|&o| o != b));
+            }
+            adj[b].sort_unstable();
+            adj[b].dedup();
+        }
+        let bfs = |start: usize, visited: &mut [bool], out: &mut Vec<usize>| {
+            let first = out.len();
+            visited[start] = true;
+            out.push(start);
+            let mut head = first;
+            while head < out.len() {
+                let b = out[head];
+                head += 1;
+                let mut next: Vec<usize> =
+                    adj[b].iter().copied().filter(|&o| !visited[o]).collect();
+                next.sort_by_key(|&o| adj[o].len());
+                for o in next {
+                    visited[o] = true;
+                    out.push(o);
+                }
+            }
+        };
+        let mut order = Vec::with_capacity(nb);
+        let mut visited = vec![false; nb];
+        for s in 0..nb {
+            if visited[s] {
+                continue;
+            }
+            // pseudo-peripheral start: the last block of a BFS from the
+            // least-degree block of this component, twice
+            let mut comp = Vec::new();
+            let mut tmp = visited.clone();
+            bfs(s, &mut tmp, &mut comp);
+            let mut start = *comp.iter().min_by_key(|&&b| adj[b].len()).unwrap_or(&s);
+            for _ in 0..2 {
+                let mut tmp = visited.clone();
+                let mut o = Vec::new();
+                bfs(start, &mut tmp, &mut o);
+                start = *o.last().unwrap_or(&start);
+            }
+            let mut o = Vec::new();
+            bfs(start, &mut visited, &mut o);
+            o.reverse();
+            order.extend(o);
+        }
+        order
+    }
+
+    /// The ordering that places rows/columns by the first block of `order`
+    /// holding them (`identity`: rows and columns in natural order), with its
+    /// bandwidths; None if some row or column is in no block.
+    fn with_order(
+        n: usize,
+        blocks: &Blocks,
+        order: &[usize],
+        identity: bool,
+    ) -> Option<LuOrdering> {
+        let (rows, cols) = if identity {
+            ((0..n).collect::<Vec<_>>(), (0..n).collect::<Vec<_>>())
+        } else {
+            let mut rows = Vec::with_capacity(n);
+            let mut cols = Vec::with_capacity(n);
+            let (mut rs, mut cs) = (vec![false; n], vec![false; n]);
+            for &b in order {
+                let (r, c) = &blocks[b];
+                for &i in r {
+                    if !rs[i] {
+                        rs[i] = true;
+                        rows.push(i);
+                    }
+                }
+                for &j in c {
+                    if !cs[j] {
+                        cs[j] = true;
+                        cols.push(j);
+                    }
+                }
+            }
+            if rows.len() != n || cols.len() != n {
+                return None;
+            }
+            (rows, cols)
+        };
+        let (mut rpos, mut cpos) = (vec![0; n], vec![0; n]);
+        for (k, &i) in rows.iter().enumerate() {
+            rpos[i] = k;
+        }
+        for (k, &j) in cols.iter().enumerate() {
+            cpos[j] = k;
+        }
+        let (mut kl, mut ku) = (0usize, 0usize);
+        for (r, c) in blocks {
+            for &i in r {
+                for &j in c {
+                    let (a, b) = (rpos[i], cpos[j]);
+                    if a > b {
+                        kl = kl.max(a - b);
+                    } else {
+                        ku = ku.max(b - a);
+                    }
+                }
+            }
+        }
+        Some(LuOrdering {
+            n,
+            kl,
+            ku,
+            rows: Perm::new(rows),
+            cols: Perm::new(cols),
+        })
+    }
+}
+
+/// Storage of the factors: dense (row-major and transposed) or banded.
+#[derive(Clone, Debug)]
+enum Factors<T> {
+    Dense {
+        /// L\U packed, row-major (unit diagonal of L implied).
+        a: Vec<T>,
+        /// The same factors transposed (columns contiguous), for the
+        /// column-oriented (axpy, vectorisable) forward and back
+        /// substitution.
+        at: Vec<T>,
+    },
+    Banded {
+        ord: LuOrdering,
+        /// Row i of A′ then U: column j at `ab[i·w + j + k_l − i]`,
+        /// w = 2k_l + k_u + 1.
+        ab: Vec<T>,
+        /// Multipliers of elimination step k: `l[k·k_l + (i − k − 1)]`.
+        l: Vec<T>,
+    },
+}
+
 #[derive(Clone, Debug)]
 pub struct Lu<T> {
     n: usize,
-    /// L\U packed, row-major (unit diagonal of L implied).
-    a: Vec<T>,
-    /// The same factors transposed (columns contiguous), for the
-    /// column-oriented (axpy, vectorisable) forward and back substitution.
-    at: Vec<T>,
+    f: Factors<T>,
     piv: Vec<usize>,
 }
 
 impl<T: Scalar> Lu<T> {
+    /// Dense factorisation of an n×n matrix.
     pub fn new(n: usize) -> Self {
         Lu {
             n,
-            a: vec![T::zero(); n * n],
-            at: vec![T::zero(); n * n],
+            f: Factors::Dense {
+                a: vec![T::zero(); n * n],
+                at: vec![T::zero(); n * n],
+            },
             piv: vec![0; n],
+        }
+    }
+
+    /// Banded factorisation in the order `ord` (see [`LuOrdering`]).
+    pub fn with_ordering(ord: &LuOrdering) -> Self {
+        let n = ord.n;
+        let w = 2 * ord.kl + ord.ku + 1;
+        Lu {
+            n,
+            f: Factors::Banded {
+                ab: vec![T::zero(); n * w],
+                l: vec![T::zero(); n * ord.kl],
+                ord: ord.clone(),
+            },
+            piv: vec![0; n],
+        }
+    }
+
+    /// Banded if `ord` is given, else dense.
+    pub fn structured(n: usize, ord: Option<&LuOrdering>) -> Self {
+        match ord {
+            Some(o) if o.n == n => Self::with_ordering(o),
+            _ => Self::new(n),
         }
     }
 
@@ -44,13 +345,29 @@ impl<T: Scalar> Lu<T> {
         self.n
     }
 
+    /// True for the banded storage.
+    pub fn is_banded(&self) -> bool {
+        matches!(self.f, Factors::Banded { .. })
+    }
+
     /// Factor `a` (n×n row-major). Err(column) if numerically singular.
     pub fn factor(&mut self, a: &[T]) -> Result<(), usize> {
-        let n = self.n;
-        self.a.copy_from_slice(&a[..n * n]);
-        let amax = self.a.iter().fold(0.0f64, |m, v| m.max(v.re().abs()));
+        match &mut self.f {
+            Factors::Dense { a: fa, at } => Self::factor_dense(self.n, a, fa, at, &mut self.piv),
+            Factors::Banded { ord, ab, l } => Self::factor_banded(a, ord, ab, l, &mut self.piv),
+        }
+    }
+
+    fn factor_dense(
+        n: usize,
+        src: &[T],
+        a: &mut [T],
+        at: &mut [T],
+        piv: &mut [usize],
+    ) -> Result<(), usize> {
+        a.copy_from_slice(&src[..n * n]);
+        let amax = a.iter().fold(0.0f64, |m, v| m.max(v.re().abs()));
         let tiny = 1e-13 * amax.max(f64::MIN_POSITIVE);
-        let a = &mut self.a;
         for k in 0..n {
             let mut p = k;
             let mut best = a[k * n + k].re().abs();
@@ -65,7 +382,7 @@ impl<T: Scalar> Lu<T> {
             if best.is_nan() || best <= tiny {
                 return Err(k);
             }
-            self.piv[k] = p;
+            piv[k] = p;
             if p != k {
                 for j in 0..n {
                     a.swap(k * n + j, p * n + j);
@@ -85,61 +402,192 @@ impl<T: Scalar> Lu<T> {
         }
         for i in 0..n {
             for j in 0..n {
-                self.at[j * n + i] = self.a[i * n + j];
+                at[j * n + i] = a[i * n + j];
             }
         }
         Ok(())
     }
 
-    /// b ← A⁻¹ b (column-oriented substitutions: contiguous axpy updates).
-    pub fn solve(&self, b: &mut [T]) {
-        let n = self.n;
-        let at = &self.at;
-        for k in 0..n {
-            b.swap(k, self.piv[k]);
-        }
-        // L y = b: column j of L is row j of Lᵀ
-        for j in 0..n {
-            let (head, tail) = b[..n].split_at_mut(j + 1);
-            let bj = head[j];
-            for (bi, &l) in tail.iter_mut().zip(&at[j * n + j + 1..(j + 1) * n]) {
-                *bi -= l * bj;
+    fn factor_banded(
+        src: &[T],
+        ord: &LuOrdering,
+        ab: &mut [T],
+        l: &mut [T],
+        piv: &mut [usize],
+    ) -> Result<(), usize> {
+        let (n, kl, ku) = (ord.n, ord.kl, ord.ku);
+        let w = 2 * kl + ku + 1;
+        let (rows, cols) = (&ord.rows.p, &ord.cols.p);
+        for i in 0..n {
+            let row = &mut ab[i * w..(i + 1) * w];
+            row.fill(T::zero());
+            let s = &src[rows[i] * n..(rows[i] + 1) * n];
+            for j in i.saturating_sub(kl)..(i + ku + 1).min(n) {
+                row[j + kl - i] = s[cols[j]];
             }
         }
-        // U x = y: column j of U above the diagonal is row j of Uᵀ
-        for j in (0..n).rev() {
-            let (head, tail) = b[..n].split_at_mut(j);
-            let bj = tail[0] / at[j * n + j];
-            tail[0] = bj;
-            for (bi, &u) in head.iter_mut().zip(&at[j * n..j * n + j]) {
-                *bi -= u * bj;
+        // max |A| over the band (zeros included), four independent chains
+        let mut m4 = [0.0f64; 4];
+        let mut chunks = ab.chunks_exact(4);
+        for c in &mut chunks {
+            for (m, v) in m4.iter_mut().zip(c) {
+                *m = m.max(v.re().abs());
+            }
+        }
+        let amax = chunks
+            .remainder()
+            .iter()
+            .fold(m4[0].max(m4[1]).max(m4[2].max(m4[3])), |m, v| {
+                m.max(v.re().abs())
+            });
+        let tiny = 1e-13 * amax.max(f64::MIN_POSITIVE);
+        for k in 0..n {
+            let last = (k + kl).min(n - 1);
+            let ju = (k + kl + ku).min(n - 1);
+            let mut p = k;
+            let mut best = ab[k * w + kl].re().abs();
+            for i in k + 1..=last {
+                let v = ab[i * w + k + kl - i].re().abs();
+                if v > best {
+                    best = v;
+                    p = i;
+                }
+            }
+            if best.is_nan() || best <= tiny {
+                return Err(cols[k]);
+            }
+            piv[k] = p;
+            if p != k {
+                for j in k..=ju {
+                    ab.swap(k * w + j + kl - k, p * w + j + kl - p);
+                }
+            }
+            let (head, tail) = ab.split_at_mut((k + 1) * w);
+            let urow = &head[k * w + kl..k * w + kl + ju - k + 1];
+            let d = urow[0];
+            for i in k + 1..=last {
+                let off = (i - k - 1) * w;
+                let ri = &mut tail[off + k + kl - i..off + kl + ju - i + 1];
+                let f = ri[0] / d;
+                l[k * kl + (i - k - 1)] = f;
+                if f.re() != 0.0 || f != T::zero() {
+                    for (x, &u) in ri[1..].iter_mut().zip(&urow[1..]) {
+                        *x -= f * u;
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// b ← A⁻¹ b.
+    pub fn solve(&self, b: &mut [T]) {
+        let n = self.n;
+        match &self.f {
+            Factors::Dense { at, .. } => {
+                for k in 0..n {
+                    b.swap(k, self.piv[k]);
+                }
+                // L y = b: column j of L is row j of Lᵀ
+                for j in 0..n {
+                    let (head, tail) = b[..n].split_at_mut(j + 1);
+                    let bj = head[j];
+                    for (bi, &l) in tail.iter_mut().zip(&at[j * n + j + 1..(j + 1) * n]) {
+                        *bi -= l * bj;
+                    }
+                }
+                // U x = y: column j of U above the diagonal is row j of Uᵀ
+                for j in (0..n).rev() {
+                    let (head, tail) = b[..n].split_at_mut(j);
+                    let bj = tail[0] / at[j * n + j];
+                    tail[0] = bj;
+                    for (bi, &u) in head.iter_mut().zip(&at[j * n..j * n + j]) {
+                        *bi -= u * bj;
+                    }
+                }
+            }
+            Factors::Banded { ord, ab, l } => {
+                let (kl, ku) = (ord.kl, ord.ku);
+                let w = 2 * kl + ku + 1;
+                let b = &mut b[..n];
+                ord.rows.gather(b);
+                for k in 0..n {
+                    b.swap(k, self.piv[k]);
+                    let last = (k + kl).min(n - 1);
+                    let (head, tail) = b.split_at_mut(k + 1);
+                    let bk = head[k];
+                    for (bi, &f) in tail[..last - k].iter_mut().zip(&l[k * kl..]) {
+                        *bi -= f * bk;
+                    }
+                }
+                for k in (0..n).rev() {
+                    let ju = (k + kl + ku).min(n - 1);
+                    let urow = &ab[k * w + kl..k * w + kl + ju - k + 1];
+                    let mut s = b[k];
+                    for (&u, &x) in urow[1..].iter().zip(&b[k + 1..=ju]) {
+                        s -= u * x;
+                    }
+                    b[k] = s / urow[0];
+                }
+                ord.cols.scatter(b);
             }
         }
     }
 
-    /// b ← A⁻ᵀ b (row-oriented axpy updates on the packed factors).
+    /// b ← A⁻ᵀ b.
     pub fn solve_transpose(&self, b: &mut [T]) {
         let n = self.n;
-        let a = &self.a;
-        // Uᵀ y = b: row i of U updates the later entries
-        for i in 0..n {
-            let (head, tail) = b[..n].split_at_mut(i + 1);
-            let bi = head[i] / a[i * n + i];
-            head[i] = bi;
-            for (bj, &u) in tail.iter_mut().zip(&a[i * n + i + 1..(i + 1) * n]) {
-                *bj -= u * bi;
+        match &self.f {
+            Factors::Dense { a, .. } => {
+                // Uᵀ y = b: row i of U updates the later entries
+                for i in 0..n {
+                    let (head, tail) = b[..n].split_at_mut(i + 1);
+                    let bi = head[i] / a[i * n + i];
+                    head[i] = bi;
+                    for (bj, &u) in tail.iter_mut().zip(&a[i * n + i + 1..(i + 1) * n]) {
+                        *bj -= u * bi;
+                    }
+                }
+                // Lᵀ z = y: row i of L updates the earlier entries
+                for i in (0..n).rev() {
+                    let (head, tail) = b[..n].split_at_mut(i);
+                    let bi = tail[0];
+                    for (bj, &l) in head.iter_mut().zip(&a[i * n..i * n + i]) {
+                        *bj -= l * bi;
+                    }
+                }
+                for k in (0..n).rev() {
+                    b.swap(k, self.piv[k]);
+                }
             }
-        }
-        // Lᵀ z = y: row i of L updates the earlier entries
-        for i in (0..n).rev() {
-            let (head, tail) = b[..n].split_at_mut(i);
-            let bi = tail[0];
-            for (bj, &l) in head.iter_mut().zip(&a[i * n..i * n + i]) {
-                *bj -= l * bi;
+            Factors::Banded { ord, ab, l } => {
+                let (kl, ku) = (ord.kl, ord.ku);
+                let w = 2 * kl + ku + 1;
+                let b = &mut b[..n];
+                ord.cols.gather(b);
+                // Uᵀ y = b
+                for k in 0..n {
+                    let ju = (k + kl + ku).min(n - 1);
+                    let urow = &ab[k * w + kl..k * w + kl + ju - k + 1];
+                    let (head, tail) = b.split_at_mut(k + 1);
+                    let bk = head[k] / urow[0];
+                    head[k] = bk;
+                    for (x, &u) in tail[..ju - k].iter_mut().zip(&urow[1..]) {
+                        *x -= u * bk;
+                    }
+                }
+                // (L_k P_k)ᵀ from the last step back
+                for k in (0..n).rev() {
+                    let last = (k + kl).min(n - 1);
+                    let mut s = b[k];
+                    for (&f, &x) in l[k * kl..k * kl + last - k].iter().zip(&b[k + 1..=last]) {
+                        s -= f * x;
+                    }
+                    b[k] = s;
+                    b.swap(k, self.piv[k]);
+                }
+                ord.rows.scatter(b);
             }
-        }
-        for k in (0..n).rev() {
-            b.swap(k, self.piv[k]);
         }
     }
 }
@@ -249,6 +697,127 @@ mod tests {
             assert!((r[i] - b[i]).abs() < 1e-12, "{r:?}");
             assert!((rt[i] - b[i]).abs() < 1e-12, "{rt:?}");
         }
+    }
+
+    /// A block-chain matrix (blocks of 3 rows × 6 columns overlapping by 3
+    /// columns, as beam elements along a chain) with its rows and columns
+    /// scrambled, and its blocks.
+    fn scrambled_chain(nb: usize) -> (usize, Vec<f64>, Box<Blocks>) {
+        let n = 3 * nb;
+        let scramble = |m: usize| {
+            let mut p: Vec<usize> = (0..n).collect();
+            p.sort_by_key(|&i| ((i * m) % 101, i));
+            p
+        };
+        let (rp, cp) = (scramble(37), scramble(59));
+        let mut a = vec![0.0; n * n];
+        let mut blocks = Vec::new();
+        for b in 0..nb {
+            let rows: Vec<usize> = (3 * b..3 * b + 3).map(|i| rp[i]).collect();
+            let cols: Vec<usize> = (3 * b..(3 * b + 6).min(n)).map(|j| cp[j]).collect();
+            for (ri, &r) in rows.iter().enumerate() {
+                for (ci, &c) in cols.iter().enumerate() {
+                    let v = (((r * 31 + c * 17) % 13) as f64 - 6.0) * 0.1;
+                    a[r * n + c] += v + if ci == ri { 2.0 } else { 0.0 };
+                }
+            }
+            blocks.push((rows, cols));
+        }
+        (n, a, blocks.into_boxed_slice())
+    }
+
+    #[test]
+    fn banded_lu_of_a_scrambled_chain_has_chain_bandwidth_and_equals_the_dense_solves() {
+        let (n, a, blocks) = scrambled_chain(7);
+        let ord = LuOrdering::from_blocks(n, &blocks).expect("band pays");
+        let (kl, ku) = ord.bandwidths();
+        // blocks of 3 × 6 in chain order: k_l ≤ 2, k_u ≤ 5 (the scrambled
+        // natural order has a band of nearly n)
+        assert!(kl <= 2 && ku <= 5, "k_l {kl} k_u {ku}");
+        let natural = LuOrdering::with_order(n, &blocks, &[], true).unwrap();
+        assert!(
+            natural.kl + natural.ku > n / 2,
+            "{:?}",
+            natural.bandwidths()
+        );
+        let mut dense = Lu::new(n);
+        let mut band = Lu::with_ordering(&ord);
+        assert!(band.is_banded() && !dense.is_banded());
+        dense.factor(&a).unwrap();
+        band.factor(&a).unwrap();
+        let b: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin() + 0.5).collect();
+        for transpose in [false, true] {
+            let (mut x, mut y) = (b.clone(), b.clone());
+            if transpose {
+                dense.solve_transpose(&mut x);
+                band.solve_transpose(&mut y);
+            } else {
+                dense.solve(&mut x);
+                band.solve(&mut y);
+            }
+            let r = matvec(&a, &y, n, transpose);
+            let xmax = x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            for i in 0..n {
+                assert!((r[i] - b[i]).abs() < 1e-12, "residual {transpose} {i}");
+                assert!((x[i] - y[i]).abs() <= 1e-13 * xmax, "dense vs band {i}");
+            }
+        }
+    }
+
+    #[test]
+    fn banded_lu_derivative_is_the_dual_solve_of_the_perturbed_matrix() {
+        use super::super::scalar::Dual;
+        let (n, a, blocks) = scrambled_chain(5);
+        let ord = LuOrdering::from_blocks(n, &blocks).unwrap();
+        // A(ε) = A + ε A′ with A′ on the pattern: d/dε x = −A⁻¹ A′ x
+        let ad: Vec<Dual> = a
+            .iter()
+            .enumerate()
+            .map(|(k, &v)| {
+                Dual::new(
+                    v,
+                    if v != 0.0 {
+                        ((k % 7) as f64) * 0.01
+                    } else {
+                        0.0
+                    },
+                )
+            })
+            .collect();
+        let mut lu = Lu::<Dual>::with_ordering(&ord);
+        lu.factor(&ad).unwrap();
+        let mut x: Vec<Dual> = (0..n).map(|i| Dual::new(1.0 + i as f64, 0.0)).collect();
+        lu.solve(&mut x);
+        let h = 1e-6;
+        let solve_at = |e: f64| {
+            let ae: Vec<f64> = ad.iter().map(|v| v.re + e * v.du).collect();
+            let mut l = Lu::new(n);
+            l.factor(&ae).unwrap();
+            let mut y: Vec<f64> = (0..n).map(|i| 1.0 + i as f64).collect();
+            l.solve(&mut y);
+            y
+        };
+        let (p, m) = (solve_at(h), solve_at(-h));
+        for i in 0..n {
+            let fd = (p[i] - m[i]) / (2.0 * h);
+            assert!(
+                (x[i].du - fd).abs() < 1e-6 * (1.0 + fd.abs()),
+                "{i}: {} {fd}",
+                x[i].du
+            );
+        }
+    }
+
+    #[test]
+    fn banded_lu_reports_the_singular_original_column() {
+        // a 4-block chain whose column 4 (original numbering) is zero
+        let (n, mut a, blocks) = scrambled_chain(4);
+        for i in 0..n {
+            a[i * n + 4] = 0.0;
+        }
+        let ord = LuOrdering::from_blocks(n, &blocks).unwrap();
+        let mut lu = Lu::<f64>::with_ordering(&ord);
+        assert_eq!(lu.factor(&a), Err(4));
     }
 
     #[test]

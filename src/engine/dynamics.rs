@@ -116,14 +116,10 @@ impl<T: Scalar> Evaluator<T> {
 
     /// w_f = (M ẍ − s f)_f from the current ẍ.
     fn inertia_minus_force(&mut self, mech: &Mechanism, load_scale: f64) {
-        let nc = mech.n_coords();
         for (i, &c) in mech.free.iter().enumerate() {
-            let row = &mech.mass[c * nc..c * nc + nc];
             let mut s = T::from_f64(-load_scale * mech.force[c]);
-            for (m, a) in row.iter().zip(&self.kin.xdd) {
-                if *m != 0.0 {
-                    s += *a * *m;
-                }
+            for &(k, m) in mech.free_mass_rows.row(i) {
+                s += self.kin.xdd[k] * m;
             }
             self.w[i] = s;
         }
@@ -386,10 +382,6 @@ pub struct Directional {
     fc: Vec<f64>,
     rhs: Vec<f64>,
     presc0: Vec<[f64; 3]>,
-    /// Nonzeros of the mass rows of the free coordinates (CSR: row i holds
-    /// `mass_nz[mass_ptr[i]..mass_ptr[i + 1]]` as (coordinate, M [kg, kg m²])).
-    mass_ptr: Vec<usize>,
-    mass_nz: Vec<(usize, f64)>,
     /// Per-element second derivatives of the prepared point.
     cache: Vec<ElementCache>,
     /// Transfer columns DD_f⁻¹ e_{d_j} of the DOFs (column j at
@@ -404,21 +396,7 @@ impl Directional {
     pub fn new(mech: &Mechanism) -> Self {
         let (nc, nf, n) = (mech.n_coords(), mech.n_free(), mech.n_dofs());
         let z = |k: usize| vec![0.0; k];
-        let mut mass_ptr = vec![0];
-        let mut mass_nz = Vec::new();
-        for &c in &mech.free {
-            let row = &mech.mass[c * nc..c * nc + nc];
-            mass_nz.extend(
-                row.iter()
-                    .enumerate()
-                    .filter(|(_, m)| **m != 0.0)
-                    .map(|(k, &m)| (k, m)),
-            );
-            mass_ptr.push(mass_nz.len());
-        }
         Directional {
-            mass_ptr,
-            mass_nz,
             dx: z(nc),
             dxd: z(nc),
             dxdd: z(nc),
@@ -726,7 +704,7 @@ impl Directional {
         // (M δẍ)_f, into `rhs`
         for i in 0..nf {
             let mut s = 0.0;
-            for &(k, m) in &self.mass_nz[self.mass_ptr[i]..self.mass_ptr[i + 1]] {
+            for &(k, m) in mech.free_mass_rows.row(i) {
                 s += m * self.dxdd[k];
             }
             self.rhs[i] = s;

@@ -104,7 +104,7 @@ impl<T: Scalar> KinematicsWork<T> {
             xdd: vec![T::zero(); nc],
             e: vec![T::zero(); nf],
             dd: vec![T::zero(); nf * nf],
-            lu: Lu::new(nf),
+            lu: Lu::structured(nf, mech.kinematic_ordering()),
             rhs: vec![T::zero(); nf],
             iterations: 0,
             tol: 1e-12 * scale,
@@ -121,7 +121,21 @@ impl<T: Scalar> KinematicsWork<T> {
     /// the Newton targets: see [`ElementModel::deformations_near`]).
     pub fn assemble(&mut self, mech: &Mechanism, reference: &[T]) {
         let nf = mech.n_free();
-        self.dd.fill(T::zero());
+        if self.lu.is_banded() {
+            // only the element blocks are ever written: zero just those
+            for el in &mech.elements {
+                for i in 0..el.kind.n_defs() {
+                    let row = (el.def_start + i) * nf;
+                    for &c in &el.coords {
+                        if let Some(j) = mech.free_of[c] {
+                            self.dd[row + j] = T::zero();
+                        }
+                    }
+                }
+            }
+        } else {
+            self.dd.fill(T::zero());
+        }
         let mut xe = [T::zero(); MAX_COORDS];
         let mut de = [T::zero(); MAX_DEFS * MAX_COORDS];
         for el in &mech.elements {

@@ -21,6 +21,7 @@
 use std::fmt;
 use std::sync::Arc;
 
+use super::dense::LuOrdering;
 use super::element::{ElementKind, ElementModel, ElementSpec, NodeView, MAX_COORDS};
 use super::spatial::SpatialBeamProps;
 
@@ -1032,6 +1033,8 @@ impl MechanismBuilder {
                 None
             }
         });
+        let kinematic_ordering = kinematic_ordering(free.len(), &elements, &free_of);
+        let free_mass_rows = SparseRows::from_dense_rows(&mass, nc, &free);
         Ok(Mechanism {
             node_names: self.names,
             node_kinds: self.kinds,
@@ -1054,6 +1057,8 @@ impl MechanismBuilder {
             gravity: self.gravity,
             first_joint,
             configuration_mass: elements.iter().any(|e| e.configuration_mass),
+            kinematic_ordering,
+            free_mass_rows,
             elements,
         })
     }
@@ -1107,6 +1112,68 @@ pub struct Mechanism {
     /// Some element has configuration-dependent masses (its
     /// `inertia_force` runs at every evaluation).
     pub(crate) configuration_mass: bool,
+    /// The banded ordering of DD_f (rows: deformations, columns: free
+    /// coordinates; None: dense LU).
+    pub(crate) kinematic_ordering: Option<LuOrdering>,
+    /// The nonzeros of the mass rows of the free coordinates (same values
+    /// as `mass`, in column order).
+    pub(crate) free_mass_rows: SparseRows,
+}
+
+/// Rows of a sparse matrix (CSR): row i holds `nz[ptr[i]..ptr[i + 1]]` as
+/// (column, value) in increasing column order.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SparseRows {
+    ptr: Vec<usize>,
+    nz: Vec<(usize, f64)>,
+}
+
+impl SparseRows {
+    /// The nonzero entries of the rows `rows` of the row-major `a` (`nc`
+    /// columns).
+    pub fn from_dense_rows(a: &[f64], nc: usize, rows: &[usize]) -> Self {
+        let mut ptr = vec![0];
+        let mut nz = Vec::new();
+        for &r in rows {
+            nz.extend(
+                a[r * nc..(r + 1) * nc]
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, m)| **m != 0.0)
+                    .map(|(k, &m)| (k, m)),
+            );
+            ptr.push(nz.len());
+        }
+        SparseRows { ptr, nz }
+    }
+
+    /// The (column, value) pairs of row i.
+    #[inline]
+    pub fn row(&self, i: usize) -> &[(usize, f64)] {
+        &self.nz[self.ptr[i]..self.ptr[i + 1]]
+    }
+}
+
+/// The [`LuOrdering`] of DD_f from the element blocks (deformations ×
+/// free coordinates of each element); None if DD_f is not square or the band
+/// would not pay.
+fn kinematic_ordering(
+    n_free: usize,
+    elements: &[ElementData],
+    free_of: &[Option<usize>],
+) -> Option<LuOrdering> {
+    let blocks: Vec<(Vec<usize>, Vec<usize>)> = elements
+        .iter()
+        .map(|e| {
+            let rows = (e.def_start..e.def_start + e.kind.n_defs()).collect();
+            let cols = e.coords.iter().filter_map(|&c| free_of[c]).collect();
+            (rows, cols)
+        })
+        .collect();
+    if blocks.iter().any(|(r, _)| r.iter().any(|&i| i >= n_free)) {
+        return None;
+    }
+    LuOrdering::from_blocks(n_free, &blocks)
 }
 
 impl fmt::Debug for Mechanism {
@@ -1222,6 +1289,17 @@ impl Mechanism {
     pub fn is_fixed(&self, coord: usize) -> bool {
         self.fixed[coord]
     }
+    /// The banded ordering of the kinematic Jacobian DD_f (None: dense).
+    pub fn kinematic_ordering(&self) -> Option<&LuOrdering> {
+        self.kinematic_ordering.as_ref()
+    }
+
+    /// Factor DD_f densely from now on (the reference of the banded LU, for
+    /// benchmarks and comparisons; same results to rounding).
+    pub fn use_dense_kinematics(&mut self) {
+        self.kinematic_ordering = None;
+    }
+
     /// Position of a global coordinate in the free-coordinate vector.
     pub fn free_index(&self, coord: usize) -> Option<usize> {
         self.free_of.get(coord).copied().flatten()
