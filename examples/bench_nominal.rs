@@ -1,12 +1,13 @@
 //! Benchmark (not a test): one evaluation of the exact nominal outputs
 //! u0(t), M̄ee0(t) of the mechanism FMU — the rigidified finite-element
 //! model (`NominalDynamics`: kinematics Newton, one residual per actuator
-//! column) against its rigid-body reduction (`perturbation::rigid`) — at 2,
-//! 4, 8 and 16 elements per link, thread CPU time per evaluation, median of
-//! 5 runs of 1500 evaluations at distinct times.
+//! column) against its rigid-body reduction (`perturbation::rigid`, or
+//! `perturbation::rigid_spatial` for a spatial scene, as the FMU picks it)
+//! — at 2, 4, 8 and 16 elements per link, thread CPU time per evaluation,
+//! median of 5 runs of 1500 evaluations at distinct times.
 //!
 //! `cargo run --release --example bench_nominal [SCENE]` (default: the
-//! two-link example).
+//! two-link example; e.g. examples/arm3d/scene.toml for 3 spatial joints).
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -14,7 +15,7 @@ use flexplant::cputime::{median_of, thread_seconds};
 use flexplant::engine::scene::{load, Overrides};
 use flexplant::perturbation::ami::NominalDynamics;
 use flexplant::perturbation::linearize::NominalMotion;
-use flexplant::perturbation::rigid::{RigidDynamics, RigidTree};
+use flexplant::perturbation::rigid::{CachedNominal, NominalJointDynamics};
 use flexplant::perturbation::rigidify;
 use flexplant::scene::Scene;
 
@@ -29,7 +30,7 @@ fn main() {
         "{}: u0/Mee per evaluation, thread CPU time, median of 5 x {n_eval}",
         scene.display()
     );
-    println!("elements/link   finite element    rigid bodies   ratio");
+    println!("elements/link   finite element    rigid bodies   ratio  reduction");
     for elements in [2, 4, 8, 16] {
         let ms = load(
             &s,
@@ -49,8 +50,13 @@ fn main() {
         let points = (t_end / dt).ceil() as usize + 1;
         let mut fe = NominalDynamics::new(rigid.clone(), &nominal, 0.0, dt, points)
             .unwrap_or_else(|e| panic!("{e}"));
-        let tree = RigidTree::from_mechanism(&rigid).unwrap_or_else(|e| panic!("{e}"));
-        let mut rb = RigidDynamics::new(Arc::new(tree), rigid.clone());
+        let mut rb = CachedNominal::new(rigid.clone(), &nominal, 0.0, dt, points)
+            .unwrap_or_else(|e| panic!("{e}"));
+        let kind = match rb.dynamics {
+            NominalJointDynamics::Rigid(_) => "planar",
+            NominalJointDynamics::Spatial(_) => "spatial",
+            _ => panic!("the scene does not reduce to rigid bodies"),
+        };
         let mut sink = 0.0;
         let t_fe = median_of(5, || {
             let start = thread_seconds();
@@ -63,13 +69,13 @@ fn main() {
         let t_rb = median_of(5, || {
             let start = thread_seconds();
             for &t in &times {
-                rb.eval(t, &nominal);
-                sink += rb.u0[0];
+                rb.eval(t, &nominal).expect("rigid");
+                sink += rb.u0()[0];
             }
             (thread_seconds() - start) / n_eval as f64
         });
         println!(
-            "{elements:>13} {:>13.3} µs {:>12.3} µs {:>7.0} x",
+            "{elements:>13} {:>13.3} µs {:>12.3} µs {:>7.0} x  {kind}",
             1e6 * t_fe,
             1e6 * t_rb,
             t_fe / t_rb

@@ -7,68 +7,42 @@
 //! prescribed-joint reaction equals the linearisation's τ0 and the rigid
 //! spin-up torque J θ̈ of the one-link arm.
 
-use std::path::Path;
 use std::sync::Arc;
 
-use flexplant::engine::scene::{load, MechanismScene, Overrides};
-use flexplant::perturbation::ami::NominalDynamics;
+use flexplant::engine::scene::MechanismScene;
 use flexplant::perturbation::linearize::NominalMotion;
 use flexplant::perturbation::rigid::{
     CachedNominal, NominalJointDynamics, RigidDynamics, RigidTree,
 };
 use flexplant::perturbation::{rigidify, Linearizer};
-use flexplant::scene::Scene;
+
+mod rigid_support;
 
 fn scene(
     example: &str,
     edit: &dyn Fn(String) -> String,
     elements: Option<usize>,
 ) -> MechanismScene {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("examples/{example}/scene.toml"));
-    let mut s = Scene::load(&path).expect("scene");
-    s.text = edit(s.text.clone());
-    load(
-        &s,
-        &Overrides {
-            elements,
-            mass: None,
-        },
-    )
-    .expect("mechanism scene")
+    rigid_support::scene(&format!("examples/{example}/scene.toml"), edit, elements)
 }
 
-/// Largest relative difference of u0 and M̄ee0 (each relative to its own
-/// largest magnitude along the trajectory) between the rigid reduction and
-/// the finite-element evaluation at `n` times in [0, t_end].
+/// u0 and M̄ee0 of the planar reduction against the finite-element
+/// evaluation at `n` times in [0, t_end] (relative differences).
 fn compare(ms: &MechanismScene, t_end: f64, n: usize) -> (f64, f64) {
-    let rigid = Arc::new(rigidify(&ms.mechanism));
-    let nominal = NominalMotion::from_scene(ms).expect("nominal motion");
-    let dt = 0.01;
-    let points = (t_end / dt).ceil() as usize + 1;
-    let mut fe = NominalDynamics::new(rigid.clone(), &nominal, 0.0, dt, points).expect("fe");
-    let tree = RigidTree::from_mechanism(&rigid).expect("the example reduces to rigid bodies");
-    let mut rb = RigidDynamics::new(Arc::new(tree), rigid.clone());
-    let (mut a_u, mut a_m) = (Vec::new(), Vec::new());
-    let (mut b_u, mut b_m) = (Vec::new(), Vec::new());
-    for k in 0..n {
-        // times off the grid, both ends included
-        let t = t_end * k as f64 / (n - 1) as f64;
-        fe.eval(t, &nominal).expect("fe eval");
-        rb.eval(t, &nominal);
-        a_u.extend_from_slice(&fe.u0);
-        a_m.extend_from_slice(&fe.mee);
-        b_u.extend_from_slice(&rb.u0);
-        b_m.extend_from_slice(&rb.mee);
-    }
-    let rel = |a: &[f64], b: &[f64]| {
-        let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        assert!(scale > 0.0, "a nonzero reference");
-        a.iter()
-            .zip(b)
-            .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()))
-            / scale
-    };
-    (rel(&a_u, &b_u), rel(&a_m, &b_m))
+    rigid_support::compare(
+        ms,
+        t_end,
+        n,
+        |rigid| {
+            let tree =
+                RigidTree::from_mechanism(&rigid).expect("the example reduces to rigid bodies");
+            RigidDynamics::new(Arc::new(tree), rigid)
+        },
+        |rb, t, nominal| {
+            rb.eval(t, nominal);
+            (rb.js.u0.clone(), rb.js.mee.clone())
+        },
+    )
 }
 
 fn assert_equal(what: &str, ms: &MechanismScene, t_end: f64) {
@@ -187,11 +161,11 @@ fn one_link_prescribed_reaction_equals_tau0_and_the_rigid_spin_up_torque() {
         let tau0 = lin.at(t).expect("linearisation").tau0[0];
         let analytic = j * motion.eval(t)[2];
         let scale = j * 6.0 / 15.0;
-        worst = worst.max((rb.reactions[0] - tau0).abs() / scale);
+        worst = worst.max((rb.js.reactions[0] - tau0).abs() / scale);
         assert!(
-            (rb.reactions[0] - analytic).abs() <= 1e-10 * scale,
+            (rb.js.reactions[0] - analytic).abs() <= 1e-10 * scale,
             "t = {t}: {} vs J θ̈ = {analytic}",
-            rb.reactions[0]
+            rb.js.reactions[0]
         );
     }
     assert!(worst <= 1e-10, "reaction vs τ0: {worst:e}");

@@ -29,6 +29,7 @@ pub mod linearize;
 pub mod modes;
 pub mod plant;
 pub mod rigid;
+pub mod rigid_spatial;
 pub mod solver;
 pub mod statics;
 

@@ -56,17 +56,17 @@
 //! q̈ = 1_b and no velocity, prescribed acceleration, load or spring (R is
 //! linear in q̈).
 //!
-//! The data are a body list with parent and joint per body, so a spatial
-//! version takes the same form: 3-D rigid bodies (rotation matrices, 3×3
-//! inertia tensors) and unit joint axes in place of the planar angle and
-//! the sign of the z axis.
+//! The bodies and the joint tree ([`Topology`]) are shared with the spatial
+//! reduction ([`super::rigid_spatial`]: 3-D rigid bodies with rotation
+//! matrices, 3×3 inertia tensors and unit joint axes).
 //!
 //! Contract of [`NominalJointDynamics`]: `u0`, `mee` at exactly t, equal to
 //! the rigidified finite-element evaluation ([`NominalDynamics`]) to
 //! rounding; evaluated once per time (cached by t), not at all without
-//! actuators; no allocation after construction. A mechanism the reduction
-//! does not cover (closed loops, partly fixed bodies, joints on beam
-//! deformations) falls back to [`NominalDynamics`].
+//! actuators; no allocation after construction. The planar reduction is
+//! tried first, then the spatial one; a mechanism neither covers (closed
+//! loops, partly fixed bodies, joints on beam deformations, nodal moments)
+//! falls back to [`NominalDynamics`].
 
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]
@@ -78,6 +78,7 @@ use crate::engine::model::{DefKind, MassModel, Mechanism, NodeId, NodeKind};
 
 use super::ami::NominalDynamics;
 use super::linearize::NominalMotion;
+use super::rigid_spatial::{SpatialRigidDynamics, SpatialRigidTree};
 
 /// How a joint's rotation is given.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -163,24 +164,42 @@ impl UnionFind {
     }
 }
 
-impl RigidTree {
-    /// Reduce a rigidified mechanism (module doc). Error (a sentence) if its
-    /// structure is not a tree of rigid bodies on revolute joints rooted at
-    /// the ground, or its mass matrix does not reduce exactly.
-    pub fn from_mechanism(mech: &Mechanism) -> Result<RigidTree, String> {
-        let nc = mech.n_coords();
+/// One joint of the tree found by [`Topology::of`]: the hinge element, the
+/// child body it moves (bodies are numbered in the order found, parents
+/// first), its parent (None: ground), the sign (+1: the child is the hinge's
+/// q side) and the hinge node on the child side.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct TreeJoint {
+    pub element: usize,
+    pub parent: Option<usize>,
+    pub sign: f64,
+    pub node: NodeId,
+    pub drive: JointDrive,
+}
+
+/// The rigid bodies of a rigidified mechanism and the joint tree over them
+/// (module doc, "Reduction"), for planar and spatial mechanisms alike.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct Topology {
+    /// One per moving body, parents before children.
+    pub joints: Vec<TreeJoint>,
+    /// Body of each node (None: ground).
+    pub body_of_node: Vec<Option<usize>>,
+    pub dof_body: Vec<usize>,
+    pub prescribed_body: Vec<usize>,
+}
+
+impl Topology {
+    /// Error (a sentence) if the structure is not a tree of rigid bodies on
+    /// revolute joints rooted at the ground.
+    pub fn of(mech: &Mechanism) -> Result<Topology, String> {
         let nn = mech.n_nodes();
-        // planar nodes only: node n owns coordinates 3n..3n + 3
-        if (0..nn).any(|n| mech.node_kind(NodeId(n)) != NodeKind::Planar) {
-            return Err("the rigid-body reduction is planar (a node is not planar)".into());
-        }
         let defs = mech.deformations();
-        let node = |c: usize| c / 3;
         let mut uf = UnionFind((0..nn).collect());
         // hinges with a joint rotation: (element, p node, q node)
         let mut joints = Vec::new();
         for (ei, el) in mech.elements().iter().enumerate() {
-            let (p, q) = (node(el.coords[0]), node(el.coords[3]));
+            let (p, q) = (el.nodes[0].0, el.nodes[el.nodes.len() - 1].0);
             let kinds: Vec<DefKind> = (0..el.kind.n_defs())
                 .map(|k| defs[el.def_start + k].kind)
                 .collect();
@@ -201,6 +220,12 @@ impl RigidTree {
                             el.name
                         ));
                     }
+                    if r != 0 {
+                        return Err(format!(
+                            "hinge `{}`: the joint rotation is not its first deformation",
+                            el.name
+                        ));
+                    }
                     match kinds[r] {
                         DefKind::Rigid => uf.union(p, q),
                         DefKind::Joint { .. } | DefKind::Prescribed { .. } => {
@@ -217,12 +242,12 @@ impl RigidTree {
         // fully fixed node)
         let comp: Vec<usize> = (0..nn).map(|n| uf.find(n)).collect();
         let mut ground = vec![false; nn];
-        for c in 0..nc {
+        for c in 0..mech.n_coords() {
             if mech.is_fixed(c) {
-                ground[comp[node(c)]] = true;
+                ground[comp[mech.coordinate_name(c).0 .0]] = true;
             }
         }
-        let fully_fixed = |n: usize| (0..3).all(|k| mech.is_fixed(3 * n + k));
+        let fully_fixed = |n: usize| mech.node_coords(NodeId(n)).all(|c| mech.is_fixed(c));
         let mut anchored = vec![false; nn];
         for n in (0..nn).filter(|&n| fully_fixed(n)) {
             anchored[comp[n]] = true;
@@ -234,14 +259,12 @@ impl RigidTree {
             ));
         }
         // the joint tree from the ground outwards
-        let x0 = mech.initial_coords();
         let prescribed_defs: Vec<usize> = (0..defs.len())
             .filter(|&d| matches!(defs[d].kind, DefKind::Prescribed { .. }))
             .collect();
         let mut body_of_comp: Vec<Option<usize>> = vec![None; nn];
         let mut reached = ground.clone();
-        let mut bodies: Vec<RigidBody> = Vec::new();
-        let mut body_ref: Vec<[f64; 2]> = Vec::new();
+        let mut tree: Vec<TreeJoint> = Vec::new();
         let mut used = vec![false; joints.len()];
         let (mut dof_body, mut prescribed_body) = (
             vec![usize::MAX; mech.n_dofs()],
@@ -268,12 +291,11 @@ impl RigidTree {
                 used[j] = true;
                 progress = true;
                 reached[child_c] = true;
-                let el = &mech.elements()[ei];
-                let d = el.def_start;
+                let d = mech.elements()[ei].def_start;
                 let drive = match defs[d].kind {
                     DefKind::Joint { .. } => {
                         let k = defs[d].dof.ok_or("a joint without a DOF")?;
-                        dof_body[k] = bodies.len();
+                        dof_body[k] = tree.len();
                         JointDrive::Dof(k)
                     }
                     _ => {
@@ -281,36 +303,22 @@ impl RigidTree {
                             .iter()
                             .position(|&pd| pd == d)
                             .ok_or("a prescribed joint outside the prescribed list")?;
-                        prescribed_body[i] = bodies.len();
+                        prescribed_body[i] = tree.len();
                         JointDrive::Prescribed(i)
                     }
                 };
-                let o = [x0[3 * jn], x0[3 * jn + 1]];
                 let parent = if ground[parent_c] {
                     None
                 } else {
                     body_of_comp[parent_c]
                 };
-                let offset = match parent {
-                    Some(b) => [o[0] - body_ref[b][0], o[1] - body_ref[b][1]],
-                    None => o,
-                };
-                body_of_comp[child_c] = Some(bodies.len());
-                body_ref.push(o);
-                bodies.push(RigidBody {
+                body_of_comp[child_c] = Some(tree.len());
+                tree.push(TreeJoint {
+                    element: ei,
                     parent,
-                    joint: Joint {
-                        drive,
-                        sign,
-                        spring: el.stiffness[0],
-                        damper: el.damping[0],
-                        offset,
-                    },
-                    mass: 0.0,
-                    first_moment: [0.0; 2],
-                    inertia: 0.0,
-                    force: [0.0; 2],
-                    moment: [0.0; 3],
+                    sign,
+                    node: NodeId(jn),
+                    drive,
                 });
             }
             if !progress {
@@ -332,6 +340,71 @@ impl RigidTree {
         if dof_body.contains(&usize::MAX) {
             return Err("a joint DOF on no hinge".into());
         }
+        let body_of_node = (0..nn)
+            .map(|n| {
+                if ground[comp[n]] {
+                    None
+                } else {
+                    body_of_comp[comp[n]]
+                }
+            })
+            .collect();
+        Ok(Topology {
+            joints: tree,
+            body_of_node,
+            dof_body,
+            prescribed_body,
+        })
+    }
+}
+
+impl RigidTree {
+    /// Reduce a rigidified mechanism (module doc). Error (a sentence) if its
+    /// structure is not a tree of rigid bodies on revolute joints rooted at
+    /// the ground, or its mass matrix does not reduce exactly.
+    pub fn from_mechanism(mech: &Mechanism) -> Result<RigidTree, String> {
+        let nc = mech.n_coords();
+        let nn = mech.n_nodes();
+        // planar nodes only: node n owns coordinates 3n..3n + 3
+        if (0..nn).any(|n| mech.node_kind(NodeId(n)) != NodeKind::Planar) {
+            return Err("the rigid-body reduction is planar (a node is not planar)".into());
+        }
+        let node = |c: usize| c / 3;
+        let topo = Topology::of(mech)?;
+        let x0 = mech.initial_coords();
+        let mut bodies: Vec<RigidBody> = Vec::new();
+        let mut body_ref: Vec<[f64; 2]> = Vec::new();
+        for tj in &topo.joints {
+            let el = &mech.elements()[tj.element];
+            let jn = tj.node.0;
+            let o = [x0[3 * jn], x0[3 * jn + 1]];
+            let offset = match tj.parent {
+                Some(b) => [o[0] - body_ref[b][0], o[1] - body_ref[b][1]],
+                None => o,
+            };
+            body_ref.push(o);
+            bodies.push(RigidBody {
+                parent: tj.parent,
+                joint: Joint {
+                    drive: tj.drive,
+                    sign: tj.sign,
+                    spring: el.stiffness[0],
+                    damper: el.damping[0],
+                    offset,
+                },
+                mass: 0.0,
+                first_moment: [0.0; 2],
+                inertia: 0.0,
+                force: [0.0; 2],
+                moment: [0.0; 3],
+            });
+        }
+        let Topology {
+            body_of_node,
+            dof_body,
+            prescribed_body,
+            ..
+        } = topo;
         // mass matrix and loads of the rigid-motion limit
         let mut mass = mech.mass_matrix().to_vec();
         let mut force = mech.force().to_vec();
@@ -358,15 +431,6 @@ impl RigidTree {
                 }
             }
         }
-        let body_of_node: Vec<Option<usize>> = (0..nn)
-            .map(|n| {
-                if ground[comp[n]] {
-                    None
-                } else {
-                    body_of_comp[comp[n]]
-                }
-            })
-            .collect();
         let scale = mass.iter().fold(0.0f64, |a, b| a.max(b.abs()));
         let tol = 1e-14 * scale;
         for a in 0..nc {
@@ -506,27 +570,14 @@ fn cross(a: [f64; 2], b: [f64; 2]) -> f64 {
 pub struct RigidDynamics {
     pub tree: Arc<RigidTree>,
     mech: Arc<Mechanism>,
-    q: Vec<f64>,
-    qd: Vec<f64>,
-    qdd: Vec<f64>,
-    presc: Vec<[f64; 3]>,
+    /// The joint states and the outputs (u0, M̄ee0, reactions).
+    pub js: JointSpace,
     /// Per body: cos α, sin α of itself and of its parent (ground: 1, 0).
     cs: Vec<[f64; 4]>,
-    /// Per body: joint e, ė, ë.
-    e: Vec<[f64; 3]>,
     omega: Vec<[f64; 2]>,
     acc: Vec<[f64; 2]>,
     f: Vec<[f64; 2]>,
     n: Vec<f64>,
-    /// Joint torque of each body s n_c [N m].
-    pub torque: Vec<f64>,
-    /// The rigid residual of each joint DOF at u = 0 [N m].
-    pub dof_residual: Vec<f64>,
-    /// Reaction of each prescribed joint [N m].
-    pub reactions: Vec<f64>,
-    /// u0 per actuator [N m], M̄ee0 (n_act × n_act, row-major) [kg m²].
-    pub u0: Vec<f64>,
-    pub mee: Vec<f64>,
 }
 
 impl RigidDynamics {
@@ -537,21 +588,12 @@ impl RigidDynamics {
         let nj = tree.dof_body.len();
         let na = tree.actuated.len();
         RigidDynamics {
-            q: vec![0.0; nj],
-            qd: vec![0.0; nj],
-            qdd: vec![0.0; nj],
-            presc: vec![[0.0; 3]; tree.prescribed_body.len()],
+            js: JointSpace::new(nb, nj, tree.prescribed_body.len(), na),
             cs: vec![[1.0, 0.0, 1.0, 0.0]; nb],
-            e: vec![[0.0; 3]; nb],
             omega: vec![[0.0; 2]; nb],
             acc: vec![[0.0; 2]; nb],
             f: vec![[0.0; 2]; nb],
             n: vec![0.0; nb],
-            torque: vec![0.0; nb],
-            dof_residual: vec![0.0; nj],
-            reactions: vec![0.0; tree.prescribed_body.len()],
-            u0: vec![0.0; na],
-            mee: vec![0.0; na * na],
             tree,
             mech,
         }
@@ -564,7 +606,7 @@ impl RigidDynamics {
         let bodies = &self.tree.bodies;
         for (b, body) in bodies.iter().enumerate() {
             let s = body.joint.sign;
-            let [_, ed, edd] = self.e[b];
+            let [_, ed, edd] = self.js.e[b];
             let (w_p, wd_p, a_p, cp, sp) = match body.parent {
                 Some(p) => (
                     self.omega[p][0],
@@ -607,7 +649,7 @@ impl RigidDynamics {
             f[0] += self.f[b][0];
             f[1] += self.f[b][1];
             n += self.n[b];
-            self.torque[b] = body.joint.sign * n;
+            self.js.torque[b] = body.joint.sign * n;
             if let Some(p) = body.parent {
                 let d = rot(self.cs[p][0], self.cs[p][1], body.joint.offset);
                 self.f[p][0] += f[0];
@@ -620,15 +662,15 @@ impl RigidDynamics {
     /// u0(t), M̄ee0(t) (and the DOF residuals and prescribed reactions) of
     /// the nominal motion at t into the public fields. No allocation.
     pub fn eval(&mut self, t: f64, nominal: &NominalMotion) {
-        nominal.eval(t, &mut self.q, &mut self.qd, &mut self.qdd);
-        self.mech.prescribed_motion(t, &mut self.presc);
         let tree = self.tree.clone();
+        self.js.load(
+            t,
+            nominal,
+            &self.mech,
+            tree.bodies.iter().map(|b| b.joint.drive),
+        );
         for (b, body) in tree.bodies.iter().enumerate() {
-            let e = match body.joint.drive {
-                JointDrive::Dof(k) => [self.q[k], self.qd[k], self.qdd[k]],
-                JointDrive::Prescribed(i) => self.presc[i],
-            };
-            self.e[b] = e;
+            let e = self.js.e[b];
             let alpha_p = match body.parent {
                 Some(p) => self.cs[p][2],
                 None => 0.0,
@@ -637,28 +679,134 @@ impl RigidDynamics {
             let (s, c) = alpha.sin_cos();
             self.cs[b] = [c, s, alpha, 0.0];
         }
-        self.pass(true);
-        for (k, &b) in tree.dof_body.iter().enumerate() {
-            let j = &tree.bodies[b].joint;
-            let [e, ed, _] = self.e[b];
-            self.dof_residual[k] = self.torque[b] + j.spring * e + j.damper * ed;
+        let bodies = &tree.bodies;
+        joint_space_outputs(
+            self,
+            bodies.len(),
+            |b| {
+                let j = &bodies[b].joint;
+                (j.drive, j.spring, j.damper)
+            },
+            &tree.dof_body,
+            &tree.prescribed_body,
+            &tree.actuated,
+        );
+    }
+}
+
+impl NewtonEuler for RigidDynamics {
+    fn pass(&mut self, full: bool) {
+        RigidDynamics::pass(self, full)
+    }
+    fn joint_space(&mut self) -> &mut JointSpace {
+        &mut self.js
+    }
+}
+
+/// A recursive Newton–Euler workspace (planar or spatial) as
+/// [`joint_space_outputs`] drives it.
+pub(crate) trait NewtonEuler {
+    /// One pass into `joint_space().torque`: `full`, the joint rates and
+    /// loads of the joint states; otherwise only the accelerations ë.
+    fn pass(&mut self, full: bool);
+    fn joint_space(&mut self) -> &mut JointSpace;
+}
+
+/// The joint states of a rigid-body tree and its joint-space outputs
+/// (allocated once).
+#[derive(Clone, Debug)]
+pub struct JointSpace {
+    q: Vec<f64>,
+    qd: Vec<f64>,
+    qdd: Vec<f64>,
+    presc: Vec<[f64; 3]>,
+    /// Per body: its joint's e, ė, ë [rad, rad/s, rad/s²].
+    pub e: Vec<[f64; 3]>,
+    /// Joint torque of each body [N m].
+    pub torque: Vec<f64>,
+    /// The rigid residual of each joint DOF at u = 0 [N m].
+    pub dof_residual: Vec<f64>,
+    /// Reaction of each prescribed joint [N m].
+    pub reactions: Vec<f64>,
+    /// u0 per actuator [N m], M̄ee0 (n_act × n_act, row-major) [kg m²].
+    pub u0: Vec<f64>,
+    pub mee: Vec<f64>,
+}
+
+impl JointSpace {
+    /// For `nb` bodies, `nj` joint DOFs, `np` prescribed joints, `na`
+    /// actuators.
+    pub fn new(nb: usize, nj: usize, np: usize, na: usize) -> JointSpace {
+        JointSpace {
+            q: vec![0.0; nj],
+            qd: vec![0.0; nj],
+            qdd: vec![0.0; nj],
+            presc: vec![[0.0; 3]; np],
+            e: vec![[0.0; 3]; nb],
+            torque: vec![0.0; nb],
+            dof_residual: vec![0.0; nj],
+            reactions: vec![0.0; np],
+            u0: vec![0.0; na],
+            mee: vec![0.0; na * na],
         }
-        for (i, &b) in tree.prescribed_body.iter().enumerate() {
-            self.reactions[i] = self.torque[b];
+    }
+
+    /// The joint states at t of the bodies driven by `drives` (in body
+    /// order): nominal joint DOFs and prescribed motions of `mech`.
+    pub(crate) fn load(
+        &mut self,
+        t: f64,
+        nominal: &NominalMotion,
+        mech: &Mechanism,
+        drives: impl Iterator<Item = JointDrive>,
+    ) {
+        nominal.eval(t, &mut self.q, &mut self.qd, &mut self.qdd);
+        mech.prescribed_motion(t, &mut self.presc);
+        for (e, drive) in self.e.iter_mut().zip(drives) {
+            *e = match drive {
+                JointDrive::Dof(k) => [self.q[k], self.qd[k], self.qdd[k]],
+                JointDrive::Prescribed(i) => self.presc[i],
+            };
         }
-        let na = tree.actuated.len();
-        for (a, &k) in tree.actuated.iter().enumerate() {
-            self.u0[a] = self.dof_residual[k];
+    }
+}
+
+/// From the joint states of every body (set by the caller): the DOF
+/// residuals (torque + k e + c ė), the prescribed reactions, u0 and M̄ee0
+/// (one acceleration-only pass per actuator with q̈ = 1_b); `joint(b)` =
+/// (drive, spring k, damper c) of body b. No allocation.
+pub(crate) fn joint_space_outputs<D: NewtonEuler>(
+    d: &mut D,
+    n_bodies: usize,
+    joint: impl Fn(usize) -> (JointDrive, f64, f64),
+    dof_body: &[usize],
+    prescribed_body: &[usize],
+    actuated: &[usize],
+) {
+    d.pass(true);
+    let js = d.joint_space();
+    for (k, &b) in dof_body.iter().enumerate() {
+        let (_, spring, damper) = joint(b);
+        let [e, ed, _] = js.e[b];
+        js.dof_residual[k] = js.torque[b] + spring * e + damper * ed;
+    }
+    for (i, &b) in prescribed_body.iter().enumerate() {
+        js.reactions[i] = js.torque[b];
+    }
+    for (a, &k) in actuated.iter().enumerate() {
+        js.u0[a] = js.dof_residual[k];
+    }
+    let na = actuated.len();
+    for (cb, &kb) in actuated.iter().enumerate() {
+        let js = d.joint_space();
+        for b in 0..n_bodies {
+            let unit = matches!(joint(b).0, JointDrive::Dof(k) if k == kb);
+            js.e[b][2] = if unit { 1.0 } else { 0.0 };
         }
-        for (cb, &kb) in tree.actuated.iter().enumerate() {
-            for (b, body) in tree.bodies.iter().enumerate() {
-                let unit = matches!(body.joint.drive, JointDrive::Dof(k) if k == kb);
-                self.e[b][2] = if unit { 1.0 } else { 0.0 };
-            }
-            self.pass(false);
-            for (ra, &ka) in tree.actuated.iter().enumerate() {
-                self.mee[ra * na + cb] = self.torque[tree.dof_body[ka]];
-            }
+        d.pass(false);
+        let js = d.joint_space();
+        for (ra, &ka) in actuated.iter().enumerate() {
+            js.mee[ra * na + cb] = js.torque[dof_body[ka]];
         }
     }
 }
@@ -670,6 +818,8 @@ pub enum NominalJointDynamics {
     /// No actuator: no `u0`/`Mee` to evaluate.
     None,
     Rigid(Box<RigidDynamics>),
+    /// The spatial rigid-body reduction ([`super::rigid_spatial`]).
+    Spatial(Box<SpatialRigidDynamics>),
     FiniteElement(Box<NominalDynamics>),
 }
 
@@ -695,11 +845,17 @@ impl CachedNominal {
         let dynamics = if rigid.n_actuators() == 0 {
             NominalJointDynamics::None
         } else {
-            match RigidTree::from_mechanism(&rigid) {
-                Ok(tree) => {
+            match (
+                RigidTree::from_mechanism(&rigid),
+                SpatialRigidTree::from_mechanism(&rigid),
+            ) {
+                (Ok(tree), _) => {
                     NominalJointDynamics::Rigid(Box::new(RigidDynamics::new(Arc::new(tree), rigid)))
                 }
-                Err(_) => NominalJointDynamics::FiniteElement(Box::new(NominalDynamics::new(
+                (_, Ok(tree)) => NominalJointDynamics::Spatial(Box::new(
+                    SpatialRigidDynamics::new(Arc::new(tree), rigid),
+                )),
+                _ => NominalJointDynamics::FiniteElement(Box::new(NominalDynamics::new(
                     rigid, nominal, t0, dt, points,
                 )?)),
             }
@@ -720,6 +876,7 @@ impl CachedNominal {
         match &mut self.dynamics {
             NominalJointDynamics::None => {}
             NominalJointDynamics::Rigid(r) => r.eval(t, nominal),
+            NominalJointDynamics::Spatial(r) => r.eval(t, nominal),
             NominalJointDynamics::FiniteElement(f) => f.eval(t, nominal)?,
         }
         self.t = t;
@@ -730,7 +887,8 @@ impl CachedNominal {
     pub fn u0(&self) -> &[f64] {
         match &self.dynamics {
             NominalJointDynamics::None => &[],
-            NominalJointDynamics::Rigid(r) => &r.u0,
+            NominalJointDynamics::Rigid(r) => &r.js.u0,
+            NominalJointDynamics::Spatial(r) => &r.js.u0,
             NominalJointDynamics::FiniteElement(f) => &f.u0,
         }
     }
@@ -739,7 +897,8 @@ impl CachedNominal {
     pub fn mee(&self) -> &[f64] {
         match &self.dynamics {
             NominalJointDynamics::None => &[],
-            NominalJointDynamics::Rigid(r) => &r.mee,
+            NominalJointDynamics::Rigid(r) => &r.js.mee,
+            NominalJointDynamics::Spatial(r) => &r.js.mee,
             NominalJointDynamics::FiniteElement(f) => &f.mee,
         }
     }
