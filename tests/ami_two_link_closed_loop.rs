@@ -146,3 +146,29 @@ fn a_loop_diverging_around_a_truncated_model_is_stopped_with_a_message() {
     let last_good = (run.de.len() - 1) as f64 * H;
     assert!((time - last_good).abs() < 1e-12, "{time} vs {last_good}");
 }
+
+#[test]
+fn a_diverging_mode_displacement_loop_names_the_missing_static_correction() {
+    // examples/ami_mdm_eigen.rs: the frozen sampled loop around the plain
+    // 3-mode basis grows at +212 1/s at the Nyquist rate, the full model and
+    // the augmented (MAM) basis decay; the FMU says why
+    let m = model();
+    let run = closed_loop(
+        &m,
+        &[("fidelity", 3.0), ("modes", 3.0), ("modeCorrection", 1.0)],
+    );
+    let Some(StepError::Diverged { message, .. }) = run.stopped else {
+        panic!("expected a diverged step, got {:?}", run.stopped);
+    };
+    assert!(
+        message.contains("lacks the static correction of the joint coupling")
+            && message.contains("modeCorrection = acceleration"),
+        "{message}"
+    );
+    // the mode-acceleration instance of the same n is not told so: it runs
+    let mam = closed_loop(
+        &m,
+        &[("fidelity", 3.0), ("modes", 3.0), ("modeCorrection", 2.0)],
+    );
+    assert!(mam.stopped.is_none(), "{:?}", mam.stopped);
+}

@@ -441,6 +441,9 @@ pub struct AmiCore {
     dq: Vec<f64>,
     /// The parameter `modes` (without the static-correction vectors).
     modes: usize,
+    /// MDM with the joints physical: the plain joints-locked basis, without
+    /// the static correction of the joint coupling (named in a divergence).
+    plain_joint_basis: bool,
     /// The output rows from the modal state, its state x and the rows y.
     map: Arc<OutputMap>,
     x: Vec<f64>,
@@ -530,10 +533,13 @@ impl AmiCore {
         };
         let n = pert.tab.n;
         let m = shared.tables.data.m;
+        let plain_joint_basis =
+            correction == Correction::Displacement && shared.tables.modal.len() < n;
         let mut core = AmiCore {
             pert,
             shared,
             modes,
+            plain_joint_basis,
             integ,
             u: vec![0.0; m],
             dq: vec![0.0; n],
@@ -607,9 +613,18 @@ impl AmiCore {
             self.integ.undo_step();
             self.sync()
                 .map_err(|message| StepError::Diverged { time: t, message })?;
+            let why_basis = if self.plain_joint_basis {
+                "; modeCorrection = displacement integrates the plain joints-locked modal basis, \
+                 which lacks the static correction of the joint coupling: its truncated \
+                 joints-free modes can lie near the sampling rate and destabilise a sampled \
+                 closed loop that the full model keeps stable (modeCorrection = acceleration \
+                 adds the correction)"
+            } else {
+                ""
+            };
             return Err(StepError::Diverged {
                 time: t,
-                message: format!("fidelity ami, modes = {}: {message}", self.modes),
+                message: format!("fidelity ami, modes = {}: {message}{why_basis}", self.modes),
             });
         }
         Ok(())

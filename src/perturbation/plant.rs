@@ -585,7 +585,7 @@ impl PlantModel for MechanismModel {
         );
         v.push(par(
             "modeCorrection",
-            "fidelity ami: output of dq (enumeration ModeCorrection): 1 displacement (mode-displacement method, dq = Phi eta), 2 acceleration (default; mode-acceleration method, slide 14)",
+            "fidelity ami: output of dq (enumeration ModeCorrection): 1 displacement (mode-displacement method, dq = Phi eta, on the plain joints-locked modes: with the joints physical this basis lacks the static correction of the joint coupling, and a sampled closed loop around it can diverge where the full model is stable, e.g. the two-link example at 1 ms with 2-4 modes), 2 acceleration (default; mode-acceleration method, slide 14, its basis with the static correction of the joint coupling: stable there for every mode count)",
             Fixed,
             Kind::Enumeration("ModeCorrection".into()),
             None,
