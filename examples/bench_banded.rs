@@ -7,6 +7,8 @@
 //!   (`t_end` cut to 2 s / the scene's, scene step);
 //! - perturbation set-up: CPU time per grid point of the linearisation
 //!   tables ([`Tables::build_threads`] on one thread, the scene's grid);
+//! - the bandwidths k_l, k_u ("-": the mechanism is small enough for the
+//!   dense LU, `dense::MIN_BANDED`, so both columns run the same code);
 //! - the largest difference between the two runs (nonlinear: the recorded
 //!   columns; set-up: every table entry), relative to the largest magnitude
 //!   of that column / table along the run.
@@ -106,10 +108,14 @@ fn main() {
             let (banded, settings) = load(&root.join(file), &ov).expect("scene");
             let mut dense: MechanismScene = banded.clone();
             dense.mechanism.use_dense_kinematics();
-            let (kl, ku) = banded
-                .mechanism
-                .kinematic_ordering()
-                .map_or((usize::MAX, usize::MAX), |o| o.bandwidths());
+            let (kl, ku) =
+                banded
+                    .mechanism
+                    .kinematic_ordering()
+                    .map_or(("-".into(), "-".into()), |o| {
+                        let (l, u) = o.bandwidths();
+                        (l.to_string(), u.to_string())
+                    });
             let nf = banded.mechanism.n_free();
             let mut nl_opts = NlOptions::from_scene(&banded);
             if let Some(t) = t_end {

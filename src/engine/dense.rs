@@ -94,6 +94,12 @@ impl Perm {
     }
 }
 
+/// Smallest order factored banded by [`LuOrdering::from_blocks`]: below it
+/// the dense LU's contiguous substitutions are as fast as the band's
+/// (`bench_banded`: at n = 15–30 the linearisation set-up ran 5 % slower
+/// banded; from n ≈ 50 on both the nonlinear step and the set-up gain).
+pub const MIN_BANDED: usize = 40;
+
 /// The (rows, columns) of each block of a block-assembled matrix.
 pub type Blocks = [(Vec<usize>, Vec<usize>)];
 
@@ -121,10 +127,11 @@ impl LuOrdering {
     /// degree), or by its reverse (Cuthill–McKee); rows and columns take the
     /// position of the first block that holds them. Of these two and the
     /// natural order (identity) the one of least band cost n k_l (k_l + k_u)
-    /// is kept (the first on a tie). Returns None when the band
-    /// would cost more than the dense factorisation (n³/3).
+    /// is kept (the first on a tie). Returns None below [`MIN_BANDED`]
+    /// rows or when the band would cost more than the dense factorisation
+    /// (n³/3).
     pub fn from_blocks(n: usize, blocks: &Blocks) -> Option<LuOrdering> {
-        if n == 0 {
+        if n < MIN_BANDED {
             return None;
         }
         let rcm = Self::rcm(n, blocks);
@@ -728,7 +735,7 @@ mod tests {
 
     #[test]
     fn banded_lu_of_a_scrambled_chain_has_chain_bandwidth_and_equals_the_dense_solves() {
-        let (n, a, blocks) = scrambled_chain(7);
+        let (n, a, blocks) = scrambled_chain(14);
         let ord = LuOrdering::from_blocks(n, &blocks).expect("band pays");
         let (kl, ku) = ord.bandwidths();
         // blocks of 3 × 6 in chain order: k_l ≤ 2, k_u ≤ 5 (the scrambled
@@ -767,7 +774,7 @@ mod tests {
     #[test]
     fn banded_lu_derivative_is_the_dual_solve_of_the_perturbed_matrix() {
         use super::super::scalar::Dual;
-        let (n, a, blocks) = scrambled_chain(5);
+        let (n, a, blocks) = scrambled_chain(14);
         let ord = LuOrdering::from_blocks(n, &blocks).unwrap();
         // A(ε) = A + ε A′ with A′ on the pattern: d/dε x = −A⁻¹ A′ x
         let ad: Vec<Dual> = a
@@ -810,8 +817,8 @@ mod tests {
 
     #[test]
     fn banded_lu_reports_the_singular_original_column() {
-        // a 4-block chain whose column 4 (original numbering) is zero
-        let (n, mut a, blocks) = scrambled_chain(4);
+        // a 14-block chain whose column 4 (original numbering) is zero
+        let (n, mut a, blocks) = scrambled_chain(14);
         for i in 0..n {
             a[i * n + 4] = 0.0;
         }
