@@ -62,6 +62,12 @@ SIMULATE OPTIONS:
                           cubic (configuration-dependent) (default: [model] mass)
     --rho-inf R           generalised-alpha spectral radius in [0, 1]
                           (default: [simulation] rho_inf)
+    --joints J            actuated (default: the scene as it is) | prescribed: the
+                          constrained application (slide 6, case 1): every
+                          actuated joint follows its nominal motion exactly;
+                          columns time, tau[i] (the joint torques), per output
+                          point P.x, P.y, P.z, P.dx, P.dy, P.dz (deviation from
+                          the rigid nominal position; z in spatial scenes)
     --newton-tol R        Newton convergence of the nonlinear run: every
                           |dq_k| <= R/10 + R |q_k| [m or rad] (default 1e-9,
                           i.e. atol 1e-10, rtol 1e-9; nonlinear only)
@@ -95,6 +101,9 @@ pub struct SimulateArgs {
     pub stiffening: Option<Stiffening>,
     /// `--newton-tol R`: Newton rtol = R, atol = R/10 [m or rad] (nonlinear).
     pub newton_tol: Option<f64>,
+    /// `--joints prescribed`: every actuated joint prescribed by its
+    /// nominal motion ([`mscene::prescribe_actuated_joints`]).
+    pub prescribed_joints: bool,
     pub overrides: Overrides,
     pub quiet: bool,
 }
@@ -140,6 +149,7 @@ pub fn parse(args: &[String]) -> Result<Command, UsageError> {
     let mut fidelity = Fidelity::Nonlinear;
     let (mut t_end, mut step, mut rho_inf, mut stiffening) = (None, None, None, None);
     let mut newton_tol = None;
+    let mut prescribed_joints = false;
     let mut overrides = Overrides::default();
     let mut quiet = false;
     let mut it = args[1..].iter();
@@ -181,6 +191,17 @@ pub fn parse(args: &[String]) -> Result<Command, UsageError> {
             "--t-end" => t_end = Some(positive(flag, &value(flag)?)?),
             "--step" => step = Some(positive(flag, &value(flag)?)?),
             "--newton-tol" => newton_tol = Some(positive(flag, &value(flag)?)?),
+            "--joints" => {
+                prescribed_joints = match value(flag)?.as_str() {
+                    "prescribed" => true,
+                    "actuated" => false,
+                    other => {
+                        return err(format!(
+                            "--joints `{other}` (expected prescribed or actuated)"
+                        ))
+                    }
+                }
+            }
             "--rho-inf" => {
                 let v = number(flag, &value(flag)?)?;
                 if !(0.0..=1.0).contains(&v) {
@@ -229,6 +250,7 @@ pub fn parse(args: &[String]) -> Result<Command, UsageError> {
         rho_inf,
         stiffening,
         newton_tol,
+        prescribed_joints,
         overrides,
         quiet,
     }))
@@ -290,13 +312,22 @@ pub fn simulate(a: &SimulateArgs) -> i32 {
         eprintln!("flexplant: --newton-tol applies to --fidelity nonlinear only");
         return 2;
     }
-    let scene = match Scene::load(&a.scene) {
+    let mut scene = match Scene::load(&a.scene) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("{e}");
             return 2;
         }
     };
+    if a.prescribed_joints && scene.kind == PlantKind::Mechanism {
+        match mscene::prescribe_actuated_joints(&scene.text) {
+            Ok(t) => scene.text = t,
+            Err(e) => {
+                eprintln!("{}: --joints prescribed: {e}", scene.path.display());
+                return 2;
+            }
+        }
+    }
     if scene.kind != PlantKind::Mechanism {
         eprintln!(
             "{}: field `plant.kind`: simulate needs kind = \"mechanism\" (an ltv scene is run as an FMU)",
@@ -336,6 +367,9 @@ pub fn simulate(a: &SimulateArgs) -> i32 {
             }
         }
     };
+    if a.prescribed_joints {
+        return simulate_constrained(a, &ms, &settings, t_end, step, sink);
+    }
     if a.fidelity == Fidelity::Perturbation {
         // a joint without a nominal motion is a scene error of this fidelity
         if let Err(why) = perturbation::cli::feedforward(&ms) {
@@ -461,15 +495,27 @@ fn simulate_with_feedforward<W: Write>(
             }
         },
     );
-    let finished = csv.finish();
+    let finished = csv.finish().map(|_| ());
+    plant_run_status(a, result, finished, |(steps, newton)| {
+        format!(
+            "done in {:.2} s: {steps} steps, {newton} Newton iterations, actuators driven by the feedforward u0(t)",
+            start.elapsed().as_secs_f64()
+        )
+    })
+}
+
+/// The exit code (and message unless `--quiet`) of a plant run: 0 with
+/// `done(result)`, 1 if it failed or the result could not be written.
+fn plant_run_status(
+    a: &SimulateArgs,
+    result: Result<(usize, usize), String>,
+    finished: io::Result<()>,
+    done: impl FnOnce((usize, usize)) -> String,
+) -> i32 {
     match (result, finished) {
-        (Ok((steps, newton)), Ok(_)) => {
-            if !quiet {
-                eprintln!(
-                    "flexplant: done in {:.2} s: {steps} steps, {newton} Newton iterations, actuators driven by the feedforward u0(t); wrote {}",
-                    start.elapsed().as_secs_f64(),
-                    a.out.display()
-                );
+        (Ok(r), Ok(())) => {
+            if !a.quiet {
+                eprintln!("flexplant: {}; wrote {}", done(r), a.out.display());
             }
             0
         }
@@ -520,4 +566,64 @@ fn simulate_perturbation(
             1
         }
     }
+}
+
+/// `simulate --joints prescribed` (the constrained application, slide 6
+/// case 1) in the nonlinear or perturbation fidelity of the FMU plant
+/// ([`perturbation::cli::run_plant`]), columns
+/// [`perturbation::cli::constrained_names`].
+fn simulate_constrained(
+    a: &SimulateArgs,
+    ms: &MechanismScene,
+    settings: &perturbation::Settings,
+    t_end: f64,
+    step: f64,
+    sink: Box<dyn Write>,
+) -> i32 {
+    use perturbation::plant::Fidelity as F;
+    let mut settings = *settings;
+    if let Some(s) = a.stiffening {
+        if a.fidelity != Fidelity::Perturbation {
+            eprintln!("flexplant: --stiffening applies to --fidelity perturbation only");
+            return 2;
+        }
+        settings.stiffening = s;
+    }
+    if let Some(r) = a.newton_tol {
+        settings.newton_rtol = r;
+    }
+    let fidelity = if a.fidelity == Fidelity::Perturbation {
+        F::Perturbation
+    } else {
+        F::Nonlinear
+    };
+    let rho_inf = a.rho_inf.unwrap_or(ms.simulation.rho_inf);
+    let names = perturbation::cli::constrained_names(ms);
+    let mut csv = match CsvWriter::new(BufWriter::new(sink), &names) {
+        Ok(w) => w,
+        Err(e) => {
+            eprintln!("flexplant: cannot write {}: {e}", a.out.display());
+            return 1;
+        }
+    };
+    let has_z = crate::engine::output::z_columns(&ms.mechanism);
+    let start = std::time::Instant::now();
+    let result = perturbation::cli::run_plant(
+        ms,
+        &settings,
+        fidelity,
+        t_end,
+        step,
+        rho_inf,
+        &mut |inst, t, row| perturbation::cli::constrained_row(inst, &has_z, t, row),
+        &mut |row| csv.row(row),
+        &mut |_| {},
+    );
+    let finished = csv.finish().map(|_| ());
+    plant_run_status(a, result, finished, |(steps, _)| {
+        format!(
+            "joints prescribed, {fidelity:?}: {steps} steps in {:.2} s",
+            start.elapsed().as_secs_f64()
+        )
+    })
 }

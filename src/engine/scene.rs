@@ -602,6 +602,48 @@ impl Default for SimulationSpec {
     }
 }
 
+/// The constrained application (slide 6, case 1) of a scene: every
+/// actuated hinge (an `[[actuators]]` entry) becomes `class = "prescribed"`
+/// following its nominal motion (the actuator's `motion`, else the
+/// hinge's), and the `[[actuators]]` are dropped. Works on the TOML text
+/// (comments are not kept, so error lines refer to the rewritten text);
+/// errors: a TOML syntax error, an actuator naming no hinge or without a
+/// nominal motion.
+pub fn prescribe_actuated_joints(text: &str) -> Result<String, String> {
+    let mut doc: toml::Table = toml::from_str(text).map_err(|e| e.to_string())?;
+    let actuators = match doc.remove("actuators") {
+        Some(toml::Value::Array(a)) => a,
+        Some(_) => return Err("`actuators` must be an array of tables".into()),
+        None => Vec::new(),
+    };
+    let hinges = match doc.get_mut("hinges") {
+        Some(toml::Value::Array(h)) => h,
+        _ if actuators.is_empty() => return toml::to_string(&doc).map_err(|e| e.to_string()),
+        _ => return Err("actuators without [[hinges]]".into()),
+    };
+    for (i, a) in actuators.iter().enumerate() {
+        let name = a
+            .get("hinge")
+            .and_then(toml::Value::as_str)
+            .ok_or_else(|| format!("actuators[{i}].hinge: missing"))?;
+        let h = hinges
+            .iter_mut()
+            .filter_map(toml::Value::as_table_mut)
+            .find(|h| h.get("name").and_then(toml::Value::as_str) == Some(name))
+            .ok_or_else(|| format!("actuators[{i}].hinge: no hinge `{name}`"))?;
+        if let Some(m) = a.get("motion") {
+            h.insert("motion".into(), m.clone());
+        }
+        if !h.contains_key("motion") {
+            return Err(format!(
+                "actuators[{i}]: hinge `{name}` has no nominal motion to prescribe"
+            ));
+        }
+        h.insert("class".into(), toml::Value::String("prescribed".into()));
+    }
+    toml::to_string(&doc).map_err(|e| e.to_string())
+}
+
 /// Settings of a simulation run (scene `[simulation]`, possibly overridden).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Simulation {

@@ -240,25 +240,60 @@ pub fn run_nonlinear_plant(
     sink: &mut dyn FnMut(&[f64]) -> io::Result<()>,
     progress: &mut dyn FnMut(f64),
 ) -> Result<(usize, usize), String> {
+    let has_z = crate::engine::output::z_columns(&ms.mechanism);
+    run_plant(
+        ms,
+        settings,
+        super::plant::Fidelity::Nonlinear,
+        t_end,
+        step,
+        rho_inf,
+        &mut |inst, t, row| inst.csv_row(t, &has_z, row),
+        sink,
+        progress,
+    )
+}
+
+/// A mechanism FMU plant ([`super::plant::MechanismModel`], Kp = 0, δu = 0,
+/// started at t = 0 as the FMU starts) in `fidelity`, stepped from t to
+/// t + h with communication step = internal step h = `step` [s] (t
+/// accumulated; the last step ends at `t_end`), ρ∞ = `rho_inf`; `row`
+/// writes the CSV row of the instance at output time k·step, `sink` takes
+/// it (t = 0 included), `progress` gets the simulated time about every
+/// 10 % of the steps. Returns the steps and the Newton iterations (0
+/// outside the nonlinear fidelity); errors (with the rows up to the last
+/// good time written): the set-up, a failed step.
+#[allow(clippy::too_many_arguments)]
+pub fn run_plant(
+    ms: &MechanismScene,
+    settings: &Settings,
+    fidelity: super::plant::Fidelity,
+    t_end: f64,
+    step: f64,
+    rho_inf: f64,
+    row_of: &mut dyn FnMut(&super::plant::MechanismInstance, f64, &mut Vec<f64>),
+    sink: &mut dyn FnMut(&[f64]) -> io::Result<()>,
+    progress: &mut dyn FnMut(f64),
+) -> Result<(usize, usize), String> {
     use crate::plant::{NoLog, PlantInstance, PlantModel};
+    let what = format!("{fidelity:?}").to_lowercase();
     let model = super::plant::MechanismModel::from_parts(ms.clone(), *settings)
-        .map_err(|e| format!("nonlinear set-up failed: {e}"))?;
+        .map_err(|e| format!("{what} set-up failed: {e}"))?;
     let d = model.description();
     let vr = |name: &str| {
         d.value_reference(name)
             .ok_or_else(|| format!("internal: no variable {name}"))
     };
     let mut values = model.start_values();
-    values[vr("fidelity")?] = super::plant::Fidelity::Nonlinear.item();
+    values[vr("fidelity")?] = fidelity.item();
     values[vr("maxStep")?] = step;
     values[vr("rhoInf")?] = rho_inf;
     let mut inst = model.new_instance();
     inst.set_experiment(0.0, Some(t_end));
     inst.initialize(0.0, &mut values)
-        .map_err(|e| format!("nonlinear set-up failed: {e}"))?;
+        .map_err(|e| format!("{what} set-up failed: {e}"))?;
     let mut row = Vec::new();
-    let has_z = crate::engine::output::z_columns(&ms.mechanism);
-    inst.csv_row(0.0, &has_z, &mut row);
+    row_of(&inst, 0.0, &mut row);
     sink(&row).map_err(|e| format!("cannot write results: {e}"))?;
     let n = ((t_end / step) - 1e-9).ceil().max(1.0) as usize;
     let every = n.div_ceil(10).max(1);
@@ -278,9 +313,9 @@ pub fn run_nonlinear_plant(
             })?;
         t = t_next;
         // the time column is the output time k·step
-        inst.csv_row(
+        row_of(
+            &inst,
             if k == n { t_end } else { k as f64 * step },
-            &has_z,
             &mut row,
         );
         sink(&row).map_err(|e| format!("cannot write results: {e}"))?;
@@ -289,6 +324,42 @@ pub fn run_nonlinear_plant(
         }
     }
     Ok((n, inst.newton_iterations().unwrap_or(0)))
+}
+
+/// The columns of a constrained run (`simulate --joints prescribed`):
+/// time [s], tau[i] per joint hinge [N m] (the reactions of the prescribed
+/// joints), per output point P: P.x, P.y, (P.z), P.dx, P.dy, (P.dz) [m]
+/// (position and its deviation from the rigid nominal position; z where
+/// [`crate::engine::output::z_columns`]).
+pub fn constrained_names(ms: &MechanismScene) -> Vec<String> {
+    let has_z = crate::engine::output::z_columns(&ms.mechanism);
+    let mut names = vec!["time".to_string()];
+    names.extend((1..=ms.joints.len()).map(|i| format!("tau[{i}]")));
+    for (p, &z) in ms.mechanism.outputs().iter().zip(&has_z) {
+        let axes: &[&str] = if z { &["x", "y", "z"] } else { &["x", "y"] };
+        for pre in ["", "d"] {
+            names.extend(axes.iter().map(|a| format!("{}.{pre}{a}", p.name)));
+        }
+    }
+    names
+}
+
+/// The row of [`constrained_names`] from the outputs of `inst` at t [s].
+pub fn constrained_row(
+    inst: &super::plant::MechanismInstance,
+    has_z: &[bool],
+    t: f64,
+    row: &mut Vec<f64>,
+) {
+    let out = inst.outputs();
+    row.clear();
+    row.push(t);
+    row.extend_from_slice(&out.tau);
+    for (p, &z) in out.points.iter().zip(has_z) {
+        let k = if z { 3 } else { 2 };
+        row.extend_from_slice(&p.r[..k]);
+        row.extend_from_slice(&p.dr[..k]);
+    }
 }
 
 /// Load a mechanism scene with overrides and its `[perturbation]` settings.

@@ -54,6 +54,7 @@ use model_description::{
     Variable,
 };
 
+use crate::engine::dynamics::Evaluator;
 use crate::engine::element::ElementModel;
 use crate::engine::integrate::{
     MatrixPoint, NewtonOptions, SimError, Simulator, State as SimState,
@@ -850,6 +851,9 @@ struct Nonlinear {
     dq: Vec<f64>,
     /// The state at the start of the current sub-step.
     good: SimState,
+    /// Kinematics of the nominal (ε = 0) configuration at the output time
+    /// (the exact nominal positions of the output points).
+    ev_nominal: Evaluator<f64>,
 }
 
 impl Nonlinear {
@@ -1020,6 +1024,12 @@ impl MechanismInstance {
                 (s.t, &s.q[..], &s.qd[..], &s.qdd[..])
             }
         })
+    }
+
+    /// The outputs last written (every joint's e, τ, δe, δτ; every output
+    /// point's position and deviation; the frequencies).
+    pub fn outputs(&self) -> &Outputs {
+        &self.out
     }
 
     pub fn newton_iterations(&self) -> Option<usize> {
@@ -1293,6 +1303,7 @@ impl MechanismInstance {
                         nominal_q: [vec![0.0; n], vec![0.0; n], vec![0.0; n]],
                         dq: vec![0.0; n],
                         good,
+                        ev_nominal: Evaluator::new(&mech),
                     },
                 )))
             }
@@ -1411,11 +1422,22 @@ impl MechanismInstance {
 /// from the nominal motion (the actuator torques from the exact u0(t) given),
 /// frequencies of the linearisation.
 fn sample_nonlinear(p: &Perturbation, nl: &mut Nonlinear, u0: &[f64], out: &mut Outputs) {
-    let Nonlinear { sim, reactions, .. } = nl;
+    let Nonlinear {
+        sim,
+        reactions,
+        ev_nominal,
+        nominal_q: [q0, qd0, qdd0],
+        ..
+    } = nl;
     let st = sim.state();
     let t = st.t;
     let ev = sim.evaluator();
     let mech = sim.mechanism();
+    // the nominal configuration at t, its kinematics started from the
+    // current one (deterministic in the state)
+    p.lin.nominal.eval(t, q0, qd0, qdd0);
+    ev_nominal.kin.x.copy_from_slice(&st.x);
+    let exact = ev_nominal.kinematics(mech, q0, qd0, qdd0, t).is_ok();
     let tab = &p.tab;
     let (i, w) = tab.locate(t);
     ev.prescribed_reactions(mech, reactions);
@@ -1436,7 +1458,8 @@ fn sample_nonlinear(p: &Perturbation, nl: &mut Nonlinear, u0: &[f64], out: &mut 
             }
         }
     }
-    // nominal r_P0 = r_J0 + R(e0_J) l0 from the tabulated offsets
+    // nominal r_P0: the nominal configuration's (else r_J0 + R(e0_J) l0
+    // from the tabulated offsets)
     let np = out.points.len();
     let g = &p.lin.geometry;
     let rj = g.joint_origin(&st.x);
@@ -1445,9 +1468,14 @@ fn sample_nonlinear(p: &Perturbation, nl: &mut Nonlinear, u0: &[f64], out: &mut 
     let ej = p.lin.frame_joint().map_or(0.0, |j| out.e[j]);
     for k in 0..np {
         let r = g.point(k, &st.x);
-        let l0: [f64; 3] = std::array::from_fn(|c| tab.x0.lerp(i, w, 3 * k + c));
-        let o0 = g.rotate(angle, l0);
-        let dr = std::array::from_fn(|c| r[c] - (rj0[c] + o0[c]));
+        let r0 = if exact {
+            g.point(k, &ev_nominal.kin.x)
+        } else {
+            let l0: [f64; 3] = std::array::from_fn(|c| tab.x0.lerp(i, w, 3 * k + c));
+            let o0 = g.rotate(angle, l0);
+            std::array::from_fn(|c| rj0[c] + o0[c])
+        };
+        let dr = std::array::from_fn(|c| r[c] - r0[c]);
         out.points[k] = PointOutput {
             r,
             dr,
