@@ -3,8 +3,8 @@
 //! FMI 2.0 co-simulation state machine.
 //!
 //! Targets: the LTV oscillator of `fmi_support`, the shortened one_link beam
-//! in every fidelity, and the three example scenes (`examples/*/scene.toml`)
-//! in every fidelity. A sequence instantiates one FMU (logging on or off at
+//! in every fidelity, and the example scenes (`examples/*/scene.toml`, the
+//! spatial arm `examples/arm3d` included) in every fidelity. A sequence instantiates one FMU (logging on or off at
 //! random), runs a canonical start (random admissible parameters, setup,
 //! initialisation, a few steps, recorded), then random calls of all kinds:
 //! well-formed and malformed steps (wrong communication point, zero, tiny,
@@ -50,6 +50,8 @@ fn default_sequences(target: &str) -> u64 {
     match target {
         "ltv_osc" | "ltv_oscillator" => 1500,
         "one_link_short" => 600,
+        // every sequence sets up the spatial arm's tables (~0.8 s)
+        "arm3d" => 10,
         _ => 60,
     }
 }
@@ -153,12 +155,13 @@ fn target(name: &str) -> Target {
     }
 }
 
-const TARGETS: [&str; 5] = [
+const TARGETS: [&str; 6] = [
     "ltv_osc",
     "one_link_short",
     "ltv_oscillator",
     "one_link",
     "two_link_planar",
+    "arm3d",
 ];
 
 /// A failure found by the oracle.
