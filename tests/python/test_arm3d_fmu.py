@@ -1,5 +1,6 @@
-"""fmpy tests of the spatial arm's FMUs (examples/arm3d, issue 10): both
-variants pass fmpy's validation; fmpy's own simulate_fmu runs them in every
+"""fmpy tests of the spatial arm's FMUs (examples/arm3d, issue 10): the stiff
+variant passes fmpy's validation (the soft scene.toml is validated with every
+example in test_ltv_fmu.py); fmpy's own simulate_fmu runs them in every
 fidelity (nonlinear, perturbation, ami) from the static start, and the three
 fidelities agree on the tip deviation of the first 0.2 s of the open-loop
 motion (u = u0(t), du = 0) to first order."""
@@ -12,11 +13,10 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 ARM = ROOT / "examples" / "arm3d"
 
 
-@pytest.mark.parametrize("variant", ["scene.toml", "stiff.toml"])
-def test_arm_fmu_passes_fmpy_validation(fmu_factory, variant):
+def test_stiff_arm_fmu_passes_fmpy_validation(fmu_factory):
     from fmpy.validation import validate_fmu
 
-    assert validate_fmu(str(fmu_factory(ARM / variant))) == []
+    assert validate_fmu(str(fmu_factory(ARM / "stiff.toml"))) == []
 
 
 def test_arm_fmu_runs_in_every_fidelity_under_fmpy_from_the_static_start(fmu_factory):
