@@ -10,6 +10,8 @@
 //!   and the nonlinear static residual at q0 + δq is second order (O(g δq²):
 //!   relative to R(q0) it falls by 4 when gravity is halved);
 //! - AMI: starts at rest (z̈ = 0) with the reconstructed deflection;
+//! - with Kp inside the plant the springs join the equilibrium of every
+//!   fidelity;
 //! - a late start t0 > 0 at rest is the same static start;
 //! - `start = "undeformed"` keeps the undeformed start.
 
@@ -250,5 +252,61 @@ fn late_start_at_rest_is_the_static_start_and_undeformed_start_is_kept_on_reques
     for fidelity in [1.0, 2.0] {
         let (_, v) = start(&u, fidelity, 0.0, 1e-3);
         assert!(max_abs(&tip(&u, &v)) <= 1e-12, "fidelity {fidelity}");
+    }
+}
+
+#[test]
+fn static_start_with_kp_inside_the_plant_is_at_rest_in_every_fidelity() {
+    // Kp = ω_b² = 144 N m/rad on every joint (the soft loop's P action
+    // inside the plant): the springs towards e0(0) join the equilibrium of
+    // every fidelity (the yaw joint is then no longer neutral)
+    let m = MechanismModel::from_scene(&scene("scene.toml", &held)).expect("model");
+    let start_kp = |fid: f64| {
+        let mut values = m.start_values();
+        values[vr(&m, "fidelity")] = fid;
+        for i in 1..=3 {
+            values[vr(&m, &format!("Kp[{i}]"))] = 144.0;
+        }
+        let mut inst = m.new_instance();
+        inst.set_experiment(0.0, Some(0.2));
+        inst.initialize(0.0, &mut values).expect("initialize");
+        (inst, values)
+    };
+    let (nl, vn) = start_kp(1.0);
+    let (_, vp) = start_kp(2.0);
+    let (am, va) = start_kp(3.0);
+    let (tn, tp, ta) = (tip(&m, &vn), tip(&m, &vp), tip(&m, &va));
+    let (dn, dp, da) = (de(&m, &vn), de(&m, &vp), de(&m, &va));
+    eprintln!("Kp = 144: tip NL {tn:?}, pert {tp:?}, AMI-4 {ta:?} m; δe NL {dn:?}, pert {dp:?}, AMI-4 {da:?} rad");
+    let a_nl = nl.core_state().expect("state").3.to_vec();
+    eprintln!("Kp = 144: NL max |q̈(0)| {:.3e}", max_abs(&a_nl));
+    // round-off against 4.4e4 rad/s² of the undeformed start
+    assert!(max_abs(&a_nl) <= 1e-7, "NL at rest");
+    let (_, _, qd, qdd) = am.core_state().expect("state");
+    eprintln!(
+        "Kp = 144: AMI-4 max |δq̇| {:.3e}, |δq̈| {:.3e}",
+        max_abs(qd),
+        max_abs(qdd)
+    );
+    // all DOFs modal: the reduced static problem is the full one's
+    assert!(max_abs(qd) <= 1e-12 && max_abs(qdd) <= 1e-9, "AMI at rest");
+    for k in 0..3 {
+        assert!((da[k] - dp[k]).abs() <= 1e-9 * max_abs(&dp), "AMI δe {k}");
+    }
+    let size = max_abs(&dn);
+    assert!(size > 1e-5, "the springs give way under the deflection");
+    for k in 0..3 {
+        assert!(
+            (dn[k] - dp[k]).abs() <= 0.03 * size,
+            "δe {k}: NL {} vs pert {}",
+            dn[k],
+            dp[k]
+        );
+        assert!(
+            (tn[k] - tp[k]).abs() <= 0.03 * max_abs(&tn),
+            "tip {k}: NL {} vs pert {}",
+            tn[k],
+            tp[k]
+        );
     }
 }
