@@ -310,3 +310,47 @@ fn static_start_with_kp_inside_the_plant_is_at_rest_in_every_fidelity() {
         );
     }
 }
+
+#[test]
+fn ami_static_start_with_every_mode_is_the_perturbation_static_start() {
+    // the closed loop's AMI set-up: Kp[i] = ω_b² M̄ee0,ii(0) inside the
+    // plant (all DOFs modal), the displacement output (MDM), every mode:
+    // the reduced static problem TᵀK0T z = Tᵀr is the full one
+    let m = MechanismModel::from_scene(&scene("scene.toml", &held)).expect("model");
+    let (probe, pv) = start(&m, 2.0, 0.0, 1e-3);
+    drop(probe);
+    let kp: Vec<f64> = (1..=3)
+        .map(|i| 144.0 * pv[vr(&m, &format!("Mee[{i},{i}]"))])
+        .collect();
+    let go = |fid: f64, modes: f64| {
+        let mut values = m.start_values();
+        values[vr(&m, "fidelity")] = fid;
+        values[vr(&m, "modes")] = modes;
+        values[vr(&m, "modeCorrection")] = 1.0;
+        for (i, k) in kp.iter().enumerate() {
+            values[vr(&m, &format!("Kp[{}]", i + 1))] = *k;
+        }
+        let mut inst = m.new_instance();
+        inst.set_experiment(0.0, Some(0.2));
+        inst.initialize(0.0, &mut values).expect("initialize");
+        (de(&m, &values), tip(&m, &values))
+    };
+    let n = m.max_modes() as f64;
+    let (dp, tp) = go(2.0, 4.0);
+    let (da, ta) = go(3.0, n);
+    eprintln!("Kp = ω_b² Mee_ii {kp:?}: δe pert {dp:?}, AMI-all MDM {da:?} rad; tip pert {tp:?}, AMI {ta:?} m");
+    for k in 0..3 {
+        assert!(
+            (da[k] - dp[k]).abs() <= 1e-6 * max_abs(&dp),
+            "δe {k}: {} vs {}",
+            da[k],
+            dp[k]
+        );
+        assert!(
+            (ta[k] - tp[k]).abs() <= 1e-6 * max_abs(&tp),
+            "tip {k}: {} vs {}",
+            ta[k],
+            tp[k]
+        );
+    }
+}

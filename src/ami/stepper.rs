@@ -209,9 +209,11 @@ impl AmiIntegrator {
     }
 
     /// Start at rest in the static equilibrium of the reduced model at `t0`
-    /// ([`crate::perturbation::statics`]): K̂(t0) z0 = σ̂(t0) with the
-    /// input u = 0 (its neutral coordinates held at 0), ż0 = 0, then the
-    /// consistent z̈0 for the held input `u` (0 for u = 0). Allocates
+    /// ([`crate::perturbation::statics`]): TᵀK0T z0 = σ̂(t0) (the Galerkin
+    /// projection of K0 δq = r: exact with every mode) with the input u = 0
+    /// (its neutral coordinates held at 0), ż0 = 0, then the consistent z̈0
+    /// for the held input `u` (0 up to the basis-rate terms TᵀC0Ṫ + TᵀM0T̈
+    /// of K̂, finite differences of the modes on the grid). Allocates
     /// (set-up only).
     pub fn initialize_static(&mut self, t0: f64, u: &[f64]) -> Result<(), String> {
         self.read_inputs(u)?;
@@ -225,7 +227,32 @@ impl AmiIntegrator {
             buf: &self.buf,
         };
         let d = sys.dense_at(t0);
-        let z = crate::engine::statics::linear_static(&d.k, r, &d.f)
+        // the static stiffness TᵀK0T: at rest Ṫ = T̈ = 0 (the basis rates of
+        // K̂ are finite differences on the grid, not zero there)
+        let n = self.model.n;
+        let at = self.tables.data.locate(t0);
+        self.model
+            .basis_into(at, &mut self.tb, &mut self.tbd, &mut self.tbdd);
+        self.tables
+            .data
+            .stiffness
+            .interpolate_into(at, &mut self.km);
+        let mut ks = vec![0.0; r * r];
+        for i in 0..r {
+            for j in 0..r {
+                let mut s = 0.0;
+                for a in 0..n {
+                    let ta = self.tb[a * r + i];
+                    if ta != 0.0 {
+                        for b in 0..n {
+                            s += ta * self.km[a * n + b] * self.tb[b * r + j];
+                        }
+                    }
+                }
+                ks[i * r + j] = s;
+            }
+        }
+        let z = crate::engine::statics::linear_static(&ks, r, &d.f)
             .map_err(|e| format!("AMI static start at t = {t0} s: {e}"))?;
         self.state = GenAlphaState::zeros(r);
         self.state.q.copy_from_slice(&z);

@@ -113,13 +113,11 @@ def test_ami_error_falls_with_the_number_of_modes(ami_errors, variant):
     assert (errs[12] < errs[4]).all()
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "with the static start the AMI (Kp inside the plant) starts elsewhere than the perturbation run with the same Kp: "
-    "soft de(0) = (0.146, 0.500, 0.588) against (0, -0.023, 0.079) mrad, tip (0.07, 0.08, -0.03) against "
-    "(-0.43, 0, -0.46) mm, so even all 23 modes differ by 0.50, 0.09, 0.42 mm (with the undeformed start: 0.008, "
-    "0.011, 0.012 mm); stiff 7.9, 8.9, 9.5 um of a 0.133 mm peak (undeformed start: 6.4, 7.9, 8.2 um at grid 1 ms, "
-    "0.1 mm at 0.5 ms, independent of maxStep); README, main job"))
-@pytest.mark.parametrize("variant", ["soft", "stiff"])
+@pytest.mark.parametrize("variant", ["soft", pytest.param("stiff", marks=pytest.mark.xfail(strict=True, reason=(
+    "stiff: all 23 modes differ from the perturbation run by more than 5 % of the 0.133 mm peak also with the "
+    "undeformed start (6.4, 7.9, 8.2 um at grid 1 ms, 0.1 mm at 0.5 ms, independent of maxStep): not the static "
+    "start (the AMI's static start solves the Galerkin problem T'K0T z = T'r since arm-core, soft: all modes within "
+    "0.010 mm); README, main job")))])
 def test_ami_with_every_mode_is_the_perturbation_method(ami_errors, variant):
     """With the full modal basis the AMI reduction is exact: within 5 % of the
     perturbation run's peak tip deviation on every axis."""
