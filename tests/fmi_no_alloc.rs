@@ -219,7 +219,7 @@ fn mechanism_allocations(params: &[Param]) -> usize {
 
 #[test]
 fn mechanism_fmu_steps_allocate_nothing_in_every_fidelity() {
-    let cases: [(&str, &[Param]); 6] = [
+    let cases: [(&str, &[Param]); 7] = [
         ("nonlinear", &[("fidelity", 'i', 1.0)]),
         ("perturbation", &[("fidelity", 'i', 2.0)]),
         (
@@ -240,6 +240,14 @@ fn mechanism_fmu_steps_allocate_nothing_in_every_fidelity() {
                 ("fidelity", 'i', 3.0),
                 ("modes", 'i', 4.0),
                 ("modeCorrection", 'i', 2.0),
+            ],
+        ),
+        (
+            "ami excitation, 4 modes",
+            &[
+                ("fidelity", 'i', 3.0),
+                ("modes", 'i', 4.0),
+                ("modeCorrection", 'i', 3.0),
             ],
         ),
         (

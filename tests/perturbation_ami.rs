@@ -122,21 +122,24 @@ fn one_link_ami_with_all_modes_equals_perturbation_within_its_time_step_error() 
     }
 }
 
-#[test]
-fn one_link_ami_error_falls_with_modes_and_mam_beats_mdm() {
+/// The spin-up's max tip.v error [m] of the AMI against the perturbation
+/// fidelity (10 s, h = 0.05 s) for each mode count in `ns`, per correction.
+fn one_link_tip_errors<const C: usize>(ns: &[usize], corrs: [f64; C]) -> [Vec<f64>; C] {
     let m = model("examples/one_link/scene.toml", 10.0, 0.05);
     let pert = run(&m, &[("fidelity", 2.0)], 0.05, 10.0);
-    let err = |n, c| {
-        diff(
-            &m,
-            &ami(&m, n, c, false, &[], 0.05, 10.0),
-            &pert,
-            &["tip.v"],
-        )
-        .0
-    };
-    let mdm: Vec<f64> = [1, 2, 4, 5].iter().map(|&n| err(n, MDM)).collect();
-    let mam: Vec<f64> = [1, 2, 4, 5].iter().map(|&n| err(n, MAM)).collect();
+    corrs.map(|c| {
+        ns.iter()
+            .map(|&n| {
+                let a = ami(&m, n, c, false, &[], 0.05, 10.0);
+                diff(&m, &a, &pert, &["tip.v"]).0
+            })
+            .collect()
+    })
+}
+
+#[test]
+fn one_link_ami_error_falls_with_modes_and_mam_beats_mdm() {
+    let [mdm, mam] = one_link_tip_errors(&[1, 2, 4, 5], [MDM, MAM]);
     println!("one-link tip.v error vs perturbation, n = 1, 2, 4, 5: MDM {mdm:?}, MAM {mam:?}");
     assert!(
         mdm.windows(2).all(|w| w[1] < w[0]),
@@ -293,4 +296,32 @@ fn ami_rejects_a_mode_count_beyond_the_modal_dofs_and_quasi_static_variants() {
     values[vr(&m, "stiffening")] = 2.0;
     let e = m.instantiate().initialize(0.0, &mut values).unwrap_err();
     assert!(e.message.contains("flexible dynamics"), "{}", e.message);
+}
+
+const EXC: f64 = 3.0;
+
+#[test]
+fn one_link_excitation_correction_is_as_accurate_as_mam_and_beats_mdm() {
+    // the spin-up has no input: the excitation-only correction differs from
+    // MAM only by the static-correction form (no quasi-static response of the
+    // truncated modes to the retained modes' inertia forces)
+    let ns = [1, 2, 4, 5];
+    let [mdm, mam, exc] = one_link_tip_errors(&ns, [MDM, MAM, EXC]);
+    println!("one-link tip.v error vs perturbation, n = 1, 2, 4, 5: MDM {mdm:?}, MAM {mam:?}, excitation {exc:?}");
+    for k in 0..ns.len() {
+        assert!(
+            (exc[k] - mam[k]).abs() <= 0.05 * mam[k],
+            "excitation {} vs MAM {} at n = {}",
+            exc[k],
+            mam[k],
+            ns[k]
+        );
+    }
+    for k in 0..2 {
+        assert!(
+            exc[k] < 0.5 * mdm[k],
+            "excitation not better than MDM at n = {}",
+            ns[k]
+        );
+    }
 }

@@ -2,7 +2,7 @@
 """Closed loop around the spatial two-link arm FMU (issue 10, slides 15–23).
 
 usage: closed_loop.py FMU [--variant soft|stiff] [--fidelity nonlinear|perturbation|ami]
-                          [--modes N] [--mode-correction mdm|mam] [--kp-in-plant | --no-kp-in-plant]
+                          [--modes N] [--mode-correction exc|mdm|mam] [--kp-in-plant | --no-kp-in-plant]
                           [--max-step S] [--t-end T] [--csv OUT] [--png OUT]
 
 Build the FMUs with
@@ -31,8 +31,11 @@ modes and the loop diverges within 0.05 s in every fidelity, whereas two or
 more sub-steps per communication step are stable (README, "Why maxStep =
 h/4"; examples/arm3d/discrete_map.py).
 
-AMI (--fidelity ami, 4 modes and the displacement correction MDM by
-default): the proportional action goes inside the plant, Kp[i] = ω_b² M̄ee0,ii(0)
+AMI (--fidelity ami, 4 modes and the FMU's default correction `exc` by
+default: the truncated modes' static response to the tabulated σ0, the
+gravity/inertia sag, added to the modal one; δu through the retained modes
+only; `mam` adds that of δu too and diverges in this sampled loop, `mdm`
+misses the sag): the proportional action goes inside the plant, Kp[i] = ω_b² M̄ee0,ii(0)
 [N m/rad] (slide 17: the modal basis then holds the three closed-loop joint
 modes), and the controller subtracts it from its unchanged law
 (fmi_loop kp_split), so every fidelity sees the same total control law.
@@ -64,7 +67,7 @@ VARIANTS = {
 # arm's peak tip deviation; 1 ms makes it 25 times smaller.
 GRID = {"soft": None, "stiff": 1e-3}
 ZETA = 0.8  # Kd = 2 ζ ω_b = 1.6 ω_b
-CORRECTION = {"mdm": 1, "mam": 2}
+CORRECTION = {"mdm": 1, "mam": 2, "exc": 3}
 
 
 def mee_at_start(fmu_path):
@@ -101,12 +104,13 @@ def plant_kp(fmu_path, omega_b):
     return [omega_b * omega_b * mee[i][i] for i in range(len(mee))]
 
 
-def run(fmu_path, variant="soft", fidelity="perturbation", modes=None, correction="mdm", kp_in_plant=None,
+def run(fmu_path, variant="soft", fidelity="perturbation", modes=None, correction="exc", kp_in_plant=None,
         max_step=None, t_end=None, stop_on_failure=False, params=None):
     """One closed-loop run of `variant`; the result dict of fmi_loop.run plus
     `variant`, `max_step` [s], `kp_plant` [N m/rad] and `label`.
 
-    modes: AMI mode count (default 4); correction: AMI output mdm|mam;
+    modes: AMI mode count (default 4); correction: AMI output mdm|mam|exc (default exc, the
+    FMU's default: the static correction of the truncated modes for sigma0 only);
     kp_in_plant: proportional action inside the plant (default: for ami only),
     subtracted from the controller's law; max_step [s]: the FMU's maxStep
     (default h/4; "fmu": not set, the scene's [simulation] max_step)."""
@@ -134,7 +138,7 @@ def run(fmu_path, variant="soft", fidelity="perturbation", modes=None, correctio
 
 def label(fidelity, modes=None, correction=None):
     if fidelity == "ami":
-        return f"AMI, {modes} modes ({(correction or 'mdm').upper()})"
+        return f"AMI, {modes} modes ({(correction or 'exc').upper()})"
     return {"nonlinear": "non-linear method", "perturbation": "perturbation method"}.get(fidelity, fidelity)
 
 
@@ -195,7 +199,7 @@ def main(argv=None):
     p.add_argument("--variant", default="soft", choices=sorted(VARIANTS))
     p.add_argument("--fidelity", default="perturbation", choices=["nonlinear", "perturbation", "ami"])
     p.add_argument("--modes", type=int, default=None, help="number of modes (fidelity ami; default 4)")
-    p.add_argument("--mode-correction", default="mdm", choices=sorted(CORRECTION), help="AMI output (default mdm)")
+    p.add_argument("--mode-correction", default="exc", choices=sorted(CORRECTION), help="AMI output (default exc)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--kp-in-plant", dest="kp_in_plant", action="store_true", default=None,
                    help="proportional action inside the plant (default: for ami only)")

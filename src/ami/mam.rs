@@ -13,6 +13,28 @@
 //! G, A = [A_z A_ż A_z̈], G B_S and G s_S are formed exactly at every grid
 //! point and interpolated linearly in t (like every other table): exact for
 //! a time-invariant system and at the grid points, O(Δt²) between them.
+//!
+//! **Excitation-only variant** ([`Correction::Excitation`]): the static
+//! correction form applied to the known excitation only,
+//!
+//! ```text
+//!   δq_S = (T z)_S + C̃ (s_S + load_S − K0,SP (T z)_P),
+//!   C̃ = G − Φ_S (Φ_Sᵀ K0,SS Φ_S)⁻¹ Φ_Sᵀ,
+//! ```
+//!
+//! Φ_S the rows on S of the modal columns of T: the quasi-static response
+//! of the truncated modes to the tabulated excitation s(t) (the nominal
+//! σεm0(t): gravity and inertia loads, far below the truncated frequencies)
+//! and to the physical DOFs, added to the MDM δq. The inputs u reach δq
+//! through the retained modes only, so there is no direct feed-through
+//! u → δq (MAM has one: (G B_S + A_z̈ M̂⁻¹ B̂) u at fixed (z, ż), which in a
+//! sampled loop with a backward-difference derivative can be a loop gain
+//! above one), and no Ṫ, T̈ enter the output (MAM's A_z, A_ż do: large where
+//! near-degenerate modes rotate). What is lost is the truncated modes'
+//! quasi-static response to u, C̃ B_S u, and MAM's quasi-static response of
+//! the truncated modes to the retained modes' inertia and damping forces.
+//! In the tables: A_z = T_S − C̃ K0,SP T_P, A_ż = A_z̈ = 0, the input map
+//! 0, the excitation map C̃ s_S and `compliance` = C̃.
 
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]
@@ -20,7 +42,7 @@
 use nalgebra::DMatrix;
 
 use super::reduced::ReducedModel;
-use super::AmiTables;
+use super::{AmiTables, Correction};
 use crate::ltv::data::{GridPoint, Table};
 
 /// The MAM operator of one [`ReducedModel`].
@@ -30,20 +52,33 @@ pub struct MamOperator {
     pub ns: usize,
     pub r: usize,
     pub m: usize,
-    /// G = K0,SS⁻¹ (|S|×|S|).
+    /// G = K0,SS⁻¹ (|S|×|S|); C̃ for [`Correction::Excitation`].
     pub compliance: Table,
     /// [A_z A_ż A_z̈] (|S|×3r).
     pub state_map: Table,
-    /// G B_S (|S|×m).
+    /// G B_S (|S|×m); 0 for [`Correction::Excitation`].
     pub input: Table,
     /// G s_S (|S|), if the tables have s.
     pub excitation: Option<Table>,
 }
 
 impl MamOperator {
-    /// Form the operator on the grid. Error if K0,SS is singular at a grid
-    /// point (with its time).
+    /// Form the operator of [`Correction::Acceleration`] on the grid. Error
+    /// if K0,SS is singular at a grid point (with its time).
     pub fn build(tables: &AmiTables, model: &ReducedModel) -> Result<MamOperator, String> {
+        Self::build_for(tables, model, Correction::Acceleration)
+    }
+
+    /// Form the operator of `correction` (`Acceleration` or `Excitation`;
+    /// `Displacement` is treated as `Acceleration`) on the grid. Errors: a
+    /// singular K0,SS or, for `Excitation`, a singular Φ_Sᵀ K0,SS Φ_S at a
+    /// grid point.
+    pub fn build_for(
+        tables: &AmiTables,
+        model: &ReducedModel,
+        correction: Correction,
+    ) -> Result<MamOperator, String> {
+        let inputs_corrected = correction != Correction::Excitation;
         let d = &*tables.data;
         let (n, r, m_in) = (d.n, model.r, d.m);
         let (modal, phys) = (&model.modal, &model.phys);
@@ -63,7 +98,7 @@ impl MamOperator {
             let bas = |tb: &Table| DMatrix::from_row_slice(n, r, tb.slice(k));
             let (t0, t1, t2) = (bas(&model.basis), bas(&model.basis_d), bas(&model.basis_dd));
             let kss = DMatrix::from_fn(ns, ns, |i, j| km[(modal[i], modal[j])]);
-            let g = kss.lu().try_inverse().ok_or_else(|| {
+            let g = kss.clone().lu().try_inverse().ok_or_else(|| {
                 format!(
                     "AMI mode acceleration: K0 on the modal DOFs is singular at t = {} s",
                     d.t[k]
@@ -79,9 +114,26 @@ impl MamOperator {
                         .sum::<f64>();
                 }
             }
-            let a_z = -(&g * (rows(&(&mm * &t2 + &cm * &t1)) + kp_tp));
-            let a_zd = -(&g * rows(&(2.0 * (&mm * &t1) + &cm * &t0)));
-            let a_zdd = -(&g * rows(&(&mm * &t0)));
+            let (g, a_z, a_zd, a_zdd) = if inputs_corrected {
+                let a_z = -(&g * (rows(&(&mm * &t2 + &cm * &t1)) + kp_tp));
+                let a_zd = -(&g * rows(&(2.0 * (&mm * &t1) + &cm * &t0)));
+                let a_zdd = -(&g * rows(&(&mm * &t0)));
+                (g, a_z, a_zd, a_zdd)
+            } else {
+                let t_s = rows(&t0);
+                let np = phys.len();
+                let phi = t_s.columns(np, r - np).into_owned();
+                let khat = phi.transpose() * &kss * &phi;
+                let khat_inv = khat.lu().try_inverse().ok_or_else(|| {
+                    format!(
+                        "AMI excitation correction: the modal stiffness is singular at t = {} s",
+                        d.t[k]
+                    )
+                })?;
+                let ct = &g - &phi * khat_inv * phi.transpose();
+                let a_z = &t_s - &ct * kp_tp;
+                (ct, a_z, DMatrix::zeros(ns, r), DMatrix::zeros(ns, r))
+            };
             for i in 0..ns {
                 for j in 0..ns {
                     g_all.push(g[(i, j)]);
@@ -102,9 +154,13 @@ impl MamOperator {
         };
         let mut gb = Vec::new();
         for k in 0..in_slices {
-            let b = d.input.slice(k);
-            let bs = DMatrix::from_fn(ns, m_in, |i, j| b[modal[i] * m_in + j]);
-            let p = g_at(k) * bs;
+            let p = if inputs_corrected {
+                let b = d.input.slice(k);
+                let bs = DMatrix::from_fn(ns, m_in, |i, j| b[modal[i] * m_in + j]);
+                g_at(k) * bs
+            } else {
+                DMatrix::zeros(ns, m_in)
+            };
             for i in 0..ns {
                 for j in 0..m_in {
                     gb.push(p[(i, j)]);

@@ -25,7 +25,7 @@
 //! 3. [`mam::MamOperator::build`] (MAM only) — the mode-acceleration
 //!    output as a linear map of (r, z, ż, z̈) formed at every grid point.
 //! 4. [`stepper::AmiIntegrator`] — generalised-α on the modal LTV
-//!    ([`crate::integrator`]), with MDM or MAM output of δq.
+//!    ([`crate::integrator`]), with MDM, MAM or excitation-corrected output of δq.
 //!
 //! Speed: `cargo run --release --example bench_ami` (30 DOFs).
 //!
@@ -193,6 +193,12 @@ pub enum Correction {
     /// δq_S = K0,SS⁻¹ (r_S − (M0 δq̈ + C0 δq̇)_S − K0,SP δq_P) with the MDM
     /// δq, δq̇, δq̈; δq_P (physical DOFs) as integrated.
     Acceleration,
+    /// Static correction of the truncated modes for the known excitation
+    /// only: δq_S = (T z)_S + C̃ (s_S + load_S − K0,SP δq_P) with
+    /// C̃ = K0,SS⁻¹ − Φ_S (Φ_Sᵀ K0,SS Φ_S)⁻¹ Φ_Sᵀ; the inputs u reach δq
+    /// through the retained modes only (no direct feed-through u → δq;
+    /// [`mam`] module doc).
+    Excitation,
 }
 
 /// The variant of an AMI integration, as data.

@@ -66,7 +66,9 @@ impl AmiIntegrator {
     ) -> Result<Self, String> {
         let model = ReducedModel::build(&tables, track, config.modes, config.frozen)?;
         let mam = match config.correction {
-            Correction::Acceleration => Some(Arc::new(MamOperator::build(&tables, &model)?)),
+            Correction::Acceleration | Correction::Excitation => Some(Arc::new(
+                MamOperator::build_for(&tables, &model, config.correction)?,
+            )),
             Correction::Displacement => None,
         };
         Ok(Self::from_parts(tables, Arc::new(model), mam, config))
@@ -208,17 +210,23 @@ impl AmiIntegrator {
         self.accelerate_start(t0)
     }
 
-    /// Start at rest in the static equilibrium of the reduced model at `t0`
-    /// ([`crate::perturbation::statics`]): TᵀK0T z0 = σ̂(t0) (the Galerkin
-    /// projection of K0 δq = r: exact with every mode) with the input u = 0
-    /// (its neutral coordinates held at 0), ż0 = 0, then the consistent z̈0
-    /// for the held input `u` (0 up to the basis-rate terms TᵀC0Ṫ + TᵀM0T̈
-    /// of K̂, finite differences of the modes on the grid). Allocates
+    /// Start at rest in the static equilibrium at `t0`
+    /// ([`crate::perturbation::statics`]): δq0 = T z0 with the Galerkin
+    /// static problem (TᵀK0T)(t0) z0 = Tᵀ r(t0) for the input u = 0 (its
+    /// neutral coordinates held at 0), δq̇0 = T ż0 + Ṫ z0 = 0 in the M0 norm,
+    /// (TᵀM0T) ż0 = −TᵀM0Ṫ z0, then the consistent z̈0 for the held input
+    /// `u`. At rest the physical δq, not z, is static: the reduced K̂ also
+    /// holds TᵀC0Ṫ + TᵀM0T̈, which do not vanish at t0 when K0 depends on
+    /// the nominal acceleration (N0, G0 through σ0: Φ̈(t0) ≠ 0 while the
+    /// motion starts from rest), and K̂ z0 = σ̂ would put δq̈0 = T̈ z0 ≠ 0 (the
+    /// spatial arm: 0.15 mrad of base yaw at t0 by symmetry breaking; the
+    /// basis rates of K̂ are finite differences on the grid, not zero there).
+    /// With every mode this is exactly the full model's static start. Allocates
     /// (set-up only).
     pub fn initialize_static(&mut self, t0: f64, u: &[f64]) -> Result<(), String> {
         self.read_inputs(u)?;
         self.stepper.reset_cache();
-        let r = self.model.r;
+        let (n, r) = (self.model.n, self.model.r);
         let zero_u = vec![0.0; self.u.len()];
         let sys = ReducedSystem {
             tables: &self.tables,
@@ -226,36 +234,49 @@ impl AmiIntegrator {
             u: &zero_u,
             buf: &self.buf,
         };
-        let d = sys.dense_at(t0);
-        // the static stiffness TᵀK0T: at rest Ṫ = T̈ = 0 (the basis rates of
-        // K̂ are finite differences on the grid, not zero there)
-        let n = self.model.n;
-        let at = self.tables.data.locate(t0);
+        let f = sys.dense_at(t0).f;
+        let d = self.tables.data.clone();
+        let at = d.locate(t0);
         self.model
             .basis_into(at, &mut self.tb, &mut self.tbd, &mut self.tbdd);
-        self.tables
-            .data
-            .stiffness
-            .interpolate_into(at, &mut self.km);
-        let mut ks = vec![0.0; r * r];
-        for i in 0..r {
-            for j in 0..r {
-                let mut s = 0.0;
-                for a in 0..n {
-                    let ta = self.tb[a * r + i];
-                    if ta != 0.0 {
-                        for b in 0..n {
-                            s += ta * self.km[a * n + b] * self.tb[b * r + j];
+        d.mass.interpolate_into(at, &mut self.mm);
+        d.stiffness.interpolate_into(at, &mut self.km);
+        // Tᵀ A B for row-major n×n A and n×r B into an r×r row-major matrix
+        let project = |a: &[f64], b: &[f64], tb: &[f64]| {
+            let mut ab = vec![0.0; n * r];
+            for i in 0..n {
+                for k in 0..n {
+                    let aik = a[i * n + k];
+                    if aik != 0.0 {
+                        for j in 0..r {
+                            ab[i * r + j] += aik * b[k * r + j];
                         }
                     }
                 }
-                ks[i * r + j] = s;
             }
-        }
-        let z = crate::engine::statics::linear_static(&ks, r, &d.f)
+            let mut out = vec![0.0; r * r];
+            for i in 0..r {
+                for j in 0..r {
+                    out[i * r + j] = (0..n).map(|a| tb[a * r + i] * ab[a * r + j]).sum();
+                }
+            }
+            out
+        };
+        let kr = project(&self.km, &self.tb, &self.tb);
+        let z = crate::engine::statics::linear_static(&kr, r, &f)
             .map_err(|e| format!("AMI static start at t = {t0} s: {e}"))?;
+        let mr = project(&self.mm, &self.tb, &self.tb);
+        let mtd = project(&self.mm, &self.tbd, &self.tb);
+        let mut zd: Vec<f64> = (0..r)
+            .map(|i| -(0..r).map(|j| mtd[i * r + j] * z[j]).sum::<f64>())
+            .collect();
+        self.lu_r.copy_from_slice(&mr);
+        lu_factor(&mut self.lu_r, r, &mut self.piv_r, 0.0)
+            .map_err(|_| format!("AMI: singular modal mass at t = {t0} s"))?;
+        lu_solve(&self.lu_r, r, &self.piv_r, &mut zd);
         self.state = GenAlphaState::zeros(r);
         self.state.q.copy_from_slice(&z);
+        self.state.qd.copy_from_slice(&zd);
         self.state.t = t0;
         self.accelerate_start(t0)
     }
@@ -394,7 +415,7 @@ impl AmiIntegrator {
                 out.copy_from_slice(&self.q);
                 Ok(())
             }
-            Correction::Acceleration => {
+            Correction::Acceleration | Correction::Excitation => {
                 self.mdm();
                 out.copy_from_slice(&self.q);
                 let Some(op) = &self.mam else {

@@ -500,7 +500,7 @@ impl AmiCore {
                 // MAM with the joints physical: the basis carries the static
                 // correction of the joint coupling (module doc of `crate::ami`).
                 let joints_physical = shared.tables.modal.len() < pert.tab.n;
-                let (integ, config) = if correction == Correction::Acceleration && joints_physical {
+                let (integ, config) = if correction != Correction::Displacement && joints_physical {
                     let (track, extra) =
                         augment_joint_coupling(&shared.tables, &shared.track, modes)?;
                     let config = AmiConfig {

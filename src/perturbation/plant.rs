@@ -113,6 +113,7 @@ fn correction_item(c: Correction) -> f64 {
     match c {
         Correction::Displacement => 1.0,
         Correction::Acceleration => 2.0,
+        Correction::Excitation => 3.0,
     }
 }
 
@@ -120,6 +121,7 @@ fn correction_from_item(v: f64) -> Option<Correction> {
     match v as i64 {
         1 => Some(Correction::Displacement),
         2 => Some(Correction::Acceleration),
+        3 => Some(Correction::Excitation),
         _ => None,
     }
 }
@@ -586,11 +588,11 @@ impl PlantModel for MechanismModel {
         );
         v.push(par(
             "modeCorrection",
-            "fidelity ami: output of dq (enumeration ModeCorrection): 1 displacement (mode-displacement method, dq = Phi eta, on the plain joints-locked modes: with the joints physical this basis lacks the static correction of the joint coupling, and a sampled closed loop around it can diverge where the full model is stable, e.g. the two-link example at 1 ms with 2-4 modes), 2 acceleration (default; mode-acceleration method, slide 14, its basis with the static correction of the joint coupling: stable there for every mode count)",
+            "fidelity ami: output of dq (enumeration ModeCorrection): 1 displacement (mode-displacement method, dq = Phi eta, on the plain joints-locked modes: with the joints physical this basis lacks the static correction of the joint coupling, and a sampled closed loop around it can diverge where the full model is stable, e.g. the two-link example at 1 ms with 2-4 modes), 2 acceleration (mode-acceleration method, slide 14: pseudo-static correction of the truncated modes for every load, du included, a direct feed-through du -> de that can destabilise a sampled loop, e.g. the spatial arm with Kp inside the plant), 3 excitation (default; the static correction of the truncated modes for the tabulated excitation sigma0 only: dq = Phi eta + (K0^-1 - Phi (Phi^T K0 Phi)^-1 Phi^T) sigma0, du through the retained modes only, no feed-through; 2 and 3 with the joints physical use the basis with the static correction of the joint coupling: stable there for every mode count)",
             Fixed,
             Kind::Enumeration("ModeCorrection".into()),
             None,
-            correction_item(Correction::Acceleration),
+            correction_item(Correction::Excitation),
         ));
         v.push(par(
             "frozenModes",
@@ -679,6 +681,10 @@ impl PlantModel for MechanismModel {
                             "acceleration".into(),
                             "mode-acceleration method: dq = K0^-1 (r - M0 dq'' - C0 dq') with the modal dq', dq''".into(),
                         ),
+                        (
+                            "excitation".into(),
+                            "static correction of the truncated modes for the tabulated excitation sigma0 only: du and sigma enter through the retained modes only (no direct feed-through du -> de)".into(),
+                        ),
                     ],
                 },
                 Enumeration {
@@ -727,7 +733,7 @@ impl PlantModel for MechanismModel {
              perturbation of the nominal rigid-link motion, M0 dq'' + (C0 + D0) dq' + (Kee + N0 + G0) dq = [du; sigma_em0], \
              tables on a grid of <code>grid</code> s, linear interpolation, generalised-&alpha;). \
              Variants <code>stiffening</code>: {}.</p>\n\
-             <p><code>ami</code>: Adaptive Modal Integration of the perturbation model (slides 11&ndash;14) with              <code>modes</code> modes tracked along the trajectory (modal analysis of K<sub>S0</sub> = &frac12;(K0 + K0<sup>T</sup>)              incl. <code>Kp</code>, mass-normalised, ordered by MAC, built once per configuration over the default              experiment and shared by the instances; its time and any mode crossing or veering are logged, category              logSolver). The modal set is every DOF when the joints are prescribed or every actuated joint has              <code>Kp</code> &gt; 0, else the flexible DOFs with the joints kept physical.              <code>modeCorrection</code>: <code>displacement</code> (dq = &Phi;&eta;) or <code>acceleration</code>              (dq = K0<sup>-1</sup>(r &minus; M0 dq'' &minus; C0 dq') with the modal dq', dq''). <code>frozenModes</code>: the              modes of the initial configuration without d&Phi;/dt, d&sup2;&Phi;/dt&sup2;. The AMI tables end at the stop time              given to fmi2SetupExperiment (without one: the default experiment's) unless the nominal motion comes to rest              before, when they hold its rest values for any later time.</p>\n\
+             <p><code>ami</code>: Adaptive Modal Integration of the perturbation model (slides 11&ndash;14) with              <code>modes</code> modes tracked along the trajectory (modal analysis of K<sub>S0</sub> = &frac12;(K0 + K0<sup>T</sup>)              incl. <code>Kp</code>, mass-normalised, ordered by MAC, built once per configuration over the default              experiment and shared by the instances; its time and any mode crossing or veering are logged, category              logSolver). The modal set is every DOF when the joints are prescribed or every actuated joint has              <code>Kp</code> &gt; 0, else the flexible DOFs with the joints kept physical.              <code>modeCorrection</code>: <code>displacement</code> (dq = &Phi;&eta;), <code>acceleration</code>              (dq = K0<sup>-1</sup>(r &minus; M0 dq'' &minus; C0 dq') with the modal dq', dq'') or <code>excitation</code>              (default: dq = &Phi;&eta; + (K0<sup>-1</sup> &minus; &Phi;(&Phi;<sup>T</sup>K0&Phi;)<sup>-1</sup>&Phi;<sup>T</sup>)&sigma;0, the static              correction of the truncated modes for the tabulated excitation only, du through the retained modes: no direct              feed-through du &rarr; de). <code>frozenModes</code>: the              modes of the initial configuration without d&Phi;/dt, d&sup2;&Phi;/dt&sup2;. The AMI tables end at the stop time              given to fmi2SetupExperiment (without one: the default experiment's) unless the nominal motion comes to rest              before, when they hold its rest values for any later time.</p>\n\
              <p>Limits: at most {} degrees of freedom; linearisation tables of at most {} grid points and {} MiB              over [startTime, stopTime] (a finer <code>grid</code> is refused at initialisation with the reason); the              perturbation and nonlinear fidelities extend their tables lazily beyond stopTime within these limits; once              the nominal motion is at rest nothing more is stored. Any start time is accepted whose nominal configuration              is reached from t = 0 by continuation (at most {} steps of {} rad of joint travel).</p>\n\
              <p>Controller interface (slides 15&ndash;17): outputs <code>Mee[i,j]</code> [kg m&sup2;], the nominal              joint-space mass matrix M&#772;ee0(t) of the rigid-link model at e0(t), and <code>u0[i]</code> [N m], the              nominal feedforward (rigid-link inverse dynamics at t) that the plant applies itself, in every fidelity              (the nonlinear fidelity evaluates u0 exactly at every sub-step, independent of <code>grid</code>). An              external MIMO controller du = &minus;M&#772;ee0 H(s) de decouples the joints. <b>When <code>Kp[i]</code> is              set inside the plant (du = du_d &minus; Kp de), the external controller omits the proportional action              on that joint</b> and supplies only the integral and derivative parts.</p>\n\
              <p>A diverging perturbation state (e.g. <code>noGeometric</code> once the rotation rate exceeds the first \
@@ -1100,7 +1106,7 @@ impl MechanismInstance {
         }
         let correction = correction_from_item(values[l.mode_correction]).ok_or_else(|| {
             format!(
-                "parameter modeCorrection = {} (expected 1 displacement or 2 acceleration)",
+                "parameter modeCorrection = {} (expected 1 displacement, 2 acceleration or 3 excitation)",
                 values[l.mode_correction]
             )
         })?;

@@ -12,8 +12,11 @@
 //! - perturbation: the linearisation of the same problem,
 //!   K(t0) δq_s = σεm0(t0) with the variant's stiffness
 //!   K = Kεε + N0 + G0 + diag(Kp) (N0 = 0 at rest; [`crate::engine::statics::linear_static`]);
-//! - AMI: the reduced static problem K̂(t0) z_s = σ̂(t0) (so z̈ = 0 at t0; the
-//!   AMI's δq is then the reconstruction of z_s).
+//! - AMI: the Galerkin static problem (TᵀKT)(t0) z_s = Tᵀσεm0(t0) with
+//!   δq̇ = T ż + Ṫ z = 0 at t0 ([`crate::ami::AmiIntegrator::initialize_static`]:
+//!   the physical δq is at rest, not z, since Φ̈(t0) ≠ 0 when K depends on the
+//!   nominal acceleration); the AMI's δq is then the reconstruction of z_s
+//!   (with the `excitation` correction exactly K(t0)⁻¹ σεm0(t0)).
 //!
 //! Neutral DOFs: a DOF whose column of the stiffness vanishes
 //! (max |K_·k| ≤ [`crate::engine::statics::NEUTRAL_RATIO`] · max |K|; e.g. a base yaw joint

@@ -35,15 +35,17 @@ def fmus(fmu_factory):
 
 @pytest.fixture(scope="module")
 def runs(fmus):
-    """runs(variant, fidelity, modes=None, kp_in_plant=None) -> closed-loop result
-    (computed once per module; kp_in_plant None: closed_loop.py's default, for ami only)."""
+    """runs(variant, fidelity, modes=None, kp_in_plant=None, correction="mdm") -> closed-loop result
+    (computed once per module; kp_in_plant None: closed_loop.py's default, for ami only; correction:
+    the AMI output, MDM here: the excitation correction is tests/python/test_arm3d_ami_excitation.py)."""
     cache = {}
 
-    def get(variant, fidelity, modes=None, kp_in_plant=None):
-        key = (variant, fidelity, modes, kp_in_plant)
+    def get(variant, fidelity, modes=None, kp_in_plant=None, correction="mdm"):
+        key = (variant, fidelity, modes, kp_in_plant, correction)
         if key not in cache:
             fmu = fmus[variant]
-            cache[key] = closed_loop.run(fmu, variant, fidelity, modes, kp_in_plant=kp_in_plant, stop_on_failure=True)
+            cache[key] = closed_loop.run(fmu, variant, fidelity, modes, correction=correction, kp_in_plant=kp_in_plant,
+                                         stop_on_failure=True)
         r = cache[key]
         assert r["failure"] is None, f"{variant} {fidelity} {modes}: {r['failure']}"
         return r

@@ -156,7 +156,7 @@ def test_units_display_units_and_enumeration_items(fmus):
             for item in types[v.declaredType.name].items:
                 assert f"{item.value} {item.name}" in v.description, (v.name, item.name)
     assert "2 perturbation (default" in var["fidelity"].description
-    assert "2 acceleration (default" in var["modeCorrection"].description
+    assert "3 excitation (default" in var["modeCorrection"].description
 
 
 def test_bounds_are_declared_and_refused_outside(fmus):

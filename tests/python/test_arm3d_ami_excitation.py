@@ -1,0 +1,91 @@
+"""The AMI's excitation-only static correction (`modeCorrection = 3
+excitation`, the FMU default) on the spatial arm's sampled closed loop
+(issue 10), 1.2 s of motion, Kp inside the plant in every fidelity (so that
+every run starts from the same Kp-held static equilibrium and sees the same
+law; the external P action of a nonlinear run without Kp starts from the
+joints-free equilibrium, 0.6 mrad away).
+
+Claims: MAM (static correction of every load, δu included) diverges in the
+sampled loop while the excitation correction (σ0 only, δu through the
+retained modes) does not; with 4 modes it captures the quasi-static sag that
+MDM-4 misses; its error falls with the number of modes (soft). The slides'
+stronger claim (within the perturbation–nonlinear difference) is not met:
+strict xfail with the numbers. Figures are printed (pytest -s).
+"""
+import numpy as np
+import pytest
+
+from conftest import ROOT
+from test_arm3d_closed_loop import closed_loop, gaps, mm, peaks
+
+EXAMPLE = ROOT / "examples" / "arm3d"
+SCENES = {"soft": EXAMPLE / "scene.toml", "stiff": EXAMPLE / "stiff.toml"}
+T_END = 1.2
+
+
+@pytest.fixture(scope="module")
+def runs(fmu_factory):
+    """runs(variant, fidelity, modes=None, correction="exc") -> 1.2 s closed loop, Kp in the plant."""
+    cache = {}
+
+    def get(variant, fidelity, modes=None, correction="exc"):
+        key = (variant, fidelity, modes, correction)
+        if key not in cache:
+            fmu = str(fmu_factory(SCENES[variant]))
+            cache[key] = closed_loop.run(fmu, variant, fidelity, modes, correction=correction, kp_in_plant=True,
+                                         t_end=T_END, stop_on_failure=True)
+        return cache[key]
+
+    return get
+
+
+def ok(r):
+    assert r["failure"] is None, r["failure"]
+    return r
+
+
+def test_mam_diverges_in_the_soft_sampled_loop_and_the_excitation_correction_does_not(runs):
+    mam = runs("soft", "ami", 4, "mam")
+    assert mam["failure"] is not None and mam["failure"][0] < 0.1
+    exc = ok(runs("soft", "ami", 4))
+    assert np.isfinite(np.array(exc["de"])).all() and np.isfinite(np.array(exc["tip"])).all()
+
+
+@pytest.mark.parametrize("variant", ["soft", "stiff"])
+def test_ami4_excitation_correction_captures_the_sag_that_mdm_misses(runs, variant):
+    """Tip error vs the nonlinear run within 12 % of every tip peak (soft: 5.0 %;
+    stiff: 11 %, its all-modes floor) and at most a fifth of MDM-4's on every axis."""
+    nl, exc, mdm = ok(runs(variant, "nonlinear")), ok(runs(variant, "ami", 4)), ok(runs(variant, "ami", 4, "mdm"))
+    de_peak, tip_peak = peaks(nl)
+    (de_exc, e_exc), (de_mdm, e_mdm) = gaps(exc, nl), gaps(mdm, nl)
+    print(f"\n{variant}, {T_END} s: NL peaks {mm(de_peak)} mrad, {mm(tip_peak)} mm; AMI-4 - NL: excitation "
+          f"{mm(de_exc)} mrad, {mm(e_exc)} mm; MDM {mm(de_mdm)} mrad, {mm(e_mdm)} mm")
+    assert (tip_peak > 1e-6).all()
+    assert (e_exc <= 0.12 * tip_peak).all()
+    assert (5 * e_exc <= e_mdm).all()
+
+
+def test_soft_ami_excitation_error_falls_with_the_number_of_modes(runs):
+    """Summed over joints and over tip axes (each the max over time) the error
+    against the nonlinear run falls 1 -> 3 -> 4 -> 6 modes, and from 1 to 6
+    on every joint and axis (from 4 to 6 tip.dy rises from 0.040 to 0.045 mm:
+    from 6 modes on it is the perturbation–nonlinear difference, 0.044 mm)."""
+    nl = ok(runs("soft", "nonlinear"))
+    e = {n: gaps(ok(runs("soft", "ami", n)), nl) for n in [1, 3, 4, 6]}
+    print("\n" + "; ".join(f"{n} modes: de {mm(d)} mrad, tip {mm(t)} mm" for n, (d, t) in e.items()))
+    for part in (0, 1):
+        s = [e[n][part].sum() for n in [1, 3, 4, 6]]
+        assert s[0] > s[1] > s[2] > s[3], s
+        assert (e[6][part] < e[1][part]).all()
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "slides' claim not met by the excitation correction either: soft, 1.2 s, Kp in plant: AMI-4 - NL "
+    "0.075 mrad (de1) and 0.089 mm (tip.dx) against a perturbation-nonlinear difference of 0.003 mrad and "
+    "0.044 mm (the 4-mode reduction error of the closed-loop dynamics; from 6 modes on a 0.01 mrad floor of "
+    "the adaptive basis, README main job)"))
+def test_soft_ami4_excitation_is_within_the_perturbation_nonlinear_difference(runs):
+    nl, pm, exc = ok(runs("soft", "nonlinear")), ok(runs("soft", "perturbation")), ok(runs("soft", "ami", 4))
+    ref_de, ref_tip = gaps(pm, nl)
+    dde, dtip = gaps(exc, nl)
+    assert dtip.max() <= ref_tip.max() and dde.max() <= ref_de.max()
