@@ -23,7 +23,7 @@
 //! (`--grid`: the FMU's linearisation grid [s]; `--no-ami`: the nonlinear and perturbation runs only; `--tabulated`:
 //! exactNominalOutputs = false, Mee and u0 from the linearisation tables.)
 //!
-//! CSV columns: method (nonlinear, perturbation, ami-mdm, ami-mam), modes,
+//! CSV columns: method (nonlinear, perturbation, ami-mdm, ami-mam, ami-exc), modes,
 //! err_x_m, err_y_m, err_z_m, err_de1_rad, err_de2_rad, err_de3_rad,
 //! max_dx_m, max_dy_m, max_dz_m, cpu_step_s, cpu_init_s, failed_at_s (empty
 //! when the run completed).
@@ -258,7 +258,7 @@ fn main() {
     let pm = run(&m, &s, &[("fidelity", 2.0)], &[]);
     row("perturbation", ndof, &pm);
     for n in 1..=ndof.min(max_modes) {
-        for (label, corr) in [("ami-mdm", 1.0), ("ami-mam", 2.0)] {
+        for (label, corr) in [("ami-mdm", 1.0), ("ami-mam", 2.0), ("ami-exc", 3.0)] {
             let p = [
                 ("fidelity", 3.0),
                 ("modes", n as f64),
