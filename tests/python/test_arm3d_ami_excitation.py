@@ -68,8 +68,7 @@ def test_ami4_excitation_correction_captures_the_sag_that_mdm_misses(runs, varia
 def test_soft_ami_excitation_error_falls_with_the_number_of_modes(runs):
     """Summed over joints and over tip axes (each the max over time) the error
     against the nonlinear run falls 1 -> 3 -> 4 -> 6 modes, and from 1 to 6
-    on every joint and axis (from 4 to 6 tip.dy rises from 0.040 to 0.045 mm:
-    from 6 modes on it is the perturbation–nonlinear difference, 0.044 mm)."""
+    on every joint and axis (not per axis from 3 to 4: δe2 0.033 -> 0.038 mrad)."""
     nl = ok(runs("soft", "nonlinear"))
     e = {n: gaps(ok(runs("soft", "ami", n)), nl) for n in [1, 3, 4, 6]}
     print("\n" + "; ".join(f"{n} modes: de {mm(d)} mrad, tip {mm(t)} mm" for n, (d, t) in e.items()))
@@ -82,8 +81,8 @@ def test_soft_ami_excitation_error_falls_with_the_number_of_modes(runs):
 @pytest.mark.xfail(strict=True, reason=(
     "slides' claim not met by the excitation correction either: soft, 1.2 s, Kp in plant: AMI-4 - NL "
     "0.075 mrad (de1) and 0.089 mm (tip.dx) against a perturbation-nonlinear difference of 0.003 mrad and "
-    "0.044 mm (the 4-mode reduction error of the closed-loop dynamics; from 6 modes on a 0.01 mrad floor of "
-    "the adaptive basis, README main job)"))
+    "0.005 mm (the 4-mode reduction error of the closed-loop dynamics; from 6 modes on a floor of 0.01 mrad, "
+    "0.01 mm: the adaptive basis with every mode against the perturbation run; README main job)"))
 def test_soft_ami4_excitation_is_within_the_perturbation_nonlinear_difference(runs):
     nl, pm, exc = ok(runs("soft", "nonlinear")), ok(runs("soft", "perturbation")), ok(runs("soft", "ami", 4))
     ref_de, ref_tip = gaps(pm, nl)
