@@ -182,6 +182,9 @@ pub fn unit_definition(symbol: &str) -> Option<UnitDefinition> {
         "N.m/rad" => u(1, 2, -2, -1, &[]),
         "kg" => u(1, 0, 0, 0, &[]),
         "kg.m2" => u(1, 2, 0, 0, &[]),
+        "N.m2" => u(1, 3, -2, 0, &[]),
+        "kg/m" => u(1, -1, 0, 0, &[]),
+        "kg.m" => u(1, 1, 0, 0, &[]),
         _ => None,
     }
 }

@@ -32,6 +32,7 @@ pub mod rigid;
 pub mod rigid_spatial;
 pub mod solver;
 pub mod statics;
+pub mod tunable;
 
 pub use linearize::{rigidify, LinearPoint, Linearizer, PerturbationError, Tables};
 
@@ -162,6 +163,9 @@ struct SettingsFile {
 #[serde(deny_unknown_fields)]
 struct FmuTable {
     sigma_inputs: Option<bool>,
+    /// `[fmu] parameters`: read by [`tunable::Physics::from_scene`].
+    #[allow(dead_code)]
+    parameters: Option<toml::Value>,
 }
 
 #[derive(serde::Deserialize)]

@@ -22,6 +22,13 @@
 //! | `P.z`, `P.dz` | output | Real [m] | spatial scenes only (after `P.y`, `P.dy`): z position and its deviation |
 //! | `P.v` | output | Real [m] | transverse deflection in the frame of the first joint |
 //! | `omega[r]` | output | Real [rad/s] | lowest natural frequencies at t (negative: growth rate of an instability) |
+//! | `masses.N.m`, `links.L.EI`, … | parameter (fixed) | Real [kg, N m², …] | tunable physics of `[fmu] parameters` ([`super::tunable`]), after `maxDeviation` |
+//!
+//! Tunable physics: at initialisation the instance switches to the model of
+//! the parameters' values (the scene rebuilt with them, [`super::tunable::Physics::rebuilt_scene`]),
+//! taken from the model's cache of value sets (at most
+//! [`super::tunable::MAX_VARIANTS`], each with its own set-up and AMI
+//! caches) or built and cached there; the saved state carries the values.
 //!
 //! Initialisation computes the nominal motion and the linearisation tables
 //! over the experiment of `fmi2SetupExperiment` ([`PlantInstance::set_experiment`];
@@ -69,6 +76,7 @@ use super::ami::{AmiCore, AmiKey, AmiShared};
 use super::linearize::{JointRole, Linearizer, Tables};
 use super::rigid::{CachedNominal, NominalJointDynamics};
 use super::solver::{Config, Outputs, Perturbation, PointOutput};
+use super::tunable::{Physics, MAX_VARIANTS};
 use super::{Settings, Stiffening};
 use crate::ami::Correction;
 
@@ -159,6 +167,9 @@ pub struct Layout {
     pub exact_nominal: usize,
     /// `maxDeviation` (appended after it)
     pub max_deviation: usize,
+    /// first tunable physical parameter (`[fmu] parameters`, appended last)
+    pub physics: usize,
+    pub n_physics: usize,
     pub len: usize,
     pub n_act: usize,
     pub n_flex: usize,
@@ -181,6 +192,77 @@ pub struct MechanismModel {
     ami_cache: AmiCache,
     /// Linearisation and frequency tables built so far, shared likewise.
     set_up: SetUpCache,
+    /// The tunable physics and the models built for their values.
+    physics: Arc<PhysicsSource>,
+}
+
+/// Where a model's tunable physics come from, and the models built so far
+/// for the values the instances asked for (one [`Variant`] per value set,
+/// the scene's own first).
+struct PhysicsSource {
+    physics: Physics,
+    /// The scene the variants are rebuilt from (None: a model of a loaded
+    /// scene without its source, which has no tunable parameters).
+    scene: Option<Scene>,
+    overrides: Overrides,
+    variants: Mutex<Vec<Variant>>,
+    /// Models rebuilt from the scene so far (what an instance with values
+    /// seen before does not redo).
+    rebuilds: std::sync::atomic::AtomicUsize,
+}
+
+/// The model of one set of physics values, with its own caches (tables
+/// and AMI operators depend on the physics).
+#[derive(Clone)]
+struct Variant {
+    values: Vec<f64>,
+    scene: Arc<MechanismScene>,
+    set_up: SetUpCache,
+    ami_cache: AmiCache,
+}
+
+impl PhysicsSource {
+    /// The variant of `values` (built from the scene on first use; at most
+    /// [`MAX_VARIANTS`] are kept, the oldest after the scene's own dropped).
+    fn variant(&self, values: &[f64]) -> Result<Variant, String> {
+        let poisoned = |_| "the physics cache is poisoned".to_string();
+        if let Some(v) = self
+            .variants
+            .lock()
+            .map_err(poisoned)?
+            .iter()
+            .find(|v| v.values == values)
+        {
+            return Ok(v.clone());
+        }
+        let scene = self
+            .scene
+            .as_ref()
+            .ok_or("internal: physical parameters without a source scene")?;
+        let rebuilt = self.physics.rebuilt_scene(scene, values)?;
+        let ms = crate::engine::scene::load(&rebuilt, &self.overrides).map_err(|e| {
+            format!(
+                "the scene with these physical parameters is refused: {}{}",
+                e.field.map_or(String::new(), |f| format!("field `{f}`: ")),
+                e.message
+            )
+        })?;
+        self.rebuilds
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let v = Variant {
+            values: values.to_vec(),
+            scene: Arc::new(ms),
+            set_up: Arc::new(Mutex::new(SetUp::default())),
+            ami_cache: Arc::new(Mutex::new(Vec::new())),
+        };
+        let mut all = self.variants.lock().map_err(poisoned)?;
+        if all.len() >= MAX_VARIANTS {
+            let oldest = 1.min(all.len() - 1);
+            all.remove(oldest);
+        }
+        all.push(v.clone());
+        Ok(v)
+    }
 }
 
 /// The per-model cache of [`AmiShared`] (one per [`super::ami::AmiKey`]).
@@ -211,9 +293,46 @@ impl MechanismModel {
     /// Build the plant of a mechanism scene (errors name file, line, field).
     pub fn from_scene(scene: &Scene) -> Result<MechanismModel, SceneError> {
         let settings = Settings::from_scene(scene)?;
+        let physics = Physics::from_scene(scene)?;
         let ms = crate::engine::scene::load(scene, &Overrides::default())?;
-        MechanismModel::from_parts(ms, settings)
-            .map_err(|e| SceneError::field(scene, "hinges", e.0))
+        let mut m = MechanismModel::from_parts(ms, settings)
+            .map_err(|e| SceneError::field(scene, "hinges", e.0))?;
+        m.set_physics(physics, scene.clone(), Overrides::default());
+        Ok(m)
+    }
+
+    /// Expose `physics` as parameters (appended to the variable table),
+    /// rebuilt from `scene` loaded with `overrides`.
+    fn set_physics(&mut self, physics: Physics, scene: Scene, overrides: Overrides) {
+        self.layout.n_physics = physics.params.len();
+        self.layout.physics = self.layout.len;
+        self.layout.len += physics.params.len();
+        let base = Variant {
+            values: physics.starts(),
+            scene: self.scene.clone(),
+            set_up: self.set_up.clone(),
+            ami_cache: self.ami_cache.clone(),
+        };
+        self.physics = Arc::new(PhysicsSource {
+            physics,
+            scene: Some(scene),
+            overrides,
+            variants: Mutex::new(vec![base]),
+            rebuilds: Default::default(),
+        });
+    }
+
+    /// The tunable physical parameters (`[fmu] parameters`).
+    pub fn physics(&self) -> &Physics {
+        &self.physics.physics
+    }
+
+    /// Models rebuilt from the scene for physics values other than the
+    /// scene's so far (instances with values seen before share them).
+    pub fn physics_rebuilds(&self) -> usize {
+        self.physics
+            .rebuilds
+            .load(std::sync::atomic::Ordering::Relaxed)
     }
 
     /// The plant of a loaded mechanism scene (e.g. with command-line
@@ -272,6 +391,8 @@ impl MechanismModel {
             u0,
             exact_nominal: u0 + n_act,
             max_deviation: u0 + n_act + 1,
+            physics: u0 + n_act + 2,
+            n_physics: 0,
             len: u0 + n_act + 2,
             n_act,
             n_flex,
@@ -280,14 +401,28 @@ impl MechanismModel {
             n_points,
             n_omega,
         };
+        let scene = Arc::new(ms);
+        let (ami_cache, set_up): (AmiCache, SetUpCache) = Default::default();
         Ok(MechanismModel {
             joint_names: lin.nominal.joints.iter().map(|j| j.name.clone()).collect(),
-            scene: Arc::new(ms),
+            physics: Arc::new(PhysicsSource {
+                physics: Physics::default(),
+                scene: None,
+                overrides: Overrides::default(),
+                variants: Mutex::new(vec![Variant {
+                    values: Vec::new(),
+                    scene: scene.clone(),
+                    set_up: set_up.clone(),
+                    ami_cache: ami_cache.clone(),
+                }]),
+                rebuilds: Default::default(),
+            }),
+            scene,
             settings,
             layout,
             sigma_units,
-            ami_cache: Arc::new(Mutex::new(Vec::new())),
-            set_up: Arc::new(Mutex::new(SetUp::default())),
+            ami_cache,
+            set_up,
         })
     }
 
@@ -639,6 +774,27 @@ impl PlantModel for MechanismModel {
             Some("1"),
             1.0,
         ));
+        for p in &self.physics.physics.params {
+            v.push(
+                par(
+                    &p.name,
+                    &format!(
+                        "tunable physics ([fmu] parameters): {} [{}], in [{}, {}]{} (default: the scene's {}); fixed: set before fmi2ExitInitializationMode, which rebuilds the model from the scene with the value",
+                        p.what,
+                        p.unit,
+                        p.min,
+                        p.max,
+                        if p.positive { ", > 0" } else { "" },
+                        p.start
+                    ),
+                    Fixed,
+                    Kind::Real,
+                    Some(p.unit),
+                    p.start,
+                )
+                .with_range(Some(p.min), Some(p.max)),
+            );
+        }
         debug_assert_eq!(v.len(), l.len);
         declare_dependencies(&mut v, l);
         ModelDescription {
@@ -710,6 +866,8 @@ impl PlantModel for MechanismModel {
             Err("a gain Kp must not be negative [N m/rad]".into())
         } else if vr == l.grid && x <= 0.0 {
             Err("grid must be positive [s]".into())
+        } else if (l.physics..l.physics + l.n_physics).contains(&vr) {
+            self.physics.physics.check(vr - l.physics, x)
         } else {
             Ok(())
         }
@@ -752,7 +910,7 @@ impl PlantModel for MechanismModel {
             super::linearize::MAX_CONTINUATION_POINTS,
             super::linearize::CONTINUATION_TRAVEL,
             crate::plant::limits_html()
-        )
+        ) + &self.physics.physics.documentation_html()
     }
 }
 
@@ -781,6 +939,8 @@ impl MechanismModel {
             key: None,
             ami_cache: self.ami_cache.clone(),
             set_up: self.set_up.clone(),
+            physics: self.physics.clone(),
+            physics_values: self.physics.physics.starts(),
             nominal: None,
             pending_log: None,
             du: vec![0.0; self.layout.n_act],
@@ -979,6 +1139,9 @@ pub struct MechanismInstance {
     key: Option<Key>,
     ami_cache: AmiCache,
     set_up: SetUpCache,
+    physics: Arc<PhysicsSource>,
+    /// The physics values `scene` was built with.
+    physics_values: Vec<f64>,
     /// Exact nominal u0(t), M̄ee0(t) (built with the first core).
     nominal: Option<CachedNominal>,
     pending_log: Option<String>,
@@ -990,8 +1153,9 @@ pub struct MechanismInstance {
 /// A state of a plant core: time [s], q, q̇, q̈ ([`MechanismInstance::core_state`]).
 pub type CoreState<'a> = (f64, &'a [f64], &'a [f64], &'a [f64]);
 
-/// Leading tag of a saved mechanism state (format version 1).
-const STATE_TAG: f64 = 1.0e6 + 4.0;
+/// Leading tag of a saved mechanism state (format version 2: the physics
+/// values after the tag; 1e6 + 5 is the AMI stepper's tag).
+const STATE_TAG: f64 = 1.0e6 + 6.0;
 
 /// The most grid points of the tables a restored state may ask for
 /// ((table end − t0) / grid; a bound on the allocation of a restore).
@@ -1084,6 +1248,26 @@ impl MechanismInstance {
         self.sigma = sg;
         Ok(())
     }
+    /// Switch to the model of the physics `values` (the tunable parameters
+    /// in layout order) if it is not the current one: the variant of the
+    /// model's cache (built from the scene on first use); tables, core and
+    /// nominal dynamics are rebuilt by the next [`Self::build`].
+    fn use_physics(&mut self, values: &[f64]) -> Result<(), String> {
+        if self.physics_values == values {
+            return Ok(());
+        }
+        let v = self.physics.variant(values)?;
+        self.scene = v.scene;
+        self.set_up = v.set_up;
+        self.ami_cache = v.ami_cache;
+        self.physics_values = v.values;
+        self.core = None;
+        self.tables = None;
+        self.key = None;
+        self.nominal = None;
+        Ok(())
+    }
+
     fn read_key(&self, values: &[f64]) -> Result<Key, String> {
         let l = self.layout;
         let fidelity = Fidelity::from_item(values[l.fidelity]).ok_or_else(|| {
@@ -1562,6 +1746,8 @@ impl PlantInstance for MechanismInstance {
                 "parameter maxStep = {ms} s must be positive and finite"
             )));
         }
+        self.use_physics(&values[l.physics..l.physics + l.n_physics])
+            .map_err(PlantError::new)?;
         let key = self.read_key(values).map_err(PlantError::new)?;
         let _ = self.read_inputs(values).map_err(PlantError::new)?;
         let horizon = self.horizon;
@@ -1752,13 +1938,13 @@ impl PlantInstance for MechanismInstance {
     }
 
     fn save_state(&self, out: &mut Vec<f64>) {
+        out.push(STATE_TAG);
+        out.extend_from_slice(&self.physics_values);
         let Some(core) = &self.core else {
-            out.push(STATE_TAG);
             out.push(0.0);
             return;
         };
         let key = self.key.as_ref().expect("key with core");
-        out.push(STATE_TAG);
         out.push(key.fidelity.item());
         out.push(
             (Stiffening::ALL
@@ -1831,6 +2017,16 @@ impl PlantInstance for MechanismInstance {
         if next("tag")? != STATE_TAG {
             return Err(bad("wrong tag"));
         }
+        let mut physics = Vec::with_capacity(self.layout.n_physics);
+        for k in 0..self.layout.n_physics {
+            let x = next("physics")?;
+            let p = &self.physics.physics.params[k];
+            if !(p.min..=p.max).contains(&x) || self.physics.physics.check(k, x).is_err() {
+                return Err(bad(&format!("{} = {x} out of range", p.name)));
+            }
+            physics.push(x);
+        }
+        self.use_physics(&physics).map_err(PlantError::new)?;
         let fid = next("fidelity")?;
         if fid == 0.0 {
             self.core = None;

@@ -41,7 +41,8 @@ def two_link_sigma(tmp_path_factory, fmu_factory):
         if f.is_file():
             (d / f.name).write_bytes(f.read_bytes())
     text = (src / "scene.toml").read_text()
-    (d / "scene.toml").write_text(text + "\n[fmu]\nsigma_inputs = true\n")
+    assert text.count("\n[fmu]\n") == 1  # the example's tunable parameters
+    (d / "scene.toml").write_text(text.replace("\n[fmu]\n", "\n[fmu]\nsigma_inputs = true\n"))
     return fmu_factory(d / "scene.toml")
 
 
