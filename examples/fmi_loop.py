@@ -148,7 +148,10 @@ def run(fmu_path, fidelity="perturbation", modes=None, h=1e-3, t_end=None, omega
     then the run ends there and the result's `failure` is (t [s] of the failed
     step, the FMU's last message); else `failure` is None. `cpu_time` [s] is
     the process CPU time of the stepping loop (controller and fmpy calls
-    included), `wall_time` [s] its wall time.
+    included), `wall_time` [s] its wall time. `points`: the deviations
+    (P.dx, P.dy[, P.dz]) of every output point per communication point;
+    `chosen`: the FMU's (chosenFidelity, chosenModes, chosenModeCorrection,
+    tipErrorEstimate) after initialisation (None if it has none).
     """
     params = dict(params or {})
     md = read_model_description(fmu_path)
@@ -180,6 +183,8 @@ def run(fmu_path, fidelity="perturbation", modes=None, h=1e-3, t_end=None, omega
     du_vr = [vr[f"du[{i + 1}]"] for i in range(n)]
     tip_names = [c for c in ("tip.dx", "tip.dy", "tip.dz") if c in vr]
     tip_vr = [vr[c] for c in tip_names]
+    point_vr = [v.valueReference for v in md.modelVariables
+                if v.causality == "output" and v.name.rsplit(".", 1)[-1] in ("dx", "dy", "dz")]
     fmu = FMU2Slave(
         guid=md.guid,
         unzipDirectory=unzipdir,
@@ -196,6 +201,12 @@ def run(fmu_path, fidelity="perturbation", modes=None, h=1e-3, t_end=None, omega
         fmu.setInteger([vr["fidelity"]], [item])
         _set_start(fmu, md, vr, params)
         fmu.exitInitializationMode()
+        chosen = None
+        if "chosenFidelity" in vr:
+            c_f, c_n, c_c, c_e = fmu.getReal([vr[k] for k in ("chosenFidelity", "chosenModes",
+                                                              "chosenModeCorrection", "tipErrorEstimate")])
+            chosen = (int(c_f), int(c_n), int(c_c), c_e)
+        points = []
         steps = int(round(t_end / h))
         integral = [0.0] * n
         prev = [0.0] * n
@@ -219,6 +230,7 @@ def run(fmu_path, fidelity="perturbation", modes=None, h=1e-3, t_end=None, omega
             du = [kp_back[i] * de[i] - sum(mee[i][j] * v[j] for j in range(n)) for i in range(n)]
             prev = list(de)
             rows.append((t, list(de), du if k < steps else [0.0] * n, list(tip)))
+            points.append(fmu.getReal(point_vr))
             if k == steps:
                 break
             fmu.setReal(du_vr, du)
@@ -239,7 +251,7 @@ def run(fmu_path, fidelity="perturbation", modes=None, h=1e-3, t_end=None, omega
         fmu.freeInstance()
         release(cb)
         shutil.rmtree(unzipdir, ignore_errors=True)
-    max_de = max(abs(x) for r in rows for x in r[1])
+    max_de = max((abs(x) for r in rows for x in r[1]), default=0.0)
     max_tip = max(abs(x) for r in rows for x in r[3])
     return dict(
         t=[r[0] for r in rows],
@@ -260,6 +272,8 @@ def run(fmu_path, fidelity="perturbation", modes=None, h=1e-3, t_end=None, omega
         gains=(kp, ki, kd),
         kp_plant=kp_plant,
         failure=failure,
+        points=points,
+        chosen=chosen,
     )
 
 

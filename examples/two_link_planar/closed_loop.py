@@ -47,15 +47,16 @@ def _rigid_mee(unzipdir):
 
 
 def run(fmu_path, fidelity="perturbation", modes=None, h=1e-3, t_end=None, omega_b=12.0, zeta=0.8,
-        stop_on_failure=False):
+        stop_on_failure=False, params=None):
     """Run the closed loop; return a dict with the time series and summary figures
     (fmi_loop.run: h [s] communication step, t_end [s] (default: the FMU's
     default experiment), omega_b [rad/s] bandwidth, zeta damping ratio; a
     failing fmi2DoStep raises FMICallException, unless stop_on_failure: then
     the result's `failure` is (t [s], the FMU's last message)). M̄ee0 from the
-    FMU's Mee[i,j] outputs, else from rigid_two_link.py."""
+    FMU's Mee[i,j] outputs, else from rigid_two_link.py; params: further start
+    values {name: value} (e.g. modeCorrection, tipTolerance)."""
     return fmi_loop.run(fmu_path, fidelity, modes, h, t_end, omega_b, zeta, stop_on_failure=stop_on_failure,
-                        mee_fallback=_rigid_mee, instance_name="two_link_closed_loop")
+                        params=params, mee_fallback=_rigid_mee, instance_name="two_link_closed_loop")
 
 
 def write_csv(r, path):

@@ -22,6 +22,7 @@
 //! ```
 
 pub mod ami;
+pub mod auto;
 pub mod chart;
 pub mod cli;
 pub mod export;

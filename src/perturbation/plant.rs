@@ -22,6 +22,8 @@
 //! | `P.z`, `P.dz` | output | Real [m] | spatial scenes only (after `P.y`, `P.dy`): z position and its deviation |
 //! | `P.v` | output | Real [m] | transverse deflection in the frame of the first joint |
 //! | `omega[r]` | output | Real [rad/s] | lowest natural frequencies at t (negative: growth rate of an instability) |
+//! | `tipTolerance`, `autoBandwidth` | parameter (fixed) | Real [m, rad/s] | `fidelity = auto` ([`super::auto`]) |
+//! | `chosenFidelity`, `chosenModes`, `chosenModeCorrection`, `tipErrorEstimate` | output (discrete) | Real [1, 1, 1, m] | the fidelity in use (its item), AMI modes and correction item, and the auto estimate (Reals: importers that read every output as a Real keep working) |
 //! | `masses.N.m`, `links.L.EI`, … | parameter (fixed) | Real [kg, N m², …] | tunable physics of `[fmu] parameters` ([`super::tunable`]), after `maxDeviation` |
 //!
 //! Tunable physics: at initialisation the instance switches to the model of
@@ -73,6 +75,7 @@ use crate::plant::{substep_plan, PlantError, PlantInstance, PlantModel, SolverLo
 use crate::scene::{Scene, SceneError};
 
 use super::ami::{AmiCore, AmiKey, AmiShared};
+use super::auto;
 use super::linearize::{JointRole, Linearizer, Tables};
 use super::rigid::{CachedNominal, NominalJointDynamics};
 use super::solver::{Config, Outputs, Perturbation, PointOutput};
@@ -88,6 +91,9 @@ pub enum Fidelity {
     /// Adaptive Modal Integration of the perturbation model ([`super::ami`]).
     Ami,
 }
+
+/// The enumeration item of `fidelity = auto` (after the three fidelities).
+pub const AUTO_ITEM: f64 = 4.0;
 
 impl Fidelity {
     fn from_item(v: f64) -> Option<Fidelity> {
@@ -167,6 +173,15 @@ pub struct Layout {
     pub exact_nominal: usize,
     /// `maxDeviation` (appended after it)
     pub max_deviation: usize,
+    /// `tipTolerance`, `autoBandwidth` (parameters of `fidelity = auto`),
+    /// then the outputs `chosenFidelity`, `chosenModes`,
+    /// `chosenModeCorrection`, `tipErrorEstimate`
+    pub tip_tolerance: usize,
+    pub auto_bandwidth: usize,
+    pub chosen_fidelity: usize,
+    pub chosen_modes: usize,
+    pub chosen_correction: usize,
+    pub tip_error: usize,
     /// first tunable physical parameter (`[fmu] parameters`, appended last)
     pub physics: usize,
     pub n_physics: usize,
@@ -391,9 +406,15 @@ impl MechanismModel {
             u0,
             exact_nominal: u0 + n_act,
             max_deviation: u0 + n_act + 1,
-            physics: u0 + n_act + 2,
+            tip_tolerance: u0 + n_act + 2,
+            auto_bandwidth: u0 + n_act + 3,
+            chosen_fidelity: u0 + n_act + 4,
+            chosen_modes: u0 + n_act + 5,
+            chosen_correction: u0 + n_act + 6,
+            tip_error: u0 + n_act + 7,
+            physics: u0 + n_act + 8,
             n_physics: 0,
-            len: u0 + n_act + 2,
+            len: u0 + n_act + 8,
             n_act,
             n_flex,
             n_sigma,
@@ -509,7 +530,7 @@ impl PlantModel for MechanismModel {
         };
         v.push(par(
             "fidelity",
-            "model fidelity (enumeration Fidelity): 1 nonlinear (full flexible multibody engine with u0(t) + du), 2 perturbation (default; linear time-varying model along the nominal rigid motion), 3 ami (adaptive modal integration of the perturbation model with `modes` tracked modes)",
+            "model fidelity (enumeration Fidelity): 1 nonlinear (full flexible multibody engine with u0(t) + du), 2 perturbation (default; linear time-varying model along the nominal rigid motion), 3 ami (adaptive modal integration of the perturbation model with `modes` tracked modes), 4 auto (at initialisation the cheapest of ami 1.. modes MDM/MAM, perturbation, nonlinear whose output-point error on a representative run of the experiment is within tipTolerance; the choice is in chosenFidelity, chosenModes, chosenModeCorrection, tipErrorEstimate)",
             Fixed,
             Kind::Enumeration("Fidelity".into()),
             None,
@@ -774,6 +795,53 @@ impl PlantModel for MechanismModel {
             Some("1"),
             1.0,
         ));
+        v.push(
+            par(
+                "tipTolerance",
+                "fidelity auto: largest admissible error of the output-point positions [m], > 0 (default 1e-3): the chosen fidelity is the cheapest whose max over time and output points of |r_P - r_P,nonlinear| on the representative run (the experiment at the default step, feedforward plus the decoupled PID of bandwidth autoBandwidth) is within it",
+                Fixed,
+                Kind::Real,
+                Some("m"),
+                1e-3,
+            )
+            .with_range(Some(0.0), None),
+        );
+        v.push(
+            par(
+                "autoBandwidth",
+                "fidelity auto: bandwidth omega_b [rad/s] >= 0 of the representative closed loop (decoupled PID du = -Mee (Kp de + Ki int de + Kd de'), Kp = omega_b^2, Kd = 1.6 omega_b, Ki = Kp omega_b/10, sampled at the default step; default 0: feedforward only). Give your controller's bandwidth: the error of a reduced model depends on the loop",
+                Fixed,
+                Kind::Real,
+                Some("rad/s"),
+                0.0,
+            )
+            .with_range(Some(0.0), None),
+        );
+        // Real outputs set at initialisation (discrete: constant afterwards)
+        let disc = |name: &str, d: &str, unit: &str| Variable {
+            variability: Discrete,
+            ..out(name.into(), d.into(), unit)
+        };
+        v.push(disc(
+            "chosenFidelity",
+            "the fidelity in use, an item of enumeration Fidelity as a Real: 1 nonlinear, 2 perturbation, 3 ami (the choice of fidelity = auto, else the fidelity parameter)",
+            "1",
+        ));
+        v.push(disc(
+            "chosenModes",
+            "AMI modes in use, an integer as a Real (0 unless the fidelity in use is ami)",
+            "1",
+        ));
+        v.push(disc(
+            "chosenModeCorrection",
+            "AMI output in use, an item of enumeration ModeCorrection as a Real: 1 displacement (MDM), 2 acceleration (MAM); 0 unless the fidelity in use is ami",
+            "1",
+        ));
+        v.push(disc(
+            "tipErrorEstimate",
+            "fidelity auto: the chosen fidelity's output-point error on the representative run [m] (0 for nonlinear and unless fidelity = auto)",
+            "m",
+        ));
         for p in &self.physics.physics.params {
             v.push(
                 par(
@@ -822,6 +890,10 @@ impl PlantModel for MechanismModel {
                             "ami".into(),
                             "adaptive modal integration of the perturbation model with `modes` tracked modes".into(),
                         ),
+                        (
+                            "auto".into(),
+                            "the cheapest fidelity within tipTolerance on a representative run (chosenFidelity)".into(),
+                        ),
                     ],
                 },
                 Enumeration {
@@ -862,6 +934,8 @@ impl PlantModel for MechanismModel {
             GenAlphaParams::from_rho_inf(x).map(|_| ())
         } else if vr == l.max_deviation {
             check_max_deviation(x)
+        } else if vr == l.tip_tolerance && x <= 0.0 {
+            Err("tipTolerance must be positive [m]".into())
         } else if (l.kp..l.kp + l.n_act).contains(&vr) && x < 0.0 {
             Err("a gain Kp must not be negative [N m/rad]".into())
         } else if vr == l.grid && x <= 0.0 {
@@ -896,7 +970,18 @@ impl PlantModel for MechanismModel {
              times its bound b_k: &pi; rad for a joint, 0.5 rad for a flexible hinge, 0.5 l0 m for a beam deformation \
              (a bending angle of 0.5 rad), where the first-order model is meaningless (default 1). The nonlinear \
              fidelity checks dq = q &minus; q0(t) after every sub-step, the perturbation fidelity its state after every \
-             sub-step, the ami fidelity at every communication point.</p>\n{}",
+             sub-step, the ami fidelity at every communication point.</p>\n\
+             <p><code>fidelity</code> = 4 (<code>auto</code>): at initialisation the FMU runs the experiment \
+             (fmi2SetupExperiment's start and stop, at the default step) with the feedforward plus a decoupled PID \
+             of bandwidth <code>autoBandwidth</code> [rad/s] (Kp = &omega;<sub>b</sub>&sup2;, Kd = 1.6 &omega;<sub>b</sub>, \
+             Ki = Kp &omega;<sub>b</sub>/10; 0: feedforward only), once in the nonlinear fidelity and then in the \
+             candidates cheapest first (ami with 1 to 8 modes, MDM then MAM; perturbation; nonlinear), and uses the \
+             first whose output-point error max |r<sub>P</sub> &minus; r<sub>P,nonlinear</sub>| is within \
+             <code>tipTolerance</code> [m]. The choice is in <code>chosenFidelity</code>, <code>chosenModes</code>, \
+             <code>chosenModeCorrection</code>, its error in <code>tipErrorEstimate</code>; every estimate is logged \
+             (logSolver). The estimate is exact for a loop like the representative one and an estimate for another: \
+             the error of a reduced model depends on the loop (give your bandwidth). It costs the runs, paid once at \
+             initialisation.</p>\n{}",
             self.scene.name,
             self.scene.description,
             Stiffening::ALL
@@ -929,28 +1014,14 @@ impl MechanismModel {
     /// A fresh instance at its start values (as [`PlantModel::instantiate`],
     /// with the concrete type).
     pub fn new_instance(&self) -> MechanismInstance {
-        MechanismInstance {
-            scene: self.scene.clone(),
-            layout: self.layout,
-            newton_rtol: self.settings.newton_rtol,
-            horizon: self.scene.simulation.t_end,
-            core: None,
-            tables: None,
-            key: None,
-            ami_cache: self.ami_cache.clone(),
-            set_up: self.set_up.clone(),
-            physics: self.physics.clone(),
-            physics_values: self.physics.physics.starts(),
-            nominal: None,
-            pending_log: None,
-            du: vec![0.0; self.layout.n_act],
-            sigma: vec![0.0; self.layout.n_flex],
-            out: Outputs::new(
-                self.layout.n_joints,
-                self.layout.n_points,
-                self.layout.n_omega,
-            ),
-        }
+        MechanismInstance::at_start(
+            self.scene.clone(),
+            self.layout,
+            (self.settings.newton_rtol, self.scene.simulation.t_end),
+            (self.ami_cache.clone(), self.set_up.clone()),
+            self.physics.clone(),
+            self.physics.physics.starts(),
+        )
     }
 }
 
@@ -1142,6 +1213,9 @@ pub struct MechanismInstance {
     physics: Arc<PhysicsSource>,
     /// The physics values `scene` was built with.
     physics_values: Vec<f64>,
+    /// The last choice of `fidelity = auto` and the parameters (and t0,
+    /// horizon) it was made for.
+    auto: Option<(Vec<f64>, auto::Choice)>,
     /// Exact nominal u0(t), M̄ee0(t) (built with the first core).
     nominal: Option<CachedNominal>,
     pending_log: Option<String>,
@@ -1266,6 +1340,159 @@ impl MechanismInstance {
         self.key = None;
         self.nominal = None;
         Ok(())
+    }
+
+    /// An instance of the same model and physics at its start, sharing the
+    /// caches (the runs of `fidelity = auto`).
+    fn sibling(&self) -> MechanismInstance {
+        MechanismInstance::at_start(
+            self.scene.clone(),
+            self.layout,
+            (self.newton_rtol, self.horizon),
+            (self.ami_cache.clone(), self.set_up.clone()),
+            self.physics.clone(),
+            self.physics_values.clone(),
+        )
+    }
+
+    /// An instance before initialisation: the scene and physics values it
+    /// is built for, (Newton rtol, horizon [s]), the caches it shares.
+    fn at_start(
+        scene: Arc<MechanismScene>,
+        l: Layout,
+        (newton_rtol, horizon): (f64, f64),
+        (ami_cache, set_up): (AmiCache, SetUpCache),
+        physics: Arc<PhysicsSource>,
+        physics_values: Vec<f64>,
+    ) -> MechanismInstance {
+        MechanismInstance {
+            scene,
+            layout: l,
+            newton_rtol,
+            horizon,
+            core: None,
+            tables: None,
+            key: None,
+            ami_cache,
+            set_up,
+            physics,
+            physics_values,
+            nominal: None,
+            pending_log: None,
+            auto: None,
+            du: vec![0.0; l.n_act],
+            sigma: vec![0.0; l.n_flex],
+            out: Outputs::new(l.n_joints, l.n_points, l.n_omega),
+        }
+    }
+
+    /// `fidelity = auto` ([`super::auto`]): the representative runs over
+    /// [t0, horizon] at the scene's step with the parameters of `values`,
+    /// the choice logged at the first step; the same parameters, t0 and
+    /// horizon again reuse the last choice.
+    fn choose_auto(&mut self, t0: f64, values: &[f64]) -> Result<auto::Choice, String> {
+        let l = self.layout;
+        let (tol, wb) = (values[l.tip_tolerance], values[l.auto_bandwidth]);
+        if !(tol > 0.0 && tol.is_finite() && wb >= 0.0 && wb.is_finite()) {
+            return Err(format!(
+                "fidelity auto: tipTolerance = {tol} m must be positive, autoBandwidth = {wb} rad/s non-negative"
+            ));
+        }
+        // every parameter (what the runs depend on), t0 and the horizon
+        let params: Vec<f64> = (0..l.du)
+            .chain(l.modes..l.modes + 3)
+            .chain([
+                l.exact_nominal,
+                l.max_deviation,
+                l.tip_tolerance,
+                l.auto_bandwidth,
+            ])
+            .chain(l.physics..l.physics + l.n_physics)
+            .map(|i| values[i])
+            .chain([t0, self.horizon])
+            .collect();
+        if let Some((p, c)) = &self.auto {
+            if *p == params {
+                return Ok(c.clone());
+            }
+        }
+        let start = Instant::now();
+        let h = self.scene.simulation.step;
+        let t_end = self.horizon;
+        let steps = ((t_end - t0) / h).round();
+        if !(1.0..=1e6).contains(&steps) {
+            return Err(format!(
+                "fidelity auto: the representative run over [{t0}, {t_end}] s at the step {h} s would take {steps} steps (expected 1 to 1e6)"
+            ));
+        }
+        let steps = steps as usize;
+        let dims = if l.point_stride == 7 { 3 } else { 2 };
+        let gains = crate::control::PidGains::from_bandwidth(wb, 0.8);
+        let cands = auto::candidates(self.scene.mechanism.n_dofs());
+        let run = |c: &auto::Candidate| -> Result<Vec<f64>, String> {
+            let mut sib = self.sibling();
+            let mut v = values.to_vec();
+            v[l.fidelity] = c.fidelity.item();
+            if let Some(k) = c.correction {
+                v[l.modes] = c.modes as f64;
+                v[l.mode_correction] = correction_item(k);
+            }
+            for x in &mut v[l.du..l.du + l.n_act] {
+                *x = 0.0;
+            }
+            sib.set_experiment(t0, Some(t_end));
+            sib.initialize(t0, &mut v).map_err(|e| e.message)?;
+            let joints: Vec<usize> = sib
+                .core
+                .as_ref()
+                .map(|c| {
+                    let js = &c.pert().lin.nominal.joints;
+                    (0..l.n_act)
+                        .map(|a| {
+                            js.iter()
+                                .position(|j| matches!(j.role, JointRole::Actuated { actuator, .. } if actuator == a))
+                                .unwrap_or(0)
+                        })
+                        .collect()
+                })
+                .unwrap_or_default();
+            let mut pid = crate::control::DecoupledPid::new(l.n_act, gains, h);
+            let (mut de, mut du) = (vec![0.0; l.n_act], vec![0.0; l.n_act]);
+            let mut rows = Vec::with_capacity(steps * l.n_points * dims);
+            // t = t0 + k h, as an importer computes it (closed_loop.py)
+            for k in 0..steps {
+                let t = t0 + k as f64 * h;
+                if wb > 0.0 && l.n_act > 0 {
+                    for (d, &j) in de.iter_mut().zip(&joints) {
+                        *d = v[l.de + j];
+                    }
+                    pid.update(&de, &v[l.mee..l.mee + l.n_act * l.n_act], &mut du);
+                    v[l.du..l.du + l.n_act].copy_from_slice(&du);
+                }
+                sib.do_step(t, h, &mut v, &mut crate::plant::NoLog)
+                    .map_err(|e| match e {
+                        StepError::Input(m) => m,
+                        StepError::Diverged { time, message } => {
+                            format!("diverged at t = {time} s: {message}")
+                        }
+                    })?;
+                for p in 0..l.n_points {
+                    let at = l.points + l.point_stride * p + dims;
+                    rows.extend_from_slice(&v[at..at + dims]);
+                }
+            }
+            Ok(rows)
+        };
+        let mut c = auto::choose(&cands, tol, dims, run)?;
+        c.report = format!(
+            "fidelity auto (tipTolerance {tol} m, autoBandwidth {wb} rad/s, {steps} steps of {h} s): {}: {}, estimate {:.3e} m; selection took {:.3} s",
+            c.report,
+            c.candidate.name(),
+            c.estimate,
+            start.elapsed().as_secs_f64()
+        );
+        self.auto = Some((params, c.clone()));
+        Ok(c)
     }
 
     fn read_key(&self, values: &[f64]) -> Result<Key, String> {
@@ -1748,7 +1975,30 @@ impl PlantInstance for MechanismInstance {
         }
         self.use_physics(&values[l.physics..l.physics + l.n_physics])
             .map_err(PlantError::new)?;
-        let key = self.read_key(values).map_err(PlantError::new)?;
+        let mut auto_report = None;
+        let key = if values[l.fidelity] == AUTO_ITEM {
+            let c = self.choose_auto(t0, values).map_err(PlantError::new)?;
+            auto_report = Some(c.report.clone());
+            let mut chosen = values.to_vec();
+            chosen[l.fidelity] = c.candidate.fidelity.item();
+            if let Some(k) = c.candidate.correction {
+                chosen[l.modes] = c.candidate.modes as f64;
+                chosen[l.mode_correction] = correction_item(k);
+            }
+            values[l.tip_error] = c.estimate;
+            self.read_key(&chosen).map_err(PlantError::new)?
+        } else {
+            values[l.tip_error] = 0.0;
+            self.read_key(values).map_err(PlantError::new)?
+        };
+        values[l.chosen_fidelity] = key.fidelity.item();
+        let ami = key.fidelity == Fidelity::Ami;
+        values[l.chosen_modes] = if ami { key.ami.modes as f64 } else { 0.0 };
+        values[l.chosen_correction] = if ami {
+            correction_item(key.ami.correction)
+        } else {
+            0.0
+        };
         let _ = self.read_inputs(values).map_err(PlantError::new)?;
         let horizon = self.horizon;
         let same = self.key.as_ref() == Some(&key)
@@ -1758,6 +2008,12 @@ impl PlantInstance for MechanismInstance {
                 .is_some_and(|c| c.pert().tab.t0 == t0 && c.pert().tab.covers(horizon));
         if !same {
             self.build(&key, t0).map_err(PlantError::new)?;
+        }
+        if let Some(r) = auto_report {
+            self.pending_log = Some(match self.pending_log.take() {
+                Some(b) => format!("{r}; {b}"),
+                None => r,
+            });
         }
         // (re)start the core at t0 at rest on the nominal motion, with
         // accelerations consistent with the held inputs
