@@ -129,7 +129,7 @@ def run_flexplant(n, h, t_end, mass):
         r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         with open(out, newline="") as f:
             rd = csv.reader(f)
-            head = next(rd)
+            head = [h.split(" [")[0] for h in next(rd)]  # `tip.v [m]` -> `tip.v`
             data = np.array([[float(x) for x in row] for row in rd])
     cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
     return data[:, head.index("time")], data[:, head.index("tip.v")], cpu

@@ -1,5 +1,8 @@
 //! The `flexplant simulate` command line: result layout, overrides, errors
-//! and exit codes.
+//! and exit codes; the progress lines of `chart` and `modes`: one per unit
+//! of work on stderr with `--progress` (stderr here is a pipe, not a
+//! terminal) and none without it (a script reading stderr sees only the
+//! summary).
 
 use std::path::PathBuf;
 use std::process::{Command, Output};
@@ -90,7 +93,11 @@ fn simulate_writes_header_and_one_row_per_step_with_overrides_applied() {
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let text = std::fs::read_to_string(&out).unwrap();
     let mut lines = text.lines();
-    assert_eq!(lines.next(), Some("time,e[1],tau[1],tip.x,tip.y,tip.v"));
+    // the header names every column with its unit
+    assert_eq!(
+        lines.next(),
+        Some("time [s],e[1] [rad],tau[1] [N.m],tip.x [m],tip.y [m],tip.v [m]")
+    );
     let rows: Vec<Vec<f64>> = lines
         .map(|l| l.split(',').map(|c| c.parse::<f64>().unwrap()).collect())
         .collect();
@@ -267,4 +274,73 @@ fn stiffening_is_checked_and_only_for_the_perturbation_fidelity() {
         assert_eq!(o.status.code(), Some(2), "{args:?}");
         assert!(stderr(&o).contains("--stiffening"), "{}", stderr(&o));
     }
+}
+
+#[test]
+fn chart_reports_each_run_with_progress_and_nothing_without() {
+    let d = Scratch::new("progress-chart");
+    let out = d.file("c");
+    let args = [
+        "chart",
+        SCENE,
+        "--out",
+        out.to_str().unwrap(),
+        "--t-end",
+        "0.2",
+        "--max-modes",
+        "1",
+    ];
+    let quiet = flexplant(&args);
+    let with = flexplant(&[&args[..], &["--progress"]].concat());
+    drop(d);
+    assert_eq!(quiet.status.code(), Some(0));
+    assert_eq!(with.status.code(), Some(0));
+    let (q, w) = (stderr(&quiet), stderr(&with));
+    assert!(!q.contains("chart ["), "{q}");
+    // nonlinear, perturbation, then 1 mode of MDM, MAM, frozen MAM
+    let lines: Vec<&str> = w.lines().filter(|l| l.starts_with("chart [")).collect();
+    assert_eq!(lines.len(), 5, "{w}");
+    assert!(lines[0].starts_with("chart [1/5] nonlinear ("), "{w}");
+    assert!(
+        lines[4].starts_with("chart [5/5] ami-frozen-mam, 1 modes ("),
+        "{w}"
+    );
+}
+
+#[test]
+fn modes_reports_each_table_with_progress_and_nothing_without() {
+    let d = Scratch::new("progress-modes");
+    let (csv, svg) = (d.file("f.csv"), d.file("f.svg"));
+    let args = [
+        "modes",
+        SCENE,
+        "--out",
+        csv.to_str().unwrap(),
+        "--plot",
+        svg.to_str().unwrap(),
+        "--elements",
+        "2",
+    ];
+    let quiet = flexplant(&args);
+    let with = flexplant(&[&args[..], &["--progress"]].concat());
+    drop(d);
+    assert_eq!(
+        with.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&with.stderr)
+    );
+    let (q, w) = (stderr(&quiet), stderr(&with));
+    assert!(!q.contains("modes ["), "{q}");
+    let lines: Vec<&str> = w.lines().filter(|l| l.starts_with("modes [")).collect();
+    assert_eq!(lines.len(), 2, "{w}");
+    assert!(
+        lines[0]
+            .starts_with("modes [1/2] nominal motion, linearisation and frequency tables (full"),
+        "{w}"
+    );
+    assert!(
+        lines[1].starts_with("modes [2/2] the noGeometric curve"),
+        "{w}"
+    );
 }

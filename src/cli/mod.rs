@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 pub mod bode;
 pub mod linearize;
 pub mod opts;
+pub mod progress;
 
 use crate::engine::output::{run_nonlinear, CsvWriter, Probe, Progress, RunOptions};
 use crate::engine::scene::{self as mscene, MechanismScene, Overrides};
@@ -390,7 +391,7 @@ pub fn simulate(a: &SimulateArgs) -> i32 {
     opts.t_end = a.t_end.unwrap_or(opts.t_end);
     opts.step = a.step.unwrap_or(opts.step);
     opts.rho_inf = a.rho_inf.unwrap_or(opts.rho_inf);
-    let names = Probe::new(&ms).names().to_vec();
+    let names = Probe::new(&ms).headers();
     let mut csv = match CsvWriter::new(BufWriter::new(sink), &names) {
         Ok(w) => w,
         Err(e) => {

@@ -17,6 +17,11 @@
 //!   the first joint's node, e its rotation and θ0 the initial direction from
 //!   the joint to P (so v = 0 initially). For the spin-up beam (hub at the
 //!   origin, tip on the x axis) this is v = −sin e · x_tip + cos e · y_tip.
+//!
+//! A CSV header ([`Probe::headers`], `flexplant simulate`) names each
+//! column with its unit: `time [s]`, `e[1] [rad]`, `tau[1] [N.m]`,
+//! `tip.x [m]` (the unit symbols of the FMU's variables). A reader that
+//! wants the bare name takes the text before ` [` ([`column_name`]).
 
 use std::io::{self, Write};
 use std::sync::Arc;
@@ -27,6 +32,11 @@ use super::model::{DefKind, Mechanism};
 use super::scene::{JointDrive, MechanismScene};
 use super::spatial::{cross, dot, orthonormal, smallest_axis};
 use crate::integrator::GenAlphaParams;
+
+/// The bare name of a CSV header cell: `tip.x [m]` → `tip.x`.
+pub fn column_name(header: &str) -> &str {
+    header.split(" [").next().unwrap_or(header).trim()
+}
 
 /// A unit vector normal to the unit vector a (the smallest-component rule
 /// of spatial.md §2.1: planar a = z gives x).
@@ -212,6 +222,25 @@ impl Probe {
     /// Column names, `time` first.
     pub fn names(&self) -> &[String] {
         &self.names
+    }
+
+    /// The CSV header: each name with its unit, `name [unit]` (module doc).
+    pub fn headers(&self) -> Vec<String> {
+        self.names
+            .iter()
+            .map(|n| {
+                let unit = if n == "time" {
+                    "s"
+                } else if n.starts_with("e[") {
+                    "rad"
+                } else if n.starts_with("tau[") {
+                    "N.m"
+                } else {
+                    "m"
+                };
+                format!("{n} [{unit}]")
+            })
+            .collect()
     }
 
     /// Write the row of the simulator's current (converged) state into `row`

@@ -55,6 +55,9 @@ pub struct ChartOptions {
     pub max_modes: usize,
     /// Kp per actuator inside the plant (default 0).
     pub kp: Vec<f64>,
+    /// `--progress`: a progress line on stderr also when it is not a
+    /// terminal ([`crate::cli::progress`]).
+    pub progress: bool,
 }
 
 /// One row of the chart.
@@ -212,13 +215,17 @@ pub fn compute(o: &ChartOptions) -> Result<Vec<ChartRow>, String> {
         m.n_modal()
     };
     let n_dofs = l.n_flex + l.n_act;
+    let n_ami = o.max_modes.min(n_modal);
+    let mut progress = crate::cli::progress::Progress::new("chart", 2 + 3 * n_ami, o.progress);
+    progress.next("nonlinear");
     let nl = simulate(&m, &[("fidelity", 1.0)], &kp, h, steps, tip)?;
+    progress.next("perturbation");
     let pm = simulate(&m, &[("fidelity", 2.0)], &kp, h, steps, tip)?;
     let mut rows = vec![
         row("nonlinear", n_dofs, &nl, &nl, &pm),
         row("perturbation", n_dofs, &pm, &nl, &pm),
     ];
-    for n in 1..=o.max_modes.min(n_modal) {
+    for n in 1..=n_ami {
         for (method, corr, frozen) in [
             ("ami-mdm", 1.0, 0.0),
             ("ami-mam", 2.0, 0.0),
@@ -230,10 +237,12 @@ pub fn compute(o: &ChartOptions) -> Result<Vec<ChartRow>, String> {
                 ("modeCorrection", corr),
                 ("frozenModes", frozen),
             ];
+            progress.next(&format!("{method}, {n} modes"));
             let a = simulate(&m, &p, &kp, h, steps, tip)?;
             rows.push(row(method, n, &a, &nl, &pm));
         }
     }
+    progress.finish();
     Ok(rows)
 }
 
@@ -450,7 +459,7 @@ pub fn run(o: &ChartOptions) -> Result<String, String> {
     ))
 }
 
-/// Parse `chart SCENE --out DIR [--t-end T] [--step H] [--max-modes N] [--kp K1,K2]`.
+/// Parse `chart SCENE --out DIR [--t-end T] [--step H] [--max-modes N] [--kp K1,K2] [--progress]`.
 pub fn parse(args: &[String]) -> Result<ChartOptions, String> {
     let mut it = args.iter();
     let scene: PathBuf = it.next().ok_or("chart: expected a scene file")?.into();
@@ -461,9 +470,14 @@ pub fn parse(args: &[String]) -> Result<ChartOptions, String> {
         step: None,
         max_modes: 12,
         kp: Vec::new(),
+        progress: false,
     };
     let mut have_out = false;
     while let Some(flag) = it.next() {
+        if flag == "--progress" {
+            o.progress = true;
+            continue;
+        }
         let v = it
             .next()
             .ok_or_else(|| format!("chart: {flag}: expected a value"))?;
@@ -513,6 +527,7 @@ flexplant chart: speed versus accuracy of the AMI fidelity
 
 USAGE:
     flexplant chart SCENE --out DIR [--t-end T] [--step H] [--max-modes N] [--kp K1,K2,...]
+                    [--progress]
 
 Runs the FMU plant of the scene from rest with du = 0 (the open-loop feedforward
 response) in the nonlinear fidelity (the reference), the perturbation fidelity and
@@ -531,6 +546,8 @@ OPTIONS:
                       the number of modal DOFs)
     --kp K1,K2,...    proportional gains [N m/rad], one per actuator, >= 0 (default:
                       none; with Kp > 0 on every joint all DOFs are modal)
+    --progress        a progress line per run on stderr also when it is not a
+                      terminal (on a terminal it is always shown, rewritten in place)
     -h, --help        this text
 
 Exit codes: 0 success, 1 a run failed or the files could not be written,

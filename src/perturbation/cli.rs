@@ -381,7 +381,7 @@ pub fn simulate(
     opts: &RunOptions,
     out: &mut dyn Write,
 ) -> Result<String, String> {
-    let names = Probe::new(scene).names().to_vec();
+    let names = Probe::new(scene).headers();
     let mut w = CsvWriter::new(out, &names).map_err(|e| e.to_string())?;
     let res = run_perturbation(scene, opts, &mut |r| w.row(r));
     w.finish().map_err(|e| e.to_string())?;
@@ -611,11 +611,12 @@ pub fn modes(
     out: &mut dyn Write,
     plot: Option<&Path>,
 ) -> Result<String, String> {
-    modes_with(path, overrides, stiffening, None, false, out, plot)
+    modes_with(path, overrides, stiffening, None, false, out, plot, false)
 }
 
 /// [`modes`] for the cases of [`frequencies_with`] (`kp` per actuator
-/// [N m/rad], `free`).
+/// [N m/rad], `free`); `progress`: `--progress`.
+#[allow(clippy::too_many_arguments)]
 pub fn modes_with(
     path: &Path,
     overrides: &Overrides,
@@ -624,18 +625,27 @@ pub fn modes_with(
     free: bool,
     out: &mut dyn Write,
     plot: Option<&Path>,
+    progress: bool,
 ) -> Result<String, String> {
     let (scene, settings) = load(path, overrides)?;
     let st = stiffening.unwrap_or(settings.stiffening);
     let zeros = vec![0.0; scene.mechanism.n_actuators()];
     let kp = kp.unwrap_or(&zeros);
     let case = mode_case(kp, free);
+    let extra = plot.is_some() && st != Stiffening::NoGeometric;
+    let mut bar = crate::cli::progress::Progress::new("modes", 1 + extra as usize, progress);
+    bar.next(&format!(
+        "nominal motion, linearisation and frequency tables ({}, grid {} s)",
+        st.name(),
+        settings.grid
+    ));
     let tab =
         frequencies_with(&scene, settings.grid, st, 6, kp, free).map_err(|e| e.to_string())?;
     tab.write_csv(out).map_err(|e| e.to_string())?;
     if let Some(p) = plot {
         let mut curves = vec![tab.clone()];
         if st != Stiffening::NoGeometric {
+            bar.next("the noGeometric curve of the plot");
             curves.push(
                 frequencies_with(&scene, settings.grid, Stiffening::NoGeometric, 1, kp, free)
                     .map_err(|e| e.to_string())?,
@@ -645,6 +655,7 @@ pub fn modes_with(
         std::fs::write(p, plot_svg(&curves, &title))
             .map_err(|e| format!("{}: {e}", p.display()))?;
     }
+    bar.finish();
     Ok(match tab.first_unstable {
         Some((t, l)) => format!(
             "modes ({}, {case}): {} times; unstable from t = {t:.3} s (negative stiffness omega^2 = {l:.4} rad^2/s^2)",
@@ -673,6 +684,9 @@ pub struct Args {
     pub kp: Option<Vec<f64>>,
     /// `--free`: joints-free frequencies.
     pub free: bool,
+    /// `--progress`: a progress line on stderr also when it is not a
+    /// terminal ([`crate::cli::progress`]).
+    pub progress: bool,
 }
 
 /// Parse `COMMAND SCENE [--option value]...`.
@@ -726,6 +740,7 @@ pub fn parse_args(args: &[String]) -> Result<Args, String> {
                 )
             }
             "--free" => a.free = true,
+            "--progress" => a.progress = true,
             "--elements" => {
                 let v = value()?;
                 a.overrides.elements = Some(
@@ -760,6 +775,7 @@ pub fn run_command(a: &Args) -> Option<Result<String, String>> {
                 a.free,
                 &mut w,
                 a.plot.as_deref(),
+                a.progress,
             )
         })),
         _ => None,
@@ -772,7 +788,7 @@ flexplant modes: natural frequencies along the nominal trajectory (slides 10, 18
 
 USAGE:
     flexplant modes SCENE --out FREQS.csv [--stiffening CASE] [--kp K1,K2] [--free]
-                    [--plot FILE.svg] [--elements N]
+                    [--plot FILE.svg] [--elements N] [--progress]
 
 One row per grid time: time, omega[1..6] [rad/s] of det(-w^2 M0 + K_S) = 0 with
 K_S the symmetric part of the variant's stiffness (a negative value is the growth
@@ -787,6 +803,8 @@ OPTIONS:
     --stiffening CASE     full | quasiStatic | noRotation | static | noGeometric
     --plot FILE.svg       omega1 along the trajectory (and noGeometric for comparison)
     --elements N          elements of every [[links]] entry
+    --progress            a progress line per table on stderr also when it is not a
+                          terminal (on a terminal it is always shown, rewritten in place)
 ";
 
 /// Entry point for the `flexplant` binary: handles `modes` (returns the exit

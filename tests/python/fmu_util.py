@@ -11,6 +11,23 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "examples" 
 from closed_loop import callbacks, release  # noqa: E402
 
 
+def simulate_csv_header(path):
+    """(names, units) of the header of a `flexplant simulate` CSV, whose cells
+    are `name [unit]` (`tip.x [m]`)."""
+    with open(path) as f:
+        cells = f.readline().rstrip("\n").split(",")
+    return [c.split(" [")[0] for c in cells], [c.split(" [")[1].rstrip("]") for c in cells]
+
+
+def read_simulate_csv(path):
+    """The rows of a `flexplant simulate` CSV as a structured array whose
+    field names are the bare column names (`time`, `e[1]`, `tip.x`)."""
+    import numpy as np
+    names, _ = simulate_csv_header(path)
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return np.rec.fromarrays(data.T, names=names)
+
+
 class Slave:
     """An instantiated, initialised FMU2Slave plus value references by name.
 

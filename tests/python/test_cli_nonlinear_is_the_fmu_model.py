@@ -11,7 +11,7 @@ import subprocess
 
 import numpy as np
 import pytest
-from fmu_util import Slave
+from fmu_util import Slave, read_simulate_csv
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 EXAMPLES = {
@@ -26,7 +26,7 @@ def cli(scene, out):
            "simulate", str(scene), "--fidelity", "nonlinear", "--quiet", "--out", str(out)]
     p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
-    return np.genfromtxt(out, delimiter=",", names=True, deletechars="")
+    return read_simulate_csv(out)
 
 
 @pytest.mark.parametrize("example", sorted(EXAMPLES))

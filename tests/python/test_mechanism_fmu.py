@@ -12,7 +12,7 @@ import sys
 
 import numpy as np
 import pytest
-from fmu_util import Slave
+from fmu_util import Slave, read_simulate_csv, simulate_csv_header
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 SCENE = ROOT / "examples" / "one_link" / "scene.toml"
@@ -54,8 +54,10 @@ def cli(fidelity, out):
            "simulate", str(SCENE), "--fidelity", fidelity, "--out", str(out)]
     p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
-    data = np.genfromtxt(out, delimiter=",", names=True)
-    return data["time"], data["tipv"]
+    data = read_simulate_csv(out)
+    names, units = simulate_csv_header(out)
+    assert units[names.index("tip.v")] == "m" and units[names.index("time")] == "s"
+    return data["time"], data["tip.v"]
 
 
 @pytest.fixture(scope="module")
