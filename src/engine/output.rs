@@ -21,7 +21,7 @@
 //! A CSV header ([`Probe::headers`], `flexplant simulate`) names each
 //! column with its unit: `time [s]`, `e[1] [rad]`, `tau[1] [N.m]`,
 //! `tip.x [m]` (the unit symbols of the FMU's variables). A reader that
-//! wants the bare name takes the text before ` [` ([`column_name`]).
+//! wants the bare name takes the text before ` [`.
 
 use std::io::{self, Write};
 use std::sync::Arc;
@@ -32,11 +32,6 @@ use super::model::{DefKind, Mechanism};
 use super::scene::{JointDrive, MechanismScene};
 use super::spatial::{cross, dot, orthonormal, smallest_axis};
 use crate::integrator::GenAlphaParams;
-
-/// The bare name of a CSV header cell: `tip.x [m]` → `tip.x`.
-pub fn column_name(header: &str) -> &str {
-    header.split(" [").next().unwrap_or(header).trim()
-}
 
 /// A unit vector normal to the unit vector a (the smallest-component rule
 /// of spatial.md §2.1: planar a = z gives x).
