@@ -194,3 +194,58 @@ fn a_bad_parameter_list_is_a_scene_error_naming_the_entry() {
         );
     }
 }
+
+#[test]
+fn the_spatial_arms_payload_parameter_gives_the_model_of_the_edited_scene() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/arm3d/scene.toml");
+    let text = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace("t_end = 2.0 ", "t_end = 0.05 ");
+    let from = "node = \"tip\"                    # payload\nm = 2.0 ";
+    assert_eq!(text.matches(from).count(), 1);
+    let edited = text.replace(
+        from,
+        "node = \"tip\"                    # payload\nm = 2.5 ",
+    );
+    let load = |t: &str| {
+        MechanismModel::from_scene(&Scene::from_text(&path, t.to_string()).expect("scene"))
+            .expect("model")
+    };
+    let (tuned, edited) = (load(&text), load(&edited));
+    let run = |m: &MechanismModel, payload: Option<f64>| {
+        let d = m.description();
+        let vr = |n: &str| d.value_reference(n).unwrap_or_else(|| panic!("{n}"));
+        let mut values = m.start_values();
+        if let Some(x) = payload {
+            values[vr("masses.tip.m")] = x;
+        }
+        let mut inst = m.instantiate();
+        inst.set_experiment(0.0, Some(0.05));
+        inst.initialize(0.0, &mut values).expect("initialize");
+        let mut rows = Vec::new();
+        for k in 0..50 {
+            inst.do_step(k as f64 * 1e-3, 1e-3, &mut values, &mut NoLog)
+                .expect("step");
+            rows.push(["u0[2]", "tip.dx", "tip.dz"].map(|n| values[vr(n)]));
+        }
+        rows
+    };
+    let (a, b, nominal) = (
+        run(&tuned, Some(2.5)),
+        run(&edited, None),
+        run(&tuned, None),
+    );
+    for col in 0..3 {
+        let scale = b.iter().map(|r| r[col].abs()).fold(0.0, f64::max);
+        let d = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| (x[col] - y[col]).abs())
+            .fold(0.0, f64::max);
+        assert!(d <= 1e-12 * scale, "column {col}: {d:e} of {scale:e}");
+    }
+    assert!(
+        a.iter().zip(&nominal).any(|(x, y)| x[0] != y[0]),
+        "the payload moves u0[2]"
+    );
+}
