@@ -22,6 +22,15 @@
 //! | `P.z`, `P.dz` | output | Real [m] | spatial scenes only (after `P.y`, `P.dy`): z position and its deviation |
 //! | `P.v` | output | Real [m] | transverse deflection in the frame of the first joint |
 //! | `omega[r]` | output | Real [rad/s] | lowest natural frequencies at t (negative: growth rate of an instability) |
+//! | `tipTolerance`, `autoBandwidth` | parameter (fixed) | Real [m, rad/s] | `fidelity = auto` ([`super::auto`]) |
+//! | `chosenFidelity`, `chosenModes`, `chosenModeCorrection`, `tipErrorEstimate` | output (discrete) | Real [1, 1, 1, m] | the fidelity in use (its item), AMI modes and correction item, and the auto estimate (Reals: importers that read every output as a Real keep working) |
+//! | `masses.N.m`, `links.L.EI`, … | parameter (fixed) | Real [kg, N m², …] | tunable physics of `[fmu] parameters` ([`super::tunable`]), after `maxDeviation` |
+//!
+//! Tunable physics: at initialisation the instance switches to the model of
+//! the parameters' values (the scene rebuilt with them, [`super::tunable::Physics::rebuilt_scene`]),
+//! taken from the model's cache of value sets (at most
+//! [`super::tunable::MAX_VARIANTS`], each with its own set-up and AMI
+//! caches) or built and cached there; the saved state carries the values.
 //!
 //! Initialisation computes the nominal motion and the linearisation tables
 //! over the experiment of `fmi2SetupExperiment` ([`PlantInstance::set_experiment`];
@@ -66,9 +75,11 @@ use crate::plant::{substep_plan, PlantError, PlantInstance, PlantModel, SolverLo
 use crate::scene::{Scene, SceneError};
 
 use super::ami::{AmiCore, AmiKey, AmiShared};
+use super::auto;
 use super::linearize::{JointRole, Linearizer, Tables};
 use super::rigid::{CachedNominal, NominalJointDynamics};
 use super::solver::{Config, Outputs, Perturbation, PointOutput};
+use super::tunable::{Physics, MAX_VARIANTS};
 use super::{Settings, Stiffening};
 use crate::ami::Correction;
 
@@ -80,6 +91,9 @@ pub enum Fidelity {
     /// Adaptive Modal Integration of the perturbation model ([`super::ami`]).
     Ami,
 }
+
+/// The enumeration item of `fidelity = auto` (after the three fidelities).
+pub const AUTO_ITEM: f64 = 4.0;
 
 impl Fidelity {
     fn from_item(v: f64) -> Option<Fidelity> {
@@ -161,6 +175,18 @@ pub struct Layout {
     pub exact_nominal: usize,
     /// `maxDeviation` (appended after it)
     pub max_deviation: usize,
+    /// `tipTolerance`, `autoBandwidth` (parameters of `fidelity = auto`),
+    /// then the outputs `chosenFidelity`, `chosenModes`,
+    /// `chosenModeCorrection`, `tipErrorEstimate`
+    pub tip_tolerance: usize,
+    pub auto_bandwidth: usize,
+    pub chosen_fidelity: usize,
+    pub chosen_modes: usize,
+    pub chosen_correction: usize,
+    pub tip_error: usize,
+    /// first tunable physical parameter (`[fmu] parameters`, appended last)
+    pub physics: usize,
+    pub n_physics: usize,
     pub len: usize,
     pub n_act: usize,
     pub n_flex: usize,
@@ -183,6 +209,77 @@ pub struct MechanismModel {
     ami_cache: AmiCache,
     /// Linearisation and frequency tables built so far, shared likewise.
     set_up: SetUpCache,
+    /// The tunable physics and the models built for their values.
+    physics: Arc<PhysicsSource>,
+}
+
+/// Where a model's tunable physics come from, and the models built so far
+/// for the values the instances asked for (one [`Variant`] per value set,
+/// the scene's own first).
+struct PhysicsSource {
+    physics: Physics,
+    /// The scene the variants are rebuilt from (None: a model of a loaded
+    /// scene without its source, which has no tunable parameters).
+    scene: Option<Scene>,
+    overrides: Overrides,
+    variants: Mutex<Vec<Variant>>,
+    /// Models rebuilt from the scene so far (what an instance with values
+    /// seen before does not redo).
+    rebuilds: std::sync::atomic::AtomicUsize,
+}
+
+/// The model of one set of physics values, with its own caches (tables
+/// and AMI operators depend on the physics).
+#[derive(Clone)]
+struct Variant {
+    values: Vec<f64>,
+    scene: Arc<MechanismScene>,
+    set_up: SetUpCache,
+    ami_cache: AmiCache,
+}
+
+impl PhysicsSource {
+    /// The variant of `values` (built from the scene on first use; at most
+    /// [`MAX_VARIANTS`] are kept, the oldest after the scene's own dropped).
+    fn variant(&self, values: &[f64]) -> Result<Variant, String> {
+        let poisoned = |_| "the physics cache is poisoned".to_string();
+        if let Some(v) = self
+            .variants
+            .lock()
+            .map_err(poisoned)?
+            .iter()
+            .find(|v| v.values == values)
+        {
+            return Ok(v.clone());
+        }
+        let scene = self
+            .scene
+            .as_ref()
+            .ok_or("internal: physical parameters without a source scene")?;
+        let rebuilt = self.physics.rebuilt_scene(scene, values)?;
+        let ms = crate::engine::scene::load(&rebuilt, &self.overrides).map_err(|e| {
+            format!(
+                "the scene with these physical parameters is refused: {}{}",
+                e.field.map_or(String::new(), |f| format!("field `{f}`: ")),
+                e.message
+            )
+        })?;
+        self.rebuilds
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let v = Variant {
+            values: values.to_vec(),
+            scene: Arc::new(ms),
+            set_up: Arc::new(Mutex::new(SetUp::default())),
+            ami_cache: Arc::new(Mutex::new(Vec::new())),
+        };
+        let mut all = self.variants.lock().map_err(poisoned)?;
+        if all.len() >= MAX_VARIANTS {
+            let oldest = 1.min(all.len() - 1);
+            all.remove(oldest);
+        }
+        all.push(v.clone());
+        Ok(v)
+    }
 }
 
 /// The per-model cache of [`AmiShared`] (one per [`super::ami::AmiKey`]).
@@ -213,9 +310,46 @@ impl MechanismModel {
     /// Build the plant of a mechanism scene (errors name file, line, field).
     pub fn from_scene(scene: &Scene) -> Result<MechanismModel, SceneError> {
         let settings = Settings::from_scene(scene)?;
+        let physics = Physics::from_scene(scene)?;
         let ms = crate::engine::scene::load(scene, &Overrides::default())?;
-        MechanismModel::from_parts(ms, settings)
-            .map_err(|e| SceneError::field(scene, "hinges", e.0))
+        let mut m = MechanismModel::from_parts(ms, settings)
+            .map_err(|e| SceneError::field(scene, "hinges", e.0))?;
+        m.set_physics(physics, scene.clone(), Overrides::default());
+        Ok(m)
+    }
+
+    /// Expose `physics` as parameters (appended to the variable table),
+    /// rebuilt from `scene` loaded with `overrides`.
+    fn set_physics(&mut self, physics: Physics, scene: Scene, overrides: Overrides) {
+        self.layout.n_physics = physics.params.len();
+        self.layout.physics = self.layout.len;
+        self.layout.len += physics.params.len();
+        let base = Variant {
+            values: physics.starts(),
+            scene: self.scene.clone(),
+            set_up: self.set_up.clone(),
+            ami_cache: self.ami_cache.clone(),
+        };
+        self.physics = Arc::new(PhysicsSource {
+            physics,
+            scene: Some(scene),
+            overrides,
+            variants: Mutex::new(vec![base]),
+            rebuilds: Default::default(),
+        });
+    }
+
+    /// The tunable physical parameters (`[fmu] parameters`).
+    pub fn physics(&self) -> &Physics {
+        &self.physics.physics
+    }
+
+    /// Models rebuilt from the scene for physics values other than the
+    /// scene's so far (instances with values seen before share them).
+    pub fn physics_rebuilds(&self) -> usize {
+        self.physics
+            .rebuilds
+            .load(std::sync::atomic::Ordering::Relaxed)
     }
 
     /// The plant of a loaded mechanism scene (e.g. with command-line
@@ -274,7 +408,15 @@ impl MechanismModel {
             u0,
             exact_nominal: u0 + n_act,
             max_deviation: u0 + n_act + 1,
-            len: u0 + n_act + 2,
+            tip_tolerance: u0 + n_act + 2,
+            auto_bandwidth: u0 + n_act + 3,
+            chosen_fidelity: u0 + n_act + 4,
+            chosen_modes: u0 + n_act + 5,
+            chosen_correction: u0 + n_act + 6,
+            tip_error: u0 + n_act + 7,
+            physics: u0 + n_act + 8,
+            n_physics: 0,
+            len: u0 + n_act + 8,
             n_act,
             n_flex,
             n_sigma,
@@ -282,14 +424,28 @@ impl MechanismModel {
             n_points,
             n_omega,
         };
+        let scene = Arc::new(ms);
+        let (ami_cache, set_up): (AmiCache, SetUpCache) = Default::default();
         Ok(MechanismModel {
             joint_names: lin.nominal.joints.iter().map(|j| j.name.clone()).collect(),
-            scene: Arc::new(ms),
+            physics: Arc::new(PhysicsSource {
+                physics: Physics::default(),
+                scene: None,
+                overrides: Overrides::default(),
+                variants: Mutex::new(vec![Variant {
+                    values: Vec::new(),
+                    scene: scene.clone(),
+                    set_up: set_up.clone(),
+                    ami_cache: ami_cache.clone(),
+                }]),
+                rebuilds: Default::default(),
+            }),
+            scene,
             settings,
             layout,
             sigma_units,
-            ami_cache: Arc::new(Mutex::new(Vec::new())),
-            set_up: Arc::new(Mutex::new(SetUp::default())),
+            ami_cache,
+            set_up,
         })
     }
 
@@ -376,7 +532,7 @@ impl PlantModel for MechanismModel {
         };
         v.push(par(
             "fidelity",
-            "model fidelity (enumeration Fidelity): 1 nonlinear (full flexible multibody engine with u0(t) + du), 2 perturbation (default; linear time-varying model along the nominal rigid motion), 3 ami (adaptive modal integration of the perturbation model with `modes` tracked modes)",
+            "model fidelity (enumeration Fidelity): 1 nonlinear (full flexible multibody engine with u0(t) + du), 2 perturbation (default; linear time-varying model along the nominal rigid motion), 3 ami (adaptive modal integration of the perturbation model with `modes` tracked modes), 4 auto (at initialisation the cheapest of ami 1.. modes MDM/MAM, perturbation, nonlinear whose output-point error on a representative run of the experiment is within tipTolerance; the choice is in chosenFidelity, chosenModes, chosenModeCorrection, tipErrorEstimate)",
             Fixed,
             Kind::Enumeration("Fidelity".into()),
             None,
@@ -641,6 +797,74 @@ impl PlantModel for MechanismModel {
             Some("1"),
             1.0,
         ));
+        v.push(
+            par(
+                "tipTolerance",
+                "fidelity auto: largest admissible error of the output-point positions [m], > 0 (default 1e-3): the chosen fidelity is the cheapest whose max over time and output points of |r_P - r_P,nonlinear| on the representative run (the experiment at the default step, feedforward plus the decoupled PID of bandwidth autoBandwidth) is within it",
+                Fixed,
+                Kind::Real,
+                Some("m"),
+                1e-3,
+            )
+            .with_range(Some(0.0), None),
+        );
+        v.push(
+            par(
+                "autoBandwidth",
+                "fidelity auto: bandwidth omega_b [rad/s] >= 0 of the representative closed loop (decoupled PID du = -Mee (Kp de + Ki int de + Kd de'), Kp = omega_b^2, Kd = 1.6 omega_b, Ki = Kp omega_b/10, sampled at the default step; default 0: feedforward only). Give your controller's bandwidth: the error of a reduced model depends on the loop",
+                Fixed,
+                Kind::Real,
+                Some("rad/s"),
+                0.0,
+            )
+            .with_range(Some(0.0), None),
+        );
+        // Real outputs set at initialisation (discrete: constant afterwards)
+        let disc = |name: &str, d: &str, unit: &str| Variable {
+            variability: Discrete,
+            ..out(name.into(), d.into(), unit)
+        };
+        v.push(disc(
+            "chosenFidelity",
+            "the fidelity in use, an item of enumeration Fidelity as a Real: 1 nonlinear, 2 perturbation, 3 ami (the choice of fidelity = auto, else the fidelity parameter)",
+            "1",
+        ));
+        v.push(disc(
+            "chosenModes",
+            "AMI modes in use, an integer as a Real (0 unless the fidelity in use is ami)",
+            "1",
+        ));
+        v.push(disc(
+            "chosenModeCorrection",
+            "AMI output in use, an item of enumeration ModeCorrection as a Real: 1 displacement (MDM), 2 acceleration (MAM); 0 unless the fidelity in use is ami",
+            "1",
+        ));
+        v.push(disc(
+            "tipErrorEstimate",
+            "fidelity auto: the chosen fidelity's output-point error on the representative run [m] (0 for nonlinear and unless fidelity = auto)",
+            "m",
+        ));
+        for p in &self.physics.physics.params {
+            v.push(
+                par(
+                    &p.name,
+                    &format!(
+                        "tunable physics ([fmu] parameters): {} [{}], in [{}, {}]{} (default: the scene's {}); fixed: set before fmi2ExitInitializationMode, which rebuilds the model from the scene with the value",
+                        p.what,
+                        p.unit,
+                        p.min,
+                        p.max,
+                        if p.positive { ", > 0" } else { "" },
+                        p.start
+                    ),
+                    Fixed,
+                    Kind::Real,
+                    Some(p.unit),
+                    p.start,
+                )
+                .with_range(Some(p.min), Some(p.max)),
+            );
+        }
         debug_assert_eq!(v.len(), l.len);
         declare_dependencies(&mut v, l);
         ModelDescription {
@@ -667,6 +891,10 @@ impl PlantModel for MechanismModel {
                         (
                             "ami".into(),
                             "adaptive modal integration of the perturbation model with `modes` tracked modes".into(),
+                        ),
+                        (
+                            "auto".into(),
+                            "the cheapest fidelity within tipTolerance on a representative run (chosenFidelity)".into(),
                         ),
                     ],
                 },
@@ -712,10 +940,14 @@ impl PlantModel for MechanismModel {
             GenAlphaParams::from_rho_inf(x).map(|_| ())
         } else if vr == l.max_deviation {
             check_max_deviation(x)
+        } else if vr == l.tip_tolerance && x <= 0.0 {
+            Err("tipTolerance must be positive [m]".into())
         } else if (l.kp..l.kp + l.n_act).contains(&vr) && x < 0.0 {
             Err("a gain Kp must not be negative [N m/rad]".into())
         } else if vr == l.grid && x <= 0.0 {
             Err("grid must be positive [s]".into())
+        } else if (l.physics..l.physics + l.n_physics).contains(&vr) {
+            self.physics.physics.check(vr - l.physics, x)
         } else {
             Ok(())
         }
@@ -744,7 +976,18 @@ impl PlantModel for MechanismModel {
              times its bound b_k: &pi; rad for a joint, 0.5 rad for a flexible hinge, 0.5 l0 m for a beam deformation \
              (a bending angle of 0.5 rad), where the first-order model is meaningless (default 1). The nonlinear \
              fidelity checks dq = q &minus; q0(t) after every sub-step, the perturbation fidelity its state after every \
-             sub-step, the ami fidelity at every communication point.</p>\n{}",
+             sub-step, the ami fidelity at every communication point.</p>\n\
+             <p><code>fidelity</code> = 4 (<code>auto</code>): at initialisation the FMU runs the experiment \
+             (fmi2SetupExperiment's start and stop, at the default step) with the feedforward plus a decoupled PID \
+             of bandwidth <code>autoBandwidth</code> [rad/s] (Kp = &omega;<sub>b</sub>&sup2;, Kd = 1.6 &omega;<sub>b</sub>, \
+             Ki = Kp &omega;<sub>b</sub>/10; 0: feedforward only), once in the nonlinear fidelity and then in the \
+             candidates cheapest first (ami with 1 to 8 modes, MDM then MAM; perturbation; nonlinear), and uses the \
+             first whose output-point error max |r<sub>P</sub> &minus; r<sub>P,nonlinear</sub>| is within \
+             <code>tipTolerance</code> [m]. The choice is in <code>chosenFidelity</code>, <code>chosenModes</code>, \
+             <code>chosenModeCorrection</code>, its error in <code>tipErrorEstimate</code>; every estimate is logged \
+             (logSolver). The estimate is exact for a loop like the representative one and an estimate for another: \
+             the error of a reduced model depends on the loop (give your bandwidth). It costs the runs, paid once at \
+             initialisation.</p>\n{}",
             self.scene.name,
             self.scene.description,
             Stiffening::ALL
@@ -758,7 +1001,7 @@ impl PlantModel for MechanismModel {
             super::linearize::MAX_CONTINUATION_POINTS,
             super::linearize::CONTINUATION_TRAVEL,
             crate::plant::limits_html()
-        )
+        ) + &self.physics.physics.documentation_html()
     }
 }
 
@@ -777,26 +1020,14 @@ impl MechanismModel {
     /// A fresh instance at its start values (as [`PlantModel::instantiate`],
     /// with the concrete type).
     pub fn new_instance(&self) -> MechanismInstance {
-        MechanismInstance {
-            scene: self.scene.clone(),
-            layout: self.layout,
-            newton_rtol: self.settings.newton_rtol,
-            horizon: self.scene.simulation.t_end,
-            core: None,
-            tables: None,
-            key: None,
-            ami_cache: self.ami_cache.clone(),
-            set_up: self.set_up.clone(),
-            nominal: None,
-            pending_log: None,
-            du: vec![0.0; self.layout.n_act],
-            sigma: vec![0.0; self.layout.n_flex],
-            out: Outputs::new(
-                self.layout.n_joints,
-                self.layout.n_points,
-                self.layout.n_omega,
-            ),
-        }
+        MechanismInstance::at_start(
+            self.scene.clone(),
+            self.layout,
+            (self.settings.newton_rtol, self.scene.simulation.t_end),
+            (self.ami_cache.clone(), self.set_up.clone()),
+            self.physics.clone(),
+            self.physics.physics.starts(),
+        )
     }
 }
 
@@ -985,6 +1216,12 @@ pub struct MechanismInstance {
     key: Option<Key>,
     ami_cache: AmiCache,
     set_up: SetUpCache,
+    physics: Arc<PhysicsSource>,
+    /// The physics values `scene` was built with.
+    physics_values: Vec<f64>,
+    /// The last choice of `fidelity = auto` and the parameters (and t0,
+    /// horizon) it was made for.
+    auto: Option<(Vec<f64>, auto::Choice)>,
     /// Exact nominal u0(t), M̄ee0(t) (built with the first core).
     nominal: Option<CachedNominal>,
     pending_log: Option<String>,
@@ -996,8 +1233,9 @@ pub struct MechanismInstance {
 /// A state of a plant core: time [s], q, q̇, q̈ ([`MechanismInstance::core_state`]).
 pub type CoreState<'a> = (f64, &'a [f64], &'a [f64], &'a [f64]);
 
-/// Leading tag of a saved mechanism state (format version 1).
-const STATE_TAG: f64 = 1.0e6 + 4.0;
+/// Leading tag of a saved mechanism state (format version 2: the physics
+/// values after the tag; 1e6 + 5 is the AMI stepper's tag).
+const STATE_TAG: f64 = 1.0e6 + 6.0;
 
 /// The most grid points of the tables a restored state may ask for
 /// ((table end − t0) / grid; a bound on the allocation of a restore).
@@ -1090,6 +1328,179 @@ impl MechanismInstance {
         self.sigma = sg;
         Ok(())
     }
+    /// Switch to the model of the physics `values` (the tunable parameters
+    /// in layout order) if it is not the current one: the variant of the
+    /// model's cache (built from the scene on first use); tables, core and
+    /// nominal dynamics are rebuilt by the next [`Self::build`].
+    fn use_physics(&mut self, values: &[f64]) -> Result<(), String> {
+        if self.physics_values == values {
+            return Ok(());
+        }
+        let v = self.physics.variant(values)?;
+        self.scene = v.scene;
+        self.set_up = v.set_up;
+        self.ami_cache = v.ami_cache;
+        self.physics_values = v.values;
+        self.core = None;
+        self.tables = None;
+        self.key = None;
+        self.nominal = None;
+        Ok(())
+    }
+
+    /// An instance of the same model and physics at its start, sharing the
+    /// caches (the runs of `fidelity = auto`).
+    fn sibling(&self) -> MechanismInstance {
+        MechanismInstance::at_start(
+            self.scene.clone(),
+            self.layout,
+            (self.newton_rtol, self.horizon),
+            (self.ami_cache.clone(), self.set_up.clone()),
+            self.physics.clone(),
+            self.physics_values.clone(),
+        )
+    }
+
+    /// An instance before initialisation: the scene and physics values it
+    /// is built for, (Newton rtol, horizon [s]), the caches it shares.
+    fn at_start(
+        scene: Arc<MechanismScene>,
+        l: Layout,
+        (newton_rtol, horizon): (f64, f64),
+        (ami_cache, set_up): (AmiCache, SetUpCache),
+        physics: Arc<PhysicsSource>,
+        physics_values: Vec<f64>,
+    ) -> MechanismInstance {
+        MechanismInstance {
+            scene,
+            layout: l,
+            newton_rtol,
+            horizon,
+            core: None,
+            tables: None,
+            key: None,
+            ami_cache,
+            set_up,
+            physics,
+            physics_values,
+            nominal: None,
+            pending_log: None,
+            auto: None,
+            du: vec![0.0; l.n_act],
+            sigma: vec![0.0; l.n_flex],
+            out: Outputs::new(l.n_joints, l.n_points, l.n_omega),
+        }
+    }
+
+    /// `fidelity = auto` ([`super::auto`]): the representative runs over
+    /// [t0, horizon] at the scene's step with the parameters of `values`,
+    /// the choice logged at the first step; the same parameters, t0 and
+    /// horizon again reuse the last choice.
+    fn choose_auto(&mut self, t0: f64, values: &[f64]) -> Result<auto::Choice, String> {
+        let l = self.layout;
+        let (tol, wb) = (values[l.tip_tolerance], values[l.auto_bandwidth]);
+        if !(tol > 0.0 && tol.is_finite() && wb >= 0.0 && wb.is_finite()) {
+            return Err(format!(
+                "fidelity auto: tipTolerance = {tol} m must be positive, autoBandwidth = {wb} rad/s non-negative"
+            ));
+        }
+        // every parameter (what the runs depend on), t0 and the horizon
+        let params: Vec<f64> = (0..l.du)
+            .chain(l.modes..l.modes + 3)
+            .chain([
+                l.exact_nominal,
+                l.max_deviation,
+                l.tip_tolerance,
+                l.auto_bandwidth,
+            ])
+            .chain(l.physics..l.physics + l.n_physics)
+            .map(|i| values[i])
+            .chain([t0, self.horizon])
+            .collect();
+        if let Some((p, c)) = &self.auto {
+            if *p == params {
+                return Ok(c.clone());
+            }
+        }
+        let start = Instant::now();
+        let h = self.scene.simulation.step;
+        let t_end = self.horizon;
+        let steps = ((t_end - t0) / h).round();
+        if !(1.0..=1e6).contains(&steps) {
+            return Err(format!(
+                "fidelity auto: the representative run over [{t0}, {t_end}] s at the step {h} s would take {steps} steps (expected 1 to 1e6)"
+            ));
+        }
+        let steps = steps as usize;
+        let dims = if l.point_stride == 7 { 3 } else { 2 };
+        let gains = crate::control::PidGains::from_bandwidth(wb, 0.8);
+        let cands = auto::candidates(self.scene.mechanism.n_dofs());
+        let run = |c: &auto::Candidate| -> Result<Vec<f64>, String> {
+            let mut sib = self.sibling();
+            let mut v = values.to_vec();
+            v[l.fidelity] = c.fidelity.item();
+            if let Some(k) = c.correction {
+                v[l.modes] = c.modes as f64;
+                v[l.mode_correction] = correction_item(k);
+            }
+            for x in &mut v[l.du..l.du + l.n_act] {
+                *x = 0.0;
+            }
+            sib.set_experiment(t0, Some(t_end));
+            sib.initialize(t0, &mut v).map_err(|e| e.message)?;
+            let joints: Vec<usize> = sib
+                .core
+                .as_ref()
+                .map(|c| {
+                    let js = &c.pert().lin.nominal.joints;
+                    (0..l.n_act)
+                        .map(|a| {
+                            js.iter()
+                                .position(|j| matches!(j.role, JointRole::Actuated { actuator, .. } if actuator == a))
+                                .unwrap_or(0)
+                        })
+                        .collect()
+                })
+                .unwrap_or_default();
+            let mut pid = crate::control::DecoupledPid::new(l.n_act, gains, h);
+            let (mut de, mut du) = (vec![0.0; l.n_act], vec![0.0; l.n_act]);
+            let mut rows = Vec::with_capacity(steps * l.n_points * dims);
+            // t = t0 + k h, as an importer computes it (closed_loop.py)
+            for k in 0..steps {
+                let t = t0 + k as f64 * h;
+                if wb > 0.0 && l.n_act > 0 {
+                    for (d, &j) in de.iter_mut().zip(&joints) {
+                        *d = v[l.de + j];
+                    }
+                    pid.update(&de, &v[l.mee..l.mee + l.n_act * l.n_act], &mut du);
+                    v[l.du..l.du + l.n_act].copy_from_slice(&du);
+                }
+                sib.do_step(t, h, &mut v, &mut crate::plant::NoLog)
+                    .map_err(|e| match e {
+                        StepError::Input(m) => m,
+                        StepError::Diverged { time, message } => {
+                            format!("diverged at t = {time} s: {message}")
+                        }
+                    })?;
+                for p in 0..l.n_points {
+                    let at = l.points + l.point_stride * p + dims;
+                    rows.extend_from_slice(&v[at..at + dims]);
+                }
+            }
+            Ok(rows)
+        };
+        let mut c = auto::choose(&cands, tol, dims, run)?;
+        c.report = format!(
+            "fidelity auto (tipTolerance {tol} m, autoBandwidth {wb} rad/s, {steps} steps of {h} s): {}: {}, estimate {:.3e} m; selection took {:.3} s",
+            c.report,
+            c.candidate.name(),
+            c.estimate,
+            start.elapsed().as_secs_f64()
+        );
+        self.auto = Some((params, c.clone()));
+        Ok(c)
+    }
+
     fn read_key(&self, values: &[f64]) -> Result<Key, String> {
         let l = self.layout;
         let fidelity = Fidelity::from_item(values[l.fidelity]).ok_or_else(|| {
@@ -1568,7 +1979,32 @@ impl PlantInstance for MechanismInstance {
                 "parameter maxStep = {ms} s must be positive and finite"
             )));
         }
-        let key = self.read_key(values).map_err(PlantError::new)?;
+        self.use_physics(&values[l.physics..l.physics + l.n_physics])
+            .map_err(PlantError::new)?;
+        let mut auto_report = None;
+        let key = if values[l.fidelity] == AUTO_ITEM {
+            let c = self.choose_auto(t0, values).map_err(PlantError::new)?;
+            auto_report = Some(c.report.clone());
+            let mut chosen = values.to_vec();
+            chosen[l.fidelity] = c.candidate.fidelity.item();
+            if let Some(k) = c.candidate.correction {
+                chosen[l.modes] = c.candidate.modes as f64;
+                chosen[l.mode_correction] = correction_item(k);
+            }
+            values[l.tip_error] = c.estimate;
+            self.read_key(&chosen).map_err(PlantError::new)?
+        } else {
+            values[l.tip_error] = 0.0;
+            self.read_key(values).map_err(PlantError::new)?
+        };
+        values[l.chosen_fidelity] = key.fidelity.item();
+        let ami = key.fidelity == Fidelity::Ami;
+        values[l.chosen_modes] = if ami { key.ami.modes as f64 } else { 0.0 };
+        values[l.chosen_correction] = if ami {
+            correction_item(key.ami.correction)
+        } else {
+            0.0
+        };
         let _ = self.read_inputs(values).map_err(PlantError::new)?;
         let horizon = self.horizon;
         let same = self.key.as_ref() == Some(&key)
@@ -1578,6 +2014,12 @@ impl PlantInstance for MechanismInstance {
                 .is_some_and(|c| c.pert().tab.t0 == t0 && c.pert().tab.covers(horizon));
         if !same {
             self.build(&key, t0).map_err(PlantError::new)?;
+        }
+        if let Some(r) = auto_report {
+            self.pending_log = Some(match self.pending_log.take() {
+                Some(b) => format!("{r}; {b}"),
+                None => r,
+            });
         }
         // (re)start the core at t0 at rest on the nominal motion, with
         // accelerations consistent with the held inputs
@@ -1758,13 +2200,13 @@ impl PlantInstance for MechanismInstance {
     }
 
     fn save_state(&self, out: &mut Vec<f64>) {
+        out.push(STATE_TAG);
+        out.extend_from_slice(&self.physics_values);
         let Some(core) = &self.core else {
-            out.push(STATE_TAG);
             out.push(0.0);
             return;
         };
         let key = self.key.as_ref().expect("key with core");
-        out.push(STATE_TAG);
         out.push(key.fidelity.item());
         out.push(
             (Stiffening::ALL
@@ -1837,6 +2279,16 @@ impl PlantInstance for MechanismInstance {
         if next("tag")? != STATE_TAG {
             return Err(bad("wrong tag"));
         }
+        let mut physics = Vec::with_capacity(self.layout.n_physics);
+        for k in 0..self.layout.n_physics {
+            let x = next("physics")?;
+            let p = &self.physics.physics.params[k];
+            if !(p.min..=p.max).contains(&x) || self.physics.physics.check(k, x).is_err() {
+                return Err(bad(&format!("{} = {x} out of range", p.name)));
+            }
+            physics.push(x);
+        }
+        self.use_physics(&physics).map_err(PlantError::new)?;
         let fid = next("fidelity")?;
         if fid == 0.0 {
             self.core = None;
