@@ -58,6 +58,7 @@ impl Candidate {
                 self.modes,
                 match c {
                     Correction::Displacement => "MDM",
+                    Correction::Excitation => "excitation",
                     Correction::Acceleration => "MAM",
                 }
             ),
@@ -72,12 +73,16 @@ impl Candidate {
 pub const MAX_AUTO_MODES: usize = 8;
 
 /// The candidates in cost order for a model with `max_modes` modal DOFs:
-/// AMI n = 1..=min(max_modes, [`MAX_AUTO_MODES`]) (MDM, then MAM), then
+/// AMI n = 1..=min(max_modes, [`MAX_AUTO_MODES`]) (MDM, excitation, then MAM), then
 /// perturbation, then nonlinear.
 pub fn candidates(max_modes: usize) -> Vec<Candidate> {
     let mut c = Vec::new();
     for n in 1..=max_modes.min(MAX_AUTO_MODES) {
-        for k in [Correction::Displacement, Correction::Acceleration] {
+        for k in [
+            Correction::Displacement,
+            Correction::Excitation,
+            Correction::Acceleration,
+        ] {
             c.push(Candidate {
                 fidelity: Fidelity::Ami,
                 modes: n,
@@ -182,16 +187,19 @@ mod tests {
             names,
             [
                 "ami-1 MDM",
+                "ami-1 excitation",
                 "ami-1 MAM",
                 "ami-2 MDM",
+                "ami-2 excitation",
                 "ami-2 MAM",
                 "ami-3 MDM",
+                "ami-3 excitation",
                 "ami-3 MAM",
                 "perturbation",
                 "nonlinear"
             ]
         );
-        assert_eq!(candidates(40).len(), 2 * MAX_AUTO_MODES + 2);
+        assert_eq!(candidates(40).len(), 3 * MAX_AUTO_MODES + 2);
     }
 
     #[test]
@@ -201,7 +209,7 @@ mod tests {
         let err = |c: &Candidate| match c.name().as_str() {
             "nonlinear" => Ok(vec![0.0, 0.0]),
             "ami-1 MDM" => Ok(vec![3.0, 4.0]),
-            "ami-1 MAM" => Err("diverged".to_string()),
+            "ami-1 excitation" | "ami-1 MAM" => Err("diverged".to_string()),
             _ => Ok(vec![0.3, 0.4]),
         };
         let ch = choose(&c, 1.0, 2, err).unwrap();

@@ -532,7 +532,7 @@ impl PlantModel for MechanismModel {
         };
         v.push(par(
             "fidelity",
-            "model fidelity (enumeration Fidelity): 1 nonlinear (full flexible multibody engine with u0(t) + du), 2 perturbation (default; linear time-varying model along the nominal rigid motion), 3 ami (adaptive modal integration of the perturbation model with `modes` tracked modes), 4 auto (at initialisation the cheapest of ami 1.. modes MDM/MAM, perturbation, nonlinear whose output-point error on a representative run of the experiment is within tipTolerance; the choice is in chosenFidelity, chosenModes, chosenModeCorrection, tipErrorEstimate)",
+            "model fidelity (enumeration Fidelity): 1 nonlinear (full flexible multibody engine with u0(t) + du), 2 perturbation (default; linear time-varying model along the nominal rigid motion), 3 ami (adaptive modal integration of the perturbation model with `modes` tracked modes), 4 auto (at initialisation the cheapest of ami 1.. modes MDM/excitation/MAM, perturbation, nonlinear whose output-point error on a representative run of the experiment is within tipTolerance; the choice is in chosenFidelity, chosenModes, chosenModeCorrection, tipErrorEstimate)",
             Fixed,
             Kind::Enumeration("Fidelity".into()),
             None,
