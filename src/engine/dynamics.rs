@@ -3,6 +3,9 @@
 //!
 //! Residual (generic over the scalar):
 //! R(q, q̇, q̈, t, u) = DF_qᵀ (M ẍ − f) + σ_q − B u,
+//! with f the nodal forces (the constant ones and, for a global moment M
+//! on an Euler node, f_λ = 2 E(λ)ᵀM) and M ẍ including the
+//! configuration-dependent inertia forces of the elements that have them,
 //! ẍ = DF_q q̈ + DF_p ë_p + D²F(ė, ė). Because DF = DD_f⁻¹ (selected
 //! columns), DF_qᵀ w is the DOF part of λ = DD_f⁻ᵀ w_f, so one transposed
 //! solve gives R; σ = −λ are the stress resultants of all deformations
@@ -26,6 +29,7 @@ use super::element::{ElementModel, MAX_COORDS, MAX_DEFS};
 use super::kinematics::{gather, targets, KinematicsError, KinematicsWork};
 use super::model::{DefKind, Mechanism};
 use super::scalar::{Dual, Scalar};
+use super::spatial::moment_force;
 
 /// σ_el = Σⱼ S_ij e_j + S_d,ij ė_j of deformation `d` (global index) from
 /// the deformation values `e` [m, rad] and rates `ed` (all deformations).
@@ -114,7 +118,9 @@ impl<T: Scalar> Evaluator<T> {
         Ok(())
     }
 
-    /// w_f = (M ẍ − s f)_f from the current ẍ.
+    /// w_f = (M ẍ − s f − s f_M(λ) + f_c)_f from the current ẍ: f the
+    /// constant nodal forces, f_M = 2 E(λ)ᵀM of the global moments on Euler
+    /// nodes, f_c the configuration-dependent inertia forces of the elements.
     fn inertia_minus_force(&mut self, mech: &Mechanism, load_scale: f64) {
         for (i, &c) in mech.free.iter().enumerate() {
             let mut s = T::from_f64(-load_scale * mech.force[c]);
@@ -122,6 +128,15 @@ impl<T: Scalar> Evaluator<T> {
                 s += self.kin.xdd[k] * m;
             }
             self.w[i] = s;
+        }
+        for nm in &mech.moments {
+            let l = nm.lambda.map(|c| self.kin.x[c]);
+            let f = moment_force(&l, nm.moment);
+            for (k, &c) in nm.lambda.iter().enumerate() {
+                if let Some(i) = mech.free_of[c] {
+                    self.w[i] -= f[k] * load_scale;
+                }
+            }
         }
         if mech.configuration_mass {
             let mut xe = [T::zero(); MAX_COORDS];
@@ -240,7 +255,9 @@ impl Evaluator<f64> {
     }
 
     /// Potential energy −fᵀ(x − x0) + ½ Σ εᵀ S ε [J] (elastic part over the
-    /// flexible and joint deformations).
+    /// flexible and joint deformations). Global moments on Euler nodes have
+    /// no potential in 3-D (a dead moment is not conservative) and are left
+    /// out: with them, T + V is not an invariant.
     pub fn potential_energy(&self, mech: &Mechanism) -> f64 {
         let mut v = 0.0;
         for (c, f) in mech.force.iter().enumerate() {
@@ -303,7 +320,9 @@ impl Tangent {
 pub struct StiffnessSplit {
     /// Kεε = ∂σ_q/∂q: elastic stiffness (S on flexible DOFs, hinge springs).
     pub elastic: Vec<f64>,
-    /// G0 = ∂/∂q [DF_q(q)ᵀ w] with w = M ẍ0 − f held fixed (geometric).
+    /// G0 = ∂/∂q [DF_q(q)ᵀ w] with w = M ẍ0 − f held fixed (geometric),
+    /// plus the load stiffness −DF_qᵀ ∂f_M/∂x DF_q of the moments on Euler
+    /// nodes (f_M = 2 E(λ)ᵀM, linear in the static loads as G0 is).
     pub geometric: Vec<f64>,
     /// N0 = DF_qᵀ M ∂ẍ/∂q (dynamic stiffening/softening).
     pub dynamic: Vec<f64>,
@@ -345,9 +364,11 @@ fn dot6(a: &[f64; MAX_COORDS], b: &[f64; MAX_COORDS]) -> f64 {
 /// [`Evaluator::residual`]), [`Directional::eval`] writes the exact first
 /// derivatives (to rounding) of the pipeline's intermediate results:
 /// δx = DD_f⁻¹ δe, δẋ = DD_f⁻¹(δė − DD_f′ ẋ),
-/// δẍ = DD_f⁻¹(δë − δ[ẋᵀD²Dẋ] − DD_f′ ẍ), δw = (M δẍ)_f + δf_c (f_c the
-/// configuration-dependent inertia forces of the elements that have them),
-/// δλ = DD_f⁻ᵀ(δw − DD_f′ᵀ λ) and δR = δλ_q + δσ_el, where DD_f′ = D²D[δx].
+/// δẍ = DD_f⁻¹(δë − δ[ẋᵀD²Dẋ] − DD_f′ ẍ), δw = (M δẍ)_f + δf_c − s δf_M
+/// (f_c the configuration-dependent inertia forces of the elements that have
+/// them, δf_M = 2 E(δλ)ᵀM of the global moments on Euler nodes, s the load
+/// scale), δλ = DD_f⁻ᵀ(δw − DD_f′ᵀ λ) and δR = δλ_q + δσ_el, where
+/// DD_f′ = D²D[δx].
 /// The element second derivatives are tabulated once per point by
 /// [`Directional::prepare`] (element-local dual numbers along unit
 /// directions), so a direction costs a few f64 triangular solves and small
@@ -365,9 +386,10 @@ pub struct Directional {
     pub dxdd: Vec<f64>,
     /// δλ (all deformations; δσ = −δλ).
     pub dlambda: Vec<f64>,
-    /// With `split`: the geometric part −DD_f⁻ᵀ DD_f′ᵀ λ (w held fixed) and
-    /// the dynamic part DD_f⁻ᵀ (M δẍ + δf_c)_f of δλ (f_c: the
-    /// configuration-dependent inertia forces; the two sum to δλ).
+    /// With `split`: the geometric part −DD_f⁻ᵀ (DD_f′ᵀ λ + s δf_M) (w held
+    /// fixed but for the moments' load stiffness) and the dynamic part
+    /// DD_f⁻ᵀ (M δẍ + δf_c)_f of δλ (f_c: the configuration-dependent
+    /// inertia forces; the two sum to δλ).
     pub dlambda_geometric: Vec<f64>,
     pub dlambda_dynamic: Vec<f64>,
     /// δR (n_dofs) and its elastic part δσ_el on the DOFs.
@@ -380,6 +402,10 @@ pub struct Directional {
     ja: Vec<f64>,
     jl: Vec<f64>,
     fc: Vec<f64>,
+    /// −s δf_M on the free coordinates.
+    fm: Vec<f64>,
+    /// The load scale s of the prepared point.
+    load_scale: f64,
     rhs: Vec<f64>,
     presc0: Vec<[f64; 3]>,
     /// Per-element second derivatives of the prepared point.
@@ -412,6 +438,8 @@ impl Directional {
             ja: z(nf),
             jl: z(nf),
             fc: z(nf),
+            fm: z(nf),
+            load_scale: 1.0,
             rhs: z(nf),
             presc0: vec![[0.0; 3]; mech.n_prescribed()],
             cache: vec![ElementCache::default(); mech.elements.len()],
@@ -425,6 +453,7 @@ impl Directional {
     /// [`Evaluator::residual`]); `load_scale` as in [`Inputs`].
     pub fn prepare(&mut self, mech: &Mechanism, ev: &Evaluator<f64>, load_scale: f64) {
         let kin = &ev.kin;
+        self.load_scale = load_scale;
         let g = mech.gravity.map(|c| c * load_scale);
         let mut x0 = [0.0; MAX_COORDS];
         let mut v0 = [0.0; MAX_COORDS];
@@ -728,6 +757,18 @@ impl Directional {
                 }
             }
         }
+        // −s δf_M = −s 2 E(δλ)ᵀM of the moments (f_M is linear in λ)
+        self.fm.fill(0.0);
+        if has_x {
+            for nm in &mech.moments {
+                let f = moment_force(&nm.lambda.map(|c| self.dx[c]), nm.moment);
+                for (k, &c) in nm.lambda.iter().enumerate() {
+                    if let Some(i) = mech.free_of[c] {
+                        self.fm[i] -= f[k] * self.load_scale;
+                    }
+                }
+            }
+        }
         // δλ = DD_f⁻ᵀ(δw − DD_f′ᵀ λ)
         if split {
             // the dynamic part: δ of M ẍ and of the configuration-dependent
@@ -736,8 +777,13 @@ impl Directional {
                 self.dlambda_dynamic[i] = self.rhs[i] + self.fc[i];
             }
             kin.lu.solve_transpose(&mut self.dlambda_dynamic);
-            for (g, &l) in self.dlambda_geometric.iter_mut().zip(&self.jl) {
-                *g = -l;
+            for ((g, &l), &f) in self
+                .dlambda_geometric
+                .iter_mut()
+                .zip(&self.jl)
+                .zip(&self.fm)
+            {
+                *g = f - l;
             }
             kin.lu.solve_transpose(&mut self.dlambda_geometric);
             for i in 0..self.dlambda.len() {
@@ -745,7 +791,7 @@ impl Directional {
             }
         } else {
             for i in 0..self.dlambda.len() {
-                self.dlambda[i] = self.rhs[i] + self.fc[i] - self.jl[i];
+                self.dlambda[i] = self.rhs[i] + self.fc[i] + self.fm[i] - self.jl[i];
             }
             kin.lu.solve_transpose(&mut self.dlambda);
         }

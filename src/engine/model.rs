@@ -607,7 +607,9 @@ impl MechanismBuilder {
     }
 
     /// Constant nodal load: force [N] and moment [N m], global 3-vectors (a
-    /// planar node takes fx, fy, mz only).
+    /// planar node takes fx, fy, mz only, a spatial point node no moment; on
+    /// a spatial rigid node the moment is fixed in the global frame, with the
+    /// configuration-dependent generalised force 2 E(λ)ᵀM of [`NodalMoment`]).
     pub fn load_3d(&mut self, node: NodeId, force: [f64; 3], moment: [f64; 3]) {
         self.loads.push(Load {
             node,
@@ -897,6 +899,7 @@ impl MechanismBuilder {
                 }
             }
         }
+        let mut moments: Vec<NodalMoment> = Vec::new();
         for l in &self.loads {
             self.check_node("load", l.node)?;
             let v = self.view(l.node);
@@ -919,17 +922,15 @@ impl MechanismBuilder {
                 }
                 NodeKind::SpatialPoint | NodeKind::SpatialRigid => {
                     if l.moment.iter().any(|&m| m != 0.0) {
-                        return if v.kind == NodeKind::SpatialPoint {
-                            bad("a moment on a point node (expected none)".to_string())
-                        } else {
-                            Err(ModelError::Unsupported {
-                                what: format!(
-                                    "load on node `{}`: moments on Euler-parameter nodes \
-                                     (configuration-dependent, 2 E(λ)ᵀM) are not modelled yet",
-                                    v.name
-                                ),
-                            })
-                        };
+                        match v.kind.euler_offset() {
+                            None => {
+                                return bad("a moment on a point node (expected none)".to_string())
+                            }
+                            Some(o) => moments.push(NodalMoment {
+                                lambda: std::array::from_fn(|k| v.adr + o + k),
+                                moment: l.moment,
+                            }),
+                        }
                     }
                     for k in 0..3 {
                         force[v.adr + k] += l.force[k];
@@ -1052,6 +1053,7 @@ impl MechanismBuilder {
             actuated,
             mass,
             force,
+            moments,
             outputs: self.outputs,
             mass_model: self.mass_model,
             gravity: self.gravity,
@@ -1076,6 +1078,21 @@ fn unique(what: &'static str, names: &[String]) -> Result<(), ModelError> {
         }
     }
     Ok(())
+}
+
+/// A constant moment M [N m], fixed in the global frame, on a node with
+/// Euler parameters λ. Its virtual work is M·δθ with the global virtual
+/// rotation δθ = 2 E(λ) δλ (spatial.md §1.1: ω = 2 E λ̇), so its
+/// generalised force on λ is f_λ = 2 E(λ)ᵀ M
+/// ([`moment_force`](super::spatial::moment_force)), linear in λ: its
+/// load stiffness ∂f_λ/∂λ = [2 E(e_j)ᵀ M]_j is constant and not symmetric
+/// (a dead moment is not conservative in 3-D).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NodalMoment {
+    /// Global coordinate indices of λ0..λ3 of the node.
+    pub lambda: [usize; 4],
+    /// The moment M [N m], global frame.
+    pub moment: [f64; 3],
 }
 
 /// An immutable, checked mechanism.
@@ -1105,6 +1122,9 @@ pub struct Mechanism {
     pub(crate) mass: Vec<f64>,
     /// Constant nodal forces (gravity + loads) [N, N m].
     pub(crate) force: Vec<f64>,
+    /// Constant global moments on Euler-parameter nodes (their generalised
+    /// forces 2 E(λ)ᵀM depend on the configuration: not in `force`).
+    pub(crate) moments: Vec<NodalMoment>,
     pub(crate) outputs: Vec<OutputPoint>,
     pub(crate) mass_model: MassModel,
     pub(crate) gravity: [f64; 3],
@@ -1229,9 +1249,10 @@ impl Mechanism {
     pub fn gravity(&self) -> [f64; 3] {
         self.gravity
     }
-    /// Whether the mechanism carries gravity or constant nodal loads.
+    /// Whether the mechanism carries gravity or constant nodal loads
+    /// (forces, or moments on Euler nodes).
     pub fn has_loads(&self) -> bool {
-        self.gravity.iter().chain(&self.force).any(|&v| v != 0.0)
+        self.gravity.iter().chain(&self.force).any(|&v| v != 0.0) || !self.moments.is_empty()
     }
     /// Initial global coordinates.
     pub fn initial_coords(&self) -> &[f64] {
@@ -1308,9 +1329,16 @@ impl Mechanism {
     pub fn mass_matrix(&self) -> &[f64] {
         &self.mass
     }
-    /// The constant nodal force vector (gravity + loads).
+    /// The constant nodal force vector (gravity + loads; without the
+    /// moments on Euler-parameter nodes, [`Mechanism::moments`]).
     pub fn force(&self) -> &[f64] {
         &self.force
+    }
+    /// The constant global moments on Euler-parameter nodes (their
+    /// generalised forces depend on λ; the residual and its tangent include
+    /// them).
+    pub fn moments(&self) -> &[NodalMoment] {
+        &self.moments
     }
     /// Prescribed values, rates, accelerations at t (one per prescribed
     /// deformation) written into `out`.

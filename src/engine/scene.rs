@@ -113,7 +113,10 @@
 //!                              # symmetric 3×3 array [[Jxx, Jxy, Jxz], …]
 //! [[loads]]
 //! force = [0.0, 0.0, -10.0]    # [N]
-//! moment = [0.0, 0.0, 1.0]     # [N m] (rejected by the builder: not modelled yet)
+//! moment = [0.0, 0.0, 1.0]     # [N m], fixed in the global frame (a dead
+//!                              #   moment: virtual work M·δθ, δθ = 2 E(λ) δλ,
+//!                              #   generalised force 2 E(λ)ᵀM on the node's λ,
+//!                              #   its load stiffness in the tangent and in G0)
 //! ```
 //!
 //! A spatial scene with a planar-only key (`EI`, `rhoI`, `angle`, `fixed`
