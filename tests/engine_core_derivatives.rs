@@ -6,9 +6,10 @@
 
 use std::sync::Arc;
 
+mod engine_support;
+
 use flexplant::engine::dynamics::{
-    geometric_stiffness_hessian_form, stiffness_split, tangent, Evaluator, Inputs, Tangent,
-    TangentWork,
+    geometric_stiffness_hessian_form, tangent, Evaluator, Inputs, Tangent, TangentWork,
 };
 use flexplant::engine::element::{ElementModel, PlanarBeam, PlanarHinge};
 use flexplant::engine::kinematics::KinematicsWork;
@@ -406,24 +407,35 @@ fn dual_number_tangent_matches_central_differences_of_the_residual() {
 }
 
 #[test]
+fn stiffness_split_sums_to_the_tangent_with_the_cubic_mass_and_gravity() {
+    // the cubic centre line's configuration-dependent inertia forces belong
+    // to N0 and its gravity load stiffness to G0 (when the split dropped
+    // both, the perturbation spin-up with the cubic mass was 42 % off)
+    let mech = chain_with(false, MassModel::Cubic);
+    let mut rng = Lcg(11);
+    let (q, qd, qdd) = random_point(&mech, &mut rng);
+    let n = q.len();
+    let u = vec![0.0; mech.n_actuators()];
+    let (_, tan, split) = engine_support::tangent_and_split(&mech, &q, &qd, &qdd, &u);
+    let sum: Vec<f64> = (0..n * n)
+        .map(|i| split.elastic[i] + split.geometric[i] + split.dynamic[i])
+        .collect();
+    let dn: Vec<f64> = (0..n * n).map(|i| sum[i] - tan.k[i]).collect();
+    let max = |v: &[f64]| v.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+    let e = max(&dn) / max(&split.dynamic);
+    println!("cubic: |Kεε + G0 + N0 − K| / |N0| = {e:.2e}");
+    assert!(max(&split.dynamic) > 1.0);
+    assert!(e < 1e-12, "{e:e}");
+}
+
+#[test]
 fn stiffness_splits_into_elastic_geometric_and_dynamic_parts() {
     let mech = chain(false);
     let mut rng = Lcg(9);
     let (q, qd, qdd) = random_point(&mech, &mut rng);
     let n = q.len();
     let u = vec![0.0; mech.n_actuators()];
-    let inp = Inputs {
-        t: 0.0,
-        u: &u,
-        load_scale: 1.0,
-    };
-    let mut ev = Evaluator::<f64>::new(&mech);
-    let mut r = vec![0.0; n];
-    ev.residual(&mech, &q, &qd, &qdd, inp, &mut r).unwrap();
-    let mut tw = TangentWork::new(&mech);
-    let mut tan = Tangent::new(n);
-    tangent(&mech, &ev, &mut tw, &q, &qd, &qdd, inp, &mut tan).unwrap();
-    let split = stiffness_split(&mech, &ev, &mut tw, &q, &qd, &qdd, 0.0).unwrap();
+    let (ev, tan, split) = engine_support::tangent_and_split(&mech, &q, &qd, &qdd, &u);
     let sum: Vec<f64> = (0..n * n)
         .map(|i| split.elastic[i] + split.geometric[i] + split.dynamic[i])
         .collect();

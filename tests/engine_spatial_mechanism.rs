@@ -10,9 +10,9 @@
 
 use std::sync::Arc;
 
-use flexplant::engine::dynamics::{
-    stiffness_split, tangent, Evaluator, Inputs, Tangent, TangentWork,
-};
+mod engine_support;
+
+use flexplant::engine::dynamics::{Evaluator, Inputs};
 use flexplant::engine::integrate::{NewtonOptions, Simulator};
 use flexplant::engine::model::{
     BeamProps, DefClass, MassModel, Mechanism, MechanismBuilder, NodeKind,
@@ -272,8 +272,8 @@ fn tip_bending_moments_rotate_by_ml_over_ei_and_deflect_by_ml2_over_2ei_in_both_
 /// A bent spatial chain (a sprung hub hinge about a skew axis, three
 /// beams with the default section axes) with a tip force and, if `moments`,
 /// global moments in generic directions on the tip and on the first beam
-/// node, for the tangent check.
-fn moment_chain(moments: bool) -> Mechanism {
+/// node, for the tangent checks; gravity −z and the mass model `mass`.
+fn moment_chain(moments: bool, mass: MassModel) -> Mechanism {
     let mut b = MechanismBuilder::new();
     let base = b.rigid_node("base", [0.0; 3], ID);
     b.fix_coords(base, &[true; 7]);
@@ -305,6 +305,8 @@ fn moment_chain(moments: bool) -> Mechanism {
         b.load_3d(nodes[3], [0.0; 3], [1.5, -2.0, 0.7]);
         b.load_3d(nodes[1], [0.0; 3], [-0.4, 0.9, 1.1]);
     }
+    b.gravity_3d([0.0, 0.0, -9.81]);
+    b.mass_model(mass);
     b.build().unwrap()
 }
 
@@ -324,7 +326,8 @@ fn static_residual(mech: &Mechanism, ev: &mut Evaluator<f64>, q: &[f64], u: &[f6
 
 #[test]
 fn moment_load_stiffness_matches_central_differences_and_enters_g0() {
-    let (mm, m0) = (moment_chain(true), moment_chain(false));
+    let c = MassModel::Consistent;
+    let (mm, m0) = (moment_chain(true, c), moment_chain(false, c));
     assert_eq!(mm.moments().len(), 2);
     let n = mm.n_dofs();
     assert_eq!(n, 1 + 3 * 6);
@@ -341,17 +344,8 @@ fn moment_load_stiffness_matches_central_differences_and_enters_g0() {
         })
         .collect();
     let zero = vec![0.0; n];
-    let inp = Inputs {
-        t: 0.0,
-        u: &u,
-        load_scale: 1.0,
-    };
     let k_of = |mech: &Mechanism| {
-        let mut ev = Evaluator::<f64>::new(mech);
-        static_residual(mech, &mut ev, &q, &u);
-        let mut tw = TangentWork::new(mech);
-        let mut tan = Tangent::new(n);
-        tangent(mech, &ev, &mut tw, &q, &zero, &zero, inp, &mut tan).unwrap();
+        let (ev, tan, split) = engine_support::tangent_and_split(mech, &q, &zero, &zero, &u);
         // central differences of the residual, h = 1e-6 [m, rad]
         let h = 1e-6;
         let mut fd = vec![0.0; n * n];
@@ -367,7 +361,6 @@ fn moment_load_stiffness_matches_central_differences_and_enters_g0() {
                 fd[i * n + j] = (rp[i] - rm[i]) / (2.0 * h);
             }
         }
-        let split = stiffness_split(mech, &ev, &mut tw, &q, &zero, &zero, 0.0).unwrap();
         (tan.k, fd, split)
     };
     let (km, fdm, split) = k_of(&mm);
@@ -467,4 +460,37 @@ fn scene_tip_moment_on_the_spatial_cantilever_bends_it_by_ml_over_ei() {
     println!("rotation {rot:e} vs {th:e}, δy {:e} vs {d:e}", sol.x[c + 1]);
     assert!((rot / th - 1.0).abs() < 1e-7);
     assert!((sol.x[c + 1] / d - 1.0).abs() < 1e-7);
+}
+
+#[test]
+fn stiffness_split_sums_to_the_tangent_with_rotary_inertia_moments_and_cubic_gravity() {
+    // K = Kεε + G0 + N0 at a moving state: the configuration-dependent
+    // inertia forces (rotary inertia 4GᵀJG of the Euler nodes, the cubic
+    // centre line) belong to N0, the load stiffnesses (moments, the cubic
+    // gravity load) to G0 (while the split dropped the inertia forces'
+    // derivative, the spatial spin-up's perturbation run differed from the
+    // planar one by 7.5e-6)
+    for mass in [MassModel::Consistent, MassModel::Lumped, MassModel::Cubic] {
+        let mech = moment_chain(true, mass);
+        let n = mech.n_dofs();
+        let v = |s: f64, k0: usize| -> Vec<f64> {
+            (0..n)
+                .map(|k| s * (((k + k0) * 7 % 13) as f64 - 6.0) / 6.0)
+                .collect()
+        };
+        let (q, qd, qdd) = (v(0.02, 0), v(0.5, 3), v(2.0, 5));
+        let (_, tan, split) = engine_support::tangent_and_split(&mech, &q, &qd, &qdd, &[0.2]);
+        let max = |v: &[f64]| v.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+        let err: Vec<f64> = (0..n * n)
+            .map(|e| split.elastic[e] + split.geometric[e] + split.dynamic[e] - tan.k[e])
+            .collect();
+        let rel = max(&err) / max(&split.dynamic);
+        println!(
+            "{mass:?}: |Kεε + G0 + N0 − K| / |N0| = {rel:.2e}, |N0| = {:.3e}, |K| = {:.3e}",
+            max(&split.dynamic),
+            max(&tan.k)
+        );
+        assert!(max(&split.dynamic) > 1.0);
+        assert!(rel < 1e-12, "{mass:?}: {rel:e}");
+    }
 }

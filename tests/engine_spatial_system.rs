@@ -494,9 +494,10 @@ fn spatial_fmu_has_z_outputs_that_stay_zero_and_planar_outputs_equal_the_planar_
             let b: Vec<f64> = rp.iter().map(|r| r[ip]).collect();
             let d = rel_diff(&a, &b, 1e-12);
             println!("fidelity {fidelity}: {name} relative difference {d:.2e}");
-            // perturbation: the spatial tables (FE evaluation of Mee/u0,
-            // no rigid reduction) differ at 5e-8 relative
-            let tol = if fidelity == 1.0 { 1e-9 } else { 1e-6 };
+            // issue 9: the same histories to 1e-9 in both fidelities (the
+            // perturbation tables differed by 5e-8 while the stiffness
+            // split dropped the rotary inertia's derivative from N0)
+            let tol = 1e-9;
             assert!(d <= tol, "fidelity {fidelity}: {name} {d:.3e}");
         }
     }

@@ -3,18 +3,23 @@
 
 use std::path::Path;
 
+use flexplant::engine::model::MassModel;
 use flexplant::engine::output::{record_nonlinear, Record, RunOptions as NlOptions};
 use flexplant::engine::scene::{MechanismScene, Overrides};
 use flexplant::perturbation::cli::{frequencies, load, record_perturbation, RunError, RunOptions};
 use flexplant::perturbation::{Settings, Stiffening};
 
 fn spinup(elements: usize) -> (MechanismScene, Settings) {
+    spinup_with(elements, None)
+}
+
+fn spinup_with(elements: usize, mass: Option<MassModel>) -> (MechanismScene, Settings) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/one_link/scene.toml");
     load(
         &path,
         &Overrides {
             elements: Some(elements),
-            mass: None,
+            mass,
         },
     )
     .expect("one_link scene")
@@ -35,11 +40,11 @@ fn run(
     (rec, res.map(|_| ()))
 }
 
-/// README: "case 1 ≈ nonlinear on the same mesh"; issue 4: 0.5 % in the
-/// maximum tip deflection and 2 mm over the whole history.
-#[test]
-fn full_perturbation_matches_nonlinear_spin_up_on_the_same_mesh() {
-    let (scene, settings) = spinup(4);
+/// The nonlinear and the full perturbation run of the 4-element spin-up
+/// (mass model of the scene, or `mass`); asserts the tip deflections agree:
+/// 0.5 % in the maximum, 2 mm over the whole history.
+fn full_against_nonlinear(mass: Option<MassModel>) -> (Record, Record) {
+    let (scene, settings) = spinup_with(4, mass);
     let (nl, _) = record_nonlinear(&scene, &NlOptions::from_scene(&scene)).expect("nonlinear");
     let (pr, res) = run(&scene, &settings, Stiffening::Full);
     res.expect("full perturbation runs");
@@ -52,14 +57,30 @@ fn full_perturbation_matches_nonlinear_spin_up_on_the_same_mesh() {
         .zip(&vp)
         .map(|(a, b)| (a - b).abs())
         .fold(0.0, f64::max);
-    println!("max |v|: nonlinear {mn:.5} m, perturbation {mp:.5} m (rel {rel:.2e}); worst |dv| {worst:.2e} m");
+    println!("{mass:?}: max |v|: nonlinear {mn:.5} m, perturbation {mp:.5} m (rel {rel:.2e}); worst |dv| {worst:.2e} m");
     assert!(rel < 0.005, "max tip deflection differs by {rel}");
     assert!(worst < 2e-3, "history differs by {worst} m");
+    (nl, pr)
+}
+
+/// README: "case 1 ≈ nonlinear on the same mesh"; issue 4: 0.5 % in the
+/// maximum tip deflection and 2 mm over the whole history.
+#[test]
+fn full_perturbation_matches_nonlinear_spin_up_on_the_same_mesh() {
+    let (nl, pr) = full_against_nonlinear(None);
     // the same columns as the nonlinear run, hub torque near the rigid value
     assert_eq!(nl.names, pr.names);
     let tau = max_abs(&pr.column("tau[1]").unwrap());
     // README: peak hub torque ≈ 320 N m (rigid value ρAL³/3 · 2Ω/T)
     assert!((tau - 320.0).abs() < 0.05 * 320.0, "peak hub torque {tau}");
+}
+
+/// The same claim for the cubic (configuration-dependent) mass: N0 holds
+/// the derivative of its inertia forces (when the split dropped it, the
+/// perturbation tip deflection was 42 % off the nonlinear one).
+#[test]
+fn full_perturbation_matches_nonlinear_spin_up_with_the_cubic_mass() {
+    full_against_nonlinear(Some(MassModel::Cubic));
 }
 
 /// Slide 9 in kind: quasiStatic close to full, noRotation and static

@@ -321,10 +321,14 @@ pub struct StiffnessSplit {
     /// Kεε = ∂σ_q/∂q: elastic stiffness (S on flexible DOFs, hinge springs).
     pub elastic: Vec<f64>,
     /// G0 = ∂/∂q [DF_q(q)ᵀ w] with w = M ẍ0 − f held fixed (geometric),
-    /// plus the load stiffness −DF_qᵀ ∂f_M/∂x DF_q of the moments on Euler
-    /// nodes (f_M = 2 E(λ)ᵀM, linear in the static loads as G0 is).
+    /// plus the load stiffnesses −DF_qᵀ ∂f/∂x DF_q of the
+    /// configuration-dependent loads (f_M = 2 E(λ)ᵀM of the moments on Euler
+    /// nodes, the gravity load of a cubic centre line), linear in the static
+    /// loads as G0 is.
     pub geometric: Vec<f64>,
-    /// N0 = DF_qᵀ M ∂ẍ/∂q (dynamic stiffening/softening).
+    /// N0 = DF_qᵀ [M ∂ẍ/∂q + ∂f_c/∂q] (dynamic stiffening/softening), f_c the
+    /// configuration-dependent inertia forces without gravity (rotary
+    /// inertia of Euler nodes, the cubic centre line).
     pub dynamic: Vec<f64>,
 }
 
@@ -348,6 +352,9 @@ struct ElementCache {
     fx: [[f64; MAX_COORDS]; MAX_COORDS],
     fv: [[f64; MAX_COORDS]; MAX_COORDS],
     fa: [[f64; MAX_COORDS]; MAX_COORDS],
+    /// The gravity part of fx: ∂f_a/∂x_b at ẋ = ẍ = 0 (the load stiffness
+    /// of a configuration-dependent gravity load; zero without gravity).
+    fg: [[f64; MAX_COORDS]; MAX_COORDS],
 }
 
 #[inline]
@@ -386,10 +393,11 @@ pub struct Directional {
     pub dxdd: Vec<f64>,
     /// δλ (all deformations; δσ = −δλ).
     pub dlambda: Vec<f64>,
-    /// With `split`: the geometric part −DD_f⁻ᵀ (DD_f′ᵀ λ + s δf_M) (w held
-    /// fixed but for the moments' load stiffness) and the dynamic part
-    /// DD_f⁻ᵀ (M δẍ + δf_c)_f of δλ (f_c: the configuration-dependent
-    /// inertia forces; the two sum to δλ).
+    /// With `split`: the geometric part −DD_f⁻ᵀ (DD_f′ᵀ λ + s δf_M − δf_g)
+    /// (w held fixed but for the load stiffnesses: moments, and f_g the
+    /// gravity part of the configuration-dependent inertia forces f_c) and
+    /// the dynamic part DD_f⁻ᵀ ((M δẍ)_f + δf_c − δf_g) of δλ; their sum is
+    /// δλ.
     pub dlambda_geometric: Vec<f64>,
     pub dlambda_dynamic: Vec<f64>,
     /// δR (n_dofs) and its elastic part δσ_el on the DOFs.
@@ -404,6 +412,8 @@ pub struct Directional {
     fc: Vec<f64>,
     /// −s δf_M on the free coordinates.
     fm: Vec<f64>,
+    /// The gravity part of `fc` (split only).
+    fcg: Vec<f64>,
     /// The load scale s of the prepared point.
     load_scale: f64,
     rhs: Vec<f64>,
@@ -439,6 +449,7 @@ impl Directional {
             jl: z(nf),
             fc: z(nf),
             fm: z(nf),
+            fcg: z(nf),
             load_scale: 1.0,
             rhs: z(nf),
             presc0: vec![[0.0; 3]; mech.n_prescribed()],
@@ -535,6 +546,26 @@ impl Directional {
                 }
                 if !c.config_mass {
                     break;
+                }
+            }
+            if c.config_mass && g.iter().any(|&v| v != 0.0) {
+                let rest = [0.0; MAX_COORDS];
+                for b in 0..ncl {
+                    seed(&mut xe, &x0, Some(b));
+                    seed(&mut ve, &rest, None);
+                    seed(&mut ae, &rest, None);
+                    let mut fe = [Dual::default(); MAX_COORDS];
+                    el.kind.inertia_force(
+                        mech.mass_model,
+                        g,
+                        &xe[..ncl],
+                        &ve[..ncl],
+                        &ae[..ncl],
+                        &mut fe[..ncl],
+                    );
+                    for a in 0..ncl {
+                        c.fg[a][b] = fe[a].du;
+                    }
                 }
             }
         }
@@ -738,9 +769,11 @@ impl Directional {
             }
             self.rhs[i] = s;
         }
-        // δ of the configuration-dependent inertia forces
+        // δ of the configuration-dependent inertia forces (`fc`) and, with
+        // `split`, of their gravity part (`fcg`)
         let config_mass = mech.configuration_mass;
         self.fc.fill(0.0);
+        self.fcg.fill(0.0);
         if config_mass {
             for (el, c) in mech.elements.iter().zip(&self.cache) {
                 if !c.config_mass {
@@ -753,6 +786,9 @@ impl Directional {
                     if let Some(i) = mech.free_of[cc] {
                         self.fc[i] +=
                             dot6(&c.fx[a], &xl) + dot6(&c.fv[a], &vl) + dot6(&c.fa[a], &al);
+                        if split {
+                            self.fcg[i] += dot6(&c.fg[a], &xl);
+                        }
                     }
                 }
             }
@@ -771,12 +807,10 @@ impl Directional {
         }
         // δλ = DD_f⁻ᵀ(δw − DD_f′ᵀ λ)
         if split {
-            // the dynamic part: δ of M ẍ and of the configuration-dependent
-            // inertia forces (rotary inertia on Euler nodes, cubic mass)
-            for i in 0..nf {
-                self.dlambda_dynamic[i] = self.rhs[i] + self.fc[i];
-            }
-            kin.lu.solve_transpose(&mut self.dlambda_dynamic);
+            // dynamic: (M δẍ)_f and δ of the inertia forces but for their
+            // gravity part; geometric: −DD_f′ᵀ λ and the load stiffnesses
+            // (moments, configuration-dependent gravity)
+            self.dlambda_dynamic.copy_from_slice(&self.rhs);
             for ((g, &l), &f) in self
                 .dlambda_geometric
                 .iter_mut()
@@ -785,6 +819,13 @@ impl Directional {
             {
                 *g = f - l;
             }
+            if config_mass {
+                for i in 0..nf {
+                    self.dlambda_dynamic[i] += self.fc[i] - self.fcg[i];
+                    self.dlambda_geometric[i] += self.fcg[i];
+                }
+            }
+            kin.lu.solve_transpose(&mut self.dlambda_dynamic);
             kin.lu.solve_transpose(&mut self.dlambda_geometric);
             for i in 0..self.dlambda.len() {
                 self.dlambda[i] = self.dlambda_geometric[i] + self.dlambda_dynamic[i];
@@ -884,7 +925,7 @@ pub fn tangent_parts(
 }
 
 /// Split K0_total at (q, q̇, q̈) into Kεε, G0, N0 (K0_total = Kεε + G0 + N0 up
-/// to rounding for the constant mass models). `ev` must hold the converged
+/// to rounding, for every mass model). `ev` must hold the converged
 /// f64 kinematics, w and λ of this point (after [`Evaluator::residual`] with
 /// the same inputs).
 pub fn stiffness_split(
