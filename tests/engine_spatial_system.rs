@@ -447,6 +447,11 @@ fn rotating_spatial_cantilever_flap_frequency_matches_table_and_lag_is_flap_minu
 /// perturbation) stepped `n` × 10 ms from rest: the variable names and the
 /// values after each step.
 fn plant_run(rel: &str, fidelity: f64, n: usize) -> (Vec<String>, Vec<Vec<f64>>) {
+    plant_run_with(rel, &[("fidelity", fidelity)], n)
+}
+
+/// As [`plant_run`] with the parameters `set` (name, value).
+fn plant_run_with(rel: &str, set: &[(&str, f64)], n: usize) -> (Vec<String>, Vec<Vec<f64>>) {
     use flexplant::plant::NoLog;
     let sc = Scene::load(Path::new(&root(rel))).unwrap();
     let model = flexplant::scene::build_plant(&sc).unwrap();
@@ -457,7 +462,9 @@ fn plant_run(rel: &str, fidelity: f64, n: usize) -> (Vec<String>, Vec<Vec<f64>>)
         .iter()
         .map(|v| v.start.unwrap_or(0.0))
         .collect();
-    values[names.iter().position(|n| n == "fidelity").unwrap()] = fidelity;
+    for (name, v) in set {
+        values[names.iter().position(|n| n == name).unwrap()] = *v;
+    }
     let mut plant = model.instantiate();
     plant.initialize(0.0, &mut values).unwrap();
     let mut rows = Vec::new();
@@ -470,36 +477,64 @@ fn plant_run(rel: &str, fidelity: f64, n: usize) -> (Vec<String>, Vec<Vec<f64>>)
     (names, rows)
 }
 
+type Run = (Vec<String>, Vec<Vec<f64>>);
+
+/// The spatial run's `tip.z`, `tip.dz` are exactly 0 and its planar outputs
+/// equal the planar run's to `tol` relative ([`rel_diff`]).
+fn in_plane_and_equal(label: &str, planar: &Run, spatial: &Run, tol: f64) {
+    let ((np, rp), (ns, rs)) = (planar, spatial);
+    for z in ["tip.z", "tip.dz"] {
+        let i = ns.iter().position(|n| n == z).expect(z);
+        let zmax = rs.iter().fold(0.0f64, |m, r| m.max(r[i].abs()));
+        println!("{label}: max |{z}| = {zmax:.2e} m");
+        assert!(zmax == 0.0, "{label}: {z} = {zmax:e}");
+    }
+    for name in ["tip.x", "tip.y", "tip.dx", "tip.dy", "tip.v"] {
+        let (ip, is) = (
+            np.iter().position(|n| n == name).unwrap(),
+            ns.iter().position(|n| n == name).unwrap(),
+        );
+        let a: Vec<f64> = rs.iter().map(|r| r[is]).collect();
+        let b: Vec<f64> = rp.iter().map(|r| r[ip]).collect();
+        let d = rel_diff(&a, &b, 1e-12);
+        println!("{label}: {name} relative difference {d:.2e}");
+        assert!(d <= tol, "{label}: {name} {d:.3e}");
+    }
+}
+
 #[test]
 fn spatial_fmu_has_z_outputs_that_stay_zero_and_planar_outputs_equal_the_planar_fmu() {
-    // nonlinear and perturbation; the ami fidelity is left out: on this
-    // scene it moves the tip out of the plane by 17 µm in 3 s (an open
-    // defect of the ami fidelity on spatial scenes, not of the outputs)
+    // nonlinear and perturbation (ami: the next test); issue 9: the same
+    // histories to 1e-9 in both fidelities (the perturbation tables differed
+    // by 5e-8 while the stiffness split dropped the rotary inertia's
+    // derivative from N0)
     for fidelity in [1.0, 2.0] {
-        let (np, rp) = plant_run("examples/one_link/scene.toml", fidelity, 300);
-        let (ns, rs) = plant_run("tests/data/one_link_spatial.toml", fidelity, 300);
-        assert!(!np.iter().any(|n| n == "tip.z" || n == "tip.dz"));
-        for z in ["tip.z", "tip.dz"] {
-            let i = ns.iter().position(|n| n == z).expect(z);
-            let zmax = rs.iter().fold(0.0f64, |m, r| m.max(r[i].abs()));
-            println!("fidelity {fidelity}: max |{z}| = {zmax:.2e} m");
-            assert!(zmax == 0.0, "fidelity {fidelity}: {z} = {zmax:e}");
-        }
-        for name in ["tip.x", "tip.y", "tip.dx", "tip.dy", "tip.v"] {
-            let (ip, is) = (
-                np.iter().position(|n| n == name).unwrap(),
-                ns.iter().position(|n| n == name).unwrap(),
-            );
-            let a: Vec<f64> = rs.iter().map(|r| r[is]).collect();
-            let b: Vec<f64> = rp.iter().map(|r| r[ip]).collect();
-            let d = rel_diff(&a, &b, 1e-12);
-            println!("fidelity {fidelity}: {name} relative difference {d:.2e}");
-            // issue 9: the same histories to 1e-9 in both fidelities (the
-            // perturbation tables differed by 5e-8 while the stiffness
-            // split dropped the rotary inertia's derivative from N0)
-            let tol = 1e-9;
-            assert!(d <= tol, "fidelity {fidelity}: {name} {d:.3e}");
-        }
+        let planar = plant_run("examples/one_link/scene.toml", fidelity, 300);
+        let spatial = plant_run("tests/data/one_link_spatial.toml", fidelity, 300);
+        assert!(!planar.0.iter().any(|n| n == "tip.z" || n == "tip.dz"));
+        in_plane_and_equal(&format!("fidelity {fidelity}"), &planar, &spatial, 1e-9);
+    }
+}
+
+#[test]
+fn spatial_ami_stays_exactly_in_plane_and_with_twice_the_modes_equals_the_planar_ami() {
+    // the bending modes come in degenerate in-/out-of-plane pairs at rest
+    // (EIy = EIz); solved as one eigenproblem they were arbitrary mixtures
+    // of the pair, and the in-plane load drove the tip 6–17 µm out of the
+    // plane in 3 s. The decoupled blocks are now solved apart: every mode is
+    // in or out of the plane, so 2k spatial modes hold the k planar ones
+    for (spatial, planar) in [(8.0, 4.0), (2.0, 1.0)] {
+        let s = plant_run_with(
+            "tests/data/one_link_spatial.toml",
+            &[("fidelity", 3.0), ("modes", spatial)],
+            300,
+        );
+        let p = plant_run_with(
+            "examples/one_link/scene.toml",
+            &[("fidelity", 3.0), ("modes", planar)],
+            300,
+        );
+        in_plane_and_equal(&format!("ami, {spatial} vs {planar} modes"), &p, &s, 1e-9);
     }
 }
 

@@ -635,6 +635,50 @@ fn reduce(k: &[f64], m: &[f64], n: usize) -> Result<(DMatrix<f64>, DMatrix<f64>)
     Ok((l, 0.5 * (&a + a.transpose())))
 }
 
+/// The decoupled blocks of K φ = λ M φ: the connected components of the
+/// graph with an edge i–j wherever K_ij, K_ji, M_ij or M_ji is nonzero
+/// (each component's indices ascending; components ordered by their
+/// smallest index). One component: the problem does not decouple.
+fn decoupled_blocks(k: &[f64], m: &[f64], n: usize) -> Vec<Vec<usize>> {
+    let mut root: Vec<usize> = (0..n).collect();
+    fn find(root: &mut [usize], mut i: usize) -> usize {
+        while root[i] != i {
+            root[i] = root[root[i]];
+            i = root[i];
+        }
+        i
+    }
+    for i in 0..n {
+        for j in i + 1..n {
+            let (a, b) = (i * n + j, j * n + i);
+            if k[a] != 0.0 || k[b] != 0.0 || m[a] != 0.0 || m[b] != 0.0 {
+                let (ri, rj) = (find(&mut root, i), find(&mut root, j));
+                if ri != rj {
+                    root[ri.max(rj)] = ri.min(rj);
+                }
+            }
+        }
+    }
+    let mut blocks: Vec<Vec<usize>> = Vec::new();
+    let mut block_of = vec![usize::MAX; n];
+    for i in 0..n {
+        let r = find(&mut root, i);
+        if block_of[r] == usize::MAX {
+            block_of[r] = blocks.len();
+            blocks.push(Vec::new());
+        }
+        blocks[block_of[r]].push(i);
+    }
+    blocks
+}
+
+/// The rows and columns `idx` of the row-major n×n `a`.
+fn sub_matrix(a: &[f64], n: usize, idx: &[usize]) -> Vec<f64> {
+    idx.iter()
+        .flat_map(|&i| idx.iter().map(move |&j| a[i * n + j]))
+        .collect()
+}
+
 /// Generalised symmetric eigenproblem K φ = λ M φ by Cholesky reduction.
 ///
 /// Contract: `k`, `m` row-major n×n; their symmetric parts ½(A + Aᵀ) are
@@ -643,7 +687,42 @@ fn reduce(k: &[f64], m: &[f64], n: usize) -> Result<(DMatrix<f64>, DMatrix<f64>)
 /// n×n matrix (shape j = column j), M-orthonormal (ΦᵀMΦ = I to round-off).
 /// Method: M = L Lᵀ, A = L⁻¹ K L⁻ᵀ (symmetrised), A = Y Λ Yᵀ (nalgebra
 /// `SymmetricEigen`), Φ = L⁻ᵀ Y.
+///
+/// Decoupled blocks: if K and M are block-diagonal up to a permutation
+/// (exact zeros between two sets of DOFs, e.g. the in-plane and the
+/// out-of-plane DOFs of a spatial mechanism moving in a plane), each block
+/// is solved alone and every shape is exactly zero outside its block. A
+/// degenerate eigenvalue shared by two blocks (equal in- and out-of-plane
+/// bending frequencies) then has shapes of one block each, where the joint
+/// solve would return an arbitrary mixture of them. Equal eigenvalues keep
+/// the block order (stable sort).
 pub fn symmetric_modes(k: &[f64], m: &[f64], n: usize) -> Result<(Vec<f64>, Vec<f64>), EigenError> {
+    let blocks = decoupled_blocks(k, m, n);
+    if blocks.len() <= 1 {
+        return connected_modes(k, m, n);
+    }
+    let mut pairs: Vec<(f64, usize, usize)> = Vec::with_capacity(n);
+    let mut solved = Vec::with_capacity(blocks.len());
+    for (b, idx) in blocks.iter().enumerate() {
+        let nb = idx.len();
+        let (lam, phi) = connected_modes(&sub_matrix(k, n, idx), &sub_matrix(m, n, idx), nb)?;
+        pairs.extend(lam.iter().enumerate().map(|(j, &l)| (l, b, j)));
+        solved.push(phi);
+    }
+    pairs.sort_by(|x, y| x.0.total_cmp(&y.0));
+    let mut shapes = vec![0.0; n * n];
+    for (col, &(_, b, j)) in pairs.iter().enumerate() {
+        let (idx, phi) = (&blocks[b], &solved[b]);
+        let nb = idx.len();
+        for (r, &i) in idx.iter().enumerate() {
+            shapes[i * n + col] = phi[r * nb + j];
+        }
+    }
+    Ok((pairs.iter().map(|p| p.0).collect(), shapes))
+}
+
+/// [`symmetric_modes`] of one coupled problem.
+fn connected_modes(k: &[f64], m: &[f64], n: usize) -> Result<(Vec<f64>, Vec<f64>), EigenError> {
     let (l, a) = reduce(k, m, n)?;
     let eig = SymmetricEigen::new(a);
     let mut order: Vec<usize> = (0..n).collect();
@@ -663,10 +742,20 @@ pub fn symmetric_modes(k: &[f64], m: &[f64], n: usize) -> Result<(Vec<f64>, Vec<
     Ok((lambda, shapes))
 }
 
-/// The eigenvalues of [`symmetric_modes`] only (ascending).
+/// The eigenvalues of [`symmetric_modes`] only (ascending; per decoupled
+/// block as there).
 pub fn symmetric_eigenvalues(k: &[f64], m: &[f64], n: usize) -> Result<Vec<f64>, EigenError> {
-    let (_, a) = reduce(k, m, n)?;
-    let mut ev: Vec<f64> = SymmetricEigen::new(a).eigenvalues.iter().copied().collect();
+    let blocks = decoupled_blocks(k, m, n);
+    let mut ev = Vec::with_capacity(n);
+    if blocks.len() <= 1 {
+        let (_, a) = reduce(k, m, n)?;
+        ev.extend(SymmetricEigen::new(a).eigenvalues.iter().copied());
+    } else {
+        for idx in &blocks {
+            let (_, a) = reduce(&sub_matrix(k, n, idx), &sub_matrix(m, n, idx), idx.len())?;
+            ev.extend(SymmetricEigen::new(a).eigenvalues.iter().copied());
+        }
+    }
     ev.sort_by(f64::total_cmp);
     Ok(ev)
 }
@@ -832,6 +921,41 @@ mod tests {
         let a = [1.0, 2.0, 2.0, 4.0];
         let mut lu = Lu::<f64>::new(2);
         assert_eq!(lu.factor(&a), Err(1));
+    }
+
+    #[test]
+    fn decoupled_blocks_with_shared_eigenvalues_give_shapes_of_one_block_each() {
+        // two identical two-mass chains on interleaved DOFs {0, 2} and
+        // {1, 3}: every eigenvalue is double; a joint solve mixes the pair
+        let (k, m1, m2) = (3.0, 1.0, 2.0);
+        let n = 4;
+        let mut kk = vec![0.0; n * n];
+        let mut mm = vec![0.0; n * n];
+        for (a, b) in [(0, 2), (1, 3)] {
+            kk[a * n + a] = 2.0 * k;
+            kk[a * n + b] = -k;
+            kk[b * n + a] = -k;
+            kk[b * n + b] = k;
+            mm[a * n + a] = m1;
+            mm[b * n + b] = m2;
+        }
+        assert_eq!(decoupled_blocks(&kk, &mm, n), vec![vec![0, 2], vec![1, 3]]);
+        let (lam, phi) = symmetric_modes(&kk, &mm, n).unwrap();
+        let r = 17f64.sqrt();
+        let expect = [5.0 - r, 5.0 - r, 5.0 + r, 5.0 + r].map(|v| k * v / 4.0);
+        for j in 0..n {
+            assert!((lam[j] - expect[j]).abs() < 1e-14, "{lam:?}");
+            // exactly zero outside one block
+            let on = |b: [usize; 2]| b.iter().any(|&i| phi[i * n + j] != 0.0);
+            assert!(on([0, 2]) != on([1, 3]), "shape {j} mixes the blocks");
+            for l in 0..n {
+                let g: f64 = (0..n)
+                    .map(|i| phi[i * n + j] * mm[i * n + i] * phi[i * n + l])
+                    .sum();
+                assert!((g - if j == l { 1.0 } else { 0.0 }).abs() < 1e-14);
+            }
+        }
+        assert_eq!(symmetric_eigenvalues(&kk, &mm, n).unwrap(), lam);
     }
 
     #[test]
