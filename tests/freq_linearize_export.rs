@@ -28,11 +28,13 @@ fn scratch(name: &str) -> PathBuf {
 }
 
 fn two_link_export() -> (flexplant::engine::scene::MechanismScene, Linearization) {
-    let (ms, settings) = flexplant::perturbation::cli::load(
-        &root().join("examples/two_link_planar/scene.toml"),
-        &Default::default(),
-    )
-    .unwrap();
+    export_of(&root().join("examples/two_link_planar/scene.toml"))
+}
+
+/// The full-variant export (Kp = 0, with excitation) of the two-actuator
+/// scene at `path`.
+fn export_of(path: &std::path::Path) -> (flexplant::engine::scene::MechanismScene, Linearization) {
+    let (ms, settings) = flexplant::perturbation::cli::load(path, &Default::default()).unwrap();
     let opts = ExportOptions {
         stiffening: Stiffening::Full,
         kp: vec![0.0; 2],
@@ -52,8 +54,45 @@ fn vr(m: &dyn PlantModel, name: &str) -> usize {
 
 #[test]
 fn ltv_plant_from_the_exported_npz_steps_to_the_perturbation_fidelity_outputs() {
-    let (ms, lz) = two_link_export();
-    let dir = scratch("export_ltv");
+    let names = ["de[1]", "de[2]", "tip.dx", "tip.dy", "elbow.dx", "elbow.dy"];
+    ltv_export_steps_to_the_fidelity(&root().join("examples/two_link_planar/scene.toml"), &names);
+}
+
+#[test]
+fn spatial_export_has_p_dz_rows_and_steps_to_the_perturbation_fidelity_outputs() {
+    // the spatial two-link arm with its elbow axis tilted out of the plane
+    // (z, 0.3 x): du[2] moves the tip out of the plane, so tip.dz responds
+    let dir = scratch("export_spatial");
+    let text = std::fs::read_to_string(root().join("tests/data/two_link_spatial.toml")).unwrap();
+    let elbow = "nodes = [\"elbow\", \"forearm\"]\nclass = \"joint\"\naxis = [0.0, 0.0, 1.0]";
+    assert!(text.contains(elbow));
+    let text = text.replacen(
+        elbow,
+        "nodes = [\"elbow\", \"forearm\"]\nclass = \"joint\"\naxis = [0.3, 0.0, 1.0]",
+        1,
+    );
+    let path = dir.join("two_link_tilted.toml");
+    std::fs::write(&path, text).unwrap();
+    let (_, lz) = export_of(&path);
+    let outputs: Vec<&str> = lz.outputs.iter().map(|o| o.name.as_str()).collect();
+    assert_eq!(
+        outputs,
+        ["de[1]", "de[2]", "tip.dx", "tip.dy", "tip.dz", "elbow.dx", "elbow.dy", "elbow.dz"]
+    );
+    let cy = lz.array("Cy");
+    assert_eq!(cy.shape[1], 8);
+    ltv_export_steps_to_the_fidelity(&path, &outputs);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// An LTV plant from the export of `scene` (written as `.npz` with its ltv
+/// scene) and the mechanism FMU in the perturbation fidelity, both driven
+/// by the same δu(t) for 1.5 s: the outputs `names` agree to 1e-12 of
+/// their maximum (`de` everywhere, point deviations on the grid).
+fn ltv_export_steps_to_the_fidelity(scene: &std::path::Path, names: &[&str]) {
+    let (ms, lz) = export_of(scene);
+    let stem = scene.file_stem().unwrap().to_string_lossy();
+    let dir = scratch(&format!("export_ltv_{stem}"));
     let npz = dir.join("two_link.npz");
     lz.write_npz(&npz).unwrap();
     let sim = &ms.simulation;
@@ -61,10 +100,7 @@ fn ltv_plant_from_the_exported_npz_steps_to_the_perturbation_fidelity_outputs() 
     let scene_path = dir.join("two_link.ltv.toml");
     std::fs::write(&scene_path, &text).unwrap();
     let ltv = LtvModel::from_scene(&Scene::load(&scene_path).unwrap()).expect("ltv scene");
-    let mech = MechanismModel::from_scene(
-        &Scene::load(&root().join("examples/two_link_planar/scene.toml")).unwrap(),
-    )
-    .unwrap();
+    let mech = MechanismModel::from_scene(&Scene::load(scene).unwrap()).unwrap();
     let (mut vl, mut vm) = (ltv.start_values(), mech.start_values());
     let max_step = 2.5e-4;
     vl[vr(&ltv, "maxStep")] = max_step;
@@ -73,7 +109,7 @@ fn ltv_plant_from_the_exported_npz_steps_to_the_perturbation_fidelity_outputs() 
     let mut im = mech.instantiate();
     il.initialize(0.0, &mut vl).unwrap();
     im.initialize(0.0, &mut vm).unwrap();
-    let names = ["de[1]", "de[2]", "tip.dx", "tip.dy", "elbow.dx", "elbow.dy"];
+    let no = names.len();
     let (rl, rm): (Vec<usize>, Vec<usize>) =
         names.iter().map(|n| (vr(&ltv, n), vr(&mech, n))).unzip();
     let (ul, um) = (
@@ -85,8 +121,8 @@ fn ltv_plant_from_the_exported_npz_steps_to_the_perturbation_fidelity_outputs() 
     // plant the rotated rows), de everywhere
     let (h, steps) = (1e-3, 1500);
     let grid_every = 5;
-    let mut scale = [0.0f64; 6];
-    let mut worst = [0.0f64; 6];
+    let mut scale = vec![0.0f64; no];
+    let mut worst = vec![0.0f64; no];
     let mut between = 0.0f64;
     for k in 0..steps {
         let t = k as f64 * h;
@@ -100,7 +136,7 @@ fn ltv_plant_from_the_exported_npz_steps_to_the_perturbation_fidelity_outputs() 
         }
         il.do_step(t, h, &mut vl, &mut NoLog).unwrap();
         im.do_step(t, h, &mut vm, &mut NoLog).unwrap();
-        for j in 0..6 {
+        for j in 0..no {
             let (a, b) = (vl[rl[j]], vm[rm[j]]);
             scale[j] = scale[j].max(b.abs());
             if j < 2 || (k + 1) % grid_every == 0 {
@@ -110,7 +146,7 @@ fn ltv_plant_from_the_exported_npz_steps_to_the_perturbation_fidelity_outputs() 
             }
         }
     }
-    for j in 0..6 {
+    for j in 0..no {
         eprintln!(
             "{}: max |diff| / max |y| = {:.2e}",
             names[j],

@@ -17,9 +17,10 @@ USAGE:
 
 The linearisation tables of a mechanism scene (t, M0, C0, D0, K0 = Kee + G0 + N0
 and its parts, sigma0, u0, Mee0, tau0, the input matrices Bu, Bsigma, the output
-matrices of de, P.dx, P.dy and dtau, the DOF list) and the LTV view of one
-stiffening variant (M, C, K, B, s, Cy: what an `ltv` plant reads). `.npz`: NumPy
-archive with names.json, plus FILE.ltv.toml, an ltv scene stepping it
+matrices of de, P.dx, P.dy (and P.dz in a spatial scene) and dtau, the DOF list)
+and the LTV view of one stiffening variant (M, C, K, B, s, Cy: what an `ltv`
+plant reads). `.npz`: NumPy archive with names.json, plus FILE.ltv.toml, an ltv
+scene stepping it
 (`fmu-build FILE.ltv.toml` gives an FMU that reproduces the perturbation fidelity);
 `.mat`: MATLAB level 5 (scipy.io.loadmat, MATLAB). Layout: README, section
 \"Linearisation export\".

@@ -3,8 +3,9 @@
 //!
 //! Sizes: n DOFs (joints first, then flexible; names in `dofs`), na
 //! actuators, nf flexible DOFs, nj joint hinges (scene order), np prescribed
-//! joints, nt grid times, m = na + nf inputs (δu, then σ), p = nj + 2·(output
-//! points) LTV outputs. Arrays (C order; `.mat`: the same dimensions,
+//! joints, nt grid times, m = na + nf inputs (δu, then σ), p = nj + Σ over
+//! the output points of 2 (planar node: `P.dx`, `P.dy`) or 3 (spatial node:
+//! also `P.dz`) LTV outputs. Arrays (C order; `.mat`: the same dimensions,
 //! column-major data):
 //!
 //! | array | shape | meaning |
@@ -25,7 +26,7 @@
 //! | `M`, `C`, `K` | (nt, n, n) | the chosen stiffening variant: M = M0, C = C0·[velocity] + D0, K = Kεε + N0·[dynamic] + G0·[geometric] + diag(Kp); quasi-static variants zero the flexible rows/columns of M and C |
 //! | `B` | (n, m) | [Bu Bsigma] |
 //! | `s` | (nt, n) | σεm0 if internal excitation is on, else 0 |
-//! | `Cy` | (nt, p, n) | outputs y = Cy δq: `de[i]` per joint hinge, then `P.dx`, `P.dy` per output point |
+//! | `Cy` | (nt, p, n) | outputs y = Cy δq [rad, m]: `de[i]` per joint hinge, then `P.dx`, `P.dy` (and `P.dz` for a spatial node) per output point |
 //! | `Cdtau_q`, `Cdtau_qd`, `Cdtau_qdd` | (nt, nj, n) | `dtau[i]` = Cdtau_q δq + Cdtau_qd δq̇ + Cdtau_qdd δq̈ + Ddtau [δu; σ] |
 //! | `Ddtau` | (nj, m) | feedthrough of `dtau` (δu of an actuated joint) |
 //! | `dof_kind` | (n,) | 0 joint, 1 flexible |
@@ -38,7 +39,7 @@
 //! (`kind = "ltv"`) reads: M δq̈ + C δq̇ + K δq = B [δu; σ] + s, y = Cy δq,
 //! the perturbation fidelity's equations, its matrices interpolated linearly
 //! between grid times as there. The LTV outputs equal the perturbation
-//! fidelity's `de[i]` at every time and `P.dx`, `P.dy` on the grid (the
+//! fidelity's `de[i]` at every time and `P.dx`, `P.dy`, `P.dz` on the grid (the
 //! fidelity interpolates the output rows in the frame of the first joint and
 //! rotates them by e0(t); the LTV plant interpolates the rotated rows).
 
@@ -133,7 +134,18 @@ impl Linearization {
         let np_presc = mech.n_prescribed();
         let m_in = na + nf;
         let npts = mech.outputs().len();
-        let p_out = nj + 2 * npts;
+        // per output point: its first row in y and its number of rows (2, or
+        // 3 with P.dz for a spatial node)
+        let has_z = crate::engine::output::z_columns(mech);
+        let point_rows: Vec<(usize, usize)> = has_z
+            .iter()
+            .scan(nj, |at, &z| {
+                let rows = if z { 3 } else { 2 };
+                *at += rows;
+                Some((*at - rows, rows))
+            })
+            .collect();
+        let p_out = nj + point_rows.iter().map(|r| r.1).sum::<usize>();
         let terms = opts.stiffening.terms();
         let mut kp_dof = vec![0.0; n];
         for (a, &k) in act.iter().enumerate() {
@@ -189,7 +201,8 @@ impl Linearization {
         } else {
             vec![0.0; nt * n]
         };
-        // outputs: de rows, then P.dx, P.dy rotated back from the joint frame
+        // outputs: de rows, then P.dx, P.dy (P.dz) rotated back from the
+        // joint frame
         let mut cy = vec![0.0; nt * p_out * n];
         for i in 0..nt {
             let base = i * p_out * n;
@@ -203,12 +216,13 @@ impl Linearization {
             let dfx = tab.dfx.at(i);
             let angle = lin.frame_angle(t[i]);
             let row = |r: usize, q: usize| [0, 1, 2].map(|c| dfx[(3 * r + c) * n + q]);
-            for k in 0..npts {
+            for (k, &(first, rows)) in point_rows.iter().enumerate() {
                 for q in 0..n {
                     let (drj, dl) = (row(npts, q), row(k, q));
                     let o = lin.geometry.rotate(angle, dl);
-                    cy[base + (nj + 2 * k) * n + q] = drj[0] + o[0];
-                    cy[base + (nj + 2 * k + 1) * n + q] = drj[1] + o[1];
+                    for c in 0..rows {
+                        cy[base + (first + c) * n + q] = drj[c] + o[c];
+                    }
                 }
             }
         }
@@ -331,9 +345,10 @@ impl Linearization {
         let mut outputs: Vec<Named> = (0..nj)
             .map(|c| named(format!("de[{}]", c + 1), "rad"))
             .collect();
-        for o in mech.outputs() {
-            outputs.push(named(format!("{}.dx", o.name), "m"));
-            outputs.push(named(format!("{}.dy", o.name), "m"));
+        for (o, &(_, rows)) in mech.outputs().iter().zip(&point_rows) {
+            for c in ["dx", "dy", "dz"].iter().take(rows) {
+                outputs.push(named(format!("{}.{c}", o.name), "m"));
+            }
         }
         let dtau = (0..nj)
             .map(|c| named(format!("dtau[{}]", c + 1), "N.m"))
@@ -415,7 +430,7 @@ impl Linearization {
 
     /// An LTV scene (`kind = "ltv"`) reading the exported `.npz` `data_file`
     /// (relative to the scene): inputs `du[i]`, `sigma[j]`, outputs `de[i]`,
-    /// `P.dx`, `P.dy`, generalised-α with `max_step` [s] and `rho_inf`, the
+    /// `P.dx`, `P.dy` (`P.dz`), generalised-α with `max_step` [s] and `rho_inf`, the
     /// default experiment [0, t_end] at `step` [s].
     pub fn ltv_scene(
         &self,
