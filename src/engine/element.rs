@@ -7,6 +7,12 @@
 //! not look at element kinds: a new element is a new [`ElementKind`]
 //! variant (with its [`ElementSpec`] and a case in [`ElementKind::build`]).
 //!
+//! What the planar and spatial beams share (units, validity bound,
+//! proportional damping: `beam_common!`; translational mass and gravity
+//! load: [`two_node_translational_mass`], [`two_node_gravity_load`]) and
+//! what every hinge shares (units, bound, spring and damper on e1,
+//! massless: `hinge_common!`) is written once here.
+//!
 //! Element coordinates are the element's slice of the global coordinate
 //! vector, in the order given by the element's `coords` list. Both planar
 //! elements use `[x_p, y_p, φ_p, x_q, y_q, φ_q]` ([m], [m], [rad]).
@@ -303,6 +309,105 @@ pub(crate) fn two_node_translational_mass(
     }
 }
 
+/// The work-equivalent gravity load of the constant translational mass of
+/// [`two_node_translational_mass`] (same `mt` [kg], `n`, `dim`) for the
+/// acceleration g [m/s²] into `f` (n, zeroed first): (mt/2) g on each node's
+/// `dim` position coordinates (exact for linear interpolation); none for
+/// [`MassModel::Cubic`] (there gravity is part of `inertia_force`).
+pub(crate) fn two_node_gravity_load(
+    model: MassModel,
+    mt: f64,
+    g: [f64; 3],
+    n: usize,
+    dim: usize,
+    f: &mut [f64],
+) {
+    f[..n].fill(0.0);
+    if model == MassModel::Cubic {
+        return;
+    }
+    let h = mt / 2.0;
+    for a in 0..dim {
+        f[a] = h * g[a];
+        f[n / 2 + a] = h * g[a];
+    }
+}
+
+/// The [`ElementModel`] methods both beams share, inside their `impl`
+/// (the type has `l0` [m] and `props.damping` β [s]): every deformation a
+/// length [m] (bending and torsion parameters scaled by l0) with a stress
+/// in N, the validity bound 0.5 l0 (a bending angle of 0.5 rad), and the
+/// stiffness-proportional deformation damping S_d = β S (n_defs²).
+macro_rules! beam_common {
+    () => {
+        fn deformation_unit(&self, _local: usize) -> &'static str {
+            "m"
+        }
+        fn stress_unit(&self, _local: usize) -> &'static str {
+            "N"
+        }
+        fn validity_bound(&self, _local: usize) -> f64 {
+            0.5 * self.l0
+        }
+        /// S_d = β S (stiffness-proportional deformation damping, β [s]).
+        fn damping(&self, sd: &mut [f64]) {
+            self.stiffness(sd);
+            let nd = self.n_defs();
+            for v in sd.iter_mut().take(nd * nd) {
+                *v *= self.props.damping;
+            }
+        }
+    };
+}
+pub(crate) use beam_common;
+
+/// The [`ElementModel`] methods every hinge shares, inside its `impl` (the
+/// type has `spring` k [N m/rad] and `damping` c [N m s/rad]): deformations
+/// 0..`$angles` are angles [rad] with moments [N m] as stresses, the rest
+/// offsets [m] with forces [N]; the validity bound 0.5 (rad); the spring and
+/// the damper act on the large relative rotation e1 only, S = diag(k, 0, …)
+/// and S_d = diag(c, 0, …) (n_defs²); a hinge is massless (no mass matrix,
+/// no gravity load).
+macro_rules! hinge_common {
+    ($angles:expr) => {
+        fn deformation_unit(&self, local: usize) -> &'static str {
+            if local < $angles {
+                "rad"
+            } else {
+                "m"
+            }
+        }
+        fn stress_unit(&self, local: usize) -> &'static str {
+            if local < $angles {
+                "N.m"
+            } else {
+                "N"
+            }
+        }
+        fn validity_bound(&self, _local: usize) -> f64 {
+            0.5
+        }
+        fn stiffness(&self, s: &mut [f64]) {
+            let nd = self.n_defs();
+            s[..nd * nd].fill(0.0);
+            s[0] = self.spring;
+        }
+        fn damping(&self, sd: &mut [f64]) {
+            let nd = self.n_defs();
+            sd[..nd * nd].fill(0.0);
+            sd[0] = self.damping;
+        }
+        fn mass(&self, _model: MassModel, m: &mut [f64]) {
+            let nc = self.n_coords();
+            m[..nc * nc].fill(0.0);
+        }
+        fn gravity_load(&self, _model: MassModel, _g: [f64; 3], f: &mut [f64]) {
+            f[..self.n_coords()].fill(0.0);
+        }
+    };
+}
+pub(crate) use hinge_common;
+
 /// 4-point Gauss–Legendre rule on [0, 1] (exact to degree 7).
 const GAUSS4: [(f64, f64); 4] = [
     (0.069_431_844_202_973_71, 0.173_927_422_568_726_93),
@@ -531,15 +636,7 @@ impl ElementModel for PlanarBeam {
             *o = s;
         }
     }
-    fn deformation_unit(&self, _local: usize) -> &'static str {
-        "m"
-    }
-    fn stress_unit(&self, _local: usize) -> &'static str {
-        "N"
-    }
-    fn validity_bound(&self, _local: usize) -> f64 {
-        0.5 * self.l0
-    }
+    beam_common!();
     /// S = [[EA/l0, 0, 0], [0, 4EI/l0³, −2EI/l0³], [0, −2EI/l0³, 4EI/l0³]].
     fn stiffness(&self, s: &mut [f64]) {
         let l0 = self.l0;
@@ -553,13 +650,6 @@ impl ElementModel for PlanarBeam {
             s[3 * i..3 * i + 3].copy_from_slice(&m[i]);
         }
     }
-    /// S_d = β_d S (stiffness-proportional deformation damping, β_d [s]).
-    fn damping(&self, sd: &mut [f64]) {
-        self.stiffness(sd);
-        for v in sd.iter_mut().take(9) {
-            *v *= self.props.damping;
-        }
-    }
     /// Consistent: (ρA l0/6)[[2I, I], [I, 2I]] on the positions; lumped:
     /// ρA l0/2 per node. Rotary inertia ρI l0/2 lumped on each angle.
     fn mass(&self, model: MassModel, m: &mut [f64]) {
@@ -571,12 +661,7 @@ impl ElementModel for PlanarBeam {
     /// ρA l0 g/2 on each node (work-equivalent for linear interpolation);
     /// none for [`MassModel::Cubic`] (there gravity is in `inertia_force`).
     fn gravity_load(&self, model: MassModel, g: [f64; 3], f: &mut [f64]) {
-        if self.has_configuration_mass(model) {
-            f[..6].fill(0.0);
-            return;
-        }
-        let h = self.props.rho_a * self.l0 / 2.0;
-        f[..6].copy_from_slice(&[h * g[0], h * g[1], 0.0, h * g[0], h * g[1], 0.0]);
+        two_node_gravity_load(model, self.props.rho_a * self.l0, g, 6, 2, f);
     }
     /// The cubic consistent mass ([`MassModel::Cubic`]) depends on the
     /// configuration.
@@ -654,37 +739,8 @@ impl ElementModel for PlanarHinge {
     fn directional_second<T: Scalar>(&self, _x: &[T], _v: &[T], out: &mut [T]) {
         out[..3].fill(T::zero());
     }
-    fn deformation_unit(&self, local: usize) -> &'static str {
-        if local == 0 {
-            "rad"
-        } else {
-            "m"
-        }
-    }
-    fn stress_unit(&self, local: usize) -> &'static str {
-        if local == 0 {
-            "N.m"
-        } else {
-            "N"
-        }
-    }
-    fn validity_bound(&self, _local: usize) -> f64 {
-        0.5
-    }
-    fn stiffness(&self, s: &mut [f64]) {
-        s[..9].fill(0.0);
-        s[0] = self.spring;
-    }
-    fn damping(&self, sd: &mut [f64]) {
-        sd[..9].fill(0.0);
-        sd[0] = self.damping;
-    }
-    fn mass(&self, _model: MassModel, m: &mut [f64]) {
-        m[..36].fill(0.0);
-    }
-    fn gravity_load(&self, _model: MassModel, _g: [f64; 3], f: &mut [f64]) {
-        f[..6].fill(0.0);
-    }
+    // e1 [rad], the offsets x_q − x_p, y_q − y_p [m]
+    hinge_common!(1);
     /// The relative rotation about the plane's normal z.
     fn joint_rotation(&self) -> Option<(usize, [f64; 3])> {
         Some((0, [0.0, 0.0, 1.0]))

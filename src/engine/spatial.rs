@@ -31,7 +31,8 @@ use std::f64::consts::PI;
 use std::fmt;
 
 use super::element::{
-    centerline_energy, centerline_inertia_force, two_node_translational_mass, ElementModel,
+    beam_common, centerline_energy, centerline_inertia_force, hinge_common, two_node_gravity_load,
+    two_node_translational_mass, ElementModel,
 };
 use super::model::MassModel;
 use super::scalar::{Jet, Scalar};
@@ -547,16 +548,9 @@ impl ElementModel for SpatialBeam {
         e[4] = e5;
         e[5] = e6;
     }
-    /// All six are lengths (torsion and bending parameters scaled by l0).
-    fn deformation_unit(&self, _local: usize) -> &'static str {
-        "m"
-    }
-    fn stress_unit(&self, _local: usize) -> &'static str {
-        "N"
-    }
-    fn validity_bound(&self, _local: usize) -> f64 {
-        0.5 * self.l0
-    }
+    // all six deformations are lengths (torsion and bending parameters
+    // scaled by l0); S_d = β S
+    beam_common!();
     /// S = blockdiag(EA/l0, GJ/l0³, S_b(EIy), S_b(EIz)),
     /// S_b(EI) = (EI/l0³)[[4, −2], [−2, 4]] (σ [N] per ε [m]).
     fn stiffness(&self, s: &mut [f64]) {
@@ -574,13 +568,6 @@ impl ElementModel for SpatialBeam {
             s[6 * (k + 1) + k + 1] = 4.0 * b;
         }
     }
-    /// S_d = β S.
-    fn damping(&self, sd: &mut [f64]) {
-        self.stiffness(sd);
-        for v in sd.iter_mut().take(36) {
-            *v *= self.props.damping;
-        }
-    }
     /// Translational only (rotary inertia is configuration-dependent and in
     /// `inertia_force`): consistent (ρA l0/6)[[2I, I], [I, 2I]], lumped
     /// ρA l0/2 per node, none for cubic (in `inertia_force`).
@@ -591,15 +578,7 @@ impl ElementModel for SpatialBeam {
     /// interpolation); none for [`MassModel::Cubic`] (there gravity is part
     /// of `inertia_force`).
     fn gravity_load(&self, model: MassModel, g: [f64; 3], f: &mut [f64]) {
-        f[..14].fill(0.0);
-        if model == MassModel::Cubic {
-            return;
-        }
-        let h = self.props.rho_a * self.l0 / 2.0;
-        for a in 0..3 {
-            f[a] = h * g[a];
-            f[7 + a] = h * g[a];
-        }
+        two_node_gravity_load(model, self.props.rho_a * self.l0, g, 14, 3, f);
     }
     /// The cubic centre line (with ρA > 0) and the rotary inertia of either
     /// node depend on the configuration.
@@ -799,38 +778,8 @@ impl ElementModel for SpatialHinge {
     fn deformations_near<T: Scalar>(&self, x: &[T], reference: &[T], e: &mut [T]) {
         self.defs(x, reference[0].re(), e)
     }
-    /// e1 [rad]; e2, e3 [-] (sines, rad for small values); e4..e6 [m].
-    fn deformation_unit(&self, local: usize) -> &'static str {
-        if local < 3 {
-            "rad"
-        } else {
-            "m"
-        }
-    }
-    fn stress_unit(&self, local: usize) -> &'static str {
-        if local < 3 {
-            "N.m"
-        } else {
-            "N"
-        }
-    }
-    fn validity_bound(&self, _local: usize) -> f64 {
-        0.5
-    }
-    fn stiffness(&self, s: &mut [f64]) {
-        s[..36].fill(0.0);
-        s[0] = self.spring;
-    }
-    fn damping(&self, sd: &mut [f64]) {
-        sd[..36].fill(0.0);
-        sd[0] = self.damping;
-    }
-    fn mass(&self, _model: MassModel, m: &mut [f64]) {
-        m[..196].fill(0.0);
-    }
-    fn gravity_load(&self, _model: MassModel, _g: [f64; 3], f: &mut [f64]) {
-        f[..14].fill(0.0);
-    }
+    // e1 [rad]; e2, e3 [-] (sines, rad for small values); e4..e6 [m]
+    hinge_common!(3);
     /// e1 about the axis, given in node p's body frame (`a_p`).
     fn joint_rotation(&self) -> Option<(usize, [f64; 3])> {
         Some((0, self.a_p))
