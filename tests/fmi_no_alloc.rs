@@ -149,11 +149,13 @@ type Param<'a> = (&'a str, char, f64);
 
 /// Allocations in 100 set/step/get cycles (inputs jumping at every
 /// communication point) of the two-link mechanism FMU with the given
-/// (value reference name, kind, value) parameters, after one warm-up step.
-fn mechanism_allocations(params: &[Param]) -> usize {
+/// (value reference name, kind, value) parameters, after one warm-up step;
+/// `extra` is appended to the scene.
+fn mechanism_allocations(params: &[Param], extra: &str) -> usize {
     let dir = TempDir(std::env::temp_dir().join(format!(
-        "flexplant-noalloc-mech-{}-{}",
+        "flexplant-noalloc-mech-{}-{}-{}",
         std::process::id(),
+        extra.len(),
         params
             .iter()
             .map(|(n, _, v)| format!("{}{v}", n.len()))
@@ -165,7 +167,8 @@ fn mechanism_allocations(params: &[Param]) -> usize {
         .join("examples/two_link_planar/scene.toml");
     let text = std::fs::read_to_string(scene)
         .unwrap()
-        .replace("t_end = 1.5 ", "t_end = 0.2 ");
+        .replace("t_end = 1.5 ", "t_end = 0.2 ")
+        + extra;
     std::fs::write(res.join("scene.toml"), text).unwrap();
     let scene = flexplant::scene::Scene::load(&res.join("scene.toml")).unwrap();
     let model = flexplant::scene::build_plant(&scene).unwrap();
@@ -257,7 +260,31 @@ fn mechanism_fmu_steps_allocate_nothing_in_every_fidelity() {
     ];
     let counts: Vec<(&str, usize)> = cases
         .iter()
-        .map(|(name, p)| (*name, mechanism_allocations(p)))
+        .map(|(name, p)| (*name, mechanism_allocations(p, "")))
+        .collect();
+    assert!(
+        counts.iter().all(|(_, n)| *n == 0),
+        "allocations in 100 set/step/get cycles: {counts:?}"
+    );
+}
+
+#[test]
+fn perturbation_steps_allocate_nothing_with_more_than_64_output_rows() {
+    // 20 more output points: 2 joints + 3 × (22 points + the joint node) =
+    // 71 position/joint rows, beyond a 64-row stack buffer
+    let extra: String = (0..20)
+        .map(|k| format!("\n[[outputs]]\nname = \"p{k}\"\nnode = \"tip\"\n"))
+        .collect();
+    let cases: [(&str, &[Param]); 2] = [
+        ("perturbation", &[("fidelity", 'i', 2.0)]),
+        (
+            "ami mam, 4 modes",
+            &[("fidelity", 'i', 3.0), ("modes", 'i', 4.0)],
+        ),
+    ];
+    let counts: Vec<(&str, usize)> = cases
+        .iter()
+        .map(|(name, p)| (*name, mechanism_allocations(p, &extra)))
         .collect();
     assert!(
         counts.iter().all(|(_, n)| *n == 0),

@@ -209,6 +209,10 @@ pub struct Perturbation {
     input: Vec<f64>,
     /// Held inputs δu_d per actuator.
     du: Vec<f64>,
+    /// The values of the output rows ([`Perturbation::output_row_count`]),
+    /// written by [`Perturbation::sample`] (sized here, so sampling never
+    /// allocates).
+    rows: Vec<f64>,
 }
 
 impl Perturbation {
@@ -271,6 +275,7 @@ impl Perturbation {
             good: GenAlphaState::zeros(n),
             input: vec![0.0; n],
             du: vec![0.0; mech.n_actuators()],
+            rows: Vec::new(),
             lin,
             tab,
             modes,
@@ -280,6 +285,7 @@ impl Perturbation {
             kp_dof,
             active,
         };
+        p.rows = vec![0.0; p.output_row_count()];
         let t0 = p.tab.t0;
         p.reset(t0)?;
         Ok(p)
@@ -564,22 +570,29 @@ impl Perturbation {
         cq[nj * n..nj * n + dfx.len()].copy_from_slice(dfx);
     }
 
-    pub fn sample(&self, out: &mut Outputs) {
+    /// The outputs at the state's time: the output rows interpolated in t
+    /// and applied to δq, δq̇, δq̈, then [`Perturbation::sample_rows`].
+    /// Allocation-free for any number of output rows.
+    pub fn sample(&mut self, out: &mut Outputs) {
+        // the instance's row buffer, taken out for the duration (no
+        // allocation: it has the row count since construction)
+        let mut lin = std::mem::take(&mut self.rows);
+        lin.resize(self.output_row_count(), 0.0);
+        self.output_rows_now(&mut lin);
+        self.sample_rows(&lin, out);
+        self.rows = lin;
+    }
+
+    /// The output rows ([`Perturbation::output_rows_at`]) interpolated at
+    /// the state's time, applied to the state, into `lin`.
+    fn output_rows_now(&self, lin: &mut [f64]) {
         let t = self.state.t;
         let tab = &self.tab;
         let n = tab.n;
         let (i, w) = tab.locate(t);
         let s = &self.state;
         let nj = self.lin.nominal.joints.len();
-        let mut rows = [0.0; 64];
-        let mut rows_vec = Vec::new();
-        let count = self.output_row_count();
-        let lin: &mut [f64] = if count <= rows.len() {
-            &mut rows[..count]
-        } else {
-            rows_vec.resize(count, 0.0);
-            &mut rows_vec
-        };
+        let count = lin.len();
         for (c, j) in self.lin.nominal.joints.iter().enumerate() {
             lin[c] = match j.role {
                 JointRole::Prescribed { index } => {
@@ -603,7 +616,6 @@ impl Perturbation {
             }
             lin[nj + r] = d;
         }
-        self.sample_rows(lin, out);
     }
 
     /// The outputs at the state's time from the values of the output rows
