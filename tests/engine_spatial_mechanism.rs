@@ -452,6 +452,9 @@ fn scene_tip_moment_on_the_spatial_cantilever_bends_it_by_ml_over_ei() {
     let ms = load(&sc, &Overrides::default()).unwrap();
     let mech = &ms.mechanism;
     assert_eq!(mech.moments().len(), 1);
+    // the moment is the only load: the static start applies to the scene
+    assert!(mech.force().iter().all(|&f| f == 0.0) && mech.gravity() == [0.0; 3]);
+    assert!(mech.has_loads());
     let sol = solve_static(mech, 0.0, &[], StaticOptions::default()).unwrap();
     let tip = mech.node_id("tip").unwrap();
     let c = mech.node_coords(tip).start;
