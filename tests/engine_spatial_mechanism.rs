@@ -497,3 +497,17 @@ fn stiffness_split_sums_to_the_tangent_with_rotary_inertia_moments_and_cubic_gra
         assert!(rel < 1e-12, "{mass:?}: {rel:e}");
     }
 }
+
+#[test]
+fn rigid_body_reduction_refuses_nodal_moments_so_the_nominal_comes_from_the_fe_model() {
+    // the spatial rigid-body Newton–Euler of u0, M̄ee0 has no nodal moments
+    // (they are not in the constant force vector): it must refuse them
+    use flexplant::perturbation::linearize::rigidify;
+    use flexplant::perturbation::rigid_spatial::SpatialRigidTree;
+    let c = MassModel::Consistent;
+    let plain = SpatialRigidTree::from_mechanism(&rigidify(&moment_chain(false, c)));
+    assert!(plain.is_ok(), "{:?}", plain.err());
+    let e = SpatialRigidTree::from_mechanism(&rigidify(&moment_chain(true, c))).err();
+    println!("{e:?}");
+    assert!(e.is_some_and(|e| e.contains("nodal moment")));
+}

@@ -179,11 +179,20 @@ impl SpatialRigidTree {
     /// Reduce a rigidified spatial mechanism (module doc). Error (a sentence)
     /// if a node is planar, the structure is not a tree of rigid bodies on
     /// revolute joints rooted at the ground, the kinetic energy does not
-    /// have the rigid-body form, or a load acts on a rotation coordinate.
+    /// have the rigid-body form, or a load acts on a rotation coordinate (also
+    /// a nodal moment, [`Mechanism::moments`]: the finite-element evaluation
+    /// then gives u0, M̄ee0).
     pub fn from_mechanism(mech: &Mechanism) -> Result<SpatialRigidTree, String> {
         let nn = mech.n_nodes();
         if (0..nn).any(|n| mech.node_kind(NodeId(n)) == NodeKind::Planar) {
             return Err("the spatial rigid-body reduction needs spatial nodes".into());
+        }
+        if !mech.moments().is_empty() {
+            // (their generalised forces 2 E(λ)ᵀM are not in `force()`)
+            return Err(
+                "a nodal moment on an Euler node is not modelled in the rigid-body reduction"
+                    .into(),
+            );
         }
         let topo = Topology::of(mech)?;
         let x0 = mech.initial_coords();
