@@ -1,7 +1,18 @@
-//! Static start of the spatial arm (issue 10, `[simulation] start =
-//! "static"`, the default): the arm starts at rest in static equilibrium
-//! under gravity with the actuators at u0(0) in every fidelity of the
-//! mechanism FMU. Claims:
+//! Static start of the spatial arm (issue 10, `[simulation] start`).
+//!
+//! Default `"static"`: at rest in static equilibrium under gravity with the
+//! actuated joints held at their nominal angles, in every fidelity. Claims:
+//! - δe(0) = 0 in every fidelity (nonlinear and perturbation exactly, the
+//!   AMI to round-off, also with the joints modal under Kp);
+//! - the perturbation's tip sag agrees with the nonlinear one to a few %;
+//! - under the nonlinear holding torques τ_s (the inputs that zero the held
+//!   joints' static residual rows, computed here from the engine's
+//!   residual) every acceleration is zero to round-off and the state stays
+//!   put for 0.1 s with the motion held; under u0(0) ≠ τ_s the joints start
+//!   accelerating;
+//! - the AMI with every mode starts where the perturbation does.
+//!
+//! `"static_free"`: the joints free under u0(0). Claims:
 //! - nonlinear: the accelerations at t = 0 are zero to round-off (against
 //!   those of the undeformed start) and, with the nominal motion held (it
 //!   starts at 1 s), the state stays put for 0.1 s;
@@ -34,6 +45,11 @@ fn scene(variant: &str, edit: &dyn Fn(String) -> String) -> Scene {
 /// The nominal motion held until 1 s (the line motions start at t0 = 1 s).
 fn held(s: String) -> String {
     s.replace("t_acc = 0.2", "t0 = 1.0\nt_acc = 0.2")
+}
+
+/// `[simulation] start = "static_free"`: the joints free under u0(t0).
+fn free(s: String) -> String {
+    s.replace("rho_inf = 0.9", "rho_inf = 0.9\nstart = \"static_free\"")
 }
 
 fn vr(m: &MechanismModel, name: &str) -> usize {
@@ -73,10 +89,35 @@ fn de(m: &MechanismModel, v: &[f64]) -> [f64; 3] {
     ["de[1]", "de[2]", "de[3]"].map(|n| v[vr(m, n)])
 }
 
+/// 100 steps of 1 ms from t = 0: the state stays within 1e-9 of the
+/// flexible deflection of the start `q_s` (DOFs 3.., the joints 0..3).
+fn stays_put_for_0_1_s(inst: &mut MechanismInstance, values: &mut [f64], q_s: &[f64], label: &str) {
+    for k in 0..100 {
+        inst.do_step(k as f64 * 1e-3, 1e-3, values, &mut NoLog)
+            .expect("step");
+    }
+    let (t, q, qd, _) = inst.core_state().expect("state");
+    let drift = q
+        .iter()
+        .zip(q_s)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    let deflection = max_abs(&q_s[3..]);
+    eprintln!(
+        "{label}: after {t} s held: max |q − q_s| = {drift:.3e} (flexible deflection {deflection:.3e}), max |q̇| = {:.3e}",
+        max_abs(qd)
+    );
+    assert!((t - 0.1).abs() < 1e-12);
+    assert!(
+        drift <= 1e-9 * deflection,
+        "{label}: drift {drift:e} of a deflection {deflection:e}"
+    );
+}
+
 #[test]
 fn nonlinear_static_start_has_zero_accelerations_and_stays_put_for_0_1_s_with_the_motion_held() {
     for variant in ["scene.toml", "stiff.toml"] {
-        let m = MechanismModel::from_scene(&scene(variant, &held)).expect("model");
+        let m = MechanismModel::from_scene(&scene(variant, &|s| free(held(s)))).expect("model");
         let und = MechanismModel::from_scene(&scene(variant, &|s| {
             held(s).replace("rho_inf = 0.9", "rho_inf = 0.9\nstart = \"undeformed\"")
         }))
@@ -96,31 +137,17 @@ fn nonlinear_static_start_has_zero_accelerations_and_stays_put_for_0_1_s_with_th
             a_s <= 1e-9 * a_undeformed,
             "{variant}: static start accelerations {a_s:e} vs undeformed {a_undeformed:e}"
         );
-        for k in 0..100 {
-            inst.do_step(k as f64 * 1e-3, 1e-3, &mut values, &mut NoLog)
-                .expect("step");
-        }
-        let (t, q, qd, _) = inst.core_state().expect("state");
-        let drift = q
-            .iter()
-            .zip(&q_s)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
-        let deflection = max_abs(&q_s[3..]);
-        eprintln!(
-            "{variant}: after {t} s held: max |q − q_s| = {drift:.3e} (flexible deflection {deflection:.3e}), max |q̇| = {:.3e}",
-            max_abs(qd)
-        );
-        assert!((t - 0.1).abs() < 1e-12);
-        assert!(
-            drift <= 1e-9 * deflection,
-            "{variant}: drift {drift:e} of a deflection {deflection:e}"
-        );
+        stays_put_for_0_1_s(&mut inst, &mut values, &q_s, variant);
     }
 }
 
 /// The nonlinear residual R(q, 0, 0, 0; u0(0)) (max |R_k|) of `variant` at q.
 fn residual(s: &Scene, q: &[f64], u0: &[f64]) -> f64 {
+    max_abs(&residual_vector(s, q, u0))
+}
+
+/// The nonlinear residual R(q, 0, 0, 0; u) of `variant` at q.
+fn residual_vector(s: &Scene, q: &[f64], u0: &[f64]) -> Vec<f64> {
     let ms = load(s, &Overrides::default()).expect("scene");
     let mech = &ms.mechanism;
     let mut ev = Evaluator::<f64>::new(mech);
@@ -141,7 +168,21 @@ fn residual(s: &Scene, q: &[f64], u0: &[f64]) -> f64 {
         &mut r,
     )
     .expect("residual");
-    max_abs(&r)
+    r
+}
+
+/// Every coordinate of the perturbation's tip deflection `tp` within 3 % of
+/// max |tn| of the nonlinear one `tn` [m].
+fn tip_within_3_percent(tn: &[f64; 3], tp: &[f64; 3], variant: &str) {
+    let size = max_abs(tn);
+    for k in 0..3 {
+        assert!(
+            (tn[k] - tp[k]).abs() <= 0.03 * size,
+            "{variant}: tip {k}: NL {} vs pert {}",
+            tn[k],
+            tp[k]
+        );
+    }
 }
 
 #[test]
@@ -149,7 +190,7 @@ fn perturbation_static_deflection_is_the_first_order_nonlinear_one() {
     for variant in ["scene.toml", "stiff.toml"] {
         let mut ratios = Vec::new();
         for g in [9.81, 4.905] {
-            let s = scene(variant, &|s| s.replace("-9.81]", &format!("-{g}]")));
+            let s = scene(variant, &|s| free(s).replace("-9.81]", &format!("-{g}]")));
             let m = MechanismModel::from_scene(&s).expect("model");
             let (nl, vn) = start(&m, 1.0, 0.0, 1e-3);
             let (pe, vp) = start(&m, 2.0, 0.0, 1e-3);
@@ -160,15 +201,9 @@ fn perturbation_static_deflection_is_the_first_order_nonlinear_one() {
             eprintln!(
                 "{variant}, g = {g}: tip deflection NL {tn:?}, pert {tp:?}, AMI-4 {ta:?} m; δe NL {dn:?}, pert {dp:?}, AMI-4 {da:?} rad"
             );
-            let size = max_abs(&tn);
-            assert!(size > 1e-7, "{variant}: a deflection under gravity");
+            assert!(max_abs(&tn) > 1e-7, "{variant}: a deflection under gravity");
+            tip_within_3_percent(&tn, &tp, variant);
             for k in 0..3 {
-                assert!(
-                    (tn[k] - tp[k]).abs() <= 0.03 * size,
-                    "{variant}: tip {k}: NL {} vs pert {}",
-                    tn[k],
-                    tp[k]
-                );
                 assert!(
                     (dn[k] - dp[k]).abs() <= 0.03 * max_abs(&dn) + 1e-15,
                     "{variant}: δe {k}: NL {} vs pert {}",
@@ -228,7 +263,7 @@ fn perturbation_static_deflection_is_the_first_order_nonlinear_one() {
 
 #[test]
 fn late_start_at_rest_is_the_static_start_and_undeformed_start_is_kept_on_request() {
-    let m = MechanismModel::from_scene(&scene("scene.toml", &|s| s)).expect("model");
+    let m = MechanismModel::from_scene(&scene("scene.toml", &free)).expect("model");
     // at rest from 1.0 s at B: the late start at 1.5 s is static there
     for fidelity in [1.0, 2.0] {
         let (inst, v) = start(&m, fidelity, 1.5, 1e-3);
@@ -260,7 +295,7 @@ fn static_start_with_kp_inside_the_plant_is_at_rest_in_every_fidelity() {
     // Kp = ω_b² = 144 N m/rad on every joint (the soft loop's P action
     // inside the plant): the springs towards e0(0) join the equilibrium of
     // every fidelity (the yaw joint is then no longer neutral)
-    let m = MechanismModel::from_scene(&scene("scene.toml", &held)).expect("model");
+    let m = MechanismModel::from_scene(&scene("scene.toml", &|s| free(held(s)))).expect("model");
     let start_kp = |fid: f64| {
         let mut values = m.start_values();
         values[vr(&m, "fidelity")] = fid;
@@ -316,7 +351,7 @@ fn ami_static_start_with_every_mode_is_the_perturbation_static_start() {
     // the closed loop's AMI set-up: Kp[i] = ω_b² M̄ee0,ii(0) inside the
     // plant (all DOFs modal), the displacement output (MDM), every mode:
     // the reduced static problem TᵀK0T z = Tᵀr is the full one
-    let m = MechanismModel::from_scene(&scene("scene.toml", &held)).expect("model");
+    let m = MechanismModel::from_scene(&scene("scene.toml", &|s| free(held(s)))).expect("model");
     let (probe, pv) = start(&m, 2.0, 0.0, 1e-3);
     drop(probe);
     let kp: Vec<f64> = (1..=3)
@@ -352,5 +387,171 @@ fn ami_static_start_with_every_mode_is_the_perturbation_static_start() {
             ta[k],
             tp[k]
         );
+    }
+}
+
+/// The actuated joints' DOFs (actuator order) of `s`.
+fn joint_dofs(s: &Scene) -> Vec<usize> {
+    use flexplant::perturbation::linearize::JointRole;
+    let ms = load(s, &Overrides::default()).expect("scene");
+    let nominal = NominalMotion::from_scene(&ms).expect("nominal");
+    let mut dofs = vec![0; 3];
+    for j in &nominal.joints {
+        if let JointRole::Actuated { actuator, dof } = j.role {
+            dofs[actuator] = dof;
+        }
+    }
+    dofs
+}
+
+/// The nonlinear static holding torques τ_s [N m] at the state q of `s` at
+/// rest: the inputs that zero the residual rows of the actuated joints
+/// (R is affine in u: the slope from unit probes).
+fn holding_torques(s: &Scene, q: &[f64]) -> Vec<f64> {
+    let res = |u: &[f64]| residual_vector(s, q, u);
+    let dofs = joint_dofs(s);
+    let r0 = res(&[0.0; 3]);
+    (0..3)
+        .map(|j| {
+            let mut e = [0.0; 3];
+            e[j] = 1.0;
+            let slope = res(&e)[dofs[j]] - r0[dofs[j]];
+            -r0[dofs[j]] / slope
+        })
+        .collect()
+}
+
+#[test]
+fn held_static_start_has_zero_joint_offsets_in_every_fidelity_and_the_perturbation_sag_is_first_order(
+) {
+    for variant in ["scene.toml", "stiff.toml"] {
+        let s = scene(variant, &|s| s);
+        let m = MechanismModel::from_scene(&s).expect("model");
+        let (nl, vn) = start(&m, 1.0, 0.0, 1e-3);
+        let (_, vp) = start(&m, 2.0, 0.0, 1e-3);
+        let (_, va) = start(&m, 3.0, 0.0, 1e-3);
+        let (tn, tp, ta) = (tip(&m, &vn), tip(&m, &vp), tip(&m, &va));
+        let (dn, dp, da) = (de(&m, &vn), de(&m, &vp), de(&m, &va));
+        eprintln!("{variant} held: tip NL {tn:?}, pert {tp:?}, AMI-4 {ta:?} m; δe NL {dn:?}, pert {dp:?}, AMI-4 {da:?} rad");
+        assert_eq!(dn, [0.0; 3], "{variant}: NL δe(0)");
+        assert_eq!(dp, [0.0; 3], "{variant}: pert δe(0)");
+        assert!(max_abs(&da) <= 1e-15, "{variant}: AMI-4 δe(0) {da:?}");
+        assert!(
+            max_abs(&tn) > 1e-5,
+            "{variant}: the links sag under gravity"
+        );
+        tip_within_3_percent(&tn, &tp, variant);
+        // the holding torques against the feedforward
+        let q = nl.core_state().expect("state").1.to_vec();
+        let tau = holding_torques(&s, &q);
+        let u0: Vec<f64> = (1..=3).map(|i| vn[vr(&m, &format!("u0[{i}]"))]).collect();
+        let d: Vec<f64> = tau.iter().zip(&u0).map(|(a, b)| a - b).collect();
+        eprintln!("{variant} held: τ_s {tau:?}, u0(0) {u0:?}, τ_s − u0(0) {d:?} N m");
+    }
+}
+
+#[test]
+fn held_static_start_under_the_holding_torques_is_at_rest_and_stays_put_for_0_1_s() {
+    for variant in ["scene.toml", "stiff.toml"] {
+        let s = scene(variant, &held);
+        let m = MechanismModel::from_scene(&s).expect("model");
+        let und = MechanismModel::from_scene(&scene(variant, &|s| {
+            held(s).replace("rho_inf = 0.9", "rho_inf = 0.9\nstart = \"undeformed\"")
+        }))
+        .expect("model");
+        let (iu, _) = start(&und, 1.0, 0.0, 1e-3);
+        let a_undeformed = max_abs(iu.core_state().expect("state").3);
+        // under u0(0): the unbalance u0 − τ_s accelerates the joints
+        let (probe, pv) = start(&m, 1.0, 0.0, 1e-3);
+        let (_, q_s, _, qdd_u0) = probe.core_state().expect("state");
+        let (q_s, qdd_u0) = (q_s.to_vec(), qdd_u0.to_vec());
+        let dofs = joint_dofs(&s);
+        let tau = holding_torques(&s, &q_s);
+        let u0: Vec<f64> = (1..=3).map(|i| pv[vr(&m, &format!("u0[{i}]"))]).collect();
+        let a_joint = dofs.iter().map(|&k| qdd_u0[k].abs()).fold(0.0, f64::max);
+        let a_elastic = (0..q_s.len())
+            .filter(|k| !dofs.contains(k))
+            .map(|k| qdd_u0[k].abs())
+            .fold(0.0, f64::max);
+        eprintln!("{variant} held, u = u0(0): max |ë| {a_joint:.4e} rad/s², max elastic |q̈| {a_elastic:.4e}");
+        // under τ_s: at rest
+        let mut values = m.start_values();
+        values[vr(&m, "fidelity")] = 1.0;
+        values[vr(&m, "maxStep")] = 1e-3;
+        for i in 0..3 {
+            values[vr(&m, &format!("du[{}]", i + 1))] = tau[i] - u0[i];
+        }
+        let mut inst = m.new_instance();
+        inst.set_experiment(0.0, Some(0.2));
+        inst.initialize(0.0, &mut values).expect("initialize");
+        let (_, q1, qd1, qdd1) = inst.core_state().expect("state");
+        assert_eq!(q1, &q_s[..], "{variant}: the same static state");
+        assert_eq!(max_abs(qd1), 0.0);
+        let a_s = max_abs(qdd1);
+        eprintln!(
+            "{variant} held, u = τ_s: max |q̈(0)| {a_s:.3e} (undeformed start {a_undeformed:.3e})"
+        );
+        assert!(
+            a_s <= 1e-9 * a_undeformed,
+            "{variant}: accelerations under τ_s {a_s:e}"
+        );
+        assert!(a_joint > 1e3 * a_s, "{variant}: u0(0) is not τ_s");
+        stays_put_for_0_1_s(
+            &mut inst,
+            &mut values,
+            &q_s,
+            &format!("{variant} held, u = τ_s"),
+        );
+    }
+}
+
+#[test]
+fn ami_held_static_start_with_every_mode_is_the_perturbation_held_start() {
+    // without Kp the joints are physical DOFs of the AMI (z_k = 0), with
+    // Kp = ω_b² M̄ee0,ii(0) inside the plant (the closed loop's set-up) they
+    // are modal ((T z)_k = 0)
+    for variant in ["scene.toml", "stiff.toml"] {
+        let m = MechanismModel::from_scene(&scene(variant, &held)).expect("model");
+        let (probe, pv) = start(&m, 2.0, 0.0, 1e-3);
+        drop(probe);
+        let wb2 = if variant == "scene.toml" {
+            144.0
+        } else {
+            3600.0
+        };
+        let kp: Vec<f64> = (1..=3)
+            .map(|i| wb2 * pv[vr(&m, &format!("Mee[{i},{i}]"))])
+            .collect();
+        for with_kp in [false, true] {
+            let go = |fid: f64, modes: f64| {
+                let mut values = m.start_values();
+                values[vr(&m, "fidelity")] = fid;
+                values[vr(&m, "modes")] = modes;
+                values[vr(&m, "modeCorrection")] = 1.0;
+                if with_kp {
+                    for (i, k) in kp.iter().enumerate() {
+                        values[vr(&m, &format!("Kp[{}]", i + 1))] = *k;
+                    }
+                }
+                let mut inst = m.new_instance();
+                inst.set_experiment(0.0, Some(0.2));
+                inst.initialize(0.0, &mut values).expect("initialize");
+                (de(&m, &values), tip(&m, &values))
+            };
+            let n = m.max_modes() as f64 - if with_kp { 0.0 } else { 3.0 };
+            let (dp, tp) = go(2.0, 4.0);
+            let (da, ta) = go(3.0, n);
+            eprintln!("{variant} held, Kp {with_kp}: δe pert {dp:?}, AMI-all ({n}) MDM {da:?} rad; tip pert {tp:?}, AMI {ta:?} m");
+            assert_eq!(dp, [0.0; 3]);
+            assert!(max_abs(&da) <= 1e-15, "{variant}: AMI δe(0) {da:?}");
+            for k in 0..3 {
+                assert!(
+                    (ta[k] - tp[k]).abs() <= 1e-6 * max_abs(&tp),
+                    "{variant}, Kp {with_kp}: tip {k}: {} vs {}",
+                    ta[k],
+                    tp[k]
+                );
+            }
+        }
     }
 }

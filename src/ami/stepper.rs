@@ -213,7 +213,9 @@ impl AmiIntegrator {
     /// Start at rest in the static equilibrium at `t0`
     /// ([`crate::perturbation::statics`]): δq0 = T z0 with the Galerkin
     /// static problem (TᵀK0T)(t0) z0 = Tᵀ r(t0) for the input u = 0 (its
-    /// neutral coordinates held at 0), δq̇0 = T ż0 + Ṫ z0 = 0 in the M0 norm,
+    /// neutral coordinates held at 0) with the full DOFs k with `hold[k]`
+    /// (length n) held, (T z0)_k = 0 (in the null space of these
+    /// constraints; [`crate::engine::statics::constrained_static`]), δq̇0 = T ż0 + Ṫ z0 = 0 in the M0 norm,
     /// (TᵀM0T) ż0 = −TᵀM0Ṫ z0, then the consistent z̈0 for the held input
     /// `u`. At rest the physical δq, not z, is static: the reduced K̂ also
     /// holds TᵀC0Ṫ + TᵀM0T̈, which do not vanish at t0 when K0 depends on
@@ -223,7 +225,7 @@ impl AmiIntegrator {
     /// basis rates of K̂ are finite differences on the grid, not zero there).
     /// With every mode this is exactly the full model's static start. Allocates
     /// (set-up only).
-    pub fn initialize_static(&mut self, t0: f64, u: &[f64]) -> Result<(), String> {
+    pub fn initialize_static(&mut self, t0: f64, u: &[f64], hold: &[bool]) -> Result<(), String> {
         self.read_inputs(u)?;
         self.stepper.reset_cache();
         let (n, r) = (self.model.n, self.model.r);
@@ -263,7 +265,12 @@ impl AmiIntegrator {
             out
         };
         let kr = project(&self.km, &self.tb, &self.tb);
-        let z = crate::engine::statics::linear_static(&kr, r, &f)
+        // the held DOFs k: (T z)_k = 0
+        let mut c = Vec::new();
+        for (k, _) in hold.iter().enumerate().filter(|(_, &h)| h) {
+            c.extend_from_slice(&self.tb[k * r..(k + 1) * r]);
+        }
+        let z = crate::engine::statics::constrained_static(&kr, r, &f, &c)
             .map_err(|e| format!("AMI static start at t = {t0} s: {e}"))?;
         let mr = project(&self.mm, &self.tb, &self.tb);
         let mtd = project(&self.mm, &self.tbd, &self.tb);

@@ -671,10 +671,14 @@ pub struct Simulation {
 /// undeformed nominal configuration.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum Start {
-    /// Static equilibrium under the loads with the actuators at u0(t0)
-    /// (default).
+    /// `"static"` (default): static equilibrium under the loads with every
+    /// actuated joint held at its nominal angle e0(t0) (δe = 0).
     #[default]
     Static,
+    /// `"static_free"`: static equilibrium under the loads with the
+    /// actuated joints free, driven by u0(t0) (and the plant's Kp springs
+    /// towards e0(t0)).
+    StaticFree,
     /// The undeformed nominal configuration q0(t0) at rest.
     Undeformed,
 }
@@ -1801,12 +1805,15 @@ pub fn load(scene: &Scene, overrides: &Overrides) -> Result<MechanismScene, Scen
             None => Start::Static,
             Some(s) => match s.get_ref().as_str() {
                 "static" => Start::Static,
+                "static_free" => Start::StaticFree,
                 "undeformed" => Start::Undeformed,
                 other => {
                     return Err(ctx.err(
                         s.span(),
                         "simulation.start",
-                        format!("`{other}` (expected \"static\" or \"undeformed\")"),
+                        format!(
+                            "`{other}` (expected \"static\", \"static_free\" or \"undeformed\")"
+                        ),
                     ))
                 }
             },

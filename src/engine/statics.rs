@@ -2,8 +2,8 @@
 //! K = ∂R/∂q, stepping the constant loads (and gravity) from 0 to 1 in equal
 //! increments (halving an increment whose Newton solve fails)
 //! ([`solve_static`]); the static start of a plant from a given
-//! configuration with DOF springs and neutral DOFs held
-//! ([`nonlinear_static`], [`linear_static`]; contract in
+//! configuration with DOF springs, held DOFs and neutral DOFs held
+//! ([`nonlinear_static`], [`linear_static`], [`constrained_static`]; contract in
 //! [`crate::perturbation::statics`]).
 
 // Dense numerics index several arrays by the same loop variable.
@@ -184,31 +184,95 @@ pub fn solve_held(k: &[f64], n: usize, held: &[bool], f: &mut [f64]) -> Result<(
     }
 }
 
-/// The linear static deflection: K δq = f with the neutral DOFs of K held
-/// (δq_k = 0). Returns δq. Error: singular K.
-pub fn linear_static(k: &[f64], n: usize, f: &[f64]) -> Result<Vec<f64>, String> {
-    let held = neutral_dofs(k, n);
+/// The linear static deflection: K δq = f with the neutral DOFs of K and
+/// the DOFs `hold` (length n) held (δq_k = 0, their equations dropped).
+/// Returns δq. Error: singular K.
+pub fn linear_static(k: &[f64], n: usize, f: &[f64], hold: &[bool]) -> Result<Vec<f64>, String> {
+    let mut held = neutral_dofs(k, n);
+    for (h, &x) in held.iter_mut().zip(hold) {
+        *h |= x;
+    }
     let mut x = f.to_vec();
     solve_held(k, n, &held, &mut x)?;
     Ok(x)
 }
 
+/// The constrained linear static problem of the r×r stiffness `k`: K z + Cᵀλ
+/// = f, C z = 0 with the m×r constraint rows `c` (row-major; λ the
+/// reactions), the neutral coordinates of K held at z = 0 (their entries of
+/// C dropped, and a constraint left without entries with them; each row
+/// scaled to max |K|). Returns z.
+/// Error: singular (e.g. dependent constraints).
+pub fn constrained_static(k: &[f64], r: usize, f: &[f64], c: &[f64]) -> Result<Vec<f64>, String> {
+    let neutral = neutral_dofs(k, r);
+    // each constraint scaled to max |K| (z does not change, λ does): the
+    // multipliers' pivots −C K⁻¹ Cᵀ are then of the size of K, not 1/K
+    let kscale = k.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let rows: Vec<Vec<f64>> = c
+        .chunks(r)
+        .filter_map(|row| {
+            let scale = row.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let kept: Vec<f64> = row
+                .iter()
+                .zip(&neutral)
+                .map(|(&v, &h)| if h { 0.0 } else { v })
+                .collect();
+            let left = kept.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            (left > NEUTRAL_RATIO * scale).then(|| kept.iter().map(|v| v * kscale / left).collect())
+        })
+        .collect();
+    let na = r + rows.len();
+    let mut a = vec![0.0; na * na];
+    for i in 0..r {
+        a[i * na..i * na + r].copy_from_slice(&k[i * r..(i + 1) * r]);
+    }
+    for (l, row) in rows.iter().enumerate() {
+        for j in 0..r {
+            a[(r + l) * na + j] = row[j];
+            a[j * na + r + l] = row[j];
+        }
+    }
+    let mut held = neutral;
+    held.resize(na, false);
+    let mut x = f.to_vec();
+    x.resize(na, 0.0);
+    solve_held(&a, na, &held, &mut x)?;
+    x.truncate(r);
+    Ok(x)
+}
+
+/// The DOF restraints of [`nonlinear_static`] (each slice of length n).
+#[derive(Clone, Copy, Debug)]
+pub struct Restraints<'a> {
+    /// Spring rates k_i [N m/rad or N/m] of the springs k_i (q_i − r_i).
+    pub spring_k: &'a [f64],
+    /// Spring references r_i [rad or m].
+    pub spring_ref: &'a [f64],
+    /// DOFs held at their start values.
+    pub hold: &'a [bool],
+}
+
 /// The nonlinear static equilibrium at t [s] with actuator inputs `u`
-/// [N m] and DOF springs k_i (q_i − r_i) (`spring_k` [N m/rad or N/m],
-/// `spring_ref`): Newton on R(q, 0, 0, t; u) + k (q − r) = 0 from `q`
-/// (in/out), the kinematics started from the nodal coordinates `x_seed`;
-/// the neutral DOFs of the tangent at the start are held at their start
-/// values. Converged when max |Δq_k| / (1 + |q_k|) ≤ 1e-14, or accepted at
-/// the round-off floor (≤ 1e-10 after 30 iterations). Returns the iterations.
+/// [N m] and DOF springs k_i (q_i − r_i) ([`Restraints`]): Newton on
+/// R(q, 0, 0, t; u) + k (q − r) = 0 from `q` (in/out), the kinematics
+/// started from the nodal coordinates `x_seed`; the DOFs `hold` and the
+/// neutral DOFs of the tangent at the start are held at their start values
+/// (their equations dropped). Converged when max |Δq_k| / (1 + |q_k|) ≤
+/// 1e-14, or accepted at the round-off floor (≤ 1e-10 after 30 iterations).
+/// Returns the iterations.
 pub fn nonlinear_static(
     mech: &Mechanism,
     t: f64,
     u: &[f64],
-    spring_k: &[f64],
-    spring_ref: &[f64],
+    restraints: Restraints<'_>,
     q: &mut [f64],
     x_seed: &[f64],
 ) -> Result<usize, String> {
+    let Restraints {
+        spring_k,
+        spring_ref,
+        hold,
+    } = restraints;
     let n = mech.n_dofs();
     let mut ev = Evaluator::<f64>::new(mech);
     let mut tw = TangentWork::new(mech);
@@ -242,7 +306,13 @@ pub fn nonlinear_static(
             r[i] = -(r[i] + spring_k[i] * (q[i] - spring_ref[i]));
             tan.k[i * n + i] += spring_k[i];
         }
-        let h = held.get_or_insert_with(|| neutral_dofs(&tan.k, n));
+        let h = held.get_or_insert_with(|| {
+            let mut h = neutral_dofs(&tan.k, n);
+            for (h, &x) in h.iter_mut().zip(hold) {
+                *h |= x;
+            }
+            h
+        });
         solve_held(&tan.k, n, h, &mut r).map_err(|e| format!("static start at t = {t} s: {e}"))?;
         let mut err = 0.0f64;
         for i in 0..n {

@@ -562,12 +562,14 @@ impl AmiCore {
 
     /// Start at t0 with the held inputs: at rest from δq = 0, or, where the
     /// static start applies ([`super::statics`]), from the static
-    /// equilibrium of the reduced model
+    /// equilibrium of the reduced model (the actuated joints held for
+    /// `start = "static"`)
     /// ([`AmiIntegrator::initialize_static`]; δq its reconstruction).
     pub fn reset(&mut self, t0: f64) -> Result<(), String> {
         let p = &self.pert;
         if super::statics::applies(p.lin.start, &p.lin.mech, &p.lin.nominal, t0) {
-            self.integ.initialize_static(t0, &self.u)?;
+            let hold = super::statics::held_joints(p.lin.start, &p.lin.nominal, p.tab.n);
+            self.integ.initialize_static(t0, &self.u, &hold)?;
         } else {
             self.integ.initialize(t0, &self.u)?;
         }

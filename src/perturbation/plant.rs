@@ -1908,8 +1908,9 @@ fn sample_nonlinear(p: &Perturbation, nl: &mut Nonlinear, u0: &[f64], out: &mut 
 
 /// The nonlinear fidelity's start q at t0 (at rest): the nominal q0(t0),
 /// or, where the static start applies ([`super::statics`]), the static
-/// equilibrium from it with u = u0(t0) (exact rigid inverse dynamics) and
-/// the Kp springs (gains `kp` per actuator [N m/rad]) towards e0(t0).
+/// equilibrium from it: the actuated joints held at e0(t0) (`"static"`), or
+/// free with u = u0(t0) (exact rigid inverse dynamics) and the Kp springs
+/// (gains `kp` per actuator [N m/rad]) towards e0(t0) (`"static_free"`).
 /// Allocates (set-up only).
 fn nonlinear_start(
     p: &Perturbation,
@@ -1930,12 +1931,16 @@ fn nonlinear_start(
             }
         }
         let reference = q.clone();
+        let hold = super::statics::held_joints(p.lin.start, &p.lin.nominal, n);
         crate::engine::statics::nonlinear_static(
             &p.lin.mech,
             t0,
             &u0,
-            &k,
-            &reference,
+            crate::engine::statics::Restraints {
+                spring_k: &k,
+                spring_ref: &reference,
+                hold: &hold,
+            },
             &mut q,
             p.lin.start_coords(),
         )?;
@@ -1948,10 +1953,14 @@ fn start_note(p: &Perturbation, t0: f64) -> String {
     use crate::engine::scene::Start;
     let l = &p.lin;
     if super::statics::applies(l.start, &l.mech, &l.nominal, t0) {
-        format!(
-            "start at t0 = {t0} s: at rest in static equilibrium under the loads with u = u0(t0)"
-        )
-    } else if l.start == Start::Static && l.mech.has_loads() {
+        if l.start == Start::Static {
+            format!("start at t0 = {t0} s: at rest in static equilibrium under the loads with the actuated joints held at e0(t0) (driven by u0(t) + du from t0)")
+        } else {
+            format!(
+                "start at t0 = {t0} s: at rest in static equilibrium under the loads with the joints free under u = u0(t0)"
+            )
+        }
+    } else if l.start != Start::Undeformed && l.mech.has_loads() {
         format!("start at t0 = {t0} s: the nominal motion is not at rest, so the start is the undeformed nominal state (not the static equilibrium)")
     } else {
         format!("start at t0 = {t0} s: the undeformed nominal state")

@@ -322,7 +322,8 @@ impl Perturbation {
     /// The static deflection at t0 if the static start applies there
     /// ([`super::statics`]): K(t0) δq_s = σεm0(t0) (if `internalExcitation`)
     /// with this variant's stiffness, K = Kεε + N0·[dynamic] +
-    /// G0·[geometric] + diag(Kp), δu = σ_in = 0, the neutral DOFs held at 0;
+    /// G0·[geometric] + diag(Kp), δu = σ_in = 0, the neutral DOFs and (for
+    /// `start = "static"`) the actuated joint DOFs held at 0;
     /// None if it does not apply. Allocates (set-up only).
     pub fn static_deflection(&mut self, t0: f64) -> Result<Option<Vec<f64>>, PerturbationError> {
         if !super::statics::applies(self.lin.start, &self.lin.mech, &self.lin.nominal, t0) {
@@ -335,7 +336,8 @@ impl Perturbation {
         for (f, i) in d.f.iter_mut().zip(&input) {
             *f -= i;
         }
-        crate::engine::statics::linear_static(&d.k, n, &d.f)
+        let hold = super::statics::held_joints(self.lin.start, &self.lin.nominal, n);
+        crate::engine::statics::linear_static(&d.k, n, &d.f, &hold)
             .map(Some)
             .map_err(|e| PerturbationError(format!("static start at t = {t0} s: {e}")))
     }
