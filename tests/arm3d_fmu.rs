@@ -4,8 +4,9 @@
 //! into a fresh instance continues bit for bit like the original, also with
 //! a du input applied after the restore; a late start (FMU start time t0 >
 //! 0) works mid-motion (t0 = 0.5 s: the undeformed nominal state) and at
-//! rest at B (t0 = 1.5 s: the static equilibrium, which stays put with
-//! du = 0). Short experiments (≤ 0.4 s of motion) keep it fast.
+//! rest at B (t0 = 1.5 s: the static equilibrium, with the joints held at
+//! e0 by default, δe = 0, and with `start = "static_free"` one which stays
+//! put with du = 0). Short experiments (≤ 0.4 s of motion) keep it fast.
 
 mod fmi_support;
 use fmi_support::*;
@@ -19,6 +20,17 @@ fn arm() -> &'static Unzipped {
     U.get_or_init(|| {
         let scene = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/arm3d/scene.toml");
         Unzipped::of_scene(&scratch("arm3d").join("soft"), &scene)
+    })
+}
+
+/// The soft arm with `[simulation] start = "static_free"`.
+fn arm_free() -> &'static Unzipped {
+    static U: OnceLock<Unzipped> = OnceLock::new();
+    U.get_or_init(|| {
+        let scene = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/arm3d/scene.toml");
+        Unzipped::of_scene_edited(&scratch("arm3d").join("soft_free"), &scene, &|t| {
+            t.replace("rho_inf = 0.9", "rho_inf = 0.9\nstart = \"static_free\"")
+        })
     })
 }
 
@@ -72,8 +84,7 @@ fn first_output() -> usize {
 }
 
 /// An instance started at `t0` with the experiment [t0, t0 + 0.1].
-fn started_at(fid: c_int, t0: f64) -> Fmu<'static> {
-    let u = arm();
+fn started_at(u: &'static Unzipped, fid: c_int, t0: f64) -> Fmu<'static> {
     let f = Fmu::new(u, false);
     let a = api();
     unsafe {
@@ -92,7 +103,7 @@ fn arm_late_start_works_mid_motion_and_at_rest_in_every_fidelity() {
         // mid-motion: the undeformed nominal state (no static start)
         // (the AMI's MAM output is the static correction of the excitation
         // with the joints locked there)
-        let f = started_at(fid, 0.5);
+        let f = started_at(arm(), fid, 0.5);
         if fid != 3 {
             assert_eq!(f.real("tip.dz"), 0.0, "fidelity {fid}");
         }
@@ -100,8 +111,14 @@ fn arm_late_start_works_mid_motion_and_at_rest_in_every_fidelity() {
             assert_eq!(f.step(0.5 + k as f64 * H, H), OK, "{}", f.last());
         }
         assert!(f.real("tip.dx").abs() > 1e-6, "it vibrates");
-        // at rest at B: the static sag, and it stays put
-        let f = started_at(fid, 1.5);
+        // at rest at B, joints held: the static sag with δe = 0
+        let f = started_at(arm(), fid, 1.5);
+        let (dz0, de0) = (f.real("tip.dz"), f.real("de[2]"));
+        eprintln!("fidelity {fid} at B, joints held: tip.dz {dz0:.6e} m, de[2] {de0:.3e} rad");
+        assert!(dz0 < -1e-5, "fidelity {fid}: static sag {dz0}");
+        assert!(de0.abs() <= 1e-15, "fidelity {fid}: δe(t0) {de0}");
+        // at rest at B, joints free: the static sag, and it stays put
+        let f = started_at(arm_free(), fid, 1.5);
         let (dz0, de0) = (f.real("tip.dz"), f.real("de[2]"));
         assert!(dz0 < -1e-5, "fidelity {fid}: static sag {dz0}");
         for k in 0..50 {

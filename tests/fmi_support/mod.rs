@@ -293,13 +293,23 @@ impl Unzipped {
 
     /// The scene at `scene` (e.g. an example) with its resource files.
     pub fn of_scene(dir: &std::path::Path, scene: &std::path::Path) -> Unzipped {
+        Unzipped::of_scene_edited(dir, scene, &|t| t)
+    }
+
+    /// The scene at `scene` with its text edited by `edit`, with its
+    /// resource files.
+    pub fn of_scene_edited(
+        dir: &std::path::Path,
+        scene: &std::path::Path,
+        edit: &dyn Fn(String) -> String,
+    ) -> Unzipped {
         let sc = flexplant::scene::Scene::load(scene).unwrap();
         let files: Vec<(String, PathBuf)> = flexplant::scene::resource_files(&sc)
             .unwrap()
             .into_iter()
             .map(|f| (f.clone(), sc.resolve(&f)))
             .collect();
-        Unzipped::write(dir, &sc.text, &files)
+        Unzipped::write(dir, &edit(sc.text.clone()), &files)
     }
 
     /// Value reference of `name`.
