@@ -199,46 +199,61 @@ pub fn linear_static(k: &[f64], n: usize, f: &[f64], hold: &[bool]) -> Result<Ve
 
 /// The constrained linear static problem of the r×r stiffness `k`: K z + Cᵀλ
 /// = f, C z = 0 with the m×r constraint rows `c` (row-major; λ the
-/// reactions), the neutral coordinates of K held at z = 0 (their entries of
-/// C dropped, and a constraint left without entries with them; each row
-/// scaled to max |K|). Returns z.
-/// Error: singular (e.g. dependent constraints).
+/// reactions), the neutral coordinates of K held at z = 0 too. Solved in
+/// the null space N of the constraints (the eigenvectors of CᵀC with
+/// eigenvalue ≤ 1e-12 · its largest, so dependent or more constraints than
+/// coordinates are allowed): z = N y, NᵀKN y = Nᵀf (z = 0 if N is empty).
+/// Returns z. Error: singular NᵀKN.
 pub fn constrained_static(k: &[f64], r: usize, f: &[f64], c: &[f64]) -> Result<Vec<f64>, String> {
+    use nalgebra::{DMatrix, DVector, SymmetricEigen};
     let neutral = neutral_dofs(k, r);
-    // each constraint scaled to max |K| (z does not change, λ does): the
-    // multipliers' pivots −C K⁻¹ Cᵀ are then of the size of K, not 1/K
-    let kscale = k.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    let rows: Vec<Vec<f64>> = c
-        .chunks(r)
-        .filter_map(|row| {
-            let scale = row.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            let kept: Vec<f64> = row
-                .iter()
-                .zip(&neutral)
-                .map(|(&v, &h)| if h { 0.0 } else { v })
-                .collect();
-            let left = kept.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            (left > NEUTRAL_RATIO * scale).then(|| kept.iter().map(|v| v * kscale / left).collect())
-        })
-        .collect();
-    let na = r + rows.len();
-    let mut a = vec![0.0; na * na];
-    for i in 0..r {
-        a[i * na..i * na + r].copy_from_slice(&k[i * r..(i + 1) * r]);
+    let mut rows: Vec<f64> = c.to_vec();
+    for (i, _) in neutral.iter().enumerate().filter(|(_, &h)| h) {
+        let mut e = vec![0.0; r];
+        e[i] = 1.0;
+        rows.extend_from_slice(&e);
     }
-    for (l, row) in rows.iter().enumerate() {
-        for j in 0..r {
-            a[(r + l) * na + j] = row[j];
-            a[j * na + r + l] = row[j];
+    let m = rows.len() / r;
+    let cm = DMatrix::from_row_slice(m, r, &rows);
+    // each row normalised (the tolerance is relative)
+    let mut ctc = DMatrix::<f64>::zeros(r, r);
+    for l in 0..m {
+        let row = cm.row(l);
+        let norm = row.norm();
+        if norm > 0.0 {
+            let v = row.transpose() / norm;
+            ctc += &v * v.transpose();
         }
     }
-    let mut held = neutral;
-    held.resize(na, false);
-    let mut x = f.to_vec();
-    x.resize(na, 0.0);
-    solve_held(&a, na, &held, &mut x)?;
-    x.truncate(r);
-    Ok(x)
+    let eig = SymmetricEigen::new(ctc);
+    let top = eig.eigenvalues.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    let null: Vec<usize> = (0..r)
+        .filter(|&i| eig.eigenvalues[i].abs() <= 1e-12 * top.max(f64::MIN_POSITIVE) || m == 0)
+        .collect();
+    if null.is_empty() {
+        return Ok(vec![0.0; r]);
+    }
+    let nb = DMatrix::from_fn(r, null.len(), |a, j| {
+        if m == 0 {
+            if a == null[j] {
+                1.0
+            } else {
+                0.0
+            }
+        } else {
+            eig.eigenvectors[(a, null[j])]
+        }
+    });
+    let km = DMatrix::from_row_slice(r, r, k);
+    let kr = nb.transpose() * &km * &nb;
+    let fr = nb.transpose() * DVector::from_column_slice(f);
+    let nn = null.len();
+    let mut x: Vec<f64> = fr.iter().copied().collect();
+    let held = vec![false; nn];
+    let kr_rows: Vec<f64> = (0..nn * nn).map(|q| kr[(q / nn, q % nn)]).collect();
+    solve_held(&kr_rows, nn, &held, &mut x)?;
+    let z = nb * DVector::from_vec(x);
+    Ok(z.iter().copied().collect())
 }
 
 /// The DOF restraints of [`nonlinear_static`] (each slice of length n).
@@ -335,5 +350,34 @@ pub fn nonlinear_static(
         Err(format!(
             "static start at t = {t} s: no convergence in 30 Newton iterations (last relative correction {last:e})"
         ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn constrained_static_is_the_energy_minimum_on_the_constraint_and_zero_when_over_constrained() {
+        // K = diag(2, 3, 4), f = (1, 1, 1), z0 = z1: 5 a = 2, 4 z2 = 1
+        let k = [2.0, 0.0, 0.0, 0.0, 3.0, 0.0, 0.0, 0.0, 4.0];
+        let z = constrained_static(&k, 3, &[1.0, 1.0, 1.0], &[1.0, -1.0, 0.0]).unwrap();
+        for (a, b) in z.iter().zip([0.4, 0.4, 0.25]) {
+            assert!((a - b).abs() < 1e-14, "{z:?}");
+        }
+        // a dependent copy of the constraint changes nothing
+        let c2 = [1.0, -1.0, 0.0, -2.0, 2.0, 0.0];
+        let z2 = constrained_static(&k, 3, &[1.0, 1.0, 1.0], &c2).unwrap();
+        assert!(z.iter().zip(&z2).all(|(a, b)| (a - b).abs() < 1e-14));
+        // no constraint: K z = f
+        let z3 = constrained_static(&k, 3, &[1.0, 1.0, 1.0], &[]).unwrap();
+        assert!((z3[1] - 1.0 / 3.0).abs() < 1e-15 && (z3[2] - 0.25).abs() < 1e-15);
+        // three independent constraints on three coordinates, and four: z = 0
+        let c4 = [1.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0];
+        assert_eq!(
+            constrained_static(&k, 3, &[1.0; 3], &c4[..9]).unwrap(),
+            [0.0; 3]
+        );
+        assert_eq!(constrained_static(&k, 3, &[1.0; 3], &c4).unwrap(), [0.0; 3]);
     }
 }
