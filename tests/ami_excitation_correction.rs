@@ -105,7 +105,7 @@ fn excitation_correction_gives_the_exact_static_response_to_the_known_load_at_a_
     let track = tab.analyse().unwrap();
     let out = [Correction::Displacement, Correction::Excitation].map(|corr| {
         let mut ami = AmiIntegrator::new(tab.clone(), &track, config(1, corr, false)).unwrap();
-        ami.initialize_static(0.0, &[0.0]).unwrap();
+        ami.initialize_static(0.0, &[0.0], &[false; N]).unwrap();
         let mut dq = vec![0.0; N];
         ami.delta_q(&mut dq).unwrap();
         dq

@@ -60,6 +60,7 @@ impl Candidate {
                     Correction::Displacement => "MDM",
                     Correction::Excitation => "excitation",
                     Correction::Acceleration => "MAM",
+                    Correction::Excitation => "excitation",
                 }
             ),
             (Fidelity::Perturbation, _) => "perturbation".into(),
