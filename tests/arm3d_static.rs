@@ -527,7 +527,7 @@ fn ami_held_static_start_with_every_mode_is_the_perturbation_held_start() {
                 let mut values = m.start_values();
                 values[vr(&m, "fidelity")] = fid;
                 values[vr(&m, "modes")] = modes;
-                values[vr(&m, "modeCorrection")] = std::env::var("MC").map(|v| v.parse().unwrap()).unwrap_or(1.0);
+                values[vr(&m, "modeCorrection")] = 1.0;
                 if with_kp {
                     for (i, k) in kp.iter().enumerate() {
                         values[vr(&m, &format!("Kp[{}]", i + 1))] = *k;
