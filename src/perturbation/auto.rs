@@ -60,7 +60,6 @@ impl Candidate {
                     Correction::Displacement => "MDM",
                     Correction::Excitation => "excitation",
                     Correction::Acceleration => "MAM",
-                    Correction::Excitation => "excitation",
                 }
             ),
             (Fidelity::Perturbation, _) => "perturbation".into(),
