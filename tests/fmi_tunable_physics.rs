@@ -7,7 +7,9 @@
 mod fmi_support;
 use fmi_support::*;
 
-fn two_link() -> Unzipped {
+/// The two-link FMU unzipped into its own directory `dir` (one per test:
+/// the tests run in parallel and must not rewrite each other's files).
+fn two_link(dir: &str) -> Unzipped {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("examples/two_link_planar/scene.toml");
     let text = std::fs::read_to_string(path)
@@ -18,12 +20,12 @@ fn two_link() -> Unzipped {
             "parameters = [{ name = \"masses.tip.m\", max = 5.0 }, \"links.*.EI\"]",
         );
     assert!(text.contains("max = 5.0"));
-    Unzipped::write(&scratch("tunable").join("two_link"), &text, &[])
+    Unzipped::write(&scratch("tunable").join(dir), &text, &[])
 }
 
 #[test]
 fn a_physical_parameter_is_fixed_bounded_and_positive_where_a_stiffness() {
-    let u = two_link();
+    let u = two_link("fixed_bounded");
     let f = Fmu::new(&u, false);
     assert_eq!(f.set("masses.tip.m", 6.0), ERROR);
     assert!(
@@ -61,7 +63,7 @@ fn a_physical_parameter_is_fixed_bounded_and_positive_where_a_stiffness() {
 
 #[test]
 fn a_state_carries_its_physics_into_an_instance_with_other_values() {
-    let u = two_link();
+    let u = two_link("state_carries");
     let a = Fmu::started(
         &u,
         false,
