@@ -1,9 +1,13 @@
 """The AMI's excitation-only static correction (`modeCorrection = 3
 excitation`, the FMU default) on the spatial arm's sampled closed loop
-(issue 10), 1.2 s of motion, Kp inside the plant in every fidelity (so that
-every run starts from the same Kp-held static equilibrium and sees the same
-law; the external P action of a nonlinear run without Kp starts from the
-joints-free equilibrium, 0.6 mrad away).
+(issue 10), 1.2 s of motion, Kp inside the plant in every fidelity and the
+scenes' `[simulation] start = "static_free"`, so that every run starts from
+the same Kp-held static equilibrium and sees the same law. (With the default
+start, joints held at e0, the excitation correction's static response to
+σ0 also moves the modal joints, so the AMI does not start at δe = 0: a known
+defect of the correction with modal joints, see README under the arm's
+closed-loop table; these claims are about the correction from a common
+start.)
 
 Claims: MAM (static correction of every load, δu included) diverges in the
 sampled loop while the excitation correction (σ0 only, δu through the
@@ -23,15 +27,26 @@ SCENES = {"soft": EXAMPLE / "scene.toml", "stiff": EXAMPLE / "stiff.toml"}
 T_END = 1.2
 
 
+def free_start(scene, d):
+    """The scene's text with `start = "static_free"` in `d` (same file name)."""
+    text = scene.read_text()
+    assert "\n[simulation]\n" in text and "start =" not in text
+    path = d / scene.name
+    path.write_text(text.replace("\n[simulation]\n", '\n[simulation]\nstart = "static_free"\n', 1))
+    return path
+
+
 @pytest.fixture(scope="module")
-def runs(fmu_factory):
+def runs(fmu_factory, tmp_path_factory):
     """runs(variant, fidelity, modes=None, correction="exc") -> 1.2 s closed loop, Kp in the plant."""
     cache = {}
+    d = tmp_path_factory.mktemp("arm3d_free_start")
+    scenes = {v: free_start(p, d) for v, p in SCENES.items()}
 
     def get(variant, fidelity, modes=None, correction="exc"):
         key = (variant, fidelity, modes, correction)
         if key not in cache:
-            fmu = str(fmu_factory(SCENES[variant]))
+            fmu = str(fmu_factory(scenes[variant]))
             cache[key] = closed_loop.run(fmu, variant, fidelity, modes, correction=correction, kp_in_plant=True,
                                          t_end=T_END, stop_on_failure=True)
         return cache[key]
