@@ -880,6 +880,14 @@ impl ElementSpec {
         }
     }
 
+    /// Set the value [rad] of a spatial hinge's e1 in the initial
+    /// configuration (no effect on other elements).
+    pub fn set_initial_angle(&mut self, angle: f64) {
+        if let ElementSpec::SpatialHinge { initial_angle, .. } = self {
+            *initial_angle = angle;
+        }
+    }
+
     /// Number of nodes the element connects.
     pub fn n_nodes(&self) -> usize {
         2

@@ -531,9 +531,7 @@ impl MechanismBuilder {
     /// initial configuration (default 0; ignored for other elements).
     pub fn hinge_initial_angle(&mut self, hinge: ElementId, angle: f64) {
         if let Some(e) = self.elements.get_mut(hinge.0) {
-            if let ElementSpec::SpatialHinge { initial_angle, .. } = &mut e.spec {
-                *initial_angle = angle;
-            }
+            e.spec.set_initial_angle(angle);
         }
     }
 
