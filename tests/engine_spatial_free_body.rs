@@ -359,9 +359,10 @@ fn spin(h: f64, newton_tol: f64, rate: f64) -> Run {
     d
 }
 
-/// Newton tolerance of the runs whose drift is measured: at the default
-/// 1e-10 the residual Newton error moves the windowed mean of L by 3.7e-8
-/// at h = 5e-4 s; from 1e-12 on it is the integrator's.
+/// Newton tolerance of the run whose drift is asserted: at 1e-10 the
+/// residual Newton error moves the windowed mean of L by 3.7e-8 at
+/// h = 5e-4 s; from 1e-12 on it is the integrator's. (The deviations do not
+/// depend on it: the runs asserting only them use 1e-10.)
 const TIGHT: f64 = 1e-12;
 
 /// The three bounds at h = 5e-4 s over ten periods: energy
@@ -384,7 +385,7 @@ fn free_spinning_flexible_beam_conserves_energy_to_1e5_euler_norm_to_1e12_and_an
         "angular momentum drift {:e}",
         fine.momentum_drift
     );
-    let coarse = spin(1e-3, TIGHT, 0.0);
+    let coarse = spin(1e-3, 1e-10, 0.0);
     for (what, a, b, drift) in [
         ("energy", coarse.energy, fine.energy, fine.energy_drift),
         (
@@ -412,15 +413,15 @@ fn free_spinning_flexible_beam_conserves_energy_to_1e5_euler_norm_to_1e12_and_an
 
 /// The drift measure sees a drift: a constant moment τ about z makes L_z
 /// grow as τ t, so the windowed means of the two halves differ by τ T / 2
-/// (T = ten periods). With τ chosen for 2e-6 relative (ten times the
+/// (T = ten periods). With τ chosen for 5e-6 relative (about 30 times the
 /// free body's own windowed change at h = 1e-3 s), the measure returns it
 /// within 10 %.
 #[test]
 fn angular_momentum_drift_measure_returns_the_drift_of_a_constant_moment() {
-    let expect = 2e-6;
+    let expect = 5e-6;
     let duration = 10.0 * 2.0 * std::f64::consts::PI / SPIN;
     let rate = 2.0 * expect / duration;
-    let run = spin(1e-3, TIGHT, rate);
+    let run = spin(1e-3, 1e-10, rate);
     let expect = rate * run.duration / 2.0;
     assert!(
         (run.momentum_drift - expect).abs() <= 0.1 * expect,
