@@ -4,21 +4,37 @@
 //! nominal motion exactly and writes time, tau[i], tip.x/y/z, tip.dx/dy/dz
 //! (and the elbow's). Claims: the perturbation tip deviation agrees with
 //! the nonlinear one to 3 % of its maximum per axis, soft and stiff; the
-//! joint torques agree to 1 %; a planar scene gets the columns without z.
+//! joint torques agree to 1 %; a planar scene gets the columns without z;
+//! every header cell is `name [unit]` with the unit of the FMU variable of
+//! that quantity (time [s], tau[i] [N.m], positions and deviations [m]).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 fn root(p: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(p)
 }
 
-/// Run the CLI; returns the header and the rows.
+/// Run the CLI; returns the column names (the header cells before ` [`) and the rows.
 fn run(scene: &str, fidelity: &str, extra: &[&str]) -> (Vec<String>, Vec<Vec<f64>>) {
+    let (cells, rows) = run_raw(scene, fidelity, extra);
+    let names = cells
+        .iter()
+        .map(|c| c.split(" [").next().unwrap_or(c).to_string())
+        .collect();
+    (names, rows)
+}
+
+/// Run the CLI; returns the header cells as written and the rows.
+fn run_raw(scene: &str, fidelity: &str, extra: &[&str]) -> (Vec<String>, Vec<Vec<f64>>) {
+    // tests run in parallel, some on the same scene and fidelity: one file per run
+    static RUN: AtomicUsize = AtomicUsize::new(0);
     let out = std::env::temp_dir().join(format!(
-        "flexplant_constrained_{}_{}_{fidelity}.csv",
+        "flexplant_constrained_{}_{}_{fidelity}_{}.csv",
         std::process::id(),
-        scene.replace(['/', '.'], "_")
+        scene.replace(['/', '.'], "_"),
+        RUN.fetch_add(1, Ordering::Relaxed)
     ));
     let status = Command::new(env!("CARGO_BIN_EXE_flexplant"))
         .arg("simulate")
@@ -110,6 +126,41 @@ fn constrained_planar_run_has_the_columns_without_z() {
             && !head.iter().any(|h| h.ends_with(".z") || h.ends_with(".dz"))
     );
     assert!(rows.len() > 1);
+}
+
+#[test]
+fn constrained_header_cells_carry_the_units_of_the_fmu_variables() {
+    // the unit symbols of the FMU's variables of the same quantities
+    // (modelDescription: time s, u0[i]/dtau[i] N.m, tip.dx m)
+    let (cells, rows) = run_raw(
+        "examples/arm3d/scene.toml",
+        "perturbation",
+        &["--t-end", "0.01"],
+    );
+    let mut expected = vec!["time [s]".to_string()];
+    expected.extend((1..=3).map(|i| format!("tau[{i}] [N.m]")));
+    for p in ["tip", "elbow"] {
+        for c in ["x", "y", "z", "dx", "dy", "dz"] {
+            expected.push(format!("{p}.{c} [m]"));
+        }
+    }
+    assert_eq!(cells, expected);
+    assert!(rows.len() > 1 && rows.iter().all(|r| r.len() == cells.len()));
+    let (planar, _) = run_raw(
+        "examples/two_link_planar/scene.toml",
+        "nonlinear",
+        &["--t-end", "0.005"],
+    );
+    assert_eq!(planar[0], "time [s]");
+    assert!(
+        planar.contains(&"tau[2] [N.m]".to_string()) && planar.contains(&"tip.dy [m]".to_string())
+    );
+    assert!(
+        planar
+            .iter()
+            .all(|c| c.ends_with(" [s]") || c.ends_with(" [N.m]") || c.ends_with(" [m]")),
+        "{planar:?}"
+    );
 }
 
 #[test]

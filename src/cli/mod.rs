@@ -66,17 +66,18 @@ SIMULATE OPTIONS:
     --joints J            actuated (default: the scene as it is) | prescribed: the
                           constrained application (slide 6, case 1): every
                           actuated joint follows its nominal motion exactly;
-                          columns time, tau[i] (the joint torques), per output
-                          point P.x, P.y, P.z, P.dx, P.dy, P.dz (deviation from
-                          the rigid nominal position; z in spatial scenes)
+                          columns time [s], tau[i] [N.m] (the joint torques),
+                          per output point P.x, P.y, P.z, P.dx, P.dy, P.dz [m]
+                          (deviation from the rigid nominal position; z in
+                          spatial scenes)
     --newton-tol R        Newton convergence of the nonlinear run: every
                           |dq_k| <= R/10 + R |q_k| [m or rad] (default 1e-9,
                           i.e. atol 1e-10, rtol 1e-9; nonlinear only)
     --quiet               no progress lines on standard error
     -h, --help            this text
 
-RESULT COLUMNS:
-    time [s]; per joint hinge i: e[i] [rad] and tau[i] [N m] (reaction torque of a
+RESULT COLUMNS (header cells `name [unit]`, e.g. `tau[1] [N.m]`):
+    time [s]; per joint hinge i: e[i] [rad] and tau[i] [N.m] (reaction torque of a
     prescribed hinge, input of an actuated one); per output point P: P.x, P.y [m]
     and P.v [m], the transverse deflection in the frame of the first joint.
 
@@ -599,7 +600,10 @@ fn simulate_constrained(
         F::Nonlinear
     };
     let rho_inf = a.rho_inf.unwrap_or(ms.simulation.rho_inf);
-    let names = perturbation::cli::constrained_names(ms);
+    let names: Vec<String> = perturbation::cli::constrained_names(ms)
+        .iter()
+        .map(|n| crate::engine::output::column_header(n))
+        .collect();
     let mut csv = match CsvWriter::new(BufWriter::new(sink), &names) {
         Ok(w) => w,
         Err(e) => {

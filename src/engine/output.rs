@@ -18,7 +18,8 @@
 //!   the joint to P (so v = 0 initially). For the spin-up beam (hub at the
 //!   origin, tip on the x axis) this is v = −sin e · x_tip + cos e · y_tip.
 //!
-//! A CSV header ([`Probe::headers`], `flexplant simulate`) names each
+//! A CSV header ([`column_header`]: [`Probe::headers`] and the constrained
+//! run's columns of `flexplant simulate --joints prescribed`) names each
 //! column with its unit: `time [s]`, `e[1] [rad]`, `tau[1] [N.m]`,
 //! `tip.x [m]` (the unit symbols of the FMU's variables). A reader that
 //! wants the bare name takes the text before ` [`.
@@ -221,21 +222,7 @@ impl Probe {
 
     /// The CSV header: each name with its unit, `name [unit]` (module doc).
     pub fn headers(&self) -> Vec<String> {
-        self.names
-            .iter()
-            .map(|n| {
-                let unit = if n == "time" {
-                    "s"
-                } else if n.starts_with("e[") {
-                    "rad"
-                } else if n.starts_with("tau[") {
-                    "N.m"
-                } else {
-                    "m"
-                };
-                format!("{n} [{unit}]")
-            })
-            .collect()
+        self.names.iter().map(|n| column_header(n)).collect()
     }
 
     /// Write the row of the simulator's current (converged) state into `row`
@@ -284,6 +271,23 @@ pub fn z_columns(mech: &Mechanism) -> Vec<bool> {
         .iter()
         .map(|o| mech.node_position(o.node)[2].is_some())
         .collect()
+}
+
+/// A result column's CSV header cell, `name [unit]` (module doc): `time`
+/// [s], `e[i]` [rad], `tau[i]` [N.m], every other column (output-point
+/// positions and deviations, `P.x` … `P.dz`) [m]. Every `flexplant
+/// simulate` CSV names its columns with this.
+pub fn column_header(name: &str) -> String {
+    let unit = if name == "time" {
+        "s"
+    } else if name.starts_with("e[") {
+        "rad"
+    } else if name.starts_with("tau[") {
+        "N.m"
+    } else {
+        "m"
+    };
+    format!("{name} [{unit}]")
 }
 
 /// Position of deformation `d` among the prescribed deformations.
