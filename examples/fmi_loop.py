@@ -118,7 +118,7 @@ def release(cb):
     _ROUTES.pop(cb.componentEnvironment or 0, None)
 
 
-def _set_start(fmu, md, vr, params):
+def set_start(fmu, md, vr, params):
     """Set start values {name: value} by the variable's type (Real, Integer/Enumeration, Boolean)."""
     types = {v.name: v.type for v in md.modelVariables}
     for name, value in params.items():
@@ -199,7 +199,7 @@ def run(fmu_path, fidelity="perturbation", modes=None, h=1e-3, t_end=None, omega
         fmu.setupExperiment(startTime=0.0, stopTime=t_end)
         fmu.enterInitializationMode()
         fmu.setInteger([vr["fidelity"]], [item])
-        _set_start(fmu, md, vr, params)
+        set_start(fmu, md, vr, params)
         fmu.exitInitializationMode()
         chosen = None
         if "chosenFidelity" in vr:

@@ -70,8 +70,9 @@ ZETA = 0.8  # Kd = 2 ζ ω_b = 1.6 ω_b
 CORRECTION = {"mdm": 1, "mam": 2, "exc": 3}
 
 
-def mee_at_start(fmu_path):
-    """M̄ee0(0) [kg m²] (3×3 rows) from the FMU outputs Mee[i,j] after initialisation."""
+def mee_at_start(fmu_path, params=None):
+    """M̄ee0(0) [kg m²] (3×3 rows) from the FMU outputs Mee[i,j] after initialisation
+    with the start values `params` {name: value} (e.g. the payload `masses.tip.m`)."""
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
     import shutil
@@ -88,6 +89,7 @@ def mee_at_start(fmu_path):
         fmu.instantiate(callbacks=cb)
         fmu.setupExperiment(startTime=0.0)
         fmu.enterInitializationMode()
+        fmi_loop.set_start(fmu, md, vr, params or {})
         fmu.exitInitializationMode()
         m = fmu.getReal([vr[f"Mee[{i + 1},{j + 1}]"] for i in range(n) for j in range(n)])
         fmu.terminate()
@@ -98,23 +100,29 @@ def mee_at_start(fmu_path):
     return [m[i * n:(i + 1) * n] for i in range(n)]
 
 
-def plant_kp(fmu_path, omega_b):
-    """Kp[i] = ω_b² M̄ee0,ii(0) [N m/rad]: the proportional action inside the plant."""
-    mee = mee_at_start(fmu_path)
+def plant_kp(fmu_path, omega_b, params=None):
+    """Kp[i] = ω_b² M̄ee0,ii(0) [N m/rad]: the proportional action inside the plant
+    (M̄ee0 of the FMU with the start values `params`)."""
+    mee = mee_at_start(fmu_path, params)
     return [omega_b * omega_b * mee[i][i] for i in range(len(mee))]
 
 
 def run(fmu_path, variant="soft", fidelity="perturbation", modes=None, correction="exc", kp_in_plant=None,
-        max_step=None, t_end=None, stop_on_failure=False, params=None):
+        max_step=None, t_end=None, stop_on_failure=False, params=None, omega_b=None, h=None):
     """One closed-loop run of `variant`; the result dict of fmi_loop.run plus
     `variant`, `max_step` [s], `kp_plant` [N m/rad] and `label`.
+
+    omega_b [rad/s], h [s]: bandwidth and communication step instead of the
+    variant's (examples/sweep); params: further start values, set before
+    M̄ee0(0) is read for the plant's Kp (a payload `masses.tip.m` changes it).
 
     modes: AMI mode count (default 4); correction: AMI output mdm|mam|exc (default exc, the
     FMU's default: the static correction of the truncated modes for sigma0 only);
     kp_in_plant: proportional action inside the plant (default: for ami only),
     subtracted from the controller's law; max_step [s]: the FMU's maxStep
     (default h/4; "fmu": not set, the scene's [simulation] max_step)."""
-    omega_b, h = VARIANTS[variant]
+    omega_b = VARIANTS[variant][0] if omega_b is None else omega_b
+    h = VARIANTS[variant][1] if h is None else h
     if max_step is None:
         max_step = h / 4
     p = {} if max_step == "fmu" else {"maxStep": max_step}
@@ -126,10 +134,11 @@ def run(fmu_path, variant="soft", fidelity="perturbation", modes=None, correctio
         p["modeCorrection"] = CORRECTION[correction]
     if kp_in_plant is None:
         kp_in_plant = fidelity == "ami"
-    kp = plant_kp(fmu_path, omega_b) if kp_in_plant else None
-    if kp:
-        p.update({f"Kp[{i + 1}]": k for i, k in enumerate(kp)})
     p.update(params or {})
+    if kp_in_plant:
+        physics = {k: v for k, v in p.items() if not k.startswith("Kp[")}
+        p.update({f"Kp[{i + 1}]": k for i, k in enumerate(plant_kp(fmu_path, omega_b, physics))})
+        p.update({k: v for k, v in (params or {}).items() if k.startswith("Kp[")})
     r = fmi_loop.run(fmu_path, fidelity, modes, h, t_end, omega_b, ZETA, stop_on_failure=stop_on_failure,
                      params=p, instance_name=f"arm3d_{variant}", kp_split=True)
     r.update(variant=variant, max_step=max_step, label=label(fidelity, modes, correction if fidelity == "ami" else None))

@@ -2,30 +2,40 @@
 """Parameter sweep on Dask: controller bandwidth × payload mass, closed loop.
 
 usage: sweep.py [--scene SCENE] [--omega-b W,W,...] [--payload M,M,...]
-                [--payload-node NODE] [--fidelity F] [--t-end T] [--step H]
-                [--workers N | --scheduler ADDRESS | --serial] [--out DIR]
+                [--payload-param NAME] [--fidelity F] [--modes N] [--t-end T]
+                [--step H] [--workers N | --scheduler ADDRESS | --serial]
+                [--out DIR]
 
-Every case (ω_b, payload) is one closed-loop run of the scene's own
-closed_loop.py (the script `examples/run.sh` runs) around one FMU instance, in
-a Dask worker process. By default the sweep starts a `LocalCluster` with
-`--workers` processes (one thread each); `--scheduler ADDRESS` runs the same
-code unchanged on an existing cluster (the FMUs and the closed-loop script are
-shipped to the workers, nothing needs to be installed there but fmpy);
-`--serial` runs the cases one after the other in this process (the reference
-the Dask results equal bit for bit).
+Default: the spatial flexible two-link arm (examples/arm3d/scene.toml) in
+the closed loop of examples/arm3d/closed_loop.py (u0(t) inside the FMU, the
+decoupled PID δu = −M̄ee0 H(s) δe of examples/fmi_loop.py); `--scene
+examples/two_link_planar/scene.toml` sweeps the planar arm with its
+closed_loop.py. Every case (ω_b, payload) is one closed-loop run around one
+FMU instance, in a Dask worker process.
 
-The payload is the mass `m` [kg] of the scene's `[[masses]]` entry at node
-`--payload-node` (default `tip`). Until the FMU exposes the payload as a
-parameter, the sweep builds one FMU per payload with fmu-build from a copy of
-the scene (written under OUT/scenes/) in which only that mass differs.
+ONE FMU is built (fmu-build, once); the payload is its tunable parameter
+`masses.tip.m` [kg] (the scene's `[fmu] parameters`; `--payload-param`
+names another), set as a start value in initialisation mode of each case's
+instance. By default the sweep starts a `LocalCluster` with `--workers`
+processes (one thread each); `--scheduler ADDRESS` runs the same code
+unchanged on an existing cluster (the FMU and the closed-loop scripts travel
+with the tasks as data; a worker needs fmpy and numpy, nothing of this
+repository); `--serial` runs the same cases with the same function one
+after the other in this process (the reference the Dask results equal bit
+for bit).
 
 Writes OUT/sweep.csv (one row per case: omega_b [rad/s], payload [kg],
-fidelity, max_tip [m], max_de [rad], diverged, failed_at [s], reason) and
-OUT/sweep.png (heat maps of the maximum tip deviation and of stability:
-diverged cases marked with the time of the failed step).
+fidelity, max_tip [m] = max over time of |r_tip − r_tip,nominal| (the
+Euclidean norm of tip.dx, tip.dy[, tip.dz]), max_de [rad] = max |δe_i|,
+diverged, failed_at [s] (the time of the failed step), reason (the FMU's
+message)), OUT/sweep_tip.png (heat map of max_tip over the stable cases)
+and OUT/sweep_stability.png (stable / diverged, each diverged case marked
+with its time and a numbered reason listed under the map).
 """
 import argparse
 import csv
+import hashlib
+import importlib.util
 import math
 import os
 import re
@@ -34,82 +44,112 @@ import subprocess
 import sys
 import tempfile
 import time
-import tomllib
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
+EXAMPLES = os.path.join(ROOT, "examples")
+DEFAULT_SCENE = os.path.join(EXAMPLES, "arm3d", "scene.toml")
+FIELDS = ["omega_b", "payload", "fidelity", "max_tip", "max_de", "diverged", "failed_at", "reason"]
 
 
 def parse_list(text):
     return [float(x) for x in text.split(",") if x.strip()]
 
 
-def scene_with_payload(scene_text, node, mass):
-    """The scene text with the `m` of the `[[masses]]` entry at `node` set to `mass` [kg].
-
-    Raises ValueError if the scene has no such entry or no `m` line in it.
-    """
-    spec = tomllib.loads(scene_text)
-    entries = spec.get("masses", [])
-    index = next((i for i, e in enumerate(entries) if e.get("node") == node), None)
-    if index is None:
-        raise ValueError(f"the scene has no [[masses]] entry at node `{node}` (--payload-node)")
-    headers = [m.start() for m in re.finditer(r"(?m)^\[\[masses\]\]", scene_text)]
-    start = headers[index]
-    nxt = re.compile(r"(?m)^\[").search(scene_text, start + 1)
-    end = nxt.start() if nxt else len(scene_text)
-    block, n = re.subn(r"(?m)^m\s*=\s*[^#\n]*", f"m = {mass!r} ", scene_text[start:end], count=1)
-    if n != 1:
-        raise ValueError(f"the [[masses]] entry at node `{node}` has no `m = ...` line")
-    text = scene_text[:start] + block + scene_text[end:]
-    if tomllib.loads(text)["masses"][index]["m"] != mass:
-        raise ValueError("internal: the payload substitution did not take")
-    return text
+def build_fmu(scene, out):
+    """The scene's FMU, built once with fmu-build into the directory OUT (OUT/plant.fmu); returns its bytes."""
+    os.makedirs(out, exist_ok=True)
+    fmu = os.path.join(out, "plant.fmu")
+    subprocess.run(["cargo", "run", "--release", "-q", "-p", "fmu-build", "--", scene, "-o", fmu],
+                   cwd=ROOT, check=True)
+    with open(fmu, "rb") as f:
+        return f.read()
 
 
-def build_fmus(scene, node, payloads, out):
-    """One FMU per payload mass; returns {payload: FMU bytes}."""
-    with open(scene, encoding="utf-8") as f:
-        text = f.read()
-    src = os.path.dirname(os.path.abspath(scene))
-    fmus = {}
-    for m in payloads:
-        d = os.path.join(out, "scenes", f"payload_{m:g}")
-        os.makedirs(d, exist_ok=True)
-        for name in os.listdir(src):  # data files the scene names, relative to it
-            p = os.path.join(src, name)
-            if os.path.isfile(p):
-                shutil.copy2(p, d)
-        path = os.path.join(d, os.path.basename(scene))
-        with open(path, "w", encoding="utf-8") as f:
-            f.write(scene_with_payload(text, node, m))
-        fmu = os.path.join(d, "plant.fmu")
-        subprocess.run(
-            ["cargo", "run", "--release", "-q", "-p", "fmu-build", "--", path, "-o", fmu],
-            cwd=ROOT, check=True,
-        )
-        with open(fmu, "rb") as f:
-            fmus[m] = f.read()
-    return fmus
+def payload_parameter(fmu_path, name):
+    """`name` if the FMU has it as a tunable Real parameter, else ValueError naming the ones it has."""
+    from fmpy import read_model_description
+
+    md = read_model_description(fmu_path)
+    params = [v.name for v in md.modelVariables
+              if v.causality == "parameter" and v.type == "Real" and v.name.startswith(("masses.", "links.", "beams."))]
+    if name not in params:
+        raise ValueError(f"the FMU has no physics parameter `{name}` (it has: {', '.join(params) or 'none'}; "
+                         "add it to the scene's [fmu] parameters, e.g. \"masses.tip.m\")")
+    return name
 
 
-def case(fmu_bytes, omega_b, payload, fidelity, t_end, h):
-    """One closed-loop run (in whatever process calls it); a result row as a dict."""
-    import closed_loop  # shipped to the workers by the sweep
+def loop_bundle(scene):
+    """The closed-loop scripts of `scene` as data, {relative path: source}: examples/fmi_loop.py
+    and the .py files beside the scene (its closed_loop.py and what it imports)."""
+    d = os.path.dirname(os.path.abspath(scene))
+    if not os.path.exists(os.path.join(d, "closed_loop.py")):
+        raise ValueError(f"{d} has no closed_loop.py")
+    files = {"examples/fmi_loop.py": os.path.join(EXAMPLES, "fmi_loop.py")}
+    for n in sorted(os.listdir(d)):
+        if n.endswith(".py"):
+            files[f"examples/{os.path.basename(d)}/{n}"] = os.path.join(d, n)
+    bundle = {}
+    for rel, path in files.items():
+        with open(path, encoding="utf-8") as f:
+            bundle[rel] = f.read()
+    return bundle
 
-    d = tempfile.mkdtemp(prefix="flexplant_sweep_")
-    try:
-        path = os.path.join(d, "plant.fmu")
+
+# Per process (the serial run, or one Dask worker): the FMU file and the
+# loaded closed-loop module of each content hash, written and imported once.
+_CACHE = {}
+
+
+def _digest(*parts):
+    h = hashlib.sha256()
+    for p in parts:
+        h.update(p if isinstance(p, bytes) else p.encode())
+    return h.hexdigest()[:16]
+
+
+def _materialise(fmu_bytes, bundle):
+    """(FMU path, closed_loop module) in this process for the FMU and the scripts."""
+    fkey = _digest(fmu_bytes)
+    bkey = _digest(*[k + "\0" + v for k, v in sorted(bundle.items())])
+    if "dir" not in _CACHE:
+        _CACHE["dir"] = tempfile.mkdtemp(prefix="flexplant_sweep_")
+        import atexit
+
+        atexit.register(shutil.rmtree, _CACHE["dir"], True)
+    base = _CACHE["dir"]
+    if ("fmu", fkey) not in _CACHE:
+        path = os.path.join(base, f"plant_{fkey}.fmu")
         with open(path, "wb") as f:
             f.write(fmu_bytes)
-        r = closed_loop.run(path, fidelity=fidelity, h=h, t_end=t_end, omega_b=omega_b, stop_on_failure=True)
-    finally:
-        shutil.rmtree(d, ignore_errors=True)
+        _CACHE[("fmu", fkey)] = path
+    if ("loop", bkey) not in _CACHE:
+        root = os.path.join(base, f"scripts_{bkey}")
+        for rel, text in bundle.items():
+            p = os.path.join(root, *rel.split("/"))
+            os.makedirs(os.path.dirname(p), exist_ok=True)
+            with open(p, "w", encoding="utf-8") as f:
+                f.write(text)
+        script = next(os.path.join(root, *r.split("/")) for r in bundle if r.endswith("/closed_loop.py"))
+        spec = importlib.util.spec_from_file_location(f"flexplant_sweep_loop_{bkey}", script)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = module
+        spec.loader.exec_module(module)
+        _CACHE[("loop", bkey)] = module
+    return _CACHE[("fmu", fkey)], _CACHE[("loop", bkey)]
+
+
+def case(fmu_bytes, bundle, omega_b, payload, param, fidelity, modes, t_end, h):
+    """One closed-loop run (in whatever process calls it) of the scene's
+    closed_loop.run with `param` = payload [kg]; a result row as a dict (FIELDS)."""
+    path, loop = _materialise(fmu_bytes, bundle)
+    r = loop.run(path, fidelity=fidelity, modes=modes, h=h, t_end=t_end, omega_b=omega_b,
+                 params={param: payload}, stop_on_failure=True)
     fail = r["failure"]
     return dict(
         omega_b=omega_b,
         payload=payload,
         fidelity=fidelity,
-        max_tip=r["max_tip"],
+        max_tip=max(math.sqrt(sum(x * x for x in tip)) for tip in r["tip"]),
         max_de=r["max_de"],
         diverged=fail is not None,
         failed_at=fail[0] if fail else math.nan,
@@ -121,37 +161,37 @@ def cases(omegas, payloads):
     return [(w, m) for w in omegas for m in payloads]
 
 
-def run_serial(fmus, omegas, payloads, fidelity, t_end, h, script_dir):
-    sys.path.insert(0, script_dir)
+def run_serial(fmu_bytes, bundle, omegas, payloads, param, fidelity, modes, t_end, h, show_progress=True):
+    """The cases one after the other in this process, in case order."""
     rows = []
     todo = cases(omegas, payloads)
     for k, (w, m) in enumerate(todo):
-        rows.append(case(fmus[m], w, m, fidelity, t_end, h))
-        print(f"\rsweep: {k + 1}/{len(todo)} cases", end="", file=sys.stderr, flush=True)
-    print(file=sys.stderr)
+        rows.append(case(fmu_bytes, bundle, w, m, param, fidelity, modes, t_end, h))
+        if show_progress:
+            print(f"\rsweep: {k + 1}/{len(todo)} cases", end="", file=sys.stderr, flush=True)
+    if show_progress:
+        print(file=sys.stderr)
     return rows
 
 
-def run_dask(client, fmus, omegas, payloads, fidelity, t_end, h, script_dir, show_progress=True):
-    """The cases as Dask tasks on `client`, in case order."""
+def run_dask(client, fmu_bytes, bundle, omegas, payloads, param, fidelity, modes, t_end, h, show_progress=True):
+    """The cases as Dask tasks on `client` (one FMU instance each, in a worker
+    process), in case order; the FMU and the scripts are scattered once."""
     from distributed import progress
 
-    shared_loop = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "fmi_loop.py")
-    for p in [shared_loop] + [os.path.join(script_dir, n) for n in ("rigid_two_link.py", "closed_loop.py")]:
-        if os.path.exists(p):
-            client.upload_file(p)
-    shared = {m: client.scatter(b, broadcast=True) for m, b in fmus.items()}
+    # hash=False: keys of this call's own (scattered by content, a second
+    # sweep of the same FMU would share the key this call releases on return)
+    fmu_f = client.scatter(fmu_bytes, broadcast=True, hash=False)
+    bundle_f = client.scatter(bundle, broadcast=True, hash=False)
     futures = [
-        client.submit(case, shared[m], w, m, fidelity, t_end, h, key=f"case-w{w:g}-m{m:g}-{fidelity}", pure=False)
+        client.submit(case, fmu_f, bundle_f, w, m, param, fidelity, modes, t_end, h,
+                      key=f"case-w{w:g}-m{m:g}-{fidelity}", pure=False)
         for w, m in cases(omegas, payloads)
     ]
     if show_progress:
         progress(futures)
         print(file=sys.stderr)
     return client.gather(futures)
-
-
-FIELDS = ["omega_b", "payload", "fidelity", "max_tip", "max_de", "diverged", "failed_at", "reason"]
 
 
 def write_csv(rows, path):
@@ -165,55 +205,96 @@ def write_csv(rows, path):
             w.writerow([repr(r[k]) if isinstance(r[k], float) else r[k] for k in FIELDS])
 
 
-def plot(rows, omegas, payloads, title, path):
+def short_reason(text):
+    """The kind of an FMU divergence message, for the map's legend: without the
+    `fmi2DoStep: the plant diverged:` prefix, decimal numbers as `…`, ≤ 120 characters
+    (the CSV keeps the message)."""
+    for prefix in ("fmi2DoStep: ", "the plant diverged: "):
+        if text.startswith(prefix):
+            text = text[len(prefix):]
+    text = re.sub(r"-?\d+\.\d*(?:e[-+]?\d+)?", "…", text)
+    return text if len(text) <= 120 else text[:119] + "…"
+
+
+def plot(rows, omegas, payloads, title, out):
+    """OUT/sweep_tip.png and OUT/sweep_stability.png; returns their paths."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.colors import LogNorm
-
     import numpy as np
+    from matplotlib.colors import LogNorm
 
     grid = {(r["omega_b"], r["payload"]): r for r in rows}
     tip = np.array([[grid[(w, m)]["max_tip"] * 1e3 for m in payloads] for w in omegas])
     bad = np.array([[grid[(w, m)]["diverged"] for m in payloads] for w in omegas])
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
-    shown = np.ma.masked_array(tip, mask=bad | ~(tip > 0))
-    norm = LogNorm(vmin=shown.min(), vmax=shown.max()) if shown.count() else None
-    a1.set_facecolor("0.85")
-    im = a1.imshow(shown, origin="lower", aspect="auto", cmap="viridis", norm=norm)
-    fig.colorbar(im, ax=a1, label="max |tip deviation| [mm] (log)")
-    a1.set_title("max tip deviation of the stable runs (grey: diverged)")
-    stable = [[0.0 if grid[(w, m)]["diverged"] else 1.0 for m in payloads] for w in omegas]
-    a2.imshow(stable, origin="lower", aspect="auto", cmap="RdYlGn", vmin=0, vmax=1)
-    a2.set_title("stability (red: diverged, at t)")
-    for i, w in enumerate(omegas):
-        for j, m in enumerate(payloads):
-            r = grid[(w, m)]
-            a1.text(j, i, "diverged" if r["diverged"] else f"{tip[i][j]:.3g}", ha="center", va="center",
-                    color="k" if r["diverged"] else "w", fontsize=8)
-            a2.text(j, i, f"t={r['failed_at']:.3g} s" if r["diverged"] else "stable",
-                    ha="center", va="center", fontsize=8)
-    for a in (a1, a2):
+
+    def axes(a):
         a.set_xticks(range(len(payloads)), [f"{m:g}" for m in payloads])
         a.set_yticks(range(len(omegas)), [f"{w:g}" for w in omegas])
         a.set_xlabel("payload mass [kg]")
         a.set_ylabel("controller bandwidth ω_b [rad/s]")
-    fig.suptitle(title)
+
+    paths = []
+    fig, a = plt.subplots(figsize=(6.8, 4.8))
+    shown = np.ma.masked_array(tip, mask=bad | ~(tip > 0))
+    # a log scale when the deviations span more than a decade
+    log = shown.count() and shown.max() > 10 * shown.min()
+    norm = LogNorm(vmin=shown.min(), vmax=shown.max()) if log else None
+    a.set_facecolor("0.85")
+    im = a.imshow(shown, origin="lower", aspect="auto", cmap="viridis", norm=norm)
+    fig.colorbar(im, ax=a, label="max |tip deviation| [mm]" + (" (log)" if log else ""))
+    for i in range(len(omegas)):
+        for j in range(len(payloads)):
+            a.text(j, i, "diverged" if bad[i][j] else f"{tip[i][j]:.3g}", ha="center", va="center",
+                   color="k" if bad[i][j] else "w", fontsize=8)
+    axes(a)
+    a.set_title(f"{title}\nmax tip deviation of the stable runs [mm] (grey: diverged)", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    paths.append(os.path.join(out, "sweep_tip.png"))
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    reasons = []
+    for r in rows:
+        if r["diverged"] and short_reason(r["reason"]) not in reasons:
+            reasons.append(short_reason(r["reason"]))
+    # one reason per failing fidelity/mechanism is typical; list at most 6, the rest by number only
+    fig, a = plt.subplots(figsize=(8.5, 4.8 + 0.22 * min(len(reasons), 6)))
+    a.imshow(np.where(bad, 0.0, 1.0), origin="lower", aspect="auto", cmap="RdYlGn", vmin=0, vmax=1)
+    for i, w in enumerate(omegas):
+        for j, m in enumerate(payloads):
+            r = grid[(w, m)]
+            label = (f"t={r['failed_at']:.3g} s\n[{reasons.index(short_reason(r['reason'])) + 1}]"
+                     if r["diverged"] else "stable")
+            a.text(j, i, label, ha="center", va="center", fontsize=7)
+    axes(a)
+    a.set_title(f"{title}\nstability (red: diverged at t [s], reason [k] below)", fontsize=9)
+    legend = "\n".join(f"[{k + 1}] {t}" for k, t in enumerate(reasons[:6]))
+    if len(reasons) > 6:
+        legend += f"\n… {len(reasons) - 6} more in sweep.csv"
+    fig.tight_layout(rect=(0, 0.045 * min(len(reasons), 6) + 0.02, 1, 1))
+    fig.text(0.01, 0.01, legend, fontsize=6, va="bottom", family="monospace")
+    paths.append(os.path.join(out, "sweep_stability.png"))
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    return paths
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--scene", default=os.path.join(ROOT, "examples", "two_link_planar", "scene.toml"),
-                   help="scene whose directory holds closed_loop.py (default: the planar two-link arm)")
-    p.add_argument("--omega-b", default="6,12,24,48", help="controller bandwidths ω_b [rad/s], comma-separated")
-    p.add_argument("--payload", default="0.25,0.5,1,2", help="payload masses [kg], comma-separated")
-    p.add_argument("--payload-node", default="tip", help="node of the payload's [[masses]] entry")
-    p.add_argument("--fidelity", default="perturbation", help="FMU fidelity of every case")
+    p.add_argument("--scene", default=DEFAULT_SCENE,
+                   help="scene whose directory holds closed_loop.py (default: the spatial arm examples/arm3d)")
+    p.add_argument("--omega-b", default="4,6,8,12,16,24", help="controller bandwidths ω_b [rad/s], comma-separated")
+    p.add_argument("--payload", default="0,0.5,1,2,3,4", help="payload masses [kg], comma-separated")
+    p.add_argument("--payload-param", default="masses.tip.m",
+                   help="FMU parameter of the payload mass [kg] (default masses.tip.m)")
+    p.add_argument("--fidelity", default="perturbation", choices=["nonlinear", "perturbation", "ami"],
+                   help="FMU fidelity of every case (default perturbation)")
+    p.add_argument("--modes", type=int, default=None, help="AMI modes (fidelity ami; default the script's)")
     p.add_argument("--t-end", type=float, default=None, help="end time [s] (default: the FMU's)")
-    p.add_argument("--step", type=float, default=1e-3, help="communication step [s]")
+    p.add_argument("--step", type=float, default=None,
+                   help="communication step [s] (default: the FMU's DefaultExperiment stepSize)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--workers", type=int, default=2, help="LocalCluster worker processes (default 2)")
     g.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
@@ -223,21 +304,32 @@ def main(argv=None):
     omegas, payloads = parse_list(a.omega_b), parse_list(a.payload)
     if not omegas or not payloads:
         p.error("--omega-b and --payload need at least one value each")
+    if a.modes is not None and a.fidelity != "ami":
+        p.error("--modes applies to --fidelity ami only")
     os.makedirs(a.out, exist_ok=True)
-    script_dir = os.path.dirname(os.path.abspath(a.scene))
-    if not os.path.exists(os.path.join(script_dir, "closed_loop.py")):
-        p.error(f"{script_dir} has no closed_loop.py")
+    build_dir = tempfile.mkdtemp(prefix="flexplant_sweep_build_")
+    fmu_path = os.path.join(build_dir, "plant.fmu")
     try:
-        fmus = build_fmus(a.scene, a.payload_node, payloads, a.out)
-    except (ValueError, OSError, tomllib.TOMLDecodeError) as e:
+        bundle = loop_bundle(a.scene)
+        fmu_bytes = build_fmu(a.scene, build_dir)
+        param = payload_parameter(fmu_path, a.payload_param)
+        step = a.step
+        if step is None:
+            from fmpy import read_model_description
+
+            step = float(read_model_description(fmu_path).defaultExperiment.stepSize)
+    except (ValueError, OSError) as e:
         print(f"sweep: {a.scene}: {e}", file=sys.stderr)
         return 2
     except subprocess.CalledProcessError as e:
         print(f"sweep: fmu-build failed ({e})", file=sys.stderr)
         return 2
+    finally:
+        shutil.rmtree(build_dir, ignore_errors=True)
+    args = (fmu_bytes, bundle, omegas, payloads, param, a.fidelity, a.modes, a.t_end, step)
     wall0 = time.perf_counter()
     if a.serial:
-        rows = run_serial(fmus, omegas, payloads, a.fidelity, a.t_end, a.step, script_dir)
+        rows = run_serial(*args)
         how = "serial"
     else:
         from distributed import Client, LocalCluster
@@ -249,21 +341,26 @@ def main(argv=None):
                                    dashboard_address=None)
             client, how = Client(cluster), f"LocalCluster, {a.workers} workers"
         try:
-            rows = run_dask(client, fmus, omegas, payloads, a.fidelity, a.t_end, a.step, script_dir)
+            client.wait_for_workers(1)
+            how += f", connected in {time.perf_counter() - wall0:.1f} s"
+            wall0 = time.perf_counter()
+            rows = run_dask(client, *args)
         finally:
             client.close()
             if cluster is not None:
                 cluster.close()
     wall = time.perf_counter() - wall0
-    name = os.path.basename(script_dir)
+    name = os.path.basename(os.path.dirname(os.path.abspath(a.scene)))
     write_csv(rows, os.path.join(a.out, "sweep.csv"))
-    plot(rows, omegas, payloads, f"{name}: closed loop, ω_b × payload ({a.fidelity})",
-         os.path.join(a.out, "sweep.png"))
+    pngs = plot(rows, omegas, payloads, f"{name}: closed loop, ω_b × payload `{param}` ({a.fidelity}, h = {step:g} s)",
+                a.out)
     bad = [r for r in rows if r["diverged"]]
-    print(f"sweep: {len(rows)} cases ({how}) in {wall:.1f} s wall; {len(bad)} diverged")
+    print(f"sweep: {len(rows)} cases ({how}) in {wall:.1f} s wall (the cases, from the first submission); "
+          f"{len(bad)} diverged")
     for r in bad:
-        print(f"  ω_b {r['omega_b']:g} rad/s, payload {r['payload']:g} kg: failed at t = {r['failed_at']:g} s: {r['reason']}")
-    print(f"sweep: wrote {os.path.join(a.out, 'sweep.csv')} and {os.path.join(a.out, 'sweep.png')}")
+        print(f"  ω_b {r['omega_b']:g} rad/s, payload {r['payload']:g} kg: failed at t = {r['failed_at']:g} s: "
+              f"{r['reason']}")
+    print(f"sweep: wrote {os.path.join(a.out, 'sweep.csv')}, {', '.join(pngs)}")
     return 0
 
 
