@@ -17,7 +17,13 @@
 //! Kd δė) with unit-inertia gains Kp = ω_b², Kd = 2ζω_b, Ki = Kp ω_b/10,
 //! ζ = 0.8, at the bandwidth ω_b = `autoBandwidth` [rad/s]
 //! ([`crate::control::DecoupledPid`]; ω_b = 0: no feedback, the feedforward
-//! only). It runs the nonlinear fidelity once as the reference and then the
+//! only). Every run has the instance's parameters as set (`Kp[i]`,
+//! `maxStep`, the tunable physics, …); a proportional action Kp[i] [N m/rad]
+//! inside the plant is subtracted from the controller's output,
+//! δu_i += Kp[i] δe_i (the examples' `kp_split`, examples/fmi_loop.py), so the
+//! loop's total law is that PID with or without it (the plant's spring acts
+//! on the continuous δe, the controller's share on the held sample). It
+//! runs the nonlinear fidelity once as the reference and then the
 //! candidates in cost order, and takes the first whose error
 //!
 //!   E = max over the communication points and the output points P of
@@ -125,11 +131,24 @@ pub struct Choice {
     pub report: String,
 }
 
+/// The text of a failure up to its first `": "` (`diverged at t = 0.003 s`
+/// of a divergence message), at most 80 characters: the report is one log
+/// line, and importers cap those (fmpy's logger at 2047 bytes, which the 26
+/// candidates of an 8-mode model with their full divergence messages exceed).
+fn first_clause(why: &str) -> &str {
+    let head = why.split(": ").next().unwrap_or(why);
+    match head.char_indices().nth(80) {
+        Some((i, _)) => &head[..i],
+        None => head,
+    }
+}
+
 /// Pick the first of `cands` whose history (from `run`, rows of output-point
 /// deviations with `stride` coordinates each) is within `tolerance` [m] of
 /// the nonlinear reference (`run` of the last candidate, which must be the
-/// nonlinear one). `run` errors are skipped candidates (their reason goes
-/// to the report), except the reference's, which is the error.
+/// nonlinear one). `run` errors are skipped candidates (the first clause of
+/// their reason goes to the report), except the reference's, which is the
+/// error.
 pub fn choose(
     cands: &[Candidate],
     tolerance: f64,
@@ -164,7 +183,9 @@ pub fn choose(
                     });
                 }
             }
-            Err(why) => report.push_str(&format!("; {}: failed ({why})", c.name())),
+            Err(why) => {
+                report.push_str(&format!("; {}: failed ({})", c.name(), first_clause(&why)))
+            }
         }
     }
     report.push_str("; nonlinear (chosen)");
@@ -209,7 +230,11 @@ mod tests {
         let err = |c: &Candidate| match c.name().as_str() {
             "nonlinear" => Ok(vec![0.0, 0.0]),
             "ami-1 MDM" => Ok(vec![3.0, 4.0]),
-            "ami-1 excitation" | "ami-1 MAM" => Err("diverged".to_string()),
+            "ami-1 excitation" => Err("diverged".to_string()),
+            "ami-1 MAM" => Err(format!(
+                "diverged at t = 0.003 s: modes = 1: {}",
+                "x".repeat(500)
+            )),
             _ => Ok(vec![0.3, 0.4]),
         };
         let ch = choose(&c, 1.0, 2, err).unwrap();
@@ -220,6 +245,15 @@ mod tests {
             "{}",
             ch.report
         );
+        // a long failure reason is cut to its first clause
+        assert!(
+            ch.report
+                .contains("ami-1 MAM: failed (diverged at t = 0.003 s);")
+                && !ch.report.contains("xxx"),
+            "{}",
+            ch.report
+        );
+        assert_eq!(first_clause(&"é".repeat(100)).chars().count(), 80);
         let ch = choose(&c, 0.1, 2, err).unwrap();
         assert_eq!(ch.candidate.fidelity, Fidelity::Nonlinear);
         assert!(choose(&c, 1.0, 2, |_| Err("no".to_string())).is_err());

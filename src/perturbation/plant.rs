@@ -811,7 +811,7 @@ impl PlantModel for MechanismModel {
         v.push(
             par(
                 "autoBandwidth",
-                "fidelity auto: bandwidth omega_b [rad/s] >= 0 of the representative closed loop (decoupled PID du = -Mee (Kp de + Ki int de + Kd de'), Kp = omega_b^2, Kd = 1.6 omega_b, Ki = Kp omega_b/10, sampled at the default step; default 0: feedforward only). Give your controller's bandwidth: the error of a reduced model depends on the loop",
+                "fidelity auto: bandwidth omega_b [rad/s] >= 0 of the representative closed loop (decoupled PID du = -Mee (Kp de + Ki int de + Kd de'), Kp = omega_b^2, Kd = 1.6 omega_b, Ki = Kp omega_b/10, sampled at the default step, minus diag(Kp[i]) de when the plant holds a proportional action Kp[i]; default 0: feedforward only). Give your controller's bandwidth: the error of a reduced model depends on the loop",
                 Fixed,
                 Kind::Real,
                 Some("rad/s"),
@@ -980,8 +980,11 @@ impl PlantModel for MechanismModel {
              <p><code>fidelity</code> = 4 (<code>auto</code>): at initialisation the FMU runs the experiment \
              (fmi2SetupExperiment's start and stop, at the default step) with the feedforward plus a decoupled PID \
              of bandwidth <code>autoBandwidth</code> [rad/s] (Kp = &omega;<sub>b</sub>&sup2;, Kd = 1.6 &omega;<sub>b</sub>, \
-             Ki = Kp &omega;<sub>b</sub>/10; 0: feedforward only), once in the nonlinear fidelity and then in the \
-             candidates cheapest first (ami with 1 to 8 modes, MDM then MAM; perturbation; nonlinear), and uses the \
+             Ki = Kp &omega;<sub>b</sub>/10; 0: feedforward only; a proportional action <code>Kp[i]</code> inside the \
+             plant is subtracted from the controller's, so the total law stays that PID), once in the nonlinear \
+             fidelity and then in the candidates cheapest first (ami with 1 to 8 modes, MDM, excitation, then MAM; \
+             perturbation; nonlinear), with the parameters as set (<code>Kp[i]</code>, <code>maxStep</code>, the \
+             physics), and uses the \
              first whose output-point error max |r<sub>P</sub> &minus; r<sub>P,nonlinear</sub>| is within \
              <code>tipTolerance</code> [m]. The choice is in <code>chosenFidelity</code>, <code>chosenModes</code>, \
              <code>chosenModeCorrection</code>, its error in <code>tipErrorEstimate</code>; every estimate is logged \
@@ -1473,6 +1476,12 @@ impl MechanismInstance {
                         *d = v[l.de + j];
                     }
                     pid.update(&de, &v[l.mee..l.mee + l.n_act * l.n_act], &mut du);
+                    // a proportional action Kp[a] inside the plant is taken
+                    // off the controller's (the examples' kp_split): the loop's
+                    // total law is the same with or without it
+                    for ((u, d), k) in du.iter_mut().zip(&de).zip(&v[l.kp..l.kp + l.n_act]) {
+                        *u += k * d;
+                    }
                     v[l.du..l.du + l.n_act].copy_from_slice(&du);
                 }
                 sib.do_step(t, h, &mut v, &mut crate::plant::NoLog)
