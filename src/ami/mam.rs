@@ -35,6 +35,22 @@
 //! the truncated modes to the retained modes' inertia and damping forces.
 //! In the tables: A_z = T_S − C̃ K0,SP T_P, A_ż = A_z̈ = 0, the input map
 //! 0, the excitation map C̃ s_S and `compliance` = C̃.
+//!
+//! Joints in S (Kp inside the plant, the modes are the closed-loop ones): C̃
+//! keeps its joint rows. (C̃ s)_J is the truncated modes' quasi-static joint
+//! rotation under s against the Kp springs (s vanishes on the joints; the
+//! joint rows of K0 couple them to the deflection), which the plant has
+//! once its joints are free and the retained modes, the three
+//! joint-dominated closed-loop modes and the lowest flexible ones, do not
+//! carry: s is nearly orthogonal to them. So the correction does not leave
+//! the joints to the retained modes (e.g. C̃ formed with the joints locked,
+//! K0,FF⁻¹ − Ψ (Ψᵀ K0,FF Ψ)⁻¹ Ψᵀ, Ψ = the retained modes with Φ_J = 0, or
+//! its joint rows zeroed): that removes exactly this response, and the
+//! closed loop's joint error falls back to MDM's. Where the joints are held,
+//! the held static start ([`crate::ami::AmiIntegrator::initialize_static`])
+//! holds the reconstructed rows, (A_z z0 + C̃ s_S)_J = 0: the retained modes
+//! start displaced by −(C̃ s)_J and release it dynamically when the joints
+//! are let go, as the full model's joints do.
 
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]

@@ -214,8 +214,13 @@ impl AmiIntegrator {
     /// ([`crate::perturbation::statics`]): δq0 = T z0 with the Galerkin
     /// static problem (TᵀK0T)(t0) z0 = Tᵀ r(t0) for the input u = 0 (its
     /// neutral coordinates held at 0) with the full DOFs k with `hold[k]`
-    /// (length n) held, (T z0)_k = 0 (in the null space of these
-    /// constraints; [`crate::engine::statics::constrained_static`]), δq̇0 = T ż0 + Ṫ z0 = 0 in the M0 norm,
+    /// (length n) held: the reconstructed δq_k = 0, i.e. (T z0)_k = 0, and
+    /// with [`Correction::Excitation`] on a modal DOF k the row k of its
+    /// output, (A_z z0)_k + (C̃ (s + load))_k = 0 ([`MamOperator`]), so that
+    /// the held joints show δe = 0 while the correction keeps its joint rows
+    /// (module doc of [`super::mam`]); solved in the null space of these
+    /// constraints ([`crate::engine::statics::constrained_static`]). Then
+    /// δq̇0 = T ż0 + Ṫ z0 = 0 in the M0 norm,
     /// (TᵀM0T) ż0 = −TᵀM0Ṫ z0, then the consistent z̈0 for the held input
     /// `u`. At rest the physical δq, not z, is static: the reduced K̂ also
     /// holds TᵀC0Ṫ + TᵀM0T̈, which do not vanish at t0 when K0 depends on
@@ -265,12 +270,45 @@ impl AmiIntegrator {
             out
         };
         let kr = project(&self.km, &self.tb, &self.tb);
-        // the held DOFs k: (T z)_k = 0
-        let mut c = Vec::new();
-        for (k, _) in hold.iter().enumerate().filter(|(_, &h)| h) {
-            c.extend_from_slice(&self.tb[k * r..(k + 1) * r]);
+        // the held DOFs k: the reconstructed δq_k = 0; with the excitation
+        // correction on a modal k its row of δq_S = A_z z + C̃ (s + load)_S
+        // ([`MamOperator`]), else (T z)_k = 0
+        let exc = match (&self.mam, self.config.correction) {
+            (Some(op), Correction::Excitation) => Some(op.clone()),
+            _ => None,
+        };
+        let mut offset = vec![0.0; self.model.modal.len()];
+        if let Some(op) = &exc {
+            let load = self.tables.load.as_ref().map(|l| {
+                l(t0, &mut self.rv);
+                &self.rv[..]
+            });
+            let zeros = vec![0.0; r];
+            op.apply(
+                at,
+                &self.model.modal,
+                &zeros,
+                &zeros,
+                &zeros,
+                &zero_u,
+                load,
+                &mut offset,
+            );
         }
-        let z = crate::engine::statics::constrained_static(&kr, r, &f, &c)
+        let (mut c, mut held_value) = (Vec::new(), Vec::new());
+        for (k, _) in hold.iter().enumerate().filter(|(_, &h)| h) {
+            match (&exc, self.model.modal.binary_search(&k)) {
+                (Some(op), Ok(i)) => {
+                    c.extend((0..r).map(|j| op.state_map.value(at, i * 3 * r + j)));
+                    held_value.push(-offset[i]);
+                }
+                _ => {
+                    c.extend_from_slice(&self.tb[k * r..(k + 1) * r]);
+                    held_value.push(0.0);
+                }
+            }
+        }
+        let z = crate::engine::statics::constrained_static(&kr, r, &f, &c, &held_value)
             .map_err(|e| format!("AMI static start at t = {t0} s: {e}"))?;
         let mr = project(&self.mm, &self.tb, &self.tb);
         let mtd = project(&self.mm, &self.tbd, &self.tb);

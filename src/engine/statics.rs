@@ -198,22 +198,33 @@ pub fn linear_static(k: &[f64], n: usize, f: &[f64], hold: &[bool]) -> Result<Ve
 }
 
 /// The constrained linear static problem of the r×r stiffness `k`: K z + Cᵀλ
-/// = f, C z = 0 with the m×r constraint rows `c` (row-major; λ the
-/// reactions), the neutral coordinates of K held at z = 0 too. Solved in
-/// the null space N of the constraints (the eigenvectors of CᵀC with
-/// eigenvalue ≤ 1e-12 · its largest, so dependent or more constraints than
-/// coordinates are allowed): z = N y, NᵀKN y = Nᵀf (z = 0 if N is empty).
-/// Returns z. Error: singular NᵀKN.
-pub fn constrained_static(k: &[f64], r: usize, f: &[f64], c: &[f64]) -> Result<Vec<f64>, String> {
+/// = f, C z = d with the m×r constraint rows `c` (row-major; λ the
+/// reactions) and their values `d` (length m), the neutral coordinates of
+/// K held at z = 0 too. Solved in the null space N of the constraints (the
+/// eigenvectors of CᵀC, each row normalised, with eigenvalue ≤ 1e-12 · its
+/// largest, so dependent or more constraints than coordinates are allowed;
+/// R the other eigenvectors, the row space): z = z_d + N y with z_d ∈ span R
+/// the least-squares solution of C z_d = d (exact for consistent d) and
+/// NᵀKN y = Nᵀ(f − K z_d) (y empty if N is). Returns z. Error: singular
+/// NᵀKN.
+pub fn constrained_static(
+    k: &[f64],
+    r: usize,
+    f: &[f64],
+    c: &[f64],
+    d: &[f64],
+) -> Result<Vec<f64>, String> {
     use nalgebra::{DMatrix, DVector, SymmetricEigen};
     let neutral = neutral_dofs(k, r);
     let mut rows: Vec<f64> = c.to_vec();
+    let mut values: Vec<f64> = d.to_vec();
     for (i, _) in neutral.iter().enumerate().filter(|(_, &h)| h) {
         let mut e = vec![0.0; r];
         e[i] = 1.0;
         rows.extend_from_slice(&e);
+        values.push(0.0);
     }
-    let m = rows.len() / r;
+    let m = values.len();
     let cm = DMatrix::from_row_slice(m, r, &rows);
     // each row normalised (the tolerance is relative)
     let mut ctc = DMatrix::<f64>::zeros(r, r);
@@ -227,32 +238,44 @@ pub fn constrained_static(k: &[f64], r: usize, f: &[f64], c: &[f64]) -> Result<V
     }
     let eig = SymmetricEigen::new(ctc);
     let top = eig.eigenvalues.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-    let null: Vec<usize> = (0..r)
-        .filter(|&i| eig.eigenvalues[i].abs() <= 1e-12 * top.max(f64::MIN_POSITIVE) || m == 0)
-        .collect();
-    if null.is_empty() {
-        return Ok(vec![0.0; r]);
-    }
-    let nb = DMatrix::from_fn(r, null.len(), |a, j| {
-        if m == 0 {
-            if a == null[j] {
-                1.0
+    let is_null =
+        |i: usize| m == 0 || eig.eigenvalues[i].abs() <= 1e-12 * top.max(f64::MIN_POSITIVE);
+    let basis = |null: bool| {
+        let cols: Vec<usize> = (0..r).filter(|&i| is_null(i) == null).collect();
+        DMatrix::from_fn(r, cols.len(), |a, j| {
+            if m == 0 {
+                if a == cols[j] {
+                    1.0
+                } else {
+                    0.0
+                }
             } else {
-                0.0
+                eig.eigenvectors[(a, cols[j])]
             }
-        } else {
-            eig.eigenvectors[(a, null[j])]
-        }
-    });
+        })
+    };
+    let (nb, range) = (basis(true), basis(false));
+    let mut zd = DVector::zeros(r);
+    if values.iter().any(|&v| v != 0.0) {
+        let cr = &cm * &range;
+        let w = (cr.transpose() * &cr)
+            .lu()
+            .solve(&(cr.transpose() * DVector::from_vec(values)))
+            .ok_or_else(|| "singular constraint rows".to_string())?;
+        zd = &range * w;
+    }
+    let nn = nb.ncols();
+    if nn == 0 {
+        return Ok(zd.iter().copied().collect());
+    }
     let km = DMatrix::from_row_slice(r, r, k);
     let kr = nb.transpose() * &km * &nb;
-    let fr = nb.transpose() * DVector::from_column_slice(f);
-    let nn = null.len();
+    let fr = nb.transpose() * (DVector::from_column_slice(f) - &km * &zd);
     let mut x: Vec<f64> = fr.iter().copied().collect();
     let held = vec![false; nn];
     let kr_rows: Vec<f64> = (0..nn * nn).map(|q| kr[(q / nn, q % nn)]).collect();
     solve_held(&kr_rows, nn, &held, &mut x)?;
-    let z = nb * DVector::from_vec(x);
+    let z = nb * DVector::from_vec(x) + zd;
     Ok(z.iter().copied().collect())
 }
 

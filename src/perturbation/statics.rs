@@ -24,9 +24,13 @@
 //!   variant's stiffness K = Kεε + N0 + G0 + diag(Kp) (N0 = 0 at rest;
 //!   [`crate::engine::statics::linear_static`]);
 //! - AMI: the Galerkin static problem (TᵀKT)(t0) z_s = Tᵀσεm0(t0) with the
-//!   constraint (T z_s)_k = 0 for every held joint DOF k (solved in the
-//!   constraints' null space; for a physical joint DOF simply z_k = 0, so
-//!   with every mode the start is the perturbation's), and
+//!   reconstructed δq_k = 0 for every held joint DOF k: (T z_s)_k = 0, or
+//!   with the `excitation` correction and modal joints (Kp inside the
+//!   plant) the row k of its output, (T z_s + C̃ (σεm0 − K0,SP (T z_s)_P))_k
+//!   = 0 (solved in the constraints' null space; for a physical joint DOF
+//!   simply z_k = 0, so with every mode the start is the perturbation's;
+//!   the retained modes then start off their own equilibrium, as the
+//!   perturbation's joints start off theirs under u0(t0) − τ_s), and
 //!   δq̇ = T ż + Ṫ z = 0 at t0 ([`crate::ami::AmiIntegrator::initialize_static`]:
 //!   the physical δq is at rest, not z, since Φ̈(t0) ≠ 0 when K depends on the
 //!   nominal acceleration); the AMI's δq is then the reconstruction of z_s
