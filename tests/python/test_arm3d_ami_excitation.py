@@ -1,15 +1,12 @@
 """The AMI's excitation-only static correction (`modeCorrection = 3
 excitation`, the FMU default) on the spatial arm's sampled closed loop
-(issue 10), 1.2 s of motion, Kp inside the plant in every fidelity and the
-scenes' `[simulation] start = "static_free"`, so that every run starts from
-the same Kp-held static equilibrium and sees the same law. (With the default
-start, joints held at e0, the excitation correction's static response to
-σ0 also moves the modal joints, so the AMI does not start at δe = 0: a known
-defect of the correction with modal joints, see README under the arm's
-closed-loop table; these claims are about the correction from a common
-start.)
+(issue 10), 1.2 s of motion, Kp inside the plant in every fidelity (so that
+every run sees the same law) and the scenes' default start: at rest under
+gravity with the joints held at e0, δe(0) = 0 in every fidelity (the AMI's
+held start holds the reconstructed joints, correction included; module doc
+of src/ami/mam.rs).
 
-Claims: MAM (static correction of every load, δu included) diverges in the
+Claims: the AMI-4 run starts at δe(0) = 0 like the perturbation run; MAM (static correction of every load, δu included) diverges in the
 sampled loop while the excitation correction (σ0 only, δu through the
 retained modes) does not; with 4 modes it captures the quasi-static sag that
 MDM-4 misses; its error falls with the number of modes (soft). The slides'
@@ -27,26 +24,15 @@ SCENES = {"soft": EXAMPLE / "scene.toml", "stiff": EXAMPLE / "stiff.toml"}
 T_END = 1.2
 
 
-def free_start(scene, d):
-    """The scene's text with `start = "static_free"` in `d` (same file name)."""
-    text = scene.read_text()
-    assert "\n[simulation]\n" in text and "start =" not in text
-    path = d / scene.name
-    path.write_text(text.replace("\n[simulation]\n", '\n[simulation]\nstart = "static_free"\n', 1))
-    return path
-
-
 @pytest.fixture(scope="module")
-def runs(fmu_factory, tmp_path_factory):
+def runs(fmu_factory):
     """runs(variant, fidelity, modes=None, correction="exc") -> 1.2 s closed loop, Kp in the plant."""
     cache = {}
-    d = tmp_path_factory.mktemp("arm3d_free_start")
-    scenes = {v: free_start(p, d) for v, p in SCENES.items()}
 
     def get(variant, fidelity, modes=None, correction="exc"):
         key = (variant, fidelity, modes, correction)
         if key not in cache:
-            fmu = str(fmu_factory(scenes[variant]))
+            fmu = str(fmu_factory(SCENES[variant]))
             cache[key] = closed_loop.run(fmu, variant, fidelity, modes, correction=correction, kp_in_plant=True,
                                          t_end=T_END, stop_on_failure=True)
         return cache[key]
@@ -64,6 +50,18 @@ def test_mam_diverges_in_the_soft_sampled_loop_and_the_excitation_correction_doe
     assert mam["failure"] is not None and mam["failure"][0] < 0.1
     exc = ok(runs("soft", "ami", 4))
     assert np.isfinite(np.array(exc["de"])).all() and np.isfinite(np.array(exc["tip"])).all()
+
+
+@pytest.mark.parametrize("variant", ["soft", "stiff"])
+def test_ami4_excitation_run_starts_with_the_joints_held_like_the_perturbation_run(runs, variant):
+    pm, exc = ok(runs(variant, "perturbation")), ok(runs(variant, "ami", 4))
+    de0_pm, de0_exc = np.array(pm["de"][0]), np.array(exc["de"][0])
+    tip0_pm, tip0_exc = np.array(pm["tip"][0]), np.array(exc["tip"][0])
+    print(f"\n{variant}: de(0) PM {mm(de0_pm)}, AMI-4 {mm(de0_exc)} mrad; tip(0) PM {mm(tip0_pm)}, "
+          f"AMI-4 {mm(tip0_exc)} mm")
+    assert (de0_pm == 0).all()
+    assert np.abs(de0_exc).max() <= 1e-15
+    assert np.abs(tip0_exc - tip0_pm).max() <= 0.01 * np.abs(tip0_pm).max()
 
 
 @pytest.mark.parametrize("variant", ["soft", "stiff"])
