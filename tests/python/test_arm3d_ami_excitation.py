@@ -10,8 +10,8 @@ Claims: the AMI-4 run starts at δe(0) = 0 like the perturbation run; MAM (stati
 sampled loop while the excitation correction (σ0 only, δu through the
 retained modes) does not; with 4 modes it captures the quasi-static sag that
 MDM-4 misses; its error falls with the number of modes (soft). The slides'
-stronger claim (within the perturbation–nonlinear difference) is not met:
-strict xfail with the numbers. Figures are printed (pytest -s).
+stronger claim (within the perturbation–nonlinear difference) is not met,
+soft and stiff: strict xfail with the numbers. Figures are printed (pytest -s).
 """
 import numpy as np
 import pytest
@@ -92,12 +92,17 @@ def test_soft_ami_excitation_error_falls_with_the_number_of_modes(runs):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "slides' claim not met by the excitation correction either: soft, 1.2 s, Kp in plant: AMI-4 - NL "
-    "0.075 mrad (de1) and 0.089 mm (tip.dx) against a perturbation-nonlinear difference of 0.003 mrad and "
-    "0.005 mm (the 4-mode reduction error of the closed-loop dynamics; from 6 modes on a floor of 0.01 mrad, "
-    "0.01 mm: the adaptive basis with every mode against the perturbation run; README main job)"))
-def test_soft_ami4_excitation_is_within_the_perturbation_nonlinear_difference(runs):
-    nl, pm, exc = ok(runs("soft", "nonlinear")), ok(runs("soft", "perturbation")), ok(runs("soft", "ami", 4))
+    "slides' claim not met by the excitation correction either (README, 'Is there a 4-DOF model'): soft, 1.2 s, "
+    "Kp in plant: AMI-4 - NL 0.075 mrad (de1) and 0.089 mm (tip.dx) against a perturbation-nonlinear difference of "
+    "0.003 mrad and 0.005 mm: the truncation of closed-loop modes 5 (de1) and 6 (de2, de3, tip.dz); their response "
+    "to du (MAM, C~ B du) is a feed-through that diverges in the sampled loop; every mode is still 0.0104 mrad off "
+    "(the adaptive basis's floor at grid 5 ms); stiff (grid 1 ms): 0.0119 mrad and 0.0094 mm at every mode count "
+    "against 0.0001 and 0.0001"))
+@pytest.mark.parametrize("variant", ["soft", "stiff"])
+def test_ami4_excitation_is_within_the_perturbation_nonlinear_difference(runs, variant):
+    nl, pm, exc = ok(runs(variant, "nonlinear")), ok(runs(variant, "perturbation")), ok(runs(variant, "ami", 4))
     ref_de, ref_tip = gaps(pm, nl)
     dde, dtip = gaps(exc, nl)
+    print(f"\n{variant}: AMI-4 excitation - NL {mm(dde)} mrad, {mm(dtip)} mm; PM - NL {mm(ref_de)} mrad, "
+          f"{mm(ref_tip)} mm")
     assert dtip.max() <= ref_tip.max() and dde.max() <= ref_de.max()
