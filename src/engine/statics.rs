@@ -384,23 +384,42 @@ mod tests {
     fn constrained_static_is_the_energy_minimum_on_the_constraint_and_zero_when_over_constrained() {
         // K = diag(2, 3, 4), f = (1, 1, 1), z0 = z1: 5 a = 2, 4 z2 = 1
         let k = [2.0, 0.0, 0.0, 0.0, 3.0, 0.0, 0.0, 0.0, 4.0];
-        let z = constrained_static(&k, 3, &[1.0, 1.0, 1.0], &[1.0, -1.0, 0.0]).unwrap();
+        let z = constrained_static(&k, 3, &[1.0, 1.0, 1.0], &[1.0, -1.0, 0.0], &[0.0]).unwrap();
         for (a, b) in z.iter().zip([0.4, 0.4, 0.25]) {
             assert!((a - b).abs() < 1e-14, "{z:?}");
         }
         // a dependent copy of the constraint changes nothing
         let c2 = [1.0, -1.0, 0.0, -2.0, 2.0, 0.0];
-        let z2 = constrained_static(&k, 3, &[1.0, 1.0, 1.0], &c2).unwrap();
+        let z2 = constrained_static(&k, 3, &[1.0, 1.0, 1.0], &c2, &[0.0; 2]).unwrap();
         assert!(z.iter().zip(&z2).all(|(a, b)| (a - b).abs() < 1e-14));
         // no constraint: K z = f
-        let z3 = constrained_static(&k, 3, &[1.0, 1.0, 1.0], &[]).unwrap();
+        let z3 = constrained_static(&k, 3, &[1.0, 1.0, 1.0], &[], &[]).unwrap();
         assert!((z3[1] - 1.0 / 3.0).abs() < 1e-15 && (z3[2] - 0.25).abs() < 1e-15);
         // three independent constraints on three coordinates, and four: z = 0
         let c4 = [1.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0];
         assert_eq!(
-            constrained_static(&k, 3, &[1.0; 3], &c4[..9]).unwrap(),
+            constrained_static(&k, 3, &[1.0; 3], &c4[..9], &[0.0; 3]).unwrap(),
             [0.0; 3]
         );
-        assert_eq!(constrained_static(&k, 3, &[1.0; 3], &c4).unwrap(), [0.0; 3]);
+        assert_eq!(
+            constrained_static(&k, 3, &[1.0; 3], &c4, &[0.0; 4]).unwrap(),
+            [0.0; 3]
+        );
+    }
+
+    #[test]
+    fn constrained_static_with_constraint_values_is_the_energy_minimum_on_the_shifted_constraint() {
+        // z0 − z1 = 0.5: z0 = z1 + 0.5, 2 (z1 + 0.5) + 3 z1 = 2: z1 = 0.2
+        let k = [2.0, 0.0, 0.0, 0.0, 3.0, 0.0, 0.0, 0.0, 4.0];
+        let z = constrained_static(&k, 3, &[1.0; 3], &[1.0, -1.0, 0.0], &[0.5]).unwrap();
+        for (a, b) in z.iter().zip([0.7, 0.2, 0.25]) {
+            assert!((a - b).abs() < 1e-14, "{z:?}");
+        }
+        // fully constrained: z0 = 1, z1 + z2 = 2, z2 = 3
+        let c = [1.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0];
+        let z = constrained_static(&k, 3, &[1.0; 3], &c, &[1.0, 2.0, 3.0]).unwrap();
+        for (a, b) in z.iter().zip([1.0, -1.0, 3.0]) {
+            assert!((a - b).abs() < 1e-13, "{z:?}");
+        }
     }
 }
