@@ -198,22 +198,33 @@ pub fn linear_static(k: &[f64], n: usize, f: &[f64], hold: &[bool]) -> Result<Ve
 }
 
 /// The constrained linear static problem of the r×r stiffness `k`: K z + Cᵀλ
-/// = f, C z = 0 with the m×r constraint rows `c` (row-major; λ the
-/// reactions), the neutral coordinates of K held at z = 0 too. Solved in
-/// the null space N of the constraints (the eigenvectors of CᵀC with
-/// eigenvalue ≤ 1e-12 · its largest, so dependent or more constraints than
-/// coordinates are allowed): z = N y, NᵀKN y = Nᵀf (z = 0 if N is empty).
-/// Returns z. Error: singular NᵀKN.
-pub fn constrained_static(k: &[f64], r: usize, f: &[f64], c: &[f64]) -> Result<Vec<f64>, String> {
+/// = f, C z = d with the m×r constraint rows `c` (row-major; λ the
+/// reactions) and their values `d` (length m), the neutral coordinates of
+/// K held at z = 0 too. Solved in the null space N of the constraints (the
+/// eigenvectors of CᵀC, each row normalised, with eigenvalue ≤ 1e-12 · its
+/// largest, so dependent or more constraints than coordinates are allowed;
+/// R the other eigenvectors, the row space): z = z_d + N y with z_d ∈ span R
+/// the least-squares solution of C z_d = d (exact for consistent d) and
+/// NᵀKN y = Nᵀ(f − K z_d) (y empty if N is). Returns z. Error: singular
+/// NᵀKN.
+pub fn constrained_static(
+    k: &[f64],
+    r: usize,
+    f: &[f64],
+    c: &[f64],
+    d: &[f64],
+) -> Result<Vec<f64>, String> {
     use nalgebra::{DMatrix, DVector, SymmetricEigen};
     let neutral = neutral_dofs(k, r);
     let mut rows: Vec<f64> = c.to_vec();
+    let mut values: Vec<f64> = d.to_vec();
     for (i, _) in neutral.iter().enumerate().filter(|(_, &h)| h) {
         let mut e = vec![0.0; r];
         e[i] = 1.0;
         rows.extend_from_slice(&e);
+        values.push(0.0);
     }
-    let m = rows.len() / r;
+    let m = values.len();
     let cm = DMatrix::from_row_slice(m, r, &rows);
     // each row normalised (the tolerance is relative)
     let mut ctc = DMatrix::<f64>::zeros(r, r);
@@ -227,32 +238,44 @@ pub fn constrained_static(k: &[f64], r: usize, f: &[f64], c: &[f64]) -> Result<V
     }
     let eig = SymmetricEigen::new(ctc);
     let top = eig.eigenvalues.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-    let null: Vec<usize> = (0..r)
-        .filter(|&i| eig.eigenvalues[i].abs() <= 1e-12 * top.max(f64::MIN_POSITIVE) || m == 0)
-        .collect();
-    if null.is_empty() {
-        return Ok(vec![0.0; r]);
-    }
-    let nb = DMatrix::from_fn(r, null.len(), |a, j| {
-        if m == 0 {
-            if a == null[j] {
-                1.0
+    let is_null =
+        |i: usize| m == 0 || eig.eigenvalues[i].abs() <= 1e-12 * top.max(f64::MIN_POSITIVE);
+    let basis = |null: bool| {
+        let cols: Vec<usize> = (0..r).filter(|&i| is_null(i) == null).collect();
+        DMatrix::from_fn(r, cols.len(), |a, j| {
+            if m == 0 {
+                if a == cols[j] {
+                    1.0
+                } else {
+                    0.0
+                }
             } else {
-                0.0
+                eig.eigenvectors[(a, cols[j])]
             }
-        } else {
-            eig.eigenvectors[(a, null[j])]
-        }
-    });
+        })
+    };
+    let (nb, range) = (basis(true), basis(false));
+    let mut zd = DVector::zeros(r);
+    if values.iter().any(|&v| v != 0.0) {
+        let cr = &cm * &range;
+        let w = (cr.transpose() * &cr)
+            .lu()
+            .solve(&(cr.transpose() * DVector::from_vec(values)))
+            .ok_or_else(|| "singular constraint rows".to_string())?;
+        zd = &range * w;
+    }
+    let nn = nb.ncols();
+    if nn == 0 {
+        return Ok(zd.iter().copied().collect());
+    }
     let km = DMatrix::from_row_slice(r, r, k);
     let kr = nb.transpose() * &km * &nb;
-    let fr = nb.transpose() * DVector::from_column_slice(f);
-    let nn = null.len();
+    let fr = nb.transpose() * (DVector::from_column_slice(f) - &km * &zd);
     let mut x: Vec<f64> = fr.iter().copied().collect();
     let held = vec![false; nn];
     let kr_rows: Vec<f64> = (0..nn * nn).map(|q| kr[(q / nn, q % nn)]).collect();
     solve_held(&kr_rows, nn, &held, &mut x)?;
-    let z = nb * DVector::from_vec(x);
+    let z = nb * DVector::from_vec(x) + zd;
     Ok(z.iter().copied().collect())
 }
 
@@ -361,23 +384,42 @@ mod tests {
     fn constrained_static_is_the_energy_minimum_on_the_constraint_and_zero_when_over_constrained() {
         // K = diag(2, 3, 4), f = (1, 1, 1), z0 = z1: 5 a = 2, 4 z2 = 1
         let k = [2.0, 0.0, 0.0, 0.0, 3.0, 0.0, 0.0, 0.0, 4.0];
-        let z = constrained_static(&k, 3, &[1.0, 1.0, 1.0], &[1.0, -1.0, 0.0]).unwrap();
+        let z = constrained_static(&k, 3, &[1.0, 1.0, 1.0], &[1.0, -1.0, 0.0], &[0.0]).unwrap();
         for (a, b) in z.iter().zip([0.4, 0.4, 0.25]) {
             assert!((a - b).abs() < 1e-14, "{z:?}");
         }
         // a dependent copy of the constraint changes nothing
         let c2 = [1.0, -1.0, 0.0, -2.0, 2.0, 0.0];
-        let z2 = constrained_static(&k, 3, &[1.0, 1.0, 1.0], &c2).unwrap();
+        let z2 = constrained_static(&k, 3, &[1.0, 1.0, 1.0], &c2, &[0.0; 2]).unwrap();
         assert!(z.iter().zip(&z2).all(|(a, b)| (a - b).abs() < 1e-14));
         // no constraint: K z = f
-        let z3 = constrained_static(&k, 3, &[1.0, 1.0, 1.0], &[]).unwrap();
+        let z3 = constrained_static(&k, 3, &[1.0, 1.0, 1.0], &[], &[]).unwrap();
         assert!((z3[1] - 1.0 / 3.0).abs() < 1e-15 && (z3[2] - 0.25).abs() < 1e-15);
         // three independent constraints on three coordinates, and four: z = 0
         let c4 = [1.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0];
         assert_eq!(
-            constrained_static(&k, 3, &[1.0; 3], &c4[..9]).unwrap(),
+            constrained_static(&k, 3, &[1.0; 3], &c4[..9], &[0.0; 3]).unwrap(),
             [0.0; 3]
         );
-        assert_eq!(constrained_static(&k, 3, &[1.0; 3], &c4).unwrap(), [0.0; 3]);
+        assert_eq!(
+            constrained_static(&k, 3, &[1.0; 3], &c4, &[0.0; 4]).unwrap(),
+            [0.0; 3]
+        );
+    }
+
+    #[test]
+    fn constrained_static_with_constraint_values_is_the_energy_minimum_on_the_shifted_constraint() {
+        // z0 − z1 = 0.5: z0 = z1 + 0.5, 2 (z1 + 0.5) + 3 z1 = 2: z1 = 0.2
+        let k = [2.0, 0.0, 0.0, 0.0, 3.0, 0.0, 0.0, 0.0, 4.0];
+        let z = constrained_static(&k, 3, &[1.0; 3], &[1.0, -1.0, 0.0], &[0.5]).unwrap();
+        for (a, b) in z.iter().zip([0.7, 0.2, 0.25]) {
+            assert!((a - b).abs() < 1e-14, "{z:?}");
+        }
+        // fully constrained: z0 = 1, z1 + z2 = 2, z2 = 3
+        let c = [1.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0];
+        let z = constrained_static(&k, 3, &[1.0; 3], &c, &[1.0, 2.0, 3.0]).unwrap();
+        for (a, b) in z.iter().zip([1.0, -1.0, 3.0]) {
+            assert!((a - b).abs() < 1e-13, "{z:?}");
+        }
     }
 }
