@@ -1,9 +1,12 @@
 //! Profiling driver (not a test, not a bench): the two-link closed loop of
 //! `bench_fidelities --closed-loop` in one fidelity only, so that
 //! `valgrind --tool=callgrind target/release/examples/profile_ami_step
-//! [STEPS] [MODES] [CORRECTION]` counts the instructions of the steps
-//! without the other fidelities (defaults: 1500 steps, AMI 4 modes, MAM =
-//! 2; MODES = 0 runs the perturbation fidelity).
+//! [STEPS] [MODES] [CORRECTION] [CHECK]` counts the instructions of the
+//! steps without the other fidelities (defaults: 1500 steps, AMI 4 modes,
+//! the FMU's default modeCorrection = 3 excitation (1 displacement, 2
+//! acceleration); MODES = 0 runs the perturbation fidelity; CHECK = 1 prints
+//! a hash of every FMU value after every step, to see that a change leaves
+//! the results bit for bit).
 use flexplant::control::{DecoupledPid, PidGains};
 use flexplant::perturbation::plant::MechanismModel;
 use flexplant::plant::{NoLog, PlantModel};
@@ -16,7 +19,8 @@ fn main() {
         .collect();
     let steps = a.first().copied().unwrap_or(1500.0) as usize;
     let modes = a.get(1).copied().unwrap_or(4.0);
-    let corr = a.get(2).copied().unwrap_or(2.0);
+    let corr = a.get(2).copied().unwrap_or(3.0);
+    let check = a.get(3).copied().unwrap_or(0.0) != 0.0;
     let scene = Scene::load(std::path::Path::new("examples/two_link_planar/scene.toml"))
         .unwrap_or_else(|e| panic!("{e}"));
     let m = MechanismModel::from_scene(&scene).unwrap_or_else(|e| panic!("{e}"));
@@ -36,6 +40,9 @@ fn main() {
     let mee_i = ["Mee[1,1]", "Mee[1,2]", "Mee[2,1]", "Mee[2,2]"].map(vr);
     let mut inst = m.instantiate();
     inst.initialize(0.0, &mut values).expect("initialize");
+    // bit check of a change that should not move results: a hash of every
+    // value after every step (FNV-1a over the bits)
+    let mut hash = 0xcbf2_9ce4_8422_2325u64;
     let start = std::time::Instant::now();
     let cpu = flexplant::cputime::thread_seconds();
     for k in 0..steps {
@@ -47,6 +54,11 @@ fn main() {
         }
         inst.do_step(k as f64 * h, h, &mut values, &mut NoLog)
             .unwrap_or_else(|e| panic!("step {k}: {e:?}"));
+        if check {
+            for v in values.iter() {
+                hash = (hash ^ v.to_bits()).wrapping_mul(0x0100_0000_01b3);
+            }
+        }
     }
     let (wall, cpu) = (
         start.elapsed().as_secs_f64(),
@@ -54,9 +66,14 @@ fn main() {
     );
     let per = |s: f64| s / steps.max(1) as f64 * 1e6;
     println!(
-        "de = {:?} after {steps} steps; per step {:.2} µs wall, {:.2} µs thread CPU",
+        "de = {:?} after {steps} steps; per step {:.2} µs wall, {:.2} µs thread CPU{}",
         de_i.map(|i| values[i]),
         per(wall),
-        per(cpu)
+        per(cpu),
+        if check {
+            format!("; hash of all values {hash:016x}")
+        } else {
+            String::new()
+        }
     );
 }

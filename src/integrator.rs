@@ -213,6 +213,10 @@ pub struct GenAlpha {
     matrices_cached: bool,
     /// Time-invariant system: `s` holds the LU of S for this h (bits).
     lu_cached_for: Option<u64>,
+    /// [`GenAlpha::keep_matrices_per_time`]: m, c, k hold the matrices at
+    /// this time (bits).
+    matrices_at: Option<u64>,
+    keep_per_time: bool,
 }
 
 impl GenAlpha {
@@ -236,7 +240,19 @@ impl GenAlpha {
             mlu_cached: false,
             matrices_cached: false,
             lu_cached_for: None,
+            matrices_at: None,
+            keep_per_time: false,
         }
+    }
+
+    /// Reuse the matrices of a time-varying system when they are asked for
+    /// at the same time (bits) again, e.g. the re-solve of q̈ for a new held
+    /// input at the time the previous step ended: the caller promises that
+    /// the system's matrices are a function of t only until the next
+    /// [`GenAlpha::reset_cache`] (the force may change).
+    pub fn keep_matrices_per_time(mut self) -> Self {
+        self.keep_per_time = true;
+        self
     }
 
     pub fn params(&self) -> GenAlphaParams {
@@ -248,6 +264,7 @@ impl GenAlpha {
         self.matrices_cached = false;
         self.mlu_cached = false;
         self.lu_cached_for = None;
+        self.matrices_at = None;
     }
 
     fn load_matrices<S: SecondOrderSystem + ?Sized>(&mut self, sys: &S, t: f64) {
@@ -258,10 +275,11 @@ impl GenAlpha {
                 self.lu_cached_for = None;
                 self.mlu_cached = false;
             }
-        } else {
+        } else if !(self.keep_per_time && self.matrices_at == Some(t.to_bits())) {
             sys.matrices(t, &mut self.m, &mut self.c, &mut self.k);
             self.lu_cached_for = None;
             self.mlu_cached = false;
+            self.matrices_at = self.keep_per_time.then_some(t.to_bits());
         }
     }
 
@@ -307,10 +325,13 @@ impl GenAlpha {
         let t = state.t;
         self.load_matrices(sys, t);
         sys.force(t, &mut self.f);
-        for i in 0..n {
-            let row = i * n..(i + 1) * n;
-            self.rhs[i] =
-                self.f[i] - dot(&self.c[row.clone()], &state.qd) - dot(&self.k[row], &state.q);
+        for ((rhs, &f), (c_row, k_row)) in self
+            .rhs
+            .iter_mut()
+            .zip(&self.f)
+            .zip(self.c.chunks_exact(n).zip(self.k.chunks_exact(n)))
+        {
+            *rhs = f - dot(c_row, &state.qd) - dot(k_row, &state.q);
         }
         if !self.mlu_cached {
             self.mlu.copy_from_slice(&self.m);
@@ -358,21 +379,34 @@ impl GenAlpha {
         let ratio = (1.0 - alpha_f) / (1.0 - alpha_m);
         let cb = h * h * beta * ratio;
         let cg = h * gamma * ratio;
-        for i in 0..n {
-            let ak = (alpha_f * state.qdd[i] - alpha_m * state.a[i]) / (1.0 - alpha_m);
-            self.ak[i] = ak;
-            self.qs[i] = state.q[i]
-                + h * state.qd[i]
-                + h * h * (0.5 - beta) * state.a[i]
-                + h * h * beta * ak;
-            self.vs[i] = state.qd[i] + h * (1.0 - gamma) * state.a[i] + h * gamma * ak;
+        // (iterators instead of indices: no bounds checks, the same
+        // operations per entry)
+        for ((ak, (qs, vs)), ((&q, &qd), (&qdd, &a))) in self
+            .ak
+            .iter_mut()
+            .zip(self.qs.iter_mut().zip(self.vs.iter_mut()))
+            .zip(
+                state
+                    .q
+                    .iter()
+                    .zip(&state.qd)
+                    .zip(state.qdd.iter().zip(&state.a)),
+            )
+        {
+            let akv = (alpha_f * qdd - alpha_m * a) / (1.0 - alpha_m);
+            *ak = akv;
+            *qs = q + h * qd + h * h * (0.5 - beta) * a + h * h * beta * akv;
+            *vs = qd + h * (1.0 - gamma) * a + h * gamma * akv;
         }
         self.load_matrices(sys, t_next);
         sys.force(t_next, &mut self.f);
-        for i in 0..n {
-            let row = i * n..(i + 1) * n;
-            self.rhs[i] =
-                self.f[i] - dot(&self.c[row.clone()], &self.vs) - dot(&self.k[row], &self.qs);
+        for ((rhs, &f), (c_row, k_row)) in self
+            .rhs
+            .iter_mut()
+            .zip(&self.f)
+            .zip(self.c.chunks_exact(n).zip(self.k.chunks_exact(n)))
+        {
+            *rhs = f - dot(c_row, &self.vs) - dot(k_row, &self.qs);
         }
         let key = h.to_bits();
         if self.lu_cached_for != Some(key) {
@@ -392,12 +426,23 @@ impl GenAlpha {
             }
         }
         lu_solve(&self.s, n, &self.piv, &mut self.rhs);
-        for i in 0..n {
-            let x = self.rhs[i];
-            state.q[i] = self.qs[i] + cb * x;
-            state.qd[i] = self.vs[i] + cg * x;
-            state.qdd[i] = x;
-            state.a[i] = self.ak[i] + ratio * x;
+        for (((&x, (&qs, &vs)), &ak), ((q, qd), (qdd, a))) in self
+            .rhs
+            .iter()
+            .zip(self.qs.iter().zip(&self.vs))
+            .zip(&self.ak)
+            .zip(
+                state
+                    .q
+                    .iter_mut()
+                    .zip(state.qd.iter_mut())
+                    .zip(state.qdd.iter_mut().zip(state.a.iter_mut())),
+            )
+        {
+            *q = qs + cb * x;
+            *qd = vs + cg * x;
+            *qdd = x;
+            *a = ak + ratio * x;
         }
         state.t = t_next;
         Ok(())
@@ -413,9 +458,83 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 /// U, and row i of P A is row `piv`-permuted as recorded step by step
 /// (`piv[k]` = row swapped with k at step k). Fails with the column index if a
 /// pivot has |p| ≤ `tol` or is not finite (then `a` is garbage). No allocation.
+///
+/// For n ≤ [`FIXED_MAX`] a copy of the loops for that size runs (the same
+/// operations in the same order, so the same bits: only the loop and bounds
+/// overhead of a small matrix goes).
 pub fn lu_factor(a: &mut [f64], n: usize, piv: &mut [usize], tol: f64) -> Result<(), usize> {
     debug_assert_eq!(a.len(), n * n);
     debug_assert_eq!(piv.len(), n);
+    macro_rules! fixed {
+        ($($m:literal)*) => {
+            match n {
+                $($m => if let Some(a) = rows_mut::<$m>(a) {
+                    return lu_factor_n::<$m>(a, piv, tol);
+                },)*
+                _ => {}
+            }
+        };
+    }
+    fixed!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16);
+    lu_factor_dyn(a, n, piv, tol)
+}
+
+/// The largest n with a fixed-size copy of [`lu_factor`] and [`lu_solve`].
+pub const FIXED_MAX: usize = 16;
+
+/// `a` (length N²) as N rows of N, None for another length.
+fn rows_mut<const N: usize>(a: &mut [f64]) -> Option<&mut [[f64; N]; N]> {
+    if a.len() != N * N {
+        return None;
+    }
+    a.as_chunks_mut::<N>().0.try_into().ok()
+}
+
+fn rows<const N: usize>(a: &[f64]) -> Option<&[[f64; N]; N]> {
+    if a.len() != N * N {
+        return None;
+    }
+    a.as_chunks::<N>().0.try_into().ok()
+}
+
+fn lu_factor_n<const N: usize>(
+    a: &mut [[f64; N]; N],
+    piv: &mut [usize],
+    tol: f64,
+) -> Result<(), usize> {
+    for k in 0..N {
+        let mut p = k;
+        let mut best = a[k][k].abs();
+        for i in k + 1..N {
+            let v = a[i][k].abs();
+            if v > best {
+                best = v;
+                p = i;
+            }
+        }
+        if best <= tol || !best.is_finite() {
+            return Err(k);
+        }
+        piv[k] = p;
+        if p != k {
+            a.swap(k, p);
+        }
+        let pivot = a[k][k];
+        let row_k = a[k];
+        for row_i in a[k + 1..].iter_mut() {
+            let l = row_i[k] / pivot;
+            row_i[k] = l;
+            if l != 0.0 {
+                for j in k + 1..N {
+                    row_i[j] -= l * row_k[j];
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+fn lu_factor_dyn(a: &mut [f64], n: usize, piv: &mut [usize], tol: f64) -> Result<(), usize> {
     for k in 0..n {
         let mut p = k;
         let mut best = a[k * n + k].abs();
@@ -452,8 +571,40 @@ pub fn lu_factor(a: &mut [f64], n: usize, piv: &mut [usize], tol: f64) -> Result
     Ok(())
 }
 
-/// Solve A x = b in place (`b` becomes x) with the factors of [`lu_factor`].
+/// Solve A x = b in place (`b` becomes x) with the factors of [`lu_factor`]
+/// (a fixed-size copy for n ≤ [`FIXED_MAX`], the same bits).
 pub fn lu_solve(lu: &[f64], n: usize, piv: &[usize], b: &mut [f64]) {
+    macro_rules! fixed {
+        ($($m:literal)*) => {
+            match n {
+                $($m => if let (Some(lu), Some(b)) = (rows::<$m>(lu), b.get_mut(..$m)) {
+                    if let (Ok(b), Some(piv)) = (<&mut [f64; $m]>::try_from(b), piv.get(..$m)) {
+                        return lu_solve_n::<$m>(lu, piv, b);
+                    }
+                },)*
+                _ => {}
+            }
+        };
+    }
+    fixed!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16);
+    lu_solve_dyn(lu, n, piv, b)
+}
+
+fn lu_solve_n<const N: usize>(lu: &[[f64; N]; N], piv: &[usize], b: &mut [f64; N]) {
+    for (k, &p) in piv.iter().enumerate() {
+        b.swap(k, p);
+    }
+    for i in 0..N {
+        let s = dot(&lu[i][..i], &b[..i]);
+        b[i] -= s;
+    }
+    for i in (0..N).rev() {
+        let s = dot(&lu[i][i + 1..], &b[i + 1..]);
+        b[i] = (b[i] - s) / lu[i][i];
+    }
+}
+
+fn lu_solve_dyn(lu: &[f64], n: usize, piv: &[usize], b: &mut [f64]) {
     for (k, &p) in piv.iter().enumerate().take(n) {
         b.swap(k, p);
     }
@@ -737,6 +888,59 @@ mod tests {
                     norms[10] < 1e-12 * norms[0],
                     "rho 0 must annihilate: {norms:?}"
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn fixed_size_lu_gives_the_bits_of_the_general_loops_for_every_small_n() {
+        // pseudo-random matrices with zeros (the l = 0 skip), pivoting and a
+        // singular case; n up to one past the fixed sizes
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for n in 1..=FIXED_MAX + 1 {
+            for case in 0..3 {
+                let mut a: Vec<f64> = (0..n * n).map(|_| next()).collect();
+                if case == 1 {
+                    for (e, v) in a.iter_mut().enumerate() {
+                        if e % 3 == 0 {
+                            *v = 0.0;
+                        }
+                    }
+                }
+                if case == 2 && n > 1 {
+                    let row: Vec<f64> = a[..n].to_vec();
+                    a[n..2 * n].copy_from_slice(&row);
+                }
+                let b: Vec<f64> = (0..n).map(|_| next()).collect();
+                let (mut a1, mut a2) = (a.clone(), a.clone());
+                let (mut p1, mut p2) = (vec![0; n], vec![0; n]);
+                let r1 = lu_factor(&mut a1, n, &mut p1, 1e-12);
+                let r2 = lu_factor_dyn(&mut a2, n, &mut p2, 1e-12);
+                assert_eq!(r1, r2, "n = {n}, case {case}");
+                if case == 2 && n > 1 {
+                    assert!(r1.is_err(), "n = {n}: two equal rows are singular");
+                }
+                if r1.is_err() {
+                    continue;
+                }
+                assert_eq!(p1, p2);
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&a1), bits(&a2), "n = {n}, case {case}");
+                let (mut x1, mut x2) = (b.clone(), b.clone());
+                lu_solve(&a1, n, &p1, &mut x1);
+                lu_solve_dyn(&a2, n, &p2, &mut x2);
+                assert_eq!(bits(&x1), bits(&x2), "n = {n}, case {case}");
+                // and it is a solution
+                for i in 0..n {
+                    let ax: f64 = (0..n).map(|j| a[i * n + j] * x1[j]).sum();
+                    assert!((ax - b[i]).abs() < 1e-8, "n = {n}: residual {}", ax - b[i]);
+                }
             }
         }
     }

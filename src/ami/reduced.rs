@@ -223,18 +223,18 @@ impl SecondOrderSystem for ReducedSystem<'_> {
         let md = self.model;
         let at = self.tables.data.locate(t);
         let (r, nu) = (md.r, self.u.len());
-        for (i, fi) in f.iter_mut().enumerate() {
-            let mut acc = match &md.excitation {
-                Some(s) => s.value(at, i),
-                None => 0.0,
-            };
-            // held inputs are mostly zero (σ_in): skip them (0·b adds nothing)
-            for (j, &uj) in self.u.iter().enumerate() {
-                if uj != 0.0 {
-                    acc += md.input.value(at, i * nu + j) * uj;
+        match &md.excitation {
+            Some(s) => s.interpolate_into(at, &mut f[..r]),
+            None => f.fill(0.0),
+        }
+        // held inputs are mostly zero (σ_in): skip them (0·b adds nothing);
+        // every f_i sums its terms in the order of j
+        for (j, &uj) in self.u.iter().enumerate() {
+            if uj != 0.0 {
+                for (i, fi) in f.iter_mut().enumerate() {
+                    *fi += md.input.value(at, i * nu + j) * uj;
                 }
             }
-            *fi = acc;
         }
         if let Some(load) = &self.tables.load {
             let mut buf = self.buf.borrow_mut();

@@ -91,7 +91,7 @@ impl AmiIntegrator {
         let (n, r, ns) = (model.n, model.r, model.modal.len());
         let m_in = tables.data.m;
         AmiIntegrator {
-            stepper: GenAlpha::new(r, config.params),
+            stepper: GenAlpha::new(r, config.params).keep_matrices_per_time(),
             state: GenAlphaState::zeros(r),
             good: GenAlphaState::zeros(r),
             entry: GenAlphaState::zeros(r),

@@ -227,18 +227,21 @@ impl OutputMap {
         let (a1, a2) = rest.split_at(len);
         let (w, w2) = (at.w, at.w * at.w);
         y.fill(0.0);
-        for (j, &xj) in x.iter().enumerate() {
+        let y = &mut y[..rows];
+        // (slices of one column each: no bounds checks in the row loops, the
+        // same operations per entry)
+        let columns = a0.chunks_exact(rows).zip(a1.chunks_exact(rows));
+        for ((&xj, (c0, c1)), c2) in x.iter().zip(columns).zip(a2.chunks_exact(rows)) {
             if xj == 0.0 {
                 continue;
             }
-            let o = j * rows;
             if w == 0.0 {
-                for l in 0..rows {
-                    y[l] += a0[o + l] * xj;
+                for (yl, &a) in y.iter_mut().zip(c0) {
+                    *yl += a * xj;
                 }
             } else {
-                for l in 0..rows {
-                    y[l] += (a0[o + l] + w * a1[o + l] + w2 * a2[o + l]) * xj;
+                for ((yl, &a), (&b, &c)) in y.iter_mut().zip(c0).zip(c1.iter().zip(c2)) {
+                    *yl += (a + w * b + w2 * c) * xj;
                 }
             }
         }
