@@ -229,10 +229,21 @@ impl SecondOrderSystem for ReducedSystem<'_> {
         }
         // held inputs are mostly zero (σ_in): skip them (0·b adds nothing);
         // every f_i sums its terms in the order of j
+        let tab = &md.input;
+        let lower = tab.slice(at.i);
+        let upper = (tab.slices > 1 && at.w != 0.0).then(|| tab.slice(at.i + 1));
         for (j, &uj) in self.u.iter().enumerate() {
-            if uj != 0.0 {
-                for (i, fi) in f.iter_mut().enumerate() {
-                    *fi += md.input.value(at, i * nu + j) * uj;
+            if uj == 0.0 {
+                continue;
+            }
+            // column j of B̂ interpolated as `Table::value` does
+            let rows = f.iter_mut().zip(lower[j..].iter().step_by(nu.max(1)));
+            match upper {
+                None => rows.for_each(|(fi, &a)| *fi += a * uj),
+                Some(upper) => {
+                    for ((fi, &a), &b) in rows.zip(upper[j..].iter().step_by(nu.max(1))) {
+                        *fi += (a + at.w * (b - a)) * uj;
+                    }
                 }
             }
         }
