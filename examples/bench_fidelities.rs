@@ -170,29 +170,37 @@ fn main() {
     let nonlinear = run(&[("fidelity", 1.0)]);
     row("nonlinear", nonlinear);
     row("perturbation", Some(pert));
-    let mut ami4 = None;
+    // the FMU defaults of the ami fidelity: modes and modeCorrection
+    let start = m.start_values();
+    let (default_modes, default_corr) = (
+        start[vr("modes").expect("modes")],
+        start[vr("modeCorrection").expect("modeCorrection")],
+    );
+    let corr_label = |c: f64| match c as i64 {
+        1 => "mdm",
+        2 => "mam",
+        _ => "exc",
+    };
+    let mut ami_default = None;
     for n in 1..=6 {
-        for (label, corr) in [("mdm", 1.0), ("mam", 2.0)] {
+        for corr in [1.0, 2.0, 3.0] {
             let p = [
                 ("fidelity", 3.0),
                 ("modes", n as f64),
                 ("modeCorrection", corr),
             ];
             let f = run(&p);
-            if n == 4 && corr == 2.0 {
-                ami4 = f;
+            if n as f64 == default_modes && corr == default_corr {
+                ami_default = f;
             }
-            row(&format!("ami-{label} n = {n}"), f);
+            row(&format!("ami-{} n = {n}", corr_label(corr)), f);
         }
     }
     println!("second instance of the same model and parameters, initialisation:");
     for (name, p) in [
         ("nonlinear", vec![("fidelity", 1.0)]),
         ("perturbation", vec![("fidelity", 2.0)]),
-        (
-            "ami-mam n = 4",
-            vec![("fidelity", 3.0), ("modes", 4.0), ("modeCorrection", 2.0)],
-        ),
+        ("ami (FMU defaults)", vec![("fidelity", 3.0)]),
     ] {
         let init = |m: &MechanismModel| {
             let mut values = m.start_values();
@@ -209,13 +217,41 @@ fn main() {
         let t = median_of(5, || init(&m));
         println!("{name:<20} {:>7.3} ms", 1e3 * t);
     }
-    if let (Some(a), Some(nl)) = (ami4, nonlinear) {
+    if let (Some(a), Some(nl)) = (ami_default, nonlinear) {
         println!(
-            "AMI-4 (MAM) : perturbation : nonlinear = 1 : {:.1} : {:.0} per step, 1 : {:.2} : {:.2} end to end",
+            "AMI-{default_modes} ({}, the FMU default) : perturbation : nonlinear = 1 : {:.1} : {:.0} per step, 1 : {:.2} : {:.2} end to end",
+            corr_label(default_corr),
             pert.step / a.step,
             nl.step / a.step,
             pert.end_to_end / a.end_to_end,
             nl.end_to_end / a.end_to_end
+        );
+        // the arithmetic of that step, counted from the algorithm
+        // (flexplant::ami::stepper::step_flops): the reduced size r = the
+        // physical joint DOFs + modes (+ one static-correction vector per
+        // joint DOF with modeCorrection 2 or 3) when the joints stay
+        // physical (Kp = 0), else r = modes
+        let n = m.max_modes();
+        let n_flex = m.n_modal();
+        let np = if kp.iter().all(|&k| k == 0.0) { n - n_flex } else { 0 };
+        let r = np + default_modes as usize + if default_corr != 1.0 { np } else { 0 };
+        let points = d
+            .variables
+            .iter()
+            .filter(|v| v.name.ends_with(".dx"))
+            .count();
+        let flops = flexplant::ami::stepper::step_flops(flexplant::ami::stepper::StepSize {
+            r,
+            inputs: na + n_flex,
+            held_nonzero: na,
+            rows: na + 3 * (points + 1),
+            n,
+        });
+        println!(
+            "AMI-{default_modes} step arithmetic: {} flop (r = {r}; {flops:?}); achieved {:.2} Gflop/s at {:.3} µs per step",
+            flops.total(),
+            flops.total() as f64 / a.step * 1e-9,
+            a.step * 1e6
         );
     }
 }

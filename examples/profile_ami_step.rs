@@ -4,7 +4,7 @@
 //! [STEPS] [MODES] [CORRECTION] [CHECK]` counts the instructions of the
 //! steps without the other fidelities (defaults: 1500 steps, AMI 4 modes,
 //! the FMU's default modeCorrection = 3 excitation (1 displacement, 2
-//! acceleration); MODES = 0 runs the perturbation fidelity; CHECK = 1 prints
+//! acceleration); MODES = 0 runs the perturbation fidelity, MODES = -1 the nonlinear one; CHECK = 1 prints
 //! a hash of every FMU value after every step, to see that a change leaves
 //! the results bit for bit).
 use flexplant::control::{DecoupledPid, PidGains};
@@ -31,8 +31,10 @@ fn main() {
         values[vr("fidelity")] = 3.0;
         values[vr("modes")] = modes;
         values[vr("modeCorrection")] = corr;
-    } else {
+    } else if modes == 0.0 {
         values[vr("fidelity")] = 2.0;
+    } else {
+        values[vr("fidelity")] = 1.0;
     }
     let h = 1e-3;
     let mut pid = DecoupledPid::new(2, PidGains::from_bandwidth(12.0, 0.8), h);

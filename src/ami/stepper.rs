@@ -605,3 +605,80 @@ fn solve_kss(
     lu_solve(lu, ns, &piv[..ns], &mut rhs[..ns]);
     Ok(())
 }
+
+/// The sizes that set the arithmetic of one AMI communication step
+/// ([`step_flops`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct StepSize {
+    /// Reduced coordinates r.
+    pub r: usize,
+    /// Inputs m of the modal LTV (B̂ is r × m).
+    pub inputs: usize,
+    /// Held inputs that are not zero (the others are skipped).
+    pub held_nonzero: usize,
+    /// Output rows formed from the modal state (mechanism FMU: one per
+    /// joint and 3 per output point and joint node).
+    pub rows: usize,
+    /// Full DOFs n (the validity bounds).
+    pub n: usize,
+}
+
+/// Floating-point operations of one AMI communication step, by part.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct StepFlops {
+    /// M̂, Ĉ, K̂ interpolated once (kept for the re-solve at the next
+    /// communication point).
+    pub matrices: usize,
+    /// ŝ + B̂ u at t and at t + h.
+    pub force: usize,
+    /// The re-solve of z̈ for the new input: f − Ĉż − K̂z, LU of M̂, solve,
+    /// the shift of a.
+    pub resolve: usize,
+    /// The generalised-α step: predictor, right-hand side, S = M̂ + c_γ Ĉ +
+    /// c_β K̂, its LU, solve, corrector.
+    pub step: usize,
+    /// The output rows from x = (z, ż, z̈, u, 1) through the tabulated map
+    /// (quadratic in the interpolation weight).
+    pub outputs: usize,
+    /// The sufficient test against the validity bounds (block norms of x,
+    /// Σ_B ρ_a,B ‖x_B‖ per DOF).
+    pub bound: usize,
+}
+
+impl StepFlops {
+    pub fn total(&self) -> usize {
+        self.matrices + self.force + self.resolve + self.step + self.outputs + self.bound
+    }
+}
+
+/// The flops of one AMI communication step as implemented (one sub-step,
+/// `maxStep` ≥ h; a new held input, as in a closed loop: z̈ re-solved), counted
+/// from the algorithm: +, −, ×, ÷, √ one each, an interpolated table entry
+/// 3 (b − a, w·, +), an r × r LU with partial pivoting Σ_k [(r−k−1) ÷ +
+/// 2 (r−k−1)²], its solve 2r² + r, a dot product of length l 2l. Not
+/// counted: the exact `Mee`/`u0` (rigid-body Newton–Euler) and the
+/// absolute positions of the mechanism FMU's outputs, and every
+/// comparison, copy and index.
+pub fn step_flops(s: StepSize) -> StepFlops {
+    let StepSize {
+        r,
+        inputs,
+        held_nonzero: nu,
+        rows,
+        n,
+    } = s;
+    let lu = r * r.saturating_sub(1) / 2 + r.saturating_sub(1) * r * (2 * r).saturating_sub(1) / 3;
+    let solve = 2 * r * r + r;
+    // f − C v − K q: two dot products of length r and two subtractions per row
+    let rhs = r * (4 * r + 2);
+    let nx = 3 * r + inputs + 1;
+    let nx_nonzero = 3 * r + nu + 1;
+    StepFlops {
+        matrices: 3 * r * r * 3,
+        force: 2 * (3 * r + nu * r * 5),
+        resolve: rhs + lu + solve + 2 * r,
+        step: 14 * r + rhs + 4 * r * r + lu + solve + 6 * r,
+        outputs: 6 * rows * nx_nonzero,
+        bound: 2 * nx + 5 + 10 * n,
+    }
+}
