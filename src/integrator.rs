@@ -502,32 +502,50 @@ fn lu_factor_n<const N: usize>(
     piv: &mut [usize],
     tol: f64,
 ) -> Result<(), usize> {
-    for k in 0..N {
-        let mut p = k;
-        let mut best = a[k][k].abs();
-        for i in k + 1..N {
-            let v = a[i][k].abs();
-            if v > best {
-                best = v;
-                p = i;
-            }
+    // one elimination step per column, each with its column as a constant
+    // (steps K ≥ N do nothing): every loop has constant bounds and unrolls
+    macro_rules! steps {
+        ($($k:literal)*) => { $(eliminate::<N, $k>(a, piv, tol)?;)* };
+    }
+    steps!(0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15);
+    Ok(())
+}
+
+/// Step K of [`lu_factor`] on an N×N matrix: the pivot of column K, the row
+/// swap, the multipliers and the update of the rows below.
+#[inline(always)]
+fn eliminate<const N: usize, const K: usize>(
+    a: &mut [[f64; N]; N],
+    piv: &mut [usize],
+    tol: f64,
+) -> Result<(), usize> {
+    if K >= N {
+        return Ok(());
+    }
+    let mut p = K;
+    let mut best = a[K][K].abs();
+    for i in K + 1..N {
+        let v = a[i][K].abs();
+        if v > best {
+            best = v;
+            p = i;
         }
-        if best <= tol || !best.is_finite() {
-            return Err(k);
-        }
-        piv[k] = p;
-        if p != k {
-            a.swap(k, p);
-        }
-        let pivot = a[k][k];
-        let row_k = a[k];
-        for row_i in a[k + 1..].iter_mut() {
-            let l = row_i[k] / pivot;
-            row_i[k] = l;
-            if l != 0.0 {
-                for j in k + 1..N {
-                    row_i[j] -= l * row_k[j];
-                }
+    }
+    if best <= tol || !best.is_finite() {
+        return Err(K);
+    }
+    piv[K] = p;
+    if p != K {
+        a.swap(K, p);
+    }
+    let pivot = a[K][K];
+    let row_k = a[K];
+    for row_i in a[K + 1..].iter_mut() {
+        let l = row_i[K] / pivot;
+        row_i[K] = l;
+        if l != 0.0 {
+            for j in K + 1..N {
+                row_i[j] -= l * row_k[j];
             }
         }
     }
