@@ -226,6 +226,8 @@ fn main() {
             pert.end_to_end / a.end_to_end,
             nl.end_to_end / a.end_to_end
         );
+    }
+    if let (Some(a), true) = (ami_default, closed) {
         // the arithmetic of that step, counted from the algorithm
         // (flexplant::ami::stepper::step_flops): the reduced size r = the
         // physical joint DOFs + modes (+ one static-correction vector per
@@ -233,7 +235,11 @@ fn main() {
         // physical (Kp = 0), else r = modes
         let n = m.max_modes();
         let n_flex = m.n_modal();
-        let np = if kp.iter().all(|&k| k == 0.0) { n - n_flex } else { 0 };
+        let np = if kp.iter().all(|&k| k == 0.0) {
+            n - n_flex
+        } else {
+            0
+        };
         let r = np + default_modes as usize + if default_corr != 1.0 { np } else { 0 };
         let points = d
             .variables
@@ -248,7 +254,7 @@ fn main() {
             n,
         });
         println!(
-            "AMI-{default_modes} step arithmetic: {} flop (r = {r}; {flops:?}); achieved {:.2} Gflop/s at {:.3} µs per step",
+            "AMI-{default_modes} step arithmetic (a new held input every step): {} flop (r = {r}; {flops:?}); achieved {:.2} Gflop/s at {:.3} µs per step",
             flops.total(),
             flops.total() as f64 / a.step * 1e-9,
             a.step * 1e6
