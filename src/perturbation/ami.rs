@@ -228,8 +228,20 @@ impl OutputMap {
         let (w, w2) = (at.w, at.w * at.w);
         y.fill(0.0);
         let y = &mut y[..rows];
-        // (slices of one column each: no bounds checks in the row loops, the
-        // same operations per entry)
+        // a copy of the loops per row count up to 16 (constant bounds: they
+        // unroll), the same operations per entry
+        macro_rules! fixed {
+            ($($m:literal)*) => {
+                match rows {
+                    $($m => if let Ok(y) = <&mut [f64; $m]>::try_from(&mut *y) {
+                        return apply_columns::<$m>(a0, a1, a2, w, w2, x, y);
+                    },)*
+                    _ => {}
+                }
+            };
+        }
+        fixed!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16);
+        // (slices of one column each: no bounds checks in the row loops)
         let columns = a0.chunks_exact(rows).zip(a1.chunks_exact(rows));
         for ((&xj, (c0, c1)), c2) in x.iter().zip(columns).zip(a2.chunks_exact(rows)) {
             if xj == 0.0 {
@@ -262,6 +274,36 @@ impl OutputMap {
                 let s: f64 = rho.iter().zip(&norms).map(|(r, x)| r * x).sum();
                 s <= (1.0 - 1e-9) * scale * b
             })
+    }
+}
+
+/// [`OutputMap::apply`]'s loops for R rows: y += (a0 + w a1 + w² a2) x_j
+/// column by column (columns of R entries, zero x_j skipped; w = 0: a0 only).
+fn apply_columns<const R: usize>(
+    a0: &[f64],
+    a1: &[f64],
+    a2: &[f64],
+    w: f64,
+    w2: f64,
+    x: &[f64],
+    y: &mut [f64; R],
+) {
+    let (c0, _) = a0.as_chunks::<R>();
+    let (c1, _) = a1.as_chunks::<R>();
+    let (c2, _) = a2.as_chunks::<R>();
+    for ((&xj, (c0, c1)), c2) in x.iter().zip(c0.iter().zip(c1)).zip(c2) {
+        if xj == 0.0 {
+            continue;
+        }
+        if w == 0.0 {
+            for l in 0..R {
+                y[l] += c0[l] * xj;
+            }
+        } else {
+            for l in 0..R {
+                y[l] += (c0[l] + w * c1[l] + w2 * c2[l]) * xj;
+            }
+        }
     }
 }
 
