@@ -513,6 +513,8 @@ fn lu_factor_n<const N: usize>(
 
 /// Step K of [`lu_factor`] on an N×N matrix: the pivot of column K, the row
 /// swap, the multipliers and the update of the rows below.
+// (constant-bound index loops are the point here)
+#[allow(clippy::needless_range_loop)]
 #[inline(always)]
 fn eliminate<const N: usize, const K: usize>(
     a: &mut [[f64; N]; N],
@@ -608,6 +610,7 @@ pub fn lu_solve(lu: &[f64], n: usize, piv: &[usize], b: &mut [f64]) {
     lu_solve_dyn(lu, n, piv, b)
 }
 
+#[allow(clippy::needless_range_loop)]
 fn lu_solve_n<const N: usize>(lu: &[[f64; N]; N], piv: &[usize], b: &mut [f64; N]) {
     for (k, &p) in piv.iter().enumerate() {
         b.swap(k, p);
