@@ -682,3 +682,41 @@ pub fn step_flops(s: StepSize) -> StepFlops {
         bound: 2 * nx + 5 + 10 * n,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn step_flops_lu_and_solve_closed_forms_equal_a_count_of_their_loops() {
+        for r in 1..=16 {
+            // lu_factor: per column k and row below it one division and a
+            // multiply-subtract per column to the right
+            let mut lu = 0;
+            for k in 0..r {
+                for _ in k + 1..r {
+                    lu += 1 + 2 * (r - k - 1);
+                }
+            }
+            // lu_solve: forward dot of i terms and a subtraction, backward
+            // dot of r − 1 − i terms, a subtraction and a division
+            let solve: usize = (0..r).map(|i| 2 * i + 1 + 2 * (r - 1 - i) + 2).sum();
+            let f = step_flops(StepSize {
+                r,
+                inputs: 3,
+                held_nonzero: 1,
+                rows: 2,
+                n: 5,
+            });
+            let rhs = r * (4 * r + 2);
+            assert_eq!(f.resolve, rhs + lu + solve + 2 * r, "r = {r}");
+            assert_eq!(
+                f.step,
+                14 * r + rhs + 4 * r * r + lu + solve + 6 * r,
+                "r = {r}"
+            );
+            // the rows see z, ż, z̈, the one non-zero input and the constant
+            assert_eq!(f.outputs, 6 * 2 * (3 * r + 2), "r = {r}");
+        }
+    }
+}
