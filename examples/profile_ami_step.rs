@@ -1,12 +1,13 @@
 //! Profiling driver (not a test, not a bench): the two-link closed loop of
 //! `bench_fidelities --closed-loop` in one fidelity only, so that
 //! `valgrind --tool=callgrind target/release/examples/profile_ami_step
-//! [STEPS] [MODES] [CORRECTION] [CHECK]` counts the instructions of the
+//! [STEPS] [MODES] [CORRECTION] [CHECK] [MAXSTEP]` counts the instructions of the
 //! steps without the other fidelities (defaults: 1500 steps, AMI 4 modes,
 //! the FMU's default modeCorrection = 3 excitation (1 displacement, 2
 //! acceleration); MODES = 0 runs the perturbation fidelity, MODES = -1 the nonlinear one; CHECK = 1 prints
 //! a hash of every FMU value after every step, to see that a change leaves
-//! the results bit for bit).
+//! the results bit for bit; MAXSTEP: the parameter maxStep [s], default the
+//! FMU's, the scene's step 1 ms).
 use flexplant::control::{DecoupledPid, PidGains};
 use flexplant::perturbation::plant::MechanismModel;
 use flexplant::plant::{NoLog, PlantModel};
@@ -21,6 +22,7 @@ fn main() {
     let modes = a.get(1).copied().unwrap_or(4.0);
     let corr = a.get(2).copied().unwrap_or(3.0);
     let check = a.get(3).copied().unwrap_or(0.0) != 0.0;
+    let max_step = a.get(4).copied();
     let scene = Scene::load(std::path::Path::new("examples/two_link_planar/scene.toml"))
         .unwrap_or_else(|e| panic!("{e}"));
     let m = MechanismModel::from_scene(&scene).unwrap_or_else(|e| panic!("{e}"));
@@ -35,6 +37,9 @@ fn main() {
         values[vr("fidelity")] = 2.0;
     } else {
         values[vr("fidelity")] = 1.0;
+    }
+    if let Some(ms) = max_step {
+        values[vr("maxStep")] = ms;
     }
     let h = 1e-3;
     let mut pid = DecoupledPid::new(2, PidGains::from_bandwidth(12.0, 0.8), h);
