@@ -325,12 +325,11 @@ impl GenAlpha {
         let t = state.t;
         self.load_matrices(sys, t);
         sys.force(t, &mut self.f);
-        for ((rhs, &f), (c_row, k_row)) in self
-            .rhs
-            .iter_mut()
-            .zip(&self.f)
-            .zip(self.c.chunks_exact(n).zip(self.k.chunks_exact(n)))
-        {
+        for ((rhs, &f), (c_row, k_row)) in self.rhs.iter_mut().zip(&self.f).zip(
+            self.c
+                .chunks_exact(n.max(1))
+                .zip(self.k.chunks_exact(n.max(1))),
+        ) {
             *rhs = f - dot(c_row, &state.qd) - dot(k_row, &state.q);
         }
         if !self.mlu_cached {
@@ -400,12 +399,11 @@ impl GenAlpha {
         }
         self.load_matrices(sys, t_next);
         sys.force(t_next, &mut self.f);
-        for ((rhs, &f), (c_row, k_row)) in self
-            .rhs
-            .iter_mut()
-            .zip(&self.f)
-            .zip(self.c.chunks_exact(n).zip(self.k.chunks_exact(n)))
-        {
+        for ((rhs, &f), (c_row, k_row)) in self.rhs.iter_mut().zip(&self.f).zip(
+            self.c
+                .chunks_exact(n.max(1))
+                .zip(self.k.chunks_exact(n.max(1))),
+        ) {
             *rhs = f - dot(c_row, &self.vs) - dot(k_row, &self.qs);
         }
         let key = h.to_bits();
@@ -910,6 +908,29 @@ mod tests {
                     "rho 0 must annihilate: {norms:?}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn a_system_without_dofs_initialises_reaccelerates_and_steps() {
+        struct Empty;
+        impl SecondOrderSystem for Empty {
+            fn dofs(&self) -> usize {
+                0
+            }
+            fn matrices(&self, _: f64, _: &mut [f64], _: &mut [f64], _: &mut [f64]) {}
+            fn force(&self, _: f64, _: &mut [f64]) {}
+        }
+        let params = GenAlphaParams::from_rho_inf(0.9).unwrap();
+        for mut g in [
+            GenAlpha::new(0, params),
+            GenAlpha::new(0, params).keep_matrices_per_time(),
+        ] {
+            let mut s = GenAlphaState::zeros(0);
+            g.initialize(&Empty, &mut s).unwrap();
+            g.reaccelerate(&Empty, &mut s).unwrap();
+            g.step(&Empty, &mut s, 0.1).unwrap();
+            assert_eq!(s.t, 0.1);
         }
     }
 

@@ -242,8 +242,10 @@ impl OutputMap {
         }
         fixed!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16);
         // (slices of one column each: no bounds checks in the row loops)
-        let columns = a0.chunks_exact(rows).zip(a1.chunks_exact(rows));
-        for ((&xj, (c0, c1)), c2) in x.iter().zip(columns).zip(a2.chunks_exact(rows)) {
+        let columns = a0
+            .chunks_exact(rows.max(1))
+            .zip(a1.chunks_exact(rows.max(1)));
+        for ((&xj, (c0, c1)), c2) in x.iter().zip(columns).zip(a2.chunks_exact(rows.max(1))) {
             if xj == 0.0 {
                 continue;
             }
