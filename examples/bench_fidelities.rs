@@ -1,5 +1,6 @@
 //! Benchmark (not a test): CPU time of one mechanism FMU plant in every
-//! fidelity — nonlinear, perturbation, and AMI with 1–6 modes (MDM and MAM)
+//! fidelity — nonlinear, perturbation, and AMI with 1–6 modes (MDM, MAM and
+//! the excitation correction)
 //! — with the FMU defaults (exact Mee/u0 at every communication point), as
 //! ratios to the perturbation run, measured in one run, median of 5
 //! repetitions each:
@@ -13,7 +14,10 @@
 //! - init: the part of end to end before the first step (CPU, and wall
 //!   time: the set-up runs on the available cores);
 //! - a last table: initialisation of a further instance of the same model
-//!   with the same parameters (the set-up is shared by the instances).
+//!   with the same parameters (the set-up is shared by the instances);
+//! - the ratios for the FMU's default `modes` and `modeCorrection`, and with
+//!   `--closed-loop` the flop count of that AMI step
+//!   ([`flexplant::ami::stepper::step_flops`]) with the rate achieved.
 //!
 //! `cargo run --release --example bench_fidelities [SCENE] [--kp K1,K2,..]
 //! [--closed-loop] [--tabulated]` (default: examples/two_link_planar/scene.toml,
