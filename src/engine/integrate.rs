@@ -10,6 +10,26 @@
 //!                                          β' = h²β(1−α_f)/(1−α_m)
 //! ```
 //!
+//! Stopping rule (contract). An iteration ends when every acceleration
+//! increment Δq̈_k, read as the displacement it makes over the step
+//! τ = max(h, τ_N) ([`NewtonOptions::time_scale`]),
+//!
+//! ```text
+//!   τ² β (1−α_f)/(1−α_m) |Δq̈_k| ≤ atol + rtol |q_k|,
+//! ```
+//!
+//! is within the tolerance. For h ≥ τ_N that is the increment of q itself
+//! (β'|Δq̈_k|). For h < τ_N it is a test at acceleration level with a bound
+//! independent of h. Why: an acceleration error δa left in a step moves
+//! q̇ by hγδa and q by β'δa, and the next steps carry both on, so over a
+//! run of duration T the errors add up to about T δa in q̇ and T² δa in q,
+//! whatever the number of steps. A bound on the increment of q alone
+//! (δa ≲ tol/h²) lets that error grow as 1/h², until an iteration stops
+//! after its first increment and smaller steps give worse results. With
+//! τ_N the accepted δa, and the error it leaves, stop growing below τ_N.
+//! `atol` and `rtol` keep their meaning [m or rad]: the displacement the
+//! increment makes over τ.
+//!
 //! Modified Newton: the factorised S is reused across iterations and steps
 //! while the contraction rate stays below [`NewtonOptions::max_rate`]; it is
 //! refreshed (new tangent) on slow convergence or when h changes. ρ∞ < 1
@@ -32,9 +52,16 @@ use crate::integrator::GenAlphaParams;
 /// Newton controls of the implicit step.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct NewtonOptions {
-    /// Converged when every |Δq_k| ≤ atol + rtol·|q_k| [m or rad].
+    /// Converged when every increment, as the displacement |Δq_k| it makes
+    /// over max(h, `time_scale`) (module doc), is ≤ atol + rtol·|q_k|
+    /// [m or rad]; for h ≥ `time_scale` the increment of q itself.
     pub atol: f64,
     pub rtol: f64,
+    /// Time scale τ_N [s] of the test: for steps h < τ_N the acceleration
+    /// increment is tested as if the step were τ_N, so the accepted
+    /// acceleration error does not grow as h shrinks (0: the increment of
+    /// q at every h, whose accepted acceleration error grows as 1/h²).
+    pub time_scale: f64,
     /// Iterations with one matrix before it is refreshed.
     pub max_iterations: usize,
     /// Contraction ratio ‖Δ_k‖/‖Δ_{k−1}‖ above which the matrix is refreshed.
@@ -46,6 +73,7 @@ impl Default for NewtonOptions {
         NewtonOptions {
             atol: 1e-10,
             rtol: 1e-9,
+            time_scale: 1e-3,
             max_iterations: 8,
             max_rate: 0.3,
         }
@@ -602,6 +630,9 @@ impl Simulator {
         let p = self.params;
         let c = (1.0 - p.alpha_f) / (1.0 - p.alpha_m);
         let (gp, bp) = (h * p.gamma * c, h * h * p.beta * c);
+        // the displacement an acceleration increment stands for in the test
+        let tau = h.max(self.opts.time_scale);
+        let bt = tau * tau * p.beta * c;
         let t1 = self.state.t + h;
         // kinematics predictor for the nodal coordinates
         self.ev.kin.predict(&mech, h);
@@ -653,8 +684,8 @@ impl Simulator {
                     st.a[i] += c * d;
                     st.q[i] += bp * d;
                     st.qd[i] += gp * d;
-                    let dq = (bp * d).abs();
-                    norm = norm.max(dq);
+                    norm = norm.max((bp * d).abs());
+                    let dq = (bt * d).abs();
                     err = err.max(dq / (self.opts.atol + self.opts.rtol * st.q[i].abs()));
                 }
             }
