@@ -84,6 +84,11 @@ fn max_diff(a: &[[f64; 2]], b: &[[f64; 2]]) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// The Newton error of the default options stays below a tenth of the
+/// integrator's own error at the smallest step, 1e-5 s, at every step from
+/// 1e-3 to 1e-5 s: it is bounded independently of h (a bound on the
+/// increment of q alone lets it grow as 1/h², measured 1.0e-10, 7.8e-9 and
+/// 1.0e-8 m at 1e-3, 1e-4 and 1e-5 s, above that integrator error).
 #[test]
 fn newton_error_does_not_grow_as_the_step_shrinks() {
     let hs = [1e-3, 1e-4, 1e-5];
@@ -103,41 +108,13 @@ fn newton_error_does_not_grow_as_the_step_shrinks() {
     // the integrator's own error at 1e-4 s (Richardson from 1e-5 s) and,
     // O(h²), at 1e-5 s
     let own = max_diff(&exact[1], &exact[2]) * 100.0 / 99.0;
-    let own = [own, own / 100.0];
-    println!(
-        "integrator error: h = 1e-4 s {:.2e} m, 1e-5 s ≈ {:.2e} m",
-        own[0], own[1]
-    );
-    assert!(
-        newton[2] <= newton[1],
-        "Newton error at h = 1e-5 s {:.2e} m exceeds that at 1e-4 s {:.2e} m",
-        newton[2],
-        newton[1]
-    );
-    for i in 1..3 {
+    let own_fine = own / 100.0;
+    println!("integrator error: h = 1e-4 s {own:.2e} m, 1e-5 s ≈ {own_fine:.2e} m");
+    for (h, e) in hs.iter().zip(&newton) {
         assert!(
-            newton[i] <= own[i - 1],
-            "h = {:.0e} s: Newton error {:.2e} m above the integrator's own {:.2e} m",
-            hs[i],
-            newton[i],
-            own[i - 1]
+            *e <= 0.1 * own_fine,
+            "h = {h:.0e} s: Newton error {e:.2e} m above a tenth of the integrator's \
+             own error at 1e-5 s, {own_fine:.2e} m"
         );
-    }
-}
-
-#[test]
-#[ignore]
-fn scratch_sweep() {
-    let hs = [1e-3, 1e-4, 1e-5];
-    let exact: Vec<_> = hs.iter().map(|&h| swing(h, converged()).0).collect();
-    for i in 0..2 {
-        println!("own h={:.0e}: {:.2e}", hs[i], max_diff(&exact[i], &exact[i + 1]) * 100.0 / 99.0);
-    }
-    for ts in [0.0, 1e-4, 3e-4, 1e-3, 1e-2] {
-        for (i, &h) in hs.iter().enumerate() {
-            let o = NewtonOptions { time_scale: ts, ..NewtonOptions::default() };
-            let (d, it) = swing(h, o);
-            println!("ts {ts:.0e} h {h:.0e}: newton err {:.2e} it/step {it:.3}", max_diff(&d, &exact[i]));
-        }
     }
 }

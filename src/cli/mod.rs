@@ -70,8 +70,10 @@ SIMULATE OPTIONS:
                           point P.x, P.y, P.z, P.dx, P.dy, P.dz (deviation from
                           the rigid nominal position; z in spatial scenes)
     --newton-tol R        Newton convergence of the nonlinear run: every
-                          |dq_k| <= R/10 + R |q_k| [m or rad] (default 1e-9,
-                          i.e. atol 1e-10, rtol 1e-9; nonlinear only)
+                          |dq_k| <= R/10 + R |q_k| [m or rad], dq_k the
+                          displacement of the acceleration increment over
+                          max(step, 3 ms) (default 1e-9, i.e. atol 1e-10,
+                          rtol 1e-9; nonlinear only)
     --quiet               no progress lines on standard error
     -h, --help            this text
 

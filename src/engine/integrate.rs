@@ -73,7 +73,7 @@ impl Default for NewtonOptions {
         NewtonOptions {
             atol: 1e-10,
             rtol: 1e-9,
-            time_scale: 1e-3,
+            time_scale: 3e-3,
             max_iterations: 8,
             max_rate: 0.3,
         }

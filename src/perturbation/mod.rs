@@ -133,7 +133,11 @@ pub struct Settings {
     /// stress resultants on the flexible DOFs); without them they are zero.
     pub sigma_inputs: bool,
     /// Newton convergence of the nonlinear fidelity: |Δq_k| ≤ rtol/10 +
-    /// rtol·|q_k| [m or rad] (`flexplant simulate --newton-tol`).
+    /// rtol·|q_k| [m or rad], Δq_k the displacement of the acceleration
+    /// increment over max(h, [`NewtonOptions::time_scale`]) (`flexplant
+    /// simulate --newton-tol`).
+    ///
+    /// [`NewtonOptions::time_scale`]: crate::engine::integrate::NewtonOptions::time_scale
     pub newton_rtol: f64,
 }
 
