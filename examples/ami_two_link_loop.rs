@@ -7,7 +7,7 @@
 //!   cargo run --release --example ami_two_link_loop [N] [correction: 1 MDM, 2 MAM]
 
 use flexplant::control::{DecoupledPid, PidGains};
-use flexplant::perturbation::plant::MechanismModel;
+use flexplant::mechanism::MechanismModel;
 use flexplant::plant::{NoLog, PlantModel};
 use flexplant::scene::Scene;
 

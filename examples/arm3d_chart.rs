@@ -32,7 +32,7 @@ use std::path::PathBuf;
 
 use flexplant::control::{DecoupledPid, PidGains};
 use flexplant::cputime::thread_seconds;
-use flexplant::perturbation::plant::MechanismModel;
+use flexplant::mechanism::MechanismModel;
 use flexplant::plant::{NoLog, PlantModel};
 use flexplant::scene::Scene;
 

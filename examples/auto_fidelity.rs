@@ -8,7 +8,7 @@
 //! (default: examples/two_link_planar/scene.toml, W = 12 rad/s: the
 //! example's PID; 0 = feedforward only).
 use flexplant::cputime::process_seconds;
-use flexplant::perturbation::plant::MechanismModel;
+use flexplant::mechanism::MechanismModel;
 use flexplant::plant::PlantModel;
 use flexplant::scene::Scene;
 

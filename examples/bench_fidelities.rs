@@ -26,7 +26,7 @@ use std::path::PathBuf;
 
 use flexplant::control::{DecoupledPid, PidGains};
 use flexplant::cputime::{median_of, process_seconds, thread_seconds};
-use flexplant::perturbation::plant::MechanismModel;
+use flexplant::mechanism::MechanismModel;
 use flexplant::plant::{NoLog, PlantModel};
 use flexplant::scene::Scene;
 

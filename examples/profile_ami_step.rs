@@ -5,7 +5,7 @@
 //! without the other fidelities (defaults: 1500 steps, AMI 4 modes, MAM =
 //! 2; MODES = 0 runs the perturbation fidelity).
 use flexplant::control::{DecoupledPid, PidGains};
-use flexplant::perturbation::plant::MechanismModel;
+use flexplant::mechanism::MechanismModel;
 use flexplant::plant::{NoLog, PlantModel};
 use flexplant::scene::Scene;
 

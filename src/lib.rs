@@ -3,6 +3,8 @@
 //!
 //! - [`scene`]: the TOML scene and its errors;
 //! - [`plant`]: the one interface every fidelity implements;
+//! - [`mechanism`]: the mechanism FMU plant (`kind = "mechanism"`), every
+//!   fidelity behind one variable table;
 //! - [`ltv`]: the tabulated linear time-varying plant (`kind = "ltv"`);
 //! - [`integrator`]: generalised-α for M q̈ + C q̇ + K q = f;
 //! - [`fmi`]: the FMI 2.0 C ABI, a thin gate over [`plant`];
@@ -21,6 +23,7 @@ pub mod freq;
 pub mod integrator;
 pub mod ltv;
 pub mod mat;
+pub mod mechanism;
 pub mod npz;
 pub mod parallel;
 pub mod perturbation;

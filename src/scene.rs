@@ -344,7 +344,7 @@ pub fn build_plant(scene: &Scene) -> Result<Arc<dyn PlantModel>, SceneError> {
     match scene.kind {
         PlantKind::Ltv => Ok(Arc::new(crate::ltv::LtvModel::from_scene(scene)?)),
         PlantKind::Mechanism => Ok(Arc::new(
-            crate::perturbation::plant::MechanismModel::from_scene(scene)?,
+            crate::mechanism::MechanismModel::from_scene(scene)?,
         )),
     }
 }

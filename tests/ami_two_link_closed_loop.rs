@@ -8,7 +8,7 @@
 //! diverge around a truncated model is stopped with a message.
 
 use flexplant::control::{DecoupledPid, PidGains};
-use flexplant::perturbation::plant::MechanismModel;
+use flexplant::mechanism::MechanismModel;
 use flexplant::plant::{NoLog, PlantModel, StepError};
 use flexplant::scene::Scene;
 

@@ -16,7 +16,7 @@
 
 use flexplant::engine::scene::{load, Overrides};
 use flexplant::perturbation::linearize::NominalMotion;
-use flexplant::perturbation::plant::MechanismModel;
+use flexplant::mechanism::MechanismModel;
 use flexplant::plant::{NoLog, PlantModel};
 use flexplant::scene::Scene;
 

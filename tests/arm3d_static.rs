@@ -29,7 +29,7 @@
 use flexplant::engine::dynamics::{Evaluator, Inputs};
 use flexplant::engine::scene::{load, Overrides};
 use flexplant::perturbation::linearize::NominalMotion;
-use flexplant::perturbation::plant::{MechanismInstance, MechanismModel};
+use flexplant::mechanism::{MechanismInstance, MechanismModel};
 use flexplant::plant::{NoLog, PlantInstance, PlantModel};
 use flexplant::scene::Scene;
 

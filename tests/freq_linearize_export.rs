@@ -12,7 +12,7 @@ use flexplant::freq::{
 };
 use flexplant::ltv::LtvModel;
 use flexplant::perturbation::export::{ExportOptions, Linearization};
-use flexplant::perturbation::plant::MechanismModel;
+use flexplant::mechanism::MechanismModel;
 use flexplant::perturbation::Stiffening;
 use flexplant::plant::{NoLog, PlantModel};
 use flexplant::scene::Scene;

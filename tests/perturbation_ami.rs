@@ -4,7 +4,7 @@
 //! Mee[i,j], u0[i] against finite differences / the tables, and the
 //! nonlinear fidelity independent of the grid.
 
-use flexplant::perturbation::plant::MechanismModel;
+use flexplant::mechanism::MechanismModel;
 use flexplant::plant::{NoLog, PlantModel};
 use flexplant::scene::Scene;
 

@@ -6,7 +6,7 @@
 //! model for the AMI with the static correction of the joint coupling (MAM)
 //! from one mode on.
 
-use flexplant::perturbation::plant::MechanismModel;
+use flexplant::mechanism::MechanismModel;
 use flexplant::plant::{NoLog, PlantModel};
 use flexplant::scene::Scene;
 

@@ -3,7 +3,7 @@
 //! (counted, not timed) and steps bit for bit like the first; another grid
 //! builds its own.
 
-use flexplant::perturbation::plant::MechanismModel;
+use flexplant::mechanism::MechanismModel;
 use flexplant::plant::{NoLog, PlantModel};
 use flexplant::scene::Scene;
 

@@ -7,7 +7,7 @@
 
 use std::time::{Duration, Instant};
 
-use flexplant::perturbation::plant::{Fidelity, MechanismInstance, MechanismModel};
+use flexplant::mechanism::{Fidelity, MechanismInstance, MechanismModel};
 use flexplant::plant::{NoLog, PlantInstance, PlantModel};
 use flexplant::scene::Scene;
 

@@ -158,7 +158,7 @@ fn one_generalised_alpha_step_per_sample_destabilises_the_arm_loop_two_or_more_g
 
 #[test]
 fn scene_max_step_is_the_fmu_default_max_step_and_defaults_to_the_simulation_step() {
-    use flexplant::perturbation::plant::MechanismModel;
+    use flexplant::mechanism::MechanismModel;
     use flexplant::plant::PlantModel;
     use flexplant::scene::Scene;
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/arm3d/scene.toml");

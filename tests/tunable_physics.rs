@@ -3,7 +3,7 @@
 //! in every fidelity; instances with equal values share one rebuilt model;
 //! the parameter list is checked where the scene is read.
 
-use flexplant::perturbation::plant::MechanismModel;
+use flexplant::mechanism::MechanismModel;
 use flexplant::plant::{NoLog, PlantModel};
 use flexplant::scene::Scene;
 use std::path::Path;

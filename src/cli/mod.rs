@@ -581,7 +581,7 @@ fn simulate_constrained(
     step: f64,
     sink: Box<dyn Write>,
 ) -> i32 {
-    use perturbation::plant::Fidelity as F;
+    use crate::mechanism::Fidelity as F;
     let mut settings = *settings;
     if let Some(s) = a.stiffening {
         if a.fidelity != Fidelity::Perturbation {

@@ -38,7 +38,7 @@
 
 use crate::ami::Correction;
 
-use super::plant::Fidelity;
+use crate::mechanism::Fidelity;
 
 /// One candidate fidelity (modes and correction for AMI).
 #[derive(Clone, Copy, Debug, PartialEq)]

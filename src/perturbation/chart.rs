@@ -13,7 +13,7 @@
 //! point P: the **position error** |(P.dx, P.dy)_run − (P.dx, P.dy)_ref| [m]
 //! and the **transverse error** |P.v_run − P.v_ref| [m] (P.v: the component
 //! across the line from the first joint to P, in a frame turning with the
-//! first joint, [`super::plant`]). Against the nonlinear run the position
+//! first joint, [`crate::mechanism`]). Against the nonlinear run the position
 //! error of every first-order model includes the second-order radial
 //! foreshortening of the deflected link (≈ v²/L: 19 mm on the one-link
 //! spin-up, where tip.v agrees to 0.5 mm), which no number of modes removes;
@@ -40,7 +40,7 @@ use std::time::Instant;
 use crate::plant::{NoLog, PlantModel};
 use crate::scene::Scene;
 
-use super::plant::MechanismModel;
+use crate::mechanism::MechanismModel;
 
 /// Options of the chart command.
 #[derive(Clone, Debug, PartialEq)]

@@ -221,7 +221,7 @@ pub fn feedforward(ms: &MechanismScene) -> Result<(), String> {
 
 /// `flexplant simulate --fidelity nonlinear` of a scene with a nominal
 /// motion for every joint: the FMU's `nonlinear` fidelity
-/// ([`super::plant::MechanismModel`], Kp = 0), u = u0(t) + δu with δu = 0
+/// ([`crate::mechanism::MechanismModel`], Kp = 0), u = u0(t) + δu with δu = 0
 /// on the actuated joints (u0 the exact rigid-link inverse dynamics of the
 /// nominal motion), prescribed joints prescribed, started on the nominal
 /// motion at t = 0, stepped from t to t + h with communication step =
@@ -244,7 +244,7 @@ pub fn run_nonlinear_plant(
     run_plant(
         ms,
         settings,
-        super::plant::Fidelity::Nonlinear,
+        crate::mechanism::Fidelity::Nonlinear,
         t_end,
         step,
         rho_inf,
@@ -254,7 +254,7 @@ pub fn run_nonlinear_plant(
     )
 }
 
-/// A mechanism FMU plant ([`super::plant::MechanismModel`], Kp = 0, δu = 0,
+/// A mechanism FMU plant ([`crate::mechanism::MechanismModel`], Kp = 0, δu = 0,
 /// started at t = 0 as the FMU starts) in `fidelity`, stepped from t to
 /// t + h with communication step = internal step h = `step` [s] (t
 /// accumulated; the last step ends at `t_end`), ρ∞ = `rho_inf`; `row`
@@ -267,17 +267,17 @@ pub fn run_nonlinear_plant(
 pub fn run_plant(
     ms: &MechanismScene,
     settings: &Settings,
-    fidelity: super::plant::Fidelity,
+    fidelity: crate::mechanism::Fidelity,
     t_end: f64,
     step: f64,
     rho_inf: f64,
-    row_of: &mut dyn FnMut(&super::plant::MechanismInstance, f64, &mut Vec<f64>),
+    row_of: &mut dyn FnMut(&crate::mechanism::MechanismInstance, f64, &mut Vec<f64>),
     sink: &mut dyn FnMut(&[f64]) -> io::Result<()>,
     progress: &mut dyn FnMut(f64),
 ) -> Result<(usize, usize), String> {
     use crate::plant::{NoLog, PlantInstance, PlantModel};
     let what = format!("{fidelity:?}").to_lowercase();
-    let model = super::plant::MechanismModel::from_parts(ms.clone(), *settings)
+    let model = crate::mechanism::MechanismModel::from_parts(ms.clone(), *settings)
         .map_err(|e| format!("{what} set-up failed: {e}"))?;
     let d = model.description();
     let vr = |name: &str| {
@@ -346,7 +346,7 @@ pub fn constrained_names(ms: &MechanismScene) -> Vec<String> {
 
 /// The row of [`constrained_names`] from the outputs of `inst` at t [s].
 pub fn constrained_row(
-    inst: &super::plant::MechanismInstance,
+    inst: &crate::mechanism::MechanismInstance,
     has_z: &[bool],
     t: f64,
     row: &mut Vec<f64>,

@@ -9,8 +9,6 @@
 //!   generalised-α ([`crate::integrator`]), and its outputs;
 //! - [`modes`]: natural frequencies along the trajectory (slide 10);
 //! - [`export`]: the linearisation along the trajectory as data (`.npz`, `.mat`);
-//! - [`plant`]: the mechanism FMU (`kind = "mechanism"`), fidelities
-//!   `nonlinear` and `perturbation`;
 //! - [`cli`]: the `simulate --fidelity perturbation` and `modes` commands.
 //!
 //! Scene settings (an optional `[perturbation]` table of a mechanism scene):
@@ -28,7 +26,6 @@ pub mod cli;
 pub mod export;
 pub mod linearize;
 pub mod modes;
-pub mod plant;
 pub mod rigid;
 pub mod rigid_spatial;
 pub mod solver;

@@ -22,14 +22,14 @@
 //! | `P.z`, `P.dz` | output | Real [m] | spatial scenes only (after `P.y`, `P.dy`): z position and its deviation |
 //! | `P.v` | output | Real [m] | transverse deflection in the frame of the first joint |
 //! | `omega[r]` | output | Real [rad/s] | lowest natural frequencies at t (negative: growth rate of an instability) |
-//! | `tipTolerance`, `autoBandwidth` | parameter (fixed) | Real [m, rad/s] | `fidelity = auto` ([`super::auto`]) |
+//! | `tipTolerance`, `autoBandwidth` | parameter (fixed) | Real [m, rad/s] | `fidelity = auto` ([`crate::perturbation::auto`]) |
 //! | `chosenFidelity`, `chosenModes`, `chosenModeCorrection`, `tipErrorEstimate` | output (discrete) | Real [1, 1, 1, m] | the fidelity in use (its item), AMI modes and correction item, and the auto estimate (Reals: importers that read every output as a Real keep working) |
-//! | `masses.N.m`, `links.L.EI`, … | parameter (fixed) | Real [kg, N m², …] | tunable physics of `[fmu] parameters` ([`super::tunable`]), after `maxDeviation` |
+//! | `masses.N.m`, `links.L.EI`, … | parameter (fixed) | Real [kg, N m², …] | tunable physics of `[fmu] parameters` ([`crate::perturbation::tunable`]), after `maxDeviation` |
 //!
 //! Tunable physics: at initialisation the instance switches to the model of
-//! the parameters' values (the scene rebuilt with them, [`super::tunable::Physics::rebuilt_scene`]),
+//! the parameters' values (the scene rebuilt with them, [`crate::perturbation::tunable::Physics::rebuilt_scene`]),
 //! taken from the model's cache of value sets (at most
-//! [`super::tunable::MAX_VARIANTS`], each with its own set-up and AMI
+//! [`crate::perturbation::tunable::MAX_VARIANTS`], each with its own set-up and AMI
 //! caches) or built and cached there; the saved state carries the values.
 //!
 //! Initialisation computes the nominal motion and the linearisation tables
@@ -74,13 +74,13 @@ use crate::integrator::GenAlphaParams;
 use crate::plant::{substep_plan, PlantError, PlantInstance, PlantModel, SolverLog, StepError};
 use crate::scene::{Scene, SceneError};
 
-use super::ami::{AmiCore, AmiKey, AmiShared};
-use super::auto;
-use super::linearize::{JointRole, Linearizer, Tables};
-use super::rigid::{CachedNominal, NominalJointDynamics};
-use super::solver::{Config, Outputs, Perturbation, PointOutput};
-use super::tunable::{Physics, MAX_VARIANTS};
-use super::{Settings, Stiffening};
+use crate::perturbation::ami::{AmiCore, AmiKey, AmiShared};
+use crate::perturbation::auto;
+use crate::perturbation::linearize::{JointRole, Linearizer, Tables};
+use crate::perturbation::rigid::{CachedNominal, NominalJointDynamics};
+use crate::perturbation::solver::{Config, Outputs, Perturbation, PointOutput};
+use crate::perturbation::tunable::{Physics, MAX_VARIANTS};
+use crate::perturbation::{Settings, Stiffening};
 use crate::ami::Correction;
 
 /// The fidelities (FMI enumeration items 1, 2, 3).
@@ -88,7 +88,7 @@ use crate::ami::Correction;
 pub enum Fidelity {
     Nonlinear,
     Perturbation,
-    /// Adaptive Modal Integration of the perturbation model ([`super::ami`]).
+    /// Adaptive Modal Integration of the perturbation model ([`crate::perturbation::ami`]).
     Ami,
 }
 
@@ -282,7 +282,7 @@ impl PhysicsSource {
     }
 }
 
-/// The per-model cache of [`AmiShared`] (one per [`super::ami::AmiKey`]).
+/// The per-model cache of [`AmiShared`] (one per [`crate::perturbation::ami::AmiKey`]).
 type AmiCache = Arc<Mutex<Vec<Arc<AmiShared>>>>;
 
 /// The per-model cache of the immutable set-up: linearisation tables per
@@ -296,7 +296,7 @@ type ModesEntry = (
     Arc<Tables>,
     Stiffening,
     Vec<f64>,
-    Arc<super::modes::ModeTable>,
+    Arc<crate::perturbation::modes::ModeTable>,
 );
 
 #[derive(Default)]
@@ -359,7 +359,7 @@ impl MechanismModel {
     pub fn from_parts(
         ms: MechanismScene,
         settings: Settings,
-    ) -> Result<MechanismModel, super::PerturbationError> {
+    ) -> Result<MechanismModel, crate::perturbation::PerturbationError> {
         let lin = Linearizer::new(&ms)?;
         let mech = &ms.mechanism;
         let sigma_units: Vec<&'static str> = mech
@@ -463,7 +463,7 @@ impl MechanismModel {
     /// bound of `modes` then; all DOFs when Kp > 0 on every joint).
     pub fn n_modal(&self) -> usize {
         let mech = &self.scene.mechanism;
-        super::ami::modal_set(mech, &vec![0.0; mech.n_dofs()]).len()
+        crate::perturbation::ami::modal_set(mech, &vec![0.0; mech.n_dofs()]).len()
     }
 
     /// The largest `modes` any Kp allows: every DOF of the mechanism (the
@@ -996,10 +996,10 @@ impl PlantModel for MechanismModel {
                 .collect::<Vec<_>>()
                 .join("; "),
             crate::engine::scene::MAX_DOFS,
-            super::linearize::MAX_GRID_POINTS,
-            super::linearize::MAX_TABLE_BYTES >> 20,
-            super::linearize::MAX_CONTINUATION_POINTS,
-            super::linearize::CONTINUATION_TRAVEL,
+            crate::perturbation::linearize::MAX_GRID_POINTS,
+            crate::perturbation::linearize::MAX_TABLE_BYTES >> 20,
+            crate::perturbation::linearize::MAX_CONTINUATION_POINTS,
+            crate::perturbation::linearize::CONTINUATION_TRAVEL,
             crate::plant::limits_html()
         ) + &self.physics.physics.documentation_html()
     }
@@ -1392,7 +1392,7 @@ impl MechanismInstance {
         }
     }
 
-    /// `fidelity = auto` ([`super::auto`]): the representative runs over
+    /// `fidelity = auto` ([`crate::perturbation::auto`]): the representative runs over
     /// [t0, horizon] at the scene's step with the parameters of `values`,
     /// the choice logged at the first step; the same parameters, t0 and
     /// horizon again reuse the last choice.
@@ -1902,12 +1902,12 @@ fn sample_nonlinear(p: &Perturbation, nl: &mut Nonlinear, u0: &[f64], out: &mut 
     for (r, o) in out.omega.iter_mut().enumerate() {
         let a = p.modes.at(i, r);
         let b = if w > 0.0 { p.modes.at(i + 1, r) } else { a };
-        *o = super::modes::signed_frequency(a + w * (b - a));
+        *o = crate::perturbation::modes::signed_frequency(a + w * (b - a));
     }
 }
 
 /// The nonlinear fidelity's start q at t0 (at rest): the nominal q0(t0),
-/// or, where the static start applies ([`super::statics`]), the static
+/// or, where the static start applies ([`crate::perturbation::statics`]), the static
 /// equilibrium from it: the actuated joints held at e0(t0) (`"static"`), or
 /// free with u = u0(t0) (exact rigid inverse dynamics) and the Kp springs
 /// (gains `kp` per actuator [N m/rad]) towards e0(t0) (`"static_free"`).
@@ -1921,7 +1921,7 @@ fn nonlinear_start(
     let n = p.tab.n;
     let (mut q, mut qd, mut qdd) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     p.lin.nominal.eval(t0, &mut q, &mut qd, &mut qdd);
-    if super::statics::applies(p.lin.start, &p.lin.mech, &p.lin.nominal, t0) {
+    if crate::perturbation::statics::applies(p.lin.start, &p.lin.mech, &p.lin.nominal, t0) {
         nd.eval(t0, &p.lin.nominal)?;
         let u0 = nd.u0().to_vec();
         let mut k = vec![0.0; n];
@@ -1931,7 +1931,7 @@ fn nonlinear_start(
             }
         }
         let reference = q.clone();
-        let hold = super::statics::held_joints(p.lin.start, &p.lin.nominal, n);
+        let hold = crate::perturbation::statics::held_joints(p.lin.start, &p.lin.nominal, n);
         crate::engine::statics::nonlinear_static(
             &p.lin.mech,
             t0,
@@ -1948,11 +1948,11 @@ fn nonlinear_start(
     Ok(q)
 }
 
-/// The log line of the start state at t0 ([`super::statics`]).
+/// The log line of the start state at t0 ([`crate::perturbation::statics`]).
 fn start_note(p: &Perturbation, t0: f64) -> String {
     use crate::engine::scene::Start;
     let l = &p.lin;
-    if super::statics::applies(l.start, &l.mech, &l.nominal, t0) {
+    if crate::perturbation::statics::applies(l.start, &l.mech, &l.nominal, t0) {
         if l.start == Start::Static {
             format!("start at t0 = {t0} s: at rest in static equilibrium under the loads with the actuated joints held at e0(t0) (driven by u0(t) + du from t0)")
         } else {
