@@ -343,9 +343,9 @@ fn backticked(message: &str) -> Option<String> {
 pub fn build_plant(scene: &Scene) -> Result<Arc<dyn PlantModel>, SceneError> {
     match scene.kind {
         PlantKind::Ltv => Ok(Arc::new(crate::ltv::LtvModel::from_scene(scene)?)),
-        PlantKind::Mechanism => Ok(Arc::new(
-            crate::mechanism::MechanismModel::from_scene(scene)?,
-        )),
+        PlantKind::Mechanism => Ok(Arc::new(crate::mechanism::MechanismModel::from_scene(
+            scene,
+        )?)),
     }
 }
 

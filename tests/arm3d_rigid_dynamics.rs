@@ -15,8 +15,8 @@
 #![allow(clippy::needless_range_loop)]
 
 use flexplant::engine::scene::{load, Overrides};
-use flexplant::perturbation::linearize::NominalMotion;
 use flexplant::mechanism::MechanismModel;
+use flexplant::perturbation::linearize::NominalMotion;
 use flexplant::plant::{NoLog, PlantModel};
 use flexplant::scene::Scene;
 

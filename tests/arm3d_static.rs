@@ -28,8 +28,8 @@
 
 use flexplant::engine::dynamics::{Evaluator, Inputs};
 use flexplant::engine::scene::{load, Overrides};
-use flexplant::perturbation::linearize::NominalMotion;
 use flexplant::mechanism::{MechanismInstance, MechanismModel};
+use flexplant::perturbation::linearize::NominalMotion;
 use flexplant::plant::{NoLog, PlantInstance, PlantModel};
 use flexplant::scene::Scene;
 

@@ -11,8 +11,8 @@ use flexplant::freq::{
     dominant_eigenvalue, log_grid, margins, sampled_closed_loop, Controller, Frozen,
 };
 use flexplant::ltv::LtvModel;
-use flexplant::perturbation::export::{ExportOptions, Linearization};
 use flexplant::mechanism::MechanismModel;
+use flexplant::perturbation::export::{ExportOptions, Linearization};
 use flexplant::perturbation::Stiffening;
 use flexplant::plant::{NoLog, PlantModel};
 use flexplant::scene::Scene;

@@ -442,7 +442,30 @@ impl Perturbation {
     /// state is left at the last good time and the reason names the time,
     /// the offending DOF and the lowest (negative) stiffness eigenvalue.
     pub fn step(&mut self, h: f64, t_next: f64) -> Result<(), Diverged> {
+        self.keep_good();
+        match self.try_step(h, t_next) {
+            Ok(()) => Ok(()),
+            Err(why) => {
+                let time = self.good.t;
+                self.roll_back();
+                Err(Diverged {
+                    time,
+                    message: self.divergence_message(t_next, &why),
+                })
+            }
+        }
+    }
+
+    /// Keep the state as the one [`Perturbation::roll_back`] returns to (no
+    /// allocation).
+    pub fn keep_good(&mut self) {
         self.good.copy_from(&self.state);
+    }
+
+    /// One generalised-α step of h to `t_next` without going back: Err(why)
+    /// if the step failed or its state is non-finite or beyond the validity
+    /// bounds (the state is then the refused one).
+    pub fn try_step(&mut self, h: f64, t_next: f64) -> Result<(), String> {
         let (stepper, state, sys) = self.parts();
         let res = stepper.step_h(&sys, state, h, t_next);
         let failure = match res {
@@ -450,17 +473,12 @@ impl Perturbation {
             Ok(()) if !self.state.is_finite() => Some("the state became non-finite".to_string()),
             Ok(()) => self.bound_violation(),
         };
-        match failure {
-            None => Ok(()),
-            Some(why) => {
-                let time = self.good.t;
-                self.state.copy_from(&self.good);
-                Err(Diverged {
-                    time,
-                    message: self.divergence_message(t_next, &why),
-                })
-            }
-        }
+        failure.map_or(Ok(()), Err)
+    }
+
+    /// Go back to the state of the last [`Perturbation::keep_good`].
+    pub fn roll_back(&mut self) {
+        self.state.copy_from(&self.good);
     }
 
     /// The first DOF of the state whose |δq| exceeds its validity bound
