@@ -5,9 +5,8 @@
 use std::hint::black_box;
 use std::time::Instant;
 
-use flexplant::integrator::{
-    lu_factor, lu_solve, GenAlpha, GenAlphaParams, GenAlphaState, SecondOrderSystem,
-};
+use flexplant::engine::dense::{Lu, PivotTol};
+use flexplant::integrator::{GenAlpha, GenAlphaParams, GenAlphaState, SecondOrderSystem};
 
 /// A dense n-DOF chain-like system with well-conditioned SPD M and K,
 /// optionally with a (cheap) time dependence so every step refactorises.
@@ -108,15 +107,13 @@ fn lu_cost(n: usize) -> (f64, f64) {
         .zip(&sys.m)
         .map(|(k, m)| m + 0.25e-6 * k)
         .collect();
-    let mut a = a0.clone();
-    let mut piv = vec![0; n];
+    let mut lu = Lu::new(n);
     let mut b = vec![1.0; n];
     let reps = (200_000 / (n * n)).clamp(20, 20_000);
     let own = median_us(21, reps, || {
-        a.copy_from_slice(&a0);
-        lu_factor(&mut a, n, &mut piv, 0.0).unwrap();
+        lu.factor_with(&a0, PivotTol::Absolute(0.0)).unwrap();
         b.fill(1.0);
-        lu_solve(&a, n, &piv, &mut b);
+        lu.solve(&mut b);
         black_box(&b);
     });
     let fa = faer::Mat::<f64>::from_fn(n, n, |i, j| a0[i * n + j]);

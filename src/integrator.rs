@@ -40,6 +40,8 @@
 //!
 //! Matrices are dense, row-major `n*n` slices (`m[i*n + j]` = M_ij).
 
+use crate::engine::dense::{Lu, PivotTol};
+
 /// Generalised-α parameters (α_m, α_f, β, γ): the method's variants as data.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GenAlphaParams {
@@ -196,22 +198,21 @@ pub struct GenAlpha {
     m: Vec<f64>,
     c: Vec<f64>,
     k: Vec<f64>,
-    /// Effective matrix, LU-factorised in place.
+    /// Effective matrix S = M + cγ C + cβ K and its LU.
     s: Vec<f64>,
-    piv: Vec<usize>,
+    lu: Lu<f64>,
     f: Vec<f64>,
     qs: Vec<f64>,
     vs: Vec<f64>,
     ak: Vec<f64>,
     rhs: Vec<f64>,
     /// LU of M (for [`GenAlpha::reaccelerate`]).
-    mlu: Vec<f64>,
-    mpiv: Vec<usize>,
+    mlu: Lu<f64>,
     /// Time-invariant system: `mlu` holds the LU of M.
     mlu_cached: bool,
     /// Time-invariant system: matrices in m, c, k are valid.
     matrices_cached: bool,
-    /// Time-invariant system: `s` holds the LU of S for this h (bits).
+    /// Time-invariant system: `lu` holds the LU of S for this h (bits).
     lu_cached_for: Option<u64>,
 }
 
@@ -225,14 +226,13 @@ impl GenAlpha {
             c: vec![0.0; n * n],
             k: vec![0.0; n * n],
             s: vec![0.0; n * n],
-            piv: vec![0; n],
+            lu: Lu::new(n),
             f: vec![0.0; n],
             qs: vec![0.0; n],
             vs: vec![0.0; n],
             ak: vec![0.0; n],
             rhs: vec![0.0; n],
-            mlu: vec![0.0; n * n],
-            mpiv: vec![0; n],
+            mlu: Lu::new(n),
             mlu_cached: false,
             matrices_cached: false,
             lu_cached_for: None,
@@ -313,12 +313,12 @@ impl GenAlpha {
                 self.f[i] - dot(&self.c[row.clone()], &state.qd) - dot(&self.k[row], &state.q);
         }
         if !self.mlu_cached {
-            self.mlu.copy_from_slice(&self.m);
-            lu_factor(&mut self.mlu, n, &mut self.mpiv, 0.0)
+            self.mlu
+                .factor_with(&self.m, PivotTol::Absolute(0.0))
                 .map_err(|_| StepFailure::Singular { time: t })?;
             self.mlu_cached = sys.time_invariant();
         }
-        lu_solve(&self.mlu, n, &self.mpiv, &mut self.rhs);
+        self.mlu.solve(&mut self.rhs);
         Ok(())
     }
 
@@ -385,13 +385,14 @@ impl GenAlpha {
                 *s = m + cg * c + cb * k;
             }
             self.lu_cached_for = None;
-            lu_factor(&mut self.s, n, &mut self.piv, 0.0)
+            self.lu
+                .factor_with(&self.s, PivotTol::Absolute(0.0))
                 .map_err(|_| StepFailure::Singular { time: t_next })?;
             if sys.time_invariant() {
                 self.lu_cached_for = Some(key);
             }
         }
-        lu_solve(&self.s, n, &self.piv, &mut self.rhs);
+        self.lu.solve(&mut self.rhs);
         for i in 0..n {
             let x = self.rhs[i];
             state.q[i] = self.qs[i] + cb * x;
@@ -406,65 +407,6 @@ impl GenAlpha {
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
-}
-
-/// In-place LU factorisation with partial (row) pivoting of the row-major
-/// n×n matrix `a`: afterwards `a` holds L (unit lower, below the diagonal) and
-/// U, and row i of P A is row `piv`-permuted as recorded step by step
-/// (`piv[k]` = row swapped with k at step k). Fails with the column index if a
-/// pivot has |p| ≤ `tol` or is not finite (then `a` is garbage). No allocation.
-pub fn lu_factor(a: &mut [f64], n: usize, piv: &mut [usize], tol: f64) -> Result<(), usize> {
-    debug_assert_eq!(a.len(), n * n);
-    debug_assert_eq!(piv.len(), n);
-    for k in 0..n {
-        let mut p = k;
-        let mut best = a[k * n + k].abs();
-        for i in k + 1..n {
-            let v = a[i * n + k].abs();
-            if v > best {
-                best = v;
-                p = i;
-            }
-        }
-        if best <= tol || !best.is_finite() {
-            return Err(k);
-        }
-        piv[k] = p;
-        if p != k {
-            for j in 0..n {
-                a.swap(k * n + j, p * n + j);
-            }
-        }
-        let pivot = a[k * n + k];
-        let (top, bottom) = a.split_at_mut((k + 1) * n);
-        let row_k = &top[k * n + k + 1..k * n + n];
-        for i in 0..n - k - 1 {
-            let row_i = &mut bottom[i * n..(i + 1) * n];
-            let l = row_i[k] / pivot;
-            row_i[k] = l;
-            if l != 0.0 {
-                for (x, &u) in row_i[k + 1..].iter_mut().zip(row_k) {
-                    *x -= l * u;
-                }
-            }
-        }
-    }
-    Ok(())
-}
-
-/// Solve A x = b in place (`b` becomes x) with the factors of [`lu_factor`].
-pub fn lu_solve(lu: &[f64], n: usize, piv: &[usize], b: &mut [f64]) {
-    for (k, &p) in piv.iter().enumerate().take(n) {
-        b.swap(k, p);
-    }
-    for i in 0..n {
-        let s = dot(&lu[i * n..i * n + i], &b[..i]);
-        b[i] -= s;
-    }
-    for i in (0..n).rev() {
-        let s = dot(&lu[i * n + i + 1..(i + 1) * n], &b[i + 1..]);
-        b[i] = (b[i] - s) / lu[i * n + i];
-    }
 }
 
 #[cfg(test)]
@@ -750,15 +692,14 @@ mod tests {
         for i in 0..3 {
             b[i] = (0..3).map(|j| a0[i * 3 + j] * x[j]).sum();
         }
-        let mut a = a0;
-        let mut piv = [0; 3];
-        lu_factor(&mut a, 3, &mut piv, 0.0).unwrap();
-        lu_solve(&a, 3, &piv, &mut b);
+        let mut lu = Lu::new(3);
+        lu.factor_with(&a0, PivotTol::Absolute(0.0)).unwrap();
+        lu.solve(&mut b);
         for i in 0..3 {
             assert!((b[i] - x[i]).abs() < 1e-15);
         }
-        let mut s = [1.0, 2.0, 2.0, 4.0];
-        assert_eq!(lu_factor(&mut s, 2, &mut [0; 2], 0.0), Err(1));
+        let s = [1.0, 2.0, 2.0, 4.0];
+        assert_eq!(Lu::new(2).factor_with(&s, PivotTol::Absolute(0.0)), Err(1));
     }
 
     #[test]

@@ -12,9 +12,8 @@ use super::mam::MamOperator;
 use super::modal::ModalTrack;
 use super::reduced::{ReducedModel, ReducedSystem};
 use super::{AmiConfig, AmiTables, Correction};
-use crate::integrator::{
-    lu_factor, lu_solve, GenAlpha, GenAlphaState, SecondOrderSystem, StepFailure,
-};
+use crate::engine::dense::{Lu, PivotTol};
+use crate::integrator::{GenAlpha, GenAlphaState, SecondOrderSystem, StepFailure};
 use crate::ltv::LtvInstance;
 use crate::plant::StepError;
 
@@ -48,11 +47,13 @@ pub struct AmiIntegrator {
     mm: Vec<f64>,
     cm: Vec<f64>,
     km: Vec<f64>,
+    /// K_SS (|S|×|S|) and its LU.
     lu: Vec<f64>,
-    piv: Vec<usize>,
+    kss_lu: Lu<f64>,
     rhs: Vec<f64>,
+    /// The modal mass Tᵀ M T (r×r) and its LU.
     lu_r: Vec<f64>,
-    piv_r: Vec<usize>,
+    mr_lu: Lu<f64>,
 }
 
 impl AmiIntegrator {
@@ -108,10 +109,10 @@ impl AmiIntegrator {
             cm: vec![0.0; n * n],
             km: vec![0.0; n * n],
             lu: vec![0.0; ns * ns],
-            piv: vec![0; ns.max(r)],
+            kss_lu: Lu::new(ns),
             rhs: vec![0.0; n.max(r)],
             lu_r: vec![0.0; r * r],
-            piv_r: vec![0; r],
+            mr_lu: Lu::new(r),
             tables,
             model,
             mam,
@@ -185,7 +186,8 @@ impl AmiIntegrator {
                 self.lu_r[i * r + j] = s;
             }
         }
-        lu_factor(&mut self.lu_r, r, &mut self.piv_r, 0.0)
+        self.mr_lu
+            .factor_with(&self.lu_r, PivotTol::Absolute(0.0))
             .map_err(|_| format!("AMI: singular modal mass at t = {t0} s"))?;
         let project = |tb: &[f64], mm: &[f64], v: &[f64], out: &mut [f64]| {
             for i in 0..r {
@@ -195,7 +197,7 @@ impl AmiIntegrator {
             }
         };
         project(&self.tb, &self.mm, &d.q0, &mut self.rhs[..r]);
-        lu_solve(&self.lu_r, r, &self.piv_r, &mut self.rhs[..r]);
+        self.mr_lu.solve(&mut self.rhs[..r]);
         self.state.q.copy_from_slice(&self.rhs[..r]);
         for a in 0..n {
             self.qd[a] = d.qd0[a]
@@ -204,7 +206,7 @@ impl AmiIntegrator {
                     .sum::<f64>();
         }
         project(&self.tb, &self.mm, &self.qd, &mut self.rhs[..r]);
-        lu_solve(&self.lu_r, r, &self.piv_r, &mut self.rhs[..r]);
+        self.mr_lu.solve(&mut self.rhs[..r]);
         self.state.qd.copy_from_slice(&self.rhs[..r]);
         self.state.t = t0;
         self.accelerate_start(t0)
@@ -278,9 +280,10 @@ impl AmiIntegrator {
             .map(|i| -(0..r).map(|j| mtd[i * r + j] * z[j]).sum::<f64>())
             .collect();
         self.lu_r.copy_from_slice(&mr);
-        lu_factor(&mut self.lu_r, r, &mut self.piv_r, 0.0)
+        self.mr_lu
+            .factor_with(&self.lu_r, PivotTol::Absolute(0.0))
             .map_err(|_| format!("AMI: singular modal mass at t = {t0} s"))?;
-        lu_solve(&self.lu_r, r, &self.piv_r, &mut zd);
+        self.mr_lu.solve(&mut zd);
         self.state = GenAlphaState::zeros(r);
         self.state.q.copy_from_slice(&z);
         self.state.qd.copy_from_slice(&zd);
@@ -500,7 +503,7 @@ impl AmiIntegrator {
                 self.lu[i * ns + j] = self.km[a * n + b];
             }
         }
-        solve_kss(&mut self.lu, &mut self.piv, &mut self.rhs, ns, t)?;
+        solve_kss(&self.lu, &mut self.kss_lu, &mut self.rhs, ns, t)?;
         for (i, &a) in modal.iter().enumerate() {
             out[a] = self.rhs[i];
         }
@@ -534,7 +537,7 @@ impl AmiIntegrator {
                 self.lu[i * ns + j] = self.km[a * n + b];
             }
         }
-        solve_kss(&mut self.lu, &mut self.piv, &mut self.rhs, ns, t)?;
+        solve_kss(&self.lu, &mut self.kss_lu, &mut self.rhs, ns, t)?;
         out.copy_from_slice(&self.q);
         for (i, &a) in modal.iter().enumerate() {
             out[a] += self.rhs[i];
@@ -589,19 +592,20 @@ impl AmiIntegrator {
     }
 }
 
-/// Solve K_SS x = rhs[..ns] in place with the |S|×|S| matrix in `lu`
-/// (relative pivot threshold ns·ε·max|K|). No allocation.
+/// Solve K_SS x = rhs[..ns] in place with the |S|×|S| matrix `k` and the
+/// LU workspace `lu` (relative pivot threshold ns·ε·max|K|). No allocation.
 fn solve_kss(
-    lu: &mut [f64],
-    piv: &mut [usize],
+    k: &[f64],
+    lu: &mut Lu<f64>,
     rhs: &mut [f64],
     ns: usize,
     t: f64,
 ) -> Result<(), String> {
-    let scale = lu.iter().fold(0.0f64, |a, &b| a.max(b.abs()));
-    lu_factor(lu, ns, &mut piv[..ns], scale * ns as f64 * f64::EPSILON).map_err(|_| {
-        format!("AMI mode acceleration: K0 on the modal DOFs is singular at t = {t} s")
-    })?;
-    lu_solve(lu, ns, &piv[..ns], &mut rhs[..ns]);
+    let scale = k.iter().fold(0.0f64, |a, &b| a.max(b.abs()));
+    lu.factor_with(k, PivotTol::Absolute(scale * ns as f64 * f64::EPSILON))
+        .map_err(|_| {
+            format!("AMI mode acceleration: K0 on the modal DOFs is singular at t = {t} s")
+        })?;
+    lu.solve(&mut rhs[..ns]);
     Ok(())
 }

@@ -10,7 +10,10 @@
 //! `1e-13 · max|A|` (value part; max over the entries the factorisation
 //! reads). `solve` and `solve_transpose` then overwrite b with A⁻¹ b and
 //! A⁻ᵀ b. For dual numbers the result is the exact derivative of the f64
-//! solve. No allocation after construction.
+//! solve. No allocation after construction. [`Lu::factor_with`] takes
+//! another pivot test ([`PivotTol`]): another ratio to max|A|, or an
+//! absolute threshold (the time integrators: 0, an exactly zero or
+//! non-finite pivot).
 //!
 //! Two storage schemes behind the same contract:
 //! - dense ([`Lu::new`]): P A = L U over the whole matrix, O(n³/3) flops;
@@ -305,6 +308,19 @@ enum Factors<T> {
     },
 }
 
+/// The pivot test of a factorisation: the pivot p of a column fails when
+/// |p| (value part) is at most the threshold or is NaN.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PivotTol {
+    /// Threshold `ratio` · max|A| ([`Lu::factor`]: 1e-13).
+    Relative(f64),
+    /// The threshold itself; an infinite pivot fails too.
+    Absolute(f64),
+}
+
+/// The pivot threshold of [`Lu::factor`] relative to max|A|.
+const DEFAULT_RATIO: f64 = 1e-13;
+
 #[derive(Clone, Debug)]
 pub struct Lu<T> {
     n: usize,
@@ -359,9 +375,18 @@ impl<T: Scalar> Lu<T> {
 
     /// Factor `a` (n×n row-major). Err(column) if numerically singular.
     pub fn factor(&mut self, a: &[T]) -> Result<(), usize> {
+        self.factor_with(a, PivotTol::Relative(DEFAULT_RATIO))
+    }
+
+    /// [`Lu::factor`] with the pivot test `tol`.
+    pub fn factor_with(&mut self, a: &[T], tol: PivotTol) -> Result<(), usize> {
         match &mut self.f {
-            Factors::Dense { a: fa, at } => Self::factor_dense(self.n, a, fa, at, &mut self.piv),
-            Factors::Banded { ord, ab, l } => Self::factor_banded(a, ord, ab, l, &mut self.piv),
+            Factors::Dense { a: fa, at } => {
+                Self::factor_dense(self.n, a, fa, at, &mut self.piv, tol)
+            }
+            Factors::Banded { ord, ab, l } => {
+                Self::factor_banded(a, ord, ab, l, &mut self.piv, tol)
+            }
         }
     }
 
@@ -371,10 +396,17 @@ impl<T: Scalar> Lu<T> {
         a: &mut [T],
         at: &mut [T],
         piv: &mut [usize],
+        tol: PivotTol,
     ) -> Result<(), usize> {
         a.copy_from_slice(&src[..n * n]);
-        let amax = a.iter().fold(0.0f64, |m, v| m.max(v.re().abs()));
-        let tiny = 1e-13 * amax.max(f64::MIN_POSITIVE);
+        let tiny = match tol {
+            PivotTol::Relative(ratio) => {
+                let amax = a.iter().fold(0.0f64, |m, v| m.max(v.re().abs()));
+                ratio * amax.max(f64::MIN_POSITIVE)
+            }
+            PivotTol::Absolute(t) => t,
+        };
+        let absolute = matches!(tol, PivotTol::Absolute(_));
         for k in 0..n {
             let mut p = k;
             let mut best = a[k * n + k].re().abs();
@@ -386,7 +418,7 @@ impl<T: Scalar> Lu<T> {
                 }
             }
             // NaN-safe: a NaN pivot is singular too
-            if best.is_nan() || best <= tiny {
+            if best.is_nan() || best <= tiny || (absolute && best.is_infinite()) {
                 return Err(k);
             }
             piv[k] = p;
@@ -421,6 +453,7 @@ impl<T: Scalar> Lu<T> {
         ab: &mut [T],
         l: &mut [T],
         piv: &mut [usize],
+        tol: PivotTol,
     ) -> Result<(), usize> {
         let (n, kl, ku) = (ord.n, ord.kl, ord.ku);
         let w = 2 * kl + ku + 1;
@@ -433,21 +466,27 @@ impl<T: Scalar> Lu<T> {
                 row[j + kl - i] = s[cols[j]];
             }
         }
-        // max |A| over the band (zeros included), four independent chains
-        let mut m4 = [0.0f64; 4];
-        let mut chunks = ab.chunks_exact(4);
-        for c in &mut chunks {
-            for (m, v) in m4.iter_mut().zip(c) {
-                *m = m.max(v.re().abs());
+        let tiny = match tol {
+            PivotTol::Relative(ratio) => {
+                // max |A| over the band (zeros included), four independent chains
+                let mut m4 = [0.0f64; 4];
+                let mut chunks = ab.chunks_exact(4);
+                for c in &mut chunks {
+                    for (m, v) in m4.iter_mut().zip(c) {
+                        *m = m.max(v.re().abs());
+                    }
+                }
+                let amax = chunks
+                    .remainder()
+                    .iter()
+                    .fold(m4[0].max(m4[1]).max(m4[2].max(m4[3])), |m, v| {
+                        m.max(v.re().abs())
+                    });
+                ratio * amax.max(f64::MIN_POSITIVE)
             }
-        }
-        let amax = chunks
-            .remainder()
-            .iter()
-            .fold(m4[0].max(m4[1]).max(m4[2].max(m4[3])), |m, v| {
-                m.max(v.re().abs())
-            });
-        let tiny = 1e-13 * amax.max(f64::MIN_POSITIVE);
+            PivotTol::Absolute(t) => t,
+        };
+        let absolute = matches!(tol, PivotTol::Absolute(_));
         for k in 0..n {
             let last = (k + kl).min(n - 1);
             let ju = (k + kl + ku).min(n - 1);
@@ -460,7 +499,7 @@ impl<T: Scalar> Lu<T> {
                     p = i;
                 }
             }
-            if best.is_nan() || best <= tiny {
+            if best.is_nan() || best <= tiny || (absolute && best.is_infinite()) {
                 return Err(cols[k]);
             }
             piv[k] = p;

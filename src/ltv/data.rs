@@ -20,7 +20,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use crate::integrator::lu_factor;
+use crate::engine::dense::{Lu, PivotTol};
 use crate::npz::{shape_string, NpyArray};
 
 /// Where a time falls on the grid: interpolate slice `i` and `i + 1` with
@@ -264,14 +264,12 @@ impl LtvData {
         let qd0 = initial("qd0")?;
 
         // M(t_k) must be non-singular: LU with a relative pivot threshold.
-        let mut lu = vec![0.0; n * n];
-        let mut piv = vec![0; n];
+        let mut lu = Lu::new(n);
         for k in 0..mass.slices {
             let slice = mass.slice(k);
-            lu.copy_from_slice(slice);
             let scale = slice.iter().fold(0.0f64, |a, &b| a.max(b.abs()));
             let tol = scale * n as f64 * f64::EPSILON;
-            if n > 0 && lu_factor(&mut lu, n, &mut piv, tol).is_err() {
+            if n > 0 && lu.factor_with(slice, PivotTol::Absolute(tol)).is_err() {
                 let at = if mass.slices == 1 {
                     String::new()
                 } else {

@@ -373,11 +373,14 @@ impl Perturbation {
                         a[r * nj + s] = m[i * n + j];
                     }
                 }
-                let mut piv = vec![0; nj];
-                crate::integrator::lu_factor(&mut a, nj, &mut piv, 0.0).map_err(|_| {
-                    PerturbationError(format!("initialisation: singular joint mass at t = {t0} s"))
-                })?;
-                crate::integrator::lu_solve(&a, nj, &piv, &mut b);
+                let mut lu = crate::engine::dense::Lu::new(nj);
+                lu.factor_with(&a, crate::engine::dense::PivotTol::Absolute(0.0))
+                    .map_err(|_| {
+                        PerturbationError(format!(
+                            "initialisation: singular joint mass at t = {t0} s"
+                        ))
+                    })?;
+                lu.solve(&mut b);
                 for (r, &i) in joints.iter().enumerate() {
                     state.qdd[i] = b[r];
                     state.a[i] = b[r];
