@@ -963,6 +963,34 @@ mod tests {
     }
 
     #[test]
+    fn absolute_pivot_test_refuses_only_what_its_threshold_says_dense_and_banded() {
+        // diag(1, 1e-15): refused relative to max|A| (1e-13), accepted with
+        // the absolute threshold 0 and solved exactly (x = A⁻¹ b by hand)
+        let a = [1.0, 0.0, 0.0, 1e-15];
+        let ord = LuOrdering {
+            n: 2,
+            kl: 1,
+            ku: 0,
+            rows: Perm::new(vec![0, 1]),
+            cols: Perm::new(vec![0, 1]),
+        };
+        for mut lu in [Lu::<f64>::new(2), Lu::with_ordering(&ord)] {
+            assert_eq!(lu.factor(&a), Err(1));
+            assert_eq!(lu.factor_with(&a, PivotTol::Absolute(1e-15)), Err(1));
+            lu.factor_with(&a, PivotTol::Absolute(0.0)).unwrap();
+            let mut b = [3.0, 2e-15];
+            lu.solve(&mut b);
+            assert_eq!(b, [3.0, 2.0]);
+            // an infinite pivot fails the absolute test; a larger ratio refuses more
+            let inf = [f64::INFINITY, 0.0, 0.0, 1.0];
+            assert_eq!(lu.factor_with(&inf, PivotTol::Absolute(0.0)), Err(0));
+            let c = [1.0, 0.0, 0.0, 1e-3];
+            assert_eq!(lu.factor_with(&c, PivotTol::Relative(1e-2)), Err(1));
+            assert!(lu.factor_with(&c, PivotTol::Relative(1e-4)).is_ok());
+        }
+    }
+
+    #[test]
     fn decoupled_blocks_with_shared_eigenvalues_give_shapes_of_one_block_each() {
         // two identical two-mass chains on interleaved DOFs {0, 2} and
         // {1, 3}: every eigenvalue is double; a joint solve mixes the pair
