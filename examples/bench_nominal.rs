@@ -13,8 +13,8 @@ use std::sync::Arc;
 
 use flexplant::cputime::{median_of, thread_seconds};
 use flexplant::engine::scene::{load, Overrides};
-use flexplant::perturbation::ami::NominalDynamics;
 use flexplant::perturbation::linearize::NominalMotion;
+use flexplant::perturbation::nominal::NominalDynamics;
 use flexplant::perturbation::rigid::{CachedNominal, NominalJointDynamics};
 use flexplant::perturbation::rigidify;
 use flexplant::scene::Scene;

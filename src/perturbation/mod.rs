@@ -26,6 +26,7 @@ pub mod cli;
 pub mod export;
 pub mod linearize;
 pub mod modes;
+pub mod nominal;
 pub mod rigid;
 pub mod rigid_spatial;
 pub mod solver;

@@ -76,8 +76,8 @@ use std::sync::Arc;
 use crate::engine::element::{ElementModel, MAX_COORDS};
 use crate::engine::model::{DefKind, MassModel, Mechanism, NodeId, NodeKind};
 
-use super::ami::NominalDynamics;
 use super::linearize::NominalMotion;
+use super::nominal::NominalDynamics;
 use super::rigid_spatial::{SpatialRigidDynamics, SpatialRigidTree};
 
 /// How a joint's rotation is given.

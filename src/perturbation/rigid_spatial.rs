@@ -51,7 +51,7 @@
 //! pass with q̈ = 1_b and no velocity, prescribed acceleration or load.
 //!
 //! Contract: equal to the rigidified finite-element evaluation
-//! ([`super::ami::NominalDynamics`]) to rounding; no allocation in `eval`.
+//! ([`super::nominal::NominalDynamics`]) to rounding; no allocation in `eval`.
 
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]

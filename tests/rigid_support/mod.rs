@@ -7,8 +7,8 @@ use std::sync::Arc;
 
 use flexplant::engine::model::Mechanism;
 use flexplant::engine::scene::{load, MechanismScene, Overrides};
-use flexplant::perturbation::ami::NominalDynamics;
 use flexplant::perturbation::linearize::NominalMotion;
+use flexplant::perturbation::nominal::NominalDynamics;
 use flexplant::perturbation::rigidify;
 use flexplant::scene::Scene;
 
