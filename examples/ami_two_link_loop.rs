@@ -82,7 +82,7 @@ fn diff(a: &Run, b: &Run) -> (f64, f64) {
 /// The modal analysis of the AMI tables (joints physical): report and ω of
 /// the tracked modes at a few times.
 fn modal_diagnostic(s: &Scene) {
-    use flexplant::perturbation::ami::{AmiKey, AmiShared};
+    use flexplant::mechanism::ami::{AmiKey, AmiShared};
     use flexplant::perturbation::cli::{prepare, RunOptions};
     use flexplant::perturbation::Settings;
     let settings = Settings::from_scene(s).expect("settings");

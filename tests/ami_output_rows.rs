@@ -1,5 +1,5 @@
 //! The AMI step forms only the output rows from the modal state through the
-//! precomputed output map (`flexplant::perturbation::ami::OutputMap`); this
+//! precomputed output map (`flexplant::mechanism::ami::OutputMap`); this
 //! checks them against the full reconstruction of δq, δq̇, δq̈ (MDM or MAM)
 //! followed by the perturbation fidelity's output formula, at every
 //! communication point of the example's closed loop (1 ms steps on the 5 ms
@@ -9,7 +9,7 @@ use std::sync::Arc;
 
 use flexplant::ami::Correction;
 use flexplant::control::{DecoupledPid, PidGains};
-use flexplant::perturbation::ami::{AmiCore, AmiKey, AmiShared};
+use flexplant::mechanism::ami::{AmiCore, AmiKey, AmiShared};
 use flexplant::perturbation::cli::{prepare, RunOptions};
 use flexplant::perturbation::solver::Outputs;
 use flexplant::perturbation::Settings;

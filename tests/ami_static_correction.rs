@@ -8,7 +8,7 @@ use std::sync::Arc;
 
 use ami_support::{grid, random_spd, tables, Rng};
 use flexplant::ami::AmiTables;
-use flexplant::perturbation::ami::augment_joint_coupling;
+use flexplant::mechanism::ami::augment_joint_coupling;
 use nalgebra::DMatrix;
 
 #[test]

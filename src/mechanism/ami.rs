@@ -1,13 +1,718 @@
-//! The `ami` fidelity of the plant: the AMI core ([`AmiCore`]) of a
-//! configuration on the modal analysis shared by the model's instances.
+//! The `ami` fidelity of the mechanism FMU: Adaptive Modal Integration
+//! ([`crate::ami`]) of the perturbation tables (the exact nominal
+//! joint-space dynamics of the controller interface, `Mee[i,j]`, `u0[i]`:
+//! [`crate::perturbation::nominal`]).
+//!
+//! Pipeline (built once per model configuration and shared by instances via
+//! `Arc`, see [`AmiShared::build`]):
+//!
+//! 1. [`ltv_of`] — the perturbation LTV of the chosen [`Stiffening`] as an
+//!    [`LtvData`] on the table grid: M = M0, C = C0·[velocity] + D0,
+//!    K = Kεε + N0·[dynamic] + G0·[geometric] + diag(Kp), B = [joint columns
+//!    of δu_d | flexible columns of σ_in], s = σεm0 (if `internalExcitation`);
+//! 2. the modal set ([`modal_set`]): all DOFs when every joint DOF carries a
+//!    Kp > 0 (or there are no joint DOFs: prescribed joints), else the
+//!    flexible DOFs only, the joints staying physical (module doc of
+//!    [`crate::ami`]);
+//! 3. [`crate::ami::AmiTables::analyse`] — tracked modes along the grid;
+//! 4. per instance with `modeCorrection = acceleration` and the joints
+//!    physical, [`augment_joint_coupling`]: the n modes plus the static
+//!    correction vectors K_S,εε⁻¹ M0,εe of the joint coupling (module doc of
+//!    [`crate::ami`], "Static correction of the joint coupling"), so that
+//!    `modes = n` integrates n + (number of joint DOFs) modal coordinates.
+//!
+//! Per instance, [`AmiCore`] integrates the modal LTV and maps δq (MDM or
+//! MAM), δq̇, δq̈ (MDM) into the perturbation state, so that every output is
+//! formed by the same code as in the `perturbation` fidelity
+//! ([`Perturbation::sample`]).
+
+// Dense numerics index several arrays by the same loop variable.
+#![allow(clippy::needless_range_loop)]
 
 use std::sync::Arc;
+use std::time::Instant;
 
-use crate::perturbation::ami::{AmiCore, AmiKey, AmiShared};
-use crate::perturbation::solver::Perturbation;
+use crate::ami::{AmiConfig, AmiIntegrator, AmiTables, Correction, ModalTrack, TrackEventKind};
+use crate::engine::model::{DofKind, Mechanism};
+use crate::integrator::GenAlphaParams;
+use crate::ltv::data::{GridPoint, LtvData, Table};
+use crate::plant::StepError;
+
+use crate::perturbation::linearize::Tables;
+use crate::perturbation::solver::{Config, Outputs, Perturbation};
 
 use super::model::AmiCache;
 use super::{Core, Key};
+
+/// The configuration the shared AMI tables depend on (not the mode count,
+/// correction or frozen flag: those only select from the shared track).
+#[derive(Clone, Debug, PartialEq)]
+pub struct AmiKey {
+    pub stiffening: crate::perturbation::Stiffening,
+    /// Kp per actuator [N m/rad].
+    pub kp: Vec<f64>,
+    pub internal_excitation: bool,
+    /// Grid step [s], first and last grid time [s].
+    pub grid: f64,
+    pub t0: f64,
+    pub t_last: f64,
+}
+
+/// The modal LTV data and the tracked modes of one [`AmiKey`].
+pub struct AmiShared {
+    pub key: AmiKey,
+    pub tables: Arc<AmiTables>,
+    pub track: ModalTrack,
+    /// Wall time of building the LTV data and the modal analysis [s].
+    pub analysis_seconds: f64,
+    /// Integrators built on these tables per (modes, correction, frozen):
+    /// their immutable parts, reused by later instances.
+    built: std::sync::Mutex<Vec<BuiltIntegrator>>,
+}
+
+/// (modes, correction, frozen), the integrator's configuration, its parts
+/// and its output map.
+type BuiltIntegrator = (
+    (usize, Correction, bool),
+    AmiConfig,
+    Arc<crate::ami::ReducedModel>,
+    Option<Arc<crate::ami::mam::MamOperator>>,
+    Arc<OutputMap>,
+);
+
+/// The output rows of the perturbation ([`Perturbation::output_rows_at`])
+/// as a map of the modal state x = (z, ż, z̈, u, 1), so that an AMI step
+/// forms only those rows instead of δq, δq̇, δq̈ (r reduced coordinates, m
+/// inputs, nx = 3r + m + 1).
+///
+/// With δq = Q_q(t) x, δq̇ = Q_q̇(t) x, δq̈ = Q_q̈(t) x (MDM: Q_q = [T 0 0 0 0],
+/// Q_q̇ = [Ṫ T 0 0 0], Q_q̈ = [T̈ 2Ṫ T 0 0]; MAM: the modal rows of Q_q are
+/// [A_z A_ż A_z̈ G B_S G s_S] of [`crate::ami::mam::MamOperator`]) and the
+/// rows y = C_q δq + C_q̇ δq̇ + C_q̈ δq̈, where every C and Q is interpolated
+/// linearly on the same grid (weight w in [t_k, t_k+1]), the product is the
+/// quadratic y = (P_k + w a1_k + w² a2_k) x with P_kl = Σ_v C_v,k Q_v,l,
+/// X_k = P_k,k+1 + P_k+1,k, a1 = X − 2P_kk, a2 = P_kk + P_k+1,k+1 − X:
+/// the same rows as the full reconstruction, up to round-off, at every t.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OutputMap {
+    /// Output rows, state length nx.
+    pub rows: usize,
+    pub nx: usize,
+    /// Per grid record k: a0 = P_kk, a1, a2 (each nx × rows, entry
+    /// j·rows + l; the last record has a1 = a2 = 0).
+    coef: Vec<f64>,
+    /// The blocks of x: z, ż, z̈, u, 1 (start offsets, then nx).
+    blocks: [usize; 6],
+    /// ρ_a,B = max over the grid of ‖block B of row a of Q_q‖₂ (n × 5):
+    /// |δq_a(t)| ≤ Σ_B ρ_a,B ‖x_B‖₂ at every t (an interpolated row is a
+    /// convex combination of two grid rows).
+    pub rho: Vec<f64>,
+}
+
+impl OutputMap {
+    /// The map of `pert`'s output rows for the integrator's reduced model
+    /// (MAM operator if `Some`) on the grid `grid` of its tables, m inputs.
+    pub fn build(
+        pert: &Perturbation,
+        model: &crate::ami::ReducedModel,
+        mam: Option<&crate::ami::mam::MamOperator>,
+        m_in: usize,
+        nt: usize,
+    ) -> OutputMap {
+        let (n, r) = (model.n, model.r);
+        let nx = 3 * r + m_in + 1;
+        let rows = pert.output_row_count();
+        let c_at = |k: usize| {
+            let mut c = [
+                vec![0.0; rows * n],
+                vec![0.0; rows * n],
+                vec![0.0; rows * n],
+            ];
+            let [cq, cqd, cqdd] = &mut c;
+            pert.output_rows_at(k, cq, cqd, cqdd);
+            c
+        };
+        let q_at = |k: usize| {
+            let at = GridPoint { i: k, w: 0.0 };
+            let mut q = [vec![0.0; n * nx], vec![0.0; n * nx], vec![0.0; n * nx]];
+            for a in 0..n {
+                for i in 0..r {
+                    let e = a * r + i;
+                    let (t0, t1, t2) = (
+                        model.basis.value(at, e),
+                        model.basis_d.value(at, e),
+                        model.basis_dd.value(at, e),
+                    );
+                    q[0][a * nx + i] = t0;
+                    q[1][a * nx + i] = t1;
+                    q[1][a * nx + r + i] = t0;
+                    q[2][a * nx + i] = t2;
+                    q[2][a * nx + r + i] = 2.0 * t1;
+                    q[2][a * nx + 2 * r + i] = t0;
+                }
+            }
+            if let Some(op) = mam {
+                for (si, &a) in model.modal.iter().enumerate() {
+                    let row = &mut q[0][a * nx..(a + 1) * nx];
+                    for j in 0..3 * r {
+                        row[j] = op.state_map.value(at, si * 3 * r + j);
+                    }
+                    for j in 0..m_in {
+                        row[3 * r + j] = op.input.value(at, si * m_in + j);
+                    }
+                    row[3 * r + m_in] = op.excitation.as_ref().map_or(0.0, |e| e.value(at, si));
+                }
+            }
+            q
+        };
+        let product = |c: &[Vec<f64>; 3], q: &[Vec<f64>; 3], p: &mut [f64]| {
+            for v in 0..3 {
+                for l in 0..rows {
+                    for a in 0..n {
+                        let cv = c[v][l * n + a];
+                        if cv != 0.0 {
+                            let qa = &q[v][a * nx..(a + 1) * nx];
+                            for j in 0..nx {
+                                p[j * rows + l] += cv * qa[j];
+                            }
+                        }
+                    }
+                }
+            }
+        };
+        let len = rows * nx;
+        let mut coef = vec![0.0; 3 * len * nt];
+        let blocks = [0, r, 2 * r, 3 * r, 3 * r + m_in, nx];
+        let mut rho = vec![0.0f64; 5 * n];
+        let (mut c, mut q) = (c_at(0), q_at(0));
+        let mut p = vec![0.0; len];
+        product(&c, &q, &mut p);
+        for k in 0..nt {
+            for a in 0..n {
+                for b in 0..5 {
+                    let row = &q[0][a * nx + blocks[b]..a * nx + blocks[b + 1]];
+                    let norm = row.iter().map(|v| v * v).sum::<f64>().sqrt();
+                    rho[5 * a + b] = rho[5 * a + b].max(norm);
+                }
+            }
+            let block = &mut coef[3 * len * k..3 * len * (k + 1)];
+            block[..len].copy_from_slice(&p);
+            if k + 1 == nt {
+                break;
+            }
+            let (c1, q1) = (c_at(k + 1), q_at(k + 1));
+            let mut p1 = vec![0.0; len];
+            product(&c1, &q1, &mut p1);
+            let mut x = vec![0.0; len];
+            product(&c, &q1, &mut x);
+            product(&c1, &q, &mut x);
+            for e in 0..len {
+                block[len + e] = x[e] - 2.0 * p[e];
+                block[2 * len + e] = p[e] + p1[e] - x[e];
+            }
+            (c, q, p) = (c1, q1, p1);
+        }
+        OutputMap {
+            rows,
+            nx,
+            coef,
+            blocks,
+            rho,
+        }
+    }
+
+    /// y = the output rows at `at` for the state x (length nx) into `y`
+    /// (length rows). No allocation.
+    pub fn apply(&self, at: GridPoint, x: &[f64], y: &mut [f64]) {
+        let (rows, len) = (self.rows, self.rows * self.nx);
+        let block = &self.coef[3 * len * at.i..3 * len * (at.i + 1)];
+        let (a0, rest) = block.split_at(len);
+        let (a1, a2) = rest.split_at(len);
+        let (w, w2) = (at.w, at.w * at.w);
+        y.fill(0.0);
+        for (j, &xj) in x.iter().enumerate() {
+            if xj == 0.0 {
+                continue;
+            }
+            let o = j * rows;
+            if w == 0.0 {
+                for l in 0..rows {
+                    y[l] += a0[o + l] * xj;
+                }
+            } else {
+                for l in 0..rows {
+                    y[l] += (a0[o + l] + w * a1[o + l] + w2 * a2[o + l]) * xj;
+                }
+            }
+        }
+    }
+
+    /// True if no |δq_a| can exceed bounds[a] for the state x: x finite and
+    /// Σ_B ρ_a,B ‖x_B‖₂ ≤ (1 − 1e-9) bounds[a] for every DOF a (a
+    /// sufficient test; the margin covers the round-off of the computed δq).
+    /// `scale`: the parameter `maxDeviation` [1] the bounds are multiplied by.
+    pub fn within(&self, x: &[f64], bounds: &[f64], scale: f64) -> bool {
+        let mut norms = [0.0; 5];
+        for (b, v) in norms.iter_mut().enumerate() {
+            let xb = &x[self.blocks[b]..self.blocks[b + 1]];
+            *v = xb.iter().map(|v| v * v).sum::<f64>().sqrt();
+        }
+        norms.iter().all(|v| v.is_finite())
+            && self.rho.chunks_exact(5).zip(bounds).all(|(rho, &b)| {
+                let s: f64 = rho.iter().zip(&norms).map(|(r, x)| r * x).sum();
+                s <= (1.0 - 1e-9) * scale * b
+            })
+    }
+}
+
+/// The DOFs replaced by modes: every DOF if each joint DOF has Kp > 0 in
+/// `kp_dof` (or there is no joint DOF), else the flexible ones.
+pub fn modal_set(mech: &Mechanism, kp_dof: &[f64]) -> Vec<usize> {
+    let dofs = mech.dofs();
+    let joints_stiff = dofs
+        .iter()
+        .zip(kp_dof)
+        .all(|(d, &k)| d.kind == DofKind::Flexible || k > 0.0);
+    (0..dofs.len())
+        .filter(|&k| joints_stiff || dofs[k].kind == DofKind::Flexible)
+        .collect()
+}
+
+/// Kp on the DOFs (0 off the actuated joints).
+fn kp_on_dofs(mech: &Mechanism, kp: &[f64]) -> Vec<f64> {
+    let mut kp_dof = vec![0.0; mech.n_dofs()];
+    for (a, &k) in mech.actuated_joints().iter().enumerate() {
+        kp_dof[k] = kp[a];
+    }
+    kp_dof
+}
+
+/// The perturbation LTV of `cfg` on the grid of `tab` (module doc, step 1).
+///
+/// Contract: entries equal those of the `perturbation` fidelity's system at
+/// every grid time (same interpolation in between); inputs u = [δu_d (one per
+/// actuator), σ_in (one per flexible DOF)]. Error for the quasi-static
+/// variants (M0 is singular on the flexible DOFs: nothing to reduce).
+pub fn ltv_of(mech: &Mechanism, tab: &Tables, cfg: &Config) -> Result<LtvData, String> {
+    let terms = cfg.stiffening.terms();
+    if !terms.flexible_dynamics {
+        return Err(format!(
+            "fidelity ami needs a stiffening variant with flexible dynamics (full, noRotation or noGeometric), not `{}`: {} has no inertia on the flexible DOFs",
+            cfg.stiffening.name(),
+            cfg.stiffening.description()
+        ));
+    }
+    let n = tab.n;
+    let nt = tab.len();
+    let kp_dof = kp_on_dofs(mech, &cfg.kp);
+    let (mut mass, mut damping, mut stiffness) = (
+        Vec::with_capacity(nt * n * n),
+        Vec::with_capacity(nt * n * n),
+        Vec::with_capacity(nt * n * n),
+    );
+    for i in 0..nt {
+        let (m, c, g, n0) = (tab.m.at(i), tab.c.at(i), tab.g.at(i), tab.n0.at(i));
+        for e in 0..n * n {
+            mass.push(m[e]);
+            damping.push(tab.d[e] + if terms.velocity { c[e] } else { 0.0 });
+            let mut k = tab.kee[e];
+            if terms.dynamic {
+                k += n0[e];
+            }
+            if terms.geometric {
+                k += g[e];
+            }
+            if e / n == e % n {
+                k += kp_dof[e / n];
+            }
+            stiffness.push(k);
+        }
+    }
+    let flex: Vec<usize> = (0..n)
+        .filter(|&k| mech.dofs()[k].kind == DofKind::Flexible)
+        .collect();
+    let na = mech.n_actuators();
+    let m_in = na + flex.len();
+    let mut b = vec![0.0; n * m_in];
+    for (a, &k) in mech.actuated_joints().iter().enumerate() {
+        b[k * m_in + a] = 1.0;
+    }
+    for (j, &k) in flex.iter().enumerate() {
+        b[k * m_in + na + j] = 1.0;
+    }
+    let tabled = |data: Vec<f64>, len: usize| Table {
+        slices: nt,
+        len,
+        data,
+    };
+    Ok(LtvData {
+        t: (0..nt).map(|i| tab.time(i)).collect(),
+        n,
+        m: m_in,
+        p: 0,
+        mass: tabled(mass, n * n),
+        damping: tabled(damping, n * n),
+        stiffness: tabled(stiffness, n * n),
+        input: Table {
+            slices: 1,
+            len: n * m_in,
+            data: b,
+        },
+        output: Table {
+            slices: 1,
+            len: 0,
+            data: Vec::new(),
+        },
+        excitation: cfg
+            .internal_excitation
+            .then(|| tabled(tab.sigma.data.clone(), n)),
+        nominal: None,
+        q0: vec![0.0; n],
+        qd0: vec![0.0; n],
+    })
+}
+
+impl AmiShared {
+    /// Build the LTV data of `p`'s tables and configuration and analyse its
+    /// modes (timed). Errors: [`ltv_of`], the modal analysis.
+    pub fn build(p: &Perturbation, key: AmiKey) -> Result<AmiShared, String> {
+        let start = Instant::now();
+        let mech = &*p.lin.mech;
+        let data = ltv_of(mech, &p.tab, p.config())?;
+        let modal = modal_set(mech, &kp_on_dofs(mech, &p.config().kp));
+        let tables = Arc::new(AmiTables {
+            data: Arc::new(data),
+            modal,
+            load: None,
+        });
+        let track = tables.analyse()?;
+        Ok(AmiShared {
+            key,
+            tables,
+            track,
+            analysis_seconds: start.elapsed().as_secs_f64(),
+            built: std::sync::Mutex::new(Vec::new()),
+        })
+    }
+
+    /// The logSolver line of the modal analysis: time, modal set, crossings
+    /// and low-MAC (veering) events.
+    pub fn report(&self) -> String {
+        let tr = &self.track;
+        let ns = tr.size();
+        let n = self.tables.data.n;
+        let crossings = tr
+            .events
+            .iter()
+            .filter(|e| e.kind == TrackEventKind::Crossing)
+            .count();
+        let low = tr.events.len() - crossings;
+        let mut s = format!(
+            "AMI modal analysis: {ns} modal DOFs of {n} ({}), {} grid points in {:.3} s; {crossings} mode crossing(s), {low} low-MAC (veering) match(es)",
+            if ns == n {
+                "all DOFs".to_string()
+            } else {
+                format!("flexible DOFs, {} joint DOFs physical", n - ns)
+            },
+            tr.t.len(),
+            self.analysis_seconds
+        );
+        for e in tr.events.iter().take(10) {
+            s.push_str(&format!(
+                "; {:?} of modes {} and {} at t = {:.4} s (MAC {:.3})",
+                e.kind,
+                e.modes.0 + 1,
+                e.modes.1 + 1,
+                e.time,
+                e.mac
+            ));
+        }
+        if tr.events.len() > 10 {
+            s.push_str(&format!("; … {} more", tr.events.len() - 10));
+        }
+        s
+    }
+}
+
+/// One AMI simulation: the perturbation (tables, outputs) and the modal
+/// integrator. Workspaces allocated in [`AmiCore::new`].
+pub struct AmiCore {
+    pub pert: Perturbation,
+    pub shared: Arc<AmiShared>,
+    pub integ: AmiIntegrator,
+    u: Vec<f64>,
+    dq: Vec<f64>,
+    /// The parameter `modes` (without the static-correction vectors).
+    modes: usize,
+    /// MDM with the joints physical: the plain joints-locked basis, without
+    /// the static correction of the joint coupling (named in a divergence).
+    plain_joint_basis: bool,
+    /// The output rows from the modal state, its state x and the rows y.
+    map: Arc<OutputMap>,
+    x: Vec<f64>,
+    rows: Vec<f64>,
+}
+
+impl AmiCore {
+    /// Errors: `modes` outside 1..=|S| (naming the modal set), a singular
+    /// modal mass, a singular K0 on the modal DOFs with MAM.
+    pub fn new(
+        pert: Perturbation,
+        shared: Arc<AmiShared>,
+        modes: usize,
+        correction: Correction,
+        frozen: bool,
+    ) -> Result<AmiCore, String> {
+        let ns = shared.tables.modal.len();
+        if modes == 0 || modes > ns {
+            return Err(format!(
+                "parameter modes = {modes} must be between 1 and {ns}, the number of modal DOFs ({})",
+                if ns == pert.tab.n {
+                    "all DOFs: prescribed joints or Kp > 0 on every joint"
+                } else {
+                    "the flexible DOFs: the joints without Kp stay physical"
+                }
+            ));
+        }
+        let params = GenAlphaParams::from_rho_inf(pert.config().rho_inf)?;
+        let config = AmiConfig {
+            modes,
+            correction,
+            frozen,
+            params,
+        };
+        let choice = (modes, correction, frozen);
+        let cached = shared.built.lock().ok().and_then(|b| {
+            b.iter()
+                .find(|e| e.0 == choice)
+                .map(|e| (e.1, e.2.clone(), e.3.clone(), e.4.clone()))
+        });
+        let (integ, map) = match cached {
+            Some((built, model, mam, map)) => {
+                // the parts do not depend on ρ∞ (not in the key)
+                let config = AmiConfig {
+                    params: config.params,
+                    ..built
+                };
+                (
+                    AmiIntegrator::from_parts(shared.tables.clone(), model, mam, config),
+                    map,
+                )
+            }
+            None => {
+                // MAM with the joints physical: the basis carries the static
+                // correction of the joint coupling (module doc of `crate::ami`).
+                let joints_physical = shared.tables.modal.len() < pert.tab.n;
+                let (integ, config) = if correction != Correction::Displacement && joints_physical {
+                    let (track, extra) =
+                        augment_joint_coupling(&shared.tables, &shared.track, modes)?;
+                    let config = AmiConfig {
+                        modes: modes + extra,
+                        ..config
+                    };
+                    (
+                        AmiIntegrator::new(shared.tables.clone(), &track, config)?,
+                        config,
+                    )
+                } else {
+                    (
+                        AmiIntegrator::new(shared.tables.clone(), &shared.track, config)?,
+                        config,
+                    )
+                };
+                let (model, mam) = integ.parts();
+                let map = Arc::new(OutputMap::build(
+                    &pert,
+                    &model,
+                    mam.as_deref(),
+                    shared.tables.data.m,
+                    shared.tables.data.t.len(),
+                ));
+                if let Ok(mut b) = shared.built.lock() {
+                    b.push((choice, config, model, mam, map.clone()));
+                }
+                (integ, map)
+            }
+        };
+        let n = pert.tab.n;
+        let m = shared.tables.data.m;
+        let plain_joint_basis =
+            correction == Correction::Displacement && shared.tables.modal.len() < n;
+        let mut core = AmiCore {
+            pert,
+            shared,
+            modes,
+            plain_joint_basis,
+            integ,
+            u: vec![0.0; m],
+            dq: vec![0.0; n],
+            x: vec![0.0; map.nx],
+            rows: vec![0.0; map.rows],
+            map,
+        };
+        let t0 = core.pert.tab.t0;
+        core.reset(t0)?;
+        Ok(core)
+    }
+
+    /// Hold inputs δu_d, σ_in (as [`Perturbation::set_inputs`]).
+    pub fn set_inputs(&mut self, du: &[f64], sigma: &[f64]) {
+        self.pert.set_inputs(du, sigma);
+        let na = du.len();
+        self.u[..na].copy_from_slice(du);
+        self.u[na..].copy_from_slice(sigma);
+    }
+
+    /// Start at t0 with the held inputs: at rest from δq = 0, or, where the
+    /// static start applies ([`crate::perturbation::statics`]), from the static
+    /// equilibrium of the reduced model (the actuated joints held for
+    /// `start = "static"`)
+    /// ([`AmiIntegrator::initialize_static`]; δq its reconstruction).
+    pub fn reset(&mut self, t0: f64) -> Result<(), String> {
+        let p = &self.pert;
+        if crate::perturbation::statics::applies(p.lin.start, &p.lin.mech, &p.lin.nominal, t0) {
+            let hold =
+                crate::perturbation::statics::held_joints(p.lin.start, &p.lin.nominal, p.tab.n);
+            self.integ.initialize_static(t0, &self.u, &hold)?;
+        } else {
+            self.integ.initialize(t0, &self.u)?;
+        }
+        self.pert.reset(t0).map_err(|e| e.0)?;
+        self.sync()
+    }
+
+    /// Integrate t → t + h in sub-steps of at most `max_step` (no allocation).
+    /// Error [`StepError::Input`] if t + h lies beyond the tables (the AMI
+    /// needs them up front: to the experiment's stop time, or to the end of
+    /// the nominal motion if it comes to rest, when the tables hold).
+    pub fn step(&mut self, t: f64, h: f64, max_step: f64) -> Result<(), StepError> {
+        let last = self.pert.tab.t_last();
+        if !self.pert.tab.covers(t + h) {
+            return Err(StepError::Input(format!(
+                "fidelity ami: t + h = {} s lies beyond the modal tables, built up front for [{}, {last}] s (the experiment's stopTime given to fmi2SetupExperiment, else the default experiment's; the nominal motion does not come to rest)",
+                t + h,
+                self.pert.tab.t0
+            )));
+        }
+        let u = std::mem::take(&mut self.u);
+        let r = self.integ.step(t, h, max_step, &u);
+        self.u = u;
+        r?;
+        self.sync_rows();
+        // a diverging modal solution (e.g. an unstable sampled loop around a
+        // truncated model) is stopped where the first-order perturbation
+        // loses its meaning, like the perturbation fidelity's (checked at
+        // the communication points; the state goes back to t); δq itself
+        // only when the bound ρ‖x‖ of the output map does not exclude it
+        if self
+            .map
+            .within(&self.x, self.pert.bounds(), self.pert.bound_scale())
+        {
+            return Ok(());
+        }
+        self.sync().map_err(|message| StepError::Diverged {
+            time: t + h,
+            message,
+        })?;
+        if let Some(why) = self.pert.bound_violation() {
+            let message = self.pert.divergence_message(t + h, &why);
+            self.integ.undo_step();
+            self.sync()
+                .map_err(|message| StepError::Diverged { time: t, message })?;
+            let why_basis = if self.plain_joint_basis {
+                "; modeCorrection = displacement integrates the plain joints-locked modal basis, \
+                 which lacks the static correction of the joint coupling: its truncated \
+                 joints-free modes can lie near the sampling rate and destabilise a sampled \
+                 closed loop that the full model keeps stable (modeCorrection = acceleration \
+                 adds the correction)"
+            } else {
+                ""
+            };
+            return Err(StepError::Diverged {
+                time: t,
+                message: format!("fidelity ami, modes = {}: {message}{why_basis}", self.modes),
+            });
+        }
+        Ok(())
+    }
+
+    /// Continue from a saved modal state ([`AmiIntegrator::save_state`])
+    /// integrated with the held inputs ([`AmiCore::set_inputs`] first).
+    pub fn restore(&mut self, saved: &[f64]) -> Result<(), String> {
+        self.integ.restore_state(saved)?;
+        self.integ.hold(&self.u)?;
+        self.sync()
+    }
+
+    /// The output rows at the integrator's time from the modal state (the
+    /// perturbation state's time set to it, its δq left as it was).
+    fn sync_rows(&mut self) {
+        let s = self.integ.state();
+        let r = s.q.len();
+        let m = self.u.len();
+        self.x[..r].copy_from_slice(&s.q);
+        self.x[r..2 * r].copy_from_slice(&s.qd);
+        self.x[2 * r..3 * r].copy_from_slice(&s.qdd);
+        self.x[3 * r..3 * r + m].copy_from_slice(&self.u);
+        self.x[3 * r + m] = 1.0;
+        self.pert.state.t = s.t;
+        let at = self.shared.tables.data.locate(s.t);
+        self.map.apply(at, &self.x, &mut self.rows);
+    }
+
+    /// δq (by the correction), δq̇, δq̈ (MDM) into the perturbation state,
+    /// and the output rows.
+    fn sync(&mut self) -> Result<(), String> {
+        self.sync_rows();
+        self.integ.delta_q(&mut self.dq)?;
+        let s = &mut self.pert.state;
+        s.t = self.integ.time();
+        s.q.copy_from_slice(&self.dq);
+        let (qd, qdd) = self.integ.mdm_rates();
+        s.qd.copy_from_slice(qd);
+        s.qdd.copy_from_slice(qdd);
+        Ok(())
+    }
+
+    /// The outputs at the integrator's time from the output rows.
+    pub fn sample(&self, out: &mut Outputs) {
+        self.pert.sample_rows(&self.rows, out);
+    }
+
+    /// The outputs by the full reconstruction of δq, δq̇, δq̈ (the reference
+    /// of [`AmiCore::sample`]). Error: a singular K0,SS (MAM).
+    pub fn sample_full(&mut self, out: &mut Outputs) -> Result<(), String> {
+        self.sync()?;
+        self.pert.sample(out);
+        Ok(())
+    }
+}
+
+/// The track of the first `modes` modes augmented by the static response of
+/// the modal DOFs S to unit accelerations of the physical (joint) DOFs P:
+/// load shapes M0,SP (one per physical DOF), ψ = K_S,SS⁻¹ M0,SP
+/// orthonormalised ([`ModalTrack::augmented`]). Returns the track and the
+/// number of vectors added (≤ |P|, ≤ |S| − modes). Error: a singular K0,SS.
+pub fn augment_joint_coupling(
+    tables: &AmiTables,
+    track: &ModalTrack,
+    modes: usize,
+) -> Result<(ModalTrack, usize), String> {
+    let d = &*tables.data;
+    let n = d.n;
+    let modal = &tables.modal;
+    let phys = tables.physical();
+    let np = phys.len();
+    let load = |k: usize, l: &mut [f64]| {
+        let mf = d.mass.slice(k);
+        for (i, &a) in modal.iter().enumerate() {
+            for (j, &p) in phys.iter().enumerate() {
+                l[i * np + j] = mf[a * n + p];
+            }
+        }
+    };
+    track.augmented(d, modes, np, &load)
+}
 
 /// The core of the `ami` fidelity for `key` with the perturbation `pert`,
 /// its modal analysis taken from `ami_cache` (or built and cached there),

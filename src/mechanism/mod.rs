@@ -63,7 +63,7 @@
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]
 
-mod ami;
+pub mod ami;
 mod instance;
 mod model;
 mod nonlinear;
@@ -77,8 +77,8 @@ pub use model::MechanismModel;
 pub use variables::Layout;
 
 use crate::ami::Correction;
-use crate::perturbation::ami::AmiCore;
 use crate::perturbation::solver::{Config, Perturbation};
+use ami::AmiCore;
 use nonlinear::Nonlinear;
 
 /// The fidelities (FMI enumeration items 1, 2, 3).
@@ -86,7 +86,7 @@ use nonlinear::Nonlinear;
 pub enum Fidelity {
     Nonlinear,
     Perturbation,
-    /// Adaptive Modal Integration of the perturbation model ([`crate::perturbation::ami`]).
+    /// Adaptive Modal Integration of the perturbation model ([`ami`]).
     Ami,
 }
 

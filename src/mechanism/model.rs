@@ -10,13 +10,13 @@ use crate::engine::element::ElementModel;
 use crate::engine::model::DofKind;
 use crate::engine::scene::{MechanismScene, Overrides};
 use crate::integrator::GenAlphaParams;
-use crate::perturbation::ami::AmiShared;
 use crate::perturbation::linearize::{Linearizer, Tables};
 use crate::perturbation::tunable::{Physics, MAX_VARIANTS};
 use crate::perturbation::{Settings, Stiffening};
 use crate::plant::{PlantInstance, PlantModel};
 use crate::scene::{Scene, SceneError};
 
+use super::ami::AmiShared;
 use super::instance::MechanismInstance;
 use super::variables::{Counts, Layout};
 
@@ -105,7 +105,7 @@ impl PhysicsSource {
     }
 }
 
-/// The per-model cache of [`AmiShared`] (one per [`crate::perturbation::ami::AmiKey`]).
+/// The per-model cache of [`AmiShared`] (one per [`super::ami::AmiKey`]).
 pub(super) type AmiCache = Arc<Mutex<Vec<Arc<AmiShared>>>>;
 
 /// The per-model cache of the immutable set-up: linearisation tables per
@@ -246,7 +246,7 @@ impl MechanismModel {
     /// bound of `modes` then; all DOFs when Kp > 0 on every joint).
     pub fn n_modal(&self) -> usize {
         let mech = &self.scene.mechanism;
-        crate::perturbation::ami::modal_set(mech, &vec![0.0; mech.n_dofs()]).len()
+        super::ami::modal_set(mech, &vec![0.0; mech.n_dofs()]).len()
     }
 
     /// The largest `modes` any Kp allows: every DOF of the mechanism (the

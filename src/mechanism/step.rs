@@ -1,6 +1,6 @@
 //! The communication step of the fidelities the plant sub-steps itself
 //! (`perturbation`, `nonlinear`; the `ami` fidelity sub-steps inside its
-//! modal integrator, [`crate::perturbation::ami::AmiCore::step`]), one loop
+//! modal integrator, [`super::ami::AmiCore::step`]), one loop
 //! for both:
 //!
 //! 1. held inputs that changed at the communication point re-solve the

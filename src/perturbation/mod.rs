@@ -19,7 +19,6 @@
 //! stiffening = "full"  # default variant (full | quasiStatic | noRotation | static | noGeometric)
 //! ```
 
-pub mod ami;
 pub mod auto;
 pub mod chart;
 pub mod cli;
