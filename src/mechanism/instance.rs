@@ -61,8 +61,6 @@ impl MechanismInstance {
         self.out.csv_row(t, has_z, row);
     }
 
-    /// Newton iterations of the nonlinear fidelity so far (None for the
-    /// other fidelities).
     /// The current state of the core (diagnostics, tests): time [s] and
     /// q, q̇, q̈ of the nonlinear fidelity (absolute), δq, δq̇, δq̈ of the
     /// others (the AMI's reconstructed by its mode correction); None before
@@ -87,6 +85,8 @@ impl MechanismInstance {
         &self.out
     }
 
+    /// Newton iterations of the nonlinear fidelity so far (None for the
+    /// other fidelities).
     pub fn newton_iterations(&self) -> Option<usize> {
         match &self.core {
             Some(Core::Nonlinear(b)) => Some(b.1.sim.stats().newton_iterations),
