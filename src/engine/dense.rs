@@ -428,13 +428,15 @@ impl<T: Scalar> Lu<T> {
                 }
             }
             let d = a[k * n + k];
-            for i in k + 1..n {
-                let f = a[i * n + k] / d;
-                a[i * n + k] = f;
+            // rows below k against row k (disjoint slices: no bounds checks)
+            let (top, bottom) = a[..n * n].split_at_mut((k + 1) * n);
+            let row_k = &top[k * n + k + 1..(k + 1) * n];
+            for row_i in bottom.chunks_exact_mut(n) {
+                let f = row_i[k] / d;
+                row_i[k] = f;
                 if f.re() != 0.0 || f != T::zero() {
-                    for j in k + 1..n {
-                        let v = a[k * n + j];
-                        a[i * n + j] -= f * v;
+                    for (x, &u) in row_i[k + 1..].iter_mut().zip(row_k) {
+                        *x -= f * u;
                     }
                 }
             }
