@@ -7,13 +7,13 @@ use std::time::Instant;
 
 use crate::engine::scene::MechanismScene;
 use crate::integrator::GenAlphaParams;
-use crate::perturbation::auto;
 use crate::perturbation::linearize::{JointRole, Linearizer, Tables};
 use crate::perturbation::rigid::{CachedNominal, NominalJointDynamics};
 use crate::perturbation::solver::{Config, Outputs, Perturbation};
 use crate::perturbation::Stiffening;
 use crate::plant::{substep_plan, PlantError, PlantInstance, SolverLog, StepError};
 
+use super::auto;
 use super::model::check_max_deviation;
 use super::model::{AmiCache, ModesEntry, PhysicsSource, SetUpCache};
 use super::nonlinear::{nonlinear_start, sample_nonlinear, Stepping};
@@ -170,7 +170,7 @@ impl MechanismInstance {
         }
     }
 
-    /// `fidelity = auto` ([`crate::perturbation::auto`]): the representative runs over
+    /// `fidelity = auto` ([`crate::mechanism::auto`]): the representative runs over
     /// [t0, horizon] at the scene's step with the parameters of `values`,
     /// the choice logged at the first step; the same parameters, t0 and
     /// horizon again reuse the last choice.

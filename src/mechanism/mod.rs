@@ -22,14 +22,14 @@
 //! | `P.z`, `P.dz` | output | Real [m] | spatial scenes only (after `P.y`, `P.dy`): z position and its deviation |
 //! | `P.v` | output | Real [m] | transverse deflection in the frame of the first joint |
 //! | `omega[r]` | output | Real [rad/s] | lowest natural frequencies at t (negative: growth rate of an instability) |
-//! | `tipTolerance`, `autoBandwidth` | parameter (fixed) | Real [m, rad/s] | `fidelity = auto` ([`crate::perturbation::auto`]) |
+//! | `tipTolerance`, `autoBandwidth` | parameter (fixed) | Real [m, rad/s] | `fidelity = auto` ([`crate::mechanism::auto`]) |
 //! | `chosenFidelity`, `chosenModes`, `chosenModeCorrection`, `tipErrorEstimate` | output (discrete) | Real [1, 1, 1, m] | the fidelity in use (its item), AMI modes and correction item, and the auto estimate (Reals: importers that read every output as a Real keep working) |
-//! | `masses.N.m`, `links.L.EI`, … | parameter (fixed) | Real [kg, N m², …] | tunable physics of `[fmu] parameters` ([`crate::perturbation::tunable`]), after `maxDeviation` |
+//! | `masses.N.m`, `links.L.EI`, … | parameter (fixed) | Real [kg, N m², …] | tunable physics of `[fmu] parameters` ([`crate::mechanism::tunable`]), after `maxDeviation` |
 //!
 //! Tunable physics: at initialisation the instance switches to the model of
-//! the parameters' values (the scene rebuilt with them, [`crate::perturbation::tunable::Physics::rebuilt_scene`]),
+//! the parameters' values (the scene rebuilt with them, [`crate::mechanism::tunable::Physics::rebuilt_scene`]),
 //! taken from the model's cache of value sets (at most
-//! [`crate::perturbation::tunable::MAX_VARIANTS`], each with its own set-up and AMI
+//! [`crate::mechanism::tunable::MAX_VARIANTS`], each with its own set-up and AMI
 //! caches) or built and cached there; the saved state carries the values.
 //!
 //! Initialisation computes the nominal motion and the linearisation tables
@@ -53,7 +53,8 @@
 //! towards e0(t) ([`Simulator::set_dof_springs`]), second order as well.
 
 //!
-//! Files: [`variables`] (the variable table and its [`Layout`] of value
+//! Files: [`auto`] (`fidelity = auto`), [`tunable`] (`[fmu] parameters`),
+//! [`variables`] (the variable table and its [`Layout`] of value
 //! references), [`model`] (the immutable plant, its caches and tunable
 //! physics), [`instance`] (one simulation: set-up, initialisation, outputs),
 //! one file per fidelity ([`nonlinear`], [`perturbation`], [`ami`]), the
@@ -64,12 +65,14 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod ami;
+pub mod auto;
 mod instance;
 mod model;
 mod nonlinear;
 mod perturbation;
 mod state;
 mod step;
+pub mod tunable;
 mod variables;
 
 pub use instance::{CoreState, MechanismInstance};

@@ -11,13 +11,13 @@ use crate::engine::model::DofKind;
 use crate::engine::scene::{MechanismScene, Overrides};
 use crate::integrator::GenAlphaParams;
 use crate::perturbation::linearize::{Linearizer, Tables};
-use crate::perturbation::tunable::{Physics, MAX_VARIANTS};
 use crate::perturbation::{Settings, Stiffening};
 use crate::plant::{PlantInstance, PlantModel};
 use crate::scene::{Scene, SceneError};
 
 use super::ami::AmiShared;
 use super::instance::MechanismInstance;
+use super::tunable::{Physics, MAX_VARIANTS};
 use super::variables::{Counts, Layout};
 
 /// The immutable mechanism plant.

@@ -19,7 +19,6 @@
 //! stiffening = "full"  # default variant (full | quasiStatic | noRotation | static | noGeometric)
 //! ```
 
-pub mod auto;
 pub mod chart;
 pub mod cli;
 pub mod export;
@@ -30,7 +29,6 @@ pub mod rigid;
 pub mod rigid_spatial;
 pub mod solver;
 pub mod statics;
-pub mod tunable;
 
 pub use linearize::{rigidify, LinearPoint, Linearizer, PerturbationError, Tables};
 
@@ -161,7 +159,7 @@ struct SettingsFile {
 #[serde(deny_unknown_fields)]
 struct FmuTable {
     sigma_inputs: Option<bool>,
-    /// `[fmu] parameters`: read by [`tunable::Physics::from_scene`].
+    /// `[fmu] parameters`: read by [`crate::mechanism::tunable::Physics::from_scene`].
     #[allow(dead_code)]
     parameters: Option<toml::Value>,
 }

@@ -26,7 +26,7 @@ NAMES = {1: "nonlinear", 2: "perturbation", 3: "ami"}
 
 
 def candidates(max_modes=8):
-    """The FMU's candidate order (src/perturbation/auto.rs): (fidelity, modes, correction)."""
+    """The FMU's candidate order (src/mechanism/auto.rs): (fidelity, modes, correction)."""
     c = [("ami", n, k) for n in range(1, max_modes + 1) for k in (1, 3, 2)]
     return c + [("perturbation", None, None), ("nonlinear", None, None)]
 
