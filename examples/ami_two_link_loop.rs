@@ -7,7 +7,7 @@
 //!   cargo run --release --example ami_two_link_loop [N] [correction: 1 MDM, 2 MAM]
 
 use flexplant::control::{DecoupledPid, PidGains};
-use flexplant::perturbation::plant::MechanismModel;
+use flexplant::mechanism::MechanismModel;
 use flexplant::plant::{NoLog, PlantModel};
 use flexplant::scene::Scene;
 
@@ -82,7 +82,7 @@ fn diff(a: &Run, b: &Run) -> (f64, f64) {
 /// The modal analysis of the AMI tables (joints physical): report and ω of
 /// the tracked modes at a few times.
 fn modal_diagnostic(s: &Scene) {
-    use flexplant::perturbation::ami::{AmiKey, AmiShared};
+    use flexplant::mechanism::ami::{AmiKey, AmiShared};
     use flexplant::perturbation::cli::{prepare, RunOptions};
     use flexplant::perturbation::Settings;
     let settings = Settings::from_scene(s).expect("settings");

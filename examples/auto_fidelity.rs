@@ -11,7 +11,7 @@
 //! examples/arm3d/closed_loop.py runs the arm's AMI:
 //! `cargo run --release --example auto_fidelity examples/arm3d/scene.toml --plant-kp`).
 use flexplant::cputime::process_seconds;
-use flexplant::perturbation::plant::MechanismModel;
+use flexplant::mechanism::MechanismModel;
 use flexplant::plant::PlantModel;
 use flexplant::scene::Scene;
 

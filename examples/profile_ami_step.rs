@@ -9,7 +9,7 @@
 //! the results bit for bit; MAXSTEP: the parameter maxStep [s], default the
 //! FMU's, the scene's step 1 ms).
 use flexplant::control::{DecoupledPid, PidGains};
-use flexplant::perturbation::plant::MechanismModel;
+use flexplant::mechanism::MechanismModel;
 use flexplant::plant::{NoLog, PlantModel};
 use flexplant::scene::Scene;
 

@@ -40,6 +40,8 @@
 //!
 //! Matrices are dense, row-major `n*n` slices (`m[i*n + j]` = M_ij).
 
+use crate::engine::dense::{Lu, PivotTol};
+
 /// Generalised-α parameters (α_m, α_f, β, γ): the method's variants as data.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GenAlphaParams {
@@ -196,22 +198,21 @@ pub struct GenAlpha {
     m: Vec<f64>,
     c: Vec<f64>,
     k: Vec<f64>,
-    /// Effective matrix, LU-factorised in place.
+    /// Effective matrix S = M + cγ C + cβ K and its LU.
     s: Vec<f64>,
-    piv: Vec<usize>,
+    lu: Lu<f64>,
     f: Vec<f64>,
     qs: Vec<f64>,
     vs: Vec<f64>,
     ak: Vec<f64>,
     rhs: Vec<f64>,
     /// LU of M (for [`GenAlpha::reaccelerate`]).
-    mlu: Vec<f64>,
-    mpiv: Vec<usize>,
+    mlu: Lu<f64>,
     /// Time-invariant system: `mlu` holds the LU of M.
     mlu_cached: bool,
     /// Time-invariant system: matrices in m, c, k are valid.
     matrices_cached: bool,
-    /// Time-invariant system: `s` holds the LU of S for this h (bits).
+    /// Time-invariant system: `lu` holds the LU of S for this h (bits).
     lu_cached_for: Option<u64>,
     /// [`GenAlpha::keep_matrices_per_time`]: m, c, k hold the matrices at
     /// this time (bits).
@@ -229,14 +230,13 @@ impl GenAlpha {
             c: vec![0.0; n * n],
             k: vec![0.0; n * n],
             s: vec![0.0; n * n],
-            piv: vec![0; n],
+            lu: Lu::new(n),
             f: vec![0.0; n],
             qs: vec![0.0; n],
             vs: vec![0.0; n],
             ak: vec![0.0; n],
             rhs: vec![0.0; n],
-            mlu: vec![0.0; n * n],
-            mpiv: vec![0; n],
+            mlu: Lu::new(n),
             mlu_cached: false,
             matrices_cached: false,
             lu_cached_for: None,
@@ -333,12 +333,12 @@ impl GenAlpha {
             *rhs = f - dot(c_row, &state.qd) - dot(k_row, &state.q);
         }
         if !self.mlu_cached {
-            self.mlu.copy_from_slice(&self.m);
-            lu_factor(&mut self.mlu, n, &mut self.mpiv, 0.0)
+            self.mlu
+                .factor_with(&self.m, PivotTol::Absolute(0.0))
                 .map_err(|_| StepFailure::Singular { time: t })?;
             self.mlu_cached = sys.time_invariant();
         }
-        lu_solve(&self.mlu, n, &self.mpiv, &mut self.rhs);
+        self.mlu.solve(&mut self.rhs);
         Ok(())
     }
 
@@ -417,13 +417,14 @@ impl GenAlpha {
                 *s = m + cg * c + cb * k;
             }
             self.lu_cached_for = None;
-            lu_factor(&mut self.s, n, &mut self.piv, 0.0)
+            self.lu
+                .factor_with(&self.s, PivotTol::Absolute(0.0))
                 .map_err(|_| StepFailure::Singular { time: t_next })?;
             if sys.time_invariant() {
                 self.lu_cached_for = Some(key);
             }
         }
-        lu_solve(&self.s, n, &self.piv, &mut self.rhs);
+        self.lu.solve(&mut self.rhs);
         for (((&x, (&qs, &vs)), &ak), ((q, qd), (qdd, a))) in self
             .rhs
             .iter()
@@ -449,192 +450,6 @@ impl GenAlpha {
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
-}
-
-/// In-place LU factorisation with partial (row) pivoting of the row-major
-/// n×n matrix `a`: afterwards `a` holds L (unit lower, below the diagonal) and
-/// U, and row i of P A is row `piv`-permuted as recorded step by step
-/// (`piv[k]` = row swapped with k at step k). Fails with the column index if a
-/// pivot has |p| ≤ `tol` or is not finite (then `a` is garbage). No allocation.
-///
-/// For n ≤ [`FIXED_MAX`] a copy of the loops for that size runs (the same
-/// operations in the same order, so the same bits: only the loop and bounds
-/// overhead of a small matrix goes).
-pub fn lu_factor(a: &mut [f64], n: usize, piv: &mut [usize], tol: f64) -> Result<(), usize> {
-    debug_assert_eq!(a.len(), n * n);
-    debug_assert_eq!(piv.len(), n);
-    macro_rules! fixed {
-        ($($m:literal)*) => {
-            match n {
-                $($m => if let Some(a) = rows_mut::<$m>(a) {
-                    return lu_factor_n::<$m>(a, piv, tol);
-                },)*
-                _ => {}
-            }
-        };
-    }
-    fixed!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16);
-    lu_factor_dyn(a, n, piv, tol)
-}
-
-/// The largest n with a fixed-size copy of [`lu_factor`] and [`lu_solve`].
-pub const FIXED_MAX: usize = 16;
-
-/// `a` (length N²) as N rows of N, None for another length.
-fn rows_mut<const N: usize>(a: &mut [f64]) -> Option<&mut [[f64; N]; N]> {
-    if a.len() != N * N {
-        return None;
-    }
-    a.as_chunks_mut::<N>().0.try_into().ok()
-}
-
-fn rows<const N: usize>(a: &[f64]) -> Option<&[[f64; N]; N]> {
-    if a.len() != N * N {
-        return None;
-    }
-    a.as_chunks::<N>().0.try_into().ok()
-}
-
-fn lu_factor_n<const N: usize>(
-    a: &mut [[f64; N]; N],
-    piv: &mut [usize],
-    tol: f64,
-) -> Result<(), usize> {
-    // one elimination step per column, each with its column as a constant
-    // (steps K ≥ N do nothing): every loop has constant bounds and unrolls
-    macro_rules! steps {
-        ($($k:literal)*) => { $(eliminate::<N, $k>(a, piv, tol)?;)* };
-    }
-    steps!(0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15);
-    Ok(())
-}
-
-/// Step K of [`lu_factor`] on an N×N matrix: the pivot of column K, the row
-/// swap, the multipliers and the update of the rows below.
-// (constant-bound index loops are the point here)
-#[allow(clippy::needless_range_loop)]
-#[inline(always)]
-fn eliminate<const N: usize, const K: usize>(
-    a: &mut [[f64; N]; N],
-    piv: &mut [usize],
-    tol: f64,
-) -> Result<(), usize> {
-    if K >= N {
-        return Ok(());
-    }
-    let mut p = K;
-    let mut best = a[K][K].abs();
-    for i in K + 1..N {
-        let v = a[i][K].abs();
-        if v > best {
-            best = v;
-            p = i;
-        }
-    }
-    if best <= tol || !best.is_finite() {
-        return Err(K);
-    }
-    piv[K] = p;
-    if p != K {
-        a.swap(K, p);
-    }
-    let pivot = a[K][K];
-    let row_k = a[K];
-    for row_i in a[K + 1..].iter_mut() {
-        let l = row_i[K] / pivot;
-        row_i[K] = l;
-        if l != 0.0 {
-            for j in K + 1..N {
-                row_i[j] -= l * row_k[j];
-            }
-        }
-    }
-    Ok(())
-}
-
-fn lu_factor_dyn(a: &mut [f64], n: usize, piv: &mut [usize], tol: f64) -> Result<(), usize> {
-    for k in 0..n {
-        let mut p = k;
-        let mut best = a[k * n + k].abs();
-        for i in k + 1..n {
-            let v = a[i * n + k].abs();
-            if v > best {
-                best = v;
-                p = i;
-            }
-        }
-        if best <= tol || !best.is_finite() {
-            return Err(k);
-        }
-        piv[k] = p;
-        if p != k {
-            for j in 0..n {
-                a.swap(k * n + j, p * n + j);
-            }
-        }
-        let pivot = a[k * n + k];
-        let (top, bottom) = a.split_at_mut((k + 1) * n);
-        let row_k = &top[k * n + k + 1..k * n + n];
-        for i in 0..n - k - 1 {
-            let row_i = &mut bottom[i * n..(i + 1) * n];
-            let l = row_i[k] / pivot;
-            row_i[k] = l;
-            if l != 0.0 {
-                for (x, &u) in row_i[k + 1..].iter_mut().zip(row_k) {
-                    *x -= l * u;
-                }
-            }
-        }
-    }
-    Ok(())
-}
-
-/// Solve A x = b in place (`b` becomes x) with the factors of [`lu_factor`]
-/// (a fixed-size copy for n ≤ [`FIXED_MAX`], the same bits).
-pub fn lu_solve(lu: &[f64], n: usize, piv: &[usize], b: &mut [f64]) {
-    macro_rules! fixed {
-        ($($m:literal)*) => {
-            match n {
-                $($m => if let (Some(lu), Some(b)) = (rows::<$m>(lu), b.get_mut(..$m)) {
-                    if let (Ok(b), Some(piv)) = (<&mut [f64; $m]>::try_from(b), piv.get(..$m)) {
-                        return lu_solve_n::<$m>(lu, piv, b);
-                    }
-                },)*
-                _ => {}
-            }
-        };
-    }
-    fixed!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16);
-    lu_solve_dyn(lu, n, piv, b)
-}
-
-#[allow(clippy::needless_range_loop)]
-fn lu_solve_n<const N: usize>(lu: &[[f64; N]; N], piv: &[usize], b: &mut [f64; N]) {
-    for (k, &p) in piv.iter().enumerate() {
-        b.swap(k, p);
-    }
-    for i in 0..N {
-        let s = dot(&lu[i][..i], &b[..i]);
-        b[i] -= s;
-    }
-    for i in (0..N).rev() {
-        let s = dot(&lu[i][i + 1..], &b[i + 1..]);
-        b[i] = (b[i] - s) / lu[i][i];
-    }
-}
-
-fn lu_solve_dyn(lu: &[f64], n: usize, piv: &[usize], b: &mut [f64]) {
-    for (k, &p) in piv.iter().enumerate().take(n) {
-        b.swap(k, p);
-    }
-    for i in 0..n {
-        let s = dot(&lu[i * n..i * n + i], &b[..i]);
-        b[i] -= s;
-    }
-    for i in (0..n).rev() {
-        let s = dot(&lu[i * n + i + 1..(i + 1) * n], &b[i + 1..]);
-        b[i] = (b[i] - s) / lu[i * n + i];
-    }
 }
 
 #[cfg(test)]
@@ -935,59 +750,6 @@ mod tests {
     }
 
     #[test]
-    fn fixed_size_lu_gives_the_bits_of_the_general_loops_for_every_small_n() {
-        // pseudo-random matrices with zeros (the l = 0 skip), pivoting and a
-        // singular case; n up to one past the fixed sizes
-        let mut seed = 0x2545_f491_4f6c_dd1du64;
-        let mut next = || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
-        for n in 1..=FIXED_MAX + 1 {
-            for case in 0..3 {
-                let mut a: Vec<f64> = (0..n * n).map(|_| next()).collect();
-                if case == 1 {
-                    for (e, v) in a.iter_mut().enumerate() {
-                        if e % 3 == 0 {
-                            *v = 0.0;
-                        }
-                    }
-                }
-                if case == 2 && n > 1 {
-                    let row: Vec<f64> = a[..n].to_vec();
-                    a[n..2 * n].copy_from_slice(&row);
-                }
-                let b: Vec<f64> = (0..n).map(|_| next()).collect();
-                let (mut a1, mut a2) = (a.clone(), a.clone());
-                let (mut p1, mut p2) = (vec![0; n], vec![0; n]);
-                let r1 = lu_factor(&mut a1, n, &mut p1, 1e-12);
-                let r2 = lu_factor_dyn(&mut a2, n, &mut p2, 1e-12);
-                assert_eq!(r1, r2, "n = {n}, case {case}");
-                if case == 2 && n > 1 {
-                    assert!(r1.is_err(), "n = {n}: two equal rows are singular");
-                }
-                if r1.is_err() {
-                    continue;
-                }
-                assert_eq!(p1, p2);
-                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-                assert_eq!(bits(&a1), bits(&a2), "n = {n}, case {case}");
-                let (mut x1, mut x2) = (b.clone(), b.clone());
-                lu_solve(&a1, n, &p1, &mut x1);
-                lu_solve_dyn(&a2, n, &p2, &mut x2);
-                assert_eq!(bits(&x1), bits(&x2), "n = {n}, case {case}");
-                // and it is a solution
-                for i in 0..n {
-                    let ax: f64 = (0..n).map(|j| a[i * n + j] * x1[j]).sum();
-                    assert!((ax - b[i]).abs() < 1e-8, "n = {n}: residual {}", ax - b[i]);
-                }
-            }
-        }
-    }
-
-    #[test]
     fn lu_solves_a_pivoting_system_and_reports_singularity() {
         // needs a row swap: zero in the (0,0) position
         let a0 = [0.0, 2.0, 1.0, 1.0, 1.0, 0.0, 3.0, 0.0, 1.0];
@@ -996,15 +758,14 @@ mod tests {
         for i in 0..3 {
             b[i] = (0..3).map(|j| a0[i * 3 + j] * x[j]).sum();
         }
-        let mut a = a0;
-        let mut piv = [0; 3];
-        lu_factor(&mut a, 3, &mut piv, 0.0).unwrap();
-        lu_solve(&a, 3, &piv, &mut b);
+        let mut lu = Lu::new(3);
+        lu.factor_with(&a0, PivotTol::Absolute(0.0)).unwrap();
+        lu.solve(&mut b);
         for i in 0..3 {
             assert!((b[i] - x[i]).abs() < 1e-15);
         }
-        let mut s = [1.0, 2.0, 2.0, 4.0];
-        assert_eq!(lu_factor(&mut s, 2, &mut [0; 2], 0.0), Err(1));
+        let s = [1.0, 2.0, 2.0, 4.0];
+        assert_eq!(Lu::new(2).factor_with(&s, PivotTol::Absolute(0.0)), Err(1));
     }
 
     #[test]

@@ -15,7 +15,7 @@ use std::sync::Arc;
 
 use ami_support::*;
 use flexplant::ami::{AmiIntegrator, AmiTables, Correction};
-use flexplant::perturbation::plant::MechanismModel;
+use flexplant::mechanism::MechanismModel;
 use flexplant::plant::{PlantInstance, PlantModel};
 use flexplant::scene::Scene;
 use nalgebra::{DMatrix, DVector};

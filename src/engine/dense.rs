@@ -10,7 +10,10 @@
 //! `1e-13 · max|A|` (value part; max over the entries the factorisation
 //! reads). `solve` and `solve_transpose` then overwrite b with A⁻¹ b and
 //! A⁻ᵀ b. For dual numbers the result is the exact derivative of the f64
-//! solve. No allocation after construction.
+//! solve. No allocation after construction. [`Lu::factor_with`] takes
+//! another pivot test ([`PivotTol`]): another ratio to max|A|, or an
+//! absolute threshold (the time integrators: 0, an exactly zero or
+//! non-finite pivot).
 //!
 //! Two storage schemes behind the same contract:
 //! - dense ([`Lu::new`]): P A = L U over the whole matrix, O(n³/3) flops;
@@ -305,6 +308,19 @@ enum Factors<T> {
     },
 }
 
+/// The pivot test of a factorisation: the pivot p of a column fails when
+/// |p| (value part) is at most the threshold or is NaN.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PivotTol {
+    /// Threshold `ratio` · max|A| ([`Lu::factor`]: 1e-13).
+    Relative(f64),
+    /// The threshold itself; an infinite pivot fails too.
+    Absolute(f64),
+}
+
+/// The pivot threshold of [`Lu::factor`] relative to max|A|.
+const DEFAULT_RATIO: f64 = 1e-13;
+
 #[derive(Clone, Debug)]
 pub struct Lu<T> {
     n: usize,
@@ -359,9 +375,18 @@ impl<T: Scalar> Lu<T> {
 
     /// Factor `a` (n×n row-major). Err(column) if numerically singular.
     pub fn factor(&mut self, a: &[T]) -> Result<(), usize> {
+        self.factor_with(a, PivotTol::Relative(DEFAULT_RATIO))
+    }
+
+    /// [`Lu::factor`] with the pivot test `tol`.
+    pub fn factor_with(&mut self, a: &[T], tol: PivotTol) -> Result<(), usize> {
         match &mut self.f {
-            Factors::Dense { a: fa, at } => Self::factor_dense(self.n, a, fa, at, &mut self.piv),
-            Factors::Banded { ord, ab, l } => Self::factor_banded(a, ord, ab, l, &mut self.piv),
+            Factors::Dense { a: fa, at } => {
+                Self::factor_dense(self.n, a, fa, at, &mut self.piv, tol)
+            }
+            Factors::Banded { ord, ab, l } => {
+                Self::factor_banded(a, ord, ab, l, &mut self.piv, tol)
+            }
         }
     }
 
@@ -371,10 +396,17 @@ impl<T: Scalar> Lu<T> {
         a: &mut [T],
         at: &mut [T],
         piv: &mut [usize],
+        tol: PivotTol,
     ) -> Result<(), usize> {
         a.copy_from_slice(&src[..n * n]);
-        let amax = a.iter().fold(0.0f64, |m, v| m.max(v.re().abs()));
-        let tiny = 1e-13 * amax.max(f64::MIN_POSITIVE);
+        let tiny = match tol {
+            PivotTol::Relative(ratio) => {
+                let amax = a.iter().fold(0.0f64, |m, v| m.max(v.re().abs()));
+                ratio * amax.max(f64::MIN_POSITIVE)
+            }
+            PivotTol::Absolute(t) => t,
+        };
+        let absolute = matches!(tol, PivotTol::Absolute(_));
         for k in 0..n {
             let mut p = k;
             let mut best = a[k * n + k].re().abs();
@@ -386,7 +418,7 @@ impl<T: Scalar> Lu<T> {
                 }
             }
             // NaN-safe: a NaN pivot is singular too
-            if best.is_nan() || best <= tiny {
+            if best.is_nan() || best <= tiny || (absolute && best.is_infinite()) {
                 return Err(k);
             }
             piv[k] = p;
@@ -396,13 +428,15 @@ impl<T: Scalar> Lu<T> {
                 }
             }
             let d = a[k * n + k];
-            for i in k + 1..n {
-                let f = a[i * n + k] / d;
-                a[i * n + k] = f;
+            // rows below k against row k (disjoint slices: no bounds checks)
+            let (top, bottom) = a[..n * n].split_at_mut((k + 1) * n);
+            let row_k = &top[k * n + k + 1..(k + 1) * n];
+            for row_i in bottom.chunks_exact_mut(n) {
+                let f = row_i[k] / d;
+                row_i[k] = f;
                 if f.re() != 0.0 || f != T::zero() {
-                    for j in k + 1..n {
-                        let v = a[k * n + j];
-                        a[i * n + j] -= f * v;
+                    for (x, &u) in row_i[k + 1..].iter_mut().zip(row_k) {
+                        *x -= f * u;
                     }
                 }
             }
@@ -421,6 +455,7 @@ impl<T: Scalar> Lu<T> {
         ab: &mut [T],
         l: &mut [T],
         piv: &mut [usize],
+        tol: PivotTol,
     ) -> Result<(), usize> {
         let (n, kl, ku) = (ord.n, ord.kl, ord.ku);
         let w = 2 * kl + ku + 1;
@@ -433,21 +468,27 @@ impl<T: Scalar> Lu<T> {
                 row[j + kl - i] = s[cols[j]];
             }
         }
-        // max |A| over the band (zeros included), four independent chains
-        let mut m4 = [0.0f64; 4];
-        let mut chunks = ab.chunks_exact(4);
-        for c in &mut chunks {
-            for (m, v) in m4.iter_mut().zip(c) {
-                *m = m.max(v.re().abs());
+        let tiny = match tol {
+            PivotTol::Relative(ratio) => {
+                // max |A| over the band (zeros included), four independent chains
+                let mut m4 = [0.0f64; 4];
+                let mut chunks = ab.chunks_exact(4);
+                for c in &mut chunks {
+                    for (m, v) in m4.iter_mut().zip(c) {
+                        *m = m.max(v.re().abs());
+                    }
+                }
+                let amax = chunks
+                    .remainder()
+                    .iter()
+                    .fold(m4[0].max(m4[1]).max(m4[2].max(m4[3])), |m, v| {
+                        m.max(v.re().abs())
+                    });
+                ratio * amax.max(f64::MIN_POSITIVE)
             }
-        }
-        let amax = chunks
-            .remainder()
-            .iter()
-            .fold(m4[0].max(m4[1]).max(m4[2].max(m4[3])), |m, v| {
-                m.max(v.re().abs())
-            });
-        let tiny = 1e-13 * amax.max(f64::MIN_POSITIVE);
+            PivotTol::Absolute(t) => t,
+        };
+        let absolute = matches!(tol, PivotTol::Absolute(_));
         for k in 0..n {
             let last = (k + kl).min(n - 1);
             let ju = (k + kl + ku).min(n - 1);
@@ -460,7 +501,7 @@ impl<T: Scalar> Lu<T> {
                     p = i;
                 }
             }
-            if best.is_nan() || best <= tiny {
+            if best.is_nan() || best <= tiny || (absolute && best.is_infinite()) {
                 return Err(cols[k]);
             }
             piv[k] = p;
@@ -921,6 +962,34 @@ mod tests {
         let a = [1.0, 2.0, 2.0, 4.0];
         let mut lu = Lu::<f64>::new(2);
         assert_eq!(lu.factor(&a), Err(1));
+    }
+
+    #[test]
+    fn absolute_pivot_test_refuses_only_what_its_threshold_says_dense_and_banded() {
+        // diag(1, 1e-15): refused relative to max|A| (1e-13), accepted with
+        // the absolute threshold 0 and solved exactly (x = A⁻¹ b by hand)
+        let a = [1.0, 0.0, 0.0, 1e-15];
+        let ord = LuOrdering {
+            n: 2,
+            kl: 1,
+            ku: 0,
+            rows: Perm::new(vec![0, 1]),
+            cols: Perm::new(vec![0, 1]),
+        };
+        for mut lu in [Lu::<f64>::new(2), Lu::with_ordering(&ord)] {
+            assert_eq!(lu.factor(&a), Err(1));
+            assert_eq!(lu.factor_with(&a, PivotTol::Absolute(1e-15)), Err(1));
+            lu.factor_with(&a, PivotTol::Absolute(0.0)).unwrap();
+            let mut b = [3.0, 2e-15];
+            lu.solve(&mut b);
+            assert_eq!(b, [3.0, 2.0]);
+            // an infinite pivot fails the absolute test; a larger ratio refuses more
+            let inf = [f64::INFINITY, 0.0, 0.0, 1.0];
+            assert_eq!(lu.factor_with(&inf, PivotTol::Absolute(0.0)), Err(0));
+            let c = [1.0, 0.0, 0.0, 1e-3];
+            assert_eq!(lu.factor_with(&c, PivotTol::Relative(1e-2)), Err(1));
+            assert!(lu.factor_with(&c, PivotTol::Relative(1e-4)).is_ok());
+        }
     }
 
     #[test]

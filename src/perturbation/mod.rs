@@ -9,8 +9,6 @@
 //!   generalised-α ([`crate::integrator`]), and its outputs;
 //! - [`modes`]: natural frequencies along the trajectory (slide 10);
 //! - [`export`]: the linearisation along the trajectory as data (`.npz`, `.mat`);
-//! - [`plant`]: the mechanism FMU (`kind = "mechanism"`), fidelities
-//!   `nonlinear` and `perturbation`;
 //! - [`cli`]: the `simulate --fidelity perturbation` and `modes` commands.
 //!
 //! Scene settings (an optional `[perturbation]` table of a mechanism scene):
@@ -21,19 +19,16 @@
 //! stiffening = "full"  # default variant (full | quasiStatic | noRotation | static | noGeometric)
 //! ```
 
-pub mod ami;
-pub mod auto;
 pub mod chart;
 pub mod cli;
 pub mod export;
 pub mod linearize;
 pub mod modes;
-pub mod plant;
+pub mod nominal;
 pub mod rigid;
 pub mod rigid_spatial;
 pub mod solver;
 pub mod statics;
-pub mod tunable;
 
 pub use linearize::{rigidify, LinearPoint, Linearizer, PerturbationError, Tables};
 
@@ -168,7 +163,7 @@ struct SettingsFile {
 #[serde(deny_unknown_fields)]
 struct FmuTable {
     sigma_inputs: Option<bool>,
-    /// `[fmu] parameters`: read by [`tunable::Physics::from_scene`].
+    /// `[fmu] parameters`: read by [`crate::mechanism::tunable::Physics::from_scene`].
     #[allow(dead_code)]
     parameters: Option<toml::Value>,
 }
