@@ -82,8 +82,8 @@ fn diff(a: &Run, b: &Run) -> (f64, f64) {
 /// The modal analysis of the AMI tables (joints physical): report and ω of
 /// the tracked modes at a few times.
 fn modal_diagnostic(s: &Scene) {
+    use flexplant::cli::perturbation::{prepare, RunOptions};
     use flexplant::mechanism::ami::{AmiKey, AmiShared};
-    use flexplant::perturbation::cli::{prepare, RunOptions};
     use flexplant::perturbation::Settings;
     let settings = Settings::from_scene(s).expect("settings");
     let ms = flexplant::engine::scene::load(s, &Default::default()).expect("scene");

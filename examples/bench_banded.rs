@@ -22,10 +22,10 @@
 
 use std::path::Path;
 
+use flexplant::cli::perturbation::{load, RunOptions};
 use flexplant::cputime::{median_of, process_seconds, thread_seconds};
 use flexplant::engine::output::{record_nonlinear, Record, RunOptions as NlOptions};
 use flexplant::engine::scene::{MechanismScene, Overrides};
-use flexplant::perturbation::cli::{load, RunOptions};
 use flexplant::perturbation::linearize::{Linearizer, Series, Tables};
 
 fn rel_diff(a: &Record, b: &Record) -> f64 {

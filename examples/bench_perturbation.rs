@@ -6,9 +6,9 @@
 use std::path::Path;
 use std::time::Instant;
 
+use flexplant::cli::perturbation::{load, record_perturbation, RunOptions};
 use flexplant::engine::output::{record_nonlinear, RunOptions as NlOptions};
 use flexplant::engine::scene::Overrides;
-use flexplant::perturbation::cli::{load, record_perturbation, RunOptions};
 
 fn max_abs(v: &[f64]) -> f64 {
     v.iter().fold(0.0f64, |a, b| a.max(b.abs()))

@@ -8,9 +8,9 @@
 use std::sync::Arc;
 
 use flexplant::ami::Correction;
+use flexplant::cli::perturbation::{prepare, RunOptions};
 use flexplant::control::{DecoupledPid, PidGains};
 use flexplant::mechanism::ami::{AmiCore, AmiKey, AmiShared};
-use flexplant::perturbation::cli::{prepare, RunOptions};
 use flexplant::perturbation::solver::Outputs;
 use flexplant::perturbation::Settings;
 use flexplant::scene::Scene;

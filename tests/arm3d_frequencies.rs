@@ -1,6 +1,6 @@
 //! The spatial arm's constrained natural frequencies (joints locked, issue
 //! 10, slide 18) as `flexplant modes` reports them
-//! ([`flexplant::perturbation::cli::frequencies`], full stiffening) at A
+//! ([`flexplant::cli::perturbation::frequencies`], full stiffening) at A
 //! (t = 0) and B (t = 1 s) against a direct dense eigen-analysis written
 //! here: the engine's M0 and K0 = ∂R/∂q (the dual tangent, Kεε + G0 + N0)
 //! at the nominal configuration, restricted to the flexible DOFs, K
@@ -8,9 +8,9 @@
 //! the symmetric eigen-decomposition of M, not a Cholesky factor). The soft
 //! arm's lowest lies in 40–100 rad/s.
 
+use flexplant::cli::perturbation::frequencies;
 use flexplant::engine::model::DofKind;
 use flexplant::engine::scene::{load, Overrides};
-use flexplant::perturbation::cli::frequencies;
 use flexplant::perturbation::{Linearizer, Stiffening};
 use flexplant::scene::Scene;
 use nalgebra::DMatrix;

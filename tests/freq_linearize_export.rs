@@ -34,7 +34,7 @@ fn two_link_export() -> (flexplant::engine::scene::MechanismScene, Linearization
 /// The full-variant export (Kp = 0, with excitation) of the two-actuator
 /// scene at `path`.
 fn export_of(path: &std::path::Path) -> (flexplant::engine::scene::MechanismScene, Linearization) {
-    let (ms, settings) = flexplant::perturbation::cli::load(path, &Default::default()).unwrap();
+    let (ms, settings) = flexplant::cli::perturbation::load(path, &Default::default()).unwrap();
     let opts = ExportOptions {
         stiffening: Stiffening::Full,
         kp: vec![0.0; 2],
@@ -242,7 +242,7 @@ fn pid_with_a_pole_is_predicted_unstable_by_its_margins_and_by_the_sampled_close
 #[test]
 fn frozen_response_is_the_static_compliance_at_low_frequency_with_joints_held_by_kp() {
     // with Kp inside K the joints have a static stiffness: P(0) = [K⁻¹ Bu]_jj
-    let (ms, _) = flexplant::perturbation::cli::load(
+    let (ms, _) = flexplant::cli::perturbation::load(
         &root().join("examples/two_link_planar/scene.toml"),
         &Default::default(),
     )

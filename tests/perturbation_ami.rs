@@ -233,7 +233,7 @@ fn controller_outputs_match_the_linearised_joint_mass_at_grid_times() {
     // joints rigid the nonlinear dtau = u − u0 = 0.
     let m = with_grid("examples/two_link_planar/scene.toml", 0.2, 0.05);
     let r = run(&m, &[("fidelity", 2.0)], 0.05, 0.2);
-    let (scene, settings) = flexplant::perturbation::cli::load(
+    let (scene, settings) = flexplant::cli::perturbation::load(
         &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("examples/two_link_planar/scene.toml"),
         &Default::default(),

@@ -3,10 +3,10 @@
 
 use std::path::Path;
 
+use flexplant::cli::perturbation::{frequencies, load, record_perturbation, RunError, RunOptions};
 use flexplant::engine::model::MassModel;
 use flexplant::engine::output::{record_nonlinear, Record, RunOptions as NlOptions};
 use flexplant::engine::scene::{MechanismScene, Overrides};
-use flexplant::perturbation::cli::{frequencies, load, record_perturbation, RunError, RunOptions};
 use flexplant::perturbation::{Settings, Stiffening};
 
 fn spinup(elements: usize) -> (MechanismScene, Settings) {

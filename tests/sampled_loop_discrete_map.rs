@@ -113,7 +113,7 @@ fn ga_closed_loop(fz: &Frozen, gains: [f64; 3], h: f64, substeps: usize) -> DMat
 fn one_generalised_alpha_step_per_sample_destabilises_the_arm_loop_two_or_more_give_the_exact_hold()
 {
     let scene = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/arm3d/scene.toml");
-    let (ms, settings) = flexplant::perturbation::cli::load(&scene, &Default::default()).unwrap();
+    let (ms, settings) = flexplant::cli::perturbation::load(&scene, &Default::default()).unwrap();
     let opts = ExportOptions {
         stiffening: Stiffening::Full,
         kp: vec![0.0; 3],

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use super::opts::{Flags, SceneOptions};
 use crate::perturbation::export::{ExportOptions, Linearization};
-use crate::perturbation::{self, Stiffening};
+use crate::perturbation::Stiffening;
 
 pub const HELP: &str = "\
 flexplant linearize: the perturbation model along the nominal trajectory as data
@@ -97,7 +97,7 @@ pub fn export(
     common: &SceneOptions,
     excitation: bool,
 ) -> Result<(Linearization, crate::engine::scene::Simulation, f64), String> {
-    let (ms, settings) = perturbation::cli::load(scene, &common.overrides)?;
+    let (ms, settings) = crate::cli::perturbation::load(scene, &common.overrides)?;
     let na = ms.mechanism.n_actuators();
     let kp = common.kp.clone().unwrap_or_else(|| vec![0.0; na]);
     if kp.len() != na {

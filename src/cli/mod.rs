@@ -10,13 +10,15 @@ use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 pub mod bode;
+pub mod chart;
 pub mod linearize;
 pub mod opts;
+pub mod perturbation;
 pub mod progress;
 
 use crate::engine::output::{run_nonlinear, CsvWriter, Probe, Progress, RunOptions};
 use crate::engine::scene::{self as mscene, MechanismScene, Overrides};
-use crate::perturbation::{self, Stiffening};
+use crate::perturbation::{Settings, Stiffening};
 use crate::scene::{PlantKind, Scene};
 
 /// The text of `flexplant --help`.
@@ -347,7 +349,7 @@ pub fn simulate(a: &SimulateArgs) -> i32 {
         }
     };
     // the documented limits (steps, table points) before anything is built
-    let settings = match perturbation::Settings::from_scene(&scene) {
+    let settings = match Settings::from_scene(&scene) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("{e}");
@@ -356,7 +358,7 @@ pub fn simulate(a: &SimulateArgs) -> i32 {
     };
     let t_end = a.t_end.unwrap_or(ms.simulation.t_end);
     let step = a.step.unwrap_or(ms.simulation.step);
-    if let Err(e) = perturbation::cli::check_run(&scene, &ms, &settings, t_end, step) {
+    if let Err(e) = crate::cli::perturbation::check_run(&scene, &ms, &settings, t_end, step) {
         eprintln!("{e}");
         return 2;
     }
@@ -376,7 +378,7 @@ pub fn simulate(a: &SimulateArgs) -> i32 {
     }
     if a.fidelity == Fidelity::Perturbation {
         // a joint without a nominal motion is a scene error of this fidelity
-        if let Err(why) = perturbation::cli::feedforward(&ms) {
+        if let Err(why) = crate::cli::perturbation::feedforward(&ms) {
             eprintln!("{}", crate::scene::SceneError::field(&scene, "hinges", why));
             return 2;
         }
@@ -416,7 +418,7 @@ pub fn simulate(a: &SimulateArgs) -> i32 {
         );
     }
     let quiet = a.quiet;
-    match perturbation::cli::feedforward(&ms) {
+    match crate::cli::perturbation::feedforward(&ms) {
         // the FMU's nonlinear fidelity: u = u0(t) + δu, δu = 0
         Ok(()) => return simulate_with_feedforward(a, &ms, &settings, &opts, csv),
         Err(why) if ms.mechanism.n_actuators() > 0 && !quiet => eprintln!(
@@ -467,21 +469,21 @@ pub fn simulate(a: &SimulateArgs) -> i32 {
 
 /// `simulate --fidelity nonlinear` of a scene with a nominal motion for
 /// every joint: the FMU's nonlinear fidelity
-/// ([`perturbation::cli::run_nonlinear_plant`]).
+/// ([`crate::cli::perturbation::run_nonlinear_plant`]).
 fn simulate_with_feedforward<W: Write>(
     a: &SimulateArgs,
     ms: &MechanismScene,
-    settings: &perturbation::Settings,
+    settings: &Settings,
     opts: &RunOptions,
     mut csv: CsvWriter<W>,
 ) -> i32 {
     let start = std::time::Instant::now();
     let quiet = a.quiet;
-    let settings = perturbation::Settings {
+    let settings = Settings {
         newton_rtol: opts.newton.rtol,
         ..*settings
     };
-    let result = perturbation::cli::run_nonlinear_plant(
+    let result = crate::cli::perturbation::run_nonlinear_plant(
         ms,
         &settings,
         opts.t_end,
@@ -543,7 +545,7 @@ fn simulate_perturbation(
     ms: &MechanismScene,
     sink: Box<dyn Write>,
 ) -> i32 {
-    let mut settings = match perturbation::Settings::from_scene(scene) {
+    let mut settings = match Settings::from_scene(scene) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("{e}");
@@ -553,12 +555,12 @@ fn simulate_perturbation(
     if let Some(s) = a.stiffening {
         settings.stiffening = s;
     }
-    let mut opts = perturbation::cli::RunOptions::from_scene(ms, &settings);
+    let mut opts = crate::cli::perturbation::RunOptions::from_scene(ms, &settings);
     opts.t_end = a.t_end.unwrap_or(opts.t_end);
     opts.step = a.step.unwrap_or(opts.step);
     opts.config.rho_inf = a.rho_inf.unwrap_or(opts.config.rho_inf);
     let mut w = BufWriter::new(sink);
-    match perturbation::cli::simulate(ms, &opts, &mut w) {
+    match crate::cli::perturbation::simulate(ms, &opts, &mut w) {
         Ok(summary) => {
             if !a.quiet {
                 eprintln!("flexplant: {summary}; wrote {}", a.out.display());
@@ -574,12 +576,12 @@ fn simulate_perturbation(
 
 /// `simulate --joints prescribed` (the constrained application, slide 6
 /// case 1) in the nonlinear or perturbation fidelity of the FMU plant
-/// ([`perturbation::cli::run_plant`]), columns
-/// [`perturbation::cli::constrained_names`].
+/// ([`crate::cli::perturbation::run_plant`]), columns
+/// [`crate::cli::perturbation::constrained_names`].
 fn simulate_constrained(
     a: &SimulateArgs,
     ms: &MechanismScene,
-    settings: &perturbation::Settings,
+    settings: &Settings,
     t_end: f64,
     step: f64,
     sink: Box<dyn Write>,
@@ -602,7 +604,7 @@ fn simulate_constrained(
         F::Nonlinear
     };
     let rho_inf = a.rho_inf.unwrap_or(ms.simulation.rho_inf);
-    let names: Vec<String> = perturbation::cli::constrained_names(ms)
+    let names: Vec<String> = crate::cli::perturbation::constrained_names(ms)
         .iter()
         .map(|n| crate::engine::output::column_header(n))
         .collect();
@@ -615,14 +617,14 @@ fn simulate_constrained(
     };
     let has_z = crate::engine::output::z_columns(&ms.mechanism);
     let start = std::time::Instant::now();
-    let result = perturbation::cli::run_plant(
+    let result = crate::cli::perturbation::run_plant(
         ms,
         &settings,
         fidelity,
         t_end,
         step,
         rho_inf,
-        &mut |inst, t, row| perturbation::cli::constrained_row(inst, &has_z, t, row),
+        &mut |inst, t, row| crate::cli::perturbation::constrained_row(inst, &has_z, t, row),
         &mut |row| csv.row(row),
         &mut |_| {},
     );

@@ -144,7 +144,7 @@ pub fn check_scene(path: &Path, overrides: &Overrides, kp: Option<&[f64]>) -> Re
             scene.path.display()
         ));
     }
-    let (ms, _) = crate::perturbation::cli::load(path, overrides)?;
+    let (ms, _) = crate::cli::perturbation::load(path, overrides)?;
     let na = ms.mechanism.n_actuators();
     match kp {
         Some(k) if k.len() != na => Err(format!(

@@ -9,7 +9,7 @@
 //!   generalised-α ([`crate::integrator`]), and its outputs;
 //! - [`modes`]: natural frequencies along the trajectory (slide 10);
 //! - [`export`]: the linearisation along the trajectory as data (`.npz`, `.mat`);
-//! - [`cli`]: the `simulate --fidelity perturbation` and `modes` commands.
+//! - the `simulate --fidelity perturbation`, `modes` and `chart` commands are in [`crate::cli`].
 //!
 //! Scene settings (an optional `[perturbation]` table of a mechanism scene):
 //!
@@ -19,8 +19,6 @@
 //! stiffening = "full"  # default variant (full | quasiStatic | noRotation | static | noGeometric)
 //! ```
 
-pub mod chart;
-pub mod cli;
 pub mod export;
 pub mod linearize;
 pub mod modes;

@@ -17,10 +17,10 @@ use crate::engine::output::{CsvWriter, Probe, Record};
 use crate::engine::scene::{MechanismScene, Overrides};
 use crate::scene::Scene;
 
-use super::linearize::{Linearizer, PerturbationError, Tables};
-use super::modes::{active_dofs, eigenvalues_at, signed_frequency};
-use super::solver::{Config, Outputs, Perturbation};
-use super::{Settings, Stiffening};
+use crate::perturbation::linearize::{Linearizer, PerturbationError, Tables};
+use crate::perturbation::modes::{active_dofs, eigenvalues_at, signed_frequency};
+use crate::perturbation::solver::{Config, Outputs, Perturbation};
+use crate::perturbation::{Settings, Stiffening};
 
 /// Settings of a perturbation run.
 #[derive(Clone, Debug, PartialEq)]
@@ -214,7 +214,7 @@ pub fn check_run(
 /// nominal motion (else the reason: the scene is then run with the
 /// actuator inputs held at 0).
 pub fn feedforward(ms: &MechanismScene) -> Result<(), String> {
-    super::linearize::NominalMotion::from_scene(ms)
+    crate::perturbation::linearize::NominalMotion::from_scene(ms)
         .map(|_| ())
         .map_err(|e| e.0)
 }
