@@ -17,6 +17,9 @@
 //!
 //! Two storage schemes behind the same contract:
 //! - dense ([`Lu::new`]): P A = L U over the whole matrix, O(n³/3) flops;
+//!   for n ≤ [`SMALL_MAX`] `factor`/`factor_with`/`solve` run a copy of the
+//!   general loops for that n (constant bounds, one elimination step per
+//!   column): the same operations in the same order, so the same bits;
 //! - banded ([`Lu::with_ordering`]): the rows and columns are first reordered,
 //!   A′ = A[r, c] (A′ᵢⱼ = A_{rᵢ cⱼ}), so that A′ᵢⱼ = 0 outside
 //!   i − k_l ≤ j ≤ i + k_u; then L_{n−1}P_{n−1}⋯L₀P₀ A′ = U with row
@@ -321,6 +324,10 @@ pub enum PivotTol {
 /// The pivot threshold of [`Lu::factor`] relative to max|A|.
 const DEFAULT_RATIO: f64 = 1e-13;
 
+/// The largest n of a dense [`Lu`] with its own copy of the loops (constant
+/// bounds; the same bits as the general loops).
+pub const SMALL_MAX: usize = 16;
+
 #[derive(Clone, Debug)]
 pub struct Lu<T> {
     n: usize,
@@ -407,6 +414,34 @@ impl<T: Scalar> Lu<T> {
             PivotTol::Absolute(t) => t,
         };
         let absolute = matches!(tol, PivotTol::Absolute(_));
+        // the copy of the loops for a small n (`at` is not used by its solve)
+        macro_rules! small {
+            ($($m:literal)*) => {
+                match n {
+                    $($m => {
+                        let (rows, _) = a.as_chunks_mut::<$m>();
+                        if let Ok(rows) = <&mut [[T; $m]; $m]>::try_from(rows) {
+                            return Self::factor_small::<$m>(rows, piv, tiny, absolute);
+                        }
+                    })*
+                    _ => {}
+                }
+            };
+        }
+        small!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16);
+        Self::factor_general(n, a, at, piv, tiny, absolute)
+    }
+
+    /// The general dense loops of [`Lu::factor_with`] on `a` (a copy of A):
+    /// a pivot fails when |p| ≤ `tiny`, is NaN or (`absolute`) infinite.
+    fn factor_general(
+        n: usize,
+        a: &mut [T],
+        at: &mut [T],
+        piv: &mut [usize],
+        tiny: f64,
+        absolute: bool,
+    ) -> Result<(), usize> {
         for k in 0..n {
             let mut p = k;
             let mut best = a[k * n + k].re().abs();
@@ -447,6 +482,86 @@ impl<T: Scalar> Lu<T> {
             }
         }
         Ok(())
+    }
+
+    /// [`Lu::factor_general`] for n = N (no `at`): one [`Lu::eliminate`]
+    /// per column, each with constant loop bounds.
+    fn factor_small<const N: usize>(
+        a: &mut [[T; N]; N],
+        piv: &mut [usize],
+        tiny: f64,
+        absolute: bool,
+    ) -> Result<(), usize> {
+        macro_rules! steps {
+            ($($k:literal)*) => { $(Self::eliminate::<N, $k>(a, piv, tiny, absolute)?;)* };
+        }
+        steps!(0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15);
+        Ok(())
+    }
+
+    /// Step K of [`Lu::factor_general`] on an N×N matrix (nothing for
+    /// K ≥ N): the pivot of column K, the row swap, the multipliers and the
+    /// update of the rows below, in the general loops' order.
+    #[inline(always)]
+    fn eliminate<const N: usize, const K: usize>(
+        a: &mut [[T; N]; N],
+        piv: &mut [usize],
+        tiny: f64,
+        absolute: bool,
+    ) -> Result<(), usize> {
+        if K >= N {
+            return Ok(());
+        }
+        let mut p = K;
+        let mut best = a[K][K].re().abs();
+        for i in K + 1..N {
+            let v = a[i][K].re().abs();
+            if v > best {
+                best = v;
+                p = i;
+            }
+        }
+        if best.is_nan() || best <= tiny || (absolute && best.is_infinite()) {
+            return Err(K);
+        }
+        piv[K] = p;
+        if p != K {
+            a.swap(K, p);
+        }
+        let d = a[K][K];
+        let row_k = a[K];
+        for row_i in a[K + 1..].iter_mut() {
+            let f = row_i[K] / d;
+            row_i[K] = f;
+            if f.re() != 0.0 || f != T::zero() {
+                for j in K + 1..N {
+                    row_i[j] -= f * row_k[j];
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The solve of [`Lu::factor_small`]'s factors: [`Lu::solve_general`]
+    /// with L and U read from the row-major `a` (the same products in the
+    /// same order).
+    fn solve_small<const N: usize>(a: &[[T; N]; N], piv: &[usize], b: &mut [T; N]) {
+        for k in 0..N {
+            b.swap(k, piv[k]);
+        }
+        for j in 0..N {
+            let bj = b[j];
+            for i in j + 1..N {
+                b[i] -= a[i][j] * bj;
+            }
+        }
+        for j in (0..N).rev() {
+            let bj = b[j] / a[j][j];
+            b[j] = bj;
+            for i in 0..j {
+                b[i] -= a[i][j] * bj;
+            }
+        }
     }
 
     fn factor_banded(
@@ -532,27 +647,26 @@ impl<T: Scalar> Lu<T> {
     pub fn solve(&self, b: &mut [T]) {
         let n = self.n;
         match &self.f {
-            Factors::Dense { at, .. } => {
-                for k in 0..n {
-                    b.swap(k, self.piv[k]);
+            Factors::Dense { a, at } => {
+                macro_rules! small {
+                    ($($m:literal)*) => {
+                        match n {
+                            $($m => {
+                                let (rows, _) = a.as_chunks::<$m>();
+                                if let (Ok(rows), Some(b)) =
+                                    (<&[[T; $m]; $m]>::try_from(rows), b.get_mut(..$m))
+                                {
+                                    if let Ok(b) = <&mut [T; $m]>::try_from(b) {
+                                        return Self::solve_small::<$m>(rows, &self.piv, b);
+                                    }
+                                }
+                            })*
+                            _ => {}
+                        }
+                    };
                 }
-                // L y = b: column j of L is row j of Lᵀ
-                for j in 0..n {
-                    let (head, tail) = b[..n].split_at_mut(j + 1);
-                    let bj = head[j];
-                    for (bi, &l) in tail.iter_mut().zip(&at[j * n + j + 1..(j + 1) * n]) {
-                        *bi -= l * bj;
-                    }
-                }
-                // U x = y: column j of U above the diagonal is row j of Uᵀ
-                for j in (0..n).rev() {
-                    let (head, tail) = b[..n].split_at_mut(j);
-                    let bj = tail[0] / at[j * n + j];
-                    tail[0] = bj;
-                    for (bi, &u) in head.iter_mut().zip(&at[j * n..j * n + j]) {
-                        *bi -= u * bj;
-                    }
-                }
+                small!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16);
+                Self::solve_general(n, at, &self.piv, b);
             }
             Factors::Banded { ord, ab, l } => {
                 let (kl, ku) = (ord.kl, ord.ku);
@@ -578,6 +692,31 @@ impl<T: Scalar> Lu<T> {
                     b[k] = s / urow[0];
                 }
                 ord.cols.scatter(b);
+            }
+        }
+    }
+
+    /// The general dense forward and back substitution of [`Lu::solve`]
+    /// from the transposed factors `at`.
+    fn solve_general(n: usize, at: &[T], piv: &[usize], b: &mut [T]) {
+        for k in 0..n {
+            b.swap(k, piv[k]);
+        }
+        // L y = b: column j of L is row j of Lᵀ
+        for j in 0..n {
+            let (head, tail) = b[..n].split_at_mut(j + 1);
+            let bj = head[j];
+            for (bi, &l) in tail.iter_mut().zip(&at[j * n + j + 1..(j + 1) * n]) {
+                *bi -= l * bj;
+            }
+        }
+        // U x = y: column j of U above the diagonal is row j of Uᵀ
+        for j in (0..n).rev() {
+            let (head, tail) = b[..n].split_at_mut(j);
+            let bj = tail[0] / at[j * n + j];
+            tail[0] = bj;
+            for (bi, &u) in head.iter_mut().zip(&at[j * n..j * n + j]) {
+                *bi -= u * bj;
             }
         }
     }
@@ -955,6 +1094,87 @@ mod tests {
         let ord = LuOrdering::from_blocks(n, &blocks).unwrap();
         let mut lu = Lu::<f64>::with_ordering(&ord);
         assert_eq!(lu.factor(&a), Err(4));
+    }
+
+    #[test]
+    fn small_dense_lu_gives_the_bits_of_the_general_loops_for_every_n_up_to_one_past_small_max() {
+        // pseudo-random matrices (xorshift), with zeros (the f = 0 skip),
+        // pivoting, a singular case (two equal rows) and both pivot tests;
+        // n up to one past the fixed sizes (there both paths are general)
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let mut fast_ran = 0;
+        for n in 1..=SMALL_MAX + 1 {
+            for case in 0..4 {
+                let mut a: Vec<f64> = (0..n * n).map(|_| next()).collect();
+                if case == 1 {
+                    for (e, v) in a.iter_mut().enumerate() {
+                        if e % 3 == 0 {
+                            *v = 0.0;
+                        }
+                    }
+                }
+                if case == 2 && n > 1 {
+                    let row: Vec<f64> = a[..n].to_vec();
+                    a[n..2 * n].copy_from_slice(&row);
+                }
+                let tol = if case == 3 {
+                    PivotTol::Absolute(0.0)
+                } else {
+                    PivotTol::Relative(DEFAULT_RATIO)
+                };
+                let b: Vec<f64> = (0..n).map(|_| next()).collect();
+                let mut lu = Lu::<f64>::new(n);
+                let r1 = lu.factor_with(&a, tol);
+                // the general loops on the same copy and pivot threshold
+                let (mut a2, mut at2, mut p2) = (a.clone(), vec![0.0; n * n], vec![0; n]);
+                let tiny = match tol {
+                    PivotTol::Relative(r) => {
+                        r * a
+                            .iter()
+                            .fold(0.0f64, |m, v| m.max(v.abs()))
+                            .max(f64::MIN_POSITIVE)
+                    }
+                    PivotTol::Absolute(t) => t,
+                };
+                let absolute = matches!(tol, PivotTol::Absolute(_));
+                let r2 = Lu::factor_general(n, &mut a2, &mut at2, &mut p2, tiny, absolute);
+                assert_eq!(r1, r2, "n = {n}, case {case}");
+                if case == 2 && n > 1 {
+                    assert!(r1.is_err(), "n = {n}: two equal rows are singular");
+                }
+                if r1.is_err() {
+                    continue;
+                }
+                let Factors::Dense { a: a1, .. } = &lu.f else {
+                    panic!("dense")
+                };
+                assert_eq!(lu.piv, p2, "n = {n}, case {case}");
+                assert_eq!(bits(a1), bits(&a2), "n = {n}, case {case}");
+                let (mut x1, mut x2) = (b.clone(), b.clone());
+                lu.solve(&mut x1);
+                Lu::solve_general(n, &at2, &p2, &mut x2);
+                assert_eq!(bits(&x1), bits(&x2), "n = {n}, case {case}");
+                // and it is a solution, with pivoting somewhere
+                let r = matvec(&a, &x1, n, false);
+                for i in 0..n {
+                    assert!(
+                        (r[i] - b[i]).abs() < 1e-8,
+                        "n = {n}: residual {}",
+                        r[i] - b[i]
+                    );
+                }
+                fast_ran +=
+                    usize::from(n <= SMALL_MAX && p2.iter().enumerate().any(|(k, &p)| p != k));
+            }
+        }
+        assert!(fast_ran > SMALL_MAX, "pivoting small cases {fast_ran}");
     }
 
     #[test]
