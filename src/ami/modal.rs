@@ -114,6 +114,8 @@ impl ModalTrack {
         let mut ms = vec![0.0; ns * ns];
         let mut mac = vec![0.0; ns * ns];
         let mut mpsi = vec![0.0; ns * ns];
+        // the symmetric part ½(M + Mᵀ) of M0,SS(t_k)
+        let mut msym = vec![0.0; ns * ns];
         let restrict = |k: usize, ks: &mut [f64], ms: &mut [f64]| {
             let (kf, mf) = (data.stiffness.slice(k), data.mass.slice(k));
             for i in 0..ns {
@@ -143,12 +145,15 @@ impl ModalTrack {
                 phi.extend_from_slice(&psi);
                 continue;
             }
+            for i in 0..ns {
+                for l in 0..ns {
+                    msym[i * ns + l] = 0.5 * (ms[i * ns + l] + ms[l * ns + i]);
+                }
+            }
             // M ψ_j (column j), with the symmetric part of M
             for i in 0..ns {
                 for j in 0..ns {
-                    mpsi[i * ns + j] = (0..ns)
-                        .map(|l| 0.5 * (ms[i * ns + l] + ms[l * ns + i]) * psi[l * ns + j])
-                        .sum();
+                    mpsi[i * ns + j] = (0..ns).map(|l| msym[i * ns + l] * psi[l * ns + j]).sum();
                 }
             }
             let prev = &phi[(k - 1) * ns * ns..k * ns * ns];
@@ -159,10 +164,7 @@ impl ModalTrack {
                 let mut pmp = 0.0;
                 for a in 0..ns {
                     for b in 0..ns {
-                        pmp += prev[a * ns + i]
-                            * 0.5
-                            * (ms[a * ns + b] + ms[b * ns + a])
-                            * prev[b * ns + i];
+                        pmp += prev[a * ns + i] * msym[a * ns + b] * prev[b * ns + i];
                     }
                 }
                 for j in 0..ns {

@@ -790,11 +790,11 @@ pub fn symmetric_eigenvalues(k: &[f64], m: &[f64], n: usize) -> Result<Vec<f64>,
     let mut ev = Vec::with_capacity(n);
     if blocks.len() <= 1 {
         let (_, a) = reduce(k, m, n)?;
-        ev.extend(SymmetricEigen::new(a).eigenvalues.iter().copied());
+        ev.extend(a.symmetric_eigenvalues().iter().copied());
     } else {
         for idx in &blocks {
             let (_, a) = reduce(&sub_matrix(k, n, idx), &sub_matrix(m, n, idx), idx.len())?;
-            ev.extend(SymmetricEigen::new(a).eigenvalues.iter().copied());
+            ev.extend(a.symmetric_eigenvalues().iter().copied());
         }
     }
     ev.sort_by(f64::total_cmp);
