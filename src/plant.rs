@@ -8,6 +8,8 @@
 
 use model_description::ModelDescription;
 
+pub(crate) mod step;
+
 /// An error of the plant: what was expected and what was found.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlantError {

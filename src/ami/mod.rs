@@ -79,7 +79,10 @@
 //! Held inputs: [`stepper::AmiIntegrator::step`] re-solves z̈ for the new
 //! input at the start of every communication step (as [`crate::ltv`] does),
 //! so the response to a zero-order-hold input is second-order accurate in
-//! the step (`tests/perturbation_held_input.rs`).
+//! the step (`tests/perturbation_held_input.rs`). It steps through the
+//! plant's one communication-step loop with rollback
+//! ([`crate::plant::step`], shared with the mechanism FMU's other
+//! fidelities).
 
 pub mod mam;
 pub mod modal;

@@ -1,6 +1,8 @@
 //! The plant-like AMI stepper: generalised-α on the modal LTV, MDM/MAM
 //! output, save/restore — shaped like [`crate::ltv::LtvInstance`] so that a
-//! `PlantInstance` can wrap it.
+//! `PlantInstance` can wrap it. Its communication step is the plant's one
+//! loop ([`crate::plant::step`]; [`AmiIntegrator`] implements its
+//! sub-steps, the re-solve of z̈ at an input jump and the rollback).
 
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]
@@ -14,7 +16,7 @@ use super::reduced::{ReducedModel, ReducedSystem};
 use super::{AmiConfig, AmiTables, Correction};
 use crate::engine::dense::{Lu, PivotTol};
 use crate::integrator::{GenAlpha, GenAlphaState, SecondOrderSystem, StepFailure};
-use crate::ltv::LtvInstance;
+use crate::plant::step::{Failure, SubStepping};
 use crate::plant::StepError;
 
 /// Leading tag of a saved AMI state (format version 1).
@@ -350,83 +352,19 @@ impl AmiIntegrator {
     }
 
     /// Integrate from `t` to exactly `t + h` in ceil(h/max_step) equal
-    /// sub-steps with the input `u` held (z̈ first re-solved for `u` at t).
-    /// No allocation. On bad input nothing
-    /// is integrated ([`StepError::Input`]); on a singular or non-finite
-    /// sub-step the state is rolled back to the last good sub-step
-    /// ([`StepError::Diverged`]).
+    /// sub-steps with the input `u` held (z̈ first re-solved for `u` at t if
+    /// it differs from the held one), through the plant's one
+    /// communication-step loop ([`crate::plant::step`]). No allocation. On
+    /// bad input nothing is integrated ([`StepError::Input`],
+    /// [`crate::plant::substep_plan`]); on a singular or non-finite sub-step
+    /// the state is rolled back to the last good sub-step
+    /// ([`StepError::Diverged`] at its time).
     pub fn step(&mut self, t: f64, h: f64, max_step: f64, u: &[f64]) -> Result<(), StepError> {
-        if !(max_step > 0.0 && max_step.is_finite()) {
-            return Err(StepError::Input(format!(
-                "maxStep = {max_step} s must be positive and finite"
-            )));
-        }
-        if !(h > 0.0 && h.is_finite() && t.is_finite()) {
-            return Err(StepError::Input(format!(
-                "communication step h = {h} s at t = {t} s must be positive and finite"
-            )));
-        }
-        let n_sub = LtvInstance::substeps(h, max_step);
-        if n_sub > 1e8 {
-            return Err(StepError::Input(format!(
-                "h = {h} s needs {n_sub} sub-steps of maxStep = {max_step} s (more than 1e8)"
-            )));
-        }
+        let plan = crate::plant::substep_plan(t, h, max_step)?;
         let jump = u != self.u;
         self.read_inputs(u).map_err(StepError::Input)?;
-        let n_sub = n_sub as usize;
-        let h_sub = h / n_sub as f64;
         self.state.t = t;
-        // z̈ jumps with the held input at the communication point (second-order
-        // response to a zero-order-hold input, as in `LtvInstance`; an
-        // unchanged input leaves z̈ consistent)
-        if jump {
-            let sys = ReducedSystem {
-                tables: &self.tables,
-                model: &self.model,
-                u: &self.u,
-                buf: &self.buf,
-            };
-            if let Err(e) = self.stepper.reaccelerate(&sys, &mut self.state) {
-                return Err(StepError::Diverged {
-                    time: t,
-                    message: format!("re-solving the modal accelerations for the new inputs: {e}"),
-                });
-            }
-        }
-        self.entry.copy_from(&self.state);
-        for j in 1..=n_sub {
-            let t_next = if j == n_sub {
-                t + h
-            } else {
-                t + h_sub * j as f64
-            };
-            self.good.copy_from(&self.state);
-            let sys = ReducedSystem {
-                tables: &self.tables,
-                model: &self.model,
-                u: &self.u,
-                buf: &self.buf,
-            };
-            let failure = match self.stepper.step_h(&sys, &mut self.state, h_sub, t_next) {
-                Err(StepFailure::Singular { time }) => {
-                    Some(format!("singular modal iteration matrix at t = {time} s"))
-                }
-                Err(e) => Some(e.to_string()),
-                Ok(()) if !self.state.is_finite() => Some(format!(
-                    "modal state became non-finite in the sub-step to t = {t_next} s"
-                )),
-                Ok(()) => None,
-            };
-            if let Some(message) = failure {
-                self.state.copy_from(&self.good);
-                return Err(StepError::Diverged {
-                    time: self.good.t,
-                    message,
-                });
-            }
-        }
-        Ok(())
+        crate::plant::step::communication_step(self, t, h, plan, jump)
     }
 
     /// MDM δq, δq̇, δq̈ at the state's time into the workspace.
@@ -627,6 +565,65 @@ impl AmiIntegrator {
         s.a.copy_from_slice(&body[3 * r..]);
         self.good.copy_from(&self.state);
         Ok(())
+    }
+}
+
+/// The modal state in the plant's communication-step loop: z̈ jumps with
+/// the held input at the communication point (second-order response to a
+/// zero-order-hold input, as in `LtvInstance`; an unchanged input leaves z̈
+/// consistent), the start of the step is kept for
+/// [`AmiIntegrator::undo_step`], a singular or non-finite sub-step is
+/// refused (back to the last good sub-step).
+impl SubStepping for AmiIntegrator {
+    fn now(&self) -> f64 {
+        self.state.t
+    }
+
+    fn reaccelerate(&mut self) -> Result<(), StepError> {
+        let sys = ReducedSystem {
+            tables: &self.tables,
+            model: &self.model,
+            u: &self.u,
+            buf: &self.buf,
+        };
+        self.stepper
+            .reaccelerate(&sys, &mut self.state)
+            .map_err(|e| StepError::Diverged {
+                time: self.state.t,
+                message: format!("re-solving the modal accelerations for the new inputs: {e}"),
+            })
+    }
+
+    fn keep_start(&mut self) {
+        self.entry.copy_from(&self.state);
+    }
+
+    fn keep_good(&mut self) {
+        self.good.copy_from(&self.state);
+    }
+
+    fn advance(&mut self, h: f64, t_next: f64) -> Result<(), Failure> {
+        let sys = ReducedSystem {
+            tables: &self.tables,
+            model: &self.model,
+            u: &self.u,
+            buf: &self.buf,
+        };
+        match self.stepper.step_h(&sys, &mut self.state, h, t_next) {
+            Err(StepFailure::Singular { time }) => Err(Failure::Refused(format!(
+                "singular modal iteration matrix at t = {time} s"
+            ))),
+            Err(e) => Err(Failure::Refused(e.to_string())),
+            Ok(()) if !self.state.is_finite() => Err(Failure::Refused(format!(
+                "modal state became non-finite in the sub-step to t = {t_next} s"
+            ))),
+            Ok(()) => Ok(()),
+        }
+    }
+
+    fn roll_back(&mut self, _t_next: f64, why: String) -> String {
+        self.state.copy_from(&self.good);
+        why
     }
 }
 

@@ -25,6 +25,18 @@
 //! MAM), δq̇, δq̈ (MDM) into the perturbation state, so that every output is
 //! formed by the same code as in the `perturbation` fidelity
 //! ([`Perturbation::sample`]).
+//!
+//! Stepping ([`AmiCore::step`]): the communication step is the plant's one
+//! loop with rollback ([`crate::plant::step`], as for the `perturbation`
+//! and `nonlinear` fidelities) over the modal sub-steps of
+//! [`AmiIntegrator::step`]: z̈ re-solved at an input jump, a singular or
+//! non-finite sub-step rolled back to the last good one (Discard at its
+//! time). The validity bounds × `maxDeviation` are checked at the
+//! communication point only (on δq reconstructed from the modal state,
+//! when the bound of the output map does not exclude a violation); a
+//! violation undoes the whole step to the start the loop kept (t, z̈
+//! consistent with the held inputs) and is a Discard at t naming the mode
+//! count.
 
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]
@@ -628,7 +640,8 @@ impl AmiCore {
         self.sync()
     }
 
-    /// Integrate t → t + h in sub-steps of at most `max_step` (no allocation).
+    /// Integrate t → t + h in sub-steps of at most `max_step` [s] (no
+    /// allocation; module doc, "Stepping").
     /// Error [`StepError::Input`] if t + h lies beyond the tables (the AMI
     /// needs them up front: to the experiment's stop time, or to the end of
     /// the nominal motion if it comes to rest, when the tables hold).

@@ -1,6 +1,6 @@
 //! One simulation of the mechanism plant ([`MechanismInstance`]): the
 //! set-up of its core for a configuration, initialisation, the
-//! communication step ([`super::step`]) and the outputs.
+//! communication step ([`crate::plant::step`]) and the outputs.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -17,7 +17,7 @@ use super::auto;
 use super::model::check_max_deviation;
 use super::model::{AmiCache, ModesEntry, PhysicsSource, SetUpCache};
 use super::nonlinear::{nonlinear_start, sample_nonlinear, Stepping};
-use super::step::communication_step;
+use crate::plant::step::communication_step;
 use super::variables::Layout;
 use super::{correction_from_item, correction_item, AmiChoice, Core, Fidelity, Key, AUTO_ITEM};
 

@@ -57,9 +57,10 @@
 //! [`variables`] (the variable table and its [`Layout`] of value
 //! references), [`model`] (the immutable plant, its caches and tunable
 //! physics), [`instance`] (one simulation: set-up, initialisation, outputs),
-//! one file per fidelity ([`nonlinear`], [`perturbation`], [`ami`]), the
-//! communication-step loop with rollback they share ([`step`]) and the one
-//! encoding of a saved state ([`state`]).
+//! one file per fidelity ([`nonlinear`], [`perturbation`], [`ami`]; each
+//! steps through the one communication-step loop with rollback,
+//! [`crate::plant::step`]) and the one encoding of a saved state
+//! ([`state`]).
 
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]
@@ -71,7 +72,6 @@ mod model;
 mod nonlinear;
 mod perturbation;
 mod state;
-mod step;
 pub mod tunable;
 mod variables;
 

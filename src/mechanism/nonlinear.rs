@@ -12,7 +12,7 @@ use crate::perturbation::solver::{Outputs, Perturbation, PointOutput};
 
 use crate::plant::StepError;
 
-use super::step::{Failure, SubStepping};
+use crate::plant::step::{Failure, SubStepping};
 use super::{Core, Key};
 
 /// The nonlinear fidelity: the engine's simulator plus the nominal tables.
@@ -288,7 +288,7 @@ pub(super) fn advance(sim: &mut Simulator, h: f64, depth: u32) -> Result<(), Sim
 }
 
 /// The nonlinear fidelity in one communication step
-/// ([`super::step::communication_step`]): the perturbation `p` (nominal
+/// ([`crate::plant::step::communication_step`]): the perturbation `p` (nominal
 /// motion, validity bounds), the exact nominal dynamics `nd` (u0(t)) and
 /// the held inputs `du` [N m], `sigma` [N or N m].
 pub(super) struct Stepping<'a> {

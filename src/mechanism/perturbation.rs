@@ -1,13 +1,13 @@
 //! The `perturbation` fidelity: the LTV system of the linearisation tables
 //! ([`Perturbation`]), stepped by the plant's communication-step loop
-//! ([`super::step`]); a refused state names the time, the DOF and the
+//! ([`crate::plant::step`]); a refused state names the time, the DOF and the
 //! lowest (negative) stiffness eigenvalue
 //! ([`Perturbation::divergence_message`]).
 
 use crate::perturbation::solver::Perturbation;
 use crate::plant::StepError;
 
-use super::step::{Failure, SubStepping};
+use crate::plant::step::{Failure, SubStepping};
 
 impl SubStepping for Perturbation {
     fn now(&self) -> f64 {

@@ -1,24 +1,30 @@
-//! The communication step of the fidelities the plant sub-steps itself
-//! (`perturbation`, `nonlinear`; the `ami` fidelity sub-steps inside its
-//! modal integrator, [`super::ami::AmiCore::step`]), one loop
-//! for both:
+//! The communication step of every fidelity that sub-steps (the mechanism
+//! FMU's `perturbation`, `nonlinear` and `ami`, and the bare
+//! [`crate::ami::AmiIntegrator`]), one loop for all:
 //!
 //! 1. held inputs that changed at the communication point re-solve the
 //!    accelerations at t (second order at input jumps);
-//! 2. `n_sub` sub-steps of `h_sub` to t + h (the last one ends exactly at
+//! 2. the state at t so reached is kept as the start of the step
+//!    ([`SubStepping::keep_start`], for a fidelity that can undo a whole
+//!    step);
+//! 3. `n_sub` sub-steps of `h_sub` to t + h (the last one ends exactly at
 //!    t + h), each from a state kept as the last good one;
-//! 3. a sub-step whose state is refused (diverged: non-finite or beyond the
-//!    validity bounds × `maxDeviation`) goes back to the last good state and
-//!    ends the step with [`StepError::Diverged`] at the last good time; a
-//!    sub-step that cannot be taken ends it likewise, the state as the
-//!    fidelity left it.
+//! 4. a sub-step whose state is refused (diverged: non-finite, a singular
+//!    iteration matrix, or beyond the validity bounds × `maxDeviation`) goes
+//!    back to the last good state and ends the step with
+//!    [`StepError::Diverged`] at the last good time, the message from
+//!    [`SubStepping::roll_back`]; a sub-step that cannot be taken ends it
+//!    likewise, the state as the fidelity left it.
 //!
-//! No allocation unless a step fails (then: the message).
+//! What a fidelity checks beyond its sub-steps (the `ami` fidelity's
+//! validity bounds at the communication point, undone to the start of the
+//! step) is its own, after the loop. No allocation unless a step fails
+//! (then: the message).
 
-use crate::plant::StepError;
+use super::StepError;
 
 /// Why a sub-step failed.
-pub(super) enum Failure {
+pub(crate) enum Failure {
     /// The state reached is refused (why): go back to the last good one.
     Refused(String),
     /// The sub-step could not be taken.
@@ -26,12 +32,16 @@ pub(super) enum Failure {
 }
 
 /// A fidelity's state as the communication-step loop sees it.
-pub(super) trait SubStepping {
+pub(crate) trait SubStepping {
     /// Time of the current state [s].
     fn now(&self) -> f64;
     /// Re-solve the accelerations at the current time for the held inputs
     /// (they changed at the communication point).
     fn reaccelerate(&mut self) -> Result<(), StepError>;
+    /// Keep the current state, at the communication point t with
+    /// accelerations consistent with the held inputs, as the start of the
+    /// step (no allocation; default: nothing to keep).
+    fn keep_start(&mut self) {}
     /// Keep the current state as the last good one (no allocation).
     fn keep_good(&mut self);
     /// One sub-step of (planned) length `h` [s] to `t_next` [s].
@@ -43,8 +53,8 @@ pub(super) trait SubStepping {
 
 /// One communication step t → t + h [s] in `n_sub` sub-steps of `h_sub`
 /// [s] ([`crate::plant::substep_plan`]); `jump`: the held inputs changed.
-pub(super) fn communication_step(
-    s: &mut dyn SubStepping,
+pub(crate) fn communication_step<S: SubStepping + ?Sized>(
+    s: &mut S,
     t: f64,
     h: f64,
     (n_sub, h_sub): (usize, f64),
@@ -53,6 +63,7 @@ pub(super) fn communication_step(
     if jump {
         s.reaccelerate()?;
     }
+    s.keep_start();
     let t_end = t + h;
     for j in 1..=n_sub {
         let t_now = s.now();
