@@ -361,6 +361,19 @@ impl AmiIntegrator {
     /// ([`StepError::Diverged`] at its time).
     pub fn step(&mut self, t: f64, h: f64, max_step: f64, u: &[f64]) -> Result<(), StepError> {
         let plan = crate::plant::substep_plan(t, h, max_step)?;
+        self.step_planned(t, h, plan, u)
+    }
+
+    /// [`Self::step`] with its sub-step plan `(n_sub, h_sub [s])` from
+    /// [`crate::plant::substep_plan`] for (t, h) already made (the caller
+    /// checked t, h and `maxStep`). No allocation.
+    pub fn step_planned(
+        &mut self,
+        t: f64,
+        h: f64,
+        plan: (usize, f64),
+        u: &[f64],
+    ) -> Result<(), StepError> {
         let jump = u != self.u;
         self.read_inputs(u).map_err(StepError::Input)?;
         self.state.t = t;

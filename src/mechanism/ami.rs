@@ -640,12 +640,13 @@ impl AmiCore {
         self.sync()
     }
 
-    /// Integrate t → t + h in sub-steps of at most `max_step` [s] (no
-    /// allocation; module doc, "Stepping").
+    /// Integrate t → t + h [s] in the sub-steps `plan` = (n_sub, h_sub [s])
+    /// of [`crate::plant::substep_plan`] (no allocation; module doc,
+    /// "Stepping").
     /// Error [`StepError::Input`] if t + h lies beyond the tables (the AMI
     /// needs them up front: to the experiment's stop time, or to the end of
     /// the nominal motion if it comes to rest, when the tables hold).
-    pub fn step(&mut self, t: f64, h: f64, max_step: f64) -> Result<(), StepError> {
+    pub fn step(&mut self, t: f64, h: f64, plan: (usize, f64)) -> Result<(), StepError> {
         let last = self.pert.tab.t_last();
         if !self.pert.tab.covers(t + h) {
             return Err(StepError::Input(format!(
@@ -655,7 +656,7 @@ impl AmiCore {
             )));
         }
         let u = std::mem::take(&mut self.u);
-        let r = self.integ.step(t, h, max_step, &u);
+        let r = self.integ.step_planned(t, h, plan, &u);
         self.u = u;
         r?;
         self.sync_rows();

@@ -17,9 +17,9 @@ use super::auto;
 use super::model::check_max_deviation;
 use super::model::{AmiCache, ModesEntry, PhysicsSource, SetUpCache};
 use super::nonlinear::{nonlinear_start, sample_nonlinear, Stepping};
-use crate::plant::step::communication_step;
 use super::variables::Layout;
 use super::{correction_from_item, correction_item, AmiChoice, Core, Fidelity, Key, AUTO_ITEM};
+use crate::plant::step::communication_step;
 
 /// One simulation of a [`MechanismModel`].
 pub struct MechanismInstance {
@@ -689,7 +689,7 @@ impl PlantInstance for MechanismInstance {
         core.pert_mut().set_bound_scale(values[l.max_deviation]);
         if let Core::Ami(a) = core {
             a.set_inputs(&self.du, &self.sigma);
-            let r = a.step(t, h, max_step);
+            let r = a.step(t, h, (n_sub, h_sub));
             if !matches!(r, Err(StepError::Input(_))) {
                 self.write_outputs(values);
             }

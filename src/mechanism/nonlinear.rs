@@ -12,8 +12,8 @@ use crate::perturbation::solver::{Outputs, Perturbation, PointOutput};
 
 use crate::plant::StepError;
 
-use crate::plant::step::{Failure, SubStepping};
 use super::{Core, Key};
+use crate::plant::step::{Failure, SubStepping};
 
 /// The nonlinear fidelity: the engine's simulator plus the nominal tables.
 pub(super) struct Nonlinear {
