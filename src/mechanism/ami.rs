@@ -640,13 +640,21 @@ impl AmiCore {
         self.sync()
     }
 
+    /// Integrate t → t + h [s] in sub-steps of at most `max_step` [s]
+    /// ([`crate::plant::substep_plan`], its errors; then
+    /// [`AmiCore::step_planned`]).
+    pub fn step(&mut self, t: f64, h: f64, max_step: f64) -> Result<(), StepError> {
+        let plan = crate::plant::substep_plan(t, h, max_step)?;
+        self.step_planned(t, h, plan)
+    }
+
     /// Integrate t → t + h [s] in the sub-steps `plan` = (n_sub, h_sub [s])
     /// of [`crate::plant::substep_plan`] (no allocation; module doc,
     /// "Stepping").
     /// Error [`StepError::Input`] if t + h lies beyond the tables (the AMI
     /// needs them up front: to the experiment's stop time, or to the end of
     /// the nominal motion if it comes to rest, when the tables hold).
-    pub fn step(&mut self, t: f64, h: f64, plan: (usize, f64)) -> Result<(), StepError> {
+    pub fn step_planned(&mut self, t: f64, h: f64, plan: (usize, f64)) -> Result<(), StepError> {
         let last = self.pert.tab.t_last();
         if !self.pert.tab.covers(t + h) {
             return Err(StepError::Input(format!(

@@ -689,7 +689,7 @@ impl PlantInstance for MechanismInstance {
         core.pert_mut().set_bound_scale(values[l.max_deviation]);
         if let Core::Ami(a) = core {
             a.set_inputs(&self.du, &self.sigma);
-            let r = a.step(t, h, (n_sub, h_sub));
+            let r = a.step_planned(t, h, (n_sub, h_sub));
             if !matches!(r, Err(StepError::Input(_))) {
                 self.write_outputs(values);
             }

@@ -87,3 +87,89 @@ pub(crate) fn communication_step<S: SubStepping + ?Sized>(
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A scalar "fidelity" x' = 1 that records the loop's calls and refuses
+    /// the sub-step that would reach `refuse_at` [s].
+    struct Probe {
+        t: f64,
+        good: f64,
+        start: Option<f64>,
+        refuse_at: f64,
+        calls: Vec<&'static str>,
+    }
+
+    impl SubStepping for Probe {
+        fn now(&self) -> f64 {
+            self.t
+        }
+        fn reaccelerate(&mut self) -> Result<(), StepError> {
+            self.calls.push("reaccelerate");
+            Ok(())
+        }
+        fn keep_start(&mut self) {
+            self.calls.push("start");
+            self.start = Some(self.t);
+        }
+        fn keep_good(&mut self) {
+            self.good = self.t;
+        }
+        fn advance(&mut self, _h: f64, t_next: f64) -> Result<(), Failure> {
+            self.calls.push("advance");
+            self.t = t_next;
+            if t_next >= self.refuse_at {
+                Err(Failure::Refused(format!("refused at {t_next}")))
+            } else {
+                Ok(())
+            }
+        }
+        fn roll_back(&mut self, t_next: f64, why: String) -> String {
+            self.t = self.good;
+            format!("{why} (to {t_next})")
+        }
+    }
+
+    fn probe(refuse_at: f64) -> Probe {
+        Probe {
+            t: 1.0,
+            good: f64::NAN,
+            start: None,
+            refuse_at,
+            calls: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn a_jump_reaccelerates_before_the_start_is_kept_and_the_last_sub_step_ends_at_t_plus_h() {
+        let mut p = probe(f64::INFINITY);
+        let h = 0.3;
+        communication_step(&mut p, 1.0, h, (3, h / 3.0), true).unwrap();
+        assert_eq!(
+            p.calls,
+            ["reaccelerate", "start", "advance", "advance", "advance"]
+        );
+        assert_eq!(p.start, Some(1.0));
+        assert_eq!(p.t, 1.0 + h);
+        let mut q = probe(f64::INFINITY);
+        communication_step(&mut q, 1.0, h, (3, h / 3.0), false).unwrap();
+        assert_eq!(q.calls[..2], ["start", "advance"]);
+    }
+
+    #[test]
+    fn a_refused_sub_step_goes_back_to_the_last_good_state_and_is_diverged_at_its_time() {
+        // sub-steps to 1.1, 1.2 (refused), 1.3
+        let mut p = probe(1.15);
+        let r = communication_step(&mut p, 1.0, 0.3, (3, 0.1), false);
+        let Err(StepError::Diverged { time, message }) = r else {
+            panic!("expected Diverged, got {r:?}");
+        };
+        assert_eq!(time, 1.1);
+        assert_eq!(p.t, 1.1);
+        assert!(message.starts_with("refused at 1.2"), "{message}");
+        assert!(message.ends_with("(to 1.2)"), "{message}");
+        assert_eq!(p.calls.iter().filter(|c| **c == "advance").count(), 2);
+    }
+}
