@@ -25,6 +25,18 @@
 //! MAM), δq̇, δq̈ (MDM) into the perturbation state, so that every output is
 //! formed by the same code as in the `perturbation` fidelity
 //! ([`Perturbation::sample`]).
+//!
+//! Stepping ([`AmiCore::step`]): the communication step is the plant's one
+//! loop with rollback ([`crate::plant::step`], as for the `perturbation`
+//! and `nonlinear` fidelities) over the modal sub-steps of
+//! [`AmiIntegrator::step`]: z̈ re-solved at an input jump, a singular or
+//! non-finite sub-step rolled back to the last good one (Discard at its
+//! time). The validity bounds × `maxDeviation` are checked at the
+//! communication point only (on δq reconstructed from the modal state,
+//! when the bound of the output map does not exclude a violation); a
+//! violation undoes the whole step to the start the loop kept (t, z̈
+//! consistent with the held inputs) and is a Discard at t naming the mode
+//! count.
 
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]
@@ -628,11 +640,21 @@ impl AmiCore {
         self.sync()
     }
 
-    /// Integrate t → t + h in sub-steps of at most `max_step` (no allocation).
+    /// Integrate t → t + h [s] in sub-steps of at most `max_step` [s]
+    /// ([`crate::plant::substep_plan`], its errors; then
+    /// [`AmiCore::step_planned`]).
+    pub fn step(&mut self, t: f64, h: f64, max_step: f64) -> Result<(), StepError> {
+        let plan = crate::plant::substep_plan(t, h, max_step)?;
+        self.step_planned(t, h, plan)
+    }
+
+    /// Integrate t → t + h [s] in the sub-steps `plan` = (n_sub, h_sub [s])
+    /// of [`crate::plant::substep_plan`] (no allocation; module doc,
+    /// "Stepping").
     /// Error [`StepError::Input`] if t + h lies beyond the tables (the AMI
     /// needs them up front: to the experiment's stop time, or to the end of
     /// the nominal motion if it comes to rest, when the tables hold).
-    pub fn step(&mut self, t: f64, h: f64, max_step: f64) -> Result<(), StepError> {
+    pub fn step_planned(&mut self, t: f64, h: f64, plan: (usize, f64)) -> Result<(), StepError> {
         let last = self.pert.tab.t_last();
         if !self.pert.tab.covers(t + h) {
             return Err(StepError::Input(format!(
@@ -642,7 +664,7 @@ impl AmiCore {
             )));
         }
         let u = std::mem::take(&mut self.u);
-        let r = self.integ.step(t, h, max_step, &u);
+        let r = self.integ.step_planned(t, h, plan, &u);
         self.u = u;
         r?;
         self.sync_rows();
