@@ -360,8 +360,9 @@ fn spin(h: f64, newton_tol: f64, rate: f64) -> Run {
 }
 
 /// Newton tolerance of the run whose drift is asserted: at 1e-10 the
-/// residual Newton error moves the windowed mean of L by 3.7e-8 at
-/// h = 5e-4 s; from 1e-12 on it is the integrator's. (The deviations do not
+/// residual Newton error moved the windowed mean of L by 3.7e-8 at
+/// h = 5e-4 s under the former Newton test (on β' Δq̈, β' ∝ h²); from 1e-12
+/// on it is the integrator's. (The deviations do not
 /// depend on it: the runs asserting only them use 1e-10.)
 const TIGHT: f64 = 1e-12;
 
@@ -432,14 +433,15 @@ fn angular_momentum_drift_measure_returns_the_drift_of_a_constant_moment() {
 
 /// The issue's bounds on the deviations themselves: with h = 1e-5 s the
 /// trapezoidal rule's O(h²) oscillation of L falls below 1e-8 over the ten
-/// periods. The Newton tolerance must fall with h²: the engine's Newton
-/// test is on the position increment β' Δq̈ with β' = h²/4, so at this h
-/// the default 1e-10 accepts one iteration with a stale iteration matrix
-/// and the invariants err by 1e-4.
+/// periods, at the engine's default Newton tolerance (1e-10). Before the
+/// Newton test measured the acceleration increment over max(h, time_scale)
+/// (`NewtonOptions::time_scale`) it was on β' Δq̈ with β' = h²/4: at this h
+/// 1e-10 accepted one iteration with a stale iteration matrix, the
+/// invariants erred by 2e-4, and this run needed 1e-15.
 #[test]
 #[ignore = "long: 10⁶ steps, minutes in release; run with -- --ignored"]
 fn free_spinning_flexible_beam_deviations_within_the_issue_bounds_at_h_1e5() {
-    let run = spin(1e-5, 1e-15, 0.0);
+    let run = spin(1e-5, 1e-10, 0.0);
     assert!(run.energy <= 1e-5, "energy deviation {:e}", run.energy);
     assert!(run.norm <= 1e-12, "|λ|² − 1 = {:e}", run.norm);
     assert!(

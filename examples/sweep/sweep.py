@@ -44,6 +44,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import uuid
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
 EXAMPLES = os.path.join(ROOT, "examples")
@@ -183,10 +184,13 @@ def run_dask(client, fmu_bytes, bundle, omegas, payloads, param, fidelity, modes
     # sweep of the same FMU would share the key this call releases on return)
     fmu_f = client.scatter(fmu_bytes, broadcast=True, hash=False)
     bundle_f = client.scatter(bundle, broadcast=True, hash=False)
+    # keys: readable, and unique per call (two sweeps on one client, or two
+    # cases equal to 6 digits, must not share a future)
+    run = uuid.uuid4().hex[:8]
     futures = [
         client.submit(case, fmu_f, bundle_f, w, m, param, fidelity, modes, t_end, h,
-                      key=f"case-w{w:g}-m{m:g}-{fidelity}", pure=False)
-        for w, m in cases(omegas, payloads)
+                      key=f"case-{k}-w{w:g}-m{m:g}-{fidelity}-{modes}-{run}", pure=False)
+        for k, (w, m) in enumerate(cases(omegas, payloads))
     ]
     if show_progress:
         progress(futures)

@@ -742,7 +742,7 @@ mod tests {
     #[test]
     fn step_flops_lu_and_solve_closed_forms_equal_a_count_of_their_loops() {
         for r in 1..=16 {
-            // lu_factor: per column k and row below it one division and a
+            // Lu (dense) factor: per column k and row below it one division and a
             // multiply-subtract per column to the right
             let mut lu = 0;
             for k in 0..r {
@@ -750,7 +750,7 @@ mod tests {
                     lu += 1 + 2 * (r - k - 1);
                 }
             }
-            // lu_solve: forward dot of i terms and a subtraction, backward
+            // Lu solve: forward dot of i terms and a subtraction, backward
             // dot of r − 1 − i terms, a subtraction and a division
             let solve: usize = (0..r).map(|i| 2 * i + 1 + 2 * (r - 1 - i) + 2).sum();
             let f = step_flops(StepSize {
