@@ -83,6 +83,15 @@ impl ModelDescription {
         self.variables.iter().position(|v| v.name == name)
     }
 
+    /// The start value of every variable by value reference (0 where a
+    /// variable has none): what an importer finds before setting anything.
+    pub fn start_values(&self) -> Vec<f64> {
+        self.variables
+            .iter()
+            .map(|v| v.start.unwrap_or(0.0))
+            .collect()
+    }
+
     /// Value references (0-based) of the `<InitialUnknowns>`: outputs with
     /// initial approx or calculated and every calculated parameter, sorted.
     pub fn initial_unknowns(&self) -> Vec<usize> {

@@ -172,11 +172,7 @@ impl Instance {
         if guid != given_guid {
             return Err((log, format!("expected GUID {guid} but was {given_guid}")));
         }
-        let start_values: Vec<f64> = desc
-            .variables
-            .iter()
-            .map(|v| v.start.unwrap_or(0.0))
-            .collect();
+        let start_values = desc.start_values();
         let plant = model.instantiate();
         let start_time = desc.default_experiment.start_time;
         Ok(Instance {

@@ -402,11 +402,7 @@ impl LtvModel {
     /// importer would find before setting anything. Handy for driving the
     /// plant without an FMI layer.
     pub fn start_values(&self) -> Vec<f64> {
-        self.description()
-            .variables
-            .iter()
-            .map(|v| v.start.unwrap_or(0.0))
-            .collect()
+        self.description().start_values()
     }
 }
 

@@ -257,11 +257,7 @@ impl MechanismModel {
 
     /// Start values of every variable (value reference = index).
     pub fn start_values(&self) -> Vec<f64> {
-        self.description()
-            .variables
-            .iter()
-            .map(|v| v.start.unwrap_or(0.0))
-            .collect()
+        self.description().start_values()
     }
 }
 
