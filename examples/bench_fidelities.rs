@@ -15,6 +15,10 @@
 //!   time: the set-up runs on the available cores);
 //! - a last table: initialisation of a further instance of the same model
 //!   with the same parameters (the set-up is shared by the instances);
+//! - the memory of that model's shared set-up after the perturbation and
+//!   the default AMI were initialised on it: bytes per grid point of every
+//!   table set ([`MechanismModel::table_bytes`]) and as a multiple of
+//!   M0, C0, K0 (3 n² doubles per point, what the perturbation integrates);
 //! - the ratios for the FMU's default `modes` and `modeCorrection`, and with
 //!   `--closed-loop` the flop count of that AMI step
 //!   ([`flexplant::ami::stepper::step_flops`]) with the rate achieved.
@@ -221,6 +225,28 @@ fn main() {
         let t = median_of(5, || init(&m));
         println!("{name:<20} {:>7.3} ms", 1e3 * t);
     }
+    // what that model's shared set-up holds now (perturbation and the AMI
+    // defaults were initialised on it above)
+    let matrices = m.matrix_bytes_per_point();
+    println!("memory of the shared set-up, per grid point (M0, C0, K0: {matrices} B per point):");
+    let mut total = 0.0;
+    for t in m.table_bytes() {
+        total += t.per_point();
+        println!(
+            "  {:<62} {:>9.0} B per point {:>6.2}x  ({} points, {:.2} MB)",
+            t.name,
+            t.per_point(),
+            t.per_point() / matrices as f64,
+            t.points,
+            t.bytes as f64 / 1e6
+        );
+    }
+    println!(
+        "  {:<62} {:>9.0} B per point {:>6.2}x",
+        "all",
+        total,
+        total / matrices as f64
+    );
     if let (Some(a), Some(nl)) = (ami_default, nonlinear) {
         println!(
             "AMI-{default_modes} ({}, the FMU default) : perturbation : nonlinear = 1 : {:.1} : {:.0} per step, 1 : {:.2} : {:.2} end to end",

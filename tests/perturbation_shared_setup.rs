@@ -54,3 +54,49 @@ fn a_second_instance_with_the_same_parameters_builds_no_tables() {
     run(&m, &[("fidelity", 2.0), ("grid", 0.01)]);
     assert_eq!(m.table_builds(), 2, "another grid builds its own tables");
 }
+
+/// The memory report counts what is allocated, and the linearisation
+/// tables hold their matrices without slack: M0, C0, G0, N0 (4 n² doubles)
+/// plus σ0, u0, τ0, x0 and the output rows of a grid point, together at
+/// most 1.6× the four matrices (1.15× measured; a doubled allocation would
+/// fail), allocated once (a second instance adds no table set).
+#[test]
+fn the_shared_tables_hold_their_matrices_without_slack() {
+    let m = model();
+    assert!(
+        m.table_bytes().is_empty(),
+        "nothing built before an instance"
+    );
+    run(&m, &[("fidelity", 2.0)]);
+    let n = 18; // the two-link scene: 2 joints + 2 links × 4 beams × 2
+    assert_eq!(m.matrix_bytes_per_point(), 3 * 8 * n * n);
+    let sets = m.table_bytes();
+    let lin: Vec<_> = sets
+        .iter()
+        .filter(|t| t.name.starts_with("linearisation"))
+        .collect();
+    assert_eq!(lin.len(), 1, "{sets:?}");
+    let matrices = (4 * 8 * n * n) as f64;
+    let per_point = lin[0].per_point();
+    assert!(
+        per_point >= matrices && per_point <= 1.6 * matrices,
+        "{per_point} B per point against {matrices} B of M0, C0, G0, N0"
+    );
+    // 0.1 s on the default 5 ms grid (+ the rest after the motion)
+    assert!(lin[0].points >= 21, "{}", lin[0].points);
+    run(&m, &[("fidelity", 3.0)]);
+    let after = m.table_bytes();
+    for part in [
+        "AMI: LTV data",
+        "AMI: modal track",
+        "reduced model",
+        "output map",
+    ] {
+        assert!(
+            after.iter().any(|t| t.name.contains(part) && t.bytes > 0),
+            "{part} in {after:?}"
+        );
+    }
+    run(&m, &[("fidelity", 3.0)]);
+    assert_eq!(m.table_bytes(), after, "a second instance adds nothing");
+}

@@ -830,3 +830,44 @@ pub(super) fn core(
     )?));
     Ok((core, ami_log))
 }
+
+impl AmiShared {
+    /// The integrators' immutable parts built on these tables so far, each
+    /// with a label "n = 4, excitation" (frozen: ", frozen"), for
+    /// [`super::memory`].
+    pub(super) fn built_parts(&self) -> Vec<BuiltParts> {
+        let Ok(built) = self.built.lock() else {
+            return Vec::new();
+        };
+        built
+            .iter()
+            .map(|((modes, corr, frozen), _, model, mam, map)| {
+                let label = format!(
+                    "n = {modes}, {}{}",
+                    match corr {
+                        Correction::Displacement => "displacement",
+                        Correction::Acceleration => "acceleration",
+                        Correction::Excitation => "excitation",
+                    },
+                    if *frozen { ", frozen" } else { "" }
+                );
+                (label, model.clone(), mam.clone(), map.clone())
+            })
+            .collect()
+    }
+}
+
+/// A label and the parts of one built integrator ([`AmiShared::built_parts`]).
+pub(super) type BuiltParts = (
+    String,
+    Arc<crate::ami::ReducedModel>,
+    Option<Arc<crate::ami::mam::MamOperator>>,
+    Arc<OutputMap>,
+);
+
+impl OutputMap {
+    /// Allocated bytes of the map [B].
+    pub fn bytes(&self) -> usize {
+        8 * (self.coef.capacity() + self.rho.capacity())
+    }
+}

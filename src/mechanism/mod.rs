@@ -68,6 +68,7 @@
 pub mod ami;
 pub mod auto;
 mod instance;
+mod memory;
 mod model;
 mod nonlinear;
 mod perturbation;
@@ -76,6 +77,7 @@ pub mod tunable;
 mod variables;
 
 pub use instance::{CoreState, MechanismInstance};
+pub use memory::TableBytes;
 pub use model::MechanismModel;
 pub use variables::Layout;
 
