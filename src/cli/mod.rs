@@ -617,10 +617,16 @@ fn simulate_constrained(
     };
     let has_z = crate::engine::output::z_columns(&ms.mechanism);
     let start = std::time::Instant::now();
+    // the columns read τ, r and δr: no tables along the experiment
+    let needs = crate::mechanism::Needs {
+        tables: false,
+        nominal_positions: true,
+    };
     let result = crate::cli::perturbation::run_plant(
         ms,
         &settings,
         fidelity,
+        needs,
         t_end,
         step,
         rho_inf,

@@ -230,7 +230,9 @@ pub fn feedforward(ms: &MechanismScene) -> Result<(), String> {
 /// Calls `sink` with every CSV row (t = 0 included) and `progress` with
 /// the simulated time about every 10 % of the steps. Returns the number of
 /// steps; errors (with the rows up to the last good time written): the
-/// set-up, a failed step.
+/// set-up, a failed step. The row reads e, τ, the positions and v only: the
+/// plant builds no linearisation or frequency tables and solves no nominal
+/// kinematics ([`crate::mechanism::Needs`]).
 pub fn run_nonlinear_plant(
     ms: &MechanismScene,
     settings: &Settings,
@@ -245,6 +247,10 @@ pub fn run_nonlinear_plant(
         ms,
         settings,
         crate::mechanism::Fidelity::Nonlinear,
+        crate::mechanism::Needs {
+            tables: false,
+            nominal_positions: false,
+        },
         t_end,
         step,
         rho_inf,
@@ -257,7 +263,8 @@ pub fn run_nonlinear_plant(
 /// A mechanism FMU plant ([`crate::mechanism::MechanismModel`], Kp = 0, δu = 0,
 /// started at t = 0 as the FMU starts) in `fidelity`, stepped from t to
 /// t + h with communication step = internal step h = `step` [s] (t
-/// accumulated; the last step ends at `t_end`), ρ∞ = `rho_inf`; `row`
+/// accumulated; the last step ends at `t_end`), ρ∞ = `rho_inf`, doing the
+/// work of the outputs `needs` names only; `row`
 /// writes the CSV row of the instance at output time k·step, `sink` takes
 /// it (t = 0 included), `progress` gets the simulated time about every
 /// 10 % of the steps. Returns the steps and the Newton iterations (0
@@ -268,6 +275,7 @@ pub fn run_plant(
     ms: &MechanismScene,
     settings: &Settings,
     fidelity: crate::mechanism::Fidelity,
+    needs: crate::mechanism::Needs,
     t_end: f64,
     step: f64,
     rho_inf: f64,
@@ -289,6 +297,7 @@ pub fn run_plant(
     values[vr("maxStep")?] = step;
     values[vr("rhoInf")?] = rho_inf;
     let mut inst = model.new_instance();
+    inst.set_needs(needs);
     inst.set_experiment(0.0, Some(t_end));
     inst.initialize(0.0, &mut values)
         .map_err(|e| format!("{what} set-up failed: {e}"))?;

@@ -21,6 +21,34 @@ use super::variables::Layout;
 use super::{correction_from_item, correction_item, AmiChoice, Core, Fidelity, Key, AUTO_ITEM};
 use crate::plant::step::communication_step;
 
+/// Which outputs of an instance are read, so that it does only the work
+/// they need ([`MechanismInstance::set_needs`]; the FMU: [`Needs::ALL`]).
+/// Only the nonlinear fidelity has work to leave out (the perturbation and
+/// AMI cores are built on the tables); an output it is told not to need is
+/// written as NaN.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Needs {
+    /// The linearisation tables along the experiment and their frequency
+    /// table: the outputs `omega[r]`, `dtau[i]` of prescribed joints (the
+    /// reaction minus the tabulated τ0) and the tabulated nominal output
+    /// positions where the exact nominal kinematics fails. Without them the
+    /// tables hold the first grid interval only (what the perturbation
+    /// object under the nonlinear core is built on) and are never extended.
+    pub tables: bool,
+    /// The nominal (ε = 0) positions of the output points, i.e. `P.dx`,
+    /// `P.dy` (`P.dz`): one Newton solve of the nominal kinematics per output
+    /// time.
+    pub nominal_positions: bool,
+}
+
+impl Needs {
+    /// Every output (the FMU's).
+    pub const ALL: Needs = Needs {
+        tables: true,
+        nominal_positions: true,
+    };
+}
+
 /// One simulation of a [`MechanismModel`].
 pub struct MechanismInstance {
     pub(super) scene: Arc<MechanismScene>,
@@ -47,6 +75,8 @@ pub struct MechanismInstance {
     pub(super) du: Vec<f64>,
     pub(super) sigma: Vec<f64>,
     pub(super) out: Outputs,
+    /// The outputs that are read ([`Needs`]).
+    pub(super) needs: Needs,
 }
 
 /// A state of a plant core: time [s], q, q̇, q̈ ([`MechanismInstance::core_state`]).
@@ -92,6 +122,24 @@ impl MechanismInstance {
             Some(Core::Nonlinear(b)) => Some(b.1.sim.stats().newton_iterations),
             _ => None,
         }
+    }
+
+    /// Tell the instance which outputs are read ([`Needs`]; before
+    /// initialisation: a change drops the core and tables, rebuilt by the
+    /// next initialisation).
+    pub fn set_needs(&mut self, needs: Needs) {
+        if needs != self.needs {
+            self.needs = needs;
+            self.core = None;
+            self.tables = None;
+            self.key = None;
+        }
+    }
+
+    /// Whether the core of `key` leaves out the tables along the experiment
+    /// ([`Needs::tables`]).
+    fn lean(&self, key: &Key) -> bool {
+        key.fidelity == Fidelity::Nonlinear && !self.needs.tables
     }
 
     /// What the instance has stored along time: the grid points of its
@@ -167,6 +215,7 @@ impl MechanismInstance {
             du: vec![0.0; l.n_act],
             sigma: vec![0.0; l.n_flex],
             out: Outputs::new(l.n_joints, l.n_points, l.n_omega),
+            needs: Needs::ALL,
         }
     }
 
@@ -352,9 +401,16 @@ impl MechanismInstance {
         }
         let reuse = matches!(&self.tables, Some((g, _, tab)) if *g == key.grid && tab.t0 == t0);
         let poisoned = |_| "the set-up cache is poisoned".to_string();
+        // the experiment may be longer than the one the tables were built for
+        let horizon = self.horizon.max(t0 + key.grid);
+        // without the tables: the first grid interval only
+        let t_end = if self.lean(key) {
+            t0 + key.grid
+        } else {
+            horizon
+        };
         if !reuse {
             let mut lin = Linearizer::new(&self.scene).map_err(|e| e.0)?;
-            let t_end = self.horizon.max(t0 + key.grid);
             // (as f64: a tiny grid is refused by Tables::build, not here)
             let count = Tables::planned_points(&lin.nominal, t0, key.grid, t_end);
             let cached = {
@@ -385,14 +441,18 @@ impl MechanismInstance {
             self.tables = Some((key.grid, lin, tab));
         }
         let (_, mut lin, mut tab) = self.tables.take().expect("tables");
-        // the experiment may be longer than the one the tables were built for
-        let horizon = self.horizon.max(t0 + key.grid);
-        if !tab.covers(horizon) {
+        if !tab.covers(t_end) {
             Arc::make_mut(&mut tab)
-                .extend(&mut lin, horizon)
+                .extend(&mut lin, t_end)
                 .map_err(|e| e.0)?;
         }
         let n_points = tab.len();
+        // the grid of the tables over the horizon, built or not
+        let nominal_points = if t_end == horizon {
+            n_points
+        } else {
+            Tables::planned_points(&lin.nominal, t0, key.grid, horizon) as usize
+        };
         let same_modes = |m: &&ModesEntry| {
             Arc::ptr_eq(&m.0, &tab) && m.1 == key.config.stiffening && m.2 == key.config.kp
         };
@@ -420,7 +480,7 @@ impl MechanismInstance {
                 &pert.lin.nominal,
                 pert.tab.t0,
                 pert.tab.dt,
-                n_points,
+                nominal_points,
             )?);
         }
         let mut ami_log = None;
@@ -524,7 +584,7 @@ impl MechanismInstance {
             Core::Nonlinear(b) => {
                 let (p, nl) = (&b.0, &mut b.1);
                 let u0 = &values[l.u0..l.u0 + l.n_act];
-                sample_nonlinear(p, nl, u0, &mut self.out);
+                sample_nonlinear(p, nl, u0, self.needs, &mut self.out);
             }
         }
         values[l.de..l.de + l.n_joints].copy_from_slice(&self.out.de);
@@ -599,11 +659,12 @@ impl PlantInstance for MechanismInstance {
         };
         let _ = self.read_inputs(values).map_err(PlantError::new)?;
         let horizon = self.horizon;
+        let lean = self.lean(&key);
         let same = self.key.as_ref() == Some(&key)
             && self
                 .core
                 .as_ref()
-                .is_some_and(|c| c.pert().tab.t0 == t0 && c.pert().tab.covers(horizon));
+                .is_some_and(|c| c.pert().tab.t0 == t0 && (lean || c.pert().tab.covers(horizon)));
         if !same {
             self.build(&key, t0).map_err(PlantError::new)?;
         }
@@ -695,12 +756,14 @@ impl PlantInstance for MechanismInstance {
             }
             return r;
         }
-        core.pert_mut()
-            .cover(t_end)
-            .map_err(|e| StepError::Diverged {
-                time: t,
-                message: format!("extending the linearisation tables: {}", e.0),
-            })?;
+        if !(matches!(core, Core::Nonlinear(_)) && !self.needs.tables) {
+            core.pert_mut()
+                .cover(t_end)
+                .map_err(|e| StepError::Diverged {
+                    time: t,
+                    message: format!("extending the linearisation tables: {}", e.0),
+                })?;
+        }
         let plan = (n_sub, h_sub);
         let result = match core {
             Core::Perturbation(p) => {

@@ -35,7 +35,9 @@
 //! Initialisation computes the nominal motion and the linearisation tables
 //! over the experiment of `fmi2SetupExperiment` ([`PlantInstance::set_experiment`];
 //! without a stop time the default experiment's; every fidelity: the nonlinear one uses them
-//! for u0(t), the nominal outputs and ω); the time it took is logged
+//! for the outputs ω, δτ of prescribed joints and the fallback of the nominal positions,
+//! and builds only their first grid interval when those outputs are not read,
+//! [`Needs`]); the time it took is logged
 //! (category logSolver) at the first step. Changing a parameter that
 //! affects them (grid) recomputes them; changing the variant, Kp or ρ∞ only
 //! rebuilds the mode table and the stepper. The nonlinear fidelity applies
@@ -75,7 +77,7 @@ mod state;
 pub mod tunable;
 mod variables;
 
-pub use instance::{CoreState, MechanismInstance};
+pub use instance::{CoreState, MechanismInstance, Needs};
 pub use model::MechanismModel;
 pub use variables::Layout;
 

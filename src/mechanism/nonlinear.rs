@@ -12,7 +12,7 @@ use crate::perturbation::solver::{Outputs, Perturbation, PointOutput};
 
 use crate::plant::StepError;
 
-use super::{Core, Key};
+use super::{Core, Key, Needs};
 use crate::plant::step::{Failure, SubStepping};
 
 /// The nonlinear fidelity: the engine's simulator plus the nominal tables.
@@ -32,8 +32,10 @@ pub(super) struct Nonlinear {
     /// The state at the start of the current sub-step.
     pub(super) good: SimState,
     /// Kinematics of the nominal (ε = 0) configuration at the output time
-    /// (the exact nominal positions of the output points).
+    /// (the exact nominal positions of the output points; positions only).
     pub(super) ev_nominal: Evaluator<f64>,
+    /// Prescribed motions at the output time (workspace of `ev_nominal`).
+    pub(super) presc: Vec<[f64; 3]>,
 }
 
 impl Nonlinear {
@@ -153,23 +155,28 @@ pub(super) fn core(
             dq: vec![0.0; n],
             good,
             ev_nominal: Evaluator::new(&mech),
+            presc: vec![[0.0; 3]; mech.n_prescribed()],
         },
     ))))
 }
 
 /// Outputs of the nonlinear fidelity: totals from the simulator, deviations
 /// from the nominal motion (the actuator torques from the exact u0(t) given),
-/// frequencies of the linearisation.
+/// frequencies of the linearisation; what `needs` leaves out is NaN
+/// ([`Needs`]: without tables ω and δτ of prescribed joints, without nominal
+/// positions the point deviations δr).
 pub(super) fn sample_nonlinear(
     p: &Perturbation,
     nl: &mut Nonlinear,
     u0: &[f64],
+    needs: Needs,
     out: &mut Outputs,
 ) {
     let Nonlinear {
         sim,
         reactions,
         ev_nominal,
+        presc,
         nominal_q: [q0, qd0, qdd0],
         ..
     } = nl;
@@ -177,11 +184,19 @@ pub(super) fn sample_nonlinear(
     let t = st.t;
     let ev = sim.evaluator();
     let mech = sim.mechanism();
-    // the nominal configuration at t, its kinematics started from the
-    // current one (deterministic in the state)
-    p.lin.nominal.eval(t, q0, qd0, qdd0);
-    ev_nominal.kin.x.copy_from_slice(&st.x);
-    let exact = ev_nominal.kinematics(mech, q0, qd0, qdd0, t).is_ok();
+    // the nominal configuration at t, its positions (no rates: only the
+    // positions are output) started from the current one (deterministic in
+    // the state)
+    let exact = needs.nominal_positions && {
+        p.lin.nominal.eval(t, q0, qd0, qdd0);
+        mech.prescribed_motion(t, presc);
+        let Evaluator {
+            kin, e, ed, edd, ..
+        } = ev_nominal;
+        crate::engine::kinematics::targets(mech, q0, qd0, qdd0, presc, e, ed, edd);
+        kin.x.copy_from_slice(&st.x);
+        kin.position(mech, e, t).is_ok()
+    };
     let tab = &p.tab;
     let (i, w) = tab.locate(t);
     ev.prescribed_reactions(mech, reactions);
@@ -193,7 +208,11 @@ pub(super) fn sample_nonlinear(
         match j.role {
             JointRole::Prescribed { index } => {
                 out.tau[c] = reactions[index];
-                out.dtau[c] = reactions[index] - tab.tau0.lerp(i, w, index);
+                out.dtau[c] = if needs.tables {
+                    reactions[index] - tab.tau0.lerp(i, w, index)
+                } else {
+                    f64::NAN
+                };
             }
             JointRole::Actuated { actuator, .. } => {
                 // u0(t) + δu − Kp δe (the spring of Kp inside the plant)
@@ -214,6 +233,8 @@ pub(super) fn sample_nonlinear(
         let r = g.point(k, &st.x);
         let r0 = if exact {
             g.point(k, &ev_nominal.kin.x)
+        } else if !needs.tables || !needs.nominal_positions {
+            [f64::NAN; 3]
         } else {
             let l0: [f64; 3] = std::array::from_fn(|c| tab.x0.lerp(i, w, 3 * k + c));
             let o0 = g.rotate(angle, l0);
@@ -227,6 +248,10 @@ pub(super) fn sample_nonlinear(
         };
     }
     for (r, o) in out.omega.iter_mut().enumerate() {
+        if !needs.tables {
+            *o = f64::NAN;
+            continue;
+        }
         let a = p.modes.at(i, r);
         let b = if w > 0.0 { p.modes.at(i + 1, r) } else { a };
         *o = crate::perturbation::modes::signed_frequency(a + w * (b - a));
