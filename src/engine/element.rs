@@ -582,18 +582,101 @@ impl PlanarBeam {
     /// Centre-line point r(ξ) of the cubic consistent mass model (see
     /// [`MassModel::Cubic`]).
     pub fn centerline<T: Scalar>(&self, x: &[T], xi: f64) -> [T; 2] {
+        centerline_at(&self.centerline_terms(x, |t, _| (t.sin(), t.cos())), xi)
+    }
+
+    /// The terms of the centre line r(ξ) that do not depend on ξ: (x_p,
+    /// y_p, l_x, l_y, g_p, g_q) (l = x_q − x_p, g = n(θ)·l/|l|), with
+    /// `trig(θ, node)` giving (sin θ, cos θ) of the absolute angle θ of node
+    /// p (0) and q (1).
+    fn centerline_terms<S: Scalar>(&self, x: &[S], trig: impl Fn(S, usize) -> (S, S)) -> [S; 6] {
         let lx = x[3] - x[0];
         let ly = x[4] - x[1];
         let l = (lx * lx + ly * ly).sqrt();
-        let tp = x[2] + self.psi_p;
-        let tq = x[5] + self.psi_q;
-        let gp = (-(tp.sin() * lx) + tp.cos() * ly) / l;
-        let gq = (-(tq.sin() * lx) + tq.cos() * ly) / l;
-        let n1 = xi - 2.0 * xi * xi + xi * xi * xi;
-        let n2 = -xi * xi + xi * xi * xi;
-        let w = gp * n1 + gq * n2;
-        [x[0] + lx * xi + w * ly, x[1] + ly * xi - w * lx]
+        let (sp, cp) = trig(x[2] + self.psi_p, 0);
+        let (sq, cq) = trig(x[5] + self.psi_q, 1);
+        let gp = (-(sp * lx) + cp * ly) / l;
+        let gq = (-(sq * lx) + cq * ly) / l;
+        [x[0], x[1], lx, ly, gp, gq]
     }
+
+    /// [`centerline_inertia_force`] of this beam's centre line, with the
+    /// ξ-independent terms of every jet pass computed once for the four
+    /// Gauss points and sin, cos of the two nodal angles once per call (the
+    /// jets' sines and cosines from them by the chain rule of
+    /// [`Jet`]'s own `sin`, `cos`: the same numbers).
+    fn centerline_inertia_force<T: Scalar>(
+        &self,
+        mass: f64,
+        g: [f64; 3],
+        x: &[T],
+        v: &[T],
+        a: &[T],
+        f: &mut [T],
+    ) {
+        let z = T::zero();
+        let angle = |c: usize, psi: f64| {
+            let t = x[c] + psi;
+            (t.sin(), t.cos())
+        };
+        let sc = [angle(2, self.psi_p), angle(5, self.psi_q)];
+        let trig = |t: Jet<T>, node: usize| {
+            let (s, c) = sc[node];
+            (
+                Jet::new(s, c * t.d1, c * t.d2 - s * t.d1 * t.d1),
+                Jet::new(c, -(s * t.d1), -(s * t.d2) - c * t.d1 * t.d1),
+            )
+        };
+        // the terms along each coordinate direction (k < 6), then along v
+        let zj = Jet::new(z, z, z);
+        let mut xj = [zj; 6];
+        let mut terms = [[zj; 6]; 7];
+        for (k, tk) in terms.iter_mut().enumerate() {
+            for i in 0..6 {
+                xj[i] = if k < 6 {
+                    Jet::new(x[i], T::from_f64(if i == k { 1.0 } else { 0.0 }), z)
+                } else {
+                    Jet::new(x[i], v[i], z)
+                };
+            }
+            *tk = self.centerline_terms(&xj, trig);
+        }
+        for &(xi, w) in &GAUSS4 {
+            let mut jac = [[z; 6]; 2];
+            for k in 0..6 {
+                let rk = centerline_at(&terms[k], xi);
+                for d in 0..2 {
+                    jac[d][k] = rk[d].d1;
+                }
+            }
+            let rc = centerline_at(&terms[6], xi);
+            let mut acc = [z; 2];
+            for d in 0..2 {
+                acc[d] = rc[d].d2 - g[d];
+                for k in 0..6 {
+                    acc[d] += jac[d][k] * a[k];
+                }
+            }
+            for k in 0..6 {
+                let mut s = z;
+                for d in 0..2 {
+                    s += jac[d][k] * acc[d];
+                }
+                f[k] += s * (mass * w);
+            }
+        }
+    }
+}
+
+/// r(ξ) of a planar beam's centre line from its ξ-independent terms
+/// ([`PlanarBeam::centerline_terms`]): r_p + l ξ + w(ξ) (l_y, −l_x) with
+/// w = g_p N1(ξ) + g_q N2(ξ) (cubic Hermite shape functions).
+fn centerline_at<S: Scalar>(t: &[S; 6], xi: f64) -> [S; 2] {
+    let [x0, y0, lx, ly, gp, gq] = *t;
+    let n1 = xi - 2.0 * xi * xi + xi * xi * xi;
+    let n2 = -xi * xi + xi * xi * xi;
+    let w = gp * n1 + gq * n2;
+    [x0 + lx * xi + w * ly, y0 + ly * xi - w * lx]
 }
 
 impl ElementModel for PlanarBeam {
@@ -683,9 +766,7 @@ impl ElementModel for PlanarBeam {
             return false;
         }
         let m = self.props.rho_a * self.l0;
-        centerline_inertia_force(m, g, &x[..6], &v[..6], &a[..6], &mut f[..6], |xj, xi| {
-            self.centerline(xj, xi)
-        });
+        self.centerline_inertia_force(m, g, &x[..6], &v[..6], &a[..6], &mut f[..6]);
         true
     }
     fn inertia_energy(&self, model: MassModel, g: [f64; 3], x: &[f64], v: &[f64]) -> (f64, f64) {
