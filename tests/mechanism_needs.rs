@@ -73,10 +73,16 @@ fn without_tables_and_nominal_positions_the_spin_up_steps_the_same_and_stores_on
     };
     let (lean, stored_lean) = run(&m, lean_needs, 0.01, 150);
     assert_eq!(stored_lean, 2, "the first grid interval only");
-    assert!(stored_full > 10, "the full run tabulates 1.5 s: {stored_full}");
+    assert!(
+        stored_full > 10,
+        "the full run tabulates 1.5 s: {stored_full}"
+    );
     // the hub is prescribed: dtau is its reaction minus the tabulated τ0
     let left_out = |n: &str| {
-        n.starts_with("omega[") || n.starts_with("dtau[") || n.ends_with(".dx") || n.ends_with(".dy")
+        n.starts_with("omega[")
+            || n.starts_with("dtau[")
+            || n.ends_with(".dx")
+            || n.ends_with(".dy")
     };
     let nan = compare(&m, &full, &lean, &left_out);
     assert!(nan > 0, "some outputs were left out");

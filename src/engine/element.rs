@@ -470,6 +470,10 @@ fn embed<T: Scalar>(
 }
 
 impl PlanarBeam {
+    /// ε, ∂ε/∂x and (if `hess`) ∂²ε/∂x². Inlined: each caller's `hess` is
+    /// a constant, so the caller of ε alone or of ε and ∂ε/∂x does not pay
+    /// for (nor zero and copy) the second derivatives.
+    #[inline(always)]
     fn derivs<T: Scalar>(&self, x: &[T], hess: bool) -> BeamDerivs<T> {
         let z = T::zero();
         let l0 = self.l0;

@@ -744,6 +744,7 @@ impl PlantInstance for MechanismInstance {
         check_max_deviation(values[l.max_deviation]).map_err(StepError::Input)?;
         let jump = self.read_inputs(values).map_err(StepError::Input)?;
         let t_end = t + h;
+        let lean = self.key.as_ref().is_some_and(|k| self.lean(k));
         let Some(core) = self.core.as_mut() else {
             return Err(StepError::Input("the plant is not initialised".into()));
         };
@@ -756,7 +757,8 @@ impl PlantInstance for MechanismInstance {
             }
             return r;
         }
-        if !(matches!(core, Core::Nonlinear(_)) && !self.needs.tables) {
+        // (a nonlinear core without tables keeps its first grid interval)
+        if !lean {
             core.pert_mut()
                 .cover(t_end)
                 .map_err(|e| StepError::Diverged {
