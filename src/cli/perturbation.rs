@@ -170,8 +170,9 @@ pub const MAX_RUN_STEPS: f64 = 1e6;
 
 /// Check a run of `t_end` [s] in steps of `step` [s] against the documented
 /// limits before anything is built: at most [`MAX_RUN_STEPS`] steps and, if
-/// the scene has a nominal motion for every joint (the perturbation tables
-/// are built, also for the nonlinear run's feedforward), at most
+/// the scene has a nominal motion for every joint (the perturbation run
+/// builds its tables on this grid; the nonlinear run, which builds none,
+/// keeps its nominal dynamics' Newton starts on it), at most
 /// [`Tables::point_limit`] grid points of `[perturbation] grid`. Errors name
 /// the scene file, the line and the field (`simulation.t_end`,
 /// `perturbation.grid`; the values may come from the command line).

@@ -223,8 +223,7 @@ pub(crate) fn centerline_inertia_force<T: Scalar, const D: usize>(
     let n = x.len();
     let z = T::zero();
     let mut xj = [Jet::new(z, z, z); MAX_COORDS];
-    for &(xi, w) in &GAUSS4 {
-        let mut jac = [[z; MAX_COORDS]; D];
+    gauss_inertia_force(mass, g, a, f, |xi, jac| {
         for k in 0..n {
             for i in 0..n {
                 xj[i] = Jet::new(x[i], T::from_f64(if i == k { 1.0 } else { 0.0 }), z);
@@ -237,7 +236,26 @@ pub(crate) fn centerline_inertia_force<T: Scalar, const D: usize>(
         for i in 0..n {
             xj[i] = Jet::new(x[i], v[i], z);
         }
-        let rc = r(&xj[..n], xi);
+        r(&xj[..n], xi)
+    });
+}
+
+/// The Gauss sum of [`centerline_inertia_force`] over the `a.len()`
+/// coordinates, added to `f`: mass Σ_g w_g J_gᵀ (J_g a + c_g − g), with
+/// `at(ξ_g, J_g)` writing J_g = ∂r(ξ_g)/∂x and returning the jet of r(ξ_g)
+/// along v (c_g its second-order part, the convective term).
+fn gauss_inertia_force<T: Scalar, const D: usize>(
+    mass: f64,
+    g: [f64; 3],
+    a: &[T],
+    f: &mut [T],
+    mut at: impl FnMut(f64, &mut [[T; MAX_COORDS]; D]) -> [Jet<T>; D],
+) {
+    let n = a.len();
+    let z = T::zero();
+    for &(xi, w) in &GAUSS4 {
+        let mut jac = [[z; MAX_COORDS]; D];
+        let rc = at(xi, &mut jac);
         let mut acc = [z; D];
         for d in 0..D {
             acc[d] = rc[d].d2 - g[d];
@@ -645,30 +663,15 @@ impl PlanarBeam {
             }
             *tk = self.centerline_terms(&xj, trig);
         }
-        for &(xi, w) in &GAUSS4 {
-            let mut jac = [[z; 6]; 2];
+        gauss_inertia_force(mass, g, &a[..6], f, |xi, jac| {
             for k in 0..6 {
                 let rk = centerline_at(&terms[k], xi);
                 for d in 0..2 {
                     jac[d][k] = rk[d].d1;
                 }
             }
-            let rc = centerline_at(&terms[6], xi);
-            let mut acc = [z; 2];
-            for d in 0..2 {
-                acc[d] = rc[d].d2 - g[d];
-                for k in 0..6 {
-                    acc[d] += jac[d][k] * a[k];
-                }
-            }
-            for k in 0..6 {
-                let mut s = z;
-                for d in 0..2 {
-                    s += jac[d][k] * acc[d];
-                }
-                f[k] += s * (mass * w);
-            }
-        }
+            centerline_at(&terms[6], xi)
+        });
     }
 }
 
