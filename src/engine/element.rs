@@ -51,6 +51,20 @@ pub trait ElementModel {
     fn deformations_near<T: Scalar>(&self, x: &[T], _reference: &[T], e: &mut [T]) {
         self.deformations(x, e)
     }
+    /// [`ElementModel::deformations_near`] and [`ElementModel::jacobian`]
+    /// at the same x in one call (the kinematic Newton iteration needs
+    /// both). Default: the two calls; an element whose two share work
+    /// overrides it with the same numbers.
+    fn deformations_and_jacobian<T: Scalar>(
+        &self,
+        x: &[T],
+        reference: &[T],
+        e: &mut [T],
+        dd: &mut [T],
+    ) {
+        self.deformations_near(x, reference, e);
+        self.jacobian(x, dd);
+    }
     /// Jacobian DD = ∂D/∂x_e, `n_defs × n_coords` row-major. Default: exact,
     /// from `deformations` by [`ad_jacobian`].
     fn jacobian<T: Scalar>(&self, x: &[T], dd: &mut [T]) {
@@ -703,6 +717,20 @@ impl ElementModel for PlanarBeam {
             dd[6 * i..6 * i + 6].copy_from_slice(&d.g[i]);
         }
     }
+    /// ε and ∂ε/∂x from one evaluation (one sin, cos per nodal angle).
+    fn deformations_and_jacobian<T: Scalar>(
+        &self,
+        x: &[T],
+        _reference: &[T],
+        e: &mut [T],
+        dd: &mut [T],
+    ) {
+        let d = self.derivs(x, false);
+        e[..3].copy_from_slice(&d.e);
+        for i in 0..3 {
+            dd[6 * i..6 * i + 6].copy_from_slice(&d.g[i]);
+        }
+    }
     fn hessian_contract<T: Scalar>(&self, x: &[T], sigma: &[T], out: &mut [T]) {
         let d = self.derivs(x, true);
         for a in 0..6 {
@@ -870,6 +898,15 @@ impl ElementModel for ElementKind {
     }
     fn deformations_near<T: Scalar>(&self, x: &[T], reference: &[T], out: &mut [T]) {
         dispatch!(self, e => e.deformations_near(x, reference, out))
+    }
+    fn deformations_and_jacobian<T: Scalar>(
+        &self,
+        x: &[T],
+        reference: &[T],
+        out: &mut [T],
+        dd: &mut [T],
+    ) {
+        dispatch!(self, e => e.deformations_and_jacobian(x, reference, out, dd))
     }
     fn jacobian<T: Scalar>(&self, x: &[T], dd: &mut [T]) {
         dispatch!(self, e => e.jacobian(x, dd))

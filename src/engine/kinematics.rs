@@ -143,9 +143,12 @@ impl<T: Scalar> KinematicsWork<T> {
             let ncl = el.kind.n_coords();
             gather(&el.coords, &self.x, &mut xe);
             let r = el.def_start..el.def_start + nd;
-            el.kind
-                .deformations_near(&xe[..ncl], &reference[r.clone()], &mut self.e[r]);
-            el.kind.jacobian(&xe[..ncl], &mut de[..nd * ncl]);
+            el.kind.deformations_and_jacobian(
+                &xe[..ncl],
+                &reference[r.clone()],
+                &mut self.e[r],
+                &mut de[..nd * ncl],
+            );
             for i in 0..nd {
                 let row = (el.def_start + i) * nf;
                 for (a, &c) in el.coords.iter().enumerate() {
