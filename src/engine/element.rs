@@ -51,6 +51,20 @@ pub trait ElementModel {
     fn deformations_near<T: Scalar>(&self, x: &[T], _reference: &[T], e: &mut [T]) {
         self.deformations(x, e)
     }
+    /// [`ElementModel::deformations_near`] and [`ElementModel::jacobian`]
+    /// at the same x in one call (the kinematic Newton iteration needs
+    /// both). Default: the two calls; an element whose two share work
+    /// overrides it with the same numbers.
+    fn deformations_and_jacobian<T: Scalar>(
+        &self,
+        x: &[T],
+        reference: &[T],
+        e: &mut [T],
+        dd: &mut [T],
+    ) {
+        self.deformations_near(x, reference, e);
+        self.jacobian(x, dd);
+    }
     /// Jacobian DD = ∂D/∂x_e, `n_defs × n_coords` row-major. Default: exact,
     /// from `deformations` by [`ad_jacobian`].
     fn jacobian<T: Scalar>(&self, x: &[T], dd: &mut [T]) {
@@ -223,8 +237,7 @@ pub(crate) fn centerline_inertia_force<T: Scalar, const D: usize>(
     let n = x.len();
     let z = T::zero();
     let mut xj = [Jet::new(z, z, z); MAX_COORDS];
-    for &(xi, w) in &GAUSS4 {
-        let mut jac = [[z; MAX_COORDS]; D];
+    gauss_inertia_force(mass, g, a, f, |xi, jac| {
         for k in 0..n {
             for i in 0..n {
                 xj[i] = Jet::new(x[i], T::from_f64(if i == k { 1.0 } else { 0.0 }), z);
@@ -237,7 +250,26 @@ pub(crate) fn centerline_inertia_force<T: Scalar, const D: usize>(
         for i in 0..n {
             xj[i] = Jet::new(x[i], v[i], z);
         }
-        let rc = r(&xj[..n], xi);
+        r(&xj[..n], xi)
+    });
+}
+
+/// The Gauss sum of [`centerline_inertia_force`] over the `a.len()`
+/// coordinates, added to `f`: mass Σ_g w_g J_gᵀ (J_g a + c_g − g), with
+/// `at(ξ_g, J_g)` writing J_g = ∂r(ξ_g)/∂x and returning the jet of r(ξ_g)
+/// along v (c_g its second-order part, the convective term).
+fn gauss_inertia_force<T: Scalar, const D: usize>(
+    mass: f64,
+    g: [f64; 3],
+    a: &[T],
+    f: &mut [T],
+    mut at: impl FnMut(f64, &mut [[T; MAX_COORDS]; D]) -> [Jet<T>; D],
+) {
+    let n = a.len();
+    let z = T::zero();
+    for &(xi, w) in &GAUSS4 {
+        let mut jac = [[z; MAX_COORDS]; D];
+        let rc = at(xi, &mut jac);
         let mut acc = [z; D];
         for d in 0..D {
             acc[d] = rc[d].d2 - g[d];
@@ -470,6 +502,10 @@ fn embed<T: Scalar>(
 }
 
 impl PlanarBeam {
+    /// ε, ∂ε/∂x and (if `hess`) ∂²ε/∂x². Inlined: each caller's `hess` is
+    /// a constant, so the caller of ε alone or of ε and ∂ε/∂x does not pay
+    /// for (nor zero and copy) the second derivatives.
+    #[inline(always)]
     fn derivs<T: Scalar>(&self, x: &[T], hess: bool) -> BeamDerivs<T> {
         let z = T::zero();
         let l0 = self.l0;
@@ -582,18 +618,86 @@ impl PlanarBeam {
     /// Centre-line point r(ξ) of the cubic consistent mass model (see
     /// [`MassModel::Cubic`]).
     pub fn centerline<T: Scalar>(&self, x: &[T], xi: f64) -> [T; 2] {
+        centerline_at(&self.centerline_terms(x, |t, _| (t.sin(), t.cos())), xi)
+    }
+
+    /// The terms of the centre line r(ξ) that do not depend on ξ: (x_p,
+    /// y_p, l_x, l_y, g_p, g_q) (l = x_q − x_p, g = n(θ)·l/|l|), with
+    /// `trig(θ, node)` giving (sin θ, cos θ) of the absolute angle θ of node
+    /// p (0) and q (1).
+    fn centerline_terms<S: Scalar>(&self, x: &[S], trig: impl Fn(S, usize) -> (S, S)) -> [S; 6] {
         let lx = x[3] - x[0];
         let ly = x[4] - x[1];
         let l = (lx * lx + ly * ly).sqrt();
-        let tp = x[2] + self.psi_p;
-        let tq = x[5] + self.psi_q;
-        let gp = (-(tp.sin() * lx) + tp.cos() * ly) / l;
-        let gq = (-(tq.sin() * lx) + tq.cos() * ly) / l;
-        let n1 = xi - 2.0 * xi * xi + xi * xi * xi;
-        let n2 = -xi * xi + xi * xi * xi;
-        let w = gp * n1 + gq * n2;
-        [x[0] + lx * xi + w * ly, x[1] + ly * xi - w * lx]
+        let (sp, cp) = trig(x[2] + self.psi_p, 0);
+        let (sq, cq) = trig(x[5] + self.psi_q, 1);
+        let gp = (-(sp * lx) + cp * ly) / l;
+        let gq = (-(sq * lx) + cq * ly) / l;
+        [x[0], x[1], lx, ly, gp, gq]
     }
+
+    /// [`centerline_inertia_force`] of this beam's centre line, with the
+    /// ξ-independent terms of every jet pass computed once for the four
+    /// Gauss points and sin, cos of the two nodal angles once per call (the
+    /// jets' sines and cosines from them by the chain rule of
+    /// [`Jet`]'s own `sin`, `cos`: the same numbers).
+    fn centerline_inertia_force<T: Scalar>(
+        &self,
+        mass: f64,
+        g: [f64; 3],
+        x: &[T],
+        v: &[T],
+        a: &[T],
+        f: &mut [T],
+    ) {
+        let z = T::zero();
+        let angle = |c: usize, psi: f64| {
+            let t = x[c] + psi;
+            (t.sin(), t.cos())
+        };
+        let sc = [angle(2, self.psi_p), angle(5, self.psi_q)];
+        let trig = |t: Jet<T>, node: usize| {
+            let (s, c) = sc[node];
+            (
+                Jet::new(s, c * t.d1, c * t.d2 - s * t.d1 * t.d1),
+                Jet::new(c, -(s * t.d1), -(s * t.d2) - c * t.d1 * t.d1),
+            )
+        };
+        // the terms along each coordinate direction (k < 6), then along v
+        let zj = Jet::new(z, z, z);
+        let mut xj = [zj; 6];
+        let mut terms = [[zj; 6]; 7];
+        for (k, tk) in terms.iter_mut().enumerate() {
+            for i in 0..6 {
+                xj[i] = if k < 6 {
+                    Jet::new(x[i], T::from_f64(if i == k { 1.0 } else { 0.0 }), z)
+                } else {
+                    Jet::new(x[i], v[i], z)
+                };
+            }
+            *tk = self.centerline_terms(&xj, trig);
+        }
+        gauss_inertia_force(mass, g, &a[..6], f, |xi, jac| {
+            for k in 0..6 {
+                let rk = centerline_at(&terms[k], xi);
+                for d in 0..2 {
+                    jac[d][k] = rk[d].d1;
+                }
+            }
+            centerline_at(&terms[6], xi)
+        });
+    }
+}
+
+/// r(ξ) of a planar beam's centre line from its ξ-independent terms
+/// ([`PlanarBeam::centerline_terms`]): r_p + l ξ + w(ξ) (l_y, −l_x) with
+/// w = g_p N1(ξ) + g_q N2(ξ) (cubic Hermite shape functions).
+fn centerline_at<S: Scalar>(t: &[S; 6], xi: f64) -> [S; 2] {
+    let [x0, y0, lx, ly, gp, gq] = *t;
+    let n1 = xi - 2.0 * xi * xi + xi * xi * xi;
+    let n2 = -xi * xi + xi * xi * xi;
+    let w = gp * n1 + gq * n2;
+    [x0 + lx * xi + w * ly, y0 + ly * xi - w * lx]
 }
 
 impl ElementModel for PlanarBeam {
@@ -609,6 +713,20 @@ impl ElementModel for PlanarBeam {
     }
     fn jacobian<T: Scalar>(&self, x: &[T], dd: &mut [T]) {
         let d = self.derivs(x, false);
+        for i in 0..3 {
+            dd[6 * i..6 * i + 6].copy_from_slice(&d.g[i]);
+        }
+    }
+    /// ε and ∂ε/∂x from one evaluation (one sin, cos per nodal angle).
+    fn deformations_and_jacobian<T: Scalar>(
+        &self,
+        x: &[T],
+        _reference: &[T],
+        e: &mut [T],
+        dd: &mut [T],
+    ) {
+        let d = self.derivs(x, false);
+        e[..3].copy_from_slice(&d.e);
         for i in 0..3 {
             dd[6 * i..6 * i + 6].copy_from_slice(&d.g[i]);
         }
@@ -683,9 +801,7 @@ impl ElementModel for PlanarBeam {
             return false;
         }
         let m = self.props.rho_a * self.l0;
-        centerline_inertia_force(m, g, &x[..6], &v[..6], &a[..6], &mut f[..6], |xj, xi| {
-            self.centerline(xj, xi)
-        });
+        self.centerline_inertia_force(m, g, &x[..6], &v[..6], &a[..6], &mut f[..6]);
         true
     }
     fn inertia_energy(&self, model: MassModel, g: [f64; 3], x: &[f64], v: &[f64]) -> (f64, f64) {
@@ -782,6 +898,15 @@ impl ElementModel for ElementKind {
     }
     fn deformations_near<T: Scalar>(&self, x: &[T], reference: &[T], out: &mut [T]) {
         dispatch!(self, e => e.deformations_near(x, reference, out))
+    }
+    fn deformations_and_jacobian<T: Scalar>(
+        &self,
+        x: &[T],
+        reference: &[T],
+        out: &mut [T],
+        dd: &mut [T],
+    ) {
+        dispatch!(self, e => e.deformations_and_jacobian(x, reference, out, dd))
     }
     fn jacobian<T: Scalar>(&self, x: &[T], dd: &mut [T]) {
         dispatch!(self, e => e.jacobian(x, dd))
