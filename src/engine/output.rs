@@ -131,7 +131,11 @@ impl OutputGeometry {
     /// R(θ) v: v rotated by θ [rad] about the joint axis (Rodrigues:
     /// v cos θ + (a × v) sin θ + a (a·v)(1 − cos θ)).
     pub fn rotate(&self, theta: f64, v: [f64; 3]) -> [f64; 3] {
-        let (s, c) = theta.sin_cos();
+        self.rotate_sin_cos(theta.sin_cos(), v)
+    }
+    /// [`OutputGeometry::rotate`] with (sin θ, cos θ) given (one evaluation for
+    /// several vectors; the same bits).
+    pub fn rotate_sin_cos(&self, (s, c): (f64, f64), v: [f64; 3]) -> [f64; 3] {
         let a = self.axis;
         let w = cross(a, v);
         let av = dot(a, v) * (1.0 - c);

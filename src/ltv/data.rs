@@ -305,8 +305,7 @@ impl LtvData {
         if t >= g[last] {
             return GridPoint { i: last, w: 0.0 };
         }
-        // g[i] <= t < g[i+1]
-        let i = g.partition_point(|&x| x <= t) - 1;
+        let i = interval(g, t);
         GridPoint {
             i,
             w: (t - g[i]) / (g[i + 1] - g[i]),
@@ -416,4 +415,52 @@ fn check_finite(file: &str, name: &str, a: &NpyArray) -> Result<(), String> {
         ));
     }
     Ok(())
+}
+
+/// The unique i with g[i] <= t < g[i+1] on the strictly increasing grid `g`
+/// for g[0] < t < g[last]: first guessed as on a uniform grid and corrected
+/// by at most four neighbours (the tables' grids are uniform), else by
+/// bisection; the same i either way.
+fn interval(g: &[f64], t: f64) -> usize {
+    let last = g.len() - 1;
+    let guess = ((t - g[0]) / (g[last] - g[0]) * last as f64) as usize;
+    let mut i = guess.min(last - 1);
+    for _ in 0..4 {
+        if g[i] > t {
+            i -= 1;
+        } else if g[i + 1] <= t {
+            i += 1;
+        } else {
+            break;
+        }
+    }
+    if g[i] <= t && t < g[i + 1] {
+        i
+    } else {
+        g.partition_point(|&x| x <= t) - 1
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::interval;
+
+    #[test]
+    fn the_interval_guessed_on_a_uniform_grid_is_the_one_bisection_finds_on_any_grid() {
+        let uniform: Vec<f64> = (0..601).map(|k| 0.1 + k as f64 * 0.0025).collect();
+        let graded: Vec<f64> = (0..50).map(|k| (k as f64 * 0.1).exp()).collect();
+        let uneven = vec![0.0, 1e-3, 0.5, 0.5000001, 0.9, 3.0, 3.5];
+        for g in [&uniform, &graded, &uneven] {
+            let (a, b) = (g[0], g[g.len() - 1]);
+            let mut ts: Vec<f64> = (1..4000).map(|k| a + (b - a) * k as f64 / 4000.0).collect();
+            for &x in &g[1..g.len() - 1] {
+                ts.extend([x, x.next_down(), x.next_up()]);
+            }
+            ts.push(a.next_up());
+            ts.push(b.next_down());
+            for t in ts {
+                assert_eq!(interval(g, t), g.partition_point(|&x| x <= t) - 1, "t = {t}");
+            }
+        }
+    }
 }

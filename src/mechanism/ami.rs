@@ -276,21 +276,50 @@ impl OutputMap {
         }
     }
 
+    /// Per block B of x, R_B = max over the DOFs a of ρ_a,B / bounds[a]
+    /// [1/unit of x_B] (∞ where ρ_a,B > 0 and the bound is not positive),
+    /// for the first test of [`OutputMap::within`].
+    pub fn block_ratios(&self, bounds: &[f64]) -> [f64; 5] {
+        let mut ratios = [0.0f64; 5];
+        for (rho, &b) in self.rho.chunks_exact(5).zip(bounds) {
+            for (r, &p) in ratios.iter_mut().zip(rho) {
+                let q = if p == 0.0 {
+                    0.0
+                } else if b > 0.0 {
+                    p / b
+                } else {
+                    f64::INFINITY
+                };
+                *r = r.max(q);
+            }
+        }
+        ratios
+    }
+
     /// True if no |δq_a| can exceed bounds[a] for the state x: x finite and
     /// Σ_B ρ_a,B ‖x_B‖₂ ≤ (1 − 1e-9) bounds[a] for every DOF a (a
     /// sufficient test; the margin covers the round-off of the computed δq).
-    /// `scale`: the parameter `maxDeviation` [1] the bounds are multiplied by.
-    pub fn within(&self, x: &[f64], bounds: &[f64], scale: f64) -> bool {
+    /// `scale`: the parameter `maxDeviation` [1] the bounds are multiplied by;
+    /// `ratios`: [`OutputMap::block_ratios`] of `bounds`, first the one test
+    /// Σ_B R_B ‖x_B‖₂ ≤ (1 − 2e-9) `scale` that implies every DOF's (then
+    /// the DOFs one by one).
+    pub fn within(&self, x: &[f64], bounds: &[f64], scale: f64, ratios: &[f64; 5]) -> bool {
         let mut norms = [0.0; 5];
         for (b, v) in norms.iter_mut().enumerate() {
             let xb = &x[self.blocks[b]..self.blocks[b + 1]];
             *v = xb.iter().map(|v| v * v).sum::<f64>().sqrt();
         }
-        norms.iter().all(|v| v.is_finite())
-            && self.rho.chunks_exact(5).zip(bounds).all(|(rho, &b)| {
-                let s: f64 = rho.iter().zip(&norms).map(|(r, x)| r * x).sum();
-                s <= (1.0 - 1e-9) * scale * b
-            })
+        if !norms.iter().all(|v| v.is_finite()) {
+            return false;
+        }
+        let s: f64 = ratios.iter().zip(&norms).map(|(r, x)| r * x).sum();
+        if s <= (1.0 - 2e-9) * scale {
+            return true;
+        }
+        self.rho.chunks_exact(5).zip(bounds).all(|(rho, &b)| {
+            let s: f64 = rho.iter().zip(&norms).map(|(r, x)| r * x).sum();
+            s <= (1.0 - 1e-9) * scale * b
+        })
     }
 }
 
@@ -510,6 +539,8 @@ pub struct AmiCore {
     map: Arc<OutputMap>,
     x: Vec<f64>,
     rows: Vec<f64>,
+    /// [`OutputMap::block_ratios`] of the perturbation's validity bounds.
+    ratios: [f64; 5],
 }
 
 impl AmiCore {
@@ -597,6 +628,7 @@ impl AmiCore {
         let m = shared.tables.data.m;
         let plain_joint_basis =
             correction == Correction::Displacement && shared.tables.modal.len() < n;
+        let ratios = map.block_ratios(pert.bounds());
         let mut core = AmiCore {
             pert,
             shared,
@@ -607,6 +639,7 @@ impl AmiCore {
             dq: vec![0.0; n],
             x: vec![0.0; map.nx],
             rows: vec![0.0; map.rows],
+            ratios,
             map,
         };
         let t0 = core.pert.tab.t0;
@@ -615,8 +648,11 @@ impl AmiCore {
     }
 
     /// Hold inputs δu_d, σ_in (as [`Perturbation::set_inputs`]).
+    /// The perturbation only forms the outputs (its δu_d,
+    /// [`Perturbation::hold_du`]); its system input is set at
+    /// [`AmiCore::reset`].
     pub fn set_inputs(&mut self, du: &[f64], sigma: &[f64]) {
-        self.pert.set_inputs(du, sigma);
+        self.pert.hold_du(du);
         let na = du.len();
         self.u[..na].copy_from_slice(du);
         self.u[na..].copy_from_slice(sigma);
@@ -636,6 +672,8 @@ impl AmiCore {
         } else {
             self.integ.initialize(t0, &self.u)?;
         }
+        let na = self.pert.du_len();
+        self.pert.set_inputs(&self.u[..na], &self.u[na..]);
         self.pert.reset(t0).map_err(|e| e.0)?;
         self.sync()
     }
@@ -675,7 +713,7 @@ impl AmiCore {
         // only when the bound ρ‖x‖ of the output map does not exclude it
         if self
             .map
-            .within(&self.x, self.pert.bounds(), self.pert.bound_scale())
+            .within(&self.x, self.pert.bounds(), self.pert.bound_scale(), &self.ratios)
         {
             return Ok(());
         }
@@ -829,4 +867,72 @@ pub(super) fn core(
         a.frozen,
     )?));
     Ok((core, ami_log))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::OutputMap;
+
+    /// An output map with only ρ set (n DOFs, the blocks z, ż, z̈, u, 1).
+    fn map(rho: Vec<f64>, blocks: [usize; 6]) -> OutputMap {
+        OutputMap {
+            rows: 0,
+            nx: blocks[5],
+            coef: Vec::new(),
+            blocks,
+            rho,
+        }
+    }
+
+    #[test]
+    fn the_first_test_of_within_accepts_no_state_that_the_test_per_dof_refuses() {
+        // a small linear congruential generator: states from far inside to
+        // far beyond the bounds, ρ with zeros, one infinite bound
+        let mut seed = 12345u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let blocks = [0, 3, 6, 9, 11, 12];
+        let n = 7;
+        let (mut accepted_first, mut refused) = (0, 0);
+        for case in 0..2000 {
+            let rho: Vec<f64> = (0..5 * n)
+                .map(|_| if next() < 0.2 { 0.0 } else { next() })
+                .collect();
+            let mut bounds: Vec<f64> = (0..n).map(|_| 0.1 + next()).collect();
+            if case % 7 == 0 {
+                bounds[case % n] = f64::INFINITY;
+            }
+            let m = map(rho, blocks);
+            let ratios = m.block_ratios(&bounds);
+            let size = 10f64.powf(-3.0 + 4.0 * next());
+            let mut x: Vec<f64> = (0..12).map(|_| size * (2.0 * next() - 1.0)).collect();
+            x[11] = 1.0 * size;
+            let scale = 0.5 + next();
+            let per_dof = m.within(&x, &bounds, scale, &[f64::INFINITY; 5]);
+            let with_first = m.within(&x, &bounds, scale, &ratios);
+            assert_eq!(with_first, per_dof, "case {case}");
+            let s: f64 = ratios
+                .iter()
+                .enumerate()
+                .map(|(b, r)| {
+                    let xb = &x[blocks[b]..blocks[b + 1]];
+                    r * xb.iter().map(|v| v * v).sum::<f64>().sqrt()
+                })
+                .sum();
+            accepted_first += usize::from(s <= (1.0 - 2e-9) * scale);
+            refused += usize::from(!per_dof);
+        }
+        // both branches taken
+        assert!(accepted_first > 100 && refused > 100, "{accepted_first} {refused}");
+        // a non-finite state is refused
+        let m = map(vec![1.0; 5], [0, 1, 2, 3, 4, 5]);
+        let bounds = [1.0];
+        let ratios = m.block_ratios(&bounds);
+        assert!(!m.within(&[f64::NAN, 0.0, 0.0, 0.0, 0.0], &bounds, 1.0, &ratios));
+        assert!(m.within(&[0.1, 0.0, 0.0, 0.0, 0.0], &bounds, 1.0, &ratios));
+    }
 }

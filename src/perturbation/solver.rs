@@ -407,6 +407,20 @@ impl Perturbation {
         }
     }
 
+    /// Number of actuators (the `du` inputs).
+    pub fn du_len(&self) -> usize {
+        self.du.len()
+    }
+
+    /// Hold δu_d (per actuator) for the output formation only
+    /// ([`Perturbation::sample_rows`]: δτ = δu − Kp δe), the system's input
+    /// vector left as the last [`Perturbation::set_inputs`] set it: for a
+    /// fidelity that integrates elsewhere and only forms its outputs here
+    /// (the `ami` fidelity). No allocation.
+    pub fn hold_du(&mut self, du: &[f64]) {
+        self.du.copy_from_slice(du);
+    }
+
     /// Re-solve δq̈ at the state's time for the held inputs, after they jumped
     /// at a communication point ([`GenAlpha::reaccelerate`]: a shifted by
     /// the same change). Without it the response to a held (zero-order-hold)
@@ -649,8 +663,14 @@ impl Perturbation {
         let tab = &self.tab;
         let (i, w) = tab.locate(t);
         let nj = self.lin.nominal.joints.len();
+        // e0 of the frame joint, as `frame_angle` would evaluate it again
+        let frame = self.lin.frame_joint();
+        let mut angle = 0.0;
         for (c, j) in self.lin.nominal.joints.iter().enumerate() {
             let e0 = j.motion.eval(t)[0];
+            if frame == Some(c) {
+                angle = e0;
+            }
             match j.role {
                 JointRole::Prescribed { index } => {
                     let d = lin[c];
@@ -678,12 +698,12 @@ impl Perturbation {
             (v0, d)
         };
         let g = &self.lin.geometry;
-        let angle = self.lin.frame_angle(t);
+        let sc = angle.sin_cos();
         let (rj0, drj) = pos(np);
-        let ej = self.lin.frame_joint().map_or(0.0, |j| out.e[j]);
+        let ej = frame.map_or(0.0, |j| out.e[j]);
         for k in 0..np {
             let (l0, dl) = pos(k);
-            let (o0, od) = (g.rotate(angle, l0), g.rotate(angle, dl));
+            let (o0, od) = (g.rotate_sin_cos(sc, l0), g.rotate_sin_cos(sc, dl));
             let rj = [0, 1, 2].map(|i| rj0[i] + drj[i]);
             let r = [0, 1, 2].map(|i| rj[i] + o0[i] + od[i]);
             let dr = [0, 1, 2].map(|i| drj[i] + od[i]);
