@@ -459,7 +459,11 @@ mod tests {
             ts.push(a.next_up());
             ts.push(b.next_down());
             for t in ts {
-                assert_eq!(interval(g, t), g.partition_point(|&x| x <= t) - 1, "t = {t}");
+                assert_eq!(
+                    interval(g, t),
+                    g.partition_point(|&x| x <= t) - 1,
+                    "t = {t}"
+                );
             }
         }
     }

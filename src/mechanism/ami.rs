@@ -711,10 +711,12 @@ impl AmiCore {
         // loses its meaning, like the perturbation fidelity's (checked at
         // the communication points; the state goes back to t); δq itself
         // only when the bound ρ‖x‖ of the output map does not exclude it
-        if self
-            .map
-            .within(&self.x, self.pert.bounds(), self.pert.bound_scale(), &self.ratios)
-        {
+        if self.map.within(
+            &self.x,
+            self.pert.bounds(),
+            self.pert.bound_scale(),
+            &self.ratios,
+        ) {
             return Ok(());
         }
         self.sync().map_err(|message| StepError::Diverged {
@@ -927,7 +929,10 @@ mod tests {
             refused += usize::from(!per_dof);
         }
         // both branches taken
-        assert!(accepted_first > 100 && refused > 100, "{accepted_first} {refused}");
+        assert!(
+            accepted_first > 100 && refused > 100,
+            "{accepted_first} {refused}"
+        );
         // a non-finite state is refused
         let m = map(vec![1.0; 5], [0, 1, 2, 3, 4, 5]);
         let bounds = [1.0];
