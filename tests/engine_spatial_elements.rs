@@ -12,8 +12,8 @@
 #![allow(clippy::needless_range_loop)]
 
 use flexplant::engine::element::{
-    ad_directional_second, ad_hessian_contract, ad_jacobian, ElementKind, ElementModel, PlanarBeam,
-    PlanarHinge, MAX_COORDS,
+    ad_directional_second, ad_hessian_contract, ad_jacobian, dual_jacobian_derivative,
+    dual_velocity_second, ElementKind, ElementModel, PlanarBeam, PlanarHinge, MAX_COORDS,
 };
 use flexplant::engine::model::{BeamProps, MassModel};
 use flexplant::engine::scalar::{Dual, Scalar};
@@ -2131,5 +2131,87 @@ fn hinge_initial_angle_offsets_e1_and_its_branch_but_not_the_derivatives() {
             v[10..13].copy_from_slice(&xd);
             assert_eq!(dd_times(&h, &x, &v), dd_times(&h0, &x, &v));
         }
+    }
+}
+
+// ------------------------------------------------------------ tangent tables
+
+/// The symmetric tables of `second_derivatives` (n(n+1)/2 hyper-dual passes)
+/// against the n² passes of the default (a Dual pass of the AD Jacobian per
+/// coordinate) at a deformed state with a random velocity: entries a ≤ b bit
+/// for bit, mirrored ones and ∂h/∂v to rounding. Returns the worst relative
+/// differences (mirrored ∂DD/∂x, ∂h/∂v), relative to each deformation's
+/// largest entry.
+fn symmetric_tables_vs_full<E: ElementModel>(el: &E, x: &[f64], rng: &mut Lcg) -> (f64, f64) {
+    let (n, m) = (el.n_coords(), el.n_defs());
+    let v: Vec<f64> = (0..n).map(|_| rng.next()).collect();
+    let mut dj = vec![0.0; m * n * n];
+    let mut hv = vec![0.0; m * n];
+    el.second_derivatives(x, &v, &mut dj, &mut hv);
+    let mut dj_full = vec![0.0; m * n * n];
+    let mut hv_full = vec![0.0; m * n];
+    dual_jacobian_derivative(el, x, &mut dj_full);
+    dual_velocity_second(el, x, &v, &mut hv_full);
+    let (mut mirror, mut vel) = (0.0f64, 0.0f64);
+    for i in 0..m {
+        let hi = &dj_full[i * n * n..(i + 1) * n * n];
+        let scale = max_abs(hi).max(1e-300);
+        for a in 0..n {
+            for b in 0..n {
+                let (got, full) = (dj[(i * n + a) * n + b], hi[a * n + b]);
+                if a <= b {
+                    assert_eq!(got.to_bits(), full.to_bits(), "D{i} ({a}, {b})");
+                } else {
+                    mirror = mirror.max((got - full).abs() / scale);
+                }
+            }
+        }
+        let hvi = &hv_full[i * n..(i + 1) * n];
+        let vs = max_abs(hvi).max(1e-300);
+        for b in 0..n {
+            vel = vel.max((hv[i * n + b] - hvi[b]).abs() / vs);
+        }
+    }
+    (mirror, vel)
+}
+
+#[test]
+fn spatial_symmetric_second_derivative_tables_match_the_full_dual_passes_to_1e_13() {
+    let mut rng = Lcg(0x5eed_7ab1e);
+    let (mut mirror, mut vel) = (0.0f64, 0.0f64);
+    for k in 0..6 {
+        let (b, x0) = random_beam(&mut rng, k % 2 == 1);
+        let x = perturb(&mut rng, &x0, b.l0);
+        let (m, v) = symmetric_tables_vs_full(&b, &x, &mut rng);
+        let (h, x, _) = random_hinge(&mut rng);
+        let (mh, vh) = symmetric_tables_vs_full(&h, &perturb(&mut rng, &x, 1.0), &mut rng);
+        mirror = mirror.max(m).max(mh);
+        vel = vel.max(v).max(vh);
+    }
+    println!("max relative difference: mirrored ∂DD/∂x {mirror:.2e}, ∂h/∂v {vel:.2e}");
+    assert!(mirror < 1e-13, "{mirror:e}");
+    assert!(vel < 1e-13, "{vel:e}");
+}
+
+#[test]
+fn planar_beam_second_derivative_tables_equal_the_default_dual_passes_bit_for_bit() {
+    let mut rng = Lcg(0xb1d_1de);
+    for _ in 0..20 {
+        let pb = PlanarBeam {
+            l0: 0.3 + 0.2 * rng.next(),
+            psi_p: rng.next(),
+            psi_q: rng.next(),
+            props: BeamProps::new(1e9, 5e4, 2.0),
+        };
+        let x: Vec<f64> = (0..6).map(|_| rng.next()).collect();
+        let v: Vec<f64> = (0..6).map(|_| rng.next()).collect();
+        let (mut dj, mut hv) = ([0.0; 108], [0.0; 18]);
+        pb.second_derivatives(&x, &v, &mut dj, &mut hv);
+        let (mut dj_d, mut hv_d) = ([0.0; 108], [0.0; 18]);
+        dual_jacobian_derivative(&pb, &x, &mut dj_d);
+        dual_velocity_second(&pb, &x, &v, &mut hv_d);
+        // == (not to_bits): the sign of an exact zero may differ
+        assert_eq!(dj, dj_d);
+        assert_eq!(hv, hv_d);
     }
 }

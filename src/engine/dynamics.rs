@@ -472,7 +472,8 @@ impl Directional {
         let mut xe = [Dual::default(); MAX_COORDS];
         let mut ve = [Dual::default(); MAX_COORDS];
         let mut ae = [Dual::default(); MAX_COORDS];
-        let mut je = [Dual::default(); MAX_DEFS * MAX_COORDS];
+        let mut dj = [0.0; MAX_DEFS * MAX_COORDS * MAX_COORDS];
+        let mut hv = [0.0; MAX_DEFS * MAX_COORDS];
         let mut he = [Dual::default(); MAX_DEFS];
         for (el, c) in mech.elements.iter().zip(self.cache.iter_mut()) {
             let nd = el.kind.n_defs();
@@ -487,32 +488,27 @@ impl Directional {
                         out[k] = Dual::new(base[k], if Some(k) == b { 1.0 } else { 0.0 });
                     }
                 };
+            // ∂DDᵢₐ/∂x_b and ∂hᵢ/∂ẋ_b
+            el.kind
+                .second_derivatives(&x0[..ncl], &v0[..ncl], &mut dj, &mut hv);
+            seed(&mut ve, &v0, None);
             for b in 0..ncl {
-                // ∂DDᵢₐ/∂x_b
-                seed(&mut xe, &x0, Some(b));
-                el.kind.jacobian(&xe[..ncl], &mut je[..nd * ncl]);
                 for i in 0..nd {
                     let lam = ev.lambda[el.def_start + i];
                     for a in 0..ncl {
-                        let h = je[i * ncl + a].du;
+                        let h = dj[(i * ncl + a) * ncl + b];
                         c.gv[i][b] += h * v0[a];
                         c.ga[i][b] += h * a0[a];
                         c.hl[a][b] += h * lam;
                     }
+                    c.hv[i][b] = hv[i * ncl + b];
                 }
-                // ∂hᵢ/∂x_b, ∂hᵢ/∂ẋ_b
-                seed(&mut ve, &v0, None);
+                // ∂hᵢ/∂x_b
+                seed(&mut xe, &x0, Some(b));
                 el.kind
                     .directional_second(&xe[..ncl], &ve[..ncl], &mut he[..nd]);
                 for i in 0..nd {
                     c.hx[i][b] = he[i].du;
-                }
-                seed(&mut xe, &x0, None);
-                seed(&mut ve, &v0, Some(b));
-                el.kind
-                    .directional_second(&xe[..ncl], &ve[..ncl], &mut he[..nd]);
-                for i in 0..nd {
-                    c.hv[i][b] = he[i].du;
                 }
             }
             if !el.configuration_mass {

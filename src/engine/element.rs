@@ -66,6 +66,17 @@ pub trait ElementModel {
     fn directional_second<T: Scalar>(&self, x: &[T], v: &[T], out: &mut [T]) {
         ad_directional_second(self, x, v, out)
     }
+    /// The second-derivative tables of the tangent's directional stage at
+    /// (x, ẋ = v), f64, exact (n = `n_coords`): `dj[(i·n + a)·n + b]` =
+    /// ∂DDᵢₐ/∂x_b = ∂²Dᵢ/∂xₐ∂x_b (`n_defs · n²` entries, symmetric in a, b)
+    /// and `hv[i·n + b]` = ∂(vᵀD²Dᵢv)/∂v_b = 2 (D²Dᵢ v)_b (`n_defs · n`).
+    /// Default: one [`Dual`] pass of `jacobian` and one of
+    /// `directional_second` per coordinate ([`dual_jacobian_derivative`],
+    /// [`dual_velocity_second`]; 2n passes, cheap where both are analytic).
+    fn second_derivatives(&self, x: &[f64], v: &[f64], dj: &mut [f64], hv: &mut [f64]) {
+        dual_jacobian_derivative(self, x, dj);
+        dual_velocity_second(self, x, v, hv);
+    }
     /// Unit of deformation `local` (e.g. "m", "rad").
     fn deformation_unit(&self, local: usize) -> &'static str;
     /// Unit of the stress σ conjugate to deformation `local` (σ·ε is work
@@ -181,6 +192,112 @@ pub fn ad_hessian_contract<E: ElementModel + ?Sized, T: Scalar>(
             out[b * n + a] = h;
         }
         xh[a].du.re = z;
+    }
+}
+
+/// ∂²Dᵢ/∂xₐ∂x_b of every deformation of any element (`n_defs · n_coords²`,
+/// `h[(i·n + a)·n + b]`), exact: one [`HyperDual`] pass of `deformations` per
+/// pair a ≤ b (outer tangent along x_a, inner along x_b: n(n+1)/2 passes),
+/// mirrored to a > b. The entries a ≤ b are bit for bit those of
+/// [`dual_jacobian_derivative`] over [`ad_jacobian`] (the same pass); the
+/// mirrored ones come from the pass with the seeds swapped, which equals the
+/// swapped pass only to rounding (the hyper-dual product sums its two
+/// cross terms in seed order).
+pub fn ad_hessians<E: ElementModel + ?Sized>(el: &E, x: &[f64], h: &mut [f64]) {
+    let (n, m) = (el.n_coords(), el.n_defs());
+    let zd = Dual::constant(0.0);
+    let mut xh: [HyperDual; MAX_COORDS] = [Dual::constant(zd); MAX_COORDS];
+    for (o, &v) in xh.iter_mut().zip(&x[..n]) {
+        *o = Dual::constant(Dual::constant(v));
+    }
+    let mut eh: [HyperDual; MAX_DEFS] = [Dual::constant(zd); MAX_DEFS];
+    for a in 0..n {
+        xh[a].du.re = 1.0;
+        for b in a..n {
+            xh[b].re.du = 1.0;
+            el.deformations(&xh[..n], &mut eh[..m]);
+            xh[b].re.du = 0.0;
+            for i in 0..m {
+                let v = eh[i].du.du;
+                h[(i * n + a) * n + b] = v;
+                h[(i * n + b) * n + a] = v;
+            }
+        }
+        xh[a].du.re = 0.0;
+    }
+}
+
+/// ∂DDᵢₐ/∂x_b (`n_defs · n_coords²`, `dj[(i·n + a)·n + b]`) of any element:
+/// one [`Dual`] pass of `jacobian` per coordinate b (the default of
+/// [`ElementModel::second_derivatives`]).
+pub fn dual_jacobian_derivative<E: ElementModel + ?Sized>(el: &E, x: &[f64], dj: &mut [f64]) {
+    let (n, m) = (el.n_coords(), el.n_defs());
+    let mut xe = [Dual::default(); MAX_COORDS];
+    let mut je = [Dual::default(); MAX_DEFS * MAX_COORDS];
+    for b in 0..n {
+        for k in 0..n {
+            xe[k] = Dual::new(x[k], if k == b { 1.0 } else { 0.0 });
+        }
+        el.jacobian(&xe[..n], &mut je[..m * n]);
+        for i in 0..m {
+            for a in 0..n {
+                dj[(i * n + a) * n + b] = je[i * n + a].du;
+            }
+        }
+    }
+}
+
+/// ∂(vᵀD²Dᵢv)/∂v_b (`n_defs · n_coords`, `hv[i·n + b]`) of any element: one
+/// [`Dual`] pass of `directional_second` along each unit v_b (the default
+/// of [`ElementModel::second_derivatives`]).
+pub fn dual_velocity_second<E: ElementModel + ?Sized>(
+    el: &E,
+    x: &[f64],
+    v: &[f64],
+    hv: &mut [f64],
+) {
+    let (n, m) = (el.n_coords(), el.n_defs());
+    let mut xe = [Dual::default(); MAX_COORDS];
+    let mut ve = [Dual::default(); MAX_COORDS];
+    let mut he = [Dual::default(); MAX_DEFS];
+    for k in 0..n {
+        xe[k] = Dual::new(x[k], 0.0);
+    }
+    for b in 0..n {
+        for k in 0..n {
+            ve[k] = Dual::new(v[k], if k == b { 1.0 } else { 0.0 });
+        }
+        el.directional_second(&xe[..n], &ve[..n], &mut he[..m]);
+        for i in 0..m {
+            hv[i * n + b] = he[i].du;
+        }
+    }
+}
+
+/// ∂(vᵀHᵢv)/∂v_b = Σₐ vₐ Hᵢₐ_b + (Hᵢ v)_b (`hv[i·n + b]`) from the Hessians
+/// `h[(i·n + a)·n + b]` (`n_defs · n²`, symmetric). The operations are those
+/// of one [`Dual`] pass of the quadratic form Σₐ vₐ (Σ_c Hᵢₐ_c v_c) along
+/// v_b, so for the Hessians that `directional_second` itself contracts this
+/// is that pass bit for bit (but for the sign of exact zeros).
+pub fn velocity_second_from_hessians(h: &[f64], v: &[f64], n: usize, m: usize, hv: &mut [f64]) {
+    let mut r = [0.0; MAX_COORDS];
+    for i in 0..m {
+        let hi = &h[i * n * n..(i + 1) * n * n];
+        for a in 0..n {
+            let mut s = 0.0;
+            for c in 0..n {
+                s += hi[a * n + c] * v[c];
+            }
+            r[a] = s;
+        }
+        for b in 0..n {
+            let mut s = 0.0;
+            for a in 0..n {
+                let unit = if a == b { 1.0 } else { 0.0 };
+                s += unit * r[a] + v[a] * hi[a * n + b];
+            }
+            hv[i * n + b] = s;
+        }
     }
 }
 
@@ -636,6 +753,21 @@ impl ElementModel for PlanarBeam {
             *o = s;
         }
     }
+    /// ∂DD/∂x by the default Dual passes of the analytic `jacobian`; ∂h/∂v
+    /// from one f64 evaluation of the analytic Hessians (instead of one Dual
+    /// evaluation per coordinate), the same numbers as the default's
+    /// ([`velocity_second_from_hessians`]).
+    fn second_derivatives(&self, x: &[f64], v: &[f64], dj: &mut [f64], hv: &mut [f64]) {
+        dual_jacobian_derivative(self, x, dj);
+        let d = self.derivs(x, true);
+        let mut h = [0.0; 3 * 36];
+        for i in 0..3 {
+            for a in 0..6 {
+                h[(i * 6 + a) * 6..(i * 6 + a + 1) * 6].copy_from_slice(&d.h[i][a]);
+            }
+        }
+        velocity_second_from_hessians(&h, v, 6, 3, hv);
+    }
     beam_common!();
     /// S = [[EA/l0, 0, 0], [0, 4EI/l0³, −2EI/l0³], [0, −2EI/l0³, 4EI/l0³]].
     fn stiffness(&self, s: &mut [f64]) {
@@ -791,6 +923,9 @@ impl ElementModel for ElementKind {
     }
     fn directional_second<T: Scalar>(&self, x: &[T], v: &[T], out: &mut [T]) {
         dispatch!(self, e => e.directional_second(x, v, out))
+    }
+    fn second_derivatives(&self, x: &[f64], v: &[f64], dj: &mut [f64], hv: &mut [f64]) {
+        dispatch!(self, e => e.second_derivatives(x, v, dj, hv))
     }
     fn deformation_unit(&self, local: usize) -> &'static str {
         dispatch!(self, e => e.deformation_unit(local))

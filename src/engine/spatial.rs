@@ -31,8 +31,9 @@ use std::f64::consts::PI;
 use std::fmt;
 
 use super::element::{
-    beam_common, centerline_energy, centerline_inertia_force, hinge_common, two_node_gravity_load,
-    two_node_translational_mass, ElementModel,
+    ad_hessians, beam_common, centerline_energy, centerline_inertia_force, hinge_common,
+    two_node_gravity_load, two_node_translational_mass, velocity_second_from_hessians,
+    ElementModel,
 };
 use super::model::MassModel;
 use super::scalar::{Jet, Scalar};
@@ -548,6 +549,13 @@ impl ElementModel for SpatialBeam {
         e[4] = e5;
         e[5] = e6;
     }
+    /// From the n(n+1)/2 hyper-dual passes of [`ad_hessians`] (the
+    /// Hessians are symmetric) instead of n passes of the n-pass
+    /// [`super::element::ad_jacobian`].
+    fn second_derivatives(&self, x: &[f64], v: &[f64], dj: &mut [f64], hv: &mut [f64]) {
+        ad_hessians(self, x, dj);
+        velocity_second_from_hessians(dj, v, 14, 6, hv);
+    }
     // all six deformations are lengths (torsion and bending parameters
     // scaled by l0); S_d = β S
     beam_common!();
@@ -777,6 +785,11 @@ impl ElementModel for SpatialHinge {
     /// e1 on the branch nearest `reference[0]`.
     fn deformations_near<T: Scalar>(&self, x: &[T], reference: &[T], e: &mut [T]) {
         self.defs(x, reference[0].re(), e)
+    }
+    /// As [`SpatialBeam`]'s: n(n+1)/2 hyper-dual passes of [`ad_hessians`].
+    fn second_derivatives(&self, x: &[f64], v: &[f64], dj: &mut [f64], hv: &mut [f64]) {
+        ad_hessians(self, x, dj);
+        velocity_second_from_hessians(dj, v, 14, 6, hv);
     }
     // e1 [rad]; e2, e3 [-] (sines, rad for small values); e4..e6 [m]
     hinge_common!(3);
