@@ -181,6 +181,71 @@ fn check_units(mass: MassModel) {
     }
 }
 
+/// `eval_units` (all n directions at once, multi-right-hand-side solves)
+/// gives `eval_unit`'s results bit for bit, with and without the split.
+fn check_batched_units(mass: MassModel) {
+    let mech = chain(mass);
+    let n = mech.n_dofs();
+    let mut rng = Lcg(23);
+    let u = [0.3, 0.1];
+    let v = |rng: &mut Lcg, s: f64| (0..n).map(|_| s * rng.next()).collect::<Vec<_>>();
+    let (q, qd, qdd) = (v(&mut rng, 0.05), v(&mut rng, 0.5), v(&mut rng, 2.0));
+    let inp = Inputs {
+        t: 0.0,
+        u: &u,
+        load_scale: 1.0,
+    };
+    let mut ev = Evaluator::<f64>::new(&mech);
+    let mut r = vec![0.0; n];
+    ev.residual(&mech, &q, &qd, &qdd, inp, &mut r).unwrap();
+    let mut single = Directional::new(&mech);
+    let mut batch = Directional::new(&mech);
+    single.prepare_units(&mech, &ev, 1.0);
+    batch.prepare_units(&mech, &ev, 1.0);
+    let bits = |a: &[f64]| a.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    for which in 0..3 {
+        for split in [false, true] {
+            let mut seen = 0;
+            batch.eval_units(&mech, &ev, which, split, |j, d| {
+                single.eval_unit(&mech, &ev, which, j, split);
+                let s = &single;
+                let what = format!("{mass:?} which {which} split {split} j {j}");
+                assert_eq!(bits(&d.dr), bits(&s.dr), "δR {what}");
+                assert_eq!(bits(&d.dlambda), bits(&s.dlambda), "δλ {what}");
+                assert_eq!(bits(&d.delastic), bits(&s.delastic), "δσ {what}");
+                assert_eq!(bits(&d.dx), bits(&s.dx), "δx {what}");
+                assert_eq!(bits(&d.dxd), bits(&s.dxd), "δẋ {what}");
+                assert_eq!(bits(&d.dxdd), bits(&s.dxdd), "δẍ {what}");
+                if split {
+                    assert_eq!(
+                        bits(&d.dlambda_geometric),
+                        bits(&s.dlambda_geometric),
+                        "δλ_G {what}"
+                    );
+                    assert_eq!(
+                        bits(&d.dlambda_dynamic),
+                        bits(&s.dlambda_dynamic),
+                        "δλ_N {what}"
+                    );
+                }
+                assert_eq!(j, seen);
+                seen += 1;
+            });
+            assert_eq!(seen, n);
+        }
+    }
+}
+
+#[test]
+fn batched_unit_directions_equal_the_single_ones_bit_for_bit_consistent_mass() {
+    check_batched_units(MassModel::Consistent);
+}
+
+#[test]
+fn batched_unit_directions_equal_the_single_ones_bit_for_bit_cubic_mass() {
+    check_batched_units(MassModel::Cubic);
+}
+
 #[test]
 fn unit_direction_path_equals_the_general_stage_consistent_mass() {
     check_units(MassModel::Consistent);

@@ -94,9 +94,58 @@ impl Perm {
         Self::apply(&self.p, &self.starts, b);
     }
 
+    /// [`Perm::apply`] on the rows of the row-major n×k `b` (by row swaps
+    /// along each cycle: the same moves).
+    fn apply_rows<T: Copy>(p: &[usize], starts: &[usize], b: &mut [T], k: usize) {
+        for &s in starts {
+            let mut i = s;
+            loop {
+                let j = p[i];
+                if j == s {
+                    break;
+                }
+                swap_rows(b, k, i, j);
+                i = j;
+            }
+        }
+    }
+
+    fn gather_rows<T: Copy>(&self, b: &mut [T], k: usize) {
+        Self::apply_rows(&self.p, &self.starts, b, k);
+    }
+
+    fn scatter_rows<T: Copy>(&self, b: &mut [T], k: usize) {
+        Self::apply_rows(&self.inv, &self.starts, b, k);
+    }
+
     /// b_{p(i)} ← bᵢ (the gather of the inverse; the cycles are shared).
     fn scatter<T: Copy>(&self, b: &mut [T]) {
         Self::apply(&self.inv, &self.starts, b);
+    }
+}
+
+/// Swap rows i and j of the row-major matrix `b` with k columns.
+fn swap_rows<T>(b: &mut [T], k: usize, i: usize, j: usize) {
+    if i != j {
+        let (lo, hi) = (i.min(j), i.max(j));
+        let (head, tail) = b.split_at_mut(hi * k);
+        head[lo * k..(lo + 1) * k].swap_with_slice(&mut tail[..k]);
+    }
+}
+
+/// x ← x − f y over two rows.
+#[inline]
+fn axpy_row<T: Scalar>(x: &mut [T], f: T, y: &[T]) {
+    for (x, &y) in x.iter_mut().zip(y) {
+        *x -= f * y;
+    }
+}
+
+/// x ← x / d over a row.
+#[inline]
+fn div_row<T: Scalar>(x: &mut [T], d: T) {
+    for x in x.iter_mut() {
+        *x = *x / d;
     }
 }
 
@@ -779,6 +828,126 @@ impl<T: Scalar> Lu<T> {
     }
 }
 
+impl<T: Scalar> Lu<T> {
+    /// B ← A⁻¹ B for the row-major n×k `b` (`b[i·k + c]`: column c is one
+    /// right-hand side; k ≥ 1). One pass over the factors for all k
+    /// columns, each row operation a contiguous loop over the columns; every
+    /// column undergoes the operations of [`Lu::solve`] in the same order,
+    /// so column c is [`Lu::solve`] of column c bit for bit.
+    pub fn solve_many(&self, b: &mut [T], k: usize) {
+        let n = self.n;
+        let b = &mut b[..n * k];
+        match &self.f {
+            Factors::Dense { a, .. } => {
+                // (the row-major factors: `at` is not kept for n ≤ SMALL_MAX)
+                for r in 0..n {
+                    swap_rows(b, k, r, self.piv[r]);
+                }
+                // L y = b
+                for j in 0..n {
+                    let (head, tail) = b.split_at_mut((j + 1) * k);
+                    let bj = &head[j * k..];
+                    for (ii, row) in tail.chunks_exact_mut(k).enumerate() {
+                        axpy_row(row, a[(j + 1 + ii) * n + j], bj);
+                    }
+                }
+                // U x = y
+                for j in (0..n).rev() {
+                    let (head, tail) = b.split_at_mut(j * k);
+                    let bj = &mut tail[..k];
+                    div_row(bj, a[j * n + j]);
+                    for (i, row) in head.chunks_exact_mut(k).enumerate() {
+                        axpy_row(row, a[i * n + j], bj);
+                    }
+                }
+            }
+            Factors::Banded { ord, ab, l } => {
+                let (kl, ku) = (ord.kl, ord.ku);
+                let w = 2 * kl + ku + 1;
+                ord.rows.gather_rows(b, k);
+                for r in 0..n {
+                    swap_rows(b, k, r, self.piv[r]);
+                    let last = (r + kl).min(n - 1);
+                    let (head, tail) = b.split_at_mut((r + 1) * k);
+                    let br = &head[r * k..];
+                    for (ii, &f) in l[r * kl..r * kl + last - r].iter().enumerate() {
+                        axpy_row(&mut tail[ii * k..(ii + 1) * k], f, br);
+                    }
+                }
+                for r in (0..n).rev() {
+                    let ju = (r + kl + ku).min(n - 1);
+                    let urow = &ab[r * w + kl..r * w + kl + ju - r + 1];
+                    let (head, tail) = b.split_at_mut((r + 1) * k);
+                    let br = &mut head[r * k..];
+                    for (jj, &u) in urow[1..].iter().enumerate() {
+                        axpy_row(br, u, &tail[jj * k..(jj + 1) * k]);
+                    }
+                    div_row(br, urow[0]);
+                }
+                ord.cols.scatter_rows(b, k);
+            }
+        }
+    }
+
+    /// B ← A⁻ᵀ B for the row-major n×k `b`, as [`Lu::solve_many`]: column c
+    /// is [`Lu::solve_transpose`] of column c bit for bit.
+    pub fn solve_transpose_many(&self, b: &mut [T], k: usize) {
+        let n = self.n;
+        let b = &mut b[..n * k];
+        match &self.f {
+            Factors::Dense { a, .. } => {
+                // Uᵀ y = b: row i of U updates the later entries
+                for i in 0..n {
+                    let (head, tail) = b.split_at_mut((i + 1) * k);
+                    let bi = &mut head[i * k..];
+                    div_row(bi, a[i * n + i]);
+                    for (jj, &u) in a[i * n + i + 1..(i + 1) * n].iter().enumerate() {
+                        axpy_row(&mut tail[jj * k..(jj + 1) * k], u, bi);
+                    }
+                }
+                // Lᵀ z = y: row i of L updates the earlier entries
+                for i in (0..n).rev() {
+                    let (head, tail) = b.split_at_mut(i * k);
+                    let bi = &tail[..k];
+                    for (j, &l) in a[i * n..i * n + i].iter().enumerate() {
+                        axpy_row(&mut head[j * k..(j + 1) * k], l, bi);
+                    }
+                }
+                for r in (0..n).rev() {
+                    swap_rows(b, k, r, self.piv[r]);
+                }
+            }
+            Factors::Banded { ord, ab, l } => {
+                let (kl, ku) = (ord.kl, ord.ku);
+                let w = 2 * kl + ku + 1;
+                ord.cols.gather_rows(b, k);
+                // Uᵀ y = b
+                for r in 0..n {
+                    let ju = (r + kl + ku).min(n - 1);
+                    let urow = &ab[r * w + kl..r * w + kl + ju - r + 1];
+                    let (head, tail) = b.split_at_mut((r + 1) * k);
+                    let br = &mut head[r * k..];
+                    div_row(br, urow[0]);
+                    for (jj, &u) in urow[1..].iter().enumerate() {
+                        axpy_row(&mut tail[jj * k..(jj + 1) * k], u, br);
+                    }
+                }
+                // (L_r P_r)ᵀ from the last step back
+                for r in (0..n).rev() {
+                    let last = (r + kl).min(n - 1);
+                    let (head, tail) = b.split_at_mut((r + 1) * k);
+                    let br = &mut head[r * k..];
+                    for (jj, &f) in l[r * kl..r * kl + last - r].iter().enumerate() {
+                        axpy_row(br, f, &tail[jj * k..(jj + 1) * k]);
+                    }
+                    swap_rows(b, k, r, self.piv[r]);
+                }
+                ord.rows.scatter_rows(b, k);
+            }
+        }
+    }
+}
+
 /// Why the generalised eigenproblem K φ = λ M φ cannot be reduced.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum EigenError {
@@ -1037,6 +1206,60 @@ mod tests {
                 assert!((r[i] - b[i]).abs() < 1e-12, "residual {transpose} {i}");
                 assert!((x[i] - y[i]).abs() <= 1e-13 * xmax, "dense vs band {i}");
             }
+        }
+    }
+
+    /// Every column of `solve_many` / `solve_transpose_many` against the
+    /// single-vector solve of that column, bit for bit.
+    fn assert_many_equals_single(lu: &Lu<f64>, n: usize, k: usize) {
+        let b: Vec<f64> = (0..n * k)
+            .map(|i| ((i * 7919 % 113) as f64 - 56.0) * 0.013 + (i % 3) as f64)
+            .collect();
+        for transpose in [false, true] {
+            let mut many = b.clone();
+            if transpose {
+                lu.solve_transpose_many(&mut many, k);
+            } else {
+                lu.solve_many(&mut many, k);
+            }
+            for c in 0..k {
+                let mut x: Vec<f64> = (0..n).map(|i| b[i * k + c]).collect();
+                if transpose {
+                    lu.solve_transpose(&mut x);
+                } else {
+                    lu.solve(&mut x);
+                }
+                for i in 0..n {
+                    assert_eq!(
+                        many[i * k + c].to_bits(),
+                        x[i].to_bits(),
+                        "n {n} k {k} transpose {transpose} ({i}, {c})"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn multi_rhs_solves_give_the_single_solves_bits_dense_small_general_and_banded() {
+        // dense: n ≤ SMALL_MAX (its own loops) and beyond, with pivoting
+        for n in [1, 3, 7, SMALL_MAX, SMALL_MAX + 5] {
+            let a: Vec<f64> = (0..n * n)
+                .map(|k| ((k * 37 % 11) as f64 - 5.0) + if k % (n + 1) == 0 { 0.5 } else { 0.0 })
+                .collect();
+            let mut lu = Lu::new(n);
+            lu.factor(&a).expect("nonsingular");
+            for k in [1, 2, 5] {
+                assert_many_equals_single(&lu, n, k);
+            }
+        }
+        // banded, rows and columns reordered
+        let (n, a, blocks) = scrambled_chain(14);
+        let ord = LuOrdering::from_blocks(n, &blocks).unwrap();
+        let mut band = Lu::with_ordering(&ord);
+        band.factor(&a).unwrap();
+        for k in [1, 4, 9] {
+            assert_many_equals_single(&band, n, k);
         }
     }
 

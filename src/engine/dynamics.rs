@@ -426,6 +426,20 @@ pub struct Directional {
     /// Unit seed and zeros (n_dofs).
     seed: Vec<f64>,
     zero: Vec<f64>,
+    /// The batches of [`Directional::eval_units`] (nf × n_dofs, row-major,
+    /// column j the unit direction j): right-hand sides and solutions of
+    /// δẋ, δẍ and δλ (`bt2`: the geometric part with `split`), and DD_f′ ẍ,
+    /// DD_f′ᵀ λ of each direction.
+    bv: Vec<f64>,
+    ba: Vec<f64>,
+    bt: Vec<f64>,
+    bt2: Vec<f64>,
+    ja_m: Vec<f64>,
+    jl_m: Vec<f64>,
+    /// Whether direction j has a nonzero δẋ (n_dofs).
+    has_v: Vec<bool>,
+    /// The deformations whose target is DOF j ([`targets`]), per DOF.
+    dof_defs: Vec<Vec<usize>>,
 }
 
 impl Directional {
@@ -457,6 +471,25 @@ impl Directional {
             tq: z(n * nf),
             seed: z(n),
             zero: z(n),
+            bv: z(nf * n),
+            ba: z(nf * n),
+            bt: z(nf * n),
+            bt2: z(nf * n),
+            ja_m: z(nf * n),
+            jl_m: z(nf * n),
+            has_v: vec![false; n],
+            dof_defs: (0..n)
+                .map(|j| {
+                    (0..mech.defs.len())
+                        .filter(|&i| match mech.defs[i].kind {
+                            DefKind::Flexible | DefKind::Joint { .. } => {
+                                mech.defs[i].dof.unwrap_or(0) == j
+                            }
+                            _ => false,
+                        })
+                        .collect()
+                })
+                .collect(),
         }
     }
 
@@ -571,12 +604,17 @@ impl Directional {
     /// DOF deformations, for [`Directional::eval_unit`].
     pub fn prepare_units(&mut self, mech: &Mechanism, ev: &Evaluator<f64>, load_scale: f64) {
         self.prepare(mech, ev, load_scale);
-        let nf = self.rhs.len();
+        // one multi-right-hand-side solve (in `bv`, free until `eval_units`)
+        let (nf, k) = (self.rhs.len(), mech.n_dofs());
+        self.bv.fill(0.0);
         for (j, dof) in mech.dofs.iter().enumerate() {
-            let col = &mut self.tq[j * nf..(j + 1) * nf];
-            col.fill(0.0);
-            col[dof.deformation] = 1.0;
-            ev.kin.lu.solve(col);
+            self.bv[dof.deformation * k + j] = 1.0;
+        }
+        ev.kin.lu.solve_many(&mut self.bv, k);
+        for j in 0..k {
+            for i in 0..nf {
+                self.tq[j * nf + i] = self.bv[i * k + j];
+            }
         }
     }
 
@@ -641,6 +679,107 @@ impl Directional {
         j: usize,
         split: bool,
     ) {
+        self.unit_targets(mech, which, j);
+        self.propagate(mech, ev, split, Some((which, j)));
+    }
+
+    /// [`Directional::eval_unit`] for every DOF j = 0..n_dofs at once (the
+    /// same `which` and `split`), calling `out(j, self)` with the results of
+    /// direction j in the public fields. Each of the pipeline's linear solves
+    /// is one multi-right-hand-side solve for all n directions
+    /// ([`Lu::solve_many`](super::dense::Lu::solve_many),
+    /// [`Lu::solve_transpose_many`](super::dense::Lu::solve_transpose_many)),
+    /// and every direction undergoes the operations of `eval_unit` in the
+    /// same order: the results are `eval_unit`'s bit for bit.
+    pub fn eval_units(
+        &mut self,
+        mech: &Mechanism,
+        ev: &Evaluator<f64>,
+        which: usize,
+        split: bool,
+        mut out: impl FnMut(usize, &Directional),
+    ) {
+        let lu = &ev.kin.lu;
+        let (nf, k) = (self.rhs.len(), mech.n_dofs());
+        let has_x = which == 0;
+        // the targets of the zero direction; `unit_seed` sets and clears the
+        // entries of direction j
+        targets(
+            mech,
+            &self.zero,
+            &self.zero,
+            &self.zero,
+            &self.presc0,
+            &mut self.de,
+            &mut self.ded,
+            &mut self.dedd,
+        );
+        self.dx.fill(0.0);
+        self.dxd.fill(0.0);
+        self.dxdd.fill(0.0);
+        // δx (the transfer columns), DD_f′ ẋ, DD_f′ ẍ, DD_f′ᵀ λ; the
+        // right-hand sides of δẋ
+        for j in 0..k {
+            self.unit_seed(which, j, 1.0);
+            self.load_column(mech, which, j, 0);
+            self.second_terms_x(mech, has_x);
+            for i in 0..nf {
+                self.rhs[i] = self.ded[i] - self.jv[i];
+            }
+            self.has_v[j] = which == 1 || (which == 0 && self.rhs.iter().any(|&v| v != 0.0));
+            put_column(&mut self.bv, k, j, &self.rhs);
+            put_column(&mut self.ja_m, k, j, &self.ja);
+            put_column(&mut self.jl_m, k, j, &self.jl);
+            self.unit_seed(which, j, 0.0);
+        }
+        if which == 0 {
+            lu.solve_many(&mut self.bv, k);
+        }
+        // the right-hand sides of δẍ
+        if which != 2 {
+            for j in 0..k {
+                self.unit_seed(which, j, 1.0);
+                self.load_column(mech, which, j, 1);
+                get_column(&self.ja_m, k, j, &mut self.ja);
+                self.accel_rhs(mech, has_x || self.has_v[j]);
+                put_column(&mut self.ba, k, j, &self.rhs);
+                self.unit_seed(which, j, 0.0);
+            }
+            lu.solve_many(&mut self.ba, k);
+        }
+        // the right-hand sides of δλ
+        for j in 0..k {
+            self.load_column(mech, which, j, 2);
+            get_column(&self.jl_m, k, j, &mut self.jl);
+            self.multiplier_rhs(mech, split, has_x);
+            if split {
+                put_column(&mut self.bt, k, j, &self.dlambda_dynamic);
+                put_column(&mut self.bt2, k, j, &self.dlambda_geometric);
+            } else {
+                put_column(&mut self.bt, k, j, &self.dlambda);
+            }
+        }
+        lu.solve_transpose_many(&mut self.bt, k);
+        if split {
+            lu.solve_transpose_many(&mut self.bt2, k);
+        }
+        for j in 0..k {
+            self.unit_seed(which, j, 1.0);
+            self.load_column(mech, which, j, 2);
+            if split {
+                get_column(&self.bt, k, j, &mut self.dlambda_dynamic);
+                get_column(&self.bt2, k, j, &mut self.dlambda_geometric);
+            } else {
+                get_column(&self.bt, k, j, &mut self.dlambda);
+            }
+            self.finish(mech, split);
+            out(j, self);
+            self.unit_seed(which, j, 0.0);
+        }
+    }
+
+    /// δe, δė, δë of the j-th unit vector of q (`which` = 0), q̇ (1) or q̈ (2).
+    fn unit_targets(&mut self, mech: &Mechanism, which: usize, j: usize) {
         self.seed[j] = 1.0;
         let (s, z) = (&self.seed, &self.zero);
         let (dq, dqd, dqdd) = match which {
@@ -659,104 +798,111 @@ impl Directional {
             &mut self.dedd,
         );
         self.seed[j] = 0.0;
-        self.propagate(mech, ev, split, Some((which, j)));
     }
 
-    /// The tangent-linear pipeline from δe, δė, δë (in `de`, `ded`, `dedd`);
-    /// `unit` = Some((which, j)): the direction is the j-th unit vector of
-    /// q/q̇/q̈ and the first solve is the tabulated transfer column.
-    fn propagate(
-        &mut self,
-        mech: &Mechanism,
-        ev: &Evaluator<f64>,
-        split: bool,
-        unit: Option<(usize, usize)>,
-    ) {
-        let kin = &ev.kin;
-        let nf = self.rhs.len();
-        let is_unit = |w: usize| matches!(unit, Some((u, _)) if u == w);
-        let col_j = unit.map_or(0, |(_, j)| j);
-        let scatter = |src: &[f64], dst: &mut [f64]| {
-            for (i, &c) in mech.free.iter().enumerate() {
-                dst[c] = src[i];
-            }
+    /// From the targets of the zero direction to those of the j-th unit
+    /// vector of q/q̇/q̈ (`value` 1) and back (`value` 0): the deformations
+    /// whose target is DOF j ([`targets`]: a flexible or joint deformation
+    /// takes q of its DOF, so the others stay 0 either way).
+    fn unit_seed(&mut self, which: usize, j: usize, value: f64) {
+        let e = match which {
+            0 => &mut self.de,
+            1 => &mut self.ded,
+            _ => &mut self.dedd,
         };
-        // δx = DD_f⁻¹ δe
-        let has_x = match unit {
-            Some((w, _)) => w == 0,
-            None => self.de.iter().any(|&v| v != 0.0),
-        };
-        self.dx.fill(0.0);
-        if has_x {
-            if is_unit(0) {
-                self.rhs
-                    .copy_from_slice(&self.tq[col_j * nf..(col_j + 1) * nf]);
-            } else {
-                self.rhs.copy_from_slice(&self.de);
-                kin.lu.solve(&mut self.rhs);
-            }
-            scatter(&self.rhs, &mut self.dx);
+        for &d in &self.dof_defs[j] {
+            e[d] = value;
         }
-        // DD_f′ ẋ, DD_f′ ẍ, DD_f′ᵀ λ from the tabulated element derivatives
+    }
+
+    /// δx, δẋ (stage ≥ 1) and δẍ (stage 2) of unit direction j of
+    /// [`Directional::eval_units`] from the transfer columns and the solved
+    /// batches `bv`, `ba`; entries not yet known are left as they are (the
+    /// fixed coordinates stay zero, as `eval_units` sets them).
+    fn load_column(&mut self, mech: &Mechanism, which: usize, j: usize, stage: usize) {
+        let (nf, k) = (self.rhs.len(), mech.n_dofs());
+        let tq = &self.tq[j * nf..(j + 1) * nf];
+        let col = |b: &[f64], dst: &mut [f64]| {
+            for (&c, &v) in mech.free.iter().zip(b[j..].iter().step_by(k)) {
+                dst[c] = v;
+            }
+        };
+        match which {
+            0 => {
+                scatter_free(mech, tq, &mut self.dx);
+                if stage >= 1 {
+                    if self.has_v[j] {
+                        col(&self.bv, &mut self.dxd);
+                    } else {
+                        self.dxd.fill(0.0);
+                    }
+                }
+                if stage >= 2 {
+                    col(&self.ba, &mut self.dxdd);
+                }
+            }
+            1 => {
+                scatter_free(mech, tq, &mut self.dxd);
+                if stage >= 2 {
+                    col(&self.ba, &mut self.dxdd);
+                }
+            }
+            _ => scatter_free(mech, tq, &mut self.dxdd),
+        }
+    }
+
+    /// DD_f′ ẋ, DD_f′ ẍ, DD_f′ᵀ λ (`jv`, `ja`, `jl`) from δx (zero unless
+    /// `has_x`) and the tabulated element derivatives.
+    fn second_terms_x(&mut self, mech: &Mechanism, has_x: bool) {
         self.jv.fill(0.0);
         self.ja.fill(0.0);
         self.jl.fill(0.0);
+        if !has_x {
+            return;
+        }
+        let mut xl = [0.0; MAX_COORDS];
+        for (el, c) in mech.elements.iter().zip(&self.cache) {
+            let nd = el.kind.n_defs();
+            gather(&el.coords, &self.dx, &mut xl);
+            for i in 0..nd {
+                let r = el.def_start + i;
+                self.jv[r] += dot6(&c.gv[i], &xl);
+                self.ja[r] += dot6(&c.ga[i], &xl);
+            }
+            for (a, &cc) in el.coords.iter().enumerate() {
+                if let Some(j) = mech.free_of[cc] {
+                    self.jl[j] += dot6(&c.hl[a], &xl);
+                }
+            }
+        }
+    }
+
+    /// `rhs` = δë − δh − DD_f′ ẍ, h = [ẋᵀ D²Dᵢ ẋ]ᵢ (δh from δx, δẋ only if
+    /// `has_xv`).
+    fn accel_rhs(&mut self, mech: &Mechanism, has_xv: bool) {
+        for i in 0..self.rhs.len() {
+            self.rhs[i] = self.dedd[i] - self.ja[i];
+        }
+        if !has_xv {
+            return;
+        }
         let mut xl = [0.0; MAX_COORDS];
         let mut vl = [0.0; MAX_COORDS];
-        let mut al = [0.0; MAX_COORDS];
-        if has_x {
-            for (el, c) in mech.elements.iter().zip(&self.cache) {
-                let nd = el.kind.n_defs();
-                gather(&el.coords, &self.dx, &mut xl);
-                for i in 0..nd {
-                    let r = el.def_start + i;
-                    self.jv[r] += dot6(&c.gv[i], &xl);
-                    self.ja[r] += dot6(&c.ga[i], &xl);
-                }
-                for (a, &cc) in el.coords.iter().enumerate() {
-                    if let Some(j) = mech.free_of[cc] {
-                        self.jl[j] += dot6(&c.hl[a], &xl);
-                    }
-                }
+        for (el, c) in mech.elements.iter().zip(&self.cache) {
+            let nd = el.kind.n_defs();
+            gather(&el.coords, &self.dx, &mut xl);
+            gather(&el.coords, &self.dxd, &mut vl);
+            for i in 0..nd {
+                self.rhs[el.def_start + i] -= dot6(&c.hx[i], &xl) + dot6(&c.hv[i], &vl);
             }
         }
-        // δẋ = DD_f⁻¹(δė − DD_f′ ẋ)
-        for i in 0..nf {
-            self.rhs[i] = self.ded[i] - self.jv[i];
-        }
-        let has_v = is_unit(1) || (!is_unit(2) && self.rhs.iter().any(|&v| v != 0.0));
-        self.dxd.fill(0.0);
-        if has_v {
-            if is_unit(1) {
-                self.rhs
-                    .copy_from_slice(&self.tq[col_j * nf..(col_j + 1) * nf]);
-            } else {
-                kin.lu.solve(&mut self.rhs);
-            }
-            scatter(&self.rhs, &mut self.dxd);
-        }
-        // δẍ = DD_f⁻¹(δë − δh − DD_f′ ẍ), h = [ẋᵀ D²Dᵢ ẋ]ᵢ
-        if is_unit(2) {
-            self.rhs
-                .copy_from_slice(&self.tq[col_j * nf..(col_j + 1) * nf]);
-        } else {
-            for i in 0..nf {
-                self.rhs[i] = self.dedd[i] - self.ja[i];
-            }
-            if has_x || has_v {
-                for (el, c) in mech.elements.iter().zip(&self.cache) {
-                    let nd = el.kind.n_defs();
-                    gather(&el.coords, &self.dx, &mut xl);
-                    gather(&el.coords, &self.dxd, &mut vl);
-                    for i in 0..nd {
-                        self.rhs[el.def_start + i] -= dot6(&c.hx[i], &xl) + dot6(&c.hv[i], &vl);
-                    }
-                }
-            }
-            kin.lu.solve(&mut self.rhs);
-        }
-        self.dxdd.fill(0.0);
-        scatter(&self.rhs, &mut self.dxdd);
+    }
+
+    /// From δx, δẋ, δẍ and `jl`: the right-hand sides of δλ before the
+    /// transposed solve, in `dlambda` or (`split`) in `dlambda_dynamic` and
+    /// `dlambda_geometric`; `has_x`: δx is not zero.
+    fn multiplier_rhs(&mut self, mech: &Mechanism, split: bool, has_x: bool) {
+        let nf = self.rhs.len();
         // (M δẍ)_f, into `rhs`
         for i in 0..nf {
             let mut s = 0.0;
@@ -771,6 +917,9 @@ impl Directional {
         self.fc.fill(0.0);
         self.fcg.fill(0.0);
         if config_mass {
+            let mut xl = [0.0; MAX_COORDS];
+            let mut vl = [0.0; MAX_COORDS];
+            let mut al = [0.0; MAX_COORDS];
             for (el, c) in mech.elements.iter().zip(&self.cache) {
                 if !c.config_mass {
                     continue;
@@ -821,22 +970,115 @@ impl Directional {
                     self.dlambda_geometric[i] += self.fcg[i];
                 }
             }
-            kin.lu.solve_transpose(&mut self.dlambda_dynamic);
-            kin.lu.solve_transpose(&mut self.dlambda_geometric);
-            for i in 0..self.dlambda.len() {
-                self.dlambda[i] = self.dlambda_geometric[i] + self.dlambda_dynamic[i];
-            }
         } else {
             for i in 0..self.dlambda.len() {
                 self.dlambda[i] = self.rhs[i] + self.fc[i] + self.fm[i] - self.jl[i];
             }
-            kin.lu.solve_transpose(&mut self.dlambda);
+        }
+    }
+
+    /// After the transposed solve(s): δλ (the sum of the parts with
+    /// `split`), δσ_el and δR on the DOFs.
+    fn finish(&mut self, mech: &Mechanism, split: bool) {
+        if split {
+            for i in 0..self.dlambda.len() {
+                self.dlambda[i] = self.dlambda_geometric[i] + self.dlambda_dynamic[i];
+            }
         }
         for (k, dof) in mech.dofs.iter().enumerate() {
             let s = elastic_stress_of(mech, dof.deformation, &self.de, &self.ded);
             self.delastic[k] = s;
             self.dr[k] = self.dlambda[dof.deformation] + s;
         }
+    }
+
+    /// The tangent-linear pipeline from δe, δė, δë (in `de`, `ded`, `dedd`);
+    /// `unit` = Some((which, j)): the direction is the j-th unit vector of
+    /// q/q̇/q̈ and the first solve is the tabulated transfer column.
+    fn propagate(
+        &mut self,
+        mech: &Mechanism,
+        ev: &Evaluator<f64>,
+        split: bool,
+        unit: Option<(usize, usize)>,
+    ) {
+        let kin = &ev.kin;
+        let nf = self.rhs.len();
+        let is_unit = |w: usize| matches!(unit, Some((u, _)) if u == w);
+        let col_j = unit.map_or(0, |(_, j)| j);
+        // δx = DD_f⁻¹ δe
+        let has_x = match unit {
+            Some((w, _)) => w == 0,
+            None => self.de.iter().any(|&v| v != 0.0),
+        };
+        self.dx.fill(0.0);
+        if has_x {
+            if is_unit(0) {
+                self.rhs
+                    .copy_from_slice(&self.tq[col_j * nf..(col_j + 1) * nf]);
+            } else {
+                self.rhs.copy_from_slice(&self.de);
+                kin.lu.solve(&mut self.rhs);
+            }
+            scatter_free(mech, &self.rhs, &mut self.dx);
+        }
+        // DD_f′ ẋ, DD_f′ ẍ, DD_f′ᵀ λ from the tabulated element derivatives
+        self.second_terms_x(mech, has_x);
+        // δẋ = DD_f⁻¹(δė − DD_f′ ẋ)
+        for i in 0..nf {
+            self.rhs[i] = self.ded[i] - self.jv[i];
+        }
+        let has_v = is_unit(1) || (!is_unit(2) && self.rhs.iter().any(|&v| v != 0.0));
+        self.dxd.fill(0.0);
+        if has_v {
+            if is_unit(1) {
+                self.rhs
+                    .copy_from_slice(&self.tq[col_j * nf..(col_j + 1) * nf]);
+            } else {
+                kin.lu.solve(&mut self.rhs);
+            }
+            scatter_free(mech, &self.rhs, &mut self.dxd);
+        }
+        // δẍ = DD_f⁻¹(δë − δh − DD_f′ ẍ), h = [ẋᵀ D²Dᵢ ẋ]ᵢ
+        if is_unit(2) {
+            self.rhs
+                .copy_from_slice(&self.tq[col_j * nf..(col_j + 1) * nf]);
+        } else {
+            self.accel_rhs(mech, has_x || has_v);
+            kin.lu.solve(&mut self.rhs);
+        }
+        self.dxdd.fill(0.0);
+        scatter_free(mech, &self.rhs, &mut self.dxdd);
+        // δλ = DD_f⁻ᵀ(δw − DD_f′ᵀ λ)
+        self.multiplier_rhs(mech, split, has_x);
+        if split {
+            kin.lu.solve_transpose(&mut self.dlambda_dynamic);
+            kin.lu.solve_transpose(&mut self.dlambda_geometric);
+        } else {
+            kin.lu.solve_transpose(&mut self.dlambda);
+        }
+        self.finish(mech, split);
+    }
+}
+
+/// Column j of the row-major batch `b` with k columns ← `v`.
+fn put_column(b: &mut [f64], k: usize, j: usize, v: &[f64]) {
+    for (x, &y) in b[j..].iter_mut().step_by(k).zip(v) {
+        *x = y;
+    }
+}
+
+/// `v` ← column j of the row-major batch `b` with k columns.
+fn get_column(b: &[f64], k: usize, j: usize, v: &mut [f64]) {
+    for (y, &x) in v.iter_mut().zip(b[j..].iter().step_by(k)) {
+        *y = x;
+    }
+}
+
+/// `dst[c] = src[i]` for the i-th free coordinate c.
+fn scatter_free(mech: &Mechanism, src: &[f64], dst: &mut [f64]) {
+    for (i, &c) in mech.free.iter().enumerate() {
+        dst[c] = src[i];
     }
 }
 
@@ -905,17 +1147,16 @@ pub fn tangent_parts(
     tw.ev.residual(mech, q, qd, qdd, inp, &mut tw.r)?;
     tw.dir.prepare_units(mech, &tw.ev, inp.load_scale);
     for which in (0..3).filter(|&w| parts[w]) {
-        for j in 0..n {
-            tw.dir.eval_unit(mech, &tw.ev, which, j, false);
-            let mat = match which {
-                0 => &mut out.k,
-                1 => &mut out.c,
-                _ => &mut out.m,
-            };
+        let mat = match which {
+            0 => &mut out.k,
+            1 => &mut out.c,
+            _ => &mut out.m,
+        };
+        tw.dir.eval_units(mech, &tw.ev, which, false, |j, d| {
             for i in 0..n {
-                mat[i * n + j] = tw.dir.dr[i];
+                mat[i * n + j] = d.dr[i];
             }
-        }
+        });
     }
     Ok(())
 }
@@ -940,15 +1181,13 @@ pub fn stiffness_split(
         dynamic: vec![0.0; n * n],
     };
     tw.dir.prepare_units(mech, ev, 1.0);
-    for j in 0..n {
-        tw.dir.eval_unit(mech, ev, 0, j, true);
-        let d = &tw.dir;
+    tw.dir.eval_units(mech, ev, 0, true, |j, d| {
         for (i, dof) in mech.dofs.iter().enumerate() {
             split.geometric[i * n + j] = d.dlambda_geometric[dof.deformation];
             split.dynamic[i * n + j] = d.dlambda_dynamic[dof.deformation];
             split.elastic[i * n + j] = d.delastic[i];
         }
-    }
+    });
     Ok(split)
 }
 

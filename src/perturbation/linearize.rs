@@ -615,30 +615,30 @@ impl Linearizer {
         // tangent, its stiffness split and the reaction sensitivities: one
         // directional derivative of the residual per column
         self.dir.prepare_units(&mech, &self.ev, 1.0);
+        // (all n columns of one kind at once: multi-right-hand-side solves)
         for which in 0..3 {
-            for j in 0..n {
-                self.dir.eval_unit(&mech, &self.ev, which, j, which == 0);
-                let d = &self.dir;
-                let p = &mut self.point;
-                let (mat, react) = match which {
-                    0 => (&mut p.k_total, &mut p.rk),
-                    1 => (&mut p.c, &mut p.rc),
-                    _ => (&mut p.m, &mut p.rm),
-                };
-                for i in 0..n {
-                    mat[i * n + j] = d.dr[i];
-                }
-                for (pi, &dp) in mech.prescribed.iter().enumerate() {
-                    react[pi * n + j] = d.dlambda[dp];
-                }
-                if which == 0 {
-                    for (i, dof) in mech.dofs().iter().enumerate() {
-                        p.kee[i * n + j] = d.delastic[i];
-                        p.g[i * n + j] = d.dlambda_geometric[dof.deformation];
-                        p.n0[i * n + j] = d.dlambda_dynamic[dof.deformation];
+            let p = &mut self.point;
+            self.dir
+                .eval_units(&mech, &self.ev, which, which == 0, |j, d| {
+                    let (mat, react) = match which {
+                        0 => (&mut p.k_total, &mut p.rk),
+                        1 => (&mut p.c, &mut p.rc),
+                        _ => (&mut p.m, &mut p.rm),
+                    };
+                    for i in 0..n {
+                        mat[i * n + j] = d.dr[i];
                     }
-                }
-            }
+                    for (pi, &dp) in mech.prescribed.iter().enumerate() {
+                        react[pi * n + j] = d.dlambda[dp];
+                    }
+                    if which == 0 {
+                        for (i, dof) in mech.dofs().iter().enumerate() {
+                            p.kee[i * n + j] = d.delastic[i];
+                            p.g[i * n + j] = d.dlambda_geometric[dof.deformation];
+                            p.n0[i * n + j] = d.dlambda_dynamic[dof.deformation];
+                        }
+                    }
+                });
         }
         let angle = self.frame_angle(t);
         let p = &mut self.point;
