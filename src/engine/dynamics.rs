@@ -718,29 +718,35 @@ impl Directional {
         self.dxd.fill(0.0);
         self.dxdd.fill(0.0);
         // δx (the transfer columns), DD_f′ ẋ, DD_f′ ẍ, DD_f′ᵀ λ; the
-        // right-hand sides of δẋ
-        for j in 0..k {
-            self.unit_seed(which, j, 1.0);
-            self.load_column(mech, which, j, 0);
-            self.second_terms_x(mech, has_x);
-            for i in 0..nf {
-                self.rhs[i] = self.ded[i] - self.jv[i];
+        // right-hand sides of δẋ (without δx: DD_f′ = 0, and δẋ is the
+        // transfer column (q̇) or zero (q̈))
+        if has_x {
+            for j in 0..k {
+                self.unit_seed(which, j, 1.0);
+                self.load_column(mech, which, j, 0);
+                self.second_terms_x(mech, true);
+                for i in 0..nf {
+                    self.rhs[i] = self.ded[i] - self.jv[i];
+                }
+                self.has_v[j] = self.rhs.iter().any(|&v| v != 0.0);
+                put_column(&mut self.bv, k, j, &self.rhs);
+                put_column(&mut self.ja_m, k, j, &self.ja);
+                put_column(&mut self.jl_m, k, j, &self.jl);
+                self.unit_seed(which, j, 0.0);
             }
-            self.has_v[j] = which == 1 || (which == 0 && self.rhs.iter().any(|&v| v != 0.0));
-            put_column(&mut self.bv, k, j, &self.rhs);
-            put_column(&mut self.ja_m, k, j, &self.ja);
-            put_column(&mut self.jl_m, k, j, &self.jl);
-            self.unit_seed(which, j, 0.0);
-        }
-        if which == 0 {
             lu.solve_many(&mut self.bv, k);
+        } else {
+            self.second_terms_x(mech, false);
+            self.has_v.fill(which == 1);
         }
         // the right-hand sides of δẍ
         if which != 2 {
             for j in 0..k {
                 self.unit_seed(which, j, 1.0);
                 self.load_column(mech, which, j, 1);
-                get_column(&self.ja_m, k, j, &mut self.ja);
+                if has_x {
+                    get_column(&self.ja_m, k, j, &mut self.ja);
+                }
                 self.accel_rhs(mech, has_x || self.has_v[j]);
                 put_column(&mut self.ba, k, j, &self.rhs);
                 self.unit_seed(which, j, 0.0);
@@ -750,7 +756,9 @@ impl Directional {
         // the right-hand sides of δλ
         for j in 0..k {
             self.load_column(mech, which, j, 2);
-            get_column(&self.jl_m, k, j, &mut self.jl);
+            if has_x {
+                get_column(&self.jl_m, k, j, &mut self.jl);
+            }
             self.multiplier_rhs(mech, split, has_x);
             if split {
                 put_column(&mut self.bt, k, j, &self.dlambda_dynamic);
