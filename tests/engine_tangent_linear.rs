@@ -128,13 +128,11 @@ fn tangent_linear_stage_matches_the_full_dual_residual_cubic_mass() {
     check(MassModel::Cubic);
 }
 
-/// The unit-direction path (tabulated transfer columns DD_f⁻¹ e_d, first
-/// solve skipped) gives the general stage's derivative along each unit seed.
-fn check_units(mass: MassModel) {
+/// The chain converged at a pseudo-random (q, q̇, q̈) (`seed`) with inputs u.
+fn converged_chain(mass: MassModel, seed: u64, u: [f64; 2]) -> (Mechanism, Evaluator<f64>) {
     let mech = chain(mass);
     let n = mech.n_dofs();
-    let mut rng = Lcg(11);
-    let u = [0.4, -0.2];
+    let mut rng = Lcg(seed);
     let v = |rng: &mut Lcg, s: f64| (0..n).map(|_| s * rng.next()).collect::<Vec<_>>();
     let (q, qd, qdd) = (v(&mut rng, 0.05), v(&mut rng, 0.5), v(&mut rng, 2.0));
     let inp = Inputs {
@@ -145,6 +143,14 @@ fn check_units(mass: MassModel) {
     let mut ev = Evaluator::<f64>::new(&mech);
     let mut r = vec![0.0; n];
     ev.residual(&mech, &q, &qd, &qdd, inp, &mut r).unwrap();
+    (mech, ev)
+}
+
+/// The unit-direction path (tabulated transfer columns DD_f⁻¹ e_d, first
+/// solve skipped) gives the general stage's derivative along each unit seed.
+fn check_units(mass: MassModel) {
+    let (mech, ev) = converged_chain(mass, 11, [0.4, -0.2]);
+    let n = mech.n_dofs();
     let mut general = Directional::new(&mech);
     let mut unit = Directional::new(&mech);
     unit.prepare_units(&mech, &ev, 1.0);
@@ -184,20 +190,8 @@ fn check_units(mass: MassModel) {
 /// `eval_units` (all n directions at once, multi-right-hand-side solves)
 /// gives `eval_unit`'s results bit for bit, with and without the split.
 fn check_batched_units(mass: MassModel) {
-    let mech = chain(mass);
+    let (mech, ev) = converged_chain(mass, 23, [0.3, 0.1]);
     let n = mech.n_dofs();
-    let mut rng = Lcg(23);
-    let u = [0.3, 0.1];
-    let v = |rng: &mut Lcg, s: f64| (0..n).map(|_| s * rng.next()).collect::<Vec<_>>();
-    let (q, qd, qdd) = (v(&mut rng, 0.05), v(&mut rng, 0.5), v(&mut rng, 2.0));
-    let inp = Inputs {
-        t: 0.0,
-        u: &u,
-        load_scale: 1.0,
-    };
-    let mut ev = Evaluator::<f64>::new(&mech);
-    let mut r = vec![0.0; n];
-    ev.residual(&mech, &q, &qd, &qdd, inp, &mut r).unwrap();
     let mut single = Directional::new(&mech);
     let mut batch = Directional::new(&mech);
     single.prepare_units(&mech, &ev, 1.0);
