@@ -2138,10 +2138,10 @@ fn hinge_initial_angle_offsets_e1_and_its_branch_but_not_the_derivatives() {
 
 /// The symmetric tables of `second_derivatives` (n(n+1)/2 hyper-dual passes)
 /// against the n² passes of the default (a Dual pass of the AD Jacobian per
-/// coordinate) at a deformed state with a random velocity: entries a ≤ b bit
-/// for bit, mirrored ones and ∂h/∂v to rounding. Returns the worst relative
-/// differences (mirrored ∂DD/∂x, ∂h/∂v), relative to each deformation's
-/// largest entry.
+/// coordinate) at a deformed state with a random velocity: entries a ≤ b
+/// equal (bit for bit but for the sign of zeros), mirrored ones and ∂h/∂v
+/// to rounding. Returns the worst relative differences (mirrored ∂DD/∂x,
+/// ∂h/∂v), relative to each deformation's largest entry.
 fn symmetric_tables_vs_full<E: ElementModel>(el: &E, x: &[f64], rng: &mut Lcg) -> (f64, f64) {
     let (n, m) = (el.n_coords(), el.n_defs());
     let v: Vec<f64> = (0..n).map(|_| rng.next()).collect();
@@ -2160,7 +2160,9 @@ fn symmetric_tables_vs_full<E: ElementModel>(el: &E, x: &[f64], rng: &mut Lcg) -
             for b in 0..n {
                 let (got, full) = (dj[(i * n + a) * n + b], hi[a * n + b]);
                 if a <= b {
-                    assert_eq!(got.to_bits(), full.to_bits(), "D{i} ({a}, {b})");
+                    // the same pass, or an entry the element knows is 0
+                    // (== : the full pass may give −0)
+                    assert!(got == full, "D{i} ({a}, {b}): {got:e} vs {full:e}");
                 } else {
                     mirror = mirror.max((got - full).abs() / scale);
                 }

@@ -204,16 +204,30 @@ pub fn ad_hessian_contract<E: ElementModel + ?Sized, T: Scalar>(
 /// swapped pass only to rounding (the hyper-dual product sums its two
 /// cross terms in seed order).
 pub fn ad_hessians<E: ElementModel + ?Sized>(el: &E, x: &[f64], h: &mut [f64]) {
+    let all: [usize; MAX_COORDS] = std::array::from_fn(|k| k);
+    ad_hessians_over(el, x, &all[..el.n_coords()], h)
+}
+
+/// [`ad_hessians`] for an element whose deformations are (at most) linear
+/// in every coordinate outside `coords` (ascending): the passes of the
+/// pairs a ≤ b within `coords` only, every other entry 0.
+pub fn ad_hessians_over<E: ElementModel + ?Sized>(
+    el: &E,
+    x: &[f64],
+    coords: &[usize],
+    h: &mut [f64],
+) {
     let (n, m) = (el.n_coords(), el.n_defs());
+    h[..m * n * n].fill(0.0);
     let zd = Dual::constant(0.0);
     let mut xh: [HyperDual; MAX_COORDS] = [Dual::constant(zd); MAX_COORDS];
     for (o, &v) in xh.iter_mut().zip(&x[..n]) {
         *o = Dual::constant(Dual::constant(v));
     }
     let mut eh: [HyperDual; MAX_DEFS] = [Dual::constant(zd); MAX_DEFS];
-    for a in 0..n {
+    for (ia, &a) in coords.iter().enumerate() {
         xh[a].du.re = 1.0;
-        for b in a..n {
+        for &b in &coords[ia..] {
             xh[b].re.du = 1.0;
             el.deformations(&xh[..n], &mut eh[..m]);
             xh[b].re.du = 0.0;

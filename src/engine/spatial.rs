@@ -31,9 +31,9 @@ use std::f64::consts::PI;
 use std::fmt;
 
 use super::element::{
-    ad_hessians, beam_common, centerline_energy, centerline_inertia_force, hinge_common,
-    two_node_gravity_load, two_node_translational_mass, velocity_second_from_hessians,
-    ElementModel,
+    ad_hessians, ad_hessians_over, beam_common, centerline_energy, centerline_inertia_force,
+    hinge_common, two_node_gravity_load, two_node_translational_mass,
+    velocity_second_from_hessians, ElementModel,
 };
 use super::model::MassModel;
 use super::scalar::{Jet, Scalar};
@@ -786,9 +786,12 @@ impl ElementModel for SpatialHinge {
     fn deformations_near<T: Scalar>(&self, x: &[T], reference: &[T], e: &mut [T]) {
         self.defs(x, reference[0].re(), e)
     }
-    /// As [`SpatialBeam`]'s: n(n+1)/2 hyper-dual passes of [`ad_hessians`].
+    /// As [`SpatialBeam`]'s, but the deformations are linear in the node
+    /// positions (e1..e3 depend on λp, λq only, e4..e6 = x_q − x_p): the
+    /// 36 hyper-dual passes of the λ pairs ([`ad_hessians_over`]), the other
+    /// entries 0.
     fn second_derivatives(&self, x: &[f64], v: &[f64], dj: &mut [f64], hv: &mut [f64]) {
-        ad_hessians(self, x, dj);
+        ad_hessians_over(self, x, &[3, 4, 5, 6, 10, 11, 12, 13], dj);
         velocity_second_from_hessians(dj, v, 14, 6, hv);
     }
     // e1 [rad]; e2, e3 [-] (sines, rad for small values); e4..e6 [m]
