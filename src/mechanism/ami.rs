@@ -559,25 +559,29 @@ impl AmiCore {
                 )
             }
             None => {
-                // MAM with the joints physical: the basis carries the static
-                // correction of the joint coupling (module doc of `crate::ami`).
+                // MAM (and, joints physical, the excitation correction): the
+                // basis carries the static correction vectors of
+                // [`StaticShapes::select`] (module doc of `crate::ami`)
                 let joints_physical = shared.tables.modal.len() < pert.tab.n;
-                let (integ, config) = if correction != Correction::Displacement && joints_physical {
-                    let (track, extra) =
-                        augment_joint_coupling(&shared.tables, &shared.track, modes)?;
-                    let config = AmiConfig {
-                        modes: modes + extra,
-                        ..config
-                    };
-                    (
-                        AmiIntegrator::new(shared.tables.clone(), &track, config)?,
-                        config,
-                    )
-                } else {
-                    (
+                let (integ, config) = match StaticShapes::select(correction, joints_physical) {
+                    Some((shapes, output)) => {
+                        let na = pert.lin.mech.n_actuators();
+                        let (track, extra) =
+                            augment_static(&shared.tables, &shared.track, modes, shapes, na)?;
+                        let config = AmiConfig {
+                            modes: modes + extra,
+                            correction: output,
+                            ..config
+                        };
+                        (
+                            AmiIntegrator::new(shared.tables.clone(), &track, config)?,
+                            config,
+                        )
+                    }
+                    None => (
                         AmiIntegrator::new(shared.tables.clone(), &shared.track, config)?,
                         config,
-                    )
+                    ),
                 };
                 let (model, mam) = integ.parts();
                 let map = Arc::new(OutputMap::build(
@@ -757,30 +761,92 @@ impl AmiCore {
     }
 }
 
-/// The track of the first `modes` modes augmented by the static response of
-/// the modal DOFs S to unit accelerations of the physical (joint) DOFs P:
-/// load shapes M0,SP (one per physical DOF), ψ = K_S,SS⁻¹ M0,SP
+/// The loads whose static responses ψ = K_S,SS⁻¹ L augment the n modes
+/// (modal truncation augmentation, [`ModalTrack::augmented`]), one variant
+/// per placement of the joints.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StaticShapes {
+    /// Joints physical (no Kp): L = M0,SP, the inertia load of unit
+    /// accelerations of the physical (joint) DOFs P on S (one per joint
+    /// DOF): the static correction of the joint coupling.
+    JointCoupling,
+    /// Kp inside the plant (every DOF modal): L = B_S of the actuator inputs
+    /// δu_d, unit joint torques (one per actuator), K_S incl. Kp: the
+    /// truncated modes' quasi-static response to δu, integrated as reduced
+    /// coordinates instead of MAM's direct feed-through δu → δe.
+    Actuators,
+}
+
+impl StaticShapes {
+    /// The augmentation of `correction` (`joints_physical`: the modal set is
+    /// the flexible DOFs) and the output correction the integrator then
+    /// applies, or None for the plain modal basis. Joints physical: MAM and
+    /// the excitation correction on [`StaticShapes::JointCoupling`], each
+    /// with its own output. Kp inside the plant: MAM on
+    /// [`StaticShapes::Actuators`] with the excitation-type output (the
+    /// static correction of σεm0 only; δu reaches δq through the augmented
+    /// basis, no feed-through); the excitation correction and MDM on the
+    /// plain modes.
+    pub fn select(
+        correction: Correction,
+        joints_physical: bool,
+    ) -> Option<(StaticShapes, Correction)> {
+        match (correction, joints_physical) {
+            (Correction::Displacement, _) => None,
+            (c, true) => Some((StaticShapes::JointCoupling, c)),
+            (Correction::Acceleration, false) => {
+                Some((StaticShapes::Actuators, Correction::Excitation))
+            }
+            (Correction::Excitation, false) => None,
+        }
+    }
+}
+
+/// The track of the first `modes` modes augmented by the static responses of
+/// the modal DOFs S to the loads `shapes` ([`StaticShapes`]; `actuators`: the
+/// number of actuator inputs δu_d, the first columns of B), ψ = K_S,SS⁻¹ L
 /// orthonormalised ([`ModalTrack::augmented`]). Returns the track and the
-/// number of vectors added (≤ |P|, ≤ |S| − modes). Error: a singular K0,SS.
+/// number of vectors added (≤ the number of load shapes, ≤ |S| − modes).
+/// Error: a singular K0,SS.
+pub fn augment_static(
+    tables: &AmiTables,
+    track: &ModalTrack,
+    modes: usize,
+    shapes: StaticShapes,
+    actuators: usize,
+) -> Result<(ModalTrack, usize), String> {
+    let d = &*tables.data;
+    let (n, m_in) = (d.n, d.m);
+    let modal = &tables.modal;
+    let phys = tables.physical();
+    // the load matrix (n×·, row-major, `stride` columns) and its columns
+    let (cols, stride): (Vec<usize>, usize) = match shapes {
+        StaticShapes::JointCoupling => (phys, n),
+        StaticShapes::Actuators => ((0..actuators.min(m_in)).collect(), m_in),
+    };
+    let nl = cols.len();
+    let load = |k: usize, l: &mut [f64]| {
+        let src = match shapes {
+            StaticShapes::JointCoupling => d.mass.slice(k),
+            StaticShapes::Actuators => d.input.slice(k),
+        };
+        for (i, &a) in modal.iter().enumerate() {
+            for (j, &c) in cols.iter().enumerate() {
+                l[i * nl + j] = src[a * stride + c];
+            }
+        }
+    };
+    track.augmented(d, modes, nl, &load)
+}
+
+/// [`augment_static`] with [`StaticShapes::JointCoupling`]: the static
+/// response of S to unit accelerations of the physical (joint) DOFs P.
 pub fn augment_joint_coupling(
     tables: &AmiTables,
     track: &ModalTrack,
     modes: usize,
 ) -> Result<(ModalTrack, usize), String> {
-    let d = &*tables.data;
-    let n = d.n;
-    let modal = &tables.modal;
-    let phys = tables.physical();
-    let np = phys.len();
-    let load = |k: usize, l: &mut [f64]| {
-        let mf = d.mass.slice(k);
-        for (i, &a) in modal.iter().enumerate() {
-            for (j, &p) in phys.iter().enumerate() {
-                l[i * np + j] = mf[a * n + p];
-            }
-        }
-    };
-    track.augmented(d, modes, np, &load)
+    augment_static(tables, track, modes, StaticShapes::JointCoupling, 0)
 }
 
 /// The core of the `ami` fidelity for `key` with the perturbation `pert`,
