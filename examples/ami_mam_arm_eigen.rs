@@ -13,12 +13,16 @@
 //! around TᵀMT, TᵀCT, TᵀKT. Bases (Ṫ = 0):
 //!
 //! - plain (MDM, excitation): the n lowest modes Φ_n of (K_S, M0);
-//! - augmented (`modeCorrection = acceleration`): Φ_n and one static vector
-//!   per actuator, ψ_a = K_S⁻¹ B_a, M0-orthonormalised against Φ_n.
+//! - augmented, depth d: Φ_n and d blocks of the block Krylov sequence
+//!   K_S⁻¹ B_a, (K_S⁻¹ M0) K_S⁻¹ B_a, … (one vector per actuator and block,
+//!   load-dependent Ritz vectors), M0-orthonormalised against Φ_n and each
+//!   other; d = 1: the static vectors only; `modeCorrection = acceleration`
+//!   uses d = 3 (`StaticShapes::Actuators`).
 //!
 //! Printed: per n, the largest growth rate ln|z|/h [1/s] over the times and
-//! where, and the Ritz frequencies of the augmented model above 1000 rad/s
-//! at t = 0.15 s (sampling rate 2π/h = 6283 rad/s).
+//! where (with its frequency), plain and for d = 1, 2, 3, and the Ritz
+//! frequencies of the d = 1 model above 1000 rad/s at t = 0.15 s (sampling
+//! rate 2π/h = 6283 rad/s).
 //!
 //!   cargo run --release --example ami_mam_arm_eigen
 use std::path::Path;
@@ -27,7 +31,9 @@ use nalgebra::{DMatrix, SymmetricEigen};
 
 use flexplant::engine::dense::symmetric_modes;
 use flexplant::engine::scene::{load, Overrides};
-use flexplant::freq::{dominant_eigenvalue, sampled_closed_loop, Controller, ControllerKind, Frozen};
+use flexplant::freq::{
+    dominant_eigenvalue, sampled_closed_loop, Controller, ControllerKind, Frozen,
+};
 use flexplant::perturbation::export::{ExportOptions, Linearization};
 use flexplant::perturbation::Stiffening;
 use flexplant::scene::Scene;
@@ -62,8 +68,8 @@ fn k_with_kp(fz: &Frozen, kp: &[f64]) -> DMatrix<f64> {
     k
 }
 
-/// n modes of (K_S, M), plus ψ_a = K_S⁻¹ B_a if `augmented`.
-fn basis(fz: &Frozen, kp: &[f64], n: usize, augmented: bool) -> DMatrix<f64> {
+/// n modes of (K_S, M), plus `depth` Krylov blocks from K_S⁻¹ B.
+fn basis(fz: &Frozen, kp: &[f64], n: usize, depth: usize) -> DMatrix<f64> {
     let nf = fz.n();
     let ks = k_with_kp(fz, kp);
     let ms = 0.5 * (&fz.m + fz.m.transpose());
@@ -72,25 +78,33 @@ fn basis(fz: &Frozen, kp: &[f64], n: usize, augmented: bool) -> DMatrix<f64> {
     let mut cols: Vec<DMatrix<f64>> = (0..n)
         .map(|j| DMatrix::from_fn(nf, 1, |a, _| phi[a * nf + j]))
         .collect();
-    if augmented {
+    {
         let lu = ks.clone().lu();
-        for a in 0..fz.n_act() {
-            if cols.len() >= nf {
-                break;
-            }
-            let rhs = DMatrix::from_fn(nf, 1, |q, _| fz.bu[(q, a)]);
-            let mut psi = lu.solve(&rhs).expect("K_S invertible");
-            let norm0 = (psi.transpose() * &ms * &psi)[(0, 0)].sqrt();
-            for _ in 0..2 {
-                for c in &cols {
-                    let d = (c.transpose() * &ms * &psi)[(0, 0)];
-                    psi -= d * c;
+        let mut prev: Vec<DMatrix<f64>> = (0..fz.n_act())
+            .map(|a| DMatrix::from_fn(nf, 1, |q, _| fz.bu[(q, a)]))
+            .collect();
+        for level in 0..depth {
+            let mut next = Vec::new();
+            for load in &prev {
+                if cols.len() >= nf {
+                    break;
+                }
+                let rhs = if level == 0 { load.clone() } else { &ms * load };
+                let mut psi = lu.solve(&rhs).expect("K_S invertible");
+                let norm0 = (psi.transpose() * &ms * &psi)[(0, 0)].sqrt();
+                for _ in 0..2 {
+                    for c in &cols {
+                        let d = (c.transpose() * &ms * &psi)[(0, 0)];
+                        psi -= d * c;
+                    }
+                }
+                let norm = (psi.transpose() * &ms * &psi)[(0, 0)].sqrt();
+                if norm > 1e-8 * norm0 {
+                    cols.push(&psi / norm);
+                    next.push(psi / norm);
                 }
             }
-            let norm = (psi.transpose() * &ms * &psi)[(0, 0)].sqrt();
-            if norm > 1e-8 * norm0 {
-                cols.push(psi / norm);
-            }
+            prev = next;
         }
     }
     DMatrix::from_fn(nf, cols.len(), |a, j| cols[j][(a, 0)])
@@ -156,21 +170,22 @@ fn main() {
     );
     println!("full model ({nf} DOFs): max growth {g:+.3} 1/s at t = {t:.2} s ({om:.0} rad/s)");
     let i015 = 3;
-    println!("  n | plain max growth [1/s] at t, ω | augmented | augmented Ritz ω > 1000 rad/s at {:.2} s", times[i015]);
+    println!(
+        "  n | plain: max growth [1/s] at t, ω | depth 1 | depth 2 | depth 3 | depth-1 Ritz ω > 1000 rad/s at {:.2} s",
+        times[i015]
+    );
     for n in 1..=nf {
-        let plain = |fz: &Frozen| project(fz, &basis(fz, &kp, n, false));
-        let aug = |fz: &Frozen| project(fz, &basis(fz, &kp, n, true));
-        let (gp, tp, op) = worst(&plain);
-        let (ga, ta, oa) = worst(&aug);
-        let w = ritz(&frozen[i015], &kp, &basis(&frozen[i015], &kp, n, true));
+        let mut line = format!("{n:3}");
+        for depth in 0..=3 {
+            let (g, t, om) = worst(&|fz: &Frozen| project(fz, &basis(fz, &kp, n, depth)));
+            line.push_str(&format!(" | {g:+8.3} at {t:.2} s, {om:4.0} rad/s"));
+        }
+        let w = ritz(&frozen[i015], &kp, &basis(&frozen[i015], &kp, n, 1));
         let hi: Vec<String> = w
             .iter()
             .filter(|&&x| x > 1000.0)
             .map(|x| format!("{x:.0}"))
             .collect();
-        println!(
-            "{n:3} | {gp:+9.3} at {tp:.2} s, {op:5.0} rad/s | {ga:+9.3} at {ta:.2} s, {oa:5.0} rad/s | {}",
-            hi.join(" ")
-        );
+        println!("{line} | {}", hi.join(" "));
     }
 }

@@ -4,10 +4,12 @@
 //! proportional action inside the plant, Kp[i] = ω_b² M̄ee0,ii(0) (every DOF
 //! modal; the controller adds diag(Kp) δe back, so every run sees the same
 //! total law), through the plant behind the mechanism FMU: the AMI with
-//! `modeCorrection = acceleration`, whose basis carries one static vector
-//! per actuator, ψ_a = K_S⁻¹ B_a (`StaticShapes::Actuators`), instead of a
-//! direct feed-through δu → δe, stays stable for every n = 1 … all and its
-//! error against the perturbation fidelity (same Kp, same law) falls with n.
+//! `modeCorrection = acceleration`, whose basis carries the static vectors
+//! of the actuators, ψ_a = K_S⁻¹ B_a, and two blocks of load-dependent Ritz
+//! vectors after them (`StaticShapes::Actuators`) instead of a direct
+//! feed-through δu → δe, stays stable for every n = 1 … all, and its error
+//! against the perturbation fidelity (same Kp, same law) falls from n = 1, 2
+//! to the every-mode floor from n = 3 on.
 
 use flexplant::control::{DecoupledPid, PidGains};
 use flexplant::mechanism::MechanismModel;
@@ -20,8 +22,7 @@ const OMEGA_B: f64 = 12.0;
 const T_END: f64 = 1.2;
 
 fn model() -> MechanismModel {
-    let path =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/arm3d/scene.toml");
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/arm3d/scene.toml");
     MechanismModel::from_scene(&Scene::load(&path).expect("scene")).expect("model")
 }
 
@@ -49,7 +50,7 @@ fn closed_loop(m: &MechanismModel, params: &[(&str, f64)], kp: &[f64; NA]) -> Ru
     for (name, v) in params {
         values[vr(m, name)] = *v;
     }
-    values[vr(m, "maxStep")] = std::env::var("DBG_MAXSTEP").ok().and_then(|v| v.parse().ok()).unwrap_or(H / 4.0);
+    values[vr(m, "maxStep")] = H / 4.0;
     for (i, k) in kp.iter().enumerate() {
         values[vr(m, &format!("Kp[{}]", i + 1))] = *k;
     }
@@ -80,7 +81,7 @@ fn closed_loop(m: &MechanismModel, params: &[(&str, f64)], kp: &[f64; NA]) -> Ru
         }
         pid.update(&de, &mee_i.map(|i| values[i]), &mut du);
         for a in 0..NA {
-            values[du_i[a]] = if std::env::var("DBG_OPEN").is_ok() { 0.0 } else { du[a] + kp[a] * de[a] };
+            values[du_i[a]] = du[a] + kp[a] * de[a];
         }
         if let Err(e) = inst.do_step(k as f64 * H, H, &mut values, &mut NoLog) {
             run.stopped = Some(format!("t = {} s: {e:?}", k as f64 * H));
@@ -138,8 +139,7 @@ fn arm_mam_with_the_actuator_static_vectors_is_stable_for_every_mode_count_and_c
     // the loop is meaningful: the controller acts on deviations of ~1 mrad
     assert!(peak(&pert.de) > 1e-4, "{}", peak(&pert.de));
     let mut errs = Vec::new();
-    let n0: usize = std::env::var("DBG_N").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
-    for n in n0..=ndof {
+    for n in 1..=ndof {
         let run = |corr: f64| {
             closed_loop(
                 &m,
@@ -152,10 +152,12 @@ fn arm_mam_with_the_actuator_static_vectors_is_stable_for_every_mode_count_and_c
             )
         };
         let (mam, exc) = (run(2.0), run(3.0));
-        if mam.stopped.is_some() || exc.stopped.is_some() {
-            println!("n = {n}: MAM {:?}; exc {:?}", mam.stopped, exc.stopped);
-            continue;
-        }
+        assert!(mam.stopped.is_none(), "MAM n = {n}: {:?}", mam.stopped);
+        assert!(
+            exc.stopped.is_none(),
+            "excitation n = {n}: {:?}",
+            exc.stopped
+        );
         let (de, tip) = gap(&mam, &pert);
         let (de_x, tip_x) = gap(&exc, &pert);
         println!(
@@ -166,7 +168,29 @@ fn arm_mam_with_the_actuator_static_vectors_is_stable_for_every_mode_count_and_c
             1e3 * tip_x
         );
         assert!(de.is_finite() && tip.is_finite());
-        errs.push((de, tip));
+        errs.push(((de, tip), (de_x, tip_x)));
     }
-    let _ = &errs;
+    // with every mode the reduction is exact up to the adaptive basis's
+    // floor (O(Δt²) tables, finite-difference Φ̇, Φ̈); MAM reaches it from
+    // the three joint-dominated modes on, and below that its error is at
+    // most a third of the excitation correction's (which lacks the
+    // truncated modes' response to δu)
+    let ((floor_de, floor_tip), _) = errs[ndof - 1];
+    for (i, &((de, tip), (de_x, tip_x))) in errs.iter().enumerate() {
+        let n = i + 1;
+        if n >= 3 {
+            assert!(
+                de <= 1.01 * floor_de && tip <= 1.01 * floor_tip,
+                "MAM n = {n}: {de}, {tip} against the every-mode floor {floor_de}, {floor_tip}"
+            );
+        } else {
+            assert!(de > 2.0 * floor_de && tip > 2.0 * floor_tip, "n = {n}");
+        }
+        if n <= 4 {
+            assert!(
+                3.0 * de <= de_x && 3.0 * tip <= tip_x,
+                "n = {n}: MAM {de}, {tip}; excitation {de_x}, {tip_x}"
+            );
+        }
+    }
 }

@@ -294,24 +294,29 @@ impl ModalTrack {
     /// vectors" (modal truncation augmentation): at every grid time t_k,
     /// ψ_l = K_S,SS⁻¹ L_l(t_k) for the load shapes L_l (columns of the
     /// |S|×m row-major matrix that `load(k, ·)` writes, rows on S in `modal`
-    /// order; only the first min(m, |S| − modes) are used), M0,SS-orthonormalised
-    /// against the kept modes and each other (modified Gram–Schmidt, two
-    /// passes). A ψ whose residual norm is below 1e-8 of its norm at some grid
-    /// time (a load inside the span) is dropped at every time, so the basis
-    /// size is the same along the grid.
+    /// order), M0,SS-orthonormalised against the kept modes and each other
+    /// (modified Gram–Schmidt, two passes); with `depth` d > 1 followed by
+    /// the blocks of the block Krylov sequence K_S,SS⁻¹ M0,SS ψ of the
+    /// previous block (load-dependent Ritz vectors), each orthonormalised
+    /// the same way, d·m candidates in block order of which the first
+    /// min(d·m, |S| − modes) are used (d = 1: the static vectors only). A
+    /// vector whose residual norm is below 1e-8 of its norm at some grid time
+    /// (inside the span) is dropped at every time, so the basis size is the
+    /// same along the grid.
     ///
     /// Layout of the result (same |S|×|S| shape as `self`): columns
-    /// 0..modes the modes, then the kept ψ, then the remaining modes (not
-    /// orthogonalised: only the first `modes + extra` columns are a basis);
-    /// ω² of a ψ is its Rayleigh quotient ψᵀK_Sψ. Φ̇, Φ̈ by
+    /// 0..modes the modes, then the kept vectors, then the remaining modes
+    /// (not orthogonalised: only the first `modes + extra` columns are a
+    /// basis); ω² of an added vector is its Rayleigh quotient ψᵀK_Sψ. Φ̇, Φ̈ by
     /// [`grid_derivatives`] of the new columns (ψ(t) is as smooth as K0, M0
     /// and L: no sign ambiguity). Returns (track, extra). Errors: a singular
-    /// K_S,SS (with time), `modes` > |S|.
+    /// K_S,SS (with time), `modes` > |S|, `depth` = 0.
     pub fn augmented(
         &self,
         data: &LtvData,
         modes: usize,
         m: usize,
+        depth: usize,
         load: &dyn Fn(usize, &mut [f64]),
     ) -> Result<(ModalTrack, usize), String> {
         let ns = self.size();
@@ -319,8 +324,11 @@ impl ModalTrack {
         if modes > ns {
             return Err(format!("AMI augmentation: {modes} modes of {ns}"));
         }
+        if depth == 0 {
+            return Err("AMI augmentation: Krylov depth 0".into());
+        }
         let m_load = m;
-        let m = m.min(ns - modes);
+        let m = (depth * m).min(ns - modes);
         let nt = self.t.len();
         let modal = &self.modal;
         let mut psi_all = vec![0.0; nt * ns * m];
@@ -335,18 +343,28 @@ impl ModalTrack {
                 0.5 * (mf[modal[i] * n + modal[j]] + mf[modal[j] * n + modal[i]])
             });
             load(k, &mut l);
-            let rhs = DMatrix::from_fn(ns, m, |i, c| l[i * m_load + c]);
-            let x = ks.clone().lu().solve(&rhs).ok_or_else(|| {
+            let lu = ks.clone().lu();
+            let singular = || {
                 format!(
                     "AMI static correction: K0 on the modal DOFs is singular at t = {} s",
                     self.t[k]
                 )
-            })?;
+            };
+            let rhs = DMatrix::from_fn(ns, m.min(m_load), |i, c| l[i * m_load + c]);
+            let mut x = lu.solve(&rhs).ok_or_else(singular)?;
             let phi = DMatrix::from_row_slice(ns, ns, self.phi_at(k));
             let mut basis: Vec<nalgebra::DVector<f64>> =
                 (0..modes).map(|j| phi.column(j).into_owned()).collect();
             for c in 0..m {
-                let mut v = x.column(c).into_owned();
+                let block = c % m_load;
+                if c > 0 && block == 0 {
+                    // the next Krylov block: K_S⁻¹ M_S (the previous block)
+                    let prev = DMatrix::from_fn(ns, m_load.min(m - c), |i, b| {
+                        basis[modes + c - m_load + b][i]
+                    });
+                    x = lu.solve(&(&ms * prev)).ok_or_else(singular)?;
+                }
+                let mut v = x.column(block).into_owned();
                 let norm0 = (v.transpose() * &ms * &v)[(0, 0)].max(0.0).sqrt();
                 for _ in 0..2 {
                     for b in &basis {

@@ -773,11 +773,24 @@ pub enum StaticShapes {
     /// Kp inside the plant (every DOF modal): L = B_S of the actuator inputs
     /// δu_d, unit joint torques (one per actuator), K_S incl. Kp: the
     /// truncated modes' quasi-static response to δu, integrated as reduced
-    /// coordinates instead of MAM's direct feed-through δu → δe.
+    /// coordinates instead of MAM's direct feed-through δu → δe, followed
+    /// by two blocks of load-dependent Ritz vectors (K_S⁻¹ M0)^j K_S⁻¹ B_S,
+    /// j = 1, 2 ([`StaticShapes::depth`]), so that the truncated joint
+    /// compliance is not concentrated in one Ritz mode per actuator.
     Actuators,
 }
 
 impl StaticShapes {
+    /// The number of blocks of the Krylov sequence K_S⁻¹ L, (K_S⁻¹ M0) K_S⁻¹ L, …
+    /// ([`ModalTrack::augmented`]): 1 for the joint coupling, 3 for the
+    /// actuators.
+    pub fn depth(self) -> usize {
+        match self {
+            StaticShapes::JointCoupling => 1,
+            StaticShapes::Actuators => 3,
+        }
+    }
+
     /// The augmentation of `correction` (`joints_physical`: the modal set is
     /// the flexible DOFs) and the output correction the integrator then
     /// applies, or None for the plain modal basis. Joints physical: MAM and
@@ -806,7 +819,7 @@ impl StaticShapes {
 /// the modal DOFs S to the loads `shapes` ([`StaticShapes`]; `actuators`: the
 /// number of actuator inputs δu_d, the first columns of B), ψ = K_S,SS⁻¹ L
 /// orthonormalised ([`ModalTrack::augmented`]). Returns the track and the
-/// number of vectors added (≤ the number of load shapes, ≤ |S| − modes).
+/// number of vectors added (≤ depth × the number of load shapes, ≤ |S| − modes).
 /// Error: a singular K0,SS.
 pub fn augment_static(
     tables: &AmiTables,
@@ -836,7 +849,7 @@ pub fn augment_static(
             }
         }
     };
-    track.augmented(d, modes, nl, &load)
+    track.augmented(d, modes, nl, shapes.depth(), &load)
 }
 
 /// [`augment_static`] with [`StaticShapes::JointCoupling`]: the static
