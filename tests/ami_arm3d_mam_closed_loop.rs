@@ -120,7 +120,7 @@ fn peak(x: &[[f64; 3]]) -> f64 {
 }
 
 #[test]
-fn arm_mam_with_the_actuator_static_vectors_is_stable_for_every_mode_count_and_converges_to_the_perturbation_run(
+fn arm_mam_with_the_actuator_ritz_vectors_is_stable_for_every_mode_count_and_reaches_the_every_mode_error_from_three_modes(
 ) {
     let m = model();
     let kp = kp_split(&m);

@@ -71,3 +71,78 @@ fn augmented_basis_is_mass_orthonormal_and_spans_the_static_joint_response() {
         }
     }
 }
+
+#[test]
+fn krylov_augmentation_is_mass_orthonormal_and_spans_the_load_dependent_ritz_vectors() {
+    // every DOF modal (Kp inside the plant), two load shapes (actuators),
+    // depth 3: the span of the kept modes and the added vectors holds
+    // (K⁻¹M)^j K⁻¹ L for j = 0, 1, 2, checked by an independent dense solve
+    let n = 10;
+    let (nl, depth) = (2, 3);
+    let mut rng = Rng(0x5eed_0006);
+    let (m0, m1) = (random_spd(&mut rng, n, 2.0), random_spd(&mut rng, n, 0.5));
+    let (k0, k1) = (random_spd(&mut rng, n, 5.0), random_spd(&mut rng, n, 1.0));
+    let t = grid(1.0, 6);
+    let data = tables(
+        &t,
+        n,
+        |tk| {
+            let mix = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x + tk * y).collect();
+            (mix(&m0, &m1), vec![0.0; n * n], mix(&k0, &k1))
+        },
+        &vec![1.0; n],
+    );
+    let tb = AmiTables {
+        data: Arc::new(data),
+        modal: (0..n).collect(),
+        load: None,
+    };
+    let track = tb.analyse().expect("modes");
+    // load shapes: unit loads on DOFs 0 and 3
+    let load = |_k: usize, l: &mut [f64]| {
+        l.fill(0.0);
+        l[0] = 1.0;
+        l[3 * nl + 1] = 1.0;
+    };
+    for modes in 1..=n {
+        let (aug, extra) = track
+            .augmented(&tb.data, modes, nl, depth, &load)
+            .expect("augment");
+        assert_eq!(extra, (depth * nl).min(n - modes));
+        let r = modes + extra;
+        for k in 0..t.len() {
+            let (mf, kf) = (tb.data.mass.slice(k), tb.data.stiffness.slice(k));
+            let mm = DMatrix::from_row_slice(n, n, mf);
+            let km = DMatrix::from_row_slice(n, n, kf);
+            let v = DMatrix::from_fn(n, r, |a, j| aug.phi_at(k)[a * n + j]);
+            let orth = v.transpose() * &mm * &v - DMatrix::identity(r, r);
+            assert!(
+                orth.amax() < 1e-10,
+                "VᵀMV − I = {:e} at k = {k}",
+                orth.amax()
+            );
+            for a in 0..n {
+                for j in 0..modes {
+                    assert_eq!(aug.phi_at(k)[a * n + j], track.phi_at(k)[a * n + j]);
+                }
+            }
+            if r < n && extra == depth * nl {
+                let lu = km.clone().lu();
+                let mut l = DMatrix::zeros(n, nl);
+                l[(0, 0)] = 1.0;
+                l[(3, 1)] = 1.0;
+                let mut x = lu.solve(&l).expect("K");
+                for j in 0..depth {
+                    let resid = &x - &v * (v.transpose() * &mm * &x);
+                    assert!(
+                        resid.amax() < 1e-9 * x.amax(),
+                        "modes {modes}, block {j} outside the span: {:e} of {:e}",
+                        resid.amax(),
+                        x.amax()
+                    );
+                    x = lu.solve(&(&mm * &x)).expect("K");
+                }
+            }
+        }
+    }
+}

@@ -34,7 +34,17 @@
 //!   and `modal` = all DOFs.
 //! - **Kp inside the plant** (joint stiffness Kp > 0 in K0): `modal` = all
 //!   DOFs; the modes are the "modified rigid-link modes" plus the flexible
-//!   ones of slides 13 and 20 (full-q reduction, K_S incl. Kp).
+//!   ones of slides 13 and 20 (full-q reduction, K_S incl. Kp). The `ami`
+//!   fidelity's `modeCorrection = acceleration` then augments the n modes
+//!   with the load-dependent Ritz vectors of the actuator inputs,
+//!   (K_S⁻¹ M0)^j K_S⁻¹ B_a, j = 0, 1, 2 ([`modal::ModalTrack::augmented`]
+//!   with Krylov depth 3, [`crate::mechanism::ami::StaticShapes`]), and
+//!   outputs δq by [`Correction::Excitation`]: the truncated modes' response
+//!   to δu is integrated instead of MAM's direct feed-through δu → δe. The
+//!   static vectors alone (depth 1) are not enough: they put the truncated
+//!   joint compliance into one Ritz mode per actuator, which can land above
+//!   the sampling rate, where a sampled derivative loop sees it as a
+//!   feed-through (`examples/ami_mam_arm_eigen.rs`).
 //! - **Joints free in the plant** (no Kp, K0,ee singular): `modal` = the ε
 //!   DOFs; the joint DOFs stay physical, the modes are those with the joints
 //!   locked, and the coupling enters through TᵀM0T (Φᵀ M0,εe …). MAM is then

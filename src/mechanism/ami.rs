@@ -15,11 +15,19 @@
 //!    flexible DOFs only, the joints staying physical (module doc of
 //!    [`crate::ami`]);
 //! 3. [`crate::ami::AmiTables::analyse`] — tracked modes along the grid;
-//! 4. per instance with `modeCorrection = acceleration` and the joints
-//!    physical, [`augment_joint_coupling`]: the n modes plus the static
-//!    correction vectors K_S,εε⁻¹ M0,εe of the joint coupling (module doc of
+//! 4. per instance, the basis of [`StaticShapes::select`]
+//!    ([`augment_static`]): with the joints physical and `modeCorrection =
+//!    acceleration` or `excitation`, the n modes plus the static correction
+//!    vectors K_S,εε⁻¹ M0,εe of the joint coupling (module doc of
 //!    [`crate::ami`], "Static correction of the joint coupling"), so that
-//!    `modes = n` integrates n + (number of joint DOFs) modal coordinates.
+//!    `modes = n` integrates n + (number of joint DOFs) modal coordinates;
+//!    with Kp inside the plant (every DOF modal) and `modeCorrection =
+//!    acceleration`, the n modes plus the load-dependent Ritz vectors of
+//!    the actuators, (K_S⁻¹ M0)^j K_S⁻¹ B_a for j = 0, 1, 2 (n + 3 × the
+//!    number of actuators coordinates, at most all), with the output of the
+//!    excitation correction: the truncated modes' response to δu is
+//!    integrated, not fed through (MAM's δq_S = K0,SS⁻¹ (r − …)_S has a
+//!    direct feed-through δu → δe, unstable in a sampled derivative loop).
 //!
 //! Per instance, [`AmiCore`] integrates the modal LTV and maps δq (MDM or
 //! MAM), δq̇, δq̈ (MDM) into the perturbation state, so that every output is
@@ -563,26 +571,27 @@ impl AmiCore {
                 // basis carries the static correction vectors of
                 // [`StaticShapes::select`] (module doc of `crate::ami`)
                 let joints_physical = shared.tables.modal.len() < pert.tab.n;
-                let (integ, config) = match StaticShapes::select(correction, joints_physical) {
-                    Some((shapes, output)) => {
-                        let na = pert.lin.mech.n_actuators();
-                        let (track, extra) =
-                            augment_static(&shared.tables, &shared.track, modes, shapes, na)?;
-                        let config = AmiConfig {
-                            modes: modes + extra,
-                            correction: output,
-                            ..config
-                        };
-                        (
-                            AmiIntegrator::new(shared.tables.clone(), &track, config)?,
+                let na = pert.lin.mech.n_actuators();
+                let (integ, config) =
+                    match StaticShapes::select(correction, joints_physical, na > 0) {
+                        Some((shapes, output)) => {
+                            let (track, extra) =
+                                augment_static(&shared.tables, &shared.track, modes, shapes, na)?;
+                            let config = AmiConfig {
+                                modes: modes + extra,
+                                correction: output,
+                                ..config
+                            };
+                            (
+                                AmiIntegrator::new(shared.tables.clone(), &track, config)?,
+                                config,
+                            )
+                        }
+                        None => (
+                            AmiIntegrator::new(shared.tables.clone(), &shared.track, config)?,
                             config,
-                        )
-                    }
-                    None => (
-                        AmiIntegrator::new(shared.tables.clone(), &shared.track, config)?,
-                        config,
-                    ),
-                };
+                        ),
+                    };
                 let (model, mam) = integ.parts();
                 let map = Arc::new(OutputMap::build(
                     &pert,
@@ -791,26 +800,29 @@ impl StaticShapes {
         }
     }
 
-    /// The augmentation of `correction` (`joints_physical`: the modal set is
-    /// the flexible DOFs) and the output correction the integrator then
-    /// applies, or None for the plain modal basis. Joints physical: MAM and
-    /// the excitation correction on [`StaticShapes::JointCoupling`], each
-    /// with its own output. Kp inside the plant: MAM on
-    /// [`StaticShapes::Actuators`] with the excitation-type output (the
-    /// static correction of σεm0 only; δu reaches δq through the augmented
-    /// basis, no feed-through); the excitation correction and MDM on the
-    /// plain modes.
+    /// The augmentation of `correction` and the output correction the
+    /// integrator then applies, or None for the plain modal basis
+    /// (`joints_physical`: the modal set is the flexible DOFs; `actuated`:
+    /// the mechanism has actuated joints). Joints physical: MAM and the
+    /// excitation correction on [`StaticShapes::JointCoupling`], each with
+    /// its own output. Kp inside the plant (every DOF modal, actuated
+    /// joints): MAM on [`StaticShapes::Actuators`] with the excitation-type
+    /// output (the static correction of σεm0 only; δu reaches δq through
+    /// the augmented basis, no feed-through); the excitation correction and
+    /// MDM on the plain modes. No joint DOFs (prescribed joints): the plain
+    /// modes, every correction as configured.
     pub fn select(
         correction: Correction,
         joints_physical: bool,
+        actuated: bool,
     ) -> Option<(StaticShapes, Correction)> {
-        match (correction, joints_physical) {
-            (Correction::Displacement, _) => None,
-            (c, true) => Some((StaticShapes::JointCoupling, c)),
-            (Correction::Acceleration, false) => {
+        match (correction, joints_physical, actuated) {
+            (Correction::Displacement, _, _) => None,
+            (c, true, _) => Some((StaticShapes::JointCoupling, c)),
+            (Correction::Acceleration, false, true) => {
                 Some((StaticShapes::Actuators, Correction::Excitation))
             }
-            (Correction::Excitation, false) => None,
+            _ => None,
         }
     }
 }
