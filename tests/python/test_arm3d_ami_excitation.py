@@ -6,9 +6,11 @@ gravity with the joints held at e0, δe(0) = 0 in every fidelity (the AMI's
 held start holds the reconstructed joints, correction included; module doc
 of src/ami/mam.rs).
 
-Claims: the AMI-4 run starts at δe(0) = 0 like the perturbation run; MAM (static correction of every load, δu included) diverges in the
-sampled loop while the excitation correction (σ0 only, δu through the
-retained modes) does not; with 4 modes it captures the quasi-static sag that
+Claims: the AMI-4 run starts at δe(0) = 0 like the perturbation run; MAM
+(Kp inside the plant: the modes plus the actuators' load-dependent Ritz
+vectors, integrated) and the excitation correction (σ0 only, δu through the
+retained modes) are both stable in the sampled loop, MAM-4 closer to the
+nonlinear run; with 4 modes it captures the quasi-static sag that
 MDM-4 misses; its error falls with the number of modes (soft). The slides'
 stronger claim (within the perturbation–nonlinear difference) is not met,
 soft and stiff: strict xfail with the numbers. Figures are printed (pytest -s).
@@ -45,11 +47,19 @@ def ok(r):
     return r
 
 
-def test_mam_diverges_in_the_soft_sampled_loop_and_the_excitation_correction_does_not(runs):
-    mam = runs("soft", "ami", 4, "mam")
-    assert mam["failure"] is not None and mam["failure"][0] < 0.1
-    exc = ok(runs("soft", "ami", 4))
-    assert np.isfinite(np.array(exc["de"])).all() and np.isfinite(np.array(exc["tip"])).all()
+def test_mam_and_the_excitation_correction_are_stable_in_the_soft_sampled_loop_and_mam_is_closer(runs):
+    """MAM (Kp inside the plant: the n modes plus the actuators' load-dependent
+    Ritz vectors, integrated, no feed-through du -> de) and the excitation
+    correction both run the 1.2 s; MAM-4 is closer to the nonlinear run on
+    every joint and tip axis (it also carries the truncated modes' response
+    to du)."""
+    nl = ok(runs("soft", "nonlinear"))
+    mam, exc = ok(runs("soft", "ami", 4, "mam")), ok(runs("soft", "ami", 4))
+    for r in (mam, exc):
+        assert np.isfinite(np.array(r["de"])).all() and np.isfinite(np.array(r["tip"])).all()
+    (de_m, tip_m), (de_x, tip_x) = gaps(mam, nl), gaps(exc, nl)
+    print(f"\nsoft, AMI-4 - NL: MAM {mm(de_m)} mrad, {mm(tip_m)} mm; excitation {mm(de_x)} mrad, {mm(tip_x)} mm")
+    assert (de_m < de_x).all() and (tip_m < tip_x).all()
 
 
 @pytest.mark.parametrize("variant", ["soft", "stiff"])
@@ -95,7 +105,8 @@ def test_soft_ami_excitation_error_falls_with_the_number_of_modes(runs):
     "slides' claim not met by the excitation correction either (README, 'Is there a 4-DOF model'): soft, 1.2 s, "
     "Kp in plant: AMI-4 - NL 0.075 mrad (de1) and 0.089 mm (tip.dx) against a perturbation-nonlinear difference of "
     "0.003 mrad and 0.005 mm: the truncation of closed-loop modes 5 (de1) and 6 (de2, de3, tip.dz); their response "
-    "to du (MAM, C~ B du) is a feed-through that diverges in the sampled loop; every mode is still 0.0104 mrad off "
+    "to du (C~ B du) as a feed-through diverges in the sampled loop (MAM integrates it: MAM-4 reaches the "
+    "every-mode floor); every mode is still 0.0104 mrad off "
     "(the adaptive basis's floor at grid 5 ms); stiff (grid 1 ms): 0.0119 mrad and 0.0094 mm at every mode count "
     "against 0.0001 and 0.0001"))
 @pytest.mark.parametrize("variant", ["soft", "stiff"])

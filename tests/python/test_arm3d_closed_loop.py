@@ -130,8 +130,8 @@ def test_ami_with_every_mode_is_the_perturbation_method(ami_errors, variant):
 @pytest.mark.xfail(strict=True, reason="issue 10 claim not met: the AMI with 4 modes (MDM, Kp inside the plant) "
                                        "misses the quasi-static gravity sag along the path, which lies in the 6th closed-loop "
                                        "mode (92 % of its energy; soft: 2.57 mm tip.dz error against a 0.005 mm "
-                                       "perturbation-nonlinear difference, stiff 0.124 against 0.0001 mm); MAM diverges in "
-                                       "the sampled loop; the excitation correction: test_arm3d_ami_excitation.py "
+                                       "perturbation-nonlinear difference, stiff 0.124 against 0.0001 mm); MAM and the "
+                                       "excitation correction: test_arm3d_ami_excitation.py "
                                        "(README, main job)")
 @pytest.mark.parametrize("variant", ["soft", "stiff"])
 def test_ami_4_modes_with_kp_in_plant_is_within_the_perturbation_nonlinear_difference(runs, variant):
