@@ -34,7 +34,8 @@ h/4"; examples/arm3d/discrete_map.py).
 AMI (--fidelity ami, 4 modes and the FMU's default correction `exc` by
 default: the truncated modes' static response to the tabulated σ0, the
 gravity/inertia sag, added to the modal one; δu through the retained modes
-only; `mam` adds that of δu too and diverges in this sampled loop, `mdm`
+only; `mam` adds that of δu too, integrated in the basis (the modes plus the
+actuators' load-dependent Ritz vectors, no feed-through δu → δe), `mdm`
 misses the sag): the proportional action goes inside the plant, Kp[i] = ω_b² M̄ee0,ii(0)
 [N m/rad] (slide 17: the modal basis then holds the three closed-loop joint
 modes), and the controller subtracts it from its unchanged law
