@@ -157,7 +157,11 @@ fn one_link_ami_error_falls_with_modes_and_mam_beats_mdm() {
 #[test]
 fn two_link_ami_converges_to_perturbation_and_frozen_modes_are_worse() {
     // Kp inside the plant: every DOF modal, the modes are the modified
-    // rigid-link modes plus the flexible ones (slides 13, 20).
+    // rigid-link modes plus the flexible ones (slides 13, 20). The basis
+    // claims on the plain modes (the excitation correction: MAM's basis
+    // there also carries the actuators' load-dependent Ritz vectors, which
+    // hold the truncated response to the inputs); MAM reaches the
+    // every-mode error from one mode on.
     let m = with_grid("examples/two_link_planar/scene.toml", 1.5, 0.005);
     let kp = [("Kp[1]", 60.0), ("Kp[2]", 15.0)];
     let mut p = vec![("fidelity", 2.0)];
@@ -165,17 +169,22 @@ fn two_link_ami_converges_to_perturbation_and_frozen_modes_are_worse() {
     let pert = run(&m, &p, 0.001, 1.5);
     let tip = ["tip.dx", "tip.dy"];
     let err = |n, c, f| diff(&m, &ami(&m, n, c, f, &kp, 0.001, 1.5), &pert, &tip);
-    let (e1, amp) = err(1, MAM, false);
-    let (e2, _) = err(2, MAM, false);
-    let (e4, _) = err(4, MAM, false);
-    let (f2, _) = err(2, MAM, true);
+    let (e1, amp) = err(1, EXC, false);
+    let (e2, _) = err(2, EXC, false);
+    let (e4, _) = err(4, EXC, false);
+    let (f2, _) = err(2, EXC, true);
     let (all, _) = err(18, MDM, false);
+    let mam: Vec<f64> = [1, 2, 4].iter().map(|&n| err(n, MAM, false).0).collect();
     println!(
-        "two-link (Kp 60, 15) tip error vs perturbation of {amp:.3e} m: MAM n=1 {e1:.3e}, n=2 {e2:.3e}, n=4 {e4:.3e}; frozen n=2 {f2:.3e}; all 18 {all:.3e}"
+        "two-link (Kp 60, 15) tip error vs perturbation of {amp:.3e} m: excitation n=1 {e1:.3e}, n=2 {e2:.3e}, n=4 {e4:.3e}; frozen n=2 {f2:.3e}; all 18 {all:.3e}; MAM n=1, 2, 4 {mam:?}"
     );
     assert!(e2 < e1 && e4 < e2);
     assert!(all < 1e-3 * amp, "all modes: {all} of {amp}");
     assert!(f2 > 1.5 * e2, "frozen {f2} vs adaptive {e2}");
+    assert!(
+        mam.iter().all(|&e| e <= 1.05 * all),
+        "MAM {mam:?} vs every mode {all}"
+    );
 }
 
 #[test]
