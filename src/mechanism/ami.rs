@@ -15,11 +15,19 @@
 //!    flexible DOFs only, the joints staying physical (module doc of
 //!    [`crate::ami`]);
 //! 3. [`crate::ami::AmiTables::analyse`] — tracked modes along the grid;
-//! 4. per instance with `modeCorrection = acceleration` and the joints
-//!    physical, [`augment_joint_coupling`]: the n modes plus the static
-//!    correction vectors K_S,εε⁻¹ M0,εe of the joint coupling (module doc of
+//! 4. per instance, the basis of [`StaticShapes::select`]
+//!    ([`augment_static`]): with the joints physical and `modeCorrection =
+//!    acceleration` or `excitation`, the n modes plus the static correction
+//!    vectors K_S,εε⁻¹ M0,εe of the joint coupling (module doc of
 //!    [`crate::ami`], "Static correction of the joint coupling"), so that
-//!    `modes = n` integrates n + (number of joint DOFs) modal coordinates.
+//!    `modes = n` integrates n + (number of joint DOFs) modal coordinates;
+//!    with Kp inside the plant (every DOF modal) and `modeCorrection =
+//!    acceleration`, the n modes plus the load-dependent Ritz vectors of
+//!    the actuators, (K_S⁻¹ M0)^j K_S⁻¹ B_a for j = 0, 1, 2 (n + 3 × the
+//!    number of actuators coordinates, at most all), with the output of the
+//!    excitation correction: the truncated modes' response to δu is
+//!    integrated, not fed through (MAM's δq_S = K0,SS⁻¹ (r − …)_S has a
+//!    direct feed-through δu → δe, unstable in a sampled derivative loop).
 //!
 //! Per instance, [`AmiCore`] integrates the modal LTV and maps δq (MDM or
 //! MAM), δq̇, δq̈ (MDM) into the perturbation state, so that every output is
@@ -590,26 +598,31 @@ impl AmiCore {
                 )
             }
             None => {
-                // MAM with the joints physical: the basis carries the static
-                // correction of the joint coupling (module doc of `crate::ami`).
+                // MAM (and, joints physical, the excitation correction): the
+                // basis carries the static correction vectors of
+                // [`StaticShapes::select`] (module doc of `crate::ami`)
                 let joints_physical = shared.tables.modal.len() < pert.tab.n;
-                let (integ, config) = if correction != Correction::Displacement && joints_physical {
-                    let (track, extra) =
-                        augment_joint_coupling(&shared.tables, &shared.track, modes)?;
-                    let config = AmiConfig {
-                        modes: modes + extra,
-                        ..config
+                let na = pert.lin.mech.n_actuators();
+                let (integ, config) =
+                    match StaticShapes::select(correction, joints_physical, na > 0) {
+                        Some((shapes, output)) => {
+                            let (track, extra) =
+                                augment_static(&shared.tables, &shared.track, modes, shapes, na)?;
+                            let config = AmiConfig {
+                                modes: modes + extra,
+                                correction: output,
+                                ..config
+                            };
+                            (
+                                AmiIntegrator::new(shared.tables.clone(), &track, config)?,
+                                config,
+                            )
+                        }
+                        None => (
+                            AmiIntegrator::new(shared.tables.clone(), &shared.track, config)?,
+                            config,
+                        ),
                     };
-                    (
-                        AmiIntegrator::new(shared.tables.clone(), &track, config)?,
-                        config,
-                    )
-                } else {
-                    (
-                        AmiIntegrator::new(shared.tables.clone(), &shared.track, config)?,
-                        config,
-                    )
-                };
                 let (model, mam) = integ.parts();
                 let map = Arc::new(OutputMap::build(
                     &pert,
@@ -797,30 +810,108 @@ impl AmiCore {
     }
 }
 
-/// The track of the first `modes` modes augmented by the static response of
-/// the modal DOFs S to unit accelerations of the physical (joint) DOFs P:
-/// load shapes M0,SP (one per physical DOF), ψ = K_S,SS⁻¹ M0,SP
+/// The loads whose static responses ψ = K_S,SS⁻¹ L augment the n modes
+/// (modal truncation augmentation, [`ModalTrack::augmented`]), one variant
+/// per placement of the joints.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StaticShapes {
+    /// Joints physical (no Kp): L = M0,SP, the inertia load of unit
+    /// accelerations of the physical (joint) DOFs P on S (one per joint
+    /// DOF): the static correction of the joint coupling.
+    JointCoupling,
+    /// Kp inside the plant (every DOF modal): L = B_S of the actuator inputs
+    /// δu_d, unit joint torques (one per actuator), K_S incl. Kp: the
+    /// truncated modes' quasi-static response to δu, integrated as reduced
+    /// coordinates instead of MAM's direct feed-through δu → δe, followed
+    /// by two blocks of load-dependent Ritz vectors (K_S⁻¹ M0)^j K_S⁻¹ B_S,
+    /// j = 1, 2 ([`StaticShapes::depth`]), so that the truncated joint
+    /// compliance is not concentrated in one Ritz mode per actuator.
+    Actuators,
+}
+
+impl StaticShapes {
+    /// The number of blocks of the Krylov sequence K_S⁻¹ L, (K_S⁻¹ M0) K_S⁻¹ L, …
+    /// ([`ModalTrack::augmented`]): 1 for the joint coupling, 3 for the
+    /// actuators.
+    pub fn depth(self) -> usize {
+        match self {
+            StaticShapes::JointCoupling => 1,
+            StaticShapes::Actuators => 3,
+        }
+    }
+
+    /// The augmentation of `correction` and the output correction the
+    /// integrator then applies, or None for the plain modal basis
+    /// (`joints_physical`: the modal set is the flexible DOFs; `actuated`:
+    /// the mechanism has actuated joints). Joints physical: MAM and the
+    /// excitation correction on [`StaticShapes::JointCoupling`], each with
+    /// its own output. Kp inside the plant (every DOF modal, actuated
+    /// joints): MAM on [`StaticShapes::Actuators`] with the excitation-type
+    /// output (the static correction of σεm0 only; δu reaches δq through
+    /// the augmented basis, no feed-through); the excitation correction and
+    /// MDM on the plain modes. No joint DOFs (prescribed joints): the plain
+    /// modes, every correction as configured.
+    pub fn select(
+        correction: Correction,
+        joints_physical: bool,
+        actuated: bool,
+    ) -> Option<(StaticShapes, Correction)> {
+        match (correction, joints_physical, actuated) {
+            (Correction::Displacement, _, _) => None,
+            (c, true, _) => Some((StaticShapes::JointCoupling, c)),
+            (Correction::Acceleration, false, true) => {
+                Some((StaticShapes::Actuators, Correction::Excitation))
+            }
+            _ => None,
+        }
+    }
+}
+
+/// The track of the first `modes` modes augmented by the static responses of
+/// the modal DOFs S to the loads `shapes` ([`StaticShapes`]; `actuators`: the
+/// number of actuator inputs δu_d, the first columns of B), ψ = K_S,SS⁻¹ L
 /// orthonormalised ([`ModalTrack::augmented`]). Returns the track and the
-/// number of vectors added (≤ |P|, ≤ |S| − modes). Error: a singular K0,SS.
+/// number of vectors added (≤ depth × the number of load shapes, ≤ |S| − modes).
+/// Error: a singular K0,SS.
+pub fn augment_static(
+    tables: &AmiTables,
+    track: &ModalTrack,
+    modes: usize,
+    shapes: StaticShapes,
+    actuators: usize,
+) -> Result<(ModalTrack, usize), String> {
+    let d = &*tables.data;
+    let (n, m_in) = (d.n, d.m);
+    let modal = &tables.modal;
+    let phys = tables.physical();
+    // the load matrix (n×·, row-major, `stride` columns) and its columns
+    let (cols, stride): (Vec<usize>, usize) = match shapes {
+        StaticShapes::JointCoupling => (phys, n),
+        StaticShapes::Actuators => ((0..actuators.min(m_in)).collect(), m_in),
+    };
+    let nl = cols.len();
+    let load = |k: usize, l: &mut [f64]| {
+        let src = match shapes {
+            StaticShapes::JointCoupling => d.mass.slice(k),
+            StaticShapes::Actuators => d.input.slice(k),
+        };
+        for (i, &a) in modal.iter().enumerate() {
+            for (j, &c) in cols.iter().enumerate() {
+                l[i * nl + j] = src[a * stride + c];
+            }
+        }
+    };
+    track.augmented(d, modes, nl, shapes.depth(), &load)
+}
+
+/// [`augment_static`] with [`StaticShapes::JointCoupling`]: the static
+/// response of S to unit accelerations of the physical (joint) DOFs P.
 pub fn augment_joint_coupling(
     tables: &AmiTables,
     track: &ModalTrack,
     modes: usize,
 ) -> Result<(ModalTrack, usize), String> {
-    let d = &*tables.data;
-    let n = d.n;
-    let modal = &tables.modal;
-    let phys = tables.physical();
-    let np = phys.len();
-    let load = |k: usize, l: &mut [f64]| {
-        let mf = d.mass.slice(k);
-        for (i, &a) in modal.iter().enumerate() {
-            for (j, &p) in phys.iter().enumerate() {
-                l[i * np + j] = mf[a * n + p];
-            }
-        }
-    };
-    track.augmented(d, modes, np, &load)
+    augment_static(tables, track, modes, StaticShapes::JointCoupling, 0)
 }
 
 /// The core of the `ami` fidelity for `key` with the perturbation `pert`,
