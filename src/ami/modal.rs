@@ -229,8 +229,42 @@ fn slice(v: &[f64], k: usize, len: usize) -> &[f64] {
 }
 
 /// Assign row i to column `assign[i]` (a permutation) by repeatedly taking
-/// the largest remaining entry of the n×n score matrix.
+/// the largest remaining entry of the n×n score matrix (ties: the lower
+/// (row, column) pair first, order of `f64::total_cmp`).
+///
+/// When the rows' best columns (lowest column among equal scores) are
+/// distinct, that is the assignment (each row's first pair in the order is
+/// its best one, which no other row can take), found in O(n²); else the
+/// pairs are sorted.
 fn greedy_assignment(score: &[f64], n: usize) -> Vec<usize> {
+    let mut assign = vec![usize::MAX; n];
+    let mut taken = vec![false; n];
+    let mut distinct = true;
+    for i in 0..n {
+        let row = &score[i * n..(i + 1) * n];
+        let mut best = 0;
+        for j in 1..n {
+            if row[j].total_cmp(&row[best]).is_gt() {
+                best = j;
+            }
+        }
+        if n > 0 && taken[best] {
+            distinct = false;
+            break;
+        }
+        if n > 0 {
+            assign[i] = best;
+            taken[best] = true;
+        }
+    }
+    if distinct {
+        return assign;
+    }
+    greedy_assignment_sorted(score, n)
+}
+
+/// [`greedy_assignment`] by sorting all pairs (stable, decreasing score).
+fn greedy_assignment_sorted(score: &[f64], n: usize) -> Vec<usize> {
     let mut pairs: Vec<(usize, usize)> = (0..n).flat_map(|i| (0..n).map(move |j| (i, j))).collect();
     pairs.sort_by(|a, b| score[b.0 * n + b.1].total_cmp(&score[a.0 * n + a.1]));
     let mut assign = vec![usize::MAX; n];
@@ -422,7 +456,34 @@ impl ModalTrack {
                 };
             }
         }
-        let (phid, phidd) = grid_derivatives(&self.t, &phi, ns * ns);
+        // Φ̇, Φ̈ of the columns copied from `self` are its own (the
+        // derivative is formed entry by entry); only the added vectors' are
+        // computed
+        let mut added = vec![0.0; nt * ns * extra];
+        for k in 0..nt {
+            for a in 0..ns {
+                let row = (k * ns + a) * ns;
+                added[(k * ns + a) * extra..(k * ns + a + 1) * extra]
+                    .copy_from_slice(&phi[row + modes..row + modes + extra]);
+            }
+        }
+        let (added_d, added_dd) = grid_derivatives(&self.t, &added, ns * extra);
+        let (mut phid, mut phidd) = (vec![0.0; nt * ns * ns], vec![0.0; nt * ns * ns]);
+        for (out, own, new) in [
+            (&mut phid, &self.phid, &added_d),
+            (&mut phidd, &self.phidd, &added_dd),
+        ] {
+            for k in 0..nt {
+                for a in 0..ns {
+                    let row = (k * ns + a) * ns;
+                    let src = &own[row..row + ns];
+                    out[row..row + modes].copy_from_slice(&src[..modes]);
+                    out[row + modes..row + modes + extra]
+                        .copy_from_slice(&new[(k * ns + a) * extra..(k * ns + a + 1) * extra]);
+                    out[row + modes + extra..row + ns].copy_from_slice(&src[modes..ns - extra]);
+                }
+            }
+        }
         Ok((
             ModalTrack {
                 t: self.t.clone(),
@@ -435,5 +496,63 @@ impl ModalTrack {
             },
             extra,
         ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{greedy_assignment, greedy_assignment_sorted};
+
+    #[test]
+    fn greedy_assignment_equals_the_sorted_greedy_with_ties_and_conflicting_rows() {
+        // a small linear congruential generator; scores quantised to few
+        // levels so that ties and rows with the same best column are common
+        let mut seed = 987654321u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut fast, mut conflicts) = (0, 0);
+        for case in 0..3000 {
+            let n = 1 + case % 7;
+            let levels = [2.0, 5.0, 1e9][case % 3];
+            let mut score: Vec<f64> = (0..n * n).map(|_| (next() * levels).floor()).collect();
+            if case % 4 == 0 {
+                // near-identity (tracking with small steps): the fast path
+                for i in 0..n {
+                    score[i * n + (i + case) % n] += 2.0 * levels;
+                }
+            }
+            let sorted = greedy_assignment_sorted(&score, n);
+            let mut seen = vec![false; n];
+            for &j in &sorted {
+                assert!(j < n && !seen[j], "case {case}: not a permutation");
+                seen[j] = true;
+            }
+            assert_eq!(greedy_assignment(&score, n), sorted, "case {case}");
+            // which branch the case took: the rows' best columns distinct?
+            let best: Vec<usize> = (0..n)
+                .map(|i| {
+                    (0..n).fold(0, |b, j| {
+                        if score[i * n + j] > score[i * n + b] {
+                            j
+                        } else {
+                            b
+                        }
+                    })
+                })
+                .collect();
+            let mut b = best.clone();
+            b.sort();
+            b.dedup();
+            if b.len() == n {
+                fast += 1;
+            } else {
+                conflicts += 1;
+            }
+        }
+        assert!(fast > 500 && conflicts > 500, "{fast} {conflicts}");
     }
 }

@@ -120,13 +120,13 @@ impl ReducedModel {
         for k in 0..mat_slices {
             let (m0, c0, k0) = (mat(&d.mass, k), mat(&d.damping, k), mat(&d.stiffness, k));
             let (t0, t1, t2) = (bas(&basis, k), bas(&basis_d, k), bas(&basis_dd, k));
+            // Tᵀ M0, Tᵀ C0 formed once (the products associate as
+            // (Tᵀ X) T_i, the same operations as written out per term)
             let tt = t0.transpose();
-            push_row_major(&mut mh, &(&tt * &m0 * &t0));
-            push_row_major(&mut ch, &(&tt * &c0 * &t0 + 2.0 * (&tt * &m0 * &t1)));
-            push_row_major(
-                &mut kh,
-                &(&tt * &k0 * &t0 + &tt * &c0 * &t1 + &tt * &m0 * &t2),
-            );
+            let (ttm, ttc) = (&tt * &m0, &tt * &c0);
+            push_row_major(&mut mh, &(&ttm * &t0));
+            push_row_major(&mut ch, &(&ttc * &t0 + 2.0 * (&ttm * &t1)));
+            push_row_major(&mut kh, &(&tt * &k0 * &t0 + &ttc * &t1 + &ttm * &t2));
         }
         let m_in = d.m;
         let in_slices = if basis_slices == 1 && d.input.is_constant() {

@@ -153,16 +153,17 @@ impl OutputMap {
             c
         };
         let q_at = |k: usize| {
-            let at = GridPoint { i: k, w: 0.0 };
+            // the grid slices (`Table::value` at w = 0)
+            let (b0, b1, b2) = (
+                model.basis.slice(k),
+                model.basis_d.slice(k),
+                model.basis_dd.slice(k),
+            );
             let mut q = [vec![0.0; n * nx], vec![0.0; n * nx], vec![0.0; n * nx]];
             for a in 0..n {
                 for i in 0..r {
                     let e = a * r + i;
-                    let (t0, t1, t2) = (
-                        model.basis.value(at, e),
-                        model.basis_d.value(at, e),
-                        model.basis_dd.value(at, e),
-                    );
+                    let (t0, t1, t2) = (b0[e], b1[e], b2[e]);
                     q[0][a * nx + i] = t0;
                     q[1][a * nx + i] = t1;
                     q[1][a * nx + r + i] = t0;
@@ -172,15 +173,13 @@ impl OutputMap {
                 }
             }
             if let Some(op) = mam {
+                let (sm, inp) = (op.state_map.slice(k), op.input.slice(k));
+                let exc = op.excitation.as_ref().map(|e| e.slice(k));
                 for (si, &a) in model.modal.iter().enumerate() {
                     let row = &mut q[0][a * nx..(a + 1) * nx];
-                    for j in 0..3 * r {
-                        row[j] = op.state_map.value(at, si * 3 * r + j);
-                    }
-                    for j in 0..m_in {
-                        row[3 * r + j] = op.input.value(at, si * m_in + j);
-                    }
-                    row[3 * r + m_in] = op.excitation.as_ref().map_or(0.0, |e| e.value(at, si));
+                    row[..3 * r].copy_from_slice(&sm[si * 3 * r..(si + 1) * 3 * r]);
+                    row[3 * r..3 * r + m_in].copy_from_slice(&inp[si * m_in..(si + 1) * m_in]);
+                    row[3 * r + m_in] = exc.map_or(0.0, |e| e[si]);
                 }
             }
             q
