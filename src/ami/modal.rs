@@ -114,6 +114,8 @@ impl ModalTrack {
         let mut ms = vec![0.0; ns * ns];
         let mut mac = vec![0.0; ns * ns];
         let mut mpsi = vec![0.0; ns * ns];
+        let mut dots = vec![0.0; ns * ns];
+        let mut pmp = vec![0.0; ns];
         // the symmetric part ½(M + Mᵀ) of M0,SS(t_k)
         let mut msym = vec![0.0; ns * ns];
         let restrict = |k: usize, ks: &mut [f64], ms: &mut [f64]| {
@@ -150,27 +152,46 @@ impl ModalTrack {
                     msym[i * ns + l] = 0.5 * (ms[i * ns + l] + ms[l * ns + i]);
                 }
             }
-            // M ψ_j (column j), with the symmetric part of M
+            // M ψ_j (column j), with the symmetric part of M. Every sum
+            // below runs over its index in ascending order from the start
+            // value of `f64::sum` (−0) or 0; the loops over the free index
+            // are innermost (independent sums side by side)
             for i in 0..ns {
-                for j in 0..ns {
-                    mpsi[i * ns + j] = (0..ns).map(|l| msym[i * ns + l] * psi[l * ns + j]).sum();
+                let out = &mut mpsi[i * ns..(i + 1) * ns];
+                out.fill(-0.0);
+                for l in 0..ns {
+                    let m_il = msym[i * ns + l];
+                    for (o, &p) in out.iter_mut().zip(&psi[l * ns..(l + 1) * ns]) {
+                        *o += m_il * p;
+                    }
                 }
             }
             let prev = &phi[(k - 1) * ns * ns..k * ns * ns];
             let prev_l = &omega2[(k - 1) * ns..k * ns];
             // cross products φ_iᵀ M ψ_j; ψ are M-normalised, normalise φ_i
-            let mut dots = vec![0.0; ns * ns];
+            pmp.fill(0.0);
+            for a in 0..ns {
+                let pa = &prev[a * ns..(a + 1) * ns];
+                for b in 0..ns {
+                    let m_ab = msym[a * ns + b];
+                    let pb = &prev[b * ns..(b + 1) * ns];
+                    for ((s, &x), &y) in pmp.iter_mut().zip(pa).zip(pb) {
+                        *s += x * m_ab * y;
+                    }
+                }
+            }
+            dots.fill(-0.0);
             for i in 0..ns {
-                let mut pmp = 0.0;
+                let out = &mut dots[i * ns..(i + 1) * ns];
                 for a in 0..ns {
-                    for b in 0..ns {
-                        pmp += prev[a * ns + i] * msym[a * ns + b] * prev[b * ns + i];
+                    let p_ai = prev[a * ns + i];
+                    for (o, &m) in out.iter_mut().zip(&mpsi[a * ns..(a + 1) * ns]) {
+                        *o += p_ai * m;
                     }
                 }
                 for j in 0..ns {
-                    let d: f64 = (0..ns).map(|a| prev[a * ns + i] * mpsi[a * ns + j]).sum();
-                    dots[i * ns + j] = d;
-                    mac[i * ns + j] = d * d / pmp.max(f64::MIN_POSITIVE);
+                    let d = out[j];
+                    mac[i * ns + j] = d * d / pmp[i].max(f64::MIN_POSITIVE);
                 }
             }
             let assign = greedy_assignment(&mac, ns);

@@ -184,21 +184,27 @@ impl OutputMap {
             }
             q
         };
+        // p += Σ_v C_v Q_v, accumulated row by row (entry l·nx + j, the
+        // transpose of the coefficient layout), each entry over (v, a) in
+        // ascending order
         let product = |c: &[Vec<f64>; 3], q: &[Vec<f64>; 3], p: &mut [f64]| {
             for v in 0..3 {
                 for l in 0..rows {
+                    let pl = &mut p[l * nx..(l + 1) * nx];
                     for a in 0..n {
                         let cv = c[v][l * n + a];
                         if cv != 0.0 {
                             let qa = &q[v][a * nx..(a + 1) * nx];
-                            for j in 0..nx {
-                                p[j * rows + l] += cv * qa[j];
+                            for (o, &qj) in pl.iter_mut().zip(qa) {
+                                *o += cv * qj;
                             }
                         }
                     }
                 }
             }
         };
+        // entry l·nx + j of a row-by-row product at j·rows + l
+        let transposed = |e: usize| (e % rows) * nx + e / rows;
         let len = rows * nx;
         let mut coef = vec![0.0; 3 * len * nt];
         let blocks = [0, r, 2 * r, 3 * r, 3 * r + m_in, nx];
@@ -215,7 +221,9 @@ impl OutputMap {
                 }
             }
             let block = &mut coef[3 * len * k..3 * len * (k + 1)];
-            block[..len].copy_from_slice(&p);
+            for e in 0..len {
+                block[e] = p[transposed(e)];
+            }
             if k + 1 == nt {
                 break;
             }
@@ -226,8 +234,9 @@ impl OutputMap {
             product(&c, &q1, &mut x);
             product(&c1, &q, &mut x);
             for e in 0..len {
-                block[len + e] = x[e] - 2.0 * p[e];
-                block[2 * len + e] = p[e] + p1[e] - x[e];
+                let f = transposed(e);
+                block[len + e] = x[f] - 2.0 * p[f];
+                block[2 * len + e] = p[f] + p1[f] - x[f];
             }
             (c, q, p) = (c1, q1, p1);
         }
