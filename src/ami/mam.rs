@@ -110,9 +110,8 @@ impl MamOperator {
         let mut g_mats = Vec::with_capacity(nk);
         for k in 0..nk {
             let full = |tb: &Table| DMatrix::from_row_slice(n, n, tb.slice(k));
-            let (mm, cm, km) = (full(&d.mass), full(&d.damping), full(&d.stiffness));
             let bas = |tb: &Table| DMatrix::from_row_slice(n, r, tb.slice(k));
-            let (t0, t1, t2) = (bas(&model.basis), bas(&model.basis_d), bas(&model.basis_dd));
+            let (km, t0) = (full(&d.stiffness), bas(&model.basis));
             let kss = DMatrix::from_fn(ns, ns, |i, j| km[(modal[i], modal[j])]);
             let g = kss.clone().lu().try_inverse().ok_or_else(|| {
                 format!(
@@ -131,6 +130,8 @@ impl MamOperator {
                 }
             }
             let (g, a_z, a_zd, a_zdd) = if inputs_corrected {
+                let (mm, cm) = (full(&d.mass), full(&d.damping));
+                let (t1, t2) = (bas(&model.basis_d), bas(&model.basis_dd));
                 let a_z = -(&g * (rows(&(&mm * &t2 + &cm * &t1)) + kp_tp));
                 let a_zd = -(&g * rows(&(2.0 * (&mm * &t1) + &cm * &t0)));
                 let a_zdd = -(&g * rows(&(&mm * &t0)));

@@ -230,8 +230,12 @@ impl OutputMap {
             let (c1, q1) = (c_at(k + 1), q_at(k + 1));
             let mut p1 = vec![0.0; len];
             product(&c1, &q1, &mut p1);
-            let mut x = vec![0.0; len];
-            product(&c, &q1, &mut x);
+            // X = C_k Q_k+1 + C_k+1 Q_k; its first term is P_k+1,k+1 when
+            // the rows did not change (the same operations)
+            let mut x = if c1 == c { p1.clone() } else { vec![0.0; len] };
+            if c1 != c {
+                product(&c, &q1, &mut x);
+            }
             product(&c1, &q, &mut x);
             for e in 0..len {
                 let f = transposed(e);
