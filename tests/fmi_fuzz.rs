@@ -339,6 +339,7 @@ fn start_sets(u: &Unzipped, fidelity: c_int, rng: &mut Rng) -> Vec<(u32, f64)> {
         ("maxStep", &[1e-3, 2e-3, 5e-3][..]),
         ("rhoInf", &[1.0, 0.8, 0.5][..]),
         ("maxDeviation", &[1.0, 0.01, 1e-6][..]),
+        ("newtonTolerance", &[1e-9, 1e-4, 1e-12][..]),
         ("modeCorrection", &[1.0, 2.0, 3.0][..]),
     ] {
         if u.desc.value_reference(name).is_some() && rng.chance(0.5) {

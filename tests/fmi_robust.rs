@@ -353,3 +353,64 @@ fn scenes_differing_in_physics_have_different_guids_and_refuse_each_others_state
     let other = Unzipped::write(&d, LTV_SCENE, &[("osc.npz".into(), src.join("osc9.npz"))]);
     assert_ne!(other.guid, ltv().guid);
 }
+
+#[test]
+fn newton_tolerance_outside_zero_to_one_percent_is_refused_with_fmi2_error_naming_it() {
+    let m = one_link();
+    for bad in [0.0, -1e-9, 0.011, 1.0, f64::NAN, f64::INFINITY] {
+        // before initialisation (Instantiated) and between steps (tunable)
+        let f = Fmu::new(m, false);
+        assert_eq!(f.set("newtonTolerance", bad), ERROR, "{bad}");
+        assert!(f.last().contains("newtonTolerance"), "{bad}: {}", f.last());
+        let f = Fmu::started(m, false, &[], &[("fidelity", 1)], Some(1.0));
+        steps(&f, 0, 2);
+        assert_eq!(f.set("newtonTolerance", bad), ERROR, "{bad}");
+        assert!(f.last().contains("newtonTolerance"), "{bad}: {}", f.last());
+    }
+    // the bounds themselves are admissible
+    for good in [1e-2, 1e-15] {
+        let f = Fmu::started(
+            m,
+            false,
+            &[("newtonTolerance", good)],
+            &[("fidelity", 1)],
+            Some(1.0),
+        );
+        steps(&f, 0, 2);
+    }
+    // a deserialised state with an out-of-range value gets the same check
+    let src = Fmu::started(m, false, &[], &[("fidelity", 1)], Some(1.0));
+    steps(&src, 0, 1);
+    let good = src.serialise();
+    let l = layout(&good);
+    let f = Fmu::started(m, false, &[], &[("fidelity", 1)], Some(1.0));
+    let c = with_f64(&good, l.values + 8 * m.vr("newtonTolerance") as usize, 0.5);
+    refused_quickly(&f, &c, "newtonTolerance 0.5", "newtonTolerance");
+    assert_eq!(f.restore(&good), OK, "{}", f.last());
+}
+
+#[test]
+fn a_saved_state_continues_with_its_newton_tolerance_bit_exactly_in_another_instance() {
+    let m = one_link();
+    let a = Fmu::started(m, false, &[], &[("fidelity", 1)], Some(1.0));
+    steps(&a, 0, 5);
+    // tunable: changed between steps
+    assert_eq!(a.set("newtonTolerance", 1e-4), OK, "{}", a.last());
+    assert_eq!(a.set("sigma[2]", 50.0), OK);
+    steps(&a, 5, 10);
+    let saved = a.serialise();
+    steps(&a, 10, 20);
+    let want = a.outputs();
+    // another instance at the default 1e-9 takes the saved 1e-4 with the state
+    let b = Fmu::started(m, false, &[], &[("fidelity", 1)], Some(1.0));
+    steps(&b, 0, 3);
+    assert_eq!(b.restore(&saved), OK, "{}", b.last());
+    assert_eq!(b.real("newtonTolerance"), 1e-4);
+    steps(&b, 10, 20);
+    assert_eq!(b.outputs(), want, "continued with the saved tolerance");
+    // the tolerance matters: the same state stepped at 1e-9 goes elsewhere
+    assert_eq!(b.restore(&saved), OK, "{}", b.last());
+    assert_eq!(b.set("newtonTolerance", 1e-9), OK);
+    steps(&b, 10, 20);
+    assert_ne!(b.outputs(), want, "1e-9 from the same state");
+}

@@ -63,6 +63,7 @@ fn ranges(
         one(l.chosen_modes, "chosenModes"),
         one(l.chosen_correction, "chosenModeCorrection"),
         one(l.tip_error, "tipErrorEstimate"),
+        one(l.newton_tolerance, "newtonTolerance"),
         (
             l.physics,
             l.n_physics,
@@ -134,4 +135,39 @@ fn layout_names_every_variable_of_the_spatial_table() {
     let m = model("examples/arm3d/scene.toml", |t| t);
     assert_eq!(m.layout().point_stride, 7);
     check(&m, true);
+}
+
+#[test]
+fn newton_tolerance_is_a_tunable_unitless_parameter_starting_at_the_scenes_value() {
+    use model_description::{Causality, Variability};
+    for example in ["examples/one_link/scene.toml", "examples/arm3d/scene.toml"] {
+        let m = model(example, |t| t);
+        let d = m.description();
+        let vr = d
+            .value_reference("newtonTolerance")
+            .expect("newtonTolerance");
+        assert_eq!(vr, m.layout().newton_tolerance);
+        let v = &d.variables[vr];
+        assert_eq!(v.causality, Causality::Parameter);
+        assert_eq!(v.variability, Variability::Tunable);
+        assert_eq!(v.unit.as_deref(), Some("1"));
+        let scene = flexplant::perturbation::Settings::default().newton_rtol;
+        assert_eq!(v.start, Some(scene));
+        assert_eq!(m.start_values()[vr], scene);
+        assert_eq!(v.max, Some(flexplant::mechanism::NEWTON_TOLERANCE_MAX));
+        assert!(v.description.contains("--newton-tol"), "{}", v.description);
+        // in the XML as written into the FMU
+        let (_, xml) = d.to_xml_with_guid().expect("xml");
+        let at = xml.find("name=\"newtonTolerance\"").expect("in the XML");
+        let end = at + xml[at..].find("</ScalarVariable>").expect("closed");
+        let sv = &xml[at..end];
+        for attr in [
+            "causality=\"parameter\"",
+            "variability=\"tunable\"",
+            "unit=\"1\"",
+            "start=\"1e-9\"",
+        ] {
+            assert!(sv.contains(attr), "{attr} in {sv}");
+        }
+    }
 }

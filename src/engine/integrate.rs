@@ -518,6 +518,20 @@ impl Simulator {
     pub fn state(&self) -> &State {
         &self.state
     }
+    /// The Newton controls of the next steps.
+    pub fn newton_options(&self) -> NewtonOptions {
+        self.opts
+    }
+
+    /// Change the Newton tolerances [m or rad] for the next steps (the
+    /// stopping rule of the module doc; the state and the iteration matrix
+    /// do not depend on them, so a change between steps is safe). No
+    /// allocation.
+    pub fn set_newton_tolerances(&mut self, atol: f64, rtol: f64) {
+        self.opts.atol = atol;
+        self.opts.rtol = rtol;
+    }
+
     pub fn stats(&self) -> Stats {
         self.stats
     }

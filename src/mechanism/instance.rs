@@ -14,7 +14,7 @@ use crate::perturbation::Stiffening;
 use crate::plant::{substep_plan, PlantError, PlantInstance, SolverLog, StepError};
 
 use super::auto;
-use super::model::check_max_deviation;
+use super::model::{check_max_deviation, check_newton_tolerance};
 use super::model::{AmiCache, ModesEntry, PhysicsSource, SetUpCache};
 use super::nonlinear::{nonlinear_start, sample_nonlinear, Stepping};
 use super::variables::Layout;
@@ -53,7 +53,9 @@ impl Needs {
 pub struct MechanismInstance {
     pub(super) scene: Arc<MechanismScene>,
     pub(super) layout: Layout,
-    /// Newton rtol of the nonlinear fidelity ([`Settings::newton_rtol`]).
+    /// Relative Newton tolerance [1] of the nonlinear fidelity's next
+    /// build: [`Settings::newton_rtol`] until an initialisation reads the
+    /// parameter `newtonTolerance` (which every step applies again).
     pub(super) newton_rtol: f64,
     /// End of the tables built at initialisation [s].
     pub(super) horizon: f64,
@@ -237,6 +239,7 @@ impl MechanismInstance {
             .chain([
                 l.exact_nominal,
                 l.max_deviation,
+                l.newton_tolerance,
                 l.tip_tolerance,
                 l.auto_bandwidth,
             ])
@@ -631,6 +634,9 @@ impl PlantInstance for MechanismInstance {
                 "parameter maxStep = {ms} s must be positive and finite"
             )));
         }
+        let nt = values[l.newton_tolerance];
+        check_newton_tolerance(nt).map_err(|m| PlantError::new(format!("parameter {m}")))?;
+        self.newton_rtol = nt;
         self.use_physics(&values[l.physics..l.physics + l.n_physics])
             .map_err(PlantError::new)?;
         let mut auto_report = None;
@@ -699,6 +705,7 @@ impl PlantInstance for MechanismInstance {
                     .config
                     .kp;
                 let q = nonlinear_start(p, nd, kp, t0).map_err(PlantError::new)?;
+                nl.set_newton_tolerance(nt);
                 nl.hold(p, nd, du, sg, t0).map_err(PlantError::new)?;
                 let qd = vec![0.0; q.len()];
                 nl.sim.seed_coordinates(p.lin.start_coords());
@@ -742,6 +749,8 @@ impl PlantInstance for MechanismInstance {
         let max_step = values[l.max_step];
         let (n_sub, h_sub) = substep_plan(t, h, max_step)?;
         check_max_deviation(values[l.max_deviation]).map_err(StepError::Input)?;
+        let nt = values[l.newton_tolerance];
+        check_newton_tolerance(nt).map_err(|m| StepError::Input(format!("parameter {m}")))?;
         let jump = self.read_inputs(values).map_err(StepError::Input)?;
         let t_end = t + h;
         let lean = self.key.as_ref().is_some_and(|k| self.lean(k));
@@ -775,6 +784,7 @@ impl PlantInstance for MechanismInstance {
             Core::Ami(_) => Err(StepError::Input("internal: ami core not stepped".into())),
             Core::Nonlinear(b) => {
                 let (p, nl) = (&b.0, &mut b.1);
+                nl.set_newton_tolerance(nt);
                 let Some(nd) = self.nominal.as_mut() else {
                     return Err(StepError::Input("the plant is not initialised".into()));
                 };

@@ -24,7 +24,8 @@
 //! | `omega[r]` | output | Real [rad/s] | lowest natural frequencies at t (negative: growth rate of an instability) |
 //! | `tipTolerance`, `autoBandwidth` | parameter (fixed) | Real [m, rad/s] | `fidelity = auto` ([`crate::mechanism::auto`]) |
 //! | `chosenFidelity`, `chosenModes`, `chosenModeCorrection`, `tipErrorEstimate` | output (discrete) | Real [1, 1, 1, m] | the fidelity in use (its item), AMI modes and correction item, and the auto estimate (Reals: importers that read every output as a Real keep working) |
-//! | `masses.N.m`, `links.L.EI`, … | parameter (fixed) | Real [kg, N m², …] | tunable physics of `[fmu] parameters` ([`crate::mechanism::tunable`]), after `maxDeviation` |
+//! | `newtonTolerance` | parameter (tunable) | Real [1] | relative Newton tolerance R of the nonlinear fidelity (`flexplant simulate --newton-tol`: every \|Δq_k\| ≤ R/10 + R \|q_k\|), in (0, [`NEWTON_TOLERANCE_MAX`]], default [`Settings::newton_rtol`](crate::perturbation::Settings::newton_rtol); applied at initialisation and at every step (a change between steps only moves the stopping point of the next iterations: the state and the iteration matrix do not depend on it, and the FMU state carries it with the variable values); ignored by the other fidelities |
+//! | `masses.N.m`, `links.L.EI`, … | parameter (fixed) | Real [kg, N m², …] | tunable physics of `[fmu] parameters` ([`crate::mechanism::tunable`]), after `newtonTolerance` |
 //!
 //! Tunable physics: at initialisation the instance switches to the model of
 //! the parameters' values (the scene rebuilt with them, [`crate::mechanism::tunable::Physics::rebuilt_scene`]),
@@ -80,7 +81,7 @@ mod variables;
 
 pub use instance::{CoreState, MechanismInstance, Needs};
 pub use memory::TableBytes;
-pub use model::MechanismModel;
+pub use model::{MechanismModel, NEWTON_TOLERANCE_MAX};
 pub use variables::Layout;
 
 use crate::ami::Correction;

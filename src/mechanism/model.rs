@@ -274,6 +274,8 @@ impl PlantModel for MechanismModel {
             GenAlphaParams::from_rho_inf(x).map(|_| ())
         } else if vr == l.max_deviation {
             check_max_deviation(x)
+        } else if vr == l.newton_tolerance {
+            check_newton_tolerance(x)
         } else if vr == l.tip_tolerance && x <= 0.0 {
             Err("tipTolerance must be positive [m]".into())
         } else if (l.kp..l.kp + l.n_act).contains(&vr) && x < 0.0 {
@@ -311,6 +313,10 @@ impl PlantModel for MechanismModel {
              (a bending angle of 0.5 rad), where the first-order model is meaningless (default 1). The nonlinear \
              fidelity checks dq = q &minus; q0(t) after every sub-step, the perturbation fidelity its state after every \
              sub-step, the ami fidelity at every communication point.</p>\n\
+             <p><code>newtonTolerance</code> [1] (tunable; the nonlinear fidelity only, the others ignore it): \
+             the relative tolerance R of the Newton iterations of the implicit steps (as <code>flexplant simulate \
+             --newton-tol</code>): an iteration ends when every |dq_k| &le; R/10 + R |q_k| [m or rad], dq_k the \
+             displacement of the acceleration increment over max(step, 3 ms); in (0, 1e-2] (default 1e-9).</p>\n\
              <p><code>fidelity</code> = 4 (<code>auto</code>): at initialisation the FMU runs the experiment \
              (fmi2SetupExperiment's start and stop, at the default step) with the feedforward plus a decoupled PID \
              of bandwidth <code>autoBandwidth</code> [rad/s] (Kp = &omega;<sub>b</sub>&sup2;, Kd = 1.6 &omega;<sub>b</sub>, \
@@ -349,6 +355,21 @@ pub(super) fn check_max_deviation(x: f64) -> Result<(), String> {
     } else {
         Err(format!(
             "maxDeviation = {x} must be a positive, finite factor of the validity bounds"
+        ))
+    }
+}
+
+/// The largest `newtonTolerance` [1] accepted: beyond it the first Newton
+/// increment is accepted for any realistic deflection.
+pub const NEWTON_TOLERANCE_MAX: f64 = 1e-2;
+
+/// Check the parameter `newtonTolerance` [1]: in (0, [`NEWTON_TOLERANCE_MAX`]].
+pub(super) fn check_newton_tolerance(x: f64) -> Result<(), String> {
+    if x > 0.0 && x <= NEWTON_TOLERANCE_MAX {
+        Ok(())
+    } else {
+        Err(format!(
+            "newtonTolerance = {x} must be a relative Newton tolerance in (0, {NEWTON_TOLERANCE_MAX:e}]"
         ))
     }
 }

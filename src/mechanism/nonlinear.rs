@@ -39,6 +39,14 @@ pub(super) struct Nonlinear {
 }
 
 impl Nonlinear {
+    /// Use the relative Newton tolerance `r` [1] (the parameter
+    /// `newtonTolerance`: atol = r/10 [m or rad], rtol = r) from the next
+    /// step on. No allocation.
+    pub(super) fn set_newton_tolerance(&mut self, r: f64) {
+        let (atol, rtol) = newton_tolerances(r);
+        self.sim.set_newton_tolerances(atol, rtol);
+    }
+
     /// Keep the simulator's state as the last good one (no allocation).
     pub(super) fn keep_good(&mut self) {
         let (g, s) = (&mut self.good, self.sim.state());
@@ -109,6 +117,12 @@ impl Nonlinear {
     }
 }
 
+/// (atol [m or rad], rtol [1]) of the relative Newton tolerance `r`: those
+/// of `flexplant simulate --newton-tol r`.
+fn newton_tolerances(r: f64) -> (f64, f64) {
+    (r / 10.0, r)
+}
+
 /// The core of the nonlinear fidelity for `key` with the perturbation
 /// `pert` (tables, nominal motion) and the Newton rtol `newton_rtol`, at
 /// the nominal state of t0. Allocates (set-up only).
@@ -122,10 +136,10 @@ pub(super) fn core(
     let params = GenAlphaParams::from_rho_inf(key.config.rho_inf).map_err(|m| m.to_string())?;
     // at rest in the initial configuration at t = 0, then at the
     // nominal state of t0 (kinematics continued from t = 0)
-    let r = newton_rtol;
+    let (atol, rtol) = newton_tolerances(newton_rtol);
     let newton = NewtonOptions {
-        rtol: r,
-        atol: r / 10.0,
+        rtol,
+        atol,
         ..NewtonOptions::default()
     };
     let mut sim = Simulator::new(mech.clone(), params, newton, 0.0).map_err(|e| e.to_string())?;

@@ -2,7 +2,10 @@
 //! `fmi2SerializeFMUstate`): a tag, the physics values, the configuration
 //! (fidelity, stiffening, excitation, ρ∞, grid, table span, Kp, AMI
 //! choice), the fidelity's state, the held inputs. A restore checks every
-//! value and bounds what it allocates.
+//! value and bounds what it allocates. The tunable parameters (`maxStep`,
+//! `maxDeviation`, `newtonTolerance`, `exactNominalOutputs`) are not in it:
+//! every step reads them from the variable values, which the FMU state
+//! holds beside this one.
 
 use crate::engine::integrate::{MatrixPoint, State as SimState};
 use crate::integrator::GenAlphaParams;

@@ -10,7 +10,7 @@ use model_description::{
 use crate::engine::model::DofKind;
 use crate::perturbation::Stiffening;
 
-use super::model::MechanismModel;
+use super::model::{MechanismModel, NEWTON_TOLERANCE_MAX};
 use super::{correction_item, Fidelity, DEFAULT_MODES};
 use crate::ami::Correction;
 
@@ -55,6 +55,8 @@ pub struct Layout {
     pub chosen_modes: usize,
     pub chosen_correction: usize,
     pub tip_error: usize,
+    /// `newtonTolerance` (after them, before the tunable physics)
+    pub newton_tolerance: usize,
     /// first tunable physical parameter (`[fmu] parameters`, appended last)
     pub physics: usize,
     pub n_physics: usize,
@@ -119,6 +121,7 @@ impl Layout {
         let chosen_modes = at(1);
         let chosen_correction = at(1);
         let tip_error = at(1);
+        let newton_tolerance = at(1);
         let physics = at(0);
         Layout {
             fidelity,
@@ -148,6 +151,7 @@ impl Layout {
             chosen_modes,
             chosen_correction,
             tip_error,
+            newton_tolerance,
             physics,
             n_physics: 0,
             len,
@@ -525,6 +529,20 @@ impl MechanismModel {
             "fidelity auto: the chosen fidelity's output-point error on the representative run [m] (0 for nonlinear and unless fidelity = auto)",
             "m",
         ));
+        v.push(
+            par(
+                "newtonTolerance",
+                &format!(
+                    "fidelity nonlinear: relative Newton tolerance R [1] in (0, {NEWTON_TOLERANCE_MAX:e}] (as flexplant simulate --newton-tol): an implicit step's iteration ends when every |dq_k| <= R/10 + R |q_k| [m or rad], dq_k the displacement of the acceleration increment over max(step, 3 ms); default: the scene's ({:e}); tunable: applies from the next step; the other fidelities ignore it",
+                    self.settings.newton_rtol
+                ),
+                Tunable,
+                Kind::Real,
+                Some("1"),
+                self.settings.newton_rtol,
+            )
+            .with_range(Some(0.0), Some(NEWTON_TOLERANCE_MAX)),
+        );
         for p in &self.physics.physics.params {
             v.push(
                 par(
