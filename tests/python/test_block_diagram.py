@@ -180,6 +180,24 @@ def test_bounds_are_declared_and_refused_outside(fmus):
         m.close()
 
 
+def test_newton_tolerance_is_a_unitless_tunable_parameter_refused_outside_its_range(fmus):
+    md = read_model_description(fmus["two_link"])
+    v = {v.name: v for v in md.modelVariables}["newtonTolerance"]
+    assert (v.causality, v.variability, v.type, v.unit) == ("parameter", "tunable", "Real", "1")
+    assert float(v.start) == 1e-9 and float(v.min) == 0.0 and float(v.max) == 1e-2
+    for bad in [0.0, 0.05]:
+        m = Slave(fmus["two_link"], stop_time=1.0)
+        try:
+            m.fmu.reset()
+            m.fmu.setupExperiment(startTime=0.0, stopTime=1.0)
+            m.fmu.enterInitializationMode()
+            with pytest.raises(FMICallException):
+                m.fmu.setReal([m.vr["newtonTolerance"]], [bad])
+            assert any("newtonTolerance" in msg for _, _, msg in m.messages), m.messages
+        finally:
+            m.close()
+
+
 def build(scene, out, env):
     p = subprocess.run(
         ["cargo", "run", "--quiet", "--release", "-p", "fmu-build", "--", str(scene), "-o", str(out)],
