@@ -59,6 +59,7 @@ use crate::ltv::data::{GridPoint, LtvData, Table};
 use crate::plant::StepError;
 
 use crate::perturbation::linearize::Tables;
+use crate::perturbation::modes::ModeTable;
 use crate::perturbation::solver::{Config, Outputs, Perturbation};
 
 use super::model::AmiCache;
@@ -484,10 +485,19 @@ impl AmiShared {
     /// Build the LTV data of `p`'s tables and configuration and analyse its
     /// modes (timed). Errors: [`ltv_of`], the modal analysis.
     pub fn build(p: &Perturbation, key: AmiKey) -> Result<AmiShared, String> {
+        Self::build_on(&p.lin.mech, &p.tab, p.config(), key)
+    }
+
+    /// [`AmiShared::build`] from the mechanism, tables and configuration.
+    pub fn build_on(
+        mech: &Mechanism,
+        tab: &Tables,
+        cfg: &Config,
+        key: AmiKey,
+    ) -> Result<AmiShared, String> {
         let start = Instant::now();
-        let mech = &*p.lin.mech;
-        let data = ltv_of(mech, &p.tab, p.config())?;
-        let modal = modal_set(mech, &kp_on_dofs(mech, &p.config().kp));
+        let data = ltv_of(mech, tab, cfg)?;
+        let modal = modal_set(mech, &kp_on_dofs(mech, &cfg.kp));
         let tables = Arc::new(AmiTables {
             data: Arc::new(data),
             modal,
@@ -501,6 +511,32 @@ impl AmiShared {
             analysis_seconds: start.elapsed().as_secs_f64(),
             built: std::sync::Mutex::new(Vec::new()),
         })
+    }
+
+    /// The frequency table of the outputs `omega[r]`
+    /// ([`ModeTable::build`] on the `nt` grid points of the tables and
+    /// the DOFs `active`) from this analysis's eigenvalues, if its modal set
+    /// is `active` (the same eigenproblem: K0 of the variant with Kp and
+    /// M0, symmetric parts, on the same DOFs, by the same reduction and
+    /// eigenvalue iteration, so the values are the same bit for bit); None
+    /// otherwise. Allocates nt · r values.
+    pub(super) fn mode_table(&self, active: &[usize], nt: usize, r: usize) -> Option<ModeTable> {
+        let tr = &self.track;
+        let ns = tr.size();
+        if tr.modal != active || tr.t.is_empty() {
+            return None;
+        }
+        let r = r.min(ns);
+        let mut omega2 = Vec::with_capacity(nt * r);
+        let mut sorted = vec![0.0; ns];
+        for k in 0..nt {
+            // (a single analysed point if M0 and K0 are constant)
+            let kk = k.min(tr.t.len() - 1);
+            sorted.copy_from_slice(&tr.omega2[kk * ns..(kk + 1) * ns]);
+            sorted.sort_by(f64::total_cmp);
+            omega2.extend_from_slice(&sorted[..r]);
+        }
+        Some(ModeTable { r, omega2 })
     }
 
     /// The logSolver line of the modal analysis: time, modal set, crossings
@@ -934,35 +970,57 @@ pub(super) fn core(
     pert: Perturbation,
     key: &Key,
 ) -> Result<(Core, Option<String>), String> {
-    let ami_log;
+    let (shared, log) = shared(ami_cache, &pert.lin.mech, &pert.tab, &key.config, key.grid)?;
+    core_with(shared, log, pert, key)
+}
+
+/// The modal analysis of the tables `tab` with the configuration `cfg` on
+/// the grid `grid` [s]: from the model's cache, or built and cached. Returns
+/// it with its logSolver line. Errors: [`ltv_of`], the modal analysis, a
+/// poisoned cache.
+pub(super) fn shared(
+    ami_cache: &AmiCache,
+    mech: &Mechanism,
+    tab: &Tables,
+    cfg: &Config,
+    grid: f64,
+) -> Result<(Arc<AmiShared>, String), String> {
     let ak = AmiKey {
-        stiffening: key.config.stiffening,
-        kp: key.config.kp.clone(),
-        internal_excitation: key.config.internal_excitation,
-        grid: key.grid,
-        t0: pert.tab.t0,
-        t_last: pert.tab.t_last(),
+        stiffening: cfg.stiffening,
+        kp: cfg.kp.clone(),
+        internal_excitation: cfg.internal_excitation,
+        grid,
+        t0: tab.t0,
+        t_last: tab.t_last(),
     };
-    let shared = {
-        let mut cache = ami_cache
-            .lock()
-            .map_err(|_| "the AMI cache is poisoned".to_string())?;
-        match cache.iter().find(|s| s.key == ak) {
-            Some(s) => {
-                ami_log = Some(format!(
-                    "AMI modal analysis reused (shared by the instances of this model): {}",
-                    s.report()
-                ));
-                s.clone()
-            }
-            None => {
-                let s = Arc::new(AmiShared::build(&pert, ak)?);
-                ami_log = Some(s.report());
-                cache.push(s.clone());
-                s
-            }
+    let mut cache = ami_cache
+        .lock()
+        .map_err(|_| "the AMI cache is poisoned".to_string())?;
+    Ok(match cache.iter().find(|s| s.key == ak) {
+        Some(s) => (
+            s.clone(),
+            format!(
+                "AMI modal analysis reused (shared by the instances of this model): {}",
+                s.report()
+            ),
+        ),
+        None => {
+            let s = Arc::new(AmiShared::build_on(mech, tab, cfg, ak)?);
+            let log = s.report();
+            cache.push(s.clone());
+            (s, log)
         }
-    };
+    })
+}
+
+/// The AMI core on `pert` with the modal analysis `shared` (its logSolver
+/// line `log`) and the modes, correction and basis of `key`.
+pub(super) fn core_with(
+    shared: Arc<AmiShared>,
+    log: String,
+    pert: Perturbation,
+    key: &Key,
+) -> Result<(Core, Option<String>), String> {
     let a = &key.ami;
     let core = Core::Ami(Box::new(AmiCore::new(
         pert,
@@ -971,7 +1029,7 @@ pub(super) fn core(
         a.correction,
         a.frozen,
     )?));
-    Ok((core, ami_log))
+    Ok((core, Some(log)))
 }
 
 impl AmiShared {

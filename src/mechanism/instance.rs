@@ -5,9 +5,11 @@
 use std::sync::Arc;
 use std::time::Instant;
 
+use crate::engine::model::DofKind;
 use crate::engine::scene::MechanismScene;
 use crate::integrator::GenAlphaParams;
 use crate::perturbation::linearize::{JointRole, Linearizer, Tables};
+use crate::perturbation::modes::active_dofs;
 use crate::perturbation::rigid::{CachedNominal, NominalJointDynamics};
 use crate::perturbation::solver::{Config, Outputs, Perturbation};
 use crate::perturbation::Stiffening;
@@ -464,6 +466,32 @@ impl MechanismInstance {
             cache.modes.iter().find(same_modes).map(|m| m.3.clone())
         };
         let known = modes.is_some();
+        // the AMI's modal analysis first: its eigenvalues are the frequency
+        // table's when the modal set is the active DOFs (not computed twice)
+        let ami_shared = match key.fidelity {
+            Fidelity::Ami if lin.mech.n_actuators() == key.config.kp.len() => Some(
+                super::ami::shared(&self.ami_cache, &lin.mech, &tab, &key.config, key.grid)?,
+            ),
+            _ => None,
+        };
+        let modes = match (modes, &ami_shared) {
+            (None, Some((s, _))) => {
+                let mech = &lin.mech;
+                let flexible: Vec<bool> = mech
+                    .dofs()
+                    .iter()
+                    .map(|d| d.kind == DofKind::Flexible)
+                    .collect();
+                let mut kp_dof = vec![0.0; mech.n_dofs()];
+                for (a, &k) in mech.actuated_joints().iter().enumerate() {
+                    kp_dof[k] = key.config.kp[a];
+                }
+                let active = active_dofs(&flexible, &kp_dof);
+                s.mode_table(&active, tab.len(), key.config.n_omega)
+                    .map(Arc::new)
+            }
+            (m, _) => m,
+        };
         let pert =
             Perturbation::with_modes(lin, tab, key.config.clone(), modes).map_err(|e| e.0)?;
         if !known {
@@ -490,7 +518,10 @@ impl MechanismInstance {
         let core = match key.fidelity {
             Fidelity::Perturbation => Core::Perturbation(Box::new(pert)),
             Fidelity::Ami => {
-                let (core, log) = super::ami::core(&self.ami_cache, pert, key)?;
+                let (core, log) = match ami_shared {
+                    Some((shared, log)) => super::ami::core_with(shared, log, pert, key)?,
+                    None => super::ami::core(&self.ami_cache, pert, key)?,
+                };
                 ami_log = log;
                 core
             }
