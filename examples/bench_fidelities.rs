@@ -19,7 +19,10 @@
 //!   the default AMI were initialised on it: bytes per grid point of every
 //!   table set ([`MechanismModel::table_bytes`]) and as a multiple of
 //!   M0, C0, K0 (3 n² doubles per point, what the perturbation integrates);
-//! - the ratios for the FMU's default `modes` and `modeCorrection`, and with
+//! - the ratios for the FMU's default `modes` and `modeCorrection` (from
+//!   7 further runs of AMI, perturbation and nonlinear interleaved
+//!   round-robin, medians: a drift of the machine's speed moves all three
+//!   alike), and with
 //!   `--closed-loop` the flop count of that AMI step
 //!   ([`flexplant::ami::stepper::step_flops`]) with the rate achieved.
 //!
@@ -247,15 +250,53 @@ fn main() {
         total,
         total / matrices as f64
     );
-    if let (Some(a), Some(nl)) = (ami_default, nonlinear) {
-        println!(
-            "AMI-{default_modes} ({}, the FMU default) : perturbation : nonlinear = 1 : {:.1} : {:.0} per step, 1 : {:.2} : {:.2} end to end",
-            corr_label(default_corr),
-            pert.step / a.step,
-            nl.step / a.step,
-            pert.end_to_end / a.end_to_end,
-            nl.end_to_end / a.end_to_end
-        );
+    if let (Some(_), Some(_)) = (ami_default, nonlinear) {
+        // the headline ratios from runs interleaved round-robin (AMI,
+        // perturbation, nonlinear, AMI, …): a drift of the machine's speed
+        // over the seconds of the table above moves all three alike
+        let configs = [
+            vec![("fidelity", 3.0)],
+            vec![("fidelity", 2.0)],
+            vec![("fidelity", 1.0)],
+        ];
+        let rounds = 7;
+        let mut figs: Vec<Vec<Figures>> = vec![Vec::new(); 3];
+        for _ in 0..rounds {
+            for (c, p) in configs.iter().enumerate() {
+                if let Some(f) = once(p) {
+                    figs[c].push(f);
+                }
+            }
+        }
+        if figs.iter().all(|f| f.len() == rounds) {
+            let med = |c: usize, f: fn(&Figures) -> f64| {
+                let mut k = 0;
+                median_of(rounds, || {
+                    k += 1;
+                    f(&figs[c][k - 1])
+                })
+            };
+            let (a, p, nl) = (0, 1, 2);
+            let step = |c| med(c, |f| f.step);
+            let e2e = |c| med(c, |f| f.end_to_end);
+            println!(
+                "AMI-{default_modes} ({}, the FMU default) : perturbation : nonlinear = 1 : {:.1} : {:.0} per step, 1 : {:.2} : {:.2} end to end (interleaved runs, median of {rounds}: {:.2} / {:.2} / {:.1} µs per step, {:.1} / {:.1} / {:.1} ms end to end, {:.1} / {:.1} / {:.1} ms init)",
+                corr_label(default_corr),
+                step(p) / step(a),
+                step(nl) / step(a),
+                e2e(p) / e2e(a),
+                e2e(nl) / e2e(a),
+                1e6 * step(a),
+                1e6 * step(p),
+                1e6 * step(nl),
+                1e3 * e2e(a),
+                1e3 * e2e(p),
+                1e3 * e2e(nl),
+                1e3 * med(a, |f| f.init),
+                1e3 * med(p, |f| f.init),
+                1e3 * med(nl, |f| f.init),
+            );
+        }
     }
     if let (Some(a), true) = (ami_default, closed) {
         // the arithmetic of that step, counted from the algorithm
