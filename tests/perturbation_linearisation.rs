@@ -179,31 +179,62 @@ fn rigidified_inverse_dynamics_gives_feedforward_and_internal_excitation() {
 
 #[test]
 fn tables_are_the_same_bit_for_bit_on_one_and_on_several_threads() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("examples/two_link_planar/scene.toml");
-    let s = flexplant::scene::Scene::load(&path).expect("scene");
-    let ms = flexplant::engine::scene::load(&s, &Overrides::default()).expect("mechanism");
-    let build = |threads: usize| {
+    // planar (RigidTree) and spatial (SpatialRigidTree): the exact rigid
+    // Newton start makes every grid point a function of its time only
+    for scene in [
+        "examples/two_link_planar/scene.toml",
+        "examples/arm3d/scene.toml",
+    ] {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(scene);
+        let s = flexplant::scene::Scene::load(&path).expect("scene");
+        let ms = flexplant::engine::scene::load(&s, &Overrides::default()).expect("mechanism");
+        let build = |threads: usize| {
+            let mut lin = flexplant::perturbation::Linearizer::new(&ms).expect("linearizer");
+            flexplant::perturbation::Tables::build_threads(&mut lin, 0.0, 0.01, 0.6, threads)
+                .expect("tables")
+        };
+        let serial = build(1);
+        assert_eq!(serial.len(), 61, "{scene}");
+        for threads in [2, 3, 7] {
+            assert!(
+                build(threads) == serial,
+                "{scene}: {threads} threads differ from one"
+            );
+        }
+        // and a point depends on its time only: the tables extended one
+        // point at a time from a shorter build equal the longer build
         let mut lin = flexplant::perturbation::Linearizer::new(&ms).expect("linearizer");
-        flexplant::perturbation::Tables::build_threads(&mut lin, 0.0, 0.01, 0.6, threads)
-            .expect("tables")
-    };
-    let serial = build(1);
-    assert_eq!(serial.len(), 61);
-    for threads in [2, 3, 7] {
+        let mut short = flexplant::perturbation::Tables::build_threads(&mut lin, 0.0, 0.01, 0.3, 2)
+            .expect("tables");
+        short.extend(&mut lin, 0.6).expect("extend");
         assert!(
-            build(threads) == serial,
-            "{threads} threads differ from one"
+            short == serial,
+            "{scene}: extended tables differ from the one-pass build"
         );
+        // nor on the path to it: tables started at t = 0.25 s (kinematics
+        // continued there from t = 0 in steps of their own) hold the same
+        // points bit for bit (a grid of 1/64 s: the times are exact)
+        let dt = 1.0 / 64.0;
+        let on = |t0: f64| {
+            let mut lin = flexplant::perturbation::Linearizer::new(&ms).expect("linearizer");
+            flexplant::perturbation::Tables::build_threads(&mut lin, t0, dt, 0.5, 1)
+                .expect("tables")
+        };
+        let (serial, late) = (on(0.0), on(0.25));
+        assert_eq!((serial.len(), late.len()), (33, 17), "{scene}");
+        for i in 0..late.len() {
+            for (what, a, b) in [
+                ("M0", &late.m, &serial.m),
+                ("sigma", &late.sigma, &serial.sigma),
+                ("x0", &late.x0, &serial.x0),
+                ("dfx", &late.dfx, &serial.dfx),
+            ] {
+                assert!(
+                    a.at(i) == b.at(16 + i),
+                    "{scene}: {what} at t = {} s depends on the start time",
+                    late.time(i)
+                );
+            }
+        }
     }
-    // and a point depends on its time only: the tables extended one point
-    // at a time from a shorter build equal the longer build
-    let mut lin = flexplant::perturbation::Linearizer::new(&ms).expect("linearizer");
-    let mut short = flexplant::perturbation::Tables::build_threads(&mut lin, 0.0, 0.01, 0.3, 2)
-        .expect("tables");
-    short.extend(&mut lin, 0.6).expect("extend");
-    assert!(
-        short == serial,
-        "extended tables differ from the one-pass build"
-    );
 }

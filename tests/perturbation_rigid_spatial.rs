@@ -9,8 +9,9 @@
 
 use std::sync::Arc;
 
+use flexplant::engine::dynamics::Evaluator;
 use flexplant::engine::scene::MechanismScene;
-use flexplant::perturbation::linearize::NominalMotion;
+use flexplant::perturbation::linearize::{continue_kinematics, NominalMotion};
 use flexplant::perturbation::rigid::{CachedNominal, NominalJointDynamics};
 use flexplant::perturbation::rigid_spatial::{SpatialRigidDynamics, SpatialRigidTree};
 use flexplant::perturbation::rigidify;
@@ -99,5 +100,54 @@ fn spatial_fmu_nominal_outputs_use_the_spatial_reduction() {
             matches!(c.dynamics, NominalJointDynamics::Spatial(_)),
             "{file}"
         );
+    }
+}
+
+/// Largest difference of the nodal coordinates [m and 1] between the
+/// reduction's rigid configuration ([`SpatialRigidTree::configuration`]) and
+/// the Newton kinematics of the rigidified mechanism continued from the
+/// initial configuration ([`continue_kinematics`]) at `n` times in
+/// [0, t_end].
+fn configuration_difference(ms: &MechanismScene, t_end: f64, n: usize) -> f64 {
+    let rigid = Arc::new(rigidify(&ms.mechanism));
+    let nominal = NominalMotion::from_scene(ms).expect("nominal motion");
+    let tree = SpatialRigidTree::from_mechanism(&rigid).expect("reduces to rigid bodies");
+    let nd = rigid.n_dofs();
+    let (mut q, mut qd, mut qdd) = (vec![0.0; nd], vec![0.0; nd], vec![0.0; nd]);
+    let mut presc = vec![[0.0; 3]; rigid.n_prescribed()];
+    let mut work = vec![[0.0; 7]; tree.bodies.len()];
+    let mut x = vec![f64::NAN; rigid.n_coords()];
+    let mut worst = 0.0f64;
+    for k in 0..n {
+        let t = t_end * k as f64 / (n - 1) as f64;
+        let mut ev = Evaluator::<f64>::new(&rigid);
+        continue_kinematics(&mut ev, &rigid, &nominal, t).expect("kinematics");
+        nominal.eval(t, &mut q, &mut qd, &mut qdd);
+        rigid.prescribed_motion(t, &mut presc);
+        tree.configuration(
+            &rigid,
+            &q,
+            &presc,
+            rigid.initial_coords(),
+            &mut work,
+            &mut x,
+        );
+        for (a, b) in ev.kin.x.iter().zip(&x) {
+            assert!(b.is_finite(), "t = {t}: a coordinate left unset");
+            worst = worst.max((a - b).abs());
+        }
+    }
+    worst
+}
+
+#[test]
+fn spatial_reduction_gives_the_converged_rigid_configuration_with_the_continued_euler_signs() {
+    // the linearisation's exact Newton start (grid points independent, in
+    // parallel): the joints travel far (arm3d over 2 s), and a wrong sign of
+    // λ or a wrong composition order would show as O(1)
+    for (what, file, t_end) in [("spatial two-link", TWO_LINK, 1.2), ("arm3d", ARM3D, 2.0)] {
+        let d = configuration_difference(&scene(file, &|s| s, None), t_end, 41);
+        eprintln!("{what}: largest coordinate difference {d:.2e}");
+        assert!(d <= 1e-10, "{what}: the configurations differ by {d:e}");
     }
 }

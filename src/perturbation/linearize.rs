@@ -38,6 +38,7 @@ use crate::engine::scene::{JointDrive, MechanismScene, Start};
 use crate::engine::trajectory::Trajectory;
 
 use super::rigid::RigidTree;
+use super::rigid_spatial::{BodyPose, SpatialRigidTree};
 
 /// An error of the perturbation method: what failed, at which time.
 #[derive(Clone, Debug, PartialEq)]
@@ -284,7 +285,7 @@ pub struct LinearPoint {
 /// once; [`Linearizer::at`] does not allocate).
 ///
 /// Newton starts: when the rigidified mechanism reduces to rigid bodies
-/// ([`RigidTree`]), the kinematics of every point start from the exact rigid
+/// ([`RigidTree`], or [`SpatialRigidTree`] for spatial nodes), the kinematics of every point start from the exact rigid
 /// configuration at e0(t) (the nominal ε = 0 configuration of both models),
 /// so a point depends on t only, not on the points before it (grid points
 /// can be computed in any order or in parallel, bit for bit the same);
@@ -318,13 +319,22 @@ pub struct Linearizer {
     t_rigid: Option<f64>,
     t_flex: Option<f64>,
     /// The rigid-body reduction (exact Newton starts) and its workspaces.
-    tree: Option<Arc<RigidTree>>,
+    tree: Option<Poser>,
     tree_work: Vec<[f64; 5]>,
+    spatial_work: Vec<BodyPose>,
     presc: Vec<[f64; 3]>,
     /// See [`Linearizer::start_coords`].
     start_x: Vec<f64>,
     /// The scene's `[simulation] start` ([`super::statics`]).
     pub start: Start,
+}
+
+/// The rigid-body reduction that gives the exact rigid configuration of
+/// the nominal joint values (planar or spatial).
+#[derive(Clone)]
+enum Poser {
+    Planar(Arc<RigidTree>),
+    Spatial(Arc<SpatialRigidTree>),
 }
 
 /// Longest step [s] over which the kinematics of the previous point are
@@ -466,7 +476,12 @@ impl Linearizer {
         let nominal = NominalMotion::from_scene(scene)?;
         let mech = Arc::new(scene.mechanism.clone());
         let rigid = Arc::new(rigidify(&mech));
-        let tree = RigidTree::from_mechanism(&rigid).ok().map(Arc::new);
+        let tree = match RigidTree::from_mechanism(&rigid) {
+            Ok(t) => Some(Poser::Planar(Arc::new(t))),
+            Err(_) => SpatialRigidTree::from_mechanism(&rigid)
+                .ok()
+                .map(|t| Poser::Spatial(Arc::new(t))),
+        };
         let n = mech.n_dofs();
         let nj = nominal.n_joint_dofs();
         let np = mech.n_prescribed();
@@ -518,7 +533,14 @@ impl Linearizer {
                 dfx: z(no * n),
                 sigma0: z(nf),
             },
-            tree_work: vec![[0.0; 5]; tree.as_ref().map_or(0, |t| t.bodies.len())],
+            tree_work: match &tree {
+                Some(Poser::Planar(t)) => vec![[0.0; 5]; t.bodies.len()],
+                _ => Vec::new(),
+            },
+            spatial_work: match &tree {
+                Some(Poser::Spatial(t)) => vec![[0.0; 7]; t.bodies.len()],
+                _ => Vec::new(),
+            },
             presc: vec![[0.0; 3]; np],
             start_x: mech.initial_coords().to_vec(),
             start: scene.simulation.start,
@@ -553,11 +575,18 @@ impl Linearizer {
             load_scale: 1.0,
         };
         match &self.tree {
-            Some(tree) => {
+            Some(Poser::Planar(tree)) => {
                 rig.prescribed_motion(t, &mut self.presc);
                 let x0 = rig.initial_coords();
                 let x = &mut self.ev_rigid.kin.x;
                 tree.configuration(&self.q[..nj], &self.presc, x0, &mut self.tree_work, x);
+            }
+            Some(Poser::Spatial(tree)) => {
+                rig.prescribed_motion(t, &mut self.presc);
+                let x0 = rig.initial_coords();
+                let x = &mut self.ev_rigid.kin.x;
+                let w = &mut self.spatial_work;
+                tree.configuration(rig, &self.q[..nj], &self.presc, x0, w, x);
             }
             None => predict_to(&mut self.ev_rigid, rig, &mut self.t_rigid, t),
         }

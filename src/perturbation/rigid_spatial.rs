@@ -61,7 +61,7 @@ use std::sync::Arc;
 use crate::engine::dynamics::Evaluator;
 use crate::engine::element::{ElementModel, MAX_COORDS, MAX_DEFS};
 use crate::engine::model::{Mechanism, NodeId, NodeKind};
-use crate::engine::spatial::rotate;
+use crate::engine::spatial::{quat_mul, rotate};
 
 use super::linearize::NominalMotion;
 use super::rigid::{joint_space_outputs, JointDrive, JointSpace, NewtonEuler, Topology};
@@ -106,7 +106,16 @@ pub struct SpatialRigidTree {
     pub prescribed_body: Vec<usize>,
     /// Joint DOF of each actuator.
     pub actuated: Vec<usize>,
+    /// Per node: its body (None: ground) and its offset ρ from the body's
+    /// reference point in the initial configuration [m]
+    /// ([`SpatialRigidTree::configuration`]).
+    pub nodes: Vec<(Option<usize>, V3)>,
 }
+
+/// The pose of one body in [`SpatialRigidTree::configuration`]: Euler
+/// parameters λ_b of R_b (from the initial orientation) and the position of
+/// O_b [m].
+pub type BodyPose = [f64; 7];
 
 #[inline]
 fn cross(a: V3, b: V3) -> V3 {
@@ -399,12 +408,94 @@ impl SpatialRigidTree {
         if couple.iter().flatten().any(|c| c.abs() > tol) {
             return Err("a resultant moment on a body's rotation coordinates".into());
         }
+        if (0..nn)
+            .map(|n| mech.node_coords(NodeId(n)).len())
+            .sum::<usize>()
+            != mech.n_coords()
+        {
+            return Err("a coordinate that belongs to no node".into());
+        }
+        let nodes = (0..nn)
+            .map(|n| match body_of[n] {
+                Some(b) => (Some(b), [0, 1, 2].map(|k| pos(n)[k] - origin[b][k])),
+                None => (None, [0.0; 3]),
+            })
+            .collect();
         Ok(SpatialRigidTree {
             bodies,
             dof_body: topo.dof_body,
             prescribed_body: topo.prescribed_body,
             actuated: mech.actuated_joints().to_vec(),
+            nodes,
         })
+    }
+
+    /// The nodal coordinates `x` of `mech` (the rigidified mechanism this
+    /// tree reduces) at the joint values `q` (indexed by DOF) and the
+    /// prescribed values `presc` ([`Mechanism::prescribed_motion`]): the
+    /// exact rigid configuration, r_n = O_b + R_b ρ_n and λ_n = λ_b ⊗ λ_n(0)
+    /// for a node of body b, the initial coordinates `x0` for a ground node
+    /// (module doc: λ_c = λ_P ⊗ (cos θ/2, sin θ/2 a), θ = s (e − e₀),
+    /// O_c = O_P + R_P d_c; continuous in e, so the Euler parameters keep
+    /// the sign a continuation from the initial configuration gives them).
+    /// `work` holds one [`BodyPose`] per body. No allocation.
+    pub fn configuration(
+        &self,
+        mech: &Mechanism,
+        q: &[f64],
+        presc: &[[f64; 3]],
+        x0: &[f64],
+        work: &mut [BodyPose],
+        x: &mut [f64],
+    ) {
+        for (b, body) in self.bodies.iter().enumerate() {
+            let e = match body.drive {
+                JointDrive::Dof(k) => q[k],
+                JointDrive::Prescribed(i) => presc[i][0],
+            };
+            let (lp, op) = match body.parent {
+                Some(p) => {
+                    let w = work[p];
+                    ([w[0], w[1], w[2], w[3]], [w[4], w[5], w[6]])
+                }
+                None => ([1.0, 0.0, 0.0, 0.0], [0.0; 3]),
+            };
+            let half = 0.5 * body.sign * (e - body.e0);
+            let (sh, ch) = half.sin_cos();
+            let a = body.axis;
+            let l = quat_mul(lp, [ch, sh * a[0], sh * a[1], sh * a[2]]);
+            let d = rotate(&lp, body.offset);
+            work[b] = [
+                l[0],
+                l[1],
+                l[2],
+                l[3],
+                op[0] + d[0],
+                op[1] + d[1],
+                op[2] + d[2],
+            ];
+        }
+        for (n, &(b, rho)) in self.nodes.iter().enumerate() {
+            let id = NodeId(n);
+            let range = mech.node_coords(id);
+            let Some(b) = b else {
+                x[range.clone()].copy_from_slice(&x0[range]);
+                continue;
+            };
+            let w = work[b];
+            let lb = [w[0], w[1], w[2], w[3]];
+            let r = rotate(&lb, rho);
+            for (k, c) in mech.node_position(id).into_iter().enumerate() {
+                if let Some(c) = c {
+                    x[c] = w[4 + k] + r[k];
+                }
+            }
+            if let Some(off) = mech.node_kind(id).euler_offset() {
+                let a = range.start + off;
+                let l0 = [x0[a], x0[a + 1], x0[a + 2], x0[a + 3]];
+                x[a..a + 4].copy_from_slice(&quat_mul(lb, l0));
+            }
+        }
     }
 }
 
