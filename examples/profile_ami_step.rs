@@ -7,7 +7,10 @@
 //! acceleration); MODES = 0 runs the perturbation fidelity, MODES = -1 the nonlinear one; CHECK = 1 prints
 //! a hash of every FMU value after every step, to see that a change leaves
 //! the results bit for bit; MAXSTEP: the parameter maxStep [s], default the
-//! FMU's, the scene's step 1 ms).
+//! FMU's, the scene's step 1 ms). The scene: `examples/two_link_planar`, or
+//! the file in the environment variable `PROFILE_SCENE` (e.g.
+//! `PROFILE_SCENE=examples/arm3d/scene.toml`; the PID closes every actuated
+//! joint).
 use flexplant::control::{DecoupledPid, PidGains};
 use flexplant::mechanism::MechanismModel;
 use flexplant::plant::{NoLog, PlantModel};
@@ -23,8 +26,9 @@ fn main() {
     let corr = a.get(2).copied().unwrap_or(3.0);
     let check = a.get(3).copied().unwrap_or(0.0) != 0.0;
     let max_step = a.get(4).copied();
-    let scene = Scene::load(std::path::Path::new("examples/two_link_planar/scene.toml"))
-        .unwrap_or_else(|e| panic!("{e}"));
+    let file = std::env::var("PROFILE_SCENE")
+        .unwrap_or_else(|_| "examples/two_link_planar/scene.toml".to_string());
+    let scene = Scene::load(std::path::Path::new(&file)).unwrap_or_else(|e| panic!("{e}"));
     let m = MechanismModel::from_scene(&scene).unwrap_or_else(|e| panic!("{e}"));
     let d = m.description();
     let vr = |name: &str| d.value_reference(name).expect(name);
@@ -42,9 +46,17 @@ fn main() {
         values[vr("maxStep")] = ms;
     }
     let h = 1e-3;
-    let mut pid = DecoupledPid::new(2, PidGains::from_bandwidth(12.0, 0.8), h);
-    let (de_i, du_i) = ([vr("de[1]"), vr("de[2]")], [vr("du[1]"), vr("du[2]")]);
-    let mee_i = ["Mee[1,1]", "Mee[1,2]", "Mee[2,1]", "Mee[2,2]"].map(vr);
+    let na = (1..)
+        .take_while(|i| d.value_reference(&format!("du[{i}]")).is_some())
+        .count();
+    let mut pid = DecoupledPid::new(na, PidGains::from_bandwidth(12.0, 0.8), h);
+    let de_i: Vec<usize> = (1..=na).map(|i| vr(&format!("de[{i}]"))).collect();
+    let du_i: Vec<usize> = (1..=na).map(|i| vr(&format!("du[{i}]"))).collect();
+    let mee_i: Vec<usize> = (1..=na)
+        .flat_map(|i| (1..=na).map(move |j| (i, j)))
+        .map(|(i, j)| vr(&format!("Mee[{i},{j}]")))
+        .collect();
+    let (mut de, mut mee, mut du) = (vec![0.0; na], vec![0.0; na * na], vec![0.0; na]);
     let mut inst = m.instantiate();
     inst.initialize(0.0, &mut values).expect("initialize");
     // bit check of a change that should not move results: a hash of every
@@ -53,11 +65,15 @@ fn main() {
     let start = std::time::Instant::now();
     let cpu = flexplant::cputime::thread_seconds();
     for k in 0..steps {
-        let de = de_i.map(|i| values[i]);
-        let mut du = [0.0; 2];
-        pid.update(&de, &mee_i.map(|i| values[i]), &mut du);
-        for i in 0..2 {
-            values[du_i[i]] = du[i];
+        for (x, &i) in de.iter_mut().zip(&de_i) {
+            *x = values[i];
+        }
+        for (x, &i) in mee.iter_mut().zip(&mee_i) {
+            *x = values[i];
+        }
+        pid.update(&de, &mee, &mut du);
+        for (&x, &i) in du.iter().zip(&du_i) {
+            values[i] = x;
         }
         inst.do_step(k as f64 * h, h, &mut values, &mut NoLog)
             .unwrap_or_else(|e| panic!("step {k}: {e:?}"));
@@ -74,7 +90,7 @@ fn main() {
     let per = |s: f64| s / steps.max(1) as f64 * 1e6;
     println!(
         "de = {:?} after {steps} steps; per step {:.2} µs wall, {:.2} µs thread CPU{}",
-        de_i.map(|i| values[i]),
+        de_i.iter().map(|&i| values[i]).collect::<Vec<f64>>(),
         per(wall),
         per(cpu),
         if check {
