@@ -61,6 +61,10 @@ use super::reduced::ReducedModel;
 use super::{AmiTables, Correction};
 use crate::ltv::data::{GridPoint, Table};
 
+/// One grid point's operator while it is built: the compliance entries,
+/// the state-map entries and the compliance G.
+type PointOperator = (Vec<f64>, Vec<f64>, DMatrix<f64>);
+
 /// The MAM operator of one [`ReducedModel`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct MamOperator {
@@ -106,61 +110,75 @@ impl MamOperator {
         } else {
             nt
         };
-        let (mut g_all, mut a_all) = (Vec::new(), Vec::new());
-        let mut g_mats = Vec::with_capacity(nk);
-        for k in 0..nk {
-            let full = |tb: &Table| DMatrix::from_row_slice(n, n, tb.slice(k));
-            let bas = |tb: &Table| DMatrix::from_row_slice(n, r, tb.slice(k));
-            let (km, t0) = (full(&d.stiffness), bas(&model.basis));
-            let kss = DMatrix::from_fn(ns, ns, |i, j| km[(modal[i], modal[j])]);
-            let g = kss.clone().lu().try_inverse().ok_or_else(|| {
-                format!(
-                    "AMI mode acceleration: K0 on the modal DOFs is singular at t = {} s",
-                    d.t[k]
-                )
-            })?;
-            let rows = |a: &DMatrix<f64>| DMatrix::from_fn(ns, r, |i, j| a[(modal[i], j)]);
-            let mut kp_tp = DMatrix::zeros(ns, r);
-            for i in 0..ns {
-                for j in 0..r {
-                    kp_tp[(i, j)] = phys
-                        .iter()
-                        .map(|&p| km[(modal[i], p)] * t0[(p, j)])
-                        .sum::<f64>();
-                }
-            }
-            let (g, a_z, a_zd, a_zdd) = if inputs_corrected {
-                let (mm, cm) = (full(&d.mass), full(&d.damping));
-                let (t1, t2) = (bas(&model.basis_d), bas(&model.basis_dd));
-                let a_z = -(&g * (rows(&(&mm * &t2 + &cm * &t1)) + kp_tp));
-                let a_zd = -(&g * rows(&(2.0 * (&mm * &t1) + &cm * &t0)));
-                let a_zdd = -(&g * rows(&(&mm * &t0)));
-                (g, a_z, a_zd, a_zdd)
-            } else {
-                let t_s = rows(&t0);
-                let np = phys.len();
-                let phi = t_s.columns(np, r - np).into_owned();
-                let khat = phi.transpose() * &kss * &phi;
-                let khat_inv = khat.lu().try_inverse().ok_or_else(|| {
+        // the grid points are independent: on the available cores, the
+        // same bit for bit
+        let per_point = crate::parallel::map_chunks(
+            nk,
+            crate::parallel::default_threads(),
+            || (),
+            |_, k| -> Result<PointOperator, String> {
+                let (mut g_all, mut a_all) = (Vec::new(), Vec::new());
+                let full = |tb: &Table| DMatrix::from_row_slice(n, n, tb.slice(k));
+                let bas = |tb: &Table| DMatrix::from_row_slice(n, r, tb.slice(k));
+                let (km, t0) = (full(&d.stiffness), bas(&model.basis));
+                let kss = DMatrix::from_fn(ns, ns, |i, j| km[(modal[i], modal[j])]);
+                let g = kss.clone().lu().try_inverse().ok_or_else(|| {
                     format!(
-                        "AMI excitation correction: the modal stiffness is singular at t = {} s",
+                        "AMI mode acceleration: K0 on the modal DOFs is singular at t = {} s",
                         d.t[k]
                     )
                 })?;
-                let ct = &g - &phi * khat_inv * phi.transpose();
-                let a_z = &t_s - &ct * kp_tp;
-                (ct, a_z, DMatrix::zeros(ns, r), DMatrix::zeros(ns, r))
-            };
-            for i in 0..ns {
-                for j in 0..ns {
-                    g_all.push(g[(i, j)]);
-                }
-                for a in [&a_z, &a_zd, &a_zdd] {
+                let rows = |a: &DMatrix<f64>| DMatrix::from_fn(ns, r, |i, j| a[(modal[i], j)]);
+                let mut kp_tp = DMatrix::zeros(ns, r);
+                for i in 0..ns {
                     for j in 0..r {
-                        a_all.push(a[(i, j)]);
+                        kp_tp[(i, j)] = phys
+                            .iter()
+                            .map(|&p| km[(modal[i], p)] * t0[(p, j)])
+                            .sum::<f64>();
                     }
                 }
-            }
+                let (g, a_z, a_zd, a_zdd) = if inputs_corrected {
+                    let (mm, cm) = (full(&d.mass), full(&d.damping));
+                    let (t1, t2) = (bas(&model.basis_d), bas(&model.basis_dd));
+                    let a_z = -(&g * (rows(&(&mm * &t2 + &cm * &t1)) + kp_tp));
+                    let a_zd = -(&g * rows(&(2.0 * (&mm * &t1) + &cm * &t0)));
+                    let a_zdd = -(&g * rows(&(&mm * &t0)));
+                    (g, a_z, a_zd, a_zdd)
+                } else {
+                    let t_s = rows(&t0);
+                    let np = phys.len();
+                    let phi = t_s.columns(np, r - np).into_owned();
+                    let khat = phi.transpose() * &kss * &phi;
+                    let khat_inv = khat.lu().try_inverse().ok_or_else(|| {
+                        format!(
+                        "AMI excitation correction: the modal stiffness is singular at t = {} s",
+                        d.t[k]
+                    )
+                    })?;
+                    let ct = &g - &phi * khat_inv * phi.transpose();
+                    let a_z = &t_s - &ct * kp_tp;
+                    (ct, a_z, DMatrix::zeros(ns, r), DMatrix::zeros(ns, r))
+                };
+                for i in 0..ns {
+                    for j in 0..ns {
+                        g_all.push(g[(i, j)]);
+                    }
+                    for a in [&a_z, &a_zd, &a_zdd] {
+                        for j in 0..r {
+                            a_all.push(a[(i, j)]);
+                        }
+                    }
+                }
+                Ok((g_all, a_all, g))
+            },
+            || "an AMI mode-acceleration thread panicked".to_string(),
+        )?;
+        let (mut g_all, mut a_all) = (Vec::new(), Vec::new());
+        let mut g_mats = Vec::with_capacity(nk);
+        for (gk, ak, g) in per_point {
+            g_all.extend(gk);
+            a_all.extend(ak);
             g_mats.push(g);
         }
         let g_at = |k: usize| &g_mats[k.min(nk - 1)];

@@ -372,7 +372,7 @@ impl ModalTrack {
         modes: usize,
         m: usize,
         depth: usize,
-        load: &dyn Fn(usize, &mut [f64]),
+        load: &(dyn Fn(usize, &mut [f64]) + Sync),
     ) -> Result<(ModalTrack, usize), String> {
         let ns = self.size();
         let n = data.n;
@@ -386,58 +386,76 @@ impl ModalTrack {
         let m = (depth * m).min(ns - modes);
         let nt = self.t.len();
         let modal = &self.modal;
-        let mut psi_all = vec![0.0; nt * ns * m];
-        let mut keep = vec![true; m];
-        let mut l = vec![0.0; ns * m_load];
-        for k in 0..nt {
-            let (kf, mf) = (data.stiffness.slice(k), data.mass.slice(k));
-            let ks = DMatrix::from_fn(ns, ns, |i, j| {
-                0.5 * (kf[modal[i] * n + modal[j]] + kf[modal[j] * n + modal[i]])
-            });
-            let ms = DMatrix::from_fn(ns, ns, |i, j| {
-                0.5 * (mf[modal[i] * n + modal[j]] + mf[modal[j] * n + modal[i]])
-            });
-            load(k, &mut l);
-            let lu = ks.clone().lu();
-            let singular = || {
-                format!(
-                    "AMI static correction: K0 on the modal DOFs is singular at t = {} s",
-                    self.t[k]
-                )
-            };
-            let rhs = DMatrix::from_fn(ns, m.min(m_load), |i, c| l[i * m_load + c]);
-            let mut x = lu.solve(&rhs).ok_or_else(singular)?;
-            let phi = DMatrix::from_row_slice(ns, ns, self.phi_at(k));
-            let mut basis: Vec<nalgebra::DVector<f64>> =
-                (0..modes).map(|j| phi.column(j).into_owned()).collect();
-            for c in 0..m {
-                let block = c % m_load;
-                if c > 0 && block == 0 {
-                    // the next Krylov block: K_S⁻¹ M_S (the previous block)
-                    let prev = DMatrix::from_fn(ns, m_load.min(m - c), |i, b| {
-                        basis[modes + c - m_load + b][i]
-                    });
-                    x = lu.solve(&(&ms * prev)).ok_or_else(singular)?;
-                }
-                let mut v = x.column(block).into_owned();
-                let norm0 = (v.transpose() * &ms * &v)[(0, 0)].max(0.0).sqrt();
-                for _ in 0..2 {
-                    for b in &basis {
-                        let d = (b.transpose() * &ms * &v)[(0, 0)];
-                        v -= d * b;
+        // the grid points are independent: on the available cores, the
+        // same bit for bit (per point: its ψ block, ns × m, and which
+        // vectors it kept)
+        type Point = (Vec<f64>, Vec<bool>);
+        let per_point = crate::parallel::map_chunks(
+            nt,
+            crate::parallel::default_threads(),
+            || vec![0.0; ns * m_load],
+            |l, k| -> Result<Point, String> {
+                let mut psi_k = vec![0.0; ns * m];
+                let mut keep = vec![true; m];
+                let (kf, mf) = (data.stiffness.slice(k), data.mass.slice(k));
+                let ks = DMatrix::from_fn(ns, ns, |i, j| {
+                    0.5 * (kf[modal[i] * n + modal[j]] + kf[modal[j] * n + modal[i]])
+                });
+                let ms = DMatrix::from_fn(ns, ns, |i, j| {
+                    0.5 * (mf[modal[i] * n + modal[j]] + mf[modal[j] * n + modal[i]])
+                });
+                load(k, l);
+                let lu = ks.clone().lu();
+                let singular = || {
+                    format!(
+                        "AMI static correction: K0 on the modal DOFs is singular at t = {} s",
+                        self.t[k]
+                    )
+                };
+                let rhs = DMatrix::from_fn(ns, m.min(m_load), |i, c| l[i * m_load + c]);
+                let mut x = lu.solve(&rhs).ok_or_else(singular)?;
+                let phi = DMatrix::from_row_slice(ns, ns, self.phi_at(k));
+                let mut basis: Vec<nalgebra::DVector<f64>> =
+                    (0..modes).map(|j| phi.column(j).into_owned()).collect();
+                for c in 0..m {
+                    let block = c % m_load;
+                    if c > 0 && block == 0 {
+                        // the next Krylov block: K_S⁻¹ M_S (the previous block)
+                        let prev = DMatrix::from_fn(ns, m_load.min(m - c), |i, b| {
+                            basis[modes + c - m_load + b][i]
+                        });
+                        x = lu.solve(&(&ms * prev)).ok_or_else(singular)?;
                     }
+                    let mut v = x.column(block).into_owned();
+                    let norm0 = (v.transpose() * &ms * &v)[(0, 0)].max(0.0).sqrt();
+                    for _ in 0..2 {
+                        for b in &basis {
+                            let d = (b.transpose() * &ms * &v)[(0, 0)];
+                            v -= d * b;
+                        }
+                    }
+                    let norm = (v.transpose() * &ms * &v)[(0, 0)].max(0.0).sqrt();
+                    if norm.is_nan() || norm <= 1e-8 * norm0 {
+                        keep[c] = false;
+                        v.fill(0.0);
+                    } else {
+                        v /= norm;
+                    }
+                    for a in 0..ns {
+                        psi_k[a * m + c] = v[a];
+                    }
+                    basis.push(v);
                 }
-                let norm = (v.transpose() * &ms * &v)[(0, 0)].max(0.0).sqrt();
-                if norm.is_nan() || norm <= 1e-8 * norm0 {
-                    keep[c] = false;
-                    v.fill(0.0);
-                } else {
-                    v /= norm;
-                }
-                for a in 0..ns {
-                    psi_all[(k * ns + a) * m + c] = v[a];
-                }
-                basis.push(v);
+                Ok((psi_k, keep))
+            },
+            || "an AMI static-correction thread panicked".to_string(),
+        )?;
+        let mut psi_all = Vec::with_capacity(nt * ns * m);
+        let mut keep = vec![true; m];
+        for (psi_k, keep_k) in per_point {
+            psi_all.extend(psi_k);
+            for (a, b) in keep.iter_mut().zip(keep_k) {
+                *a &= b;
             }
         }
         let kept: Vec<usize> = (0..m).filter(|&c| keep[c]).collect();

@@ -116,17 +116,32 @@ impl ReducedModel {
         let basis_dd = tab(basis_dd, n * r);
         let mat = |tbl: &Table, k: usize| DMatrix::from_row_slice(n, n, tbl.slice(k));
         let bas = |tbl: &Table, k: usize| DMatrix::from_row_slice(n, r, tbl.slice(k));
+        // the grid points are independent: on the available cores, the
+        // same bit for bit
+        let per_point = crate::parallel::map_chunks(
+            mat_slices,
+            crate::parallel::default_threads(),
+            || (),
+            |_, k| {
+                let (m0, c0, k0) = (mat(&d.mass, k), mat(&d.damping, k), mat(&d.stiffness, k));
+                let (t0, t1, t2) = (bas(&basis, k), bas(&basis_d, k), bas(&basis_dd, k));
+                // Tᵀ M0, Tᵀ C0 formed once (the products associate as
+                // (Tᵀ X) T_i, the same operations as written out per term)
+                let tt = t0.transpose();
+                let (ttm, ttc) = (&tt * &m0, &tt * &c0);
+                let (mut mk, mut ck, mut kk) = (Vec::new(), Vec::new(), Vec::new());
+                push_row_major(&mut mk, &(&ttm * &t0));
+                push_row_major(&mut ck, &(&ttc * &t0 + 2.0 * (&ttm * &t1)));
+                push_row_major(&mut kk, &(&tt * &k0 * &t0 + &ttc * &t1 + &ttm * &t2));
+                Ok((mk, ck, kk))
+            },
+            || "an AMI reduced-model thread panicked".to_string(),
+        )?;
         let (mut mh, mut ch, mut kh) = (Vec::new(), Vec::new(), Vec::new());
-        for k in 0..mat_slices {
-            let (m0, c0, k0) = (mat(&d.mass, k), mat(&d.damping, k), mat(&d.stiffness, k));
-            let (t0, t1, t2) = (bas(&basis, k), bas(&basis_d, k), bas(&basis_dd, k));
-            // Tᵀ M0, Tᵀ C0 formed once (the products associate as
-            // (Tᵀ X) T_i, the same operations as written out per term)
-            let tt = t0.transpose();
-            let (ttm, ttc) = (&tt * &m0, &tt * &c0);
-            push_row_major(&mut mh, &(&ttm * &t0));
-            push_row_major(&mut ch, &(&ttc * &t0 + 2.0 * (&ttm * &t1)));
-            push_row_major(&mut kh, &(&tt * &k0 * &t0 + &ttc * &t1 + &ttm * &t2));
+        for (mk, ck, kk) in per_point {
+            mh.extend(mk);
+            ch.extend(ck);
+            kh.extend(kk);
         }
         let m_in = d.m;
         let in_slices = if basis_slices == 1 && d.input.is_constant() {
