@@ -132,14 +132,16 @@ pub struct OutputMap {
 
 impl OutputMap {
     /// The map of `pert`'s output rows for the integrator's reduced model
-    /// (MAM operator if `Some`) on the grid `grid` of its tables, m inputs.
+    /// (MAM operator if `Some`) on the `nt` grid points of its tables, m
+    /// inputs, built in contiguous chunks on the available cores. Error: a
+    /// worker thread panicked.
     pub fn build(
         pert: &Perturbation,
         model: &crate::ami::ReducedModel,
         mam: Option<&crate::ami::mam::MamOperator>,
         m_in: usize,
         nt: usize,
-    ) -> OutputMap {
+    ) -> Result<OutputMap, String> {
         let (n, r) = (model.n, model.r);
         let nx = 3 * r + m_in + 1;
         let rows = pert.output_row_count();
@@ -207,51 +209,80 @@ impl OutputMap {
         // entry l·nx + j of a row-by-row product at j·rows + l
         let transposed = |e: usize| (e % rows) * nx + e / rows;
         let len = rows * nx;
-        let mut coef = vec![0.0; 3 * len * nt];
         let blocks = [0, r, 2 * r, 3 * r, 3 * r + m_in, nx];
-        let mut rho = vec![0.0f64; 5 * n];
-        let (mut c, mut q) = (c_at(0), q_at(0));
-        let mut p = vec![0.0; len];
-        product(&c, &q, &mut p);
-        for k in 0..nt {
-            for a in 0..n {
-                for b in 0..5 {
-                    let row = &q[0][a * nx + blocks[b]..a * nx + blocks[b + 1]];
-                    let norm = row.iter().map(|v| v * v).sum::<f64>().sqrt();
-                    rho[5 * a + b] = rho[5 * a + b].max(norm);
+        // the grid points k0..k1 of one contiguous chunk, rolling (P_k,k is
+        // the next point's P_k+1,k+1): their coefficients and the largest
+        // block norms ρ over them
+        let chunk_map = |k0: usize, k1: usize| -> (Vec<f64>, Vec<f64>) {
+            let mut coef = vec![0.0; 3 * len * (k1 - k0)];
+            let mut rho = vec![0.0f64; 5 * n];
+            if k0 == k1 {
+                return (coef, rho);
+            }
+            let (mut c, mut q) = (c_at(k0), q_at(k0));
+            let mut p = vec![0.0; len];
+            product(&c, &q, &mut p);
+            for k in k0..k1 {
+                for a in 0..n {
+                    for b in 0..5 {
+                        let row = &q[0][a * nx + blocks[b]..a * nx + blocks[b + 1]];
+                        let norm = row.iter().map(|v| v * v).sum::<f64>().sqrt();
+                        rho[5 * a + b] = rho[5 * a + b].max(norm);
+                    }
                 }
+                let block = &mut coef[3 * len * (k - k0)..3 * len * (k - k0 + 1)];
+                for e in 0..len {
+                    block[e] = p[transposed(e)];
+                }
+                if k + 1 == nt {
+                    break;
+                }
+                let (c1, q1) = (c_at(k + 1), q_at(k + 1));
+                let mut p1 = vec![0.0; len];
+                product(&c1, &q1, &mut p1);
+                // X = C_k Q_k+1 + C_k+1 Q_k; its first term is P_k+1,k+1
+                // when the rows did not change (the same operations)
+                let mut x = if c1 == c { p1.clone() } else { vec![0.0; len] };
+                if c1 != c {
+                    product(&c, &q1, &mut x);
+                }
+                product(&c1, &q, &mut x);
+                for e in 0..len {
+                    let f = transposed(e);
+                    block[len + e] = x[f] - 2.0 * p[f];
+                    block[2 * len + e] = p[f] + p1[f] - x[f];
+                }
+                (c, q, p) = (c1, q1, p1);
             }
-            let block = &mut coef[3 * len * k..3 * len * (k + 1)];
-            for e in 0..len {
-                block[e] = p[transposed(e)];
+            (coef, rho)
+        };
+        // the chunks on the available cores (each point's coefficients are
+        // the same operations in any chunking: the same bit for bit; ρ is a
+        // maximum); a chunk boundary costs one more P_k,k
+        let threads = crate::parallel::default_threads().clamp(1, nt.max(1));
+        let size = nt.div_ceil(threads);
+        let parts = crate::parallel::map_chunks(
+            threads,
+            threads,
+            || (),
+            |_, ci| Ok(chunk_map((ci * size).min(nt), ((ci + 1) * size).min(nt))),
+            || "an AMI output-map thread panicked".to_string(),
+        )?;
+        let mut coef = Vec::with_capacity(3 * len * nt);
+        let mut rho = vec![0.0f64; 5 * n];
+        for (c, r) in parts {
+            coef.extend(c);
+            for (a, b) in rho.iter_mut().zip(r) {
+                *a = a.max(b);
             }
-            if k + 1 == nt {
-                break;
-            }
-            let (c1, q1) = (c_at(k + 1), q_at(k + 1));
-            let mut p1 = vec![0.0; len];
-            product(&c1, &q1, &mut p1);
-            // X = C_k Q_k+1 + C_k+1 Q_k; its first term is P_k+1,k+1 when
-            // the rows did not change (the same operations)
-            let mut x = if c1 == c { p1.clone() } else { vec![0.0; len] };
-            if c1 != c {
-                product(&c, &q1, &mut x);
-            }
-            product(&c1, &q, &mut x);
-            for e in 0..len {
-                let f = transposed(e);
-                block[len + e] = x[f] - 2.0 * p[f];
-                block[2 * len + e] = p[f] + p1[f] - x[f];
-            }
-            (c, q, p) = (c1, q1, p1);
         }
-        OutputMap {
+        Ok(OutputMap {
             rows,
             nx,
             coef,
             blocks,
             rho,
-        }
+        })
     }
 
     /// y = the output rows at `at` for the state x (length nx) into `y`
@@ -388,7 +419,7 @@ pub fn modal_set(mech: &Mechanism, kp_dof: &[f64]) -> Vec<usize> {
 }
 
 /// Kp on the DOFs (0 off the actuated joints).
-fn kp_on_dofs(mech: &Mechanism, kp: &[f64]) -> Vec<f64> {
+pub(super) fn kp_on_dofs(mech: &Mechanism, kp: &[f64]) -> Vec<f64> {
     let mut kp_dof = vec![0.0; mech.n_dofs()];
     for (a, &k) in mech.actuated_joints().iter().enumerate() {
         kp_dof[k] = kp[a];
@@ -678,7 +709,7 @@ impl AmiCore {
                     mam.as_deref(),
                     shared.tables.data.m,
                     shared.tables.data.t.len(),
-                ));
+                )?);
                 if let Ok(mut b) = shared.built.lock() {
                     b.push((choice, config, model, mam, map.clone()));
                 }

@@ -482,11 +482,7 @@ impl MechanismInstance {
                     .iter()
                     .map(|d| d.kind == DofKind::Flexible)
                     .collect();
-                let mut kp_dof = vec![0.0; mech.n_dofs()];
-                for (a, &k) in mech.actuated_joints().iter().enumerate() {
-                    kp_dof[k] = key.config.kp[a];
-                }
-                let active = active_dofs(&flexible, &kp_dof);
+                let active = active_dofs(&flexible, &super::ami::kp_on_dofs(mech, &key.config.kp));
                 s.mode_table(&active, tab.len(), key.config.n_omega)
                     .map(Arc::new)
             }
