@@ -5,9 +5,16 @@
 //! fidelity's, computed independently by `ModeTable::build` in a separate
 //! model, bit for bit at every communication point: joints physical (the
 //! flexible DOFs), Kp on every joint (every DOF), Kp on one joint only (the
-//! sets differ: the table is computed), planar and spatial.
+//! sets differ: the table is computed), planar and spatial. And the reuse
+//! itself: `AmiShared::mode_table` is `ModeTable::build` bit for bit where
+//! the sets coincide and declines (None) where they do not.
 
+use flexplant::cli::perturbation::{prepare, RunOptions};
+use flexplant::engine::model::DofKind;
+use flexplant::mechanism::ami::{AmiKey, AmiShared};
 use flexplant::mechanism::{Fidelity, MechanismModel};
+use flexplant::perturbation::modes::{active_dofs, ModeTable};
+use flexplant::perturbation::Settings;
 use flexplant::plant::{NoLog, PlantInstance, PlantModel};
 use flexplant::scene::Scene;
 
@@ -88,4 +95,76 @@ fn the_ami_frequencies_are_the_perturbation_frequencies_bit_for_bit_on_the_spati
     let (h, steps) = (0.01, 20);
     assert_same("arm3d", &[0.0; 3], h, steps);
     assert_same("arm3d", &[2000.0, 2000.0, 500.0], h, steps);
+}
+
+/// `AmiShared::mode_table` of `example` with Kp per actuator against
+/// `ModeTable::build` on the same tables: Some(bit-equal) or None.
+fn reuse(example: &str, kp: &[f64]) -> Option<bool> {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("examples")
+        .join(example)
+        .join("scene.toml");
+    let s = Scene::load(&path).expect("scene");
+    let settings = Settings::from_scene(&s).expect("settings");
+    let ms = flexplant::engine::scene::load(&s, &Default::default()).expect("scene");
+    let mut opts = RunOptions::from_scene(&ms, &settings);
+    opts.config.kp = kp.to_vec();
+    let pert = prepare(&ms, &opts).expect("tables");
+    let key = AmiKey {
+        stiffening: opts.config.stiffening,
+        kp: kp.to_vec(),
+        internal_excitation: true,
+        grid: opts.grid,
+        t0: pert.tab.t0,
+        t_last: pert.tab.t_last(),
+    };
+    let shared = AmiShared::build(&pert, key).expect("ami");
+    let mech = &pert.lin.mech;
+    let flexible: Vec<bool> = mech
+        .dofs()
+        .iter()
+        .map(|d| d.kind == DofKind::Flexible)
+        .collect();
+    let mut kp_dof = vec![0.0; mech.n_dofs()];
+    for (a, &k) in mech.actuated_joints().iter().enumerate() {
+        kp_dof[k] = kp[a];
+    }
+    let active = active_dofs(&flexible, &kp_dof);
+    let r = opts.config.n_omega;
+    let nt = pert.tab.len();
+    let table = shared.mode_table(&active, nt, r)?;
+    let own = ModeTable::build(
+        &pert.tab,
+        opts.config.stiffening.terms(),
+        &kp_dof,
+        &active,
+        r,
+    )
+    .expect("frequency table");
+    assert_eq!(table.r, own.r, "{example} Kp {kp:?}");
+    assert_eq!(
+        table.omega2.len(),
+        nt * r.min(active.len()),
+        "{example} Kp {kp:?}"
+    );
+    Some(
+        table
+            .omega2
+            .iter()
+            .zip(&own.omega2)
+            .all(|(a, b)| a.to_bits() == b.to_bits()),
+    )
+}
+
+#[test]
+fn the_ami_analysis_gives_the_frequency_table_where_the_dof_sets_coincide_and_declines_elsewhere() {
+    for (example, kps) in [
+        ("two_link_planar", vec![vec![0.0, 0.0], vec![60.0, 15.0]]),
+        ("arm3d", vec![vec![0.0; 3], vec![2000.0, 2000.0, 500.0]]),
+    ] {
+        for kp in kps {
+            assert_eq!(reuse(example, &kp), Some(true), "{example} Kp {kp:?}");
+        }
+    }
+    assert_eq!(reuse("two_link_planar", &[60.0, 0.0]), None, "partial Kp");
 }

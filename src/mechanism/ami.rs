@@ -551,7 +551,7 @@ impl AmiShared {
     /// M0, symmetric parts, on the same DOFs, by the same reduction and
     /// eigenvalue iteration, so the values are the same bit for bit); None
     /// otherwise. Allocates nt · r values.
-    pub(super) fn mode_table(&self, active: &[usize], nt: usize, r: usize) -> Option<ModeTable> {
+    pub fn mode_table(&self, active: &[usize], nt: usize, r: usize) -> Option<ModeTable> {
         let tr = &self.track;
         let ns = tr.size();
         if tr.modal != active || tr.t.is_empty() {

@@ -467,11 +467,13 @@ impl MechanismInstance {
         };
         let known = modes.is_some();
         // the AMI's modal analysis first: its eigenvalues are the frequency
-        // table's when the modal set is the active DOFs (not computed twice)
+        // table's when the modal set is the active DOFs (not computed twice).
+        // If it fails, the order of before: the perturbation's checks, then
+        // the analysis again with its error
         let ami_shared = match key.fidelity {
-            Fidelity::Ami if lin.mech.n_actuators() == key.config.kp.len() => Some(
-                super::ami::shared(&self.ami_cache, &lin.mech, &tab, &key.config, key.grid)?,
-            ),
+            Fidelity::Ami if lin.mech.n_actuators() == key.config.kp.len() => {
+                super::ami::shared(&self.ami_cache, &lin.mech, &tab, &key.config, key.grid).ok()
+            }
             _ => None,
         };
         let modes = match (modes, &ami_shared) {

@@ -408,13 +408,6 @@ impl SpatialRigidTree {
         if couple.iter().flatten().any(|c| c.abs() > tol) {
             return Err("a resultant moment on a body's rotation coordinates".into());
         }
-        if (0..nn)
-            .map(|n| mech.node_coords(NodeId(n)).len())
-            .sum::<usize>()
-            != mech.n_coords()
-        {
-            return Err("a coordinate that belongs to no node".into());
-        }
         let nodes = (0..nn)
             .map(|n| match body_of[n] {
                 Some(b) => (Some(b), [0, 1, 2].map(|k| pos(n)[k] - origin[b][k])),
