@@ -3,7 +3,7 @@
 
 usage: bench_exudyn.py [--elements 4,8,16] [--steps 0.01,0.005] [--t-end 30]
                        [--masses consistent,cubic] [--exudyn-tol 1e-6]
-                       [--ref-elements 32] [--ref-step 0.0025]
+                       [--ref-elements 32] [--ref-step 0.0025] [--repeats 3]
 
 The case is examples/one_link (Kane, Ryan & Banerjee; ../shared/reference:
 L = 10 m, EA = 2.8e7 N, EI = 1.4e4 N m², ρA = 1.2 kg/m, ρI = 6e-4 kg m, hub
@@ -19,7 +19,8 @@ Both are measured as CPU time of the solve (Exudyn: process time around
 SolveDynamic; flexplant: the child process's CPU time, so its start-up and
 CSV writing count against it), and both give the transverse tip deflection in
 the hub frame v = −sin e·x_tip + cos e·y_tip. Printed:
-- at equal elements and step: CPU time of each and the ratio Exudyn/flexplant;
+- at equal elements and step: CPU time of each (median of --repeats runs,
+  interleaved) and the ratio Exudyn/flexplant;
 - accuracy of each run: max |v| and its time, and the RMS difference of v(t)
   against an Exudyn reference run (--ref-elements, --ref-step);
 - at equal accuracy (max |v| within 1 mm of 0.5737 m and RMS ≤ 2 mm): the
@@ -150,6 +151,8 @@ def main(argv=None):
     p.add_argument("--exudyn-tol", type=float, default=1e-6, help="Exudyn Newton tolerance (its default 1e-10 is ~25x slower, same result)")
     p.add_argument("--ref-elements", type=int, default=32)
     p.add_argument("--ref-step", type=float, default=0.0025)
+    p.add_argument("--repeats", type=int, default=3,
+                   help="runs per code and case, interleaved (Exudyn, each flexplant mass, Exudyn, ...); the median CPU time is reported")
     a = p.parse_args(argv)
     if not os.path.exists(FLEXPLANT):
         print(f"bench_exudyn: build first: cargo build --release --bin flexplant ({FLEXPLANT} missing)", file=sys.stderr)
@@ -165,15 +168,28 @@ def main(argv=None):
     runs = {"exudyn": []}
     for n in els:
         for h in steps:
-            et, ev, ec = run_exudyn(n, h, a.t_end, a.exudyn_tol)
-            ea = accuracy(et, ev, ref_t, ref_v)
-            runs["exudyn"].append((ec, n, h, ea))
-            rows = [("exudyn", ec, ea)]
-            for mass in masses:
-                ft, fv, fc = run_flexplant(n, h, a.t_end, mass)
-                fa = accuracy(ft, fv, ref_t, ref_v)
-                runs.setdefault(f"flexplant ({mass})", []).append((fc, n, h, fa))
-                rows.append((f"flexplant ({mass})", fc, fa))
+            # interleaved repeats: a drift of the machine's speed moves
+            # both codes alike; the results are deterministic (accuracy of
+            # the first run), the CPU time is the median
+            cpu = {"exudyn": []}
+            acc = {}
+            for k in range(max(1, a.repeats)):
+                et, ev, ec = run_exudyn(n, h, a.t_end, a.exudyn_tol)
+                cpu["exudyn"].append(ec)
+                if k == 0:
+                    acc["exudyn"] = accuracy(et, ev, ref_t, ref_v)
+                for mass in masses:
+                    code = f"flexplant ({mass})"
+                    ft, fv, fc = run_flexplant(n, h, a.t_end, mass)
+                    cpu.setdefault(code, []).append(fc)
+                    if k == 0:
+                        acc[code] = accuracy(ft, fv, ref_t, ref_v)
+            rows = []
+            for code, cs in cpu.items():
+                c = float(np.median(cs))
+                runs.setdefault(code, []).append((c, n, h, acc[code]))
+                rows.append((code, c, acc[code]))
+            ec = rows[0][1]
             for code, c, acc in rows:
                 print(f"{n:>8} {h:>9g} | {code:>21} {c:>8.3f} {acc[0]:>10.4f} {1e3 * acc[2]:>8.2f} | {ec / c:>6.2f}x",
                       flush=True)
