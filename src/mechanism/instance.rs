@@ -504,8 +504,9 @@ impl MechanismInstance {
         if !reuse || self.nominal.is_none() {
             // Newton starts on the grid of the tables (module doc of
             // NominalDynamics: the same for an instance restored elsewhere)
-            self.nominal = Some(CachedNominal::new(
+            self.nominal = Some(CachedNominal::with_reduction(
                 pert.lin.rigid.clone(),
+                pert.lin.reduction().cloned(),
                 &pert.lin.nominal,
                 pert.tab.t0,
                 pert.tab.dt,

@@ -37,8 +37,8 @@ use crate::engine::output::OutputGeometry;
 use crate::engine::scene::{JointDrive, MechanismScene, Start};
 use crate::engine::trajectory::Trajectory;
 
-use super::rigid::RigidTree;
-use super::rigid_spatial::{BodyPose, SpatialRigidTree};
+use super::rigid::Reduction;
+use super::rigid_spatial::BodyPose;
 
 /// An error of the perturbation method: what failed, at which time.
 #[derive(Clone, Debug, PartialEq)]
@@ -285,7 +285,7 @@ pub struct LinearPoint {
 /// once; [`Linearizer::at`] does not allocate).
 ///
 /// Newton starts: when the rigidified mechanism reduces to rigid bodies
-/// ([`RigidTree`], or [`SpatialRigidTree`] for spatial nodes), the kinematics of every point start from the exact rigid
+/// ([`Reduction`]: planar or spatial), the kinematics of every point start from the exact rigid
 /// configuration at e0(t) (the nominal ε = 0 configuration of both models),
 /// so a point depends on t only, not on the points before it (grid points
 /// can be computed in any order or in parallel, bit for bit the same);
@@ -319,7 +319,7 @@ pub struct Linearizer {
     t_rigid: Option<f64>,
     t_flex: Option<f64>,
     /// The rigid-body reduction (exact Newton starts) and its workspaces.
-    tree: Option<Poser>,
+    tree: Option<Reduction>,
     tree_work: Vec<[f64; 5]>,
     spatial_work: Vec<BodyPose>,
     presc: Vec<[f64; 3]>,
@@ -327,14 +327,6 @@ pub struct Linearizer {
     start_x: Vec<f64>,
     /// The scene's `[simulation] start` ([`super::statics`]).
     pub start: Start,
-}
-
-/// The rigid-body reduction that gives the exact rigid configuration of
-/// the nominal joint values (planar or spatial).
-#[derive(Clone)]
-enum Poser {
-    Planar(Arc<RigidTree>),
-    Spatial(Arc<SpatialRigidTree>),
 }
 
 /// Longest step [s] over which the kinematics of the previous point are
@@ -476,12 +468,7 @@ impl Linearizer {
         let nominal = NominalMotion::from_scene(scene)?;
         let mech = Arc::new(scene.mechanism.clone());
         let rigid = Arc::new(rigidify(&mech));
-        let tree = match RigidTree::from_mechanism(&rigid) {
-            Ok(t) => Some(Poser::Planar(Arc::new(t))),
-            Err(_) => SpatialRigidTree::from_mechanism(&rigid)
-                .ok()
-                .map(|t| Poser::Spatial(Arc::new(t))),
-        };
+        let tree = Reduction::of(&rigid);
         let n = mech.n_dofs();
         let nj = nominal.n_joint_dofs();
         let np = mech.n_prescribed();
@@ -534,11 +521,11 @@ impl Linearizer {
                 sigma0: z(nf),
             },
             tree_work: match &tree {
-                Some(Poser::Planar(t)) => vec![[0.0; 5]; t.bodies.len()],
+                Some(Reduction::Planar(t)) => vec![[0.0; 5]; t.bodies.len()],
                 _ => Vec::new(),
             },
             spatial_work: match &tree {
-                Some(Poser::Spatial(t)) => vec![[0.0; 7]; t.bodies.len()],
+                Some(Reduction::Spatial(t)) => vec![[0.0; 7]; t.bodies.len()],
                 _ => Vec::new(),
             },
             presc: vec![[0.0; 3]; np],
@@ -551,6 +538,12 @@ impl Linearizer {
             t_rigid: None,
             t_flex: None,
         })
+    }
+
+    /// The rigid-body reduction of the rigidified mechanism, if one applies
+    /// (the exact Newton starts; [`super::rigid::CachedNominal::with_reduction`]).
+    pub fn reduction(&self) -> Option<&Reduction> {
+        self.tree.as_ref()
     }
 
     /// Number of DOFs n of the linearised system (joints + flexible).
@@ -575,13 +568,13 @@ impl Linearizer {
             load_scale: 1.0,
         };
         match &self.tree {
-            Some(Poser::Planar(tree)) => {
+            Some(Reduction::Planar(tree)) => {
                 rig.prescribed_motion(t, &mut self.presc);
                 let x0 = rig.initial_coords();
                 let x = &mut self.ev_rigid.kin.x;
                 tree.configuration(&self.q[..nj], &self.presc, x0, &mut self.tree_work, x);
             }
-            Some(Poser::Spatial(tree)) => {
+            Some(Reduction::Spatial(tree)) => {
                 rig.prescribed_motion(t, &mut self.presc);
                 let x0 = rig.initial_coords();
                 let x = &mut self.ev_rigid.kin.x;

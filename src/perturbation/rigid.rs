@@ -823,6 +823,27 @@ pub enum NominalJointDynamics {
     FiniteElement(Box<NominalDynamics>),
 }
 
+/// The rigid-body reduction of a rigidified mechanism: planar
+/// ([`RigidTree`]) or spatial ([`SpatialRigidTree`]).
+#[derive(Clone, Debug)]
+pub enum Reduction {
+    Planar(Arc<RigidTree>),
+    Spatial(Arc<SpatialRigidTree>),
+}
+
+impl Reduction {
+    /// The reduction of `rigid` that applies (planar first), None if
+    /// neither does.
+    pub fn of(rigid: &Mechanism) -> Option<Reduction> {
+        match RigidTree::from_mechanism(rigid) {
+            Ok(t) => Some(Reduction::Planar(Arc::new(t))),
+            Err(_) => SpatialRigidTree::from_mechanism(rigid)
+                .ok()
+                .map(|t| Reduction::Spatial(Arc::new(t))),
+        }
+    }
+}
+
 /// [`NominalJointDynamics`] with the time of its last evaluation.
 pub struct CachedNominal {
     pub dynamics: NominalJointDynamics,
@@ -842,20 +863,35 @@ impl CachedNominal {
         dt: f64,
         points: usize,
     ) -> Result<CachedNominal, String> {
+        let reduction = if rigid.n_actuators() == 0 {
+            None
+        } else {
+            Reduction::of(&rigid)
+        };
+        Self::with_reduction(rigid, reduction, nominal, t0, dt, points)
+    }
+
+    /// [`CachedNominal::new`] with the reduction of `rigid` already at hand
+    /// ([`Reduction::of`], e.g. the linearizer's): not reduced again.
+    pub fn with_reduction(
+        rigid: Arc<Mechanism>,
+        reduction: Option<Reduction>,
+        nominal: &NominalMotion,
+        t0: f64,
+        dt: f64,
+        points: usize,
+    ) -> Result<CachedNominal, String> {
         let dynamics = if rigid.n_actuators() == 0 {
             NominalJointDynamics::None
         } else {
-            match (
-                RigidTree::from_mechanism(&rigid),
-                SpatialRigidTree::from_mechanism(&rigid),
-            ) {
-                (Ok(tree), _) => {
-                    NominalJointDynamics::Rigid(Box::new(RigidDynamics::new(Arc::new(tree), rigid)))
+            match reduction {
+                Some(Reduction::Planar(tree)) => {
+                    NominalJointDynamics::Rigid(Box::new(RigidDynamics::new(tree, rigid)))
                 }
-                (_, Ok(tree)) => NominalJointDynamics::Spatial(Box::new(
-                    SpatialRigidDynamics::new(Arc::new(tree), rigid),
-                )),
-                _ => NominalJointDynamics::FiniteElement(Box::new(NominalDynamics::new(
+                Some(Reduction::Spatial(tree)) => {
+                    NominalJointDynamics::Spatial(Box::new(SpatialRigidDynamics::new(tree, rigid)))
+                }
+                None => NominalJointDynamics::FiniteElement(Box::new(NominalDynamics::new(
                     rigid, nominal, t0, dt, points,
                 )?)),
             }
