@@ -5,11 +5,10 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use crate::engine::model::DofKind;
 use crate::engine::scene::MechanismScene;
 use crate::integrator::GenAlphaParams;
 use crate::perturbation::linearize::{JointRole, Linearizer, Tables};
-use crate::perturbation::modes::active_dofs;
+use crate::perturbation::modes::{active_dofs, flexible_flags};
 use crate::perturbation::rigid::{CachedNominal, NominalJointDynamics};
 use crate::perturbation::solver::{Config, Outputs, Perturbation};
 use crate::perturbation::Stiffening;
@@ -479,12 +478,8 @@ impl MechanismInstance {
         let modes = match (modes, &ami_shared) {
             (None, Some((s, _))) => {
                 let mech = &lin.mech;
-                let flexible: Vec<bool> = mech
-                    .dofs()
-                    .iter()
-                    .map(|d| d.kind == DofKind::Flexible)
-                    .collect();
-                let active = active_dofs(&flexible, &super::ami::kp_on_dofs(mech, &key.config.kp));
+                let kp_dof = super::ami::kp_on_dofs(mech, &key.config.kp);
+                let active = active_dofs(&flexible_flags(mech), &kp_dof);
                 s.mode_table(&active, tab.len(), key.config.n_omega)
                     .map(Arc::new)
             }

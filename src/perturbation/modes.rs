@@ -11,10 +11,19 @@
 #![allow(clippy::needless_range_loop)]
 
 use crate::engine::dense::{symmetric_eigenvalues, EigenError};
+use crate::engine::model::{DofKind, Mechanism};
 
 use super::linearize::{PerturbationError, Tables};
 use super::Terms;
 pub use crate::engine::modes::Frequency;
+
+/// Per DOF of `mech`: whether it is flexible (the flags of [`active_dofs`]).
+pub fn flexible_flags(mech: &Mechanism) -> Vec<bool> {
+    mech.dofs()
+        .iter()
+        .map(|d| d.kind == DofKind::Flexible)
+        .collect()
+}
 
 /// The active DOF set: flexible DOFs and joints with Kp > 0.
 pub fn active_dofs(flexible: &[bool], kp_dof: &[f64]) -> Vec<usize> {

@@ -23,11 +23,10 @@
 
 use std::sync::Arc;
 
-use crate::engine::model::DofKind;
 use crate::integrator::{DenseSystem, GenAlpha, GenAlphaParams, GenAlphaState, SecondOrderSystem};
 
 use super::linearize::{validity_bounds, JointRole, Linearizer, PerturbationError, Tables};
-use super::modes::{active_dofs, ModeTable};
+use super::modes::{active_dofs, flexible_flags, ModeTable};
 use super::{Stiffening, Terms};
 
 /// The parameters of one perturbation simulation.
@@ -237,11 +236,7 @@ impl Perturbation {
     ) -> Result<Perturbation, PerturbationError> {
         let mech = lin.mech.clone();
         let n = mech.n_dofs();
-        let flexible: Vec<bool> = mech
-            .dofs()
-            .iter()
-            .map(|d| d.kind == DofKind::Flexible)
-            .collect();
+        let flexible = flexible_flags(&mech);
         if cfg.kp.len() != mech.n_actuators() {
             return Err(PerturbationError(format!(
                 "{} gains Kp given (expected one per actuator: {})",
