@@ -12,19 +12,15 @@
 use flexplant::cli::perturbation::{prepare, RunOptions};
 use flexplant::engine::model::DofKind;
 use flexplant::mechanism::ami::{AmiKey, AmiShared};
-use flexplant::mechanism::{Fidelity, MechanismModel};
+use flexplant::mechanism::Fidelity;
 use flexplant::perturbation::modes::{active_dofs, ModeTable};
 use flexplant::perturbation::Settings;
 use flexplant::plant::{NoLog, PlantInstance, PlantModel};
 use flexplant::scene::Scene;
 
-fn model(example: &str) -> MechanismModel {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("examples")
-        .join(example)
-        .join("scene.toml");
-    MechanismModel::from_scene(&Scene::load(&path).expect("scene")).expect("model")
-}
+mod example_support;
+
+use example_support::model;
 
 /// `omega[r]` after each of `steps` steps of h [s] from t = 0, in a model
 /// of its own (nothing shared with another run), with Kp per actuator.
@@ -100,11 +96,7 @@ fn the_ami_frequencies_are_the_perturbation_frequencies_bit_for_bit_on_the_spati
 /// `AmiShared::mode_table` of `example` with Kp per actuator against
 /// `ModeTable::build` on the same tables: Some(bit-equal) or None.
 fn reuse(example: &str, kp: &[f64]) -> Option<bool> {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("examples")
-        .join(example)
-        .join("scene.toml");
-    let s = Scene::load(&path).expect("scene");
+    let s = Scene::load(&example_support::scene_path(example)).expect("scene");
     let settings = Settings::from_scene(&s).expect("settings");
     let ms = flexplant::engine::scene::load(&s, &Default::default()).expect("scene");
     let mut opts = RunOptions::from_scene(&ms, &settings);

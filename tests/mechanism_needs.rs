@@ -8,15 +8,10 @@
 
 use flexplant::mechanism::{Fidelity, MechanismModel, Needs};
 use flexplant::plant::{NoLog, PlantInstance, PlantModel};
-use flexplant::scene::Scene;
 
-fn model(example: &str) -> MechanismModel {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("examples")
-        .join(example)
-        .join("scene.toml");
-    MechanismModel::from_scene(&Scene::load(&path).expect("scene")).expect("model")
-}
+mod example_support;
+
+use example_support::model;
 
 /// Every variable's value after each of `steps` nonlinear steps of h [s]
 /// from t = 0 (experiment [0, steps·h]), and the stored grid points.

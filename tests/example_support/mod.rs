@@ -1,0 +1,21 @@
+//! Shared helper of the tests that run an example scene's FMU plant: the
+//! scene file of `examples/<name>/scene.toml` and its mechanism model.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+
+use flexplant::mechanism::MechanismModel;
+use flexplant::scene::Scene;
+
+/// `examples/<example>/scene.toml` of this crate.
+pub fn scene_path(example: &str) -> PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("examples")
+        .join(example)
+        .join("scene.toml")
+}
+
+/// The mechanism model of that scene.
+pub fn model(example: &str) -> MechanismModel {
+    MechanismModel::from_scene(&Scene::load(&scene_path(example)).expect("scene")).expect("model")
+}
