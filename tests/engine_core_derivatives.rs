@@ -453,3 +453,43 @@ fn stiffness_splits_into_elastic_geometric_and_dynamic_parts() {
         }
     }
 }
+
+/// The position solve keeps the LU of DD_f when it starts where it ended
+/// (DD_f is a function of x alone) and factors again when x was moved: the
+/// rates of both equal those of a fresh solve, bit for bit.
+#[test]
+fn kinematics_reuse_the_factors_only_at_the_same_configuration() {
+    let mech = chain(false);
+    let mut rng = Lcg(11);
+    let (q1, qd, _) = random_point(&mech, &mut rng);
+    let (q2, _, _) = random_point(&mech, &mut rng);
+    let z = vec![0.0; mech.n_dofs()];
+    let t = 0.2;
+    let fresh = |q: &[f64]| {
+        let mut e = Evaluator::<f64>::new(&mech);
+        e.kinematics(&mech, q, &qd, &z, t).unwrap();
+        e
+    };
+    let (f1, f2) = (fresh(&q1), fresh(&q2));
+    let mut ev = Evaluator::<f64>::new(&mech);
+    ev.kinematics(&mech, &q1, &z, &z, t).unwrap();
+    // the same configuration again: the factors of the last solve serve
+    ev.kinematics(&mech, &q1, &qd, &z, t).unwrap();
+    assert_eq!(ev.kin.x, f1.kin.x);
+    assert_eq!(ev.kin.xd, f1.kin.xd);
+    assert_eq!(ev.kin.xdd, f1.kin.xdd);
+    // x moved by hand to the (converged) configuration of q2: a stale LU
+    // would give the rates of q1's Jacobian
+    ev.kin.x.copy_from_slice(&f2.kin.x);
+    ev.kinematics(&mech, &q2, &qd, &z, t).unwrap();
+    assert_eq!(ev.kin.iterations, 0, "starts converged");
+    assert_eq!(ev.kin.xd, f2.kin.xd);
+    assert_eq!(ev.kin.xdd, f2.kin.xdd);
+    let moved = f1
+        .kin
+        .xd
+        .iter()
+        .zip(&f2.kin.xd)
+        .any(|(a, b)| (a - b).abs() > 1e-3);
+    assert!(moved, "the two configurations have different rates");
+}

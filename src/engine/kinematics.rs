@@ -78,6 +78,12 @@ pub struct KinematicsWork<T> {
     pub dd: Vec<T>,
     /// LU of DD_f at the current x.
     pub lu: Lu<T>,
+    /// The x at which `lu` was factored (valid if `lu_valid`): DD_f is a
+    /// function of x alone ([`ElementModel::jacobian`]), so a Newton solve
+    /// that starts where the last one ended has its DD_f factored already,
+    /// and the factorisation is skipped (the same bits).
+    lu_x: Vec<T>,
+    lu_valid: bool,
     rhs: Vec<T>,
     /// Newton iterations of the last position solve.
     pub iterations: usize,
@@ -105,6 +111,8 @@ impl<T: Scalar> KinematicsWork<T> {
             e: vec![T::zero(); nf],
             dd: vec![T::zero(); nf * nf],
             lu: Lu::structured(nf, mech.kinematic_ordering()),
+            lu_x: vec![T::zero(); nc],
+            lu_valid: false,
             rhs: vec![T::zero(); nf],
             iterations: 0,
             tol: 1e-12 * scale,
@@ -160,14 +168,24 @@ impl<T: Scalar> KinematicsWork<T> {
         }
     }
 
+    /// Factor `dd` (assembled at the current x) into `lu`, unless `lu`
+    /// already holds the factors of DD_f at this very x (every coordinate
+    /// equal: factoring again would give the same bits).
     fn factor(&mut self, mech: &Mechanism, time: f64) -> Result<(), KinematicsError> {
+        if self.lu_valid && self.x == self.lu_x {
+            return Ok(());
+        }
+        self.lu_valid = false;
         self.lu.factor(&self.dd).map_err(|col| {
             let (node, name) = mech.coordinate_name(mech.free[col]);
             KinematicsError::Singular {
                 time,
                 coordinate: format!("{name} of node `{}`", mech.node_names[node.0]),
             }
-        })
+        })?;
+        self.lu_x.copy_from_slice(&self.x);
+        self.lu_valid = true;
+        Ok(())
     }
 
     /// Solve D(x) = target for the free coordinates (Newton from the current
