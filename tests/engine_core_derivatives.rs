@@ -11,7 +11,7 @@ mod engine_support;
 use flexplant::engine::dynamics::{
     geometric_stiffness_hessian_form, tangent, Evaluator, Inputs, Tangent, TangentWork,
 };
-use flexplant::engine::element::{ElementModel, PlanarBeam, PlanarHinge};
+use flexplant::engine::element::{ad_directional_second, ElementModel, PlanarBeam, PlanarHinge};
 use flexplant::engine::kinematics::KinematicsWork;
 use flexplant::engine::model::{
     BeamProps, DefClass, MassModel, Mechanism, MechanismBuilder, Motion,
@@ -140,6 +140,50 @@ fn check_element<E: ElementModel>(el: &E, rng: &mut Lcg) {
 #[test]
 fn beam_derivatives_match_central_differences() {
     check_element(&beam(), &mut Lcg(7));
+}
+
+/// The beam's closed-form convective term vᵀ∂²εᵢ/∂x²v equals the
+/// second-order jet evaluation of its deformations (an independent
+/// derivation: automatic differentiation of ε) to round-off, also far from
+/// the undeformed state and for a dual-number argument.
+#[test]
+fn beam_convective_term_in_closed_form_equals_the_jet_evaluation() {
+    let mut rng = Lcg(19);
+    let skew = PlanarBeam {
+        l0: 0.7,
+        psi_p: 0.4,
+        psi_q: -1.1,
+        props: BeamProps::new(1.0, 1.0, 1.0),
+    };
+    for el in [beam(), skew] {
+        for _ in 0..50 {
+            let mut x = random_config(&mut rng);
+            x[2] += 3.0 * rng.next();
+            let v: Vec<f64> = (0..6).map(|_| 10.0 * rng.next()).collect();
+            let (mut a, mut b) = ([0.0; 3], [0.0; 3]);
+            el.directional_second(&x, &v, &mut a);
+            ad_directional_second(&el, &x, &v, &mut b);
+            let scale = 1.0 + b.iter().fold(0.0f64, |m, y| m.max(y.abs()));
+            for i in 0..3 {
+                assert!((a[i] - b[i]).abs() < 1e-13 * scale, "{a:?} vs {b:?}");
+            }
+            // Dual arguments (the linearisation's ∂h/∂x) along a seed
+            let k = (rng.next().abs() * 6.0) as usize % 6;
+            let xd: Vec<Dual> = (0..6).map(|j| Dual::new(x[j], f64::from(j == k))).collect();
+            let vd: Vec<Dual> = v.iter().map(|&y| Dual::new(y, 0.0)).collect();
+            let (mut ad, mut bd) = ([Dual::default(); 3], [Dual::default(); 3]);
+            el.directional_second(&xd, &vd, &mut ad);
+            ad_directional_second(&el, &xd, &vd, &mut bd);
+            let dscale = 1.0 + bd.iter().fold(0.0f64, |m, y| m.max(y.du.abs()));
+            for i in 0..3 {
+                assert!((ad[i].re - bd[i].re).abs() < 1e-13 * scale);
+                assert!(
+                    (ad[i].du - bd[i].du).abs() < 1e-12 * dscale,
+                    "{ad:?} vs {bd:?}"
+                );
+            }
+        }
+    }
 }
 
 #[test]

@@ -2196,7 +2196,7 @@ fn spatial_symmetric_second_derivative_tables_match_the_full_dual_passes_to_1e_1
 }
 
 #[test]
-fn planar_beam_second_derivative_tables_equal_the_default_dual_passes_bit_for_bit() {
+fn planar_beam_second_derivative_tables_equal_the_default_dual_passes() {
     let mut rng = Lcg(0xb1d_1de);
     for _ in 0..20 {
         let pb = PlanarBeam {
@@ -2214,6 +2214,11 @@ fn planar_beam_second_derivative_tables_equal_the_default_dual_passes_bit_for_bi
         dual_velocity_second(&pb, &x, &v, &mut hv_d);
         // == (not to_bits): the sign of an exact zero may differ
         assert_eq!(dj, dj_d);
-        assert_eq!(hv, hv_d);
+        // ∂h/∂v from the analytic Hessians against Dual passes of the
+        // closed-form convective term (two derivations): to rounding
+        let scale = hv_d.iter().fold(1.0f64, |m, y| m.max(y.abs()));
+        for (a, b) in hv.iter().zip(&hv_d) {
+            assert!((a - b).abs() < 1e-13 * scale, "{hv:?} vs {hv_d:?}");
+        }
     }
 }

@@ -871,24 +871,55 @@ impl ElementModel for PlanarBeam {
             }
         }
     }
+    /// vᵀ ∂²εᵢ/∂x² v as the second derivative of εᵢ(x + s v) in s, in
+    /// closed form (without forming the 3 × 6 × 6 Hessians): with
+    /// d = (v₃ − v₀, v₄ − v₁), u·d = d_u, P d = d − d_u u (P = I − u uᵀ),
+    /// along the path l″ = dᵀP d / l and, for g = n(θ)·u with θ′ = v₂ (p)
+    /// or v₅ (q), n′ = −e_x, n″ = −n, u′ = P d / l and
+    /// u″ = −(2 d_u P d + (dᵀP d) u)/l²:
+    /// g′ = −(e_x·u) θ′ + n·P d / l,
+    /// g″ = −g θ′² − 2 (e_x·P d) θ′ / l − (2 d_u (n·P d) + (dᵀP d) g)/l²;
+    /// ε₂ = l0 g_p, ε₃ = −l0 g_q, and ε₁ = l − l0 + c(ε₂, ε₃) adds
+    /// c″ = (4 ε₂′² + 2 ε₂′ε₃′ + 4 ε₃′²)/(30 l0) + c₂ ε₂″ + c₃ ε₃″.
     fn directional_second<T: Scalar>(&self, x: &[T], v: &[T], out: &mut [T]) {
-        let d = self.derivs(x, true);
-        for (i, o) in out.iter_mut().enumerate().take(3) {
-            let mut s = T::zero();
-            for a in 0..6 {
-                let mut r = T::zero();
-                for (hb, vb) in d.h[i][a].iter().zip(v) {
-                    r += *hb * *vb;
-                }
-                s += v[a] * r;
-            }
-            *o = s;
-        }
+        let l0 = self.l0;
+        let lx = x[3] - x[0];
+        let ly = x[4] - x[1];
+        let l = (lx * lx + ly * ly).sqrt();
+        let u = [lx / l, ly / l];
+        let d = [v[3] - v[0], v[4] - v[1]];
+        let du = u[0] * d[0] + u[1] * d[1];
+        let pd = [d[0] - du * u[0], d[1] - du * u[1]];
+        let dpd = d[0] * pd[0] + d[1] * pd[1];
+        // g, g′, g″ of one node's axis angle θ and rate θ′
+        let path = |theta: T, rate: T| {
+            let (s, c) = (theta.sin(), theta.cos());
+            let (n, ex) = ([-s, c], [c, s]);
+            let g = n[0] * u[0] + n[1] * u[1];
+            let npd = n[0] * pd[0] + n[1] * pd[1];
+            let exu = ex[0] * u[0] + ex[1] * u[1];
+            let expd = ex[0] * pd[0] + ex[1] * pd[1];
+            let g1 = -(exu * rate) + npd / l;
+            let g2 =
+                -(g * rate * rate) - expd * rate * 2.0 / l - (du * npd * 2.0 + dpd * g) / (l * l);
+            (g, g1, g2)
+        };
+        let (gp, gp1, gp2) = path(x[2] + self.psi_p, v[2]);
+        let (gq, gq1, gq2) = path(x[5] + self.psi_q, v[5]);
+        let (e2, e21, e22) = (gp * l0, gp1 * l0, gp2 * l0);
+        let (e3, e31, e32) = (-(gq * l0), -(gq1 * l0), -(gq2 * l0));
+        let k30 = 1.0 / (30.0 * l0);
+        let c2 = (e2 * 4.0 + e3) * k30;
+        let c3 = (e2 + e3 * 4.0) * k30;
+        let c_dd = (e21 * e21 * 4.0 + e21 * e31 * 2.0 + e31 * e31 * 4.0) * k30;
+        out[0] = dpd / l + c_dd + c2 * e22 + c3 * e32;
+        out[1] = e22;
+        out[2] = e32;
     }
     /// ∂DD/∂x by the default Dual passes of the analytic `jacobian`; ∂h/∂v
     /// from one f64 evaluation of the analytic Hessians (instead of one Dual
-    /// evaluation per coordinate), the same numbers as the default's
-    /// ([`velocity_second_from_hessians`]).
+    /// evaluation of the closed-form `directional_second` per coordinate),
+    /// the default's numbers to rounding ([`velocity_second_from_hessians`]).
     fn second_derivatives(&self, x: &[f64], v: &[f64], dj: &mut [f64], hv: &mut [f64]) {
         dual_jacobian_derivative(self, x, dj);
         let d = self.derivs(x, true);
