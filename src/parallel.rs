@@ -14,7 +14,9 @@ pub fn default_threads() -> usize {
 /// (one chunk: on the calling thread). Contract: when f(s, i) depends on i
 /// only (not on what s went through before), the result is the same bit for
 /// bit for every `threads`. The first error in index order is returned; a
-/// panicking worker is reported as `panicked()`.
+/// panic in `init` or `f` is reported as `panicked()` for every `threads`
+/// (also on the calling thread: it does not unwind through the caller, who
+/// may hold a lock).
 pub fn map_chunks<S, T, E>(
     n: usize,
     threads: usize,
@@ -32,7 +34,8 @@ where
     };
     let threads = threads.clamp(1, n.max(1));
     if threads == 1 {
-        return run(0..n);
+        return std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(0..n)))
+            .unwrap_or_else(|_| Err(panicked()));
     }
     let chunk = n.div_ceil(threads);
     let parts: Vec<Result<Vec<T>, E>> = std::thread::scope(|scope| {
@@ -81,5 +84,21 @@ mod tests {
             assert_eq!(map_chunks(40, threads, || 0u64, f, || usize::MAX), Err(13));
         }
         assert_eq!(map_chunks(0, 4, || 0u64, f, || usize::MAX), Ok(vec![]));
+    }
+
+    #[test]
+    fn a_panic_is_reported_as_an_error_for_every_thread_count() {
+        let f = |_: &mut (), i: usize| -> Result<usize, &str> {
+            if i == 7 {
+                panic!("element 7");
+            }
+            Ok(i)
+        };
+        for threads in [1, 2, 3] {
+            assert_eq!(
+                map_chunks(10, threads, || (), f, || "panicked"),
+                Err("panicked")
+            );
+        }
     }
 }
