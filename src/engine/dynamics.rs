@@ -335,6 +335,9 @@ pub struct StiffnessSplit {
 /// Local second-derivative matrices of one element at a converged point
 /// (f64, from element-local dual numbers in [`Directional::prepare`]); the
 /// directional stage contracts them with the element part of δx, δẋ, δẍ.
+/// `prepare` overwrites the entries within the element's coordinates and
+/// deformations at every point; those beyond stay 0 from
+/// [`Directional::new`] (the products over `MAX_COORDS` read them).
 #[derive(Clone, Debug, Default)]
 struct ElementCache {
     /// gv[i][b] = Σₐ ∂DDᵢₐ/∂x_b ẋₐ, ga the same with ẍ.
@@ -514,7 +517,9 @@ impl Directional {
             gather(&el.coords, &kin.x, &mut x0);
             gather(&el.coords, &kin.xd, &mut v0);
             gather(&el.coords, &kin.xdd, &mut a0);
-            *c = ElementCache::default();
+            // every entry read later is written below for a, b < ncl; the
+            // rest stays 0 from `new` (the element's shape does not change)
+            c.config_mass = false;
             let seed =
                 |out: &mut [Dual; MAX_COORDS], base: &[f64; MAX_COORDS], b: Option<usize>| {
                     for k in 0..ncl {
@@ -525,16 +530,25 @@ impl Directional {
             el.kind
                 .second_derivatives(&x0[..ncl], &v0[..ncl], &mut dj, &mut hv);
             seed(&mut ve, &v0, None);
+            let lam = &ev.lambda[el.def_start..el.def_start + nd];
             for b in 0..ncl {
                 for i in 0..nd {
-                    let lam = ev.lambda[el.def_start + i];
+                    let (mut gv, mut ga) = (0.0, 0.0);
                     for a in 0..ncl {
                         let h = dj[(i * ncl + a) * ncl + b];
-                        c.gv[i][b] += h * v0[a];
-                        c.ga[i][b] += h * a0[a];
-                        c.hl[a][b] += h * lam;
+                        gv += h * v0[a];
+                        ga += h * a0[a];
                     }
+                    c.gv[i][b] = gv;
+                    c.ga[i][b] = ga;
                     c.hv[i][b] = hv[i * ncl + b];
+                }
+                for a in 0..ncl {
+                    let mut hl = 0.0;
+                    for (i, &l) in lam.iter().enumerate() {
+                        hl += dj[(i * ncl + a) * ncl + b] * l;
+                    }
+                    c.hl[a][b] = hl;
                 }
                 // ∂hᵢ/∂x_b
                 seed(&mut xe, &x0, Some(b));
@@ -577,7 +591,11 @@ impl Directional {
                     break;
                 }
             }
-            if c.config_mass && g.iter().any(|&v| v != 0.0) {
+            if !(c.config_mass && g.iter().any(|&v| v != 0.0)) {
+                for row in &mut c.fg[..ncl] {
+                    row[..ncl].fill(0.0);
+                }
+            } else {
                 let rest = [0.0; MAX_COORDS];
                 for b in 0..ncl {
                     seed(&mut xe, &x0, Some(b));
