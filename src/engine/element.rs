@@ -232,7 +232,9 @@ pub fn ad_hessians_over<E: ElementModel + ?Sized>(
     h: &mut [f64],
 ) {
     let (n, m) = (el.n_coords(), el.n_defs());
-    h[..m * n * n].fill(0.0);
+    if coords.len() < n {
+        h[..m * n * n].fill(0.0);
+    }
     let zd = Dual::constant(0.0);
     let mut xh: [HyperDual; MAX_COORDS] = [Dual::constant(zd); MAX_COORDS];
     for (o, &v) in xh.iter_mut().zip(&x[..n]) {
@@ -303,26 +305,45 @@ pub fn dual_velocity_second<E: ElementModel + ?Sized>(
 }
 
 /// ∂(vᵀHᵢv)/∂v_b = Σₐ vₐ Hᵢₐ_b + (Hᵢ v)_b (`hv[i·n + b]`) from the Hessians
-/// `h[(i·n + a)·n + b]` (`n_defs · n²`, symmetric). The operations are those
-/// of one [`Dual`] pass of the quadratic form Σₐ vₐ (Σ_c Hᵢₐ_c v_c) along
-/// v_b, so for the Hessians that `directional_second` itself contracts this
-/// is that pass bit for bit (but for the sign of exact zeros).
+/// `h[(i·n + a)·n + b]` (`n_defs · n²`, symmetric). The sums are those of
+/// one [`Dual`] pass of the quadratic form Σₐ vₐ (Σ_c Hᵢₐ_c v_c) along v_b
+/// without its products by the seed's zeros (which add only ±0 to sums
+/// that start at +0), so for the Hessians that `directional_second`
+/// itself contracts this is that pass bit for bit (but for the sign of
+/// exact zeros).
 pub fn velocity_second_from_hessians(h: &[f64], v: &[f64], n: usize, m: usize, hv: &mut [f64]) {
+    let all: [usize; MAX_COORDS] = std::array::from_fn(|k| k);
+    velocity_second_from_hessians_over(h, v, n, m, &all[..n], hv)
+}
+
+/// [`velocity_second_from_hessians`] for Hessians that are +0 outside the
+/// rows and columns `coords` (ascending; as [`ad_hessians_over`] leaves
+/// them): the same numbers bit for bit (the skipped products are ±0 added
+/// to sums that start at +0), `hv` +0 outside `coords`.
+pub fn velocity_second_from_hessians_over(
+    h: &[f64],
+    v: &[f64],
+    n: usize,
+    m: usize,
+    coords: &[usize],
+    hv: &mut [f64],
+) {
     let mut r = [0.0; MAX_COORDS];
+    hv[..m * n].fill(0.0);
     for i in 0..m {
         let hi = &h[i * n * n..(i + 1) * n * n];
-        for a in 0..n {
+        for &a in coords {
             let mut s = 0.0;
-            for c in 0..n {
+            for &c in coords {
                 s += hi[a * n + c] * v[c];
             }
             r[a] = s;
         }
-        for b in 0..n {
+        for &b in coords {
             let mut s = 0.0;
-            for a in 0..n {
-                let unit = if a == b { 1.0 } else { 0.0 };
-                s += unit * r[a] + v[a] * hi[a * n + b];
+            for &a in coords {
+                let t = v[a] * hi[a * n + b];
+                s += if a == b { r[a] + t } else { t };
             }
             hv[i * n + b] = s;
         }

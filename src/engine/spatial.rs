@@ -33,7 +33,7 @@ use std::fmt;
 use super::element::{
     ad_hessians, ad_hessians_over, beam_common, centerline_energy, centerline_inertia_force,
     hinge_common, two_node_gravity_load, two_node_translational_mass,
-    velocity_second_from_hessians, ElementModel,
+    velocity_second_from_hessians, velocity_second_from_hessians_over, ElementModel,
 };
 use super::model::MassModel;
 use super::scalar::{Jet, Scalar};
@@ -791,8 +791,9 @@ impl ElementModel for SpatialHinge {
     /// 36 hyper-dual passes of the λ pairs ([`ad_hessians_over`]), the other
     /// entries 0.
     fn second_derivatives(&self, x: &[f64], v: &[f64], dj: &mut [f64], hv: &mut [f64]) {
-        ad_hessians_over(self, x, &[3, 4, 5, 6, 10, 11, 12, 13], dj);
-        velocity_second_from_hessians(dj, v, 14, 6, hv);
+        const ROTATIONS: [usize; 8] = [3, 4, 5, 6, 10, 11, 12, 13];
+        ad_hessians_over(self, x, &ROTATIONS, dj);
+        velocity_second_from_hessians_over(dj, v, 14, 6, &ROTATIONS, hv);
     }
     // e1 [rad]; e2, e3 [-] (sines, rad for small values); e4..e6 [m]
     hinge_common!(3);
