@@ -358,6 +358,14 @@ struct ElementCache {
     /// The gravity part of fx: ∂f_a/∂x_b at ẋ = ẍ = 0 (the load stiffness
     /// of a configuration-dependent gravity load; zero without gravity).
     fg: [[f64; MAX_COORDS]; MAX_COORDS],
+    /// Row a of fx, fv, fa or fg has an entry that is not zero (±0).
+    f_row: [bool; MAX_COORDS],
+}
+
+/// Whether every entry is zero (±0).
+#[inline]
+fn all_zero(v: &[f64]) -> bool {
+    v.iter().all(|&x| x == 0.0)
 }
 
 #[inline]
@@ -615,6 +623,11 @@ impl Directional {
                     }
                 }
             }
+            for a in 0..ncl {
+                c.f_row[a] = [&c.fx, &c.fv, &c.fa, &c.fg]
+                    .iter()
+                    .any(|m| !all_zero(&m[a][..ncl]));
+            }
         }
     }
 
@@ -798,7 +811,7 @@ impl Directional {
             } else {
                 get_column(&self.bt, k, j, &mut self.dlambda);
             }
-            self.finish(mech, split);
+            self.finish(mech, split, Some((which, j)));
             out(j, self);
             self.unit_seed(which, j, 0.0);
         }
@@ -918,8 +931,18 @@ impl Directional {
             let nd = el.kind.n_defs();
             gather(&el.coords, &self.dx, &mut xl);
             gather(&el.coords, &self.dxd, &mut vl);
+            // the products of a zero δx or δẋ are ±0: skipped (`rhs` is
+            // never −0 here, so subtracting ±0 leaves it as it is)
+            let ncl = el.coords.len();
+            let (ux, uv) = (!all_zero(&xl[..ncl]), !all_zero(&vl[..ncl]));
             for i in 0..nd {
-                self.rhs[el.def_start + i] -= dot6(&c.hx[i], &xl) + dot6(&c.hv[i], &vl);
+                let r = &mut self.rhs[el.def_start + i];
+                match (ux, uv) {
+                    (true, true) => *r -= dot6(&c.hx[i], &xl) + dot6(&c.hv[i], &vl),
+                    (true, false) => *r -= dot6(&c.hx[i], &xl),
+                    (false, true) => *r -= dot6(&c.hv[i], &vl),
+                    (false, false) => {}
+                }
             }
         }
     }
@@ -953,13 +976,33 @@ impl Directional {
                 gather(&el.coords, &self.dx, &mut xl);
                 gather(&el.coords, &self.dxd, &mut vl);
                 gather(&el.coords, &self.dxdd, &mut al);
+                // the products of a zero δx, δẋ or δẍ and of a zero row
+                // are ±0, added to sums that start at +0: skipped (the
+                // sums the same bit for bit)
+                let ncl = el.coords.len();
+                let live = [&xl, &vl, &al].map(|v| !all_zero(&v[..ncl]));
                 for (a, &cc) in el.coords.iter().enumerate() {
-                    if let Some(i) = mech.free_of[cc] {
-                        self.fc[i] +=
-                            dot6(&c.fx[a], &xl) + dot6(&c.fv[a], &vl) + dot6(&c.fa[a], &al);
-                        if split {
-                            self.fcg[i] += dot6(&c.fg[a], &xl);
+                    let Some(i) = mech.free_of[cc] else {
+                        continue;
+                    };
+                    if !c.f_row[a] {
+                        continue;
+                    }
+                    let mut t = None;
+                    for (k, (m, v)) in [(&c.fx, &xl), (&c.fv, &vl), (&c.fa, &al)]
+                        .into_iter()
+                        .enumerate()
+                    {
+                        if live[k] {
+                            let d = dot6(&m[a], v);
+                            t = Some(t.map_or(d, |t: f64| t + d));
                         }
+                    }
+                    if let Some(t) = t {
+                        self.fc[i] += t;
+                    }
+                    if split && live[0] {
+                        self.fcg[i] += dot6(&c.fg[a], &xl);
                     }
                 }
             }
@@ -1004,15 +1047,32 @@ impl Directional {
     }
 
     /// After the transposed solve(s): δλ (the sum of the parts with
-    /// `split`), δσ_el and δR on the DOFs.
-    fn finish(&mut self, mech: &Mechanism, split: bool) {
+    /// `split`), δσ_el and δR on the DOFs. `unit` = Some((which, j)): the
+    /// direction is the j-th unit vector of q/q̇/q̈, whose δe, δė vanish but
+    /// at the deformations of DOF j (both for q̈), so δσ_el is +0 (what
+    /// [`elastic_stress_of`] sums from 0) on the DOFs of other elements.
+    fn finish(&mut self, mech: &Mechanism, split: bool, unit: Option<(usize, usize)>) {
         if split {
             for i in 0..self.dlambda.len() {
                 self.dlambda[i] = self.dlambda_geometric[i] + self.dlambda_dynamic[i];
             }
         }
         for (k, dof) in mech.dofs.iter().enumerate() {
-            let s = elastic_stress_of(mech, dof.deformation, &self.de, &self.ded);
+            let d = dof.deformation;
+            let touched = match unit {
+                None => true,
+                Some((2, _)) => false,
+                Some((_, j)) => {
+                    let el = &mech.elements[mech.defs[d].element.0];
+                    let defs = el.def_start..el.def_start + el.kind.n_defs();
+                    self.dof_defs[j].iter().any(|dj| defs.contains(dj))
+                }
+            };
+            let s = if touched {
+                elastic_stress_of(mech, d, &self.de, &self.ded)
+            } else {
+                0.0
+            };
             self.delastic[k] = s;
             self.dr[k] = self.dlambda[dof.deformation] + s;
         }
@@ -1083,7 +1143,7 @@ impl Directional {
         } else {
             kin.lu.solve_transpose(&mut self.dlambda);
         }
-        self.finish(mech, split);
+        self.finish(mech, split, unit);
     }
 }
 
