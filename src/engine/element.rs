@@ -232,28 +232,45 @@ pub fn ad_hessians_over<E: ElementModel + ?Sized>(
     h: &mut [f64],
 ) {
     let (n, m) = (el.n_coords(), el.n_defs());
+    // (all coordinates: every entry is written)
     if coords.len() < n {
         h[..m * n * n].fill(0.0);
     }
+    let pairs = coords
+        .iter()
+        .enumerate()
+        .flat_map(|(ia, &a)| coords[ia..].iter().map(move |&b| (a, b)));
+    ad_hessian_pairs(el, x, pairs, h);
+}
+
+/// The [`HyperDual`] passes of [`ad_hessians`] for the given pairs (a, b)
+/// only (outer tangent along x_a, inner along x_b): ∂²Dᵢ/∂xₐ∂x_b into
+/// `h[(i·n + a)·n + b]` and `h[(i·n + b)·n + a]`, every other entry as it
+/// was.
+pub fn ad_hessian_pairs<E: ElementModel + ?Sized>(
+    el: &E,
+    x: &[f64],
+    pairs: impl IntoIterator<Item = (usize, usize)>,
+    h: &mut [f64],
+) {
+    let (n, m) = (el.n_coords(), el.n_defs());
     let zd = Dual::constant(0.0);
     let mut xh: [HyperDual; MAX_COORDS] = [Dual::constant(zd); MAX_COORDS];
     for (o, &v) in xh.iter_mut().zip(&x[..n]) {
         *o = Dual::constant(Dual::constant(v));
     }
     let mut eh: [HyperDual; MAX_DEFS] = [Dual::constant(zd); MAX_DEFS];
-    for (ia, &a) in coords.iter().enumerate() {
+    for (a, b) in pairs {
         xh[a].du.re = 1.0;
-        for &b in &coords[ia..] {
-            xh[b].re.du = 1.0;
-            el.deformations(&xh[..n], &mut eh[..m]);
-            xh[b].re.du = 0.0;
-            for i in 0..m {
-                let v = eh[i].du.du;
-                h[(i * n + a) * n + b] = v;
-                h[(i * n + b) * n + a] = v;
-            }
-        }
+        xh[b].re.du = 1.0;
+        el.deformations(&xh[..n], &mut eh[..m]);
         xh[a].du.re = 0.0;
+        xh[b].re.du = 0.0;
+        for i in 0..m {
+            let v = eh[i].du.du;
+            h[(i * n + a) * n + b] = v;
+            h[(i * n + b) * n + a] = v;
+        }
     }
 }
 

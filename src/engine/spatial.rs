@@ -31,7 +31,7 @@ use std::f64::consts::PI;
 use std::fmt;
 
 use super::element::{
-    ad_hessians, ad_hessians_over, beam_common, centerline_energy, centerline_inertia_force,
+    ad_hessian_pairs, ad_hessians_over, beam_common, centerline_energy, centerline_inertia_force,
     hinge_common, two_node_gravity_load, two_node_translational_mass,
     velocity_second_from_hessians, velocity_second_from_hessians_over, ElementModel,
 };
@@ -549,11 +549,38 @@ impl ElementModel for SpatialBeam {
         e[4] = e5;
         e[5] = e6;
     }
-    /// From the n(n+1)/2 hyper-dual passes of [`ad_hessians`] (the
-    /// Hessians are symmetric) instead of n passes of the n-pass
-    /// [`super::element::ad_jacobian`].
+    /// The tables of [`super::element::ad_hessians`] (one pass per a ≤ b,
+    /// the Hessians are symmetric) with 81 of its 105 passes: the
+    /// deformations depend on x_p, x_q only through **l** = x_q − x_p, so a
+    /// pass with a seed on x_p,k is the pass with it on x_q,k negated (in
+    /// that seed's tangent; rounding commutes with negation), bit for bit
+    /// but for the sign of exact zeros. The pairs (x_p,k, x_p,l ≥ k),
+    /// (x_p,k, x_q,l ≥ k) and (x_p,k, λq) are taken from the passes of
+    /// (x_q,k, x_q,l) and (x_q,k, λq); only (x_p,k, λp) and
+    /// (x_p,k, x_q,l < k) have no such pass in the same seed order.
     fn second_derivatives(&self, x: &[f64], v: &[f64], dj: &mut [f64], hv: &mut [f64]) {
-        ad_hessians(self, x, dj);
+        const REST: [usize; 11] = [3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13];
+        ad_hessians_over(self, x, &REST, dj);
+        let own = (0..3).flat_map(|k| (3..7).chain(7..7 + k).map(move |b| (k, b)));
+        ad_hessian_pairs(self, x, own, dj);
+        let n = 14;
+        for i in 0..6 {
+            let h = &mut dj[i * n * n..(i + 1) * n * n];
+            let set = |h: &mut [f64], a: usize, b: usize, v: f64| {
+                h[a * n + b] = v;
+                h[b * n + a] = v;
+            };
+            for k in 0..3 {
+                for l in k..3 {
+                    let v = h[(7 + k) * n + 7 + l];
+                    set(h, k, l, v);
+                    set(h, k, 7 + l, -v);
+                }
+                for b in 10..14 {
+                    set(h, k, b, -h[(7 + k) * n + b]);
+                }
+            }
+        }
         velocity_second_from_hessians(dj, v, 14, 6, hv);
     }
     // all six deformations are lengths (torsion and bending parameters
