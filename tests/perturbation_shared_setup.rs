@@ -100,3 +100,50 @@ fn the_shared_tables_hold_their_matrices_without_slack() {
     run(&m, &[("fidelity", 3.0)]);
     assert_eq!(m.table_bytes(), after, "a second instance adds nothing");
 }
+
+/// The spatial arm with the static start free under u0 and the Kp springs
+/// (`start = "static_free"`, where the start depends on Kp), short.
+fn arm_model() -> MechanismModel {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/arm3d/scene.toml");
+    let mut s = Scene::load(&path).expect("scene");
+    s.text = s
+        .text
+        .replace("t_end = 2.0 ", "t_end = 0.05 ")
+        .replace("[simulation]\n", "[simulation]\nstart = \"static_free\"\n");
+    MechanismModel::from_scene(&s).expect("model")
+}
+
+/// Every value after initialising a nonlinear instance of `m` with Kp.
+fn nonlinear_start_values(m: &MechanismModel, kp: f64) -> Vec<f64> {
+    let d = m.description();
+    let vr = |n: &str| d.value_reference(n).expect("variable");
+    let mut values = m.start_values();
+    values[vr("fidelity")] = 1.0;
+    for a in 1..=3 {
+        values[vr(&format!("Kp[{a}]"))] = kp;
+    }
+    let mut inst = m.instantiate();
+    inst.initialize(0.0, &mut values).expect("initialize");
+    values
+}
+
+/// The nonlinear fidelity's start (a static equilibrium, solved by Newton)
+/// is kept per model, t0 and Kp: a second instance starts from the same
+/// bits, and an instance with other gains from its own start, as in a
+/// fresh model (a start kept per model and t0 alone would fail here).
+#[test]
+fn a_second_nonlinear_instance_starts_from_the_kept_start_of_its_own_gains() {
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let m = arm_model();
+    let soft = nonlinear_start_values(&m, 0.0);
+    assert_eq!(bits(&nonlinear_start_values(&m, 0.0)), bits(&soft));
+    let stiff = nonlinear_start_values(&m, 2e3);
+    let fresh = nonlinear_start_values(&arm_model(), 2e3);
+    assert_eq!(bits(&stiff), bits(&fresh));
+    let tip = m.description().value_reference("tip.dz").expect("tip.dz");
+    assert!(
+        soft[tip] != stiff[tip],
+        "the start depends on Kp: {}",
+        soft[tip]
+    );
+}

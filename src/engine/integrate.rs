@@ -244,6 +244,23 @@ impl Simulator {
         opts: NewtonOptions,
         t0: f64,
     ) -> Result<Self, SimError> {
+        let mut sim = Self::unstarted(mech, params, opts, t0);
+        sim.reinitialize(t0)?;
+        Ok(sim)
+    }
+
+    /// The workspace of [`Simulator::new`] without its start: the state
+    /// (q = q̇ = q̈ = 0 at t0 in the initial configuration) is not made
+    /// consistent, for a caller who sets it next with
+    /// [`Simulator::set_state`] or [`Simulator::restore`] (each computes
+    /// what `new` would, at the state it is given). Stepping before that
+    /// integrates from the inconsistent rest state. Allocates; never fails.
+    pub fn unstarted(
+        mech: Arc<Mechanism>,
+        params: GenAlphaParams,
+        opts: NewtonOptions,
+        t0: f64,
+    ) -> Self {
         let n = mech.n_dofs();
         let nc = mech.n_coords();
         let zero = vec![0.0; n];
@@ -256,7 +273,7 @@ impl Simulator {
             x: mech.initial_coords().to_vec(),
             xd: vec![0.0; nc],
         };
-        let mut sim = Simulator {
+        Simulator {
             ev: Evaluator::new(&mech),
             tw: TangentWork::new(&mech),
             tan: Tangent::new(n),
@@ -286,9 +303,7 @@ impl Simulator {
             opts,
             mech,
             stats: Stats::default(),
-        };
-        sim.reinitialize(t0)?;
-        Ok(sim)
+        }
     }
 
     /// Newton start of the next kinematics solve: nodal coordinates `x`

@@ -16,7 +16,7 @@ use crate::plant::{substep_plan, PlantError, PlantInstance, SolverLog, StepError
 
 use super::auto;
 use super::model::{check_max_deviation, check_newton_tolerance};
-use super::model::{AmiCache, ModesEntry, PhysicsSource, SetUpCache};
+use super::model::{AmiCache, ModesEntry, PhysicsSource, SetUpCache, StartEntry, MAX_STARTS};
 use super::nonlinear::{nonlinear_start, sample_nonlinear, Stepping};
 use super::variables::Layout;
 use super::{correction_from_item, correction_item, AmiChoice, Core, Fidelity, Key, AUTO_ITEM};
@@ -519,7 +519,7 @@ impl MechanismInstance {
                 ami_log = log;
                 core
             }
-            Fidelity::Nonlinear => super::nonlinear::core(pert, key, self.newton_rtol, t0)?,
+            Fidelity::Nonlinear => super::nonlinear::core(pert, key, self.newton_rtol)?,
         };
         self.core = Some(core);
         let head = format!(
@@ -729,7 +729,24 @@ impl PlantInstance for MechanismInstance {
                     .ok_or_else(|| PlantError::new("internal: no key after the build"))?
                     .config
                     .kp;
-                let q = nonlinear_start(p, nd, kp, t0).map_err(PlantError::new)?;
+                let poisoned = |_| PlantError::new("the set-up cache is poisoned");
+                let known = {
+                    let cache = self.set_up.lock().map_err(poisoned)?;
+                    let same = |s: &&StartEntry| s.0 == t0 && s.1 == *kp;
+                    cache.starts.iter().find(same).map(|s| s.2.clone())
+                };
+                let q = match known {
+                    Some(q) => q.to_vec(),
+                    None => {
+                        let q = nonlinear_start(p, nd, kp, t0).map_err(PlantError::new)?;
+                        let mut cache = self.set_up.lock().map_err(poisoned)?;
+                        if cache.starts.len() == MAX_STARTS {
+                            cache.starts.remove(0);
+                        }
+                        cache.starts.push((t0, kp.clone(), q.as_slice().into()));
+                        q
+                    }
+                };
                 nl.set_newton_tolerance(nt);
                 nl.hold(p, nd, du, sg, t0).map_err(PlantError::new)?;
                 let qd = vec![0.0; q.len()];

@@ -109,9 +109,9 @@ impl PhysicsSource {
 pub(super) type AmiCache = Arc<Mutex<Vec<Arc<AmiShared>>>>;
 
 /// The per-model cache of the immutable set-up: linearisation tables per
-/// (grid, t0, length) and frequency tables per (tables, stiffening, Kp),
-/// and how many tables were built (what a second instance with the same
-/// parameters does not redo).
+/// (grid, t0, length), frequency tables per (tables, stiffening, Kp), the
+/// nonlinear fidelity's start per (t0, Kp), and how many tables were built
+/// (what a second instance with the same parameters does not redo).
 pub(super) type SetUpCache = Arc<Mutex<SetUp>>;
 
 /// A frequency table and what it was built from: tables, stiffening, Kp.
@@ -122,10 +122,20 @@ pub(super) type ModesEntry = (
     Arc<crate::perturbation::modes::ModeTable>,
 );
 
+/// The nonlinear fidelity's start q(t0) [m, rad] and what it was computed
+/// from: t0 [s], Kp per actuator [N m/rad]
+/// ([`super::nonlinear::nonlinear_start`], a function of these and the
+/// model's physics alone).
+pub(super) type StartEntry = (f64, Vec<f64>, Arc<[f64]>);
+
+/// Most nonlinear starts kept per model (the oldest is dropped).
+pub(super) const MAX_STARTS: usize = 8;
+
 #[derive(Default)]
 pub(super) struct SetUp {
     pub(super) tables: Vec<Arc<Tables>>,
     pub(super) modes: Vec<ModesEntry>,
+    pub(super) starts: Vec<StartEntry>,
     pub(super) table_builds: usize,
 }
 

@@ -124,30 +124,22 @@ fn newton_tolerances(r: f64) -> (f64, f64) {
 }
 
 /// The core of the nonlinear fidelity for `key` with the perturbation
-/// `pert` (tables, nominal motion) and the Newton rtol `newton_rtol`, at
-/// the nominal state of t0. Allocates (set-up only).
-pub(super) fn core(
-    pert: Perturbation,
-    key: &Key,
-    newton_rtol: f64,
-    t0: f64,
-) -> Result<Core, String> {
+/// `pert` (tables, nominal motion) and the Newton rtol `newton_rtol`. Its
+/// simulator is [`Simulator::unstarted`] until the instance starts it at
+/// t0 ([`nonlinear_start`], in `initialize`) or restores a saved state:
+/// either sets every part of the state, so a start here would be computed
+/// only to be replaced. Allocates (set-up only).
+pub(super) fn core(pert: Perturbation, key: &Key, newton_rtol: f64) -> Result<Core, String> {
     let mech = pert.lin.mech.clone();
     let params = GenAlphaParams::from_rho_inf(key.config.rho_inf).map_err(|m| m.to_string())?;
-    // at rest in the initial configuration at t = 0, then at the
-    // nominal state of t0 (kinematics continued from t = 0)
     let (atol, rtol) = newton_tolerances(newton_rtol);
     let newton = NewtonOptions {
         rtol,
         atol,
         ..NewtonOptions::default()
     };
-    let mut sim = Simulator::new(mech.clone(), params, newton, 0.0).map_err(|e| e.to_string())?;
+    let mut sim = Simulator::unstarted(mech.clone(), params, newton, 0.0);
     let n = mech.n_dofs();
-    let (mut q, mut qd, mut qdd) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-    pert.lin.nominal.eval(t0, &mut q, &mut qd, &mut qdd);
-    sim.seed_coordinates(pert.lin.start_coords());
-    sim.set_state(t0, &q, &qd).map_err(|e| e.to_string())?;
     // Kp inside the plant: an implicit joint spring towards e0(t)
     let mut kp_dof = vec![0.0; n];
     for j in &pert.lin.nominal.joints {
