@@ -6,7 +6,7 @@
 //!
 //!   cargo run --release --example ami_two_link_loop [N] [correction: 1 MDM, 2 MAM]
 
-use flexplant::control::{DecoupledPid, PidGains};
+use flexplant::control::{PidGains, PidLoop};
 use flexplant::mechanism::MechanismModel;
 use flexplant::plant::{NoLog, PlantModel};
 use flexplant::scene::Scene;
@@ -25,20 +25,18 @@ fn vr(m: &MechanismModel, name: &str) -> usize {
 /// Closed loop of closed_loop.py: ω_b = 12 rad/s, ζ = 0.8, h = 1 ms.
 fn run(m: &MechanismModel, params: &[(&str, f64)], t_end: f64) -> Run {
     let h = 1e-3;
-    let mut pid = DecoupledPid::new(2, PidGains::from_bandwidth(12.0, 0.8), h);
+    let d = m.description();
+    let mut pid = PidLoop::new(PidGains::from_bandwidth(12.0, 0.8), h, |n| {
+        d.value_reference(n)
+    })
+    .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(pid.joints(), 2, "the two-link planar arm");
     let mut values = m.start_values();
     for (name, v) in params {
         values[vr(m, name)] = *v;
     }
-    let de_i = [vr(m, "de[1]"), vr(m, "de[2]")];
-    let du_i = [vr(m, "du[1]"), vr(m, "du[2]")];
+    let de_i = [0, 1].map(|a| pid.de_references()[a]);
     let tip_i = [vr(m, "tip.dx"), vr(m, "tip.dy")];
-    let mee_i = [
-        vr(m, "Mee[1,1]"),
-        vr(m, "Mee[1,2]"),
-        vr(m, "Mee[2,1]"),
-        vr(m, "Mee[2,2]"),
-    ];
     let mut inst = m.instantiate();
     inst.initialize(0.0, &mut values).expect("initialize");
     let steps = (t_end / h).round() as usize;
@@ -53,12 +51,7 @@ fn run(m: &MechanismModel, params: &[(&str, f64)], t_end: f64) -> Run {
         if k == steps {
             break;
         }
-        let mee = mee_i.map(|i| values[i]);
-        let mut du = [0.0; 2];
-        pid.update(&de, &mee, &mut du);
-        for i in 0..2 {
-            values[du_i[i]] = du[i];
-        }
+        pid.step(&mut values);
         if let Err(e) = inst.do_step(k as f64 * h, h, &mut values, &mut NoLog) {
             println!("  stopped at t = {:.3} s: {e:?}", k as f64 * h);
             break;

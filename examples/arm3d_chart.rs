@@ -30,7 +30,7 @@
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
-use flexplant::control::{DecoupledPid, PidGains};
+use flexplant::control::{PidGains, PidLoop};
 use flexplant::cputime::thread_seconds;
 use flexplant::mechanism::MechanismModel;
 use flexplant::plant::{NoLog, PlantModel};
@@ -72,7 +72,6 @@ fn joints(m: &MechanismModel) -> usize {
 
 /// One closed loop; `kp` inside the plant (added back by the controller).
 fn run(m: &MechanismModel, s: &Setup, params: &[(&str, f64)], kp: &[f64]) -> Run {
-    let na = joints(m);
     let mut values = m.start_values();
     for (name, v) in params {
         values[vr(m, name)] = *v;
@@ -87,14 +86,13 @@ fn run(m: &MechanismModel, s: &Setup, params: &[(&str, f64)], kp: &[f64]) -> Run
     for (i, k) in kp.iter().enumerate() {
         values[vr(m, &format!("Kp[{}]", i + 1))] = *k;
     }
-    let de_i: Vec<usize> = (1..=na).map(|i| vr(m, &format!("de[{i}]"))).collect();
-    let du_i: Vec<usize> = (1..=na).map(|i| vr(m, &format!("du[{i}]"))).collect();
-    let mee_i: Vec<usize> = (1..=na)
-        .flat_map(|i| (1..=na).map(move |j| (i, j)))
-        .map(|(i, j)| vr(m, &format!("Mee[{i},{j}]")))
-        .collect();
     let tip_i = ["tip.dx", "tip.dy", "tip.dz"].map(|n| vr(m, n));
-    let mut pid = DecoupledPid::new(na, PidGains::from_bandwidth(s.omega_b, 0.8), s.h);
+    let d = m.description();
+    let mut pid = PidLoop::new(PidGains::from_bandwidth(s.omega_b, 0.8), s.h, |n| {
+        d.value_reference(n)
+    })
+    .unwrap_or_else(|e| panic!("{e}"))
+    .with_kp(kp);
     let c0 = thread_seconds();
     let mut inst = m.instantiate();
     let mut r = Run {
@@ -110,24 +108,14 @@ fn run(m: &MechanismModel, s: &Setup, params: &[(&str, f64)], kp: &[f64]) -> Run
     }
     r.cpu_init = thread_seconds() - c0;
     let steps = (s.t_end / s.h).round() as usize;
-    let (mut de, mut mee, mut du) = (vec![0.0; na], vec![0.0; na * na], vec![0.0; na]);
     let c1 = thread_seconds();
     for k in 0..=steps {
-        for (x, &i) in de.iter_mut().zip(&de_i) {
-            *x = values[i];
-        }
-        r.de.push(de.clone());
+        r.de.push(pid.de_references().iter().map(|&i| values[i]).collect());
         r.tip.push(tip_i.map(|i| values[i]));
         if k == steps {
             break;
         }
-        for (x, &i) in mee.iter_mut().zip(&mee_i) {
-            *x = values[i];
-        }
-        pid.update(&de, &mee, &mut du);
-        for (a, &i) in du_i.iter().enumerate() {
-            values[i] = du[a] + kp.get(a).copied().unwrap_or(0.0) * de[a];
-        }
+        pid.step(&mut values);
         let t = k as f64 * s.h;
         if inst.do_step(t, s.h, &mut values, &mut NoLog).is_err() {
             r.failed_at = Some(t);

@@ -35,7 +35,7 @@
 //! false, Mee/u0 from the linearisation tables).
 use std::path::PathBuf;
 
-use flexplant::control::{DecoupledPid, PidGains};
+use flexplant::control::{PidGains, PidLoop};
 use flexplant::cputime::{median_of, process_seconds, thread_seconds};
 use flexplant::mechanism::MechanismModel;
 use flexplant::plant::{NoLog, PlantModel};
@@ -75,17 +75,10 @@ fn main() {
     let h = exp.step_size.unwrap_or(0.01);
     let steps = ((exp.stop_time - exp.start_time) / h).round() as usize;
     let vr = |name: &str| d.value_reference(name);
-    let na = kp.len().max(
-        (1..)
-            .take_while(|i| vr(&format!("du[{i}]")).is_some())
-            .count(),
-    );
-    let de_i: Vec<usize> = (1..=na).filter_map(|i| vr(&format!("de[{i}]"))).collect();
-    let du_i: Vec<usize> = (1..=na).filter_map(|i| vr(&format!("du[{i}]"))).collect();
-    let mee_i: Vec<usize> = (1..=na)
-        .flat_map(|i| (1..=na).map(move |j| (i, j)))
-        .filter_map(|(i, j)| vr(&format!("Mee[{i},{j}]")))
-        .collect();
+    // the closed loop's wiring, cloned fresh into every run
+    let pid_loop = closed.then(|| {
+        PidLoop::new(PidGains::from_bandwidth(12.0, 0.8), h, vr).unwrap_or_else(|e| panic!("{e}"))
+    });
     // one whole run: scene → model → instance → experiment → free
     let once = |params: &[(&str, f64)]| -> Option<Figures> {
         let start = process_seconds();
@@ -106,21 +99,11 @@ fn main() {
         inst.initialize(exp.start_time, &mut values).ok()?;
         let init = process_seconds() - start;
         let init_wall = wall.elapsed().as_secs_f64();
-        let mut pid = DecoupledPid::new(na, PidGains::from_bandwidth(12.0, 0.8), h);
-        let (mut de, mut mee, mut du) = (vec![0.0; na], vec![0.0; na * na], vec![0.0; na]);
+        let mut pid = pid_loop.clone();
         let step_start = thread_seconds();
         for k in 0..steps {
-            if closed {
-                for (x, &i) in de.iter_mut().zip(&de_i) {
-                    *x = values[i];
-                }
-                for (x, &i) in mee.iter_mut().zip(&mee_i) {
-                    *x = values[i];
-                }
-                pid.update(&de, &mee, &mut du);
-                for (&x, &i) in du.iter().zip(&du_i) {
-                    values[i] = x;
-                }
+            if let Some(pid) = &mut pid {
+                pid.step(&mut values);
             }
             inst.do_step(exp.start_time + k as f64 * h, h, &mut values, &mut NoLog)
                 .ok()?;
@@ -304,6 +287,7 @@ fn main() {
         // physical joint DOFs + modes (+ one static-correction vector per
         // joint DOF with modeCorrection 2 or 3) when the joints stay
         // physical (Kp = 0), else r = modes
+        let na = kp.len().max(pid_loop.as_ref().map_or(0, PidLoop::joints));
         let n = m.max_modes();
         let n_flex = m.n_modal();
         let np = if kp.iter().all(|&k| k == 0.0) {

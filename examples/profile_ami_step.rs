@@ -11,7 +11,7 @@
 //! the file in the environment variable `PROFILE_SCENE` (e.g.
 //! `PROFILE_SCENE=examples/arm3d/scene.toml`; the PID closes every actuated
 //! joint).
-use flexplant::control::{DecoupledPid, PidGains};
+use flexplant::control::{PidGains, PidLoop};
 use flexplant::mechanism::MechanismModel;
 use flexplant::plant::{NoLog, PlantModel};
 use flexplant::scene::Scene;
@@ -46,17 +46,10 @@ fn main() {
         values[vr("maxStep")] = ms;
     }
     let h = 1e-3;
-    let na = (1..)
-        .take_while(|i| d.value_reference(&format!("du[{i}]")).is_some())
-        .count();
-    let mut pid = DecoupledPid::new(na, PidGains::from_bandwidth(12.0, 0.8), h);
-    let de_i: Vec<usize> = (1..=na).map(|i| vr(&format!("de[{i}]"))).collect();
-    let du_i: Vec<usize> = (1..=na).map(|i| vr(&format!("du[{i}]"))).collect();
-    let mee_i: Vec<usize> = (1..=na)
-        .flat_map(|i| (1..=na).map(move |j| (i, j)))
-        .map(|(i, j)| vr(&format!("Mee[{i},{j}]")))
-        .collect();
-    let (mut de, mut mee, mut du) = (vec![0.0; na], vec![0.0; na * na], vec![0.0; na]);
+    let mut pid = PidLoop::new(PidGains::from_bandwidth(12.0, 0.8), h, |n| {
+        d.value_reference(n)
+    })
+    .unwrap_or_else(|e| panic!("{e}"));
     let mut inst = m.instantiate();
     inst.initialize(0.0, &mut values).expect("initialize");
     // bit check of a change that should not move results: a hash of every
@@ -65,16 +58,7 @@ fn main() {
     let start = std::time::Instant::now();
     let cpu = flexplant::cputime::thread_seconds();
     for k in 0..steps {
-        for (x, &i) in de.iter_mut().zip(&de_i) {
-            *x = values[i];
-        }
-        for (x, &i) in mee.iter_mut().zip(&mee_i) {
-            *x = values[i];
-        }
-        pid.update(&de, &mee, &mut du);
-        for (&x, &i) in du.iter().zip(&du_i) {
-            values[i] = x;
-        }
+        pid.step(&mut values);
         inst.do_step(k as f64 * h, h, &mut values, &mut NoLog)
             .unwrap_or_else(|e| panic!("step {k}: {e:?}"));
         if check {
@@ -90,7 +74,10 @@ fn main() {
     let per = |s: f64| s / steps.max(1) as f64 * 1e6;
     println!(
         "de = {:?} after {steps} steps; per step {:.2} µs wall, {:.2} µs thread CPU{}",
-        de_i.iter().map(|&i| values[i]).collect::<Vec<f64>>(),
+        pid.de_references()
+            .iter()
+            .map(|&i| values[i])
+            .collect::<Vec<f64>>(),
         per(wall),
         per(cpu),
         if check {
