@@ -25,7 +25,7 @@ use std::sync::Arc;
 
 use crate::integrator::{DenseSystem, GenAlpha, GenAlphaParams, GenAlphaState, SecondOrderSystem};
 
-use super::linearize::{validity_bounds, JointRole, Linearizer, PerturbationError, Tables};
+use super::linearize::{validity_bounds, JointRole, Linearizer, PerturbationError, Series, Tables};
 use super::modes::{active_dofs, flexible_flags, ModeTable};
 use super::{Stiffening, Terms};
 
@@ -55,43 +55,81 @@ struct System<'a> {
     input: &'a [f64],
 }
 
+/// `out` = record i of `s` interpolated towards record i + 1 with weight w
+/// ([`Series::lerp`] entry by entry: record i itself where w = 0).
+fn lerp_into(out: &mut [f64], s: &Series, i: usize, w: f64) {
+    let a = &s.at(i)[..out.len()];
+    if w == 0.0 {
+        out.copy_from_slice(a);
+        return;
+    }
+    let b = &s.at(i + 1)[..out.len()];
+    for ((o, &a), &b) in out.iter_mut().zip(a).zip(b) {
+        *o = a + w * (b - a);
+    }
+}
+
+/// `out` += that interpolation ([`lerp_into`]).
+fn lerp_add(out: &mut [f64], s: &Series, i: usize, w: f64) {
+    let a = &s.at(i)[..out.len()];
+    if w == 0.0 {
+        for (o, &a) in out.iter_mut().zip(a) {
+            *o += a;
+        }
+        return;
+    }
+    let b = &s.at(i + 1)[..out.len()];
+    for ((o, &a), &b) in out.iter_mut().zip(a).zip(b) {
+        *o += a + w * (b - a);
+    }
+}
+
 impl SecondOrderSystem for System<'_> {
     fn dofs(&self) -> usize {
         self.tab.n
     }
 
+    /// M, C, K at t: the tabulated matrices interpolated entry by entry
+    /// (`Series::lerp`'s arithmetic, the same bits), with the constant D0,
+    /// Kεε and the Kp springs added in the order of the terms, as whole
+    /// rows (no per-entry branches). Quasi-static variants: the flexible
+    /// rows and columns of M and C are zero.
     fn matrices(&self, t: f64, m: &mut [f64], c: &mut [f64], k: &mut [f64]) {
         let tab = self.tab;
         let n = tab.n;
+        let n2 = n * n;
         let (i, w) = tab.locate(t);
         let te = self.terms;
-        for r in 0..n {
-            for s in 0..n {
-                let e = r * n + s;
-                let quasi = !te.flexible_dynamics && (self.flexible[r] || self.flexible[s]);
-                if quasi {
-                    m[e] = 0.0;
-                    c[e] = 0.0;
-                } else {
-                    m[e] = tab.m.lerp(i, w, e);
-                    c[e] = tab.d[e]
-                        + if te.velocity {
-                            tab.c.lerp(i, w, e)
-                        } else {
-                            0.0
-                        };
+        let (m, c, k) = (&mut m[..n2], &mut c[..n2], &mut k[..n2]);
+        lerp_into(m, &tab.m, i, w);
+        if te.velocity {
+            lerp_into(c, &tab.c, i, w);
+            for (c, &d) in c.iter_mut().zip(&tab.d[..n2]) {
+                *c += d;
+            }
+        } else {
+            for (c, &d) in c.iter_mut().zip(&tab.d[..n2]) {
+                *c = d + 0.0;
+            }
+        }
+        k.copy_from_slice(&tab.kee[..n2]);
+        if te.dynamic {
+            lerp_add(k, &tab.n0, i, w);
+        }
+        if te.geometric {
+            lerp_add(k, &tab.g, i, w);
+        }
+        for (r, &kp) in self.kp_dof[..n].iter().enumerate() {
+            k[r * n + r] += kp;
+        }
+        if !te.flexible_dynamics {
+            for r in 0..n {
+                for s in 0..n {
+                    if self.flexible[r] || self.flexible[s] {
+                        m[r * n + s] = 0.0;
+                        c[r * n + s] = 0.0;
+                    }
                 }
-                let mut kv = tab.kee[e];
-                if te.dynamic {
-                    kv += tab.n0.lerp(i, w, e);
-                }
-                if te.geometric {
-                    kv += tab.g.lerp(i, w, e);
-                }
-                if r == s {
-                    kv += self.kp_dof[r];
-                }
-                k[e] = kv;
             }
         }
     }
@@ -265,7 +303,7 @@ impl Perturbation {
             bounds: validity_bounds(&mech),
             bound_scale: 1.0,
             dof_names: mech.dofs().iter().map(|d| d.name.clone()).collect(),
-            stepper: GenAlpha::new(n, params),
+            stepper: GenAlpha::new(n, params).keep_matrices_per_time(),
             state: GenAlphaState::zeros(n),
             good: GenAlphaState::zeros(n),
             input: vec![0.0; n],
