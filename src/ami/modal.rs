@@ -110,14 +110,9 @@ impl ModalTrack {
         let mut omega2 = Vec::with_capacity(nt * ns);
         let mut phi = Vec::with_capacity(nt * ns * ns);
         let mut events = Vec::new();
-        let mut ks = vec![0.0; ns * ns];
-        let mut ms = vec![0.0; ns * ns];
         let mut mac = vec![0.0; ns * ns];
-        let mut mpsi = vec![0.0; ns * ns];
         let mut dots = vec![0.0; ns * ns];
         let mut pmp = vec![0.0; ns];
-        // the symmetric part ½(M + Mᵀ) of M0,SS(t_k)
-        let mut msym = vec![0.0; ns * ns];
         let restrict = |k: usize, ks: &mut [f64], ms: &mut [f64]| {
             let (kf, mf) = (data.stiffness.slice(k), data.mass.slice(k));
             for i in 0..ns {
@@ -127,11 +122,12 @@ impl ModalTrack {
                 }
             }
         };
+        let threads = crate::parallel::default_threads();
         // the eigenproblems of the grid points are independent: solved on
         // the available cores (the same bit for bit), then tracked in order
         let decompositions = crate::parallel::map_chunks(
             nt,
-            crate::parallel::default_threads(),
+            threads,
             || (vec![0.0; ns * ns], vec![0.0; ns * ns]),
             |(ks, ms), k| {
                 restrict(k, ks, ms);
@@ -140,58 +136,68 @@ impl ModalTrack {
             },
             || "an AMI modal-analysis thread panicked".to_string(),
         )?;
-        for (k, (lam, psi)) in decompositions.into_iter().enumerate() {
-            restrict(k, &mut ks, &mut ms);
+        // the cross products ψ_{k−1}ᵀ M ψ_k of the untracked shapes, with
+        // the symmetric part ½(M + Mᵀ) of M0,SS(t_k), also independent per
+        // point: the tracked φ_i at t_{k−1} is ±ψ_{k−1} of one column, and
+        // the sums below give ±(φ_iᵀ M ψ_j) exactly. Every sum runs over its
+        // index in ascending order from −0 (`f64::sum`'s start); the loops
+        // over the free index are innermost (independent sums side by side)
+        let cross = crate::parallel::map_chunks(
+            nt.saturating_sub(1),
+            threads,
+            || (vec![0.0; ns * ns], vec![0.0; ns * ns], vec![0.0; ns * ns]),
+            |(ks, ms, mpsi), k1| -> Result<Vec<f64>, String> {
+                let k = k1 + 1;
+                restrict(k, ks, ms);
+                let (prev, psi) = (&decompositions[k - 1].1, &decompositions[k].1);
+                // M ψ_j (column j)
+                for i in 0..ns {
+                    let out = &mut mpsi[i * ns..(i + 1) * ns];
+                    out.fill(-0.0);
+                    for l in 0..ns {
+                        let m_il = 0.5 * (ms[i * ns + l] + ms[l * ns + i]);
+                        for (o, &p) in out.iter_mut().zip(&psi[l * ns..(l + 1) * ns]) {
+                            *o += m_il * p;
+                        }
+                    }
+                }
+                let mut d = vec![-0.0; ns * ns];
+                for i in 0..ns {
+                    let out = &mut d[i * ns..(i + 1) * ns];
+                    for a in 0..ns {
+                        let p_ai = prev[a * ns + i];
+                        for (o, &m) in out.iter_mut().zip(&mpsi[a * ns..(a + 1) * ns]) {
+                            *o += p_ai * m;
+                        }
+                    }
+                }
+                Ok(d)
+            },
+            || "an AMI modal-analysis thread panicked".to_string(),
+        )?;
+        // tracked mode i at t_{k−1} = sign[i] · ψ_{k−1} column from[i]
+        let mut from: Vec<usize> = (0..ns).collect();
+        let mut sign = vec![1.0; ns];
+        for (k, (lam, psi)) in decompositions.iter().enumerate() {
             if k == 0 {
-                omega2.extend_from_slice(&lam);
-                phi.extend_from_slice(&psi);
+                omega2.extend_from_slice(lam);
+                phi.extend_from_slice(psi);
                 continue;
             }
-            for i in 0..ns {
-                for l in 0..ns {
-                    msym[i * ns + l] = 0.5 * (ms[i * ns + l] + ms[l * ns + i]);
-                }
-            }
-            // M ψ_j (column j), with the symmetric part of M. Every sum
-            // below runs over its index in ascending order from the start
-            // value of `f64::sum` (−0) or 0; the loops over the free index
-            // are innermost (independent sums side by side)
-            for i in 0..ns {
-                let out = &mut mpsi[i * ns..(i + 1) * ns];
-                out.fill(-0.0);
-                for l in 0..ns {
-                    let m_il = msym[i * ns + l];
-                    for (o, &p) in out.iter_mut().zip(&psi[l * ns..(l + 1) * ns]) {
-                        *o += m_il * p;
-                    }
-                }
-            }
-            let prev = &phi[(k - 1) * ns * ns..k * ns * ns];
+            let d = &cross[k - 1];
             let prev_l = &omega2[(k - 1) * ns..k * ns];
-            // cross products φ_iᵀ M ψ_j; ψ are M-normalised, normalise φ_i
-            pmp.fill(0.0);
-            for a in 0..ns {
-                let pa = &prev[a * ns..(a + 1) * ns];
-                for b in 0..ns {
-                    let m_ab = msym[a * ns + b];
-                    let pb = &prev[b * ns..(b + 1) * ns];
-                    for ((s, &x), &y) in pmp.iter_mut().zip(pa).zip(pb) {
-                        *s += x * m_ab * y;
-                    }
-                }
-            }
-            dots.fill(-0.0);
+            // φ_iᵀ M ψ_j, and φ_iᵀ M φ_i = Σ_j (ψ_jᵀ M φ_i)² (the ψ_j are an
+            // M-orthonormal basis); MAC_ij = (φ_iᵀ M ψ_j)² / φ_iᵀ M φ_i
             for i in 0..ns {
+                let row = &d[from[i] * ns..(from[i] + 1) * ns];
                 let out = &mut dots[i * ns..(i + 1) * ns];
-                for a in 0..ns {
-                    let p_ai = prev[a * ns + i];
-                    for (o, &m) in out.iter_mut().zip(&mpsi[a * ns..(a + 1) * ns]) {
-                        *o += p_ai * m;
-                    }
+                for (o, &x) in out.iter_mut().zip(row) {
+                    *o = sign[i] * x;
                 }
+                pmp[i] = out.iter().map(|x| x * x).sum();
                 for j in 0..ns {
-                    let d = out[j];
-                    mac[i * ns + j] = d * d / pmp[i].max(f64::MIN_POSITIVE);
+                    let dij = out[j];
+                    mac[i * ns + j] = dij * dij / pmp[i].max(f64::MIN_POSITIVE);
                 }
             }
             let assign = greedy_assignment(&mac, ns);
@@ -200,9 +206,10 @@ impl ModalTrack {
             let mut lam_tracked = vec![0.0; ns];
             for i in 0..ns {
                 let j = assign[i];
-                let sign = if dots[i * ns + j] < 0.0 { -1.0 } else { 1.0 };
+                sign[i] = if dots[i * ns + j] < 0.0 { -1.0 } else { 1.0 };
+                from[i] = j;
                 for a in 0..ns {
-                    phi[base + a * ns + i] = sign * psi[a * ns + j];
+                    phi[base + a * ns + i] = sign[i] * psi[a * ns + j];
                 }
                 lam_tracked[i] = lam[j];
                 let m_ij = mac[i * ns + j];
