@@ -81,7 +81,9 @@ pub struct KinematicsWork<T> {
     /// The x at which `lu` was factored (valid if `lu_valid`): DD_f is a
     /// function of x alone ([`ElementModel::jacobian`]), so a Newton solve
     /// that starts where the last one ended has its DD_f factored already,
-    /// and the factorisation is skipped (the same bits).
+    /// and the factorisation is skipped (the same bits). Like the rest of
+    /// the workspace it belongs to the mechanism it was made for
+    /// ([`KinematicsWork::new`]): DD_f is that mechanism's.
     lu_x: Vec<T>,
     lu_valid: bool,
     rhs: Vec<T>,
