@@ -259,6 +259,7 @@ impl MechanismInstance {
             Core::Ami(_) => return Err(bad("AMI core")),
             Core::Perturbation(p) => {
                 p.set_inputs(&self.du, &self.sigma);
+                p.forget_stepper_cache();
                 let s = &mut p.state;
                 s.t = t;
                 s.q.copy_from_slice(&q);

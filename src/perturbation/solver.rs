@@ -477,6 +477,10 @@ impl Perturbation {
     /// they must grow).
     pub fn cover(&mut self, t_end: f64) -> Result<(), PerturbationError> {
         if self.tab.t_last() < t_end - 1e-9 * self.tab.dt {
+            // the matrices the stepper keeps per time are no longer the
+            // tables' at the old end (clamped there: a + 1·(b − a), after
+            // the extension b, not always the same bits)
+            self.stepper.reset_cache();
             Arc::make_mut(&mut self.tab).extend(&mut self.lin, t_end)?;
             Arc::make_mut(&mut self.modes).extend(
                 &self.tab,
@@ -486,6 +490,13 @@ impl Perturbation {
             )?;
         }
         Ok(())
+    }
+
+    /// Forget the matrices and factors the stepper keeps (after the state
+    /// was set from outside, e.g. a restored FMU state): the next step
+    /// computes them as a fresh instance would.
+    pub fn forget_stepper_cache(&mut self) {
+        self.stepper.reset_cache();
     }
 
     /// One generalised-α step of h to `t_next` (= t + h). On failure the
