@@ -541,6 +541,65 @@ impl MechanismInstance {
         Ok(())
     }
 
+    /// (Re)start the core at t0 at rest on the nominal motion, with
+    /// accelerations consistent with the held inputs (the nonlinear
+    /// fidelity from its start q(t0), kept in the model's set-up cache per
+    /// (t0, Kp)); `nt` the relative Newton tolerance of the nonlinear
+    /// fidelity.
+    fn start_core(&mut self, t0: f64, nt: f64) -> Result<(), PlantError> {
+        let (du, sg) = (&self.du, &self.sigma);
+        match self.core.as_mut() {
+            Some(Core::Perturbation(p)) => {
+                p.set_inputs(du, sg);
+                p.reset(t0).map_err(|e| PlantError::new(e.0))?;
+            }
+            Some(Core::Ami(a)) => {
+                a.set_inputs(du, sg);
+                a.reset(t0).map_err(PlantError::new)?;
+            }
+            Some(Core::Nonlinear(b)) => {
+                let (p, nl) = (&b.0, &mut b.1);
+                let nd = self
+                    .nominal
+                    .as_mut()
+                    .ok_or_else(|| PlantError::new("internal: no nominal dynamics"))?;
+                let kp = &self
+                    .key
+                    .as_ref()
+                    .ok_or_else(|| PlantError::new("internal: no key after the build"))?
+                    .config
+                    .kp;
+                let poisoned = |_| PlantError::new("the set-up cache is poisoned");
+                let known = {
+                    let cache = self.set_up.lock().map_err(poisoned)?;
+                    let same = |s: &&StartEntry| s.0 == t0 && s.1 == *kp;
+                    cache.starts.iter().find(same).map(|s| s.2.clone())
+                };
+                let q = match known {
+                    Some(q) => q.to_vec(),
+                    None => {
+                        let q = nonlinear_start(p, nd, kp, t0).map_err(PlantError::new)?;
+                        let mut cache = self.set_up.lock().map_err(poisoned)?;
+                        if cache.starts.len() == MAX_STARTS {
+                            cache.starts.remove(0);
+                        }
+                        cache.starts.push((t0, kp.clone(), q.as_slice().into()));
+                        q
+                    }
+                };
+                nl.set_newton_tolerance(nt);
+                nl.hold(p, nd, du, sg, t0).map_err(PlantError::new)?;
+                let qd = vec![0.0; q.len()];
+                nl.sim.seed_coordinates(p.lin.start_coords());
+                nl.sim
+                    .set_state(t0, &q, &qd)
+                    .map_err(|e| PlantError::new(e.to_string()))?;
+            }
+            None => return Err(PlantError::new("internal: no plant core after the build")),
+        }
+        Ok(())
+    }
+
     /// Hold the inputs du, sigma of `values`; Ok(true) if they differ from
     /// the held ones (a jump at this communication point).
     pub(super) fn read_inputs(&mut self, values: &[f64]) -> Result<bool, String> {
@@ -705,57 +764,11 @@ impl PlantInstance for MechanismInstance {
                 None => r,
             });
         }
-        // (re)start the core at t0 at rest on the nominal motion, with
-        // accelerations consistent with the held inputs
-        let (du, sg) = (&self.du, &self.sigma);
-        match self.core.as_mut() {
-            Some(Core::Perturbation(p)) => {
-                p.set_inputs(du, sg);
-                p.reset(t0).map_err(|e| PlantError::new(e.0))?;
-            }
-            Some(Core::Ami(a)) => {
-                a.set_inputs(du, sg);
-                a.reset(t0).map_err(PlantError::new)?;
-            }
-            Some(Core::Nonlinear(b)) => {
-                let (p, nl) = (&b.0, &mut b.1);
-                let nd = self
-                    .nominal
-                    .as_mut()
-                    .ok_or_else(|| PlantError::new("internal: no nominal dynamics"))?;
-                let kp = &self
-                    .key
-                    .as_ref()
-                    .ok_or_else(|| PlantError::new("internal: no key after the build"))?
-                    .config
-                    .kp;
-                let poisoned = |_| PlantError::new("the set-up cache is poisoned");
-                let known = {
-                    let cache = self.set_up.lock().map_err(poisoned)?;
-                    let same = |s: &&StartEntry| s.0 == t0 && s.1 == *kp;
-                    cache.starts.iter().find(same).map(|s| s.2.clone())
-                };
-                let q = match known {
-                    Some(q) => q.to_vec(),
-                    None => {
-                        let q = nonlinear_start(p, nd, kp, t0).map_err(PlantError::new)?;
-                        let mut cache = self.set_up.lock().map_err(poisoned)?;
-                        if cache.starts.len() == MAX_STARTS {
-                            cache.starts.remove(0);
-                        }
-                        cache.starts.push((t0, kp.clone(), q.as_slice().into()));
-                        q
-                    }
-                };
-                nl.set_newton_tolerance(nt);
-                nl.hold(p, nd, du, sg, t0).map_err(PlantError::new)?;
-                let qd = vec![0.0; q.len()];
-                nl.sim.seed_coordinates(p.lin.start_coords());
-                nl.sim
-                    .set_state(t0, &q, &qd)
-                    .map_err(|e| PlantError::new(e.to_string()))?;
-            }
-            None => return Err(PlantError::new("internal: no plant core after the build")),
+        // (re)start the core at t0; a core that did not start holds no
+        // valid state (nothing to step or to save): it goes
+        if let Err(e) = self.start_core(t0, nt) {
+            self.core = None;
+            return Err(e);
         }
         if let Some(why) = self.core.as_ref().map(|c| start_note(c.pert(), t0)) {
             self.pending_log = Some(match self.pending_log.take() {
