@@ -232,7 +232,8 @@ pub fn ad_hessians_over<E: ElementModel + ?Sized>(
     h: &mut [f64],
 ) {
     let (n, m) = (el.n_coords(), el.n_defs());
-    // (all coordinates: every entry is written)
+    debug_assert!(coords.windows(2).all(|w| w[0] < w[1]) && coords.iter().all(|&c| c < n));
+    // (all coordinates, strictly ascending: every entry is written)
     if coords.len() < n {
         h[..m * n * n].fill(0.0);
     }
