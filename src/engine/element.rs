@@ -671,6 +671,19 @@ fn embed<T: Scalar>(
     out[th][th] += htt * s;
 }
 
+/// The planar beam's coupling of elongation and bending in ε₁ = l − l0 +
+/// c: c(ε₂, ε₃) = (2ε₂² + ε₂ε₃ + 2ε₃²)/(30 l0) [m] and its derivatives
+/// c₂ = ∂c/∂ε₂, c₃ = ∂c/∂ε₃, with k30 = 1/(30 l0) [1/m] (the second
+/// derivatives are 4 k30, k30, 4 k30). Returns (k30, c, c₂, c₃).
+#[inline(always)]
+fn bending_coupling<T: Scalar>(l0: f64, e2: T, e3: T) -> (f64, T, T, T) {
+    let k30 = 1.0 / (30.0 * l0);
+    let c = (e2 * e2 * 2.0 + e2 * e3 + e3 * e3 * 2.0) * k30;
+    let c2 = (e2 * 4.0 + e3) * k30;
+    let c3 = (e2 + e3 * 4.0) * k30;
+    (k30, c, c2, c3)
+}
+
 impl PlanarBeam {
     /// ε, ∂ε/∂x and (if `hess`) ∂²ε/∂x². Inlined: each caller's `hess` is
     /// a constant, so the caller of ε alone or of ε and ∂ε/∂x does not pay
@@ -695,11 +708,8 @@ impl PlanarBeam {
         let gq = nq[0] * u[0] + nq[1] * u[1];
         let e2 = gp * l0;
         let e3 = -(gq * l0);
-        let k30 = 1.0 / (30.0 * l0);
-        let c = (e2 * e2 * 2.0 + e2 * e3 + e3 * e3 * 2.0) * k30;
+        let (k30, c, c2, c3) = bending_coupling(l0, e2, e3);
         let e1 = l - l0 + c;
-        let c2 = (e2 * 4.0 + e3) * k30;
-        let c3 = (e2 + e3 * 4.0) * k30;
 
         // gradients in (l, θ): P n = (n − (n·u) u)/l
         let pnp = [(np[0] - gp * u[0]) / l, (np[1] - gp * u[1]) / l];
@@ -947,9 +957,7 @@ impl ElementModel for PlanarBeam {
         let (gq, gq1, gq2) = path(x[5] + self.psi_q, v[5]);
         let (e2, e21, e22) = (gp * l0, gp1 * l0, gp2 * l0);
         let (e3, e31, e32) = (-(gq * l0), -(gq1 * l0), -(gq2 * l0));
-        let k30 = 1.0 / (30.0 * l0);
-        let c2 = (e2 * 4.0 + e3) * k30;
-        let c3 = (e2 + e3 * 4.0) * k30;
+        let (k30, _, c2, c3) = bending_coupling(l0, e2, e3);
         let c_dd = (e21 * e21 * 4.0 + e21 * e31 * 2.0 + e31 * e31 * 4.0) * k30;
         out[0] = dpd / l + c_dd + c2 * e22 + c3 * e32;
         out[1] = e22;
