@@ -784,6 +784,34 @@ impl Series {
         let b = self.data[(i + 1) * self.width + k];
         a + w * (b - a)
     }
+    /// `out` = the first `out.len()` entries of record i interpolated
+    /// towards record i + 1 with weight w, [`Series::lerp`] entry by entry
+    /// (record i itself where w = 0: the same bits).
+    pub fn lerp_into(&self, i: usize, w: f64, out: &mut [f64]) {
+        let a = &self.at(i)[..out.len()];
+        if w == 0.0 {
+            out.copy_from_slice(a);
+            return;
+        }
+        let b = &self.at(i + 1)[..out.len()];
+        for ((o, &a), &b) in out.iter_mut().zip(a).zip(b) {
+            *o = a + w * (b - a);
+        }
+    }
+    /// `out` += that interpolation ([`Series::lerp_into`]).
+    pub fn lerp_add(&self, i: usize, w: f64, out: &mut [f64]) {
+        let a = &self.at(i)[..out.len()];
+        if w == 0.0 {
+            for (o, &a) in out.iter_mut().zip(a) {
+                *o += a;
+            }
+            return;
+        }
+        let b = &self.at(i + 1)[..out.len()];
+        for ((o, &a), &b) in out.iter_mut().zip(a).zip(b) {
+            *o += a + w * (b - a);
+        }
+    }
 }
 
 /// The linearised equations tabulated on the grid t_i = t0 + i·dt

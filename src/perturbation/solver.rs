@@ -25,7 +25,7 @@ use std::sync::Arc;
 
 use crate::integrator::{DenseSystem, GenAlpha, GenAlphaParams, GenAlphaState, SecondOrderSystem};
 
-use super::linearize::{validity_bounds, JointRole, Linearizer, PerturbationError, Series, Tables};
+use super::linearize::{validity_bounds, JointRole, Linearizer, PerturbationError, Tables};
 use super::modes::{active_dofs, flexible_flags, ModeTable};
 use super::{Stiffening, Terms};
 
@@ -55,44 +55,16 @@ struct System<'a> {
     input: &'a [f64],
 }
 
-/// `out` = record i of `s` interpolated towards record i + 1 with weight w
-/// ([`Series::lerp`] entry by entry: record i itself where w = 0).
-fn lerp_into(out: &mut [f64], s: &Series, i: usize, w: f64) {
-    let a = &s.at(i)[..out.len()];
-    if w == 0.0 {
-        out.copy_from_slice(a);
-        return;
-    }
-    let b = &s.at(i + 1)[..out.len()];
-    for ((o, &a), &b) in out.iter_mut().zip(a).zip(b) {
-        *o = a + w * (b - a);
-    }
-}
-
-/// `out` += that interpolation ([`lerp_into`]).
-fn lerp_add(out: &mut [f64], s: &Series, i: usize, w: f64) {
-    let a = &s.at(i)[..out.len()];
-    if w == 0.0 {
-        for (o, &a) in out.iter_mut().zip(a) {
-            *o += a;
-        }
-        return;
-    }
-    let b = &s.at(i + 1)[..out.len()];
-    for ((o, &a), &b) in out.iter_mut().zip(a).zip(b) {
-        *o += a + w * (b - a);
-    }
-}
-
 impl SecondOrderSystem for System<'_> {
     fn dofs(&self) -> usize {
         self.tab.n
     }
 
     /// M, C, K at t: the tabulated matrices interpolated entry by entry
-    /// (`Series::lerp`'s arithmetic, the same bits), with the constant D0,
-    /// Kεε and the Kp springs added in the order of the terms, as whole
-    /// rows (no per-entry branches). Quasi-static variants: the flexible
+    /// ([`super::linearize::Series::lerp_into`], `Series::lerp`'s
+    /// arithmetic, the same bits), with the constant D0, Kεε and the Kp
+    /// springs added in the order of the terms, as whole rows (no
+    /// per-entry branches). Quasi-static variants: the flexible
     /// rows and columns of M and C are zero.
     fn matrices(&self, t: f64, m: &mut [f64], c: &mut [f64], k: &mut [f64]) {
         let tab = self.tab;
@@ -101,9 +73,9 @@ impl SecondOrderSystem for System<'_> {
         let (i, w) = tab.locate(t);
         let te = self.terms;
         let (m, c, k) = (&mut m[..n2], &mut c[..n2], &mut k[..n2]);
-        lerp_into(m, &tab.m, i, w);
+        tab.m.lerp_into(i, w, m);
         if te.velocity {
-            lerp_into(c, &tab.c, i, w);
+            tab.c.lerp_into(i, w, c);
             for (c, &d) in c.iter_mut().zip(&tab.d[..n2]) {
                 *c += d;
             }
@@ -114,10 +86,10 @@ impl SecondOrderSystem for System<'_> {
         }
         k.copy_from_slice(&tab.kee[..n2]);
         if te.dynamic {
-            lerp_add(k, &tab.n0, i, w);
+            tab.n0.lerp_add(i, w, k);
         }
         if te.geometric {
-            lerp_add(k, &tab.g, i, w);
+            tab.g.lerp_add(i, w, k);
         }
         for (r, &kp) in self.kp_dof[..n].iter().enumerate() {
             k[r * n + r] += kp;
