@@ -576,14 +576,16 @@ impl MechanismInstance {
                     cache.starts.iter().find(same).map(|s| s.2.clone())
                 };
                 let q = match known {
-                    Some(q) => q.to_vec(),
+                    Some(q) => q,
                     None => {
-                        let q = nonlinear_start(p, nd, kp, t0).map_err(PlantError::new)?;
+                        let q: Arc<[f64]> = nonlinear_start(p, nd, kp, t0)
+                            .map_err(PlantError::new)?
+                            .into();
                         let mut cache = self.set_up.lock().map_err(poisoned)?;
                         if cache.starts.len() == MAX_STARTS {
                             cache.starts.remove(0);
                         }
-                        cache.starts.push((t0, kp.clone(), q.as_slice().into()));
+                        cache.starts.push((t0, kp.clone(), q.clone()));
                         q
                     }
                 };
