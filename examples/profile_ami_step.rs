@@ -10,7 +10,12 @@
 //! FMU's, the scene's step 1 ms). The scene: `examples/two_link_planar`, or
 //! the file in the environment variable `PROFILE_SCENE` (e.g.
 //! `PROFILE_SCENE=examples/arm3d/scene.toml`; the PID closes every actuated
-//! joint).
+//! joint). With CHECK = 1 and the environment variable `PROFILE_DUMP=FILE`
+//! the values after every step are also written to FILE (f64, native byte
+//! order) or, if FILE exists, compared with it: the largest difference of
+//! each value over the run relative to that value's largest magnitude is
+//! printed for the worst values, so that a change meant to move results at
+//! round-off only can be judged.
 use flexplant::control::{PidGains, PidLoop};
 use flexplant::mechanism::MechanismModel;
 use flexplant::plant::{NoLog, PlantModel};
@@ -55,6 +60,8 @@ fn main() {
     // bit check of a change that should not move results: a hash of every
     // value after every step (FNV-1a over the bits)
     let mut hash = 0xcbf2_9ce4_8422_2325u64;
+    let dump = std::env::var("PROFILE_DUMP").ok().filter(|_| check);
+    let mut trace: Vec<f64> = Vec::new();
     let start = std::time::Instant::now();
     let cpu = flexplant::cputime::thread_seconds();
     for k in 0..steps {
@@ -64,6 +71,9 @@ fn main() {
         if check {
             for v in values.iter() {
                 hash = (hash ^ v.to_bits()).wrapping_mul(0x0100_0000_01b3);
+            }
+            if dump.is_some() {
+                trace.extend_from_slice(&values);
             }
         }
     }
@@ -86,4 +96,44 @@ fn main() {
             String::new()
         }
     );
+    if let Some(path) = dump {
+        compare_or_write(&path, &trace, values.len(), |i| d.variables[i].name.clone());
+    }
+}
+
+/// Write `trace` (steps × `nv` values) to `path`, or compare it with the
+/// trace stored there: per value, max |a − b| over the run / max |b|.
+fn compare_or_write(path: &str, trace: &[f64], nv: usize, name: impl Fn(usize) -> String) {
+    let p = std::path::Path::new(path);
+    if !p.exists() {
+        let bytes: Vec<u8> = trace.iter().flat_map(|v| v.to_ne_bytes()).collect();
+        std::fs::write(p, bytes).unwrap_or_else(|e| panic!("{path}: {e}"));
+        println!("values of every step written to {path}");
+        return;
+    }
+    let bytes = std::fs::read(p).unwrap_or_else(|e| panic!("{path}: {e}"));
+    let old: Vec<f64> = bytes
+        .chunks_exact(8)
+        .map(|c| f64::from_ne_bytes(c.try_into().expect("8 bytes")))
+        .collect();
+    assert_eq!(old.len(), trace.len(), "{path}: another run length");
+    let mut worst: Vec<(f64, f64, usize)> = (0..nv)
+        .map(|i| {
+            let (mut diff, mut scale) = (0.0f64, 0.0f64);
+            for (a, b) in trace[i..]
+                .iter()
+                .step_by(nv)
+                .zip(old[i..].iter().step_by(nv))
+            {
+                diff = diff.max((a - b).abs());
+                scale = scale.max(b.abs());
+            }
+            (if scale > 0.0 { diff / scale } else { diff }, diff, i)
+        })
+        .collect();
+    worst.sort_by(|a, b| b.0.total_cmp(&a.0));
+    println!("against {path}: max |new − old| / max |old| per value, the worst:");
+    for (rel, abs, i) in worst.iter().take(6) {
+        println!("  {:<24} {rel:.2e} (abs {abs:.2e})", name(*i));
+    }
 }
