@@ -128,10 +128,13 @@ impl ModalTrack {
         let decompositions = crate::parallel::map_chunks(
             nt,
             threads,
-            || (vec![0.0; ns * ns], vec![0.0; ns * ns]),
-            |(ks, ms), k| {
+            || {
+                let work = crate::engine::dense::EigenWorkspace::new();
+                (vec![0.0; ns * ns], vec![0.0; ns * ns], work)
+            },
+            |(ks, ms, work), k| {
                 restrict(k, ks, ms);
-                symmetric_modes(ks, ms, ns)
+                crate::engine::dense::symmetric_modes_in(work, ks, ms, ns)
                     .map_err(|e| format!("AMI modal analysis at t = {} s: {e}", t[k]))
             },
             || "an AMI modal-analysis thread panicked".to_string(),

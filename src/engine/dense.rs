@@ -35,8 +35,6 @@
 
 use std::fmt;
 
-use nalgebra::{Cholesky, DMatrix, SymmetricEigen};
-
 use super::scalar::Scalar;
 
 /// A permutation p of 0..n applied in place: `gather` b ← b[p] (bᵢ ← b_{pᵢ}),
@@ -968,28 +966,321 @@ impl fmt::Display for EigenError {
 
 impl std::error::Error for EigenError {}
 
-/// The reduction of K φ = λ M φ: M = L Lᵀ and A = L⁻¹ K L⁻ᵀ (symmetrised),
-/// from the symmetric parts ½(X + Xᵀ) of the row-major n×n `k`, `m`.
-fn reduce(k: &[f64], m: &[f64], n: usize) -> Result<(DMatrix<f64>, DMatrix<f64>), EigenError> {
-    let ks = DMatrix::from_fn(n, n, |i, j| 0.5 * (k[i * n + j] + k[j * n + i]));
-    let ms = DMatrix::from_fn(n, n, |i, j| 0.5 * (m[i * n + j] + m[j * n + i]));
-    let chol = Cholesky::new(ms).ok_or(EigenError::MassNotPositiveDefinite)?;
-    let l = chol.l();
-    let a1 = l
-        .solve_lower_triangular(&ks)
-        .ok_or(EigenError::SingularFactor)?;
-    let a = l
-        .solve_lower_triangular(&a1.transpose())
-        .ok_or(EigenError::SingularFactor)?;
-    Ok((l, 0.5 * (&a + a.transpose())))
+/// Reusable buffers of the generalised symmetric eigensolver
+/// ([`symmetric_modes_in`], [`symmetric_eigenvalues_in`]): they grow to the
+/// largest n seen and are then reused, so that a loop over many problems of
+/// one size allocates only the results. The results do not depend on what
+/// the workspace went through before.
+#[derive(Clone, Debug, Default)]
+pub struct EigenWorkspace {
+    /// The Cholesky factor L (lower triangle, row-major n×n).
+    l: Vec<f64>,
+    /// L⁻¹ K_s, then A = L⁻¹ K_s L⁻ᵀ, then the Householder vectors (row k:
+    /// v_k in the columns k+1..n).
+    a: Vec<f64>,
+    /// Qᵀ, then the eigenvectors of A as rows.
+    z: Vec<f64>,
+    /// The tridiagonal T = Qᵀ A Q: diagonal, off-diagonal (e_i couples i
+    /// and i+1), the reflections' β, and a scratch vector.
+    d: Vec<f64>,
+    e: Vec<f64>,
+    beta: Vec<f64>,
+    p: Vec<f64>,
+    order: Vec<usize>,
+    /// Union-find roots of [`decoupled_components`].
+    root: Vec<usize>,
 }
 
-/// The decoupled blocks of K φ = λ M φ: the connected components of the
-/// graph with an edge i–j wherever K_ij, K_ji, M_ij or M_ji is nonzero
-/// (each component's indices ascending; components ordered by their
-/// smallest index). One component: the problem does not decouple.
-fn decoupled_blocks(k: &[f64], m: &[f64], n: usize) -> Vec<Vec<usize>> {
-    let mut root: Vec<usize> = (0..n).collect();
+impl EigenWorkspace {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    fn size_for(&mut self, n: usize) {
+        for v in [&mut self.l, &mut self.a, &mut self.z] {
+            v.resize(n * n, 0.0);
+        }
+        for v in [&mut self.d, &mut self.e, &mut self.beta, &mut self.p] {
+            v.resize(n, 0.0);
+        }
+    }
+
+    /// The reduction of K φ = λ M φ from the symmetric parts ½(X + Xᵀ) of
+    /// the row-major n×n `k`, `m`: M_s = L Lᵀ (Cholesky, row by row), then
+    /// X = L⁻¹ K_s (forward substitution on whole rows) and the lower
+    /// triangle of A = X L⁻ᵀ (row i solves A_i Lᵀ = X_i in place), mirrored
+    /// into the upper one, so A is exactly symmetric.
+    fn reduce(&mut self, k: &[f64], m: &[f64], n: usize) -> Result<(), EigenError> {
+        self.size_for(n);
+        let (l, a) = (&mut self.l[..n * n], &mut self.a[..n * n]);
+        for i in 0..n {
+            let (done, row) = l.split_at_mut(i * n);
+            let row = &mut row[..n];
+            for j in 0..i {
+                let lj = &done[j * n..j * n + j + 1];
+                row[j] = (0.5 * (m[i * n + j] + m[j * n + i]) - dot(&row[..j], &lj[..j])) / lj[j];
+            }
+            let s = m[i * n + i] - dot(&row[..i], &row[..i]);
+            // also refuses NaN
+            if !(s > 0.0) {
+                return Err(EigenError::MassNotPositiveDefinite);
+            }
+            row[i] = s.sqrt();
+        }
+        for i in 0..n {
+            let (done, row) = a.split_at_mut(i * n);
+            let row = &mut row[..n];
+            for (j, x) in row.iter_mut().enumerate() {
+                *x = 0.5 * (k[i * n + j] + k[j * n + i]);
+            }
+            for (p, &lip) in l[i * n..i * n + i].iter().enumerate() {
+                for (x, &y) in row.iter_mut().zip(&done[p * n..(p + 1) * n]) {
+                    *x -= lip * y;
+                }
+            }
+            let lii = l[i * n + i];
+            for x in row.iter_mut() {
+                *x /= lii;
+            }
+        }
+        for i in 0..n {
+            let row = &mut a[i * n..i * n + i + 1];
+            for c in 0..=i {
+                let lc = &l[c * n..c * n + c + 1];
+                row[c] = (row[c] - dot(&row[..c], &lc[..c])) / lc[c];
+            }
+        }
+        for i in 0..n {
+            for j in 0..i {
+                a[j * n + i] = a[i * n + j];
+            }
+        }
+        Ok(())
+    }
+
+    /// Householder tridiagonalisation of the symmetric A (Golub & Van Loan
+    /// §8.3.1): for k = 0..n−2 the reflection H_k = I − β_k v_k v_kᵀ maps
+    /// A[k+1.., k] to ∓‖·‖ e₁ and A[k+1.., k+1..] ← H_k A H_k (the rank-2
+    /// update B − v wᵀ − w vᵀ, which keeps B exactly symmetric); v_k is
+    /// kept in row k. Gives T = Qᵀ A Q, Q = H_0 ⋯ H_{n−3}.
+    fn tridiagonalise(&mut self, n: usize) {
+        let (a, d, e) = (&mut self.a[..n * n], &mut self.d[..n], &mut self.e[..n]);
+        let (beta, p) = (&mut self.beta[..n], &mut self.p[..n]);
+        for k in 0..n.saturating_sub(2) {
+            let (head, tail) = a.split_at_mut((k + 1) * n);
+            d[k] = head[k * n + k];
+            let x = &mut head[k * n + k + 1..(k + 1) * n];
+            let sigma = dot(&x[1..], &x[1..]);
+            if sigma == 0.0 {
+                e[k] = x[0];
+                beta[k] = 0.0;
+                continue;
+            }
+            let x0 = x[0];
+            let alpha = (x0 * x0 + sigma).sqrt();
+            let (v0, ek) = if x0 >= 0.0 {
+                (x0 + alpha, -alpha)
+            } else {
+                (x0 - alpha, alpha)
+            };
+            e[k] = ek;
+            x[0] = v0;
+            let b = 1.0 / (alpha * (alpha + x0.abs()));
+            beta[k] = b;
+            let mm = n - k - 1;
+            let p = &mut p[..mm];
+            for (i, pi) in p.iter_mut().enumerate() {
+                *pi = b * dot(&tail[i * n + k + 1..(i + 1) * n], x);
+            }
+            let g = 0.5 * b * dot(p, x);
+            for (pi, &vi) in p.iter_mut().zip(x.iter()) {
+                *pi -= g * vi;
+            }
+            for i in 0..mm {
+                let (vi, wi) = (x[i], p[i]);
+                let row = &mut tail[i * n + k + 1..(i + 1) * n];
+                for ((bij, &vj), &wj) in row.iter_mut().zip(x.iter()).zip(p.iter()) {
+                    *bij -= vi * wj + wi * vj;
+                }
+            }
+        }
+        if n >= 2 {
+            d[n - 2] = a[(n - 2) * n + n - 2];
+            e[n - 2] = a[(n - 2) * n + n - 1];
+        }
+        if n >= 1 {
+            d[n - 1] = a[n * n - 1];
+            e[n - 1] = 0.0;
+        }
+    }
+
+    /// Z = Qᵀ = H_{n−3} ⋯ H_0, accumulated from the right starting with the
+    /// last reflection (Z H_k changes only the rows and columns k+1..n).
+    fn accumulate(&mut self, n: usize) {
+        let (a, z, beta) = (&self.a[..n * n], &mut self.z[..n * n], &self.beta[..n]);
+        z.fill(0.0);
+        for i in 0..n {
+            z[i * n + i] = 1.0;
+        }
+        for k in (0..n.saturating_sub(2)).rev() {
+            let b = beta[k];
+            if b == 0.0 {
+                continue;
+            }
+            let v = &a[k * n + k + 1..(k + 1) * n];
+            for r in k + 1..n {
+                let row = &mut z[r * n + k + 1..(r + 1) * n];
+                let s = b * dot(row, v);
+                for (x, &vj) in row.iter_mut().zip(v) {
+                    *x -= s * vj;
+                }
+            }
+        }
+    }
+
+    /// The eigenvalues in `d` (and, with `vectors`, the eigenvectors of A as
+    /// the rows of `z`) of the tridiagonal (d, e): implicit symmetric QR
+    /// steps with the Wilkinson shift (Golub & Van Loan §8.3.3) on the
+    /// lowest unreduced block, deflating e_i once |e_i| ≤ ε (|d_i| +
+    /// |d_{i+1}|). The arithmetic on (d, e) does not depend on `vectors`, so
+    /// the eigenvalues are the same bits either way. At most 30 n steps (a
+    /// non-finite entry never converges: the values are left as they are).
+    fn tridiagonal_qr(&mut self, n: usize, vectors: bool) {
+        let (d, e, z) = (&mut self.d[..n], &mut self.e[..n], &mut self.z[..n * n]);
+        if n < 2 {
+            return;
+        }
+        let mut hi = n - 1;
+        let mut steps = 0;
+        while hi > 0 {
+            let mut lo = hi;
+            while lo > 0 {
+                let i = lo - 1;
+                if e[i].abs() <= f64::EPSILON * (d[i].abs() + d[i + 1].abs()) {
+                    e[i] = 0.0;
+                    break;
+                }
+                lo -= 1;
+            }
+            if lo == hi {
+                hi -= 1;
+                continue;
+            }
+            if steps == 30 * n {
+                return;
+            }
+            steps += 1;
+            let (tb, tc) = (e[hi - 1], d[hi]);
+            let delta = 0.5 * (d[hi - 1] - tc);
+            let mu = tc - tb * (tb / (delta + delta.hypot(tb).copysign(delta)));
+            let mut x = d[lo] - mu;
+            let mut y = e[lo];
+            for k in lo..hi {
+                let (c, s, r) = givens(x, y);
+                if k > lo {
+                    e[k - 1] = r;
+                }
+                let (ta, tb, tc) = (d[k], e[k], d[k + 1]);
+                let (cc, ss, cs) = (c * c, s * s, c * s);
+                let twocsb = 2.0 * cs * tb;
+                d[k] = cc * ta + twocsb + ss * tc;
+                d[k + 1] = ss * ta - twocsb + cc * tc;
+                e[k] = cs * (tc - ta) + (cc - ss) * tb;
+                if k + 1 < hi {
+                    x = e[k];
+                    y = s * e[k + 1];
+                    e[k + 1] *= c;
+                }
+                if vectors {
+                    let (upper, lower) = z.split_at_mut((k + 1) * n);
+                    let (zk, zk1) = (&mut upper[k * n..], &mut lower[..n]);
+                    for (p, q) in zk.iter_mut().zip(zk1.iter_mut()) {
+                        let (u, w) = (*p, *q);
+                        *p = c * u + s * w;
+                        *q = c * w - s * u;
+                    }
+                }
+            }
+        }
+    }
+
+    /// The eigenvalues of one coupled problem, ascending, into `lambda`
+    /// (and with `phi`, the shapes Φ = L⁻ᵀ Y as its columns, row-major).
+    fn connected(
+        &mut self,
+        k: &[f64],
+        m: &[f64],
+        n: usize,
+        lambda: &mut [f64],
+        phi: Option<&mut [f64]>,
+    ) -> Result<(), EigenError> {
+        self.reduce(k, m, n)?;
+        self.tridiagonalise(n);
+        if phi.is_some() {
+            self.accumulate(n);
+        }
+        self.tridiagonal_qr(n, phi.is_some());
+        let d = &self.d[..n];
+        self.order.clear();
+        self.order.extend(0..n);
+        self.order.sort_by(|&x, &y| d[x].total_cmp(&d[y]));
+        for (l, &o) in lambda.iter_mut().zip(&self.order) {
+            *l = d[o];
+        }
+        let Some(phi) = phi else {
+            return Ok(());
+        };
+        let (z, l) = (&self.z[..n * n], &self.l[..n * n]);
+        for (j, &o) in self.order.iter().enumerate() {
+            for i in 0..n {
+                phi[i * n + j] = z[o * n + i];
+            }
+        }
+        // Lᵀ Φ = Y from the last row up
+        for i in (0..n).rev() {
+            let (row, done) = phi[i * n..].split_at_mut(n);
+            for p in i + 1..n {
+                let lpi = l[p * n + i];
+                for (x, &y) in row.iter_mut().zip(&done[(p - i - 1) * n..(p - i) * n]) {
+                    *x -= lpi * y;
+                }
+            }
+            let lii = l[i * n + i];
+            if lii == 0.0 {
+                return Err(EigenError::SingularFactor);
+            }
+            for x in row.iter_mut() {
+                *x /= lii;
+            }
+        }
+        Ok(())
+    }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).fold(0.0, |s, (x, y)| s + x * y)
+}
+
+/// The plane rotation (c, s) with c x + s y = r ≥ 0, −s x + c y = 0
+/// (r = hypot(x, y); c = 1, s = 0 if both are zero).
+fn givens(x: f64, y: f64) -> (f64, f64, f64) {
+    let mut r = (x * x + y * y).sqrt();
+    if !(r > 1e-150 && r < 1e150) {
+        r = x.hypot(y);
+        if r == 0.0 {
+            return (1.0, 0.0, 0.0);
+        }
+    }
+    (x / r, y / r, r)
+}
+
+/// The decoupled components of K φ = λ M φ: the connected components of the
+/// graph with an edge i–j wherever K_ij, K_ji, M_ij or M_ji is nonzero.
+/// Leaves `root[i]` = the smallest index of i's component and returns the
+/// number of components.
+fn decoupled_components(k: &[f64], m: &[f64], n: usize, root: &mut Vec<usize>) -> usize {
+    root.clear();
+    root.extend(0..n);
     fn find(root: &mut [usize], mut i: usize) -> usize {
         while root[i] != i {
             root[i] = root[root[i]];
@@ -1001,17 +1292,32 @@ fn decoupled_blocks(k: &[f64], m: &[f64], n: usize) -> Vec<Vec<usize>> {
         for j in i + 1..n {
             let (a, b) = (i * n + j, j * n + i);
             if k[a] != 0.0 || k[b] != 0.0 || m[a] != 0.0 || m[b] != 0.0 {
-                let (ri, rj) = (find(&mut root, i), find(&mut root, j));
+                let (ri, rj) = (find(root, i), find(root, j));
                 if ri != rj {
+                    // the smaller index stays the root
                     root[ri.max(rj)] = ri.min(rj);
                 }
             }
         }
     }
+    let mut count = 0;
+    for i in 0..n {
+        let r = find(root, i);
+        root[i] = r;
+        count += usize::from(r == i);
+    }
+    count
+}
+
+/// The decoupled blocks given the `root` of [`decoupled_components`]
+/// (each component's indices ascending; components ordered by their
+/// smallest index). One component: the problem does not decouple.
+fn blocks_of(root: &[usize]) -> Vec<Vec<usize>> {
+    let n = root.len();
     let mut blocks: Vec<Vec<usize>> = Vec::new();
     let mut block_of = vec![usize::MAX; n];
     for i in 0..n {
-        let r = find(&mut root, i);
+        let r = root[i];
         if block_of[r] == usize::MAX {
             block_of[r] = blocks.len();
             blocks.push(Vec::new());
@@ -1034,8 +1340,9 @@ fn sub_matrix(a: &[f64], n: usize, idx: &[usize]) -> Vec<f64> {
 /// used; M must be positive definite (Err otherwise). Returns the eigenvalues
 /// λ = ω² [rad²/s²] ascending and the shapes as the columns of a row-major
 /// n×n matrix (shape j = column j), M-orthonormal (ΦᵀMΦ = I to round-off).
-/// Method: M = L Lᵀ, A = L⁻¹ K L⁻ᵀ (symmetrised), A = Y Λ Yᵀ (nalgebra
-/// `SymmetricEigen`), Φ = L⁻ᵀ Y.
+/// Method ([`EigenWorkspace`]): M = L Lᵀ, A = L⁻¹ K L⁻ᵀ (exactly
+/// symmetric), Householder tridiagonalisation A = Q T Qᵀ, implicit
+/// symmetric QR with Wilkinson shifts T = W Λ Wᵀ, Φ = L⁻ᵀ Q W.
 ///
 /// Decoupled blocks: if K and M are block-diagonal up to a permutation
 /// (exact zeros between two sets of DOFs, e.g. the in-plane and the
@@ -1046,20 +1353,40 @@ fn sub_matrix(a: &[f64], n: usize, idx: &[usize]) -> Vec<f64> {
 /// solve would return an arbitrary mixture of them. Equal eigenvalues keep
 /// the block order (stable sort).
 pub fn symmetric_modes(k: &[f64], m: &[f64], n: usize) -> Result<(Vec<f64>, Vec<f64>), EigenError> {
-    let blocks = decoupled_blocks(k, m, n);
-    if blocks.len() <= 1 {
-        return connected_modes(k, m, n);
+    symmetric_modes_in(&mut EigenWorkspace::new(), k, m, n)
+}
+
+/// [`symmetric_modes`] with a reusable workspace (the same bits).
+pub fn symmetric_modes_in(
+    work: &mut EigenWorkspace,
+    k: &[f64],
+    m: &[f64],
+    n: usize,
+) -> Result<(Vec<f64>, Vec<f64>), EigenError> {
+    let mut lambda = vec![0.0; n];
+    let mut shapes = vec![0.0; n * n];
+    let components = decoupled_components(k, m, n, &mut work.root);
+    if components <= 1 {
+        work.connected(k, m, n, &mut lambda, Some(&mut shapes))?;
+        return Ok((lambda, shapes));
     }
+    let blocks = blocks_of(&work.root);
     let mut pairs: Vec<(f64, usize, usize)> = Vec::with_capacity(n);
     let mut solved = Vec::with_capacity(blocks.len());
     for (b, idx) in blocks.iter().enumerate() {
         let nb = idx.len();
-        let (lam, phi) = connected_modes(&sub_matrix(k, n, idx), &sub_matrix(m, n, idx), nb)?;
+        let (mut lam, mut phi) = (vec![0.0; nb], vec![0.0; nb * nb]);
+        work.connected(
+            &sub_matrix(k, n, idx),
+            &sub_matrix(m, n, idx),
+            nb,
+            &mut lam,
+            Some(&mut phi),
+        )?;
         pairs.extend(lam.iter().enumerate().map(|(j, &l)| (l, b, j)));
         solved.push(phi);
     }
     pairs.sort_by(|x, y| x.0.total_cmp(&y.0));
-    let mut shapes = vec![0.0; n * n];
     for (col, &(_, b, j)) in pairs.iter().enumerate() {
         let (idx, phi) = (&blocks[b], &solved[b]);
         let nb = idx.len();
@@ -1067,43 +1394,42 @@ pub fn symmetric_modes(k: &[f64], m: &[f64], n: usize) -> Result<(Vec<f64>, Vec<
             shapes[i * n + col] = phi[r * nb + j];
         }
     }
-    Ok((pairs.iter().map(|p| p.0).collect(), shapes))
-}
-
-/// [`symmetric_modes`] of one coupled problem.
-fn connected_modes(k: &[f64], m: &[f64], n: usize) -> Result<(Vec<f64>, Vec<f64>), EigenError> {
-    let (l, a) = reduce(k, m, n)?;
-    let eig = SymmetricEigen::new(a);
-    let mut order: Vec<usize> = (0..n).collect();
-    order.sort_by(|&x, &y| eig.eigenvalues[x].total_cmp(&eig.eigenvalues[y]));
-    let y = DMatrix::from_fn(n, n, |i, j| eig.eigenvectors[(i, order[j])]);
-    let phi = l
-        .transpose()
-        .solve_upper_triangular(&y)
-        .ok_or(EigenError::SingularFactor)?;
-    let lambda = order.iter().map(|&i| eig.eigenvalues[i]).collect();
-    let mut shapes = vec![0.0; n * n];
-    for i in 0..n {
-        for j in 0..n {
-            shapes[i * n + j] = phi[(i, j)];
-        }
+    for (l, p) in lambda.iter_mut().zip(&pairs) {
+        *l = p.0;
     }
     Ok((lambda, shapes))
 }
 
 /// The eigenvalues of [`symmetric_modes`] only (ascending; per decoupled
-/// block as there).
+/// block as there): the same bits.
 pub fn symmetric_eigenvalues(k: &[f64], m: &[f64], n: usize) -> Result<Vec<f64>, EigenError> {
-    let blocks = decoupled_blocks(k, m, n);
-    let mut ev = Vec::with_capacity(n);
-    if blocks.len() <= 1 {
-        let (_, a) = reduce(k, m, n)?;
-        ev.extend(a.symmetric_eigenvalues().iter().copied());
-    } else {
-        for idx in &blocks {
-            let (_, a) = reduce(&sub_matrix(k, n, idx), &sub_matrix(m, n, idx), idx.len())?;
-            ev.extend(a.symmetric_eigenvalues().iter().copied());
-        }
+    symmetric_eigenvalues_in(&mut EigenWorkspace::new(), k, m, n)
+}
+
+/// [`symmetric_eigenvalues`] with a reusable workspace (the same bits).
+pub fn symmetric_eigenvalues_in(
+    work: &mut EigenWorkspace,
+    k: &[f64],
+    m: &[f64],
+    n: usize,
+) -> Result<Vec<f64>, EigenError> {
+    let mut ev = vec![0.0; n];
+    let components = decoupled_components(k, m, n, &mut work.root);
+    if components <= 1 {
+        work.connected(k, m, n, &mut ev, None)?;
+        return Ok(ev);
+    }
+    let mut at = 0;
+    for idx in &blocks_of(&work.root) {
+        let nb = idx.len();
+        work.connected(
+            &sub_matrix(k, n, idx),
+            &sub_matrix(m, n, idx),
+            nb,
+            &mut ev[at..at + nb],
+            None,
+        )?;
+        at += nb;
     }
     ev.sort_by(f64::total_cmp);
     Ok(ev)
@@ -1435,6 +1761,189 @@ mod tests {
         }
     }
 
+    /// Deterministic pseudo-random numbers in [−1, 1) (xorshift64*).
+    fn uniform(state: &mut u64) -> f64 {
+        *state ^= *state >> 12;
+        *state ^= *state << 25;
+        *state ^= *state >> 27;
+        let r = state.wrapping_mul(0x2545_f491_4f6c_dd1d);
+        (r >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+    }
+
+    /// A random symmetric n×n (row-major) with a spread spectrum; positive
+    /// definite (B Bᵀ + shift I) if `definite`, else indefinite.
+    fn random_symmetric(n: usize, definite: bool, state: &mut u64) -> Vec<f64> {
+        let b: Vec<f64> = (0..n * n).map(|_| uniform(state)).collect();
+        let mut a = vec![0.0; n * n];
+        for i in 0..n {
+            for j in 0..n {
+                a[i * n + j] = if definite {
+                    (0..n).map(|l| b[i * n + l] * b[j * n + l]).sum::<f64>()
+                        + if i == j { 0.1 * (1 + i) as f64 } else { 0.0 }
+                } else {
+                    (b[i * n + j] + b[j * n + i]) * (1.0 + (i * j) as f64)
+                };
+            }
+        }
+        a
+    }
+
+    /// The eigenvalues and shapes of K φ = λ M φ by nalgebra (Cholesky
+    /// reduction and `SymmetricEigen`), ascending: the reference.
+    fn nalgebra_modes(k: &[f64], m: &[f64], n: usize) -> (Vec<f64>, nalgebra::DMatrix<f64>) {
+        use nalgebra::{Cholesky, DMatrix, SymmetricEigen};
+        let kk = DMatrix::from_row_slice(n, n, k);
+        let l = Cholesky::new(DMatrix::from_row_slice(n, n, m)).unwrap().l();
+        let linv = l.clone().try_inverse().unwrap();
+        let a = &linv * kk * linv.transpose();
+        let eig = SymmetricEigen::new(0.5 * (&a + a.transpose()));
+        let mut order: Vec<usize> = (0..n).collect();
+        order.sort_by(|&x, &y| eig.eigenvalues[x].total_cmp(&eig.eigenvalues[y]));
+        let y = DMatrix::from_fn(n, n, |i, j| eig.eigenvectors[(i, order[j])]);
+        (
+            order.iter().map(|&i| eig.eigenvalues[i]).collect(),
+            linv.transpose() * y,
+        )
+    }
+
+    #[test]
+    fn modes_of_random_pairs_agree_with_nalgebra_have_small_residuals_and_are_m_orthonormal() {
+        let mut state = 0x9e37_79b9_7f4a_7c15;
+        let mut work = EigenWorkspace::new();
+        let mut cases = 0;
+        for n in [1, 2, 3, 4, 5, 8, 16, 17, 33, 60] {
+            for kind in 0..3 {
+                let m = random_symmetric(n, true, &mut state);
+                // K positive definite, indefinite, or K = M (all λ = 1)
+                let k = match kind {
+                    0 => random_symmetric(n, true, &mut state),
+                    1 => random_symmetric(n, false, &mut state),
+                    _ => m.clone(),
+                };
+                let (lam, phi) = symmetric_modes_in(&mut work, &k, &m, n).unwrap();
+                let (lref, phiref) = nalgebra_modes(&k, &m, n);
+                let scale = lam.iter().fold(0.0f64, |s, l| s.max(l.abs()));
+                let knorm = k.iter().fold(0.0f64, |s, x| s.max(x.abs())) * n as f64;
+                let mnorm = m.iter().fold(0.0f64, |s, x| s.max(x.abs())) * n as f64;
+                for j in 0..n {
+                    assert!(
+                        (lam[j] - lref[j]).abs() <= 1e-12 * scale,
+                        "n = {n}, kind {kind}: λ{j} = {} vs nalgebra {}",
+                        lam[j],
+                        lref[j]
+                    );
+                    if j > 0 {
+                        assert!(lam[j] >= lam[j - 1], "ascending");
+                    }
+                    let col: Vec<f64> = (0..n).map(|i| phi[i * n + j]).collect();
+                    let (kphi, mphi) = (matvec(&k, &col, n, false), matvec(&m, &col, n, false));
+                    let norm = col.iter().fold(0.0f64, |s, x| s.max(x.abs()));
+                    for i in 0..n {
+                        let r = kphi[i] - lam[j] * mphi[i];
+                        assert!(
+                            r.abs() <= 1e-13 * (knorm + lam[j].abs() * mnorm) * norm,
+                            "n = {n}, kind {kind}: residual {r} of mode {j}"
+                        );
+                    }
+                    for l in 0..n {
+                        let colj: Vec<f64> = (0..n).map(|i| phi[i * n + l]).collect();
+                        let g: f64 = mphi.iter().zip(&colj).map(|(a, b)| a * b).sum();
+                        let want = if j == l { 1.0 } else { 0.0 };
+                        assert!((g - want).abs() < 1e-12, "n = {n}, kind {kind}: ΦᵀMΦ {g}");
+                    }
+                    // a simple, well separated eigenvalue: the same shape up
+                    // to its sign
+                    let gap = (0..n)
+                        .filter(|&i| i != j)
+                        .fold(f64::INFINITY, |g, i| g.min((lam[i] - lam[j]).abs()));
+                    if gap > 1e-3 * scale {
+                        let dir: f64 = (0..n).map(|i| col[i] * mphi[i]).sum::<f64>().signum();
+                        let sgn = (0..n)
+                            .map(|i| phiref[(i, j)] * mphi[i])
+                            .sum::<f64>()
+                            .signum()
+                            * dir;
+                        for i in 0..n {
+                            assert!(
+                                (col[i] - sgn * phiref[(i, j)]).abs() <= 1e-9 * norm,
+                                "n = {n}, kind {kind}: shape {j}"
+                            );
+                        }
+                        cases += 1;
+                    }
+                }
+                let ev = symmetric_eigenvalues_in(&mut work, &k, &m, n).unwrap();
+                assert_eq!(bits(&ev), bits(&lam), "n = {n}: eigenvalues only");
+            }
+        }
+        assert!(cases > 100, "compared shapes {cases}");
+    }
+
+    fn bits(v: &[f64]) -> Vec<u64> {
+        v.iter().map(|x| x.to_bits()).collect()
+    }
+
+    #[test]
+    fn a_reused_workspace_gives_the_bits_of_a_fresh_one() {
+        let mut state = 7;
+        let mut work = EigenWorkspace::new();
+        let (k40, m40) = (
+            random_symmetric(40, true, &mut state),
+            random_symmetric(40, true, &mut state),
+        );
+        let (k9, m9) = (
+            random_symmetric(9, false, &mut state),
+            random_symmetric(9, true, &mut state),
+        );
+        symmetric_modes_in(&mut work, &k40, &m40, 40).unwrap();
+        let (l1, p1) = symmetric_modes_in(&mut work, &k9, &m9, 9).unwrap();
+        let (l2, p2) = symmetric_modes(&k9, &m9, 9).unwrap();
+        assert_eq!((bits(&l1), bits(&p1)), (bits(&l2), bits(&p2)));
+    }
+
+    #[test]
+    fn bar_with_consistent_mass_has_the_analytic_spectrum_and_sine_shapes() {
+        // fixed-fixed bar of n+1 linear elements: K = k tridiag(−1, 2, −1),
+        // M = (m/6) tridiag(1, 4, 1); both diagonalised by sin(i j θ),
+        // θ = π/(n+1): λ_j = 6 (k/m) (1 − cos jθ) / (2 + cos jθ)
+        let (kb, mb) = (5.0e3, 0.3);
+        for n in [6, 16, 40] {
+            let mut kk = vec![0.0; n * n];
+            let mut mm = vec![0.0; n * n];
+            for i in 0..n {
+                kk[i * n + i] = 2.0 * kb;
+                mm[i * n + i] = 4.0 * mb / 6.0;
+                if i + 1 < n {
+                    kk[i * n + i + 1] = -kb;
+                    kk[(i + 1) * n + i] = -kb;
+                    mm[i * n + i + 1] = mb / 6.0;
+                    mm[(i + 1) * n + i] = mb / 6.0;
+                }
+            }
+            let (lam, phi) = symmetric_modes(&kk, &mm, n).unwrap();
+            let theta = std::f64::consts::PI / (n + 1) as f64;
+            for j in 0..n {
+                let c = ((j + 1) as f64 * theta).cos();
+                let exact = 6.0 * kb / mb * (1.0 - c) / (2.0 + c);
+                assert!(
+                    (lam[j] - exact).abs() <= 1e-13 * lam[n - 1],
+                    "n = {n}: λ{j} = {} vs {exact}",
+                    lam[j]
+                );
+                let s: Vec<f64> = (0..n)
+                    .map(|i| ((i + 1) as f64 * (j + 1) as f64 * theta).sin())
+                    .collect();
+                let ratio = phi[j] / s[0];
+                for i in 0..n {
+                    assert!(
+                        (phi[i * n + j] - ratio * s[i]).abs() <= 1e-10 * ratio.abs(),
+                        "n = {n}: shape {j} is not the sine"
+                    );
+                }
+            }
+        }
+    }
+
     #[test]
     fn decoupled_blocks_with_shared_eigenvalues_give_shapes_of_one_block_each() {
         // two identical two-mass chains on interleaved DOFs {0, 2} and
@@ -1451,7 +1960,9 @@ mod tests {
             mm[a * n + a] = m1;
             mm[b * n + b] = m2;
         }
-        assert_eq!(decoupled_blocks(&kk, &mm, n), vec![vec![0, 2], vec![1, 3]]);
+        let mut root = Vec::new();
+        assert_eq!(decoupled_components(&kk, &mm, n, &mut root), 2);
+        assert_eq!(blocks_of(&root), vec![vec![0, 2], vec![1, 3]]);
         let (lam, phi) = symmetric_modes(&kk, &mm, n).unwrap();
         let r = 17f64.sqrt();
         let expect = [5.0 - r, 5.0 - r, 5.0 + r, 5.0 + r].map(|v| k * v / 4.0);
