@@ -987,8 +987,9 @@ pub struct EigenWorkspace {
     beta: Vec<f64>,
     p: Vec<f64>,
     order: Vec<usize>,
-    /// Union-find roots of [`decoupled_components`].
+    /// The component of each DOF and a stack ([`decoupled_components`]).
     root: Vec<usize>,
+    stack: Vec<usize>,
 }
 
 impl EigenWorkspace {
@@ -1232,18 +1233,15 @@ impl EigenWorkspace {
         };
         let (z, l) = (&self.z[..n * n], &self.l[..n * n]);
         for (j, &o) in self.order.iter().enumerate() {
-            for i in 0..n {
-                phi[i * n + j] = z[o * n + i];
+            for (i, &y) in z[o * n..(o + 1) * n].iter().enumerate() {
+                phi[i * n + j] = y;
             }
         }
         // Lᵀ Φ = Y from the last row up
         for i in (0..n).rev() {
             let (row, done) = phi[i * n..].split_at_mut(n);
-            for p in i + 1..n {
-                let lpi = l[p * n + i];
-                for (x, &y) in row.iter_mut().zip(&done[(p - i - 1) * n..(p - i) * n]) {
-                    *x -= lpi * y;
-                }
+            for (p, phip) in done.chunks_exact(n).enumerate() {
+                axpy(row, -l[(i + 1 + p) * n + i], phip);
             }
             let lii = l[i * n + i];
             if lii == 0.0 {
@@ -1254,6 +1252,13 @@ impl EigenWorkspace {
             }
         }
         Ok(())
+    }
+}
+
+/// y += α x (over the shorter of the two).
+fn axpy(y: &mut [f64], alpha: f64, x: &[f64]) {
+    for (y, &x) in y.iter_mut().zip(x) {
+        *y += alpha * x;
     }
 }
 
@@ -1275,36 +1280,39 @@ fn givens(x: f64, y: f64) -> (f64, f64, f64) {
 }
 
 /// The decoupled components of K φ = λ M φ: the connected components of the
-/// graph with an edge i–j wherever K_ij, K_ji, M_ij or M_ji is nonzero.
-/// Leaves `root[i]` = the smallest index of i's component and returns the
-/// number of components.
-fn decoupled_components(k: &[f64], m: &[f64], n: usize, root: &mut Vec<usize>) -> usize {
+/// graph with an edge i–j wherever K_ij, K_ji, M_ij or M_ji is nonzero, by
+/// depth-first search from the smallest unvisited index (a dense problem is
+/// done after its first row). Leaves `root[i]` = the smallest index of i's
+/// component and returns the number of components.
+fn decoupled_components(
+    k: &[f64],
+    m: &[f64],
+    n: usize,
+    root: &mut Vec<usize>,
+    stack: &mut Vec<usize>,
+) -> usize {
     root.clear();
-    root.extend(0..n);
-    fn find(root: &mut [usize], mut i: usize) -> usize {
-        while root[i] != i {
-            root[i] = root[root[i]];
-            i = root[i];
+    root.resize(n, usize::MAX);
+    let mut count = 0;
+    for start in 0..n {
+        if root[start] != usize::MAX {
+            continue;
         }
-        i
-    }
-    for i in 0..n {
-        for j in i + 1..n {
-            let (a, b) = (i * n + j, j * n + i);
-            if k[a] != 0.0 || k[b] != 0.0 || m[a] != 0.0 || m[b] != 0.0 {
-                let (ri, rj) = (find(root, i), find(root, j));
-                if ri != rj {
-                    // the smaller index stays the root
-                    root[ri.max(rj)] = ri.min(rj);
+        count += 1;
+        root[start] = start;
+        stack.clear();
+        stack.push(start);
+        while let Some(i) = stack.pop() {
+            for j in 0..n {
+                if root[j] == usize::MAX {
+                    let (a, b) = (i * n + j, j * n + i);
+                    if k[a] != 0.0 || k[b] != 0.0 || m[a] != 0.0 || m[b] != 0.0 {
+                        root[j] = start;
+                        stack.push(j);
+                    }
                 }
             }
         }
-    }
-    let mut count = 0;
-    for i in 0..n {
-        let r = find(root, i);
-        root[i] = r;
-        count += usize::from(r == i);
     }
     count
 }
@@ -1365,7 +1373,7 @@ pub fn symmetric_modes_in(
 ) -> Result<(Vec<f64>, Vec<f64>), EigenError> {
     let mut lambda = vec![0.0; n];
     let mut shapes = vec![0.0; n * n];
-    let components = decoupled_components(k, m, n, &mut work.root);
+    let components = decoupled_components(k, m, n, &mut work.root, &mut work.stack);
     if components <= 1 {
         work.connected(k, m, n, &mut lambda, Some(&mut shapes))?;
         return Ok((lambda, shapes));
@@ -1414,7 +1422,7 @@ pub fn symmetric_eigenvalues_in(
     n: usize,
 ) -> Result<Vec<f64>, EigenError> {
     let mut ev = vec![0.0; n];
-    let components = decoupled_components(k, m, n, &mut work.root);
+    let components = decoupled_components(k, m, n, &mut work.root, &mut work.stack);
     if components <= 1 {
         work.connected(k, m, n, &mut ev, None)?;
         return Ok(ev);
@@ -1961,7 +1969,10 @@ mod tests {
             mm[b * n + b] = m2;
         }
         let mut root = Vec::new();
-        assert_eq!(decoupled_components(&kk, &mm, n, &mut root), 2);
+        assert_eq!(
+            decoupled_components(&kk, &mm, n, &mut root, &mut Vec::new()),
+            2
+        );
         assert_eq!(blocks_of(&root), vec![vec![0, 2], vec![1, 3]]);
         let (lam, phi) = symmetric_modes(&kk, &mm, n).unwrap();
         let r = 17f64.sqrt();
