@@ -1023,7 +1023,7 @@ impl EigenWorkspace {
             }
             let s = m[i * n + i] - dot(&row[..i], &row[..i]);
             // also refuses NaN
-            if !(s > 0.0) {
+            if s.is_nan() || s <= 0.0 {
                 return Err(EigenError::MassNotPositiveDefinite);
             }
             row[i] = s.sqrt();
@@ -1270,7 +1270,7 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 /// (r = hypot(x, y); c = 1, s = 0 if both are zero).
 fn givens(x: f64, y: f64) -> (f64, f64, f64) {
     let mut r = (x * x + y * y).sqrt();
-    if !(r > 1e-150 && r < 1e150) {
+    if r.is_nan() || r <= 1e-150 || r >= 1e150 {
         r = x.hypot(y);
         if r == 0.0 {
             return (1.0, 0.0, 0.0);
