@@ -130,6 +130,16 @@ pub struct OutputMap {
     pub rho: Vec<f64>,
 }
 
+/// One grid point of [`OutputMap::build`]: the output rows C_q, C_q̇, C_q̈
+/// (rows×n) and whether each has a nonzero, the maps Q_q, Q_q̇, Q_q̈ of the
+/// state transposed (nx×n) and, per Q_v, its columns that are not zero.
+struct OutputPoint {
+    c: [Vec<f64>; 3],
+    c_used: [bool; 3],
+    qt: [Vec<f64>; 3],
+    cols: [Vec<usize>; 3],
+}
+
 impl OutputMap {
     /// The map of `pert`'s output rows for the integrator's reduced model
     /// (MAM operator if `Some`) on the `nt` grid points of its tables, m
@@ -145,71 +155,86 @@ impl OutputMap {
         let (n, r) = (model.n, model.r);
         let nx = 3 * r + m_in + 1;
         let rows = pert.output_row_count();
-        let c_at = |k: usize| {
-            let mut c = [
-                vec![0.0; rows * n],
-                vec![0.0; rows * n],
-                vec![0.0; rows * n],
-            ];
-            let [cq, cqd, cqdd] = &mut c;
+        let blocks = [0, r, 2 * r, 3 * r, 3 * r + m_in, nx];
+        let len = rows * nx;
+        // grid point k's rows C_v (rows×n each) and state maps Q_v, stored
+        // transposed (nx×n each), with the columns of Q_v that are not
+        // exactly zero
+        let fill = |k: usize, pt: &mut OutputPoint| {
+            let [cq, cqd, cqdd] = &mut pt.c;
             pert.output_rows_at(k, cq, cqd, cqdd);
-            c
-        };
-        let q_at = |k: usize| {
+            for (used, c) in pt.c_used.iter_mut().zip(&pt.c) {
+                *used = c.iter().any(|&x| x != 0.0);
+            }
             // the grid slices (`Table::value` at w = 0)
             let (b0, b1, b2) = (
                 model.basis.slice(k),
                 model.basis_d.slice(k),
                 model.basis_dd.slice(k),
             );
-            let mut q = [vec![0.0; n * nx], vec![0.0; n * nx], vec![0.0; n * nx]];
+            let qt = &mut pt.qt;
+            for qv in qt.iter_mut() {
+                qv.fill(0.0);
+            }
             for a in 0..n {
                 for i in 0..r {
                     let e = a * r + i;
                     let (t0, t1, t2) = (b0[e], b1[e], b2[e]);
-                    q[0][a * nx + i] = t0;
-                    q[1][a * nx + i] = t1;
-                    q[1][a * nx + r + i] = t0;
-                    q[2][a * nx + i] = t2;
-                    q[2][a * nx + r + i] = 2.0 * t1;
-                    q[2][a * nx + 2 * r + i] = t0;
+                    qt[0][i * n + a] = t0;
+                    qt[1][i * n + a] = t1;
+                    qt[1][(r + i) * n + a] = t0;
+                    qt[2][i * n + a] = t2;
+                    qt[2][(r + i) * n + a] = 2.0 * t1;
+                    qt[2][(2 * r + i) * n + a] = t0;
                 }
             }
             if let Some(op) = mam {
                 let (sm, inp) = (op.state_map.slice(k), op.input.slice(k));
                 let exc = op.excitation.as_ref().map(|e| e.slice(k));
                 for (si, &a) in model.modal.iter().enumerate() {
-                    let row = &mut q[0][a * nx..(a + 1) * nx];
-                    row[..3 * r].copy_from_slice(&sm[si * 3 * r..(si + 1) * 3 * r]);
-                    row[3 * r..3 * r + m_in].copy_from_slice(&inp[si * m_in..(si + 1) * m_in]);
-                    row[3 * r + m_in] = exc.map_or(0.0, |e| e[si]);
+                    let src = sm[si * 3 * r..(si + 1) * 3 * r]
+                        .iter()
+                        .chain(&inp[si * m_in..(si + 1) * m_in]);
+                    for (j, &v) in src.enumerate() {
+                        qt[0][j * n + a] = v;
+                    }
+                    qt[0][(nx - 1) * n + a] = exc.map_or(0.0, |e| e[si]);
                 }
             }
-            q
+            for (qv, cols) in qt.iter().zip(pt.cols.iter_mut()) {
+                cols.clear();
+                cols.extend((0..nx).filter(|&j| qv[j * n..(j + 1) * n].iter().any(|&x| x != 0.0)));
+            }
         };
-        // p += Σ_v C_v Q_v, accumulated row by row (entry l·nx + j, the
-        // transpose of the coefficient layout), each entry over (v, a) in
-        // ascending order
-        let product = |c: &[Vec<f64>; 3], q: &[Vec<f64>; 3], p: &mut [f64]| {
+        let new_point = || OutputPoint {
+            c: std::array::from_fn(|_| vec![0.0; rows * n]),
+            c_used: [false; 3],
+            qt: std::array::from_fn(|_| vec![0.0; nx * n]),
+            cols: std::array::from_fn(|_| Vec::with_capacity(nx)),
+        };
+        // out += Σ_v C_v Q_v (C of `pc`, Q of `pq`) in the coefficient
+        // layout (entry j·rows + l), each entry summed over (v, a) in
+        // ascending order onto its value; the exact zeros of C and of Q's
+        // zero columns add ±0 to sums that start at +0 (skipped or not, the
+        // same bits)
+        let product = |pc: &OutputPoint, pq: &OutputPoint, out: &mut [f64]| {
             for v in 0..3 {
-                for l in 0..rows {
-                    let pl = &mut p[l * nx..(l + 1) * nx];
-                    for a in 0..n {
-                        let cv = c[v][l * n + a];
-                        if cv != 0.0 {
-                            let qa = &q[v][a * nx..(a + 1) * nx];
-                            for (o, &qj) in pl.iter_mut().zip(qa) {
-                                *o += cv * qj;
-                            }
+                if !pc.c_used[v] {
+                    continue;
+                }
+                for &j in &pq.cols[v] {
+                    let qj = &pq.qt[v][j * n..(j + 1) * n];
+                    let oj = &mut out[j * rows..(j + 1) * rows];
+                    for (o, cl) in oj.iter_mut().zip(pc.c[v].chunks_exact(n)) {
+                        let mut acc = *o;
+                        for (&c, &q) in cl.iter().zip(qj) {
+                            acc += c * q;
                         }
+                        *o = acc;
                     }
                 }
             }
         };
-        // entry l·nx + j of a row-by-row product at j·rows + l
-        let transposed = |e: usize| (e % rows) * nx + e / rows;
-        let len = rows * nx;
-        let blocks = [0, r, 2 * r, 3 * r, 3 * r + m_in, nx];
         // the grid points k0..k1 of one contiguous chunk, rolling (P_k,k is
         // the next point's P_k+1,k+1): their coefficients and the largest
         // block norms ρ over them
@@ -219,40 +244,44 @@ impl OutputMap {
             if k0 == k1 {
                 return (coef, rho);
             }
-            let (mut c, mut q) = (c_at(k0), q_at(k0));
-            let mut p = vec![0.0; len];
-            product(&c, &q, &mut p);
+            let (mut cur, mut next) = (new_point(), new_point());
+            let (mut p, mut p1, mut x) = (vec![0.0; len], vec![0.0; len], vec![0.0; len]);
+            fill(k0, &mut cur);
+            product(&cur, &cur, &mut p);
             for k in k0..k1 {
                 for a in 0..n {
                     for b in 0..5 {
-                        let row = &q[0][a * nx + blocks[b]..a * nx + blocks[b + 1]];
-                        let norm = row.iter().map(|v| v * v).sum::<f64>().sqrt();
+                        let norm = (blocks[b]..blocks[b + 1])
+                            .map(|j| cur.qt[0][j * n + a] * cur.qt[0][j * n + a])
+                            .sum::<f64>()
+                            .sqrt();
                         rho[5 * a + b] = rho[5 * a + b].max(norm);
                     }
                 }
                 let block = &mut coef[3 * len * (k - k0)..3 * len * (k - k0 + 1)];
-                for e in 0..len {
-                    block[e] = p[transposed(e)];
-                }
+                block[..len].copy_from_slice(&p);
                 if k + 1 == nt {
                     break;
                 }
-                let (c1, q1) = (c_at(k + 1), q_at(k + 1));
-                let mut p1 = vec![0.0; len];
-                product(&c1, &q1, &mut p1);
+                fill(k + 1, &mut next);
+                p1.fill(0.0);
+                product(&next, &next, &mut p1);
                 // X = C_k Q_k+1 + C_k+1 Q_k; its first term is P_k+1,k+1
                 // when the rows did not change (the same operations)
-                let mut x = if c1 == c { p1.clone() } else { vec![0.0; len] };
-                if c1 != c {
-                    product(&c, &q1, &mut x);
+                if next.c == cur.c {
+                    x.copy_from_slice(&p1);
+                } else {
+                    x.fill(0.0);
+                    product(&cur, &next, &mut x);
                 }
-                product(&c1, &q, &mut x);
+                product(&next, &cur, &mut x);
+                let (a1, a2) = block[len..].split_at_mut(len);
                 for e in 0..len {
-                    let f = transposed(e);
-                    block[len + e] = x[f] - 2.0 * p[f];
-                    block[2 * len + e] = p[f] + p1[f] - x[f];
+                    a1[e] = x[e] - 2.0 * p[e];
+                    a2[e] = p[e] + p1[e] - x[e];
                 }
-                (c, q, p) = (c1, q1, p1);
+                std::mem::swap(&mut cur, &mut next);
+                std::mem::swap(&mut p, &mut p1);
             }
             (coef, rho)
         };
@@ -452,20 +481,24 @@ pub fn ltv_of(mech: &Mechanism, tab: &Tables, cfg: &Config) -> Result<LtvData, S
     );
     for i in 0..nt {
         let (m, c, g, n0) = (tab.m.at(i), tab.c.at(i), tab.g.at(i), tab.n0.at(i));
-        for e in 0..n * n {
-            mass.push(m[e]);
-            damping.push(tab.d[e] + if terms.velocity { c[e] } else { 0.0 });
-            let mut k = tab.kee[e];
-            if terms.dynamic {
-                k += n0[e];
-            }
-            if terms.geometric {
-                k += g[e];
-            }
-            if e / n == e % n {
-                k += kp_dof[e / n];
-            }
-            stiffness.push(k);
+        mass.extend_from_slice(&m[..n * n]);
+        if terms.velocity {
+            damping.extend(tab.d[..n * n].iter().zip(c).map(|(d, c)| d + c));
+        } else {
+            // d + 0.0, as the sum with the velocity terms off
+            damping.extend(tab.d[..n * n].iter().map(|d| d + 0.0));
+        }
+        let at = stiffness.len();
+        stiffness.extend_from_slice(&tab.kee[..n * n]);
+        let k = &mut stiffness[at..];
+        if terms.dynamic {
+            k.iter_mut().zip(n0).for_each(|(k, x)| *k += x);
+        }
+        if terms.geometric {
+            k.iter_mut().zip(g).for_each(|(k, x)| *k += x);
+        }
+        for (j, &kp) in kp_dof.iter().enumerate() {
+            k[j * n + j] += kp;
         }
     }
     let flex: Vec<usize> = (0..n)
