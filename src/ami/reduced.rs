@@ -6,8 +6,6 @@
 
 use std::cell::RefCell;
 
-use nalgebra::DMatrix;
-
 use super::modal::ModalTrack;
 use super::AmiTables;
 use crate::integrator::SecondOrderSystem;
@@ -68,27 +66,30 @@ impl ReducedModel {
         }
         let phys = tables.physical();
         let np = phys.len();
+        let modal = &tables.modal;
         let r = np + modes;
         let nt = d.t.len();
         let basis_slices = if frozen { 1 } else { track.t.len() };
-        let basis_of = |k: usize, which: usize| -> DMatrix<f64> {
-            let mut b = DMatrix::zeros(n, r);
-            if which == 0 {
-                for (i, &p) in phys.iter().enumerate() {
-                    b[(p, i)] = 1.0;
+        // T (which = 0: unit columns on P, Φ on S), Ṫ, T̈ (Φ̇, Φ̈ on S only;
+        // zero when frozen), n×r row-major per slice
+        let basis_of = |which: usize| -> Vec<f64> {
+            let mut b = vec![0.0; basis_slices * n * r];
+            for k in 0..basis_slices {
+                let bk = &mut b[k * n * r..(k + 1) * n * r];
+                if which == 0 {
+                    for (i, &p) in phys.iter().enumerate() {
+                        bk[p * r + i] = 1.0;
+                    }
+                } else if frozen {
+                    continue;
                 }
-            }
-            if which > 0 && frozen {
-                return b;
-            }
-            let src = match which {
-                0 => track.phi_at(k),
-                1 => track.phid_at(k),
-                _ => track.phidd_at(k),
-            };
-            for (a, &s) in tables.modal.iter().enumerate() {
-                for j in 0..modes {
-                    b[(s, np + j)] = src[a * ns + j];
+                let src = match which {
+                    0 => track.phi_at(k),
+                    1 => track.phid_at(k),
+                    _ => track.phidd_at(k),
+                };
+                for (a, &s) in modal.iter().enumerate() {
+                    bk[s * r + np..s * r + r].copy_from_slice(&src[a * ns..a * ns + modes]);
                 }
             }
             b
@@ -98,50 +99,63 @@ impl ReducedModel {
         } else {
             nt
         };
-        let mut basis = Vec::new();
-        let mut basis_d = Vec::new();
-        let mut basis_dd = Vec::new();
-        for k in 0..basis_slices {
-            push_row_major(&mut basis, &basis_of(k, 0));
-            push_row_major(&mut basis_d, &basis_of(k, 1));
-            push_row_major(&mut basis_dd, &basis_of(k, 2));
-        }
         let tab = |data: Vec<f64>, len: usize| Table {
             slices: data.len() / len.max(1),
             len,
             data,
         };
-        let basis = tab(basis, n * r);
-        let basis_d = tab(basis_d, n * r);
-        let basis_dd = tab(basis_dd, n * r);
-        let mat = |tbl: &Table, k: usize| DMatrix::from_row_slice(n, n, tbl.slice(k));
-        let bas = |tbl: &Table, k: usize| DMatrix::from_row_slice(n, r, tbl.slice(k));
+        let basis = tab(basis_of(0), n * r);
+        let basis_d = tab(basis_of(1), n * r);
+        let basis_dd = tab(basis_of(2), n * r);
+        let shape = Structure {
+            n,
+            r,
+            phys: &phys,
+            modal,
+        };
         // the grid points are independent: on the available cores, the
-        // same bit for bit
+        // same bit for bit. Per point Z = Tᵀ X for X = M0, C0, K0 (r×n),
+        // then M̂ = Z_M T, Ĉ = Z_C T + 2 Z_M Ṫ, K̂ = Z_K T + Z_C Ṫ + Z_M T̈
+        // (the workspace: the three Z, their modal columns and Φᵀ, Φ̇ᵀ, Φ̈ᵀ)
         let per_point = crate::parallel::map_chunks(
             mat_slices,
             crate::parallel::default_threads(),
-            || (),
-            |_, k| {
-                let (m0, c0, k0) = (mat(&d.mass, k), mat(&d.damping, k), mat(&d.stiffness, k));
-                let (t0, t1, t2) = (bas(&basis, k), bas(&basis_d, k), bas(&basis_dd, k));
-                // Tᵀ M0, Tᵀ C0 formed once (the products associate as
-                // (Tᵀ X) T_i, the same operations as written out per term)
-                let tt = t0.transpose();
-                let (ttm, ttc) = (&tt * &m0, &tt * &c0);
-                let (mut mk, mut ck, mut kk) = (Vec::new(), Vec::new(), Vec::new());
-                push_row_major(&mut mk, &(&ttm * &t0));
-                push_row_major(&mut ck, &(&ttc * &t0 + 2.0 * (&ttm * &t1)));
-                push_row_major(&mut kk, &(&tt * &k0 * &t0 + &ttc * &t1 + &ttm * &t2));
-                Ok((mk, ck, kk))
+            || Workspace::new(n, r, ns, modes),
+            |w, k| {
+                let t = [basis.slice(k), basis_d.slice(k), basis_dd.slice(k)];
+                let used = if frozen { 1 } else { 3 };
+                for (v, tv) in t.iter().enumerate().take(used) {
+                    shape.modal_columns_transposed(tv, &mut w.phit[v]);
+                }
+                for (x, tab) in [&d.mass, &d.damping, &d.stiffness].into_iter().enumerate() {
+                    shape.transpose_times(t[0], tab.slice(k), n, &mut w.z[x]);
+                    shape.modal_columns(&w.z[x], n, &mut w.zs[x]);
+                }
+                let mut out = vec![0.0; 3 * r * r];
+                // (which Z, which basis: 0 T, 1 Ṫ, 2 T̈, factor) per matrix
+                let terms: [&[(usize, usize, f64)]; 3] = [
+                    &[(0, 0, 1.0)],
+                    &[(1, 0, 1.0), (0, 1, 2.0)],
+                    &[(2, 0, 1.0), (1, 1, 1.0), (0, 2, 1.0)],
+                ];
+                for (o, list) in out.chunks_exact_mut(r * r).zip(terms) {
+                    for &(x, v, f) in list.iter().filter(|e| e.1 < used) {
+                        shape.times_basis(&w.z[x], &w.zs[x], &w.phit[v], v == 0, f, o);
+                    }
+                }
+                Ok(out)
             },
             || "an AMI reduced-model thread panicked".to_string(),
         )?;
-        let (mut mh, mut ch, mut kh) = (Vec::new(), Vec::new(), Vec::new());
-        for (mk, ck, kk) in per_point {
-            mh.extend(mk);
-            ch.extend(ck);
-            kh.extend(kk);
+        let (mut mh, mut ch, mut kh) = (
+            Vec::with_capacity(mat_slices * r * r),
+            Vec::with_capacity(mat_slices * r * r),
+            Vec::with_capacity(mat_slices * r * r),
+        );
+        for out in per_point {
+            mh.extend_from_slice(&out[..r * r]);
+            ch.extend_from_slice(&out[r * r..2 * r * r]);
+            kh.extend_from_slice(&out[2 * r * r..]);
         }
         let m_in = d.m;
         let in_slices = if basis_slices == 1 && d.input.is_constant() {
@@ -149,10 +163,9 @@ impl ReducedModel {
         } else {
             nt
         };
-        let mut bh = Vec::new();
-        for k in 0..in_slices {
-            let b = DMatrix::from_row_slice(n, m_in, d.input.slice(k));
-            push_row_major(&mut bh, &(bas(&basis, k).transpose() * b));
+        let mut bh = vec![0.0; in_slices * r * m_in];
+        for (k, o) in bh.chunks_exact_mut(r * m_in.max(1)).enumerate() {
+            shape.transpose_times_sparse(basis.slice(k), d.input.slice(k), m_in, o);
         }
         let excitation = d.excitation.as_ref().map(|s| {
             let slices = if basis_slices == 1 && s.is_constant() {
@@ -160,10 +173,9 @@ impl ReducedModel {
             } else {
                 nt
             };
-            let mut v = Vec::new();
-            for k in 0..slices {
-                let sk = DMatrix::from_row_slice(n, 1, s.slice(k));
-                push_row_major(&mut v, &(bas(&basis, k).transpose() * sk));
+            let mut v = vec![0.0; slices * r];
+            for (k, o) in v.chunks_exact_mut(r).enumerate() {
+                shape.transpose_times_sparse(basis.slice(k), s.slice(k), 1, o);
             }
             tab(v, r)
         });
@@ -204,10 +216,141 @@ impl ReducedModel {
     }
 }
 
-fn push_row_major(out: &mut Vec<f64>, a: &DMatrix<f64>) {
-    for i in 0..a.nrows() {
-        for j in 0..a.ncols() {
-            out.push(a[(i, j)]);
+/// The shape of a basis T = [unit columns on P | Φ on S] (n×r, row-major;
+/// columns 0..|P| are the physical DOFs in `phys` order, the rest modal):
+/// products with it that touch only its possibly nonzero entries.
+struct Structure<'a> {
+    n: usize,
+    r: usize,
+    phys: &'a [usize],
+    modal: &'a [usize],
+}
+
+impl Structure<'_> {
+    /// Φᵀ (modes × |S|, row-major) of the modal columns of B.
+    fn modal_columns_transposed(&self, b: &[f64], phit: &mut [f64]) {
+        let (r, np, ns) = (self.r, self.phys.len(), self.modal.len());
+        for (a, &s) in self.modal.iter().enumerate() {
+            for (j, &v) in b[s * r + np..(s + 1) * r].iter().enumerate() {
+                phit[j * ns + a] = v;
+            }
+        }
+    }
+
+    /// The columns on S of Z (r×cols) into zs (r×|S|).
+    fn modal_columns(&self, z: &[f64], cols: usize, zs: &mut [f64]) {
+        let ns = self.modal.len();
+        for (zr, o) in z.chunks_exact(cols).zip(zs.chunks_exact_mut(ns)) {
+            for (oa, &s) in o.iter_mut().zip(self.modal) {
+                *oa = zr[s];
+            }
+        }
+    }
+
+    /// out += f · Z B (r×r) for the basis B given by its modal columns
+    /// transposed (`phit`, modes × |S|) and, if `unit`, its unit columns on
+    /// P; `zs` the columns on S of Z (r×|S|).
+    fn times_basis(
+        &self,
+        z: &[f64],
+        zs: &[f64],
+        phit: &[f64],
+        unit: bool,
+        f: f64,
+        out: &mut [f64],
+    ) {
+        let (n, r, np, ns) = (self.n, self.r, self.phys.len(), self.modal.len());
+        for i in 0..r {
+            let row = &mut out[i * r..(i + 1) * r];
+            if unit {
+                for (o, &p) in row.iter_mut().zip(self.phys) {
+                    *o += f * z[i * n + p];
+                }
+            }
+            let zi = &zs[i * ns..(i + 1) * ns];
+            for (o, ph) in row[np..].iter_mut().zip(phit.chunks_exact(ns)) {
+                *o += f * dot(zi, ph);
+            }
+        }
+    }
+
+    /// out = Bᵀ Y (r×cols) for B of this shape with its unit columns (T)
+    /// and Y n×cols, row-major.
+    fn transpose_times(&self, b: &[f64], y: &[f64], cols: usize, out: &mut [f64]) {
+        let (r, np) = (self.r, self.phys.len());
+        out.fill(0.0);
+        for (i, &p) in self.phys.iter().enumerate() {
+            out[i * cols..(i + 1) * cols].copy_from_slice(&y[p * cols..(p + 1) * cols]);
+        }
+        for &s in self.modal {
+            let ys = &y[s * cols..(s + 1) * cols];
+            for (j, &c) in b[s * r + np..(s + 1) * r].iter().enumerate() {
+                if c != 0.0 {
+                    let row = &mut out[(np + j) * cols..(np + j + 1) * cols];
+                    for (o, &v) in row.iter_mut().zip(ys) {
+                        *o += c * v;
+                    }
+                }
+            }
+        }
+    }
+
+    /// [`Structure::transpose_times`] for a sparse Y (B: unit entries): the
+    /// same sums (over the modal DOFs in ascending order), visiting only
+    /// the nonzero entries of Y.
+    fn transpose_times_sparse(&self, b: &[f64], y: &[f64], cols: usize, out: &mut [f64]) {
+        let (r, np) = (self.r, self.phys.len());
+        out.fill(0.0);
+        for (i, &p) in self.phys.iter().enumerate() {
+            out[i * cols..(i + 1) * cols].copy_from_slice(&y[p * cols..(p + 1) * cols]);
+        }
+        for &s in self.modal {
+            let bs = &b[s * r + np..(s + 1) * r];
+            for (c, &v) in y[s * cols..(s + 1) * cols].iter().enumerate() {
+                if v != 0.0 {
+                    for (j, &bj) in bs.iter().enumerate() {
+                        out[(np + j) * cols + c] += bj * v;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Σ a_i b_i in four interleaved partial sums (equal lengths).
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let tail: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for (x, y) in ca.zip(cb) {
+        for l in 0..4 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
+/// The per-point workspace of [`ReducedModel::build`].
+struct Workspace {
+    /// Tᵀ M0, Tᵀ C0, Tᵀ K0 (r×n).
+    z: [Vec<f64>; 3],
+    /// Their columns on S (r×|S|).
+    zs: [Vec<f64>; 3],
+    /// Φᵀ, Φ̇ᵀ, Φ̈ᵀ of the kept modes (modes × |S|).
+    phit: [Vec<f64>; 3],
+}
+
+impl Workspace {
+    fn new(n: usize, r: usize, ns: usize, modes: usize) -> Self {
+        Workspace {
+            z: std::array::from_fn(|_| vec![0.0; r * n]),
+            zs: std::array::from_fn(|_| vec![0.0; r * ns]),
+            phit: std::array::from_fn(|_| vec![0.0; modes * ns]),
         }
     }
 }
