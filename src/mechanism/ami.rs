@@ -119,8 +119,12 @@ pub struct OutputMap {
     /// Output rows, state length nx.
     pub rows: usize,
     pub nx: usize,
-    /// Per grid record k: a0 = P_kk, a1, a2 (each nx × rows, entry
-    /// j·rows + l; the last record has a1 = a2 = 0).
+    /// The entries of x whose coefficients are not all zero over the grid
+    /// (ascending; the others, e.g. ż, z̈ and u of the excitation
+    /// correction, are left out of `coef` and of every output).
+    cols: Vec<usize>,
+    /// Per grid record k: a0 = P_kk, a1, a2 (each |cols| × rows, entry
+    /// c·rows + l for x_cols[c]; the last record has a1 = a2 = 0).
     coef: Vec<f64>,
     /// The blocks of x: z, ż, z̈, u, 1 (start offsets, then nx).
     blocks: [usize; 6],
@@ -297,10 +301,26 @@ impl OutputMap {
             |_, ci| Ok(chunk_map((ci * size).min(nt), ((ci + 1) * size).min(nt))),
             || "an AMI output-map thread panicked".to_string(),
         )?;
-        let mut coef = Vec::with_capacity(3 * len * nt);
+        // the columns of x with a nonzero coefficient somewhere, and the
+        // coefficients of those only (a column of zeros adds ±0 to outputs
+        // that start at +0: leaving it out keeps the bits)
+        let mut used = vec![false; nx];
+        for (c, _) in &parts {
+            for record in c.chunks_exact(rows.max(1) * nx) {
+                for (u, col) in used.iter_mut().zip(record.chunks_exact(rows.max(1))) {
+                    *u |= col.iter().any(|&v| v != 0.0);
+                }
+            }
+        }
+        let cols: Vec<usize> = (0..nx).filter(|&j| used[j]).collect();
+        let mut coef = Vec::with_capacity(3 * rows * cols.len() * nt);
         let mut rho = vec![0.0f64; 5 * n];
         for (c, r) in parts {
-            coef.extend(c);
+            for record in c.chunks_exact(rows.max(1) * nx) {
+                for &j in &cols {
+                    coef.extend_from_slice(&record[j * rows..(j + 1) * rows]);
+                }
+            }
             for (a, b) in rho.iter_mut().zip(r) {
                 *a = a.max(b);
             }
@@ -308,6 +328,7 @@ impl OutputMap {
         Ok(OutputMap {
             rows,
             nx,
+            cols,
             coef,
             blocks,
             rho,
@@ -317,7 +338,7 @@ impl OutputMap {
     /// y = the output rows at `at` for the state x (length nx) into `y`
     /// (length rows). No allocation.
     pub fn apply(&self, at: GridPoint, x: &[f64], y: &mut [f64]) {
-        let (rows, len) = (self.rows, self.rows * self.nx);
+        let (rows, len) = (self.rows, self.rows * self.cols.len());
         let block = &self.coef[3 * len * at.i..3 * len * (at.i + 1)];
         let (a0, rest) = block.split_at(len);
         let (a1, a2) = rest.split_at(len);
@@ -330,7 +351,7 @@ impl OutputMap {
             ($($m:literal)*) => {
                 match rows {
                     $($m => if let Ok(y) = <&mut [f64; $m]>::try_from(&mut *y) {
-                        return apply_columns::<$m>(a0, a1, a2, w, w2, x, y);
+                        return apply_columns::<$m>([a0, a1, a2], w, w2, &self.cols, x, y);
                     },)*
                     _ => {}
                 }
@@ -341,7 +362,13 @@ impl OutputMap {
         let columns = a0
             .chunks_exact(rows.max(1))
             .zip(a1.chunks_exact(rows.max(1)));
-        for ((&xj, (c0, c1)), c2) in x.iter().zip(columns).zip(a2.chunks_exact(rows.max(1))) {
+        for ((&j, (c0, c1)), c2) in self
+            .cols
+            .iter()
+            .zip(columns)
+            .zip(a2.chunks_exact(rows.max(1)))
+        {
+            let xj = x[j];
             if xj == 0.0 {
                 continue;
             }
@@ -407,18 +434,18 @@ impl OutputMap {
 /// [`OutputMap::apply`]'s loops for R rows: y += (a0 + w a1 + w² a2) x_j
 /// column by column (columns of R entries, zero x_j skipped; w = 0: a0 only).
 fn apply_columns<const R: usize>(
-    a0: &[f64],
-    a1: &[f64],
-    a2: &[f64],
+    [a0, a1, a2]: [&[f64]; 3],
     w: f64,
     w2: f64,
+    cols: &[usize],
     x: &[f64],
     y: &mut [f64; R],
 ) {
     let (c0, _) = a0.as_chunks::<R>();
     let (c1, _) = a1.as_chunks::<R>();
     let (c2, _) = a2.as_chunks::<R>();
-    for ((&xj, (c0, c1)), c2) in x.iter().zip(c0.iter().zip(c1)).zip(c2) {
+    for ((&j, (c0, c1)), c2) in cols.iter().zip(c0.iter().zip(c1)).zip(c2) {
+        let xj = x[j];
         if xj == 0.0 {
             continue;
         }
@@ -1133,7 +1160,7 @@ pub(super) type BuiltParts = (
 impl OutputMap {
     /// Allocated bytes of the map [B].
     pub fn bytes(&self) -> usize {
-        8 * (self.coef.capacity() + self.rho.capacity())
+        8 * (self.coef.capacity() + self.rho.capacity()) + 8 * self.cols.capacity()
     }
 }
 
@@ -1146,6 +1173,7 @@ mod tests {
         OutputMap {
             rows: 0,
             nx: blocks[5],
+            cols: Vec::new(),
             coef: Vec::new(),
             blocks,
             rho,
