@@ -55,15 +55,10 @@
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]
 
-use nalgebra::DMatrix;
-
 use super::reduced::ReducedModel;
 use super::{AmiTables, Correction};
+use crate::engine::dense::{Lu, PivotTol, SMALL_MAX};
 use crate::ltv::data::{GridPoint, Table};
-
-/// One grid point's operator while it is built: the compliance entries,
-/// the state-map entries and the compliance G.
-type PointOperator = (Vec<f64>, Vec<f64>, DMatrix<f64>);
 
 /// The MAM operator of one [`ReducedModel`].
 #[derive(Clone, Debug, PartialEq)]
@@ -82,6 +77,32 @@ pub struct MamOperator {
     pub excitation: Option<Table>,
 }
 
+/// The workspace of one chunk of grid points in [`MamOperator::build_for`].
+/// Products are formed transposed (row j of (X T)_Sᵀ = Σ_l T_lj times
+/// column l of X on the rows S, contiguous in `xt`), so that the inner loops
+/// run over |S| and every exact zero of T is skipped.
+struct Work {
+    /// K0,SS (|S|×|S|), its LU and the identity (the right-hand sides of G).
+    kss: Vec<f64>,
+    lu: Lu<f64>,
+    gt: Vec<f64>,
+    /// The rows S of K0, M0, C0 transposed (n×|S|: `kt[l·|S| + i]` = K0[s_i, l]).
+    kt: Vec<f64>,
+    mt: Vec<f64>,
+    ct: Vec<f64>,
+    /// −[R_z R_ż R_z̈]ᵀ (3r×|S|), then Aᵀ; Acceleration only.
+    rt: Vec<f64>,
+    /// (K0,SP T_P)ᵀ (r×|S|).
+    kpt: Vec<f64>,
+    /// Excitation only: Φ_Sᵀ and (K0,SS Φ_S)ᵀ (nφ×|S|), Φ_Sᵀ K0,SS Φ_S
+    /// (nφ×nφ) and its LU, (Φ_Sᵀ K0,SS Φ_S)⁻¹ Φ_Sᵀ (nφ×|S|).
+    phit: Vec<f64>,
+    kphit: Vec<f64>,
+    khat: Vec<f64>,
+    lu_hat: Lu<f64>,
+    w: Vec<f64>,
+}
+
 impl MamOperator {
     /// Form the operator of [`Correction::Acceleration`] on the grid. Error
     /// if K0,SS is singular at a grid point (with its time).
@@ -92,7 +113,15 @@ impl MamOperator {
     /// Form the operator of `correction` (`Acceleration` or `Excitation`;
     /// `Displacement` is treated as `Acceleration`) on the grid. Errors: a
     /// singular K0,SS or, for `Excitation`, a singular Φ_Sᵀ K0,SS Φ_S at a
-    /// grid point.
+    /// grid point (an exactly zero or non-finite pivot of its LU).
+    ///
+    /// Per grid point: one LU with partial pivoting of K0,SS (as it is, not
+    /// symmetrised: K0 holds the unsymmetric geometric and convective
+    /// terms), used for every solve: G = K0,SS⁻¹ (a table, for the callback
+    /// load of [`MamOperator::apply`]) by solving for the identity, and
+    /// A = −K0,SS⁻¹ [R_z R_ż R_z̈] by solving for the 3r columns. The
+    /// products with T, Ṫ, T̈ skip their exact zeros (the rows on P of T are
+    /// identity columns, those of Ṫ, T̈ vanish) and those of M0, C0, K0.
     pub fn build_for(
         tables: &AmiTables,
         model: &ReducedModel,
@@ -103,6 +132,8 @@ impl MamOperator {
         let (n, r, m_in) = (d.n, model.r, d.m);
         let (modal, phys) = (&model.modal, &model.phys);
         let ns = modal.len();
+        let np = phys.len();
+        let nphi = r - np;
         let nt = d.t.len();
         let basis_const = model.basis.is_constant();
         let nk = if basis_const && d.matrices_constant() {
@@ -110,105 +141,126 @@ impl MamOperator {
         } else {
             nt
         };
+        let all: Vec<usize> = (0..n).collect();
+        let init = || Work {
+            kss: vec![0.0; ns * ns],
+            lu: Lu::new(ns),
+            gt: vec![0.0; ns * ns],
+            kt: vec![0.0; n * ns],
+            mt: vec![0.0; n * ns],
+            ct: vec![0.0; n * ns],
+            rt: vec![0.0; 3 * r * ns],
+            kpt: vec![0.0; r * ns],
+            phit: vec![0.0; nphi * ns],
+            kphit: vec![0.0; nphi * ns],
+            khat: vec![0.0; nphi * nphi],
+            lu_hat: Lu::new(nphi),
+            w: vec![0.0; nphi * ns],
+        };
         // the grid points are independent: on the available cores, the
         // same bit for bit
         let per_point = crate::parallel::map_chunks(
             nk,
             crate::parallel::default_threads(),
-            || (),
-            |_, k| -> Result<PointOperator, String> {
-                let (mut g_all, mut a_all) = (Vec::new(), Vec::new());
-                let full = |tb: &Table| DMatrix::from_row_slice(n, n, tb.slice(k));
-                let bas = |tb: &Table| DMatrix::from_row_slice(n, r, tb.slice(k));
-                let (km, t0) = (full(&d.stiffness), bas(&model.basis));
-                let kss = DMatrix::from_fn(ns, ns, |i, j| km[(modal[i], modal[j])]);
-                let g = kss.clone().lu().try_inverse().ok_or_else(|| {
-                    format!(
-                        "AMI mode acceleration: K0 on the modal DOFs is singular at t = {} s",
-                        d.t[k]
-                    )
-                })?;
-                let rows = |a: &DMatrix<f64>| DMatrix::from_fn(ns, r, |i, j| a[(modal[i], j)]);
-                let mut kp_tp = DMatrix::zeros(ns, r);
-                for i in 0..ns {
-                    for j in 0..r {
-                        kp_tp[(i, j)] = phys
-                            .iter()
-                            .map(|&p| km[(modal[i], p)] * t0[(p, j)])
-                            .sum::<f64>();
+            init,
+            |w, k| -> Result<(Vec<f64>, Vec<f64>), String> {
+                let kf = d.stiffness.slice(k);
+                for (i, &a) in modal.iter().enumerate() {
+                    for (j, &b) in modal.iter().enumerate() {
+                        w.kss[i * ns + j] = kf[a * n + b];
                     }
                 }
-                let (g, a_z, a_zd, a_zdd) = if inputs_corrected {
-                    let (mm, cm) = (full(&d.mass), full(&d.damping));
-                    let (t1, t2) = (bas(&model.basis_d), bas(&model.basis_dd));
-                    let a_z = -(&g * (rows(&(&mm * &t2 + &cm * &t1)) + kp_tp));
-                    let a_zd = -(&g * rows(&(2.0 * (&mm * &t1) + &cm * &t0)));
-                    let a_zdd = -(&g * rows(&(&mm * &t0)));
-                    (g, a_z, a_zd, a_zdd)
-                } else {
-                    let t_s = rows(&t0);
-                    let np = phys.len();
-                    let phi = t_s.columns(np, r - np).into_owned();
-                    let khat = phi.transpose() * &kss * &phi;
-                    let khat_inv = khat.lu().try_inverse().ok_or_else(|| {
+                w.lu.factor_with(&w.kss, PivotTol::Absolute(0.0))
+                    .map_err(|_| {
                         format!(
-                        "AMI excitation correction: the modal stiffness is singular at t = {} s",
-                        d.t[k]
-                    )
+                            "AMI mode acceleration: K0 on the modal DOFs is singular at t = {} s",
+                            d.t[k]
+                        )
                     })?;
-                    let ct = &g - &phi * khat_inv * phi.transpose();
-                    let a_z = &t_s - &ct * kp_tp;
-                    (ct, a_z, DMatrix::zeros(ns, r), DMatrix::zeros(ns, r))
-                };
-                for i in 0..ns {
-                    for j in 0..ns {
-                        g_all.push(g[(i, j)]);
-                    }
-                    for a in [&a_z, &a_zd, &a_zdd] {
-                        for j in 0..r {
-                            a_all.push(a[(i, j)]);
-                        }
-                    }
+                // G = K0,SS⁻¹ from the factors
+                w.gt.fill(0.0);
+                for c in 0..ns {
+                    w.gt[c * ns + c] = 1.0;
                 }
-                Ok((g_all, a_all, g))
+                let mut g = vec![0.0; ns * ns];
+                solve_transposed(&w.lu, &mut w.gt, ns, &mut g);
+                let t0 = model.basis.slice(k);
+                rows_transposed(kf, n, modal, &mut w.kt);
+                w.kpt.fill(0.0);
+                add_times_basis(&mut w.kpt, &w.kt, ns, t0, r, phys, 1.0);
+                let mut a = vec![0.0; ns * 3 * r];
+                if inputs_corrected {
+                    let (t1, t2) = (model.basis_d.slice(k), model.basis_dd.slice(k));
+                    rows_transposed(d.mass.slice(k), n, modal, &mut w.mt);
+                    rows_transposed(d.damping.slice(k), n, modal, &mut w.ct);
+                    // −[R_z R_ż R_z̈]ᵀ, R_z = (M0 T̈ + C0 Ṫ)_S + K0,SP T_P,
+                    // R_ż = (2 M0 Ṫ + C0 T)_S, R_z̈ = (M0 T)_S
+                    let (rz, rest) = w.rt.split_at_mut(r * ns);
+                    let (rzd, rzdd) = rest.split_at_mut(r * ns);
+                    for (o, &x) in rz.iter_mut().zip(&w.kpt) {
+                        *o = -x;
+                    }
+                    add_times_basis(rz, &w.mt, ns, t2, r, &all, -1.0);
+                    add_times_basis(rz, &w.ct, ns, t1, r, &all, -1.0);
+                    rzd.fill(0.0);
+                    add_times_basis(rzd, &w.mt, ns, t1, r, &all, -2.0);
+                    add_times_basis(rzd, &w.ct, ns, t0, r, &all, -1.0);
+                    rzdd.fill(0.0);
+                    add_times_basis(rzdd, &w.mt, ns, t0, r, &all, -1.0);
+                    // A = −K0,SS⁻¹ [R_z R_ż R_z̈]
+                    solve_transposed(&w.lu, &mut w.rt, ns, &mut a);
+                } else {
+                    excitation_point(w, &mut g, &mut a, t0, modal, r, np).map_err(|_| {
+                        format!(
+                            "AMI excitation correction: the modal stiffness is singular at t = {} s",
+                            d.t[k]
+                        )
+                    })?;
+                }
+                Ok((g, a))
             },
             || "an AMI mode-acceleration thread panicked".to_string(),
         )?;
-        let (mut g_all, mut a_all) = (Vec::new(), Vec::new());
-        let mut g_mats = Vec::with_capacity(nk);
-        for (gk, ak, g) in per_point {
-            g_all.extend(gk);
-            a_all.extend(ak);
-            g_mats.push(g);
+        let (mut g_all, mut a_all) = (
+            Vec::with_capacity(nk * ns * ns),
+            Vec::with_capacity(nk * ns * 3 * r),
+        );
+        for (gk, ak) in per_point {
+            g_all.extend_from_slice(&gk);
+            a_all.extend_from_slice(&ak);
         }
-        let g_at = |k: usize| &g_mats[k.min(nk - 1)];
+        let compliance = table(g_all, ns * ns);
+        let g_at = |k: usize| compliance.slice(k.min(nk - 1));
         let in_slices = if nk == 1 && d.input.is_constant() {
             1
         } else {
             nt
         };
-        let mut gb = Vec::new();
-        for k in 0..in_slices {
-            let p = if inputs_corrected {
-                let b = d.input.slice(k);
-                let bs = DMatrix::from_fn(ns, m_in, |i, j| b[modal[i] * m_in + j]);
-                g_at(k) * bs
-            } else {
-                DMatrix::zeros(ns, m_in)
-            };
-            for i in 0..ns {
-                for j in 0..m_in {
-                    gb.push(p[(i, j)]);
+        let mut gb = vec![0.0; in_slices * ns * m_in];
+        if inputs_corrected {
+            for k in 0..in_slices {
+                let (g, b) = (g_at(k), d.input.slice(k));
+                let out = &mut gb[k * ns * m_in..(k + 1) * ns * m_in];
+                for i in 0..ns {
+                    let row = &mut out[i * m_in..(i + 1) * m_in];
+                    for (l, &s) in modal.iter().enumerate() {
+                        let gil = g[i * ns + l];
+                        for (o, &bv) in row.iter_mut().zip(&b[s * m_in..(s + 1) * m_in]) {
+                            *o += gil * bv;
+                        }
+                    }
                 }
             }
         }
         let excitation = d.excitation.as_ref().map(|s| {
             let slices = if nk == 1 && s.is_constant() { 1 } else { nt };
-            let mut v = Vec::new();
+            let mut v = Vec::with_capacity(slices * ns);
             for k in 0..slices {
-                let sk = s.slice(k);
-                let ss = DMatrix::from_fn(ns, 1, |i, _| sk[modal[i]]);
-                v.extend((g_at(k) * ss).iter().copied());
+                let (g, sk) = (g_at(k), s.slice(k));
+                v.extend((0..ns).map(|i| {
+                    let gi = &g[i * ns..(i + 1) * ns];
+                    gi.iter().zip(modal).map(|(&x, &l)| x * sk[l]).sum::<f64>()
+                }));
             }
             table(v, ns)
         });
@@ -216,7 +268,7 @@ impl MamOperator {
             ns,
             r,
             m: m_in,
-            compliance: table(g_all, ns * ns),
+            compliance,
             state_map: table(a_all, ns * 3 * r),
             input: table(gb, ns * m_in),
             excitation,
@@ -259,6 +311,146 @@ impl MamOperator {
                     + self.state_map.value(at, row + 2 * r + j) * zdd[j];
             }
             out[i] = v;
+        }
+    }
+}
+
+/// The excitation-only operator of one grid point from G = K0,SS⁻¹ (in `g`,
+/// overwritten by C̃ = G − Φ_S (Φ_Sᵀ K0,SS Φ_S)⁻¹ Φ_Sᵀ) and `w` after
+/// [`MamOperator::build_for`] formed `kt` and `kpt`: the state map
+/// A_z = T_S − C̃ K0,SP T_P, A_ż = A_z̈ = 0 into `a` (|S|×3r, zero). Err if
+/// Φ_Sᵀ K0,SS Φ_S is singular (an exactly zero or non-finite pivot).
+fn excitation_point(
+    w: &mut Work,
+    g: &mut [f64],
+    a: &mut [f64],
+    t0: &[f64],
+    modal: &[usize],
+    r: usize,
+    np: usize,
+) -> Result<(), usize> {
+    let ns = modal.len();
+    let nphi = r - np;
+    // Φ_Sᵀ: the modal columns of T on S
+    for (i, &s) in modal.iter().enumerate() {
+        for c in 0..nphi {
+            w.phit[c * ns + i] = t0[s * r + np + c];
+        }
+    }
+    // (K0,SS Φ_S)ᵀ: row c = Σ_l Φ_lc K0[S, s_l]
+    w.kphit.fill(0.0);
+    for c in 0..nphi {
+        let out = &mut w.kphit[c * ns..(c + 1) * ns];
+        for (l, &s) in modal.iter().enumerate() {
+            let x = w.phit[c * ns + l];
+            if x != 0.0 {
+                axpy(out, x, &w.kt[s * ns..(s + 1) * ns]);
+            }
+        }
+    }
+    for c in 0..nphi {
+        for b in 0..nphi {
+            w.khat[c * nphi + b] = dot(
+                &w.phit[c * ns..(c + 1) * ns],
+                &w.kphit[b * ns..(b + 1) * ns],
+            );
+        }
+    }
+    w.lu_hat.factor_with(&w.khat, PivotTol::Absolute(0.0))?;
+    // (Φ_Sᵀ K0,SS Φ_S)⁻¹ Φ_Sᵀ by solving for Φ_Sᵀ, then C̃ = G − Φ_S W
+    w.w.copy_from_slice(&w.phit);
+    w.lu_hat.solve_many(&mut w.w, ns);
+    for i in 0..ns {
+        let out = &mut g[i * ns..(i + 1) * ns];
+        for c in 0..nphi {
+            let x = w.phit[c * ns + i];
+            if x != 0.0 {
+                axpy(out, -x, &w.w[c * ns..(c + 1) * ns]);
+            }
+        }
+    }
+    // A_z = T_S − C̃ K0,SP T_P over the nonzero columns of K0,SP T_P
+    let st = 3 * r;
+    for (i, &s) in modal.iter().enumerate() {
+        a[i * st..i * st + r].copy_from_slice(&t0[s * r..(s + 1) * r]);
+    }
+    for j in 0..r {
+        let col = &w.kpt[j * ns..(j + 1) * ns];
+        if col.iter().any(|&x| x != 0.0) {
+            for i in 0..ns {
+                a[i * st + j] -= dot(&g[i * ns..(i + 1) * ns], col);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// y += α x.
+fn axpy(y: &mut [f64], alpha: f64, x: &[f64]) {
+    for (a, &b) in y.iter_mut().zip(x) {
+        *a += alpha * b;
+    }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// X = A⁻¹ B into `x` (row-major |S|×k) with the factors `lu` of A, B given
+/// transposed in `bt` (k×|S|, row c = column c of B; overwritten). Column by
+/// column with the unrolled solves of |S| ≤ [`SMALL_MAX`], else in one
+/// row-oriented pass over the factors: the same bits ([`Lu::solve_many`]).
+fn solve_transposed(lu: &Lu<f64>, bt: &mut [f64], ns: usize, x: &mut [f64]) {
+    if ns <= SMALL_MAX {
+        for col in bt.chunks_exact_mut(ns) {
+            lu.solve(col);
+        }
+        transpose_into(bt, ns, x);
+    } else {
+        transpose_into(bt, ns, x);
+        lu.solve_many(x, bt.len() / ns);
+    }
+}
+
+/// `out` = the transpose of the row-major (len/cols)×`cols` `x`.
+fn transpose_into(x: &[f64], cols: usize, out: &mut [f64]) {
+    let rows = x.len() / cols;
+    for (j, row) in x.chunks_exact(cols).enumerate() {
+        for (i, &v) in row.iter().enumerate() {
+            out[i * rows + j] = v;
+        }
+    }
+}
+
+/// The rows `modal` of the row-major n×n `x`, transposed: `xt[l·|S| + i]` =
+/// x[modal[i], l].
+fn rows_transposed(x: &[f64], n: usize, modal: &[usize], xt: &mut [f64]) {
+    let ns = modal.len();
+    for (i, &s) in modal.iter().enumerate() {
+        for (l, &v) in x[s * n..(s + 1) * n].iter().enumerate() {
+            xt[l * ns + i] = v;
+        }
+    }
+}
+
+/// outᵀ += α (X[S, over] T[over, :])ᵀ: row j of `out` (r×ns) gains
+/// α T_lj times row l of `xt` (X on the rows S transposed, n×ns) for l in
+/// `over`; the exact zeros of the row-major n×r `t` are skipped.
+fn add_times_basis(
+    out: &mut [f64],
+    xt: &[f64],
+    ns: usize,
+    t: &[f64],
+    r: usize,
+    over: &[usize],
+    alpha: f64,
+) {
+    for &l in over {
+        let x = &xt[l * ns..(l + 1) * ns];
+        for (j, &tv) in t[l * r..(l + 1) * r].iter().enumerate() {
+            if tv != 0.0 {
+                axpy(&mut out[j * ns..(j + 1) * ns], alpha * tv, x);
+            }
         }
     }
 }
