@@ -4,7 +4,7 @@
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]
 
-use nalgebra::DMatrix;
+use crate::engine::dense::{Lu, PivotTol};
 
 use crate::ltv::data::LtvData;
 
@@ -372,7 +372,16 @@ impl ModalTrack {
     /// basis); ω² of an added vector is its Rayleigh quotient ψᵀK_Sψ. Φ̇, Φ̈ by
     /// [`grid_derivatives`] of the new columns (ψ(t) is as smooth as K0, M0
     /// and L: no sign ambiguity). Returns (track, extra). Errors: a singular
-    /// K_S,SS (with time), `modes` > |S|, `depth` = 0.
+    /// K_S,SS (an exactly zero or non-finite pivot; with time), `modes` > |S|,
+    /// `depth` = 0.
+    ///
+    /// Per grid point: one LU with partial pivoting of K_S,SS serves every
+    /// solve (K_S is symmetric but need not be positive definite: the
+    /// geometric stiffness can make it indefinite, ω² < 0 is a mode, so a
+    /// Cholesky would refuse what is only indefinite); M0,SS b is formed
+    /// once per basis vector b, when it enters the basis, and gives the
+    /// inner products bᵀ M0,SS v = (M0,SS b)ᵀ v of Gram–Schmidt and the
+    /// right-hand sides of the next Krylov block.
     pub fn augmented(
         &self,
         data: &LtvData,
@@ -393,156 +402,197 @@ impl ModalTrack {
         let m = (depth * m).min(ns - modes);
         let nt = self.t.len();
         let modal = &self.modal;
+        let nb = modes + m;
+        let init = || AugmentWork {
+            ks: vec![0.0; ns * ns],
+            ms: vec![0.0; ns * ns],
+            lu: Lu::new(ns),
+            l: vec![0.0; ns * m_load],
+            x: vec![0.0; ns * m_load],
+            basis: vec![0.0; nb * ns],
+            m_basis: vec![0.0; nb * ns],
+            kv: vec![0.0; ns],
+        };
         // the grid points are independent: on the available cores, the
-        // same bit for bit (per point: its ψ block, ns × m, and which
-        // vectors it kept)
-        type Point = (Vec<f64>, Vec<bool>);
+        // same bit for bit (per point: its ψ block, ns × m, which vectors it
+        // kept and their Rayleigh quotients)
+        type Point = (Vec<f64>, Vec<bool>, Vec<f64>);
         let per_point = crate::parallel::map_chunks(
             nt,
             crate::parallel::default_threads(),
-            || vec![0.0; ns * m_load],
-            |l, k| -> Result<Point, String> {
+            init,
+            |w, k| -> Result<Point, String> {
                 let mut psi_k = vec![0.0; ns * m];
                 let mut keep = vec![true; m];
+                let mut rq = vec![0.0; m];
                 let (kf, mf) = (data.stiffness.slice(k), data.mass.slice(k));
-                let ks = DMatrix::from_fn(ns, ns, |i, j| {
-                    0.5 * (kf[modal[i] * n + modal[j]] + kf[modal[j] * n + modal[i]])
-                });
-                let ms = DMatrix::from_fn(ns, ns, |i, j| {
-                    0.5 * (mf[modal[i] * n + modal[j]] + mf[modal[j] * n + modal[i]])
-                });
-                load(k, l);
-                let lu = ks.clone().lu();
-                let singular = || {
-                    format!(
-                        "AMI static correction: K0 on the modal DOFs is singular at t = {} s",
-                        self.t[k]
-                    )
-                };
-                let rhs = DMatrix::from_fn(ns, m.min(m_load), |i, c| l[i * m_load + c]);
-                let mut x = lu.solve(&rhs).ok_or_else(singular)?;
-                let phi = DMatrix::from_row_slice(ns, ns, self.phi_at(k));
-                let mut basis: Vec<nalgebra::DVector<f64>> =
-                    (0..modes).map(|j| phi.column(j).into_owned()).collect();
+                for (i, &a) in modal.iter().enumerate() {
+                    for (j, &b) in modal.iter().enumerate().skip(i) {
+                        let k_ij = 0.5 * (kf[a * n + b] + kf[b * n + a]);
+                        let m_ij = 0.5 * (mf[a * n + b] + mf[b * n + a]);
+                        (w.ks[i * ns + j], w.ks[j * ns + i]) = (k_ij, k_ij);
+                        (w.ms[i * ns + j], w.ms[j * ns + i]) = (m_ij, m_ij);
+                    }
+                }
+                load(k, &mut w.l);
+                w.lu.factor_with(&w.ks, PivotTol::Absolute(0.0))
+                    .map_err(|_| {
+                        format!(
+                            "AMI static correction: K0 on the modal DOFs is singular at t = {} s",
+                            self.t[k]
+                        )
+                    })?;
+                // the kept modes and M0,SS times each (basis vector j at
+                // basis[j·ns..], M0,SS times it at m_basis[j·ns..])
+                let phi = self.phi_at(k);
+                for j in 0..modes {
+                    for a in 0..ns {
+                        w.basis[j * ns + a] = phi[a * ns + j];
+                    }
+                    sym_times(
+                        &w.ms,
+                        &w.basis[j * ns..(j + 1) * ns],
+                        &mut w.m_basis[j * ns..(j + 1) * ns],
+                    );
+                }
+                // the current block of candidates, one after the other
                 for c in 0..m {
                     let block = c % m_load;
-                    if c > 0 && block == 0 {
-                        // the next Krylov block: K_S⁻¹ M_S (the previous block)
-                        let prev = DMatrix::from_fn(ns, m_load.min(m - c), |i, b| {
-                            basis[modes + c - m_load + b][i]
-                        });
-                        x = lu.solve(&(&ms * prev)).ok_or_else(singular)?;
-                    }
-                    let mut v = x.column(block).into_owned();
-                    let norm0 = (v.transpose() * &ms * &v)[(0, 0)].max(0.0).sqrt();
-                    for _ in 0..2 {
-                        for b in &basis {
-                            let d = (b.transpose() * &ms * &v)[(0, 0)];
-                            v -= d * b;
+                    if block == 0 {
+                        // c = 0: K_S⁻¹ L; then the next Krylov block,
+                        // K_S⁻¹ M_S (the previous block)
+                        for b in 0..m_load.min(m - c) {
+                            let x = &mut w.x[b * ns..(b + 1) * ns];
+                            if c == 0 {
+                                for a in 0..ns {
+                                    x[a] = w.l[a * m_load + b];
+                                }
+                            } else {
+                                let prev = modes + c - m_load + b;
+                                x.copy_from_slice(&w.m_basis[prev * ns..(prev + 1) * ns]);
+                            }
+                            w.lu.solve(x);
                         }
                     }
-                    let norm = (v.transpose() * &ms * &v)[(0, 0)].max(0.0).sqrt();
+                    let j = modes + c;
+                    let (done, rest) = w.basis.split_at_mut(j * ns);
+                    let v = &mut rest[..ns];
+                    v.copy_from_slice(&w.x[block * ns..(block + 1) * ns]);
+                    let (m_done, m_rest) = w.m_basis.split_at_mut(j * ns);
+                    let mv = &mut m_rest[..ns];
+                    sym_times(&w.ms, v, mv);
+                    let norm0 = dot(v, mv).max(0.0).sqrt();
+                    // modified Gram–Schmidt, two passes: bᵀ M v = (M b)ᵀ v
+                    for _ in 0..2 {
+                        for (b, mb) in done.chunks_exact(ns).zip(m_done.chunks_exact(ns)) {
+                            let d = dot(mb, v);
+                            for (x, &y) in v.iter_mut().zip(b) {
+                                *x -= d * y;
+                            }
+                        }
+                    }
+                    sym_times(&w.ms, v, mv);
+                    let norm = dot(v, mv).max(0.0).sqrt();
                     if norm.is_nan() || norm <= 1e-8 * norm0 {
                         keep[c] = false;
                         v.fill(0.0);
+                        mv.fill(0.0);
                     } else {
-                        v /= norm;
+                        for (x, y) in v.iter_mut().zip(mv.iter_mut()) {
+                            *x /= norm;
+                            *y /= norm;
+                        }
+                        sym_times(&w.ks, v, &mut w.kv);
+                        rq[c] = dot(v, &w.kv);
                     }
                     for a in 0..ns {
                         psi_k[a * m + c] = v[a];
                     }
-                    basis.push(v);
                 }
-                Ok((psi_k, keep))
+                Ok((psi_k, keep, rq))
             },
             || "an AMI static-correction thread panicked".to_string(),
         )?;
-        let mut psi_all = Vec::with_capacity(nt * ns * m);
         let mut keep = vec![true; m];
-        for (psi_k, keep_k) in per_point {
-            psi_all.extend(psi_k);
-            for (a, b) in keep.iter_mut().zip(keep_k) {
+        for (_, keep_k, _) in &per_point {
+            for (a, &b) in keep.iter_mut().zip(keep_k) {
                 *a &= b;
             }
         }
         let kept: Vec<usize> = (0..m).filter(|&c| keep[c]).collect();
         let extra = kept.len();
-        let mut phi = vec![0.0; nt * ns * ns];
-        let mut omega2 = vec![0.0; nt * ns];
-        for k in 0..nt {
-            let (src, lam) = (self.phi_at(k), self.omega2_at(k));
-            let kf = data.stiffness.slice(k);
+        // the kept vectors (nt × ns × extra) and their ω²
+        let mut added = Vec::with_capacity(nt * ns * extra);
+        let mut omega2 = Vec::with_capacity(nt * ns);
+        for (k, (psi_k, _, rq)) in per_point.iter().enumerate() {
             for a in 0..ns {
-                let row = (k * ns + a) * ns;
-                for j in 0..modes {
-                    phi[row + j] = src[a * ns + j];
-                }
-                for (e, &c) in kept.iter().enumerate() {
-                    phi[row + modes + e] = psi_all[(k * ns + a) * m + c];
-                }
-                for j in modes + extra..ns {
-                    phi[row + j] = src[a * ns + j - extra];
-                }
+                added.extend(kept.iter().map(|&c| psi_k[a * m + c]));
             }
-            for j in 0..ns {
-                omega2[k * ns + j] = if j < modes {
-                    lam[j]
-                } else if j < modes + extra {
-                    let col = |a: usize| phi[(k * ns + a) * ns + j];
-                    (0..ns)
-                        .map(|a| {
-                            col(a)
-                                * (0..ns)
-                                    .map(|b| kf[modal[a] * n + modal[b]] * col(b))
-                                    .sum::<f64>()
-                        })
-                        .sum()
-                } else {
-                    lam[j - extra]
-                };
-            }
+            let lam = self.omega2_at(k);
+            omega2.extend_from_slice(&lam[..modes]);
+            omega2.extend(kept.iter().map(|&c| rq[c]));
+            omega2.extend_from_slice(&lam[modes..ns - extra]);
         }
         // Φ̇, Φ̈ of the columns copied from `self` are its own (the
         // derivative is formed entry by entry); only the added vectors' are
         // computed
-        let mut added = vec![0.0; nt * ns * extra];
-        for k in 0..nt {
-            for a in 0..ns {
-                let row = (k * ns + a) * ns;
-                added[(k * ns + a) * extra..(k * ns + a + 1) * extra]
-                    .copy_from_slice(&phi[row + modes..row + modes + extra]);
-            }
-        }
         let (added_d, added_dd) = grid_derivatives(&self.t, &added, ns * extra);
-        let (mut phid, mut phidd) = (vec![0.0; nt * ns * ns], vec![0.0; nt * ns * ns]);
-        for (out, own, new) in [
-            (&mut phid, &self.phid, &added_d),
-            (&mut phidd, &self.phidd, &added_dd),
-        ] {
-            for k in 0..nt {
-                for a in 0..ns {
-                    let row = (k * ns + a) * ns;
-                    let src = &own[row..row + ns];
-                    out[row..row + modes].copy_from_slice(&src[..modes]);
-                    out[row + modes..row + modes + extra]
-                        .copy_from_slice(&new[(k * ns + a) * extra..(k * ns + a + 1) * extra]);
-                    out[row + modes + extra..row + ns].copy_from_slice(&src[modes..ns - extra]);
-                }
+        // columns 0..modes of `own`, the added ones, the rest of `own`
+        let merge = |own: &[f64], new: &[f64]| -> Vec<f64> {
+            let mut out = Vec::with_capacity(nt * ns * ns);
+            for (row, src) in own.chunks_exact(ns).enumerate() {
+                out.extend_from_slice(&src[..modes]);
+                out.extend_from_slice(&new[row * extra..(row + 1) * extra]);
+                out.extend_from_slice(&src[modes..ns - extra]);
             }
-        }
+            out
+        };
         Ok((
             ModalTrack {
                 t: self.t.clone(),
                 modal: modal.clone(),
                 omega2,
-                phi,
-                phid,
-                phidd,
+                phi: merge(&self.phi, &added),
+                phid: merge(&self.phid, &added_d),
+                phidd: merge(&self.phidd, &added_dd),
                 events: self.events.clone(),
             },
             extra,
         ))
     }
+}
+
+/// The workspace of one chunk of grid points in [`ModalTrack::augmented`].
+struct AugmentWork {
+    /// The symmetric parts of K0,SS and M0,SS (|S|×|S|), the LU of K_S,SS.
+    ks: Vec<f64>,
+    ms: Vec<f64>,
+    lu: Lu<f64>,
+    /// The loads (|S|×m) and the current block of candidates (one after
+    /// the other).
+    l: Vec<f64>,
+    x: Vec<f64>,
+    /// The basis vectors, one after the other, and M0,SS times each.
+    basis: Vec<f64>,
+    m_basis: Vec<f64>,
+    /// K_S,SS times a vector.
+    kv: Vec<f64>,
+}
+
+/// out = A v for the row-major symmetric |v|×|v| `a`, as Σ_l v_l (row l of
+/// A) (= column l: contiguous, vectorisable).
+fn sym_times(a: &[f64], v: &[f64], out: &mut [f64]) {
+    let n = v.len();
+    out.fill(0.0);
+    for (&vl, row) in v.iter().zip(a.chunks_exact(n)) {
+        for (o, &x) in out.iter_mut().zip(row) {
+            *o += vl * x;
+        }
+    }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 #[cfg(test)]
