@@ -119,9 +119,10 @@ pub struct OutputMap {
     /// Output rows, state length nx.
     pub rows: usize,
     pub nx: usize,
-    /// The entries of x whose coefficients are not all zero over the grid
+    /// The entries of x whose coefficients can be nonzero on the grid
     /// (ascending; the others, e.g. ż, z̈ and u of the excitation
-    /// correction, are left out of `coef` and of every output).
+    /// correction in a loop that reads no δq̇, δq̈ rows, are left out of
+    /// `coef` and of every output).
     cols: Vec<usize>,
     /// Per grid record k: a0 = P_kk, a1, a2 (each |cols| × rows, entry
     /// c·rows + l for x_cols[c]; the last record has a1 = a2 = 0).
@@ -239,11 +240,48 @@ impl OutputMap {
                 }
             }
         };
+        // the columns of x whose coefficients can be nonzero somewhere on
+        // the grid (a superset: z always; ż, z̈ where some C_q̇, C_q̈ row
+        // is; MAM's columns where its tables are), the only ones stored (a
+        // column of zeros adds ±0 to outputs that start at +0: leaving it
+        // out keeps the bits)
+        let cols: Vec<usize> = {
+            let mut used = vec![false; nx];
+            used[..r].fill(true);
+            let mut pt = new_point();
+            for k in 0..nt {
+                let [cq, cqd, cqdd] = &mut pt.c;
+                pert.output_rows_at(k, cq, cqd, cqdd);
+                if cqd.iter().any(|&v| v != 0.0) {
+                    used[..2 * r].fill(true);
+                }
+                if cqdd.iter().any(|&v| v != 0.0) {
+                    used[..3 * r].fill(true);
+                }
+            }
+            if let Some(op) = mam {
+                let mut mark = |tab: &crate::ltv::data::Table, width: usize, at: usize| {
+                    for row in tab.data.chunks_exact(width.max(1)) {
+                        for (u, &v) in used[at..at + width].iter_mut().zip(row) {
+                            *u |= v != 0.0;
+                        }
+                    }
+                };
+                mark(&op.state_map, 3 * r, 0);
+                mark(&op.input, m_in, 3 * r);
+                if let Some(e) = &op.excitation {
+                    used[nx - 1] |= e.data.iter().any(|&v| v != 0.0);
+                }
+            }
+            (0..nx).filter(|&j| used[j]).collect()
+        };
+        let nc = cols.len();
+        let stored = rows * nc;
         // the grid points k0..k1 of one contiguous chunk, rolling (P_k,k is
         // the next point's P_k+1,k+1): their coefficients and the largest
         // block norms ρ over them
         let chunk_map = |k0: usize, k1: usize| -> (Vec<f64>, Vec<f64>) {
-            let mut coef = vec![0.0; 3 * len * (k1 - k0)];
+            let mut coef = vec![0.0; 3 * stored * (k1 - k0)];
             let mut rho = vec![0.0f64; 5 * n];
             if k0 == k1 {
                 return (coef, rho);
@@ -262,8 +300,10 @@ impl OutputMap {
                         rho[5 * a + b] = rho[5 * a + b].max(norm);
                     }
                 }
-                let block = &mut coef[3 * len * (k - k0)..3 * len * (k - k0 + 1)];
-                block[..len].copy_from_slice(&p);
+                let block = &mut coef[3 * stored * (k - k0)..3 * stored * (k - k0 + 1)];
+                for (o, &j) in block.chunks_exact_mut(rows.max(1)).zip(&cols) {
+                    o.copy_from_slice(&p[j * rows..(j + 1) * rows]);
+                }
                 if k + 1 == nt {
                     break;
                 }
@@ -279,10 +319,13 @@ impl OutputMap {
                     product(&cur, &next, &mut x);
                 }
                 product(&next, &cur, &mut x);
-                let (a1, a2) = block[len..].split_at_mut(len);
-                for e in 0..len {
-                    a1[e] = x[e] - 2.0 * p[e];
-                    a2[e] = p[e] + p1[e] - x[e];
+                let (a1, a2) = block[stored..].split_at_mut(stored);
+                for (c, &j) in cols.iter().enumerate() {
+                    for l in 0..rows {
+                        let (e, f) = (c * rows + l, j * rows + l);
+                        a1[e] = x[f] - 2.0 * p[f];
+                        a2[e] = p[f] + p1[f] - x[f];
+                    }
                 }
                 std::mem::swap(&mut cur, &mut next);
                 std::mem::swap(&mut p, &mut p1);
@@ -301,26 +344,10 @@ impl OutputMap {
             |_, ci| Ok(chunk_map((ci * size).min(nt), ((ci + 1) * size).min(nt))),
             || "an AMI output-map thread panicked".to_string(),
         )?;
-        // the columns of x with a nonzero coefficient somewhere, and the
-        // coefficients of those only (a column of zeros adds ±0 to outputs
-        // that start at +0: leaving it out keeps the bits)
-        let mut used = vec![false; nx];
-        for (c, _) in &parts {
-            for record in c.chunks_exact(rows.max(1) * nx) {
-                for (u, col) in used.iter_mut().zip(record.chunks_exact(rows.max(1))) {
-                    *u |= col.iter().any(|&v| v != 0.0);
-                }
-            }
-        }
-        let cols: Vec<usize> = (0..nx).filter(|&j| used[j]).collect();
-        let mut coef = Vec::with_capacity(3 * rows * cols.len() * nt);
+        let mut coef = Vec::with_capacity(3 * stored * nt);
         let mut rho = vec![0.0f64; 5 * n];
         for (c, r) in parts {
-            for record in c.chunks_exact(rows.max(1) * nx) {
-                for &j in &cols {
-                    coef.extend_from_slice(&record[j * rows..(j + 1) * rows]);
-                }
-            }
+            coef.extend(c);
             for (a, b) in rho.iter_mut().zip(r) {
                 *a = a.max(b);
             }
