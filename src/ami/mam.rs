@@ -71,7 +71,7 @@ pub struct MamOperator {
     pub compliance: Table,
     /// [A_z A_ż A_z̈] (|S|×3r).
     pub state_map: Table,
-    /// G B_S (|S|×m); 0 for [`Correction::Excitation`].
+    /// G B_S (|S|×m); 0 for [`Correction::Excitation`] (one slice).
     pub input: Table,
     /// G s_S (|S|), if the tables have s.
     pub excitation: Option<Table>,
@@ -231,7 +231,8 @@ impl MamOperator {
         }
         let compliance = table(g_all, ns * ns);
         let g_at = |k: usize| compliance.slice(k.min(nk - 1));
-        let in_slices = if nk == 1 && d.input.is_constant() {
+        // (the excitation correction's input map is zero: one slice)
+        let in_slices = if !inputs_corrected || (nk == 1 && d.input.is_constant()) {
             1
         } else {
             nt
