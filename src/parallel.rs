@@ -58,9 +58,100 @@ where
     Ok(out)
 }
 
+/// [`map_chunks`] into buffers the caller allocated once: for every i in
+/// 0..n, f(s, i, outs_i) where outs_i[o] is item i's part, `lens[o]` values,
+/// of `outs[o]` (n·lens[o] values long), in up to `threads` contiguous chunks
+/// on scoped threads, each chunk with its own workspace s = init() (one
+/// chunk: on the calling thread). Nothing is allocated per item and nothing
+/// is copied afterwards. Returns the chunks' workspaces in chunk order (for
+/// reductions over the items). Contract, errors and panics as
+/// [`map_chunks`]: the first error in index order is returned (the items
+/// after it in its chunk are left as they were).
+pub fn fill_chunks<S, E, const K: usize>(
+    n: usize,
+    threads: usize,
+    outs: [&mut [f64]; K],
+    lens: [usize; K],
+    init: impl Fn() -> S + Sync,
+    f: impl Fn(&mut S, usize, [&mut [f64]; K]) -> Result<(), E> + Sync,
+    panicked: impl Fn() -> E,
+) -> Result<Vec<S>, E>
+where
+    S: Send,
+    E: Send,
+{
+    for (out, &len) in outs.iter().zip(&lens) {
+        assert_eq!(
+            out.len(),
+            n * len,
+            "fill_chunks: an output of another length"
+        );
+    }
+    let threads = threads.clamp(1, n.max(1));
+    let chunk = n.div_ceil(threads).max(1);
+    let run = |start: usize, items: usize, piece: [&mut [f64]; K]| -> Result<S, E> {
+        let mut s = init();
+        let mut o = 0;
+        let mut parts = piece.map(|p| {
+            let len = lens[o].max(1);
+            o += 1;
+            p.chunks_exact_mut(len)
+        });
+        for j in 0..items {
+            let mut o = 0;
+            let item: [&mut [f64]; K] = std::array::from_fn(|_| {
+                let len = lens[o];
+                let part = &mut parts[o];
+                o += 1;
+                if len == 0 {
+                    &mut [][..]
+                } else {
+                    part.next().expect("an item's part")
+                }
+            });
+            f(&mut s, start + j, item)?;
+        }
+        Ok(s)
+    };
+    // each chunk's parts of the outputs
+    let mut rest = outs;
+    let mut pieces = Vec::with_capacity(threads);
+    for c in 0..threads {
+        let items = ((c + 1) * chunk).min(n).saturating_sub(c * chunk);
+        let mut o = 0;
+        let piece: [&mut [f64]; K] = std::array::from_fn(|_| {
+            let (a, b) = std::mem::take(&mut rest[o]).split_at_mut(items * lens[o]);
+            rest[o] = b;
+            o += 1;
+            a
+        });
+        pieces.push(((c * chunk).min(n), items, piece));
+    }
+    if threads == 1 {
+        let (start, items, piece) = pieces.pop().expect("one chunk");
+        return std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(start, items, piece)))
+            .unwrap_or_else(|_| Err(panicked()))
+            .map(|s| vec![s]);
+    }
+    let parts: Vec<Result<S, E>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = pieces
+            .into_iter()
+            .map(|(start, items, piece)| {
+                let run = &run;
+                scope.spawn(move || run(start, items, piece))
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|_| Err(panicked())))
+            .collect()
+    });
+    parts.into_iter().collect()
+}
+
 #[cfg(test)]
 mod tests {
-    use super::map_chunks;
+    use super::{fill_chunks, map_chunks};
 
     #[test]
     fn chunked_map_is_in_order_for_every_thread_count_and_reports_the_first_error() {
@@ -99,6 +190,81 @@ mod tests {
                 map_chunks(10, threads, || (), f, || "panicked"),
                 Err("panicked")
             );
+        }
+    }
+
+    #[test]
+    fn filled_chunks_equal_the_mapped_items_for_every_thread_count_and_report_the_first_error() {
+        let item = |i: usize| [(i as f64).sqrt().sin(), i as f64, -(i as f64)];
+        let f = |s: &mut usize, i: usize, [a, b]: [&mut [f64]; 2]| -> Result<(), usize> {
+            *s += 1;
+            if i == 13 || i == 29 {
+                return Err(i);
+            }
+            let v = item(i);
+            a.copy_from_slice(&v[..2]);
+            b[0] = v[2];
+            Ok(())
+        };
+        let ok = |s: &mut usize, i: usize, out: [&mut [f64]; 2]| {
+            let _ = f(s, i, out);
+            Ok::<(), usize>(())
+        };
+        for threads in [1, 2, 3, 5, 40, 64] {
+            let (mut a, mut b) = (vec![f64::NAN; 80], vec![f64::NAN; 40]);
+            let counts = fill_chunks(
+                40,
+                threads,
+                [&mut a, &mut b],
+                [2, 1],
+                || 0,
+                ok,
+                || usize::MAX,
+            )
+            .unwrap();
+            assert_eq!(counts.iter().sum::<usize>(), 40, "{threads} threads");
+            for i in 0..40 {
+                if i == 13 || i == 29 {
+                    assert!(a[2 * i].is_nan() && b[i].is_nan());
+                } else {
+                    let v = item(i);
+                    assert_eq!(
+                        [a[2 * i], a[2 * i + 1], b[i]],
+                        v,
+                        "{threads} threads, item {i}"
+                    );
+                }
+            }
+            let (mut a, mut b) = (vec![0.0; 80], vec![0.0; 40]);
+            let r = fill_chunks(
+                40,
+                threads,
+                [&mut a, &mut b],
+                [2, 1],
+                || 0,
+                f,
+                || usize::MAX,
+            );
+            assert_eq!(r.err(), Some(13));
+        }
+        let r = fill_chunks(
+            0,
+            4,
+            [&mut [][..]],
+            [3],
+            || 0,
+            |_, _, _| Ok::<(), ()>(()),
+            || (),
+        );
+        assert_eq!(r.map(|s: Vec<i32>| s.len()), Ok(1));
+        let panics = |_: &mut (), i: usize, _: [&mut [f64]; 1]| -> Result<(), &str> {
+            assert!(i != 7, "item 7");
+            Ok(())
+        };
+        for threads in [1, 2, 3] {
+            let mut a = vec![0.0; 10];
+            let r = fill_chunks(10, threads, [&mut a], [1], || (), panics, || "panicked");
+            assert_eq!(r.err(), Some("panicked"));
         }
     }
 }

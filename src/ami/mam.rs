@@ -158,12 +158,15 @@ impl MamOperator {
             w: vec![0.0; nphi * ns],
         };
         // the grid points are independent: on the available cores, the
-        // same bit for bit
-        let per_point = crate::parallel::map_chunks(
+        // same bit for bit, into the tables
+        let (mut g_all, mut a_all) = (vec![0.0; nk * ns * ns], vec![0.0; nk * ns * 3 * r]);
+        crate::parallel::fill_chunks(
             nk,
             crate::parallel::default_threads(),
+            [&mut g_all, &mut a_all],
+            [ns * ns, ns * 3 * r],
             init,
-            |w, k| -> Result<(Vec<f64>, Vec<f64>), String> {
+            |w, k, [g, a]| -> Result<(), String> {
                 let kf = d.stiffness.slice(k);
                 for (i, &a) in modal.iter().enumerate() {
                     for (j, &b) in modal.iter().enumerate() {
@@ -182,13 +185,11 @@ impl MamOperator {
                 for c in 0..ns {
                     w.gt[c * ns + c] = 1.0;
                 }
-                let mut g = vec![0.0; ns * ns];
-                solve_transposed(&w.lu, &mut w.gt, ns, &mut g);
+                solve_transposed(&w.lu, &mut w.gt, ns, g);
                 let t0 = model.basis.slice(k);
                 rows_transposed(kf, n, modal, &mut w.kt);
                 w.kpt.fill(0.0);
                 add_times_basis(&mut w.kpt, &w.kt, ns, t0, r, phys, 1.0);
-                let mut a = vec![0.0; ns * 3 * r];
                 if inputs_corrected {
                     let (t1, t2) = (model.basis_d.slice(k), model.basis_dd.slice(k));
                     rows_transposed(d.mass.slice(k), n, modal, &mut w.mt);
@@ -208,27 +209,19 @@ impl MamOperator {
                     rzdd.fill(0.0);
                     add_times_basis(rzdd, &w.mt, ns, t0, r, &all, -1.0);
                     // A = −K0,SS⁻¹ [R_z R_ż R_z̈]
-                    solve_transposed(&w.lu, &mut w.rt, ns, &mut a);
+                    solve_transposed(&w.lu, &mut w.rt, ns, a);
                 } else {
-                    excitation_point(w, &mut g, &mut a, t0, modal, r, np).map_err(|_| {
+                    excitation_point(w, g, a, t0, modal, r, np).map_err(|_| {
                         format!(
                             "AMI excitation correction: the modal stiffness is singular at t = {} s",
                             d.t[k]
                         )
                     })?;
                 }
-                Ok((g, a))
+                Ok(())
             },
             || "an AMI mode-acceleration thread panicked".to_string(),
         )?;
-        let (mut g_all, mut a_all) = (
-            Vec::with_capacity(nk * ns * ns),
-            Vec::with_capacity(nk * ns * 3 * r),
-        );
-        for (gk, ak) in per_point {
-            g_all.extend_from_slice(&gk);
-            a_all.extend_from_slice(&ak);
-        }
         let compliance = table(g_all, ns * ns);
         let g_at = |k: usize| compliance.slice(k.min(nk - 1));
         // (the excitation correction's input map is zero: one slice)

@@ -117,11 +117,18 @@ impl ReducedModel {
         // same bit for bit. Per point Z = Tᵀ X for X = M0, C0, K0 (r×n),
         // then M̂ = Z_M T, Ĉ = Z_C T + 2 Z_M Ṫ, K̂ = Z_K T + Z_C Ṫ + Z_M T̈
         // (the workspace: the three Z, their modal columns and Φᵀ, Φ̇ᵀ, Φ̈ᵀ)
-        let per_point = crate::parallel::map_chunks(
+        let (mut mh, mut ch, mut kh) = (
+            vec![0.0; mat_slices * r * r],
+            vec![0.0; mat_slices * r * r],
+            vec![0.0; mat_slices * r * r],
+        );
+        crate::parallel::fill_chunks(
             mat_slices,
             crate::parallel::default_threads(),
+            [&mut mh, &mut ch, &mut kh],
+            [r * r; 3],
             || Workspace::new(n, r, ns, modes),
-            |w, k| {
+            |w, k, out| {
                 let t = [basis.slice(k), basis_d.slice(k), basis_dd.slice(k)];
                 let used = if frozen { 1 } else { 3 };
                 for (v, tv) in t.iter().enumerate().take(used) {
@@ -131,32 +138,21 @@ impl ReducedModel {
                     shape.transpose_times(t[0], tab.slice(k), n, &mut w.z[x]);
                     shape.modal_columns(&w.z[x], n, &mut w.zs[x]);
                 }
-                let mut out = vec![0.0; 3 * r * r];
                 // (which Z, which basis: 0 T, 1 Ṫ, 2 T̈, factor) per matrix
                 let terms: [&[(usize, usize, f64)]; 3] = [
                     &[(0, 0, 1.0)],
                     &[(1, 0, 1.0), (0, 1, 2.0)],
                     &[(2, 0, 1.0), (1, 1, 1.0), (0, 2, 1.0)],
                 ];
-                for (o, list) in out.chunks_exact_mut(r * r).zip(terms) {
+                for (o, list) in out.into_iter().zip(terms) {
                     for &(x, v, f) in list.iter().filter(|e| e.1 < used) {
                         shape.times_basis(&w.z[x], &w.zs[x], &w.phit[v], v == 0, f, o);
                     }
                 }
-                Ok(out)
+                Ok(())
             },
             || "an AMI reduced-model thread panicked".to_string(),
         )?;
-        let (mut mh, mut ch, mut kh) = (
-            Vec::with_capacity(mat_slices * r * r),
-            Vec::with_capacity(mat_slices * r * r),
-            Vec::with_capacity(mat_slices * r * r),
-        );
-        for out in per_point {
-            mh.extend_from_slice(&out[..r * r]);
-            ch.extend_from_slice(&out[r * r..2 * r * r]);
-            kh.extend_from_slice(&out[2 * r * r..]);
-        }
         let m_in = d.m;
         let in_slices = if basis_slices == 1 && d.input.is_constant() {
             1

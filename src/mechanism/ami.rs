@@ -277,49 +277,70 @@ impl OutputMap {
         };
         let nc = cols.len();
         let stored = rows * nc;
-        // the grid points k0..k1 of one contiguous chunk, rolling (P_k,k is
-        // the next point's P_k+1,k+1): their coefficients and the largest
-        // block norms ρ over them
-        let chunk_map = |k0: usize, k1: usize| -> (Vec<f64>, Vec<f64>) {
-            let mut coef = vec![0.0; 3 * stored * (k1 - k0)];
-            let mut rho = vec![0.0f64; 5 * n];
-            if k0 == k1 {
-                return (coef, rho);
-            }
-            let (mut cur, mut next) = (new_point(), new_point());
-            let (mut p, mut p1, mut x) = (vec![0.0; len], vec![0.0; len], vec![0.0; len]);
-            fill(k0, &mut cur);
-            product(&cur, &cur, &mut p);
-            for k in k0..k1 {
+        // the grid points of one contiguous chunk in order, rolling (P_k,k
+        // is the next point's P_k+1,k+1; a chunk's first point costs one more
+        // P_k,k): their coefficients, and the largest block norms ρ over
+        // them in the chunk's workspace. Each point's coefficients are the
+        // same operations in any chunking: the same bit for bit
+        struct Rolling {
+            cur: OutputPoint,
+            next: OutputPoint,
+            p: Vec<f64>,
+            p1: Vec<f64>,
+            x: Vec<f64>,
+            rho: Vec<f64>,
+            at: Option<usize>,
+        }
+        let mut coef = vec![0.0; 3 * stored * nt];
+        let chunks = crate::parallel::fill_chunks(
+            nt,
+            crate::parallel::default_threads(),
+            [&mut coef],
+            [3 * stored],
+            || Rolling {
+                cur: new_point(),
+                next: new_point(),
+                p: vec![0.0; len],
+                p1: vec![0.0; len],
+                x: vec![0.0; len],
+                rho: vec![0.0f64; 5 * n],
+                at: None,
+            },
+            |w, k, [block]| {
+                if w.at != Some(k) {
+                    fill(k, &mut w.cur);
+                    w.p.fill(0.0);
+                    product(&w.cur, &w.cur, &mut w.p);
+                }
                 for a in 0..n {
                     for b in 0..5 {
                         let norm = (blocks[b]..blocks[b + 1])
-                            .map(|j| cur.qt[0][j * n + a] * cur.qt[0][j * n + a])
+                            .map(|j| w.cur.qt[0][j * n + a] * w.cur.qt[0][j * n + a])
                             .sum::<f64>()
                             .sqrt();
-                        rho[5 * a + b] = rho[5 * a + b].max(norm);
+                        w.rho[5 * a + b] = w.rho[5 * a + b].max(norm);
                     }
                 }
-                let block = &mut coef[3 * stored * (k - k0)..3 * stored * (k - k0 + 1)];
                 for (o, &j) in block.chunks_exact_mut(rows.max(1)).zip(&cols) {
-                    o.copy_from_slice(&p[j * rows..(j + 1) * rows]);
+                    o.copy_from_slice(&w.p[j * rows..(j + 1) * rows]);
                 }
                 if k + 1 == nt {
-                    break;
+                    return Ok(());
                 }
-                fill(k + 1, &mut next);
-                p1.fill(0.0);
-                product(&next, &next, &mut p1);
+                fill(k + 1, &mut w.next);
+                w.p1.fill(0.0);
+                product(&w.next, &w.next, &mut w.p1);
                 // X = C_k Q_k+1 + C_k+1 Q_k; its first term is P_k+1,k+1
                 // when the rows did not change (the same operations)
-                if next.c == cur.c {
-                    x.copy_from_slice(&p1);
+                if w.next.c == w.cur.c {
+                    w.x.copy_from_slice(&w.p1);
                 } else {
-                    x.fill(0.0);
-                    product(&cur, &next, &mut x);
+                    w.x.fill(0.0);
+                    product(&w.cur, &w.next, &mut w.x);
                 }
-                product(&next, &cur, &mut x);
+                product(&w.next, &w.cur, &mut w.x);
                 let (a1, a2) = block[stored..].split_at_mut(stored);
+                let (p, p1, x) = (&w.p, &w.p1, &w.x);
                 for (c, &j) in cols.iter().enumerate() {
                     for l in 0..rows {
                         let (e, f) = (c * rows + l, j * rows + l);
@@ -327,29 +348,17 @@ impl OutputMap {
                         a2[e] = p[f] + p1[f] - x[f];
                     }
                 }
-                std::mem::swap(&mut cur, &mut next);
-                std::mem::swap(&mut p, &mut p1);
-            }
-            (coef, rho)
-        };
-        // the chunks on the available cores (each point's coefficients are
-        // the same operations in any chunking: the same bit for bit; ρ is a
-        // maximum); a chunk boundary costs one more P_k,k
-        let threads = crate::parallel::default_threads().clamp(1, nt.max(1));
-        let size = nt.div_ceil(threads);
-        let parts = crate::parallel::map_chunks(
-            threads,
-            threads,
-            || (),
-            |_, ci| Ok(chunk_map((ci * size).min(nt), ((ci + 1) * size).min(nt))),
+                std::mem::swap(&mut w.cur, &mut w.next);
+                std::mem::swap(&mut w.p, &mut w.p1);
+                w.at = Some(k + 1);
+                Ok(())
+            },
             || "an AMI output-map thread panicked".to_string(),
         )?;
-        let mut coef = Vec::with_capacity(3 * stored * nt);
         let mut rho = vec![0.0f64; 5 * n];
-        for (c, r) in parts {
-            coef.extend(c);
-            for (a, b) in rho.iter_mut().zip(r) {
-                *a = a.max(b);
+        for w in chunks {
+            for (a, b) in rho.iter_mut().zip(&w.rho) {
+                *a = a.max(*b);
             }
         }
         Ok(OutputMap {
