@@ -301,11 +301,20 @@ fn main() {
             .iter()
             .filter(|v| v.name.ends_with(".dx"))
             .count();
+        // the output map's columns the step visits (the loop's rows read δq
+        // only): MAM with the joints physical all of (z, ż, z̈, δu, 1), MDM z,
+        // the excitation-type outputs z and the excitation
+        let output_columns = match (default_corr as i32, np > 0) {
+            (1, _) => r,
+            (2, true) => 3 * r + na + 1,
+            _ => r + 1,
+        };
         let flops = flexplant::ami::stepper::step_flops(flexplant::ami::stepper::StepSize {
             r,
             inputs: na + n_flex,
             held_nonzero: na,
             rows: na + 3 * (points + 1),
+            output_columns,
             n,
         });
         println!(

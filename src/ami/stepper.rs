@@ -671,6 +671,11 @@ pub struct StepSize {
     /// Output rows formed from the modal state (mechanism FMU: one per
     /// joint and 3 per output point and joint node).
     pub rows: usize,
+    /// The entries of x = (z, ż, z̈, u, 1) the output map stores and whose
+    /// held values are not zero: the columns the output rows visit (rows
+    /// that read δq only: r + 1 for the excitation correction, z and the
+    /// excitation; 3r + the nonzero held inputs + 1 for MAM; r for MDM).
+    pub output_columns: usize,
     /// Full DOFs n (the validity bounds).
     pub n: usize,
 }
@@ -717,6 +722,7 @@ pub fn step_flops(s: StepSize) -> StepFlops {
         inputs,
         held_nonzero: nu,
         rows,
+        output_columns,
         n,
     } = s;
     let lu = r * r.saturating_sub(1) / 2 + r.saturating_sub(1) * r * (2 * r).saturating_sub(1) / 3;
@@ -724,13 +730,12 @@ pub fn step_flops(s: StepSize) -> StepFlops {
     // f − C v − K q: two dot products of length r and two subtractions per row
     let rhs = r * (4 * r + 2);
     let nx = 3 * r + inputs + 1;
-    let nx_nonzero = 3 * r + nu + 1;
     StepFlops {
         matrices: 3 * r * r * 3,
         force: 2 * (3 * r + nu * r * 5),
         resolve: rhs + lu + solve + 2 * r,
         step: 14 * r + rhs + 4 * r * r + lu + solve + 6 * r,
-        outputs: 6 * rows * nx_nonzero,
+        outputs: 6 * rows * output_columns,
         bound: 2 * nx + 5 + 10 * n,
     }
 }
@@ -758,6 +763,7 @@ mod tests {
                 inputs: 3,
                 held_nonzero: 1,
                 rows: 2,
+                output_columns: 3 * r + 2,
                 n: 5,
             });
             let rhs = r * (4 * r + 2);
