@@ -15,7 +15,7 @@ fn crossing() -> (Arc<AmiTables>, Vec<f64>, Vec<f64>) {
     let mut rng = Rng(0xc055);
     let m = random_spd(&mut rng, n, 1.0);
     let kref = random_spd(&mut rng, n, 1.0);
-    let (_, psi) = flexplant::ami::modal::symmetric_modes(&kref, &m, n).unwrap();
+    let psi = reference_modes(&kref, &m, n);
     let t: Vec<f64> = (0..34).map(|k| 0.03 * k as f64).collect();
     let mm = m.clone();
     let ps = psi.clone();

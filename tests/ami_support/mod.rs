@@ -206,6 +206,27 @@ pub fn rel_error_on(a: &[Vec<f64>], b: &[Vec<f64>], dofs: &[usize]) -> f64 {
     rel_error(&pick(a), &pick(b))
 }
 
+/// The M-orthonormal modes of (k, m), columns ascending in ω², by nalgebra's
+/// Cholesky reduction and symmetric QR (what the crate's `symmetric_modes`
+/// did before its own solver), so that the random test systems do not
+/// depend on the solver under test: the signs of these shapes enter K(t).
+pub fn reference_modes(k: &[f64], m: &[f64], n: usize) -> Vec<f64> {
+    use nalgebra::{Cholesky, DMatrix, SymmetricEigen};
+    let ks = DMatrix::from_fn(n, n, |i, j| 0.5 * (k[i * n + j] + k[j * n + i]));
+    let ms = DMatrix::from_fn(n, n, |i, j| 0.5 * (m[i * n + j] + m[j * n + i]));
+    let l = Cholesky::new(ms).expect("M positive definite").l();
+    let a1 = l.solve_lower_triangular(&ks).expect("L regular");
+    let a = l
+        .solve_lower_triangular(&a1.transpose())
+        .expect("L regular");
+    let eig = SymmetricEigen::new(0.5 * (&a + a.transpose()));
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&x, &y| eig.eigenvalues[x].total_cmp(&eig.eigenvalues[y]));
+    let y = DMatrix::from_fn(n, n, |i, j| eig.eigenvectors[(i, order[j])]);
+    let phi = l.transpose().solve_upper_triangular(&y).expect("L regular");
+    (0..n * n).map(|e| phi[(e / n, e % n)]).collect()
+}
+
 /// A random `n`-DOF LTV on a uniform grid of `nt` points over [0, t_end]:
 /// M = I + A Aᵀ/(4N) (random A); K(t) = M Ψ (Λ + s(t) B) Ψᵀ M with Ψ the
 /// M-orthonormal modes of a random SPD matrix, Λ = diag((2 + 3i)²) [rad²/s²]
@@ -223,7 +244,7 @@ pub fn random_system(n: usize, t_end: f64, nt: usize, joints: bool) -> Arc<AmiTa
         m[i * n + i] += 1.0;
     }
     let kref = random_spd(&mut rng, n, 1.0);
-    let (_, psi) = flexplant::ami::modal::symmetric_modes(&kref, &m, n).unwrap();
+    let psi = reference_modes(&kref, &m, n);
     let omega: Vec<f64> = (0..n).map(|i| 2.0 + 3.0 * i as f64).collect();
     let mut b = vec![0.0; n * n];
     for i in 0..n {
