@@ -247,7 +247,7 @@ fn augmented_track_equals_two_pass_gram_schmidt_of_independent_solves_and_drops_
             let phi = aug.phi_at(k);
             for (e, &c) in kept.iter().enumerate() {
                 let j = modes + e;
-                let got: Vec<f64> = (0..ns).map(|a| phi[a * ns + j]).collect();
+                let got: Vec<f64> = (0..ns).map(|a| phi[a * aug.width + j]).collect();
                 let err = rel_diff(&got, psi_k[c].as_slice());
                 assert!(err < 1e-12, "t[{k}], vector {c}: off by {err:e}");
                 let rq = psi_k[c].dot(&(ks * &psi_k[c]));
@@ -257,13 +257,12 @@ fn augmented_track_equals_two_pass_gram_schmidt_of_independent_solves_and_drops_
                     "t[{k}]: ω² {w2} vs {rq}"
                 );
             }
-            // the kept modes before, the remaining modes after the vectors
+            // the kept modes before the vectors, and nothing after them
+            assert_eq!(aug.width, modes + extra);
+            assert_eq!(phi.len(), ns * (modes + extra));
             for a in 0..ns {
                 for j in 0..modes {
-                    assert_eq!(phi[a * ns + j], track.phi_at(k)[a * ns + j]);
-                }
-                for j in modes + extra..ns {
-                    assert_eq!(phi[a * ns + j], track.phi_at(k)[a * ns + j - extra]);
+                    assert_eq!(phi[a * aug.width + j], track.phi_at(k)[a * ns + j]);
                 }
             }
         }

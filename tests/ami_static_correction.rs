@@ -43,7 +43,8 @@ fn augmented_basis_is_mass_orthonormal_and_spans_the_static_joint_response() {
             let mss = DMatrix::from_fn(ns, ns, |i, j| mf[(i + 2) * n + j + 2]);
             let kss = DMatrix::from_fn(ns, ns, |i, j| kf[(i + 2) * n + j + 2]);
             let msp = DMatrix::from_fn(ns, 2, |i, j| mf[(i + 2) * n + j]);
-            let v = DMatrix::from_fn(ns, r, |a, j| aug.phi_at(k)[a * ns + j]);
+            assert_eq!(aug.width, r, "the augmented track holds its basis only");
+            let v = DMatrix::from_fn(ns, r, |a, j| aug.phi_at(k)[a * r + j]);
             let orth = v.transpose() * &mss * &v - DMatrix::identity(r, r);
             assert!(
                 orth.amax() < 1e-10,
@@ -53,7 +54,7 @@ fn augmented_basis_is_mass_orthonormal_and_spans_the_static_joint_response() {
             // the kept modes are unchanged
             for a in 0..ns {
                 for j in 0..modes {
-                    assert_eq!(aug.phi_at(k)[a * ns + j], track.phi_at(k)[a * ns + j]);
+                    assert_eq!(aug.phi_at(k)[a * r + j], track.phi_at(k)[a * ns + j]);
                 }
             }
             // K_SS⁻¹ M_SP lies in span V (unless the basis is already complete
@@ -114,7 +115,8 @@ fn krylov_augmentation_is_mass_orthonormal_and_spans_the_load_dependent_ritz_vec
             let (mf, kf) = (tb.data.mass.slice(k), tb.data.stiffness.slice(k));
             let mm = DMatrix::from_row_slice(n, n, mf);
             let km = DMatrix::from_row_slice(n, n, kf);
-            let v = DMatrix::from_fn(n, r, |a, j| aug.phi_at(k)[a * n + j]);
+            assert_eq!(aug.width, r, "the augmented track holds its basis only");
+            let v = DMatrix::from_fn(n, r, |a, j| aug.phi_at(k)[a * r + j]);
             let orth = v.transpose() * &mm * &v - DMatrix::identity(r, r);
             assert!(
                 orth.amax() < 1e-10,
@@ -123,7 +125,7 @@ fn krylov_augmentation_is_mass_orthonormal_and_spans_the_load_dependent_ritz_vec
             );
             for a in 0..n {
                 for j in 0..modes {
-                    assert_eq!(aug.phi_at(k)[a * n + j], track.phi_at(k)[a * n + j]);
+                    assert_eq!(aug.phi_at(k)[a * r + j], track.phi_at(k)[a * n + j]);
                 }
             }
             if r < n && extra == depth * nl {

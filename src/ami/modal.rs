@@ -44,8 +44,9 @@ pub struct TrackEvent {
 ///
 /// Mode j is the j-th lowest at t0 and is followed through time by MAC, so
 /// `omega2` need not stay ascending after a crossing. Layout: `phi[k]` is
-/// |S|×|S| row-major (row = DOF of S in `modal` order, column = mode),
-/// stored consecutively for k = 0..nt.
+/// |S|×`width` row-major (row = DOF of S in `modal` order, column = mode;
+/// `width` = |S| for the modal analysis, the basis columns only for an
+/// [`ModalTrack::augmented`] track), stored consecutively for k = 0..nt.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ModalTrack {
     /// Grid [s] (a single point if M0 and K0 are constant).
@@ -61,27 +62,29 @@ pub struct ModalTrack {
     pub phidd: Vec<f64>,
     /// Crossings and low-MAC matches, in time order.
     pub events: Vec<TrackEvent>,
+    /// Columns per grid point (|S|, or the basis of an augmented track).
+    pub width: usize,
 }
 
 impl ModalTrack {
-    /// Number of modes |S|.
+    /// Number of modal DOFs |S| (the rows of Φ).
     pub fn size(&self) -> usize {
         self.modal.len()
     }
 
-    /// Φ(t_k) (clamped to the last grid point), |S|×|S| row-major.
+    /// Φ(t_k) (clamped to the last grid point), |S|×`width` row-major.
     pub fn phi_at(&self, k: usize) -> &[f64] {
-        slice(&self.phi, k, self.size() * self.size())
+        slice(&self.phi, k, self.size() * self.width)
     }
     pub fn phid_at(&self, k: usize) -> &[f64] {
-        slice(&self.phid, k, self.size() * self.size())
+        slice(&self.phid, k, self.size() * self.width)
     }
     pub fn phidd_at(&self, k: usize) -> &[f64] {
-        slice(&self.phidd, k, self.size() * self.size())
+        slice(&self.phidd, k, self.size() * self.width)
     }
-    /// ω²(t_k) of the tracked modes.
+    /// ω²(t_k) of the tracked modes (`width` of them).
     pub fn omega2_at(&self, k: usize) -> &[f64] {
-        slice(&self.omega2, k, self.size())
+        slice(&self.omega2, k, self.width)
     }
 
     /// Modes of K0,SS, M0,SS at every grid time of `data` (one point if M0
@@ -250,6 +253,7 @@ impl ModalTrack {
             phid,
             phidd,
             events,
+            width: ns,
         })
     }
 }
@@ -369,10 +373,10 @@ impl ModalTrack {
     /// (inside the span) is dropped at every time, so the basis size is the
     /// same along the grid.
     ///
-    /// Layout of the result (same |S|×|S| shape as `self`): columns
-    /// 0..modes the modes, then the kept vectors, then the remaining modes
-    /// (not orthogonalised: only the first `modes + extra` columns are a
-    /// basis); ω² of an added vector is its Rayleigh quotient ψᵀK_Sψ. Φ̇, Φ̈ by
+    /// Layout of the result (|S| rows, `width` = modes + extra columns):
+    /// columns 0..modes the modes, then the kept vectors (the basis only:
+    /// the remaining modes are not copied); ω² of an added vector is its
+    /// Rayleigh quotient ψᵀK_Sψ. Φ̇, Φ̈ by
     /// [`grid_derivatives`] of the new columns (ψ(t) is as smooth as K0, M0
     /// and L: no sign ambiguity). Returns (track, extra). Errors: a singular
     /// K_S,SS (an exactly zero or non-finite pivot; with time), `modes` > |S|,
@@ -525,28 +529,26 @@ impl ModalTrack {
         let kept: Vec<usize> = (0..m).filter(|&c| keep[c]).collect();
         let extra = kept.len();
         // the kept vectors (nt × ns × extra) and their ω²
+        let width = modes + extra;
         let mut added = Vec::with_capacity(nt * ns * extra);
-        let mut omega2 = Vec::with_capacity(nt * ns);
+        let mut omega2 = Vec::with_capacity(nt * width);
         for (k, (psi_k, _, rq)) in per_point.iter().enumerate() {
             for a in 0..ns {
                 added.extend(kept.iter().map(|&c| psi_k[a * m + c]));
             }
-            let lam = self.omega2_at(k);
-            omega2.extend_from_slice(&lam[..modes]);
+            omega2.extend_from_slice(&self.omega2_at(k)[..modes]);
             omega2.extend(kept.iter().map(|&c| rq[c]));
-            omega2.extend_from_slice(&lam[modes..ns - extra]);
         }
         // Φ̇, Φ̈ of the columns copied from `self` are its own (the
         // derivative is formed entry by entry); only the added vectors' are
         // computed
         let (added_d, added_dd) = grid_derivatives(&self.t, &added, ns * extra);
-        // columns 0..modes of `own`, the added ones, the rest of `own`
+        // columns 0..modes of `own`, then the added ones
         let merge = |own: &[f64], new: &[f64]| -> Vec<f64> {
-            let mut out = Vec::with_capacity(nt * ns * ns);
+            let mut out = Vec::with_capacity(nt * ns * width);
             for (row, src) in own.chunks_exact(ns).enumerate() {
                 out.extend_from_slice(&src[..modes]);
                 out.extend_from_slice(&new[row * extra..(row + 1) * extra]);
-                out.extend_from_slice(&src[modes..ns - extra]);
             }
             out
         };
@@ -559,6 +561,7 @@ impl ModalTrack {
                 phid: merge(&self.phid, &added_d),
                 phidd: merge(&self.phidd, &added_dd),
                 events: self.events.clone(),
+                width,
             },
             extra,
         ))

@@ -59,9 +59,10 @@ impl ReducedModel {
         if track.modal != tables.modal {
             return Err("AMI: the modal track belongs to another modal index set".into());
         }
-        if modes == 0 || modes > ns {
+        if modes == 0 || modes > track.width {
             return Err(format!(
-                "AMI: modes = {modes} must be between 1 and the number of modal DOFs {ns}"
+                "AMI: modes = {modes} must be between 1 and the number of modal DOFs {ns} (the track's {} columns)",
+                track.width
             ));
         }
         let phys = tables.physical();
@@ -88,8 +89,9 @@ impl ReducedModel {
                     1 => track.phid_at(k),
                     _ => track.phidd_at(k),
                 };
+                let w = track.width;
                 for (a, &s) in modal.iter().enumerate() {
-                    bk[s * r + np..s * r + r].copy_from_slice(&src[a * ns..a * ns + modes]);
+                    bk[s * r + np..s * r + r].copy_from_slice(&src[a * w..a * w + modes]);
                 }
             }
             b
