@@ -121,7 +121,8 @@ impl MamOperator {
     /// load of [`MamOperator::apply`]) by solving for the identity, and
     /// A = −K0,SS⁻¹ [R_z R_ż R_z̈] by solving for the 3r columns. The
     /// products with T, Ṫ, T̈ skip their exact zeros (the rows on P of T are
-    /// identity columns, those of Ṫ, T̈ vanish) and those of M0, C0, K0.
+    /// identity columns, those of Ṫ, T̈ vanish) and the zero columns of
+    /// K0,SP T_P.
     pub fn build_for(
         tables: &AmiTables,
         model: &ReducedModel,

@@ -371,7 +371,8 @@ impl ModalTrack {
     /// min(d·m, |S| − modes) are used (d = 1: the static vectors only). A
     /// vector whose residual norm is below 1e-8 of its norm at some grid time
     /// (inside the span) is dropped at every time, so the basis size is the
-    /// same along the grid.
+    /// same along the grid. `self` must be a full modal analysis (`width` =
+    /// |S|).
     ///
     /// Layout of the result (|S| rows, `width` = modes + extra columns):
     /// columns 0..modes the modes, then the kept vectors (the basis only:
@@ -399,6 +400,12 @@ impl ModalTrack {
     ) -> Result<(ModalTrack, usize), String> {
         let ns = self.size();
         let n = data.n;
+        if self.width != ns {
+            return Err(format!(
+                "AMI augmentation: the track has {} of {ns} columns (an augmented track; augment the modal analysis)",
+                self.width
+            ));
+        }
         if modes > ns {
             return Err(format!("AMI augmentation: {modes} modes of {ns}"));
         }

@@ -46,7 +46,8 @@ impl ReducedModel {
     /// Build the modal LTV of `tables` with the first `modes` tracked modes
     /// of `track` (the lowest at t0), adaptive (`frozen = false`: T(t_k) from
     /// the track, Ṫ, T̈ from its grid derivatives) or frozen (T(t0), Ṫ = T̈ =
-    /// 0). Errors: `modes` not in 1..=|S|, or a track of other DOFs.
+    /// 0). Errors: `modes` not in 1..=`track.width` (|S| for a modal
+    /// analysis, the basis of an augmented track), or a track of other DOFs.
     pub fn build(
         tables: &AmiTables,
         track: &ModalTrack,

@@ -953,6 +953,9 @@ pub enum EigenError {
     MassNotPositiveDefinite,
     /// A triangular solve with the Cholesky factor failed.
     SingularFactor,
+    /// The symmetric QR iteration did not converge within 30 n steps, or
+    /// left a non-finite eigenvalue (a non-finite K or M).
+    NotConverged,
 }
 
 impl fmt::Display for EigenError {
@@ -960,6 +963,9 @@ impl fmt::Display for EigenError {
         f.write_str(match self {
             EigenError::MassNotPositiveDefinite => "mass matrix is not positive definite",
             EigenError::SingularFactor => "singular Cholesky factor",
+            EigenError::NotConverged => {
+                "the eigenvalue iteration did not converge (non-finite stiffness or mass)"
+            }
         })
     }
 }
@@ -1144,12 +1150,13 @@ impl EigenWorkspace {
     /// steps with the Wilkinson shift (Golub & Van Loan §8.3.3) on the
     /// lowest unreduced block, deflating e_i once |e_i| ≤ ε (|d_i| +
     /// |d_{i+1}|). The arithmetic on (d, e) does not depend on `vectors`, so
-    /// the eigenvalues are the same bits either way. At most 30 n steps (a
-    /// non-finite entry never converges: the values are left as they are).
-    fn tridiagonal_qr(&mut self, n: usize, vectors: bool) {
+    /// the eigenvalues are the same bits either way. At most 30 n steps:
+    /// returns false if they did not suffice (a non-finite entry never
+    /// converges; the values are then left as they are).
+    fn tridiagonal_qr(&mut self, n: usize, vectors: bool) -> bool {
         let (d, e, z) = (&mut self.d[..n], &mut self.e[..n], &mut self.z[..n * n]);
         if n < 2 {
-            return;
+            return true;
         }
         let mut hi = n - 1;
         let mut steps = 0;
@@ -1168,7 +1175,7 @@ impl EigenWorkspace {
                 continue;
             }
             if steps == 30 * n {
-                return;
+                return false;
             }
             steps += 1;
             let (tb, tc) = (e[hi - 1], d[hi]);
@@ -1203,10 +1210,18 @@ impl EigenWorkspace {
                 }
             }
         }
+        true
     }
 
     /// The eigenvalues of one coupled problem, ascending, into `lambda`
     /// (and with `phi`, the shapes Φ = L⁻ᵀ Y as its columns, row-major).
+    /// A = L⁻¹ K L⁻ᵀ is scaled by the power of two nearest 1/max|A| before
+    /// the tridiagonalisation and the eigenvalues scaled back: exact, so a
+    /// problem of ordinary size keeps its bits, and one with entries near
+    /// the ends of the f64 range (where vᵀv of a Householder vector would
+    /// overflow or underflow) is solved at its own scale. Errors:
+    /// [`EigenError::NotConverged`] for a non-finite A or an iteration that
+    /// did not converge.
     fn connected(
         &mut self,
         k: &[f64],
@@ -1216,11 +1231,32 @@ impl EigenWorkspace {
         phi: Option<&mut [f64]>,
     ) -> Result<(), EigenError> {
         self.reduce(k, m, n)?;
+        let a = &mut self.a[..n * n];
+        let amax = a.iter().fold(0.0f64, |x, v| x.max(v.abs()));
+        if !amax.is_finite() || a.iter().any(|v| v.is_nan()) {
+            return Err(EigenError::NotConverged);
+        }
+        // 2^−e with amax = f · 2^e, f in [0.5, 1): exact (e in range)
+        let scale = if amax > 0.0 {
+            let e = amax.log2().round() as i32;
+            2f64.powi(-e.clamp(-1000, 1000))
+        } else {
+            1.0
+        };
+        if scale != 1.0 {
+            a.iter_mut().for_each(|v| *v *= scale);
+        }
         self.tridiagonalise(n);
         if phi.is_some() {
             self.accumulate(n);
         }
-        self.tridiagonal_qr(n, phi.is_some());
+        let converged = self.tridiagonal_qr(n, phi.is_some());
+        if scale != 1.0 {
+            self.d[..n].iter_mut().for_each(|v| *v /= scale);
+        }
+        if !converged || self.d[..n].iter().any(|v| !v.is_finite()) {
+            return Err(EigenError::NotConverged);
+        }
         let d = &self.d[..n];
         self.order.clear();
         self.order.extend(0..n);
@@ -1907,6 +1943,47 @@ mod tests {
         let (l1, p1) = symmetric_modes_in(&mut work, &k9, &m9, 9).unwrap();
         let (l2, p2) = symmetric_modes(&k9, &m9, 9).unwrap();
         assert_eq!((bits(&l1), bits(&p1)), (bits(&l2), bits(&p2)));
+    }
+
+    #[test]
+    fn a_scaled_problem_has_the_scaled_spectrum_at_the_ends_of_the_f64_range_and_nan_is_an_error() {
+        let k0 = [2.0, 1.0, 1.0, 1.0, 3.0, 1.0, 1.0, 1.0, 4.0];
+        let m = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+        let (lam0, phi0) = symmetric_modes(&k0, &m, 3).unwrap();
+        // the roots of det(K − λI) = λ³ − 9λ² + 23λ − 17 (independent of the solver)
+        for &l in &lam0 {
+            let p = ((l - 9.0) * l + 23.0) * l - 17.0;
+            assert!(p.abs() < 1e-12, "λ = {l}: p(λ) = {p}");
+        }
+        for s in [1e-200, 1e-160, 1e-100, 3.0, 1e100, 1e160, 1e200] {
+            let k: Vec<f64> = k0.iter().map(|v| v * s).collect();
+            let (lam, phi) = symmetric_modes(&k, &m, 3).unwrap();
+            for (a, b) in lam.iter().zip(&lam0) {
+                assert!((a / s - b).abs() < 1e-13 * b, "scale {s:e}: {a:e} vs {b}");
+            }
+            for (a, b) in phi.iter().zip(&phi0) {
+                assert!((a - b).abs() < 1e-13, "scale {s:e}: shapes");
+            }
+            assert_eq!(symmetric_eigenvalues(&k, &m, 3).unwrap(), lam);
+        }
+        // a power of two keeps the bits
+        let k: Vec<f64> = k0.iter().map(|v| v * 1024.0).collect();
+        let (lam, phi) = symmetric_modes(&k, &m, 3).unwrap();
+        assert!(lam.iter().zip(&lam0).all(|(a, b)| *a == 1024.0 * b));
+        assert_eq!(phi, phi0);
+        let mut bad = k0;
+        bad[1] = f64::NAN;
+        bad[3] = f64::NAN;
+        assert_eq!(
+            symmetric_modes(&bad, &m, 3).unwrap_err(),
+            EigenError::NotConverged
+        );
+        bad[1] = f64::INFINITY;
+        bad[3] = f64::INFINITY;
+        assert_eq!(
+            symmetric_eigenvalues(&bad, &m, 3).unwrap_err(),
+            EigenError::NotConverged
+        );
     }
 
     #[test]

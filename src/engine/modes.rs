@@ -97,6 +97,9 @@ pub fn modes_of(mech: &Mechanism, tan: &Tangent, t: f64) -> Result<Modes, SimErr
                     "flexible mass block M0 (not positive definite: add rotary inertia?)"
                 }
                 EigenError::SingularFactor => "Cholesky factor",
+                EigenError::NotConverged => {
+                    "eigenvalue iteration (did not converge: non-finite stiffness?)"
+                }
             },
         })?;
     let shapes = (0..m)

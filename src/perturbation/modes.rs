@@ -86,6 +86,7 @@ pub fn eigenvalues_at(
                 format!("t = {t} s: the mass matrix M0 of the active DOFs is not positive definite")
             }
             EigenError::SingularFactor => format!("t = {t} s: singular Cholesky factor"),
+            EigenError::NotConverged => format!("t = {t} s: {}", EigenError::NotConverged),
         })
     })
 }
