@@ -17,9 +17,8 @@ use flexplant::scene::Scene;
 
 /// Max |fast − full| / max(|full|) per output column over a 1.5 s closed
 /// loop, and the number of steps.
-fn run(modes: usize, correction: Correction) -> (Vec<(String, f64, f64)>, usize) {
-    let s =
-        Scene::load(std::path::Path::new("examples/two_link_planar/scene.toml")).expect("scene");
+fn run(scene: &str, modes: usize, correction: Correction) -> (Vec<(String, f64, f64)>, usize) {
+    let s = Scene::load(std::path::Path::new(scene)).expect("scene");
     let settings = Settings::from_scene(&s).expect("settings");
     let ms = flexplant::engine::scene::load(&s, &Default::default()).expect("scene");
     let opts = RunOptions::from_scene(&ms, &settings);
@@ -85,7 +84,9 @@ fn run(modes: usize, correction: Correction) -> (Vec<(String, f64, f64)>, usize)
         if k == steps {
             break;
         }
-        pid.update(&fast.de, &mee, &mut du);
+        if na > 0 {
+            pid.update(&fast.de, &mee, &mut du);
+        }
         core.set_inputs(&du, &sigma);
         core.step(k as f64 * h, h, h)
             .unwrap_or_else(|e| panic!("step {k}: {e:?}"));
@@ -93,8 +94,16 @@ fn run(modes: usize, correction: Correction) -> (Vec<(String, f64, f64)>, usize)
     (worst, steps)
 }
 
-fn check(modes: usize, correction: Correction) {
-    let (worst, steps) = run(modes, correction);
+/// The planar two-link closed loop (actuated joints: rows of δq only).
+const TWO_LINK: &str = "examples/two_link_planar/scene.toml";
+/// The spin-up beam (a prescribed joint: its δτ row reads δq, δq̇ and δq̈,
+/// so the map's ż and z̈ columns are used).
+const ONE_LINK: &str = "examples/one_link/scene.toml";
+
+/// `moving`: an output the run must move (a comparison of zeros would
+/// prove nothing).
+fn check(scene: &str, modes: usize, correction: Correction, moving: &str) {
+    let (worst, steps) = run(scene, modes, correction);
     assert_eq!(steps, 1500);
     for (name, diff, scale) in &worst {
         assert!(
@@ -102,17 +111,32 @@ fn check(modes: usize, correction: Correction) {
             "{correction:?} n = {modes}, {name}: |fast - full| = {diff:e} against max |full| = {scale:e}"
         );
     }
-    // the closed loop moves the joints: a comparison of zeros would prove nothing
-    let de = worst.iter().find(|w| w.0 == "de[0]").expect("de[0]");
-    assert!(de.2 > 1e-7, "de[0] stays {:e}", de.2);
+    let w = worst.iter().find(|w| w.0 == moving).expect("the output");
+    assert!(w.2 > 1e-7, "{moving} stays {:e}", w.2);
 }
 
 #[test]
 fn ami_mam_output_rows_equal_the_full_reconstruction_along_the_closed_loop() {
-    check(4, Correction::Acceleration);
+    check(TWO_LINK, 4, Correction::Acceleration, "de[0]");
 }
 
 #[test]
 fn ami_mdm_output_rows_equal_the_full_reconstruction_along_the_closed_loop() {
-    check(2, Correction::Displacement);
+    check(TWO_LINK, 2, Correction::Displacement, "de[0]");
+}
+
+#[test]
+fn ami_excitation_correction_output_rows_equal_the_full_reconstruction_along_the_closed_loop() {
+    check(TWO_LINK, 4, Correction::Excitation, "de[0]");
+}
+
+#[test]
+fn output_rows_that_read_the_rates_equal_the_full_reconstruction_for_a_prescribed_joint() {
+    for correction in [
+        Correction::Acceleration,
+        Correction::Excitation,
+        Correction::Displacement,
+    ] {
+        check(ONE_LINK, 3, correction, "dtau[0]");
+    }
 }
