@@ -33,24 +33,9 @@ where
         range.map(|i| f(&mut s, i)).collect()
     };
     let threads = threads.clamp(1, n.max(1));
-    if threads == 1 {
-        return std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(0..n)))
-            .unwrap_or_else(|_| Err(panicked()));
-    }
     let chunk = n.div_ceil(threads);
-    let parts: Vec<Result<Vec<T>, E>> = std::thread::scope(|scope| {
-        let handles: Vec<_> = (0..threads)
-            .map(|k| {
-                let range = (k * chunk).min(n)..((k + 1) * chunk).min(n);
-                let run = &run;
-                scope.spawn(move || run(range))
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().unwrap_or_else(|_| Err(panicked())))
-            .collect()
-    });
+    let ranges = (0..threads).map(|k| (k * chunk).min(n)..((k + 1) * chunk).min(n));
+    let parts = run_chunks(ranges.collect(), run, panicked);
     let mut out = Vec::with_capacity(n);
     for p in parts {
         out.extend(p?);
@@ -89,64 +74,63 @@ where
     }
     let threads = threads.clamp(1, n.max(1));
     let chunk = n.div_ceil(threads).max(1);
-    let run = |start: usize, items: usize, piece: [&mut [f64]; K]| -> Result<S, E> {
+    let run = |(start, items, mut piece): (usize, usize, [&mut [f64]; K])| -> Result<S, E> {
         let mut s = init();
-        let mut o = 0;
-        let mut parts = piece.map(|p| {
-            let len = lens[o].max(1);
-            o += 1;
-            p.chunks_exact_mut(len)
-        });
+        let mut parts: [_; K] =
+            std::array::from_fn(|o| std::mem::take(&mut piece[o]).chunks_exact_mut(lens[o].max(1)));
         for j in 0..items {
-            let mut o = 0;
-            let item: [&mut [f64]; K] = std::array::from_fn(|_| {
-                let len = lens[o];
-                let part = &mut parts[o];
-                o += 1;
-                if len == 0 {
+            let item: [&mut [f64]; K] = std::array::from_fn(|o| {
+                if lens[o] == 0 {
                     &mut [][..]
                 } else {
-                    part.next().expect("an item's part")
+                    parts[o].next().expect("an item's part")
                 }
             });
             f(&mut s, start + j, item)?;
         }
         Ok(s)
     };
-    // each chunk's parts of the outputs
+    // each chunk's first item, item count and parts of the outputs
     let mut rest = outs;
     let mut pieces = Vec::with_capacity(threads);
     for c in 0..threads {
         let items = ((c + 1) * chunk).min(n).saturating_sub(c * chunk);
-        let mut o = 0;
-        let piece: [&mut [f64]; K] = std::array::from_fn(|_| {
+        let piece: [&mut [f64]; K] = std::array::from_fn(|o| {
             let (a, b) = std::mem::take(&mut rest[o]).split_at_mut(items * lens[o]);
             rest[o] = b;
-            o += 1;
             a
         });
         pieces.push(((c * chunk).min(n), items, piece));
     }
-    if threads == 1 {
-        let (start, items, piece) = pieces.pop().expect("one chunk");
-        return std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(start, items, piece)))
-            .unwrap_or_else(|_| Err(panicked()))
-            .map(|s| vec![s]);
+    run_chunks(pieces, run, panicked).into_iter().collect()
+}
+
+/// `run` of every chunk in order: one chunk on the calling thread, more on
+/// scoped threads, one each; a panic in `run` is `Err(panicked())` either
+/// way (it does not unwind through the caller, who may hold a lock).
+fn run_chunks<P: Send, R: Send, E: Send>(
+    mut chunks: Vec<P>,
+    run: impl Fn(P) -> Result<R, E> + Sync,
+    panicked: impl Fn() -> E,
+) -> Vec<Result<R, E>> {
+    if chunks.len() == 1 {
+        let chunk = chunks.pop().expect("one chunk");
+        let once = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(chunk)));
+        return vec![once.unwrap_or_else(|_| Err(panicked()))];
     }
-    let parts: Vec<Result<S, E>> = std::thread::scope(|scope| {
-        let handles: Vec<_> = pieces
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = chunks
             .into_iter()
-            .map(|(start, items, piece)| {
+            .map(|chunk| {
                 let run = &run;
-                scope.spawn(move || run(start, items, piece))
+                scope.spawn(move || run(chunk))
             })
             .collect();
         handles
             .into_iter()
             .map(|h| h.join().unwrap_or_else(|_| Err(panicked())))
             .collect()
-    });
-    parts.into_iter().collect()
+    })
 }
 
 #[cfg(test)]
