@@ -40,7 +40,7 @@
 //!
 //! Matrices are dense, row-major `n*n` slices (`m[i*n + j]` = M_ij).
 
-use crate::engine::dense::{Lu, PivotTol};
+use crate::engine::dense::{dot, Lu, PivotTol};
 
 /// Generalised-α parameters (α_m, α_f, β, γ): the method's variants as data.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -446,10 +446,6 @@ impl GenAlpha {
         state.t = t_next;
         Ok(())
     }
-}
-
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 #[cfg(test)]

@@ -57,7 +57,7 @@
 
 use super::reduced::ReducedModel;
 use super::{AmiTables, Correction};
-use crate::engine::dense::{Lu, PivotTol, SMALL_MAX};
+use crate::engine::dense::{axpy, dot, Lu, PivotTol, SMALL_MAX};
 use crate::ltv::data::{GridPoint, Table};
 
 /// The MAM operator of one [`ReducedModel`].
@@ -378,17 +378,6 @@ fn excitation_point(
         }
     }
     Ok(())
-}
-
-/// y += α x.
-fn axpy(y: &mut [f64], alpha: f64, x: &[f64]) {
-    for (a, &b) in y.iter_mut().zip(x) {
-        *a += alpha * b;
-    }
-}
-
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 /// X = A⁻¹ B into `x` (row-major |S|×k) with the factors `lu` of A, B given

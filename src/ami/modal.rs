@@ -4,7 +4,7 @@
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]
 
-use crate::engine::dense::{Lu, PivotTol};
+use crate::engine::dense::{dot, Lu, PivotTol};
 
 use crate::ltv::data::LtvData;
 
@@ -602,10 +602,6 @@ fn sym_times(a: &[f64], v: &[f64], out: &mut [f64]) {
             *o += vl * x;
         }
     }
-}
-
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 #[cfg(test)]

@@ -1292,14 +1292,16 @@ impl EigenWorkspace {
 }
 
 /// y += α x (over the shorter of the two).
-fn axpy(y: &mut [f64], alpha: f64, x: &[f64]) {
+pub(crate) fn axpy(y: &mut [f64], alpha: f64, x: &[f64]) {
     for (y, &x) in y.iter_mut().zip(x) {
         *y += alpha * x;
     }
 }
 
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).fold(0.0, |s, (x, y)| s + x * y)
+/// Σ a_i b_i over the shorter of the two, in ascending order (from the
+/// start value of `f64::sum`).
+pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 /// The plane rotation (c, s) with c x + s y = r ≥ 0, −s x + c y = 0
