@@ -248,10 +248,9 @@ impl OutputMap {
         let cols: Vec<usize> = {
             let mut used = vec![false; nx];
             used[..r].fill(true);
-            let mut pt = new_point();
+            let [mut cq, mut cqd, mut cqdd] = std::array::from_fn(|_| vec![0.0; rows * n]);
             for k in 0..nt {
-                let [cq, cqd, cqdd] = &mut pt.c;
-                pert.output_rows_at(k, cq, cqd, cqdd);
+                pert.output_rows_at(k, &mut cq, &mut cqd, &mut cqdd);
                 if cqd.iter().any(|&v| v != 0.0) {
                     used[..2 * r].fill(true);
                 }
