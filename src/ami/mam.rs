@@ -55,7 +55,7 @@
 // Dense numerics index several arrays by the same loop variable.
 #![allow(clippy::needless_range_loop)]
 
-use super::reduced::ReducedModel;
+use super::reduced::{modal_columns_transposed, ReducedModel};
 use super::{AmiTables, Correction};
 use crate::engine::dense::{axpy, dot, Lu, PivotTol, SMALL_MAX};
 use crate::ltv::data::{GridPoint, Table};
@@ -327,11 +327,7 @@ fn excitation_point(
     let ns = modal.len();
     let nphi = r - np;
     // Φ_Sᵀ: the modal columns of T on S
-    for (i, &s) in modal.iter().enumerate() {
-        for c in 0..nphi {
-            w.phit[c * ns + i] = t0[s * r + np + c];
-        }
-    }
+    modal_columns_transposed(t0, r, np, modal, &mut w.phit);
     // (K0,SS Φ_S)ᵀ: row c = Σ_l Φ_lc K0[S, s_l]
     w.kphit.fill(0.0);
     for c in 0..nphi {

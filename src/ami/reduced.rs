@@ -228,12 +228,7 @@ struct Structure<'a> {
 impl Structure<'_> {
     /// Φᵀ (modes × |S|, row-major) of the modal columns of B.
     fn modal_columns_transposed(&self, b: &[f64], phit: &mut [f64]) {
-        let (r, np, ns) = (self.r, self.phys.len(), self.modal.len());
-        for (a, &s) in self.modal.iter().enumerate() {
-            for (j, &v) in b[s * r + np..(s + 1) * r].iter().enumerate() {
-                phit[j * ns + a] = v;
-            }
-        }
+        modal_columns_transposed(b, self.r, self.phys.len(), self.modal, phit);
     }
 
     /// The columns on S of Z (r×cols) into zs (r×|S|).
@@ -332,6 +327,24 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
         }
     }
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
+/// Φ_Sᵀ ((r − np) × |S|, row-major) of a basis B = [unit columns on the np
+/// physical DOFs | Φ] (n×r, row-major): the rows `modal` of its modal
+/// columns, transposed.
+pub(super) fn modal_columns_transposed(
+    b: &[f64],
+    r: usize,
+    np: usize,
+    modal: &[usize],
+    phit: &mut [f64],
+) {
+    let ns = modal.len();
+    for (a, &s) in modal.iter().enumerate() {
+        for (j, &v) in b[s * r + np..(s + 1) * r].iter().enumerate() {
+            phit[j * ns + a] = v;
+        }
+    }
 }
 
 /// The per-point workspace of [`ReducedModel::build`].
