@@ -162,9 +162,48 @@ impl OutputMap {
         let rows = pert.output_row_count();
         let blocks = [0, r, 2 * r, 3 * r, 3 * r + m_in, nx];
         let len = rows * nx;
-        // grid point k's rows C_v (rows×n each) and state maps Q_v, stored
-        // transposed (nx×n each), with the columns of Q_v that are not
-        // exactly zero
+        // the columns of x whose coefficients can be nonzero somewhere on
+        // the grid (a superset: z always; ż, z̈ where some C_q̇, C_q̈ row
+        // is; MAM's columns where its tables are), the only ones stored (a
+        // column of zeros adds ±0 to outputs that start at +0: leaving it
+        // out keeps the bits); and which of C_q, C_q̇, C_q̈ has a nonzero
+        // somewhere (the state maps Q_v of the others are never formed: the
+        // products skip a C_v that is zero at its point)
+        let mut needed = [true, false, false];
+        let cols: Vec<usize> = {
+            let mut used = vec![false; nx];
+            used[..r].fill(true);
+            let [mut cq, mut cqd, mut cqdd] = std::array::from_fn(|_| vec![0.0; rows * n]);
+            for k in 0..nt {
+                pert.output_rows_at(k, &mut cq, &mut cqd, &mut cqdd);
+                if cqd.iter().any(|&v| v != 0.0) {
+                    used[..2 * r].fill(true);
+                    needed[1] = true;
+                }
+                if cqdd.iter().any(|&v| v != 0.0) {
+                    used[..3 * r].fill(true);
+                    needed[2] = true;
+                }
+            }
+            if let Some(op) = mam {
+                let mut mark = |tab: &crate::ltv::data::Table, width: usize, at: usize| {
+                    for row in tab.data.chunks_exact(width.max(1)) {
+                        for (u, &v) in used[at..at + width].iter_mut().zip(row) {
+                            *u |= v != 0.0;
+                        }
+                    }
+                };
+                mark(&op.state_map, 3 * r, 0);
+                mark(&op.input, m_in, 3 * r);
+                if let Some(e) = &op.excitation {
+                    used[nx - 1] |= e.data.iter().any(|&v| v != 0.0);
+                }
+            }
+            (0..nx).filter(|&j| used[j]).collect()
+        };
+        // grid point k's rows C_v (rows×n each) and the state maps Q_v that
+        // are `needed`, stored transposed (nx×n each), with the columns of
+        // Q_v that are not exactly zero (none for the others)
         let fill = |k: usize, pt: &mut OutputPoint| {
             let [cq, cqd, cqdd] = &mut pt.c;
             pert.output_rows_at(k, cq, cqd, cqdd);
@@ -178,37 +217,63 @@ impl OutputMap {
                 model.basis_dd.slice(k),
             );
             let qt = &mut pt.qt;
-            for qv in qt.iter_mut() {
+            for (qv, _) in qt.iter_mut().zip(needed).filter(|q| q.1) {
                 qv.fill(0.0);
             }
+            let [q0, q1, q2] = qt;
             for a in 0..n {
                 for i in 0..r {
                     let e = a * r + i;
-                    let (t0, t1, t2) = (b0[e], b1[e], b2[e]);
-                    qt[0][i * n + a] = t0;
-                    qt[1][i * n + a] = t1;
-                    qt[1][(r + i) * n + a] = t0;
-                    qt[2][i * n + a] = t2;
-                    qt[2][(r + i) * n + a] = 2.0 * t1;
-                    qt[2][(2 * r + i) * n + a] = t0;
+                    q0[i * n + a] = b0[e];
+                }
+            }
+            if needed[1] {
+                for a in 0..n {
+                    for i in 0..r {
+                        let e = a * r + i;
+                        q1[i * n + a] = b1[e];
+                        q1[(r + i) * n + a] = b0[e];
+                    }
+                }
+            }
+            if needed[2] {
+                for a in 0..n {
+                    for i in 0..r {
+                        let e = a * r + i;
+                        q2[i * n + a] = b2[e];
+                        q2[(r + i) * n + a] = 2.0 * b1[e];
+                        q2[(2 * r + i) * n + a] = b0[e];
+                    }
                 }
             }
             if let Some(op) = mam {
+                // MAM's entries in the stored columns (the others are zero
+                // on the whole grid)
                 let (sm, inp) = (op.state_map.slice(k), op.input.slice(k));
                 let exc = op.excitation.as_ref().map(|e| e.slice(k));
                 for (si, &a) in model.modal.iter().enumerate() {
-                    let src = sm[si * 3 * r..(si + 1) * 3 * r]
-                        .iter()
-                        .chain(&inp[si * m_in..(si + 1) * m_in]);
-                    for (j, &v) in src.enumerate() {
-                        qt[0][j * n + a] = v;
+                    for &j in &cols {
+                        q0[j * n + a] = if j < 3 * r {
+                            sm[si * 3 * r + j]
+                        } else if j < nx - 1 {
+                            inp[si * m_in + j - 3 * r]
+                        } else {
+                            exc.map_or(0.0, |e| e[si])
+                        };
                     }
-                    qt[0][(nx - 1) * n + a] = exc.map_or(0.0, |e| e[si]);
                 }
             }
-            for (qv, cols) in qt.iter().zip(pt.cols.iter_mut()) {
-                cols.clear();
-                cols.extend((0..nx).filter(|&j| qv[j * n..(j + 1) * n].iter().any(|&x| x != 0.0)));
+            // (a column outside `cols` is zero at every point)
+            for ((qv, cols_v), need) in qt.iter().zip(pt.cols.iter_mut()).zip(needed) {
+                cols_v.clear();
+                if !need {
+                    continue;
+                }
+                cols_v.extend(
+                    cols.iter()
+                        .copied()
+                        .filter(|&j| qv[j * n..(j + 1) * n].iter().any(|&x| x != 0.0)),
+                );
             }
         };
         let new_point = || OutputPoint {
@@ -239,40 +304,6 @@ impl OutputMap {
                     }
                 }
             }
-        };
-        // the columns of x whose coefficients can be nonzero somewhere on
-        // the grid (a superset: z always; ż, z̈ where some C_q̇, C_q̈ row
-        // is; MAM's columns where its tables are), the only ones stored (a
-        // column of zeros adds ±0 to outputs that start at +0: leaving it
-        // out keeps the bits)
-        let cols: Vec<usize> = {
-            let mut used = vec![false; nx];
-            used[..r].fill(true);
-            let [mut cq, mut cqd, mut cqdd] = std::array::from_fn(|_| vec![0.0; rows * n]);
-            for k in 0..nt {
-                pert.output_rows_at(k, &mut cq, &mut cqd, &mut cqdd);
-                if cqd.iter().any(|&v| v != 0.0) {
-                    used[..2 * r].fill(true);
-                }
-                if cqdd.iter().any(|&v| v != 0.0) {
-                    used[..3 * r].fill(true);
-                }
-            }
-            if let Some(op) = mam {
-                let mut mark = |tab: &crate::ltv::data::Table, width: usize, at: usize| {
-                    for row in tab.data.chunks_exact(width.max(1)) {
-                        for (u, &v) in used[at..at + width].iter_mut().zip(row) {
-                            *u |= v != 0.0;
-                        }
-                    }
-                };
-                mark(&op.state_map, 3 * r, 0);
-                mark(&op.input, m_in, 3 * r);
-                if let Some(e) = &op.excitation {
-                    used[nx - 1] |= e.data.iter().any(|&v| v != 0.0);
-                }
-            }
-            (0..nx).filter(|&j| used[j]).collect()
         };
         let nc = cols.len();
         let stored = rows * nc;
