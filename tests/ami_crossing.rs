@@ -37,7 +37,8 @@ fn crossing() -> (Arc<AmiTables>, Vec<f64>, Vec<f64>) {
 fn tracking_keeps_mode_identity_through_a_crossing_and_reports_it() {
     let (tab, psi, m) = crossing();
     let n = 3;
-    let track = tab.analyse().unwrap();
+    // (a modal analysis holds Φ only: its derivatives, every column)
+    let track = tab.analyse().unwrap().leading(n).unwrap();
     for (k, &tk) in track.t.iter().enumerate() {
         let om = track.omega2_at(k);
         assert!(

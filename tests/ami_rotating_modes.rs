@@ -60,8 +60,10 @@ fn rotating(nt: usize) -> Arc<AmiTables> {
 /// compared with the sign it has at t0).
 fn derivative_errors(nt: usize) -> [f64; 3] {
     let tab = rotating(nt);
-    let track = tab.analyse().unwrap();
-    assert!(track.events.is_empty(), "{:?}", track.events);
+    let analysis = tab.analyse().unwrap();
+    assert!(analysis.events.is_empty(), "{:?}", analysis.events);
+    // (a modal analysis holds Φ only; its derivatives, every column)
+    let track = analysis.leading(analysis.size()).unwrap();
     let p0 = track.phi_at(0);
     let sign = [p0[0].signum(), p0[3].signum()];
     let mut err = [0.0f64; 3];

@@ -57,7 +57,10 @@ pub struct ModalTrack {
     pub omega2: Vec<f64>,
     /// Φ(t_k), mass-normalised w.r.t. M0,SS(t_k).
     pub phi: Vec<f64>,
-    /// Φ̇(t_k) [1/s] and Φ̈(t_k) [1/s²]: see [`grid_derivatives`].
+    /// Φ̇(t_k) [1/s] and Φ̈(t_k) [1/s²]: see [`grid_derivatives`]. Empty in
+    /// a modal analysis ([`ModalTrack::analyse`]: only the columns a basis
+    /// uses are differentiated, by [`ModalTrack::leading`] or
+    /// [`ModalTrack::augmented`]); see [`ModalTrack::has_derivatives`].
     pub phid: Vec<f64>,
     pub phidd: Vec<f64>,
     /// Crossings and low-MAC matches, in time order.
@@ -76,6 +79,14 @@ impl ModalTrack {
     pub fn phi_at(&self, k: usize) -> &[f64] {
         slice(&self.phi, k, self.size() * self.width)
     }
+    /// Whether Φ̇, Φ̈ are held (not by a modal analysis: see the field
+    /// `phid`).
+    pub fn has_derivatives(&self) -> bool {
+        self.phid.len() == self.phi.len()
+    }
+
+    /// Φ̇(t_k), Φ̈(t_k) (clamped), |S|×`width`. Panics if the track holds
+    /// none ([`ModalTrack::has_derivatives`]).
     pub fn phid_at(&self, k: usize) -> &[f64] {
         slice(&self.phid, k, self.size() * self.width)
     }
@@ -244,16 +255,52 @@ impl ModalTrack {
             }
             omega2.extend_from_slice(&lam_tracked);
         }
-        let (phid, phidd) = grid_derivatives(&t, &phi, ns * ns);
         Ok(ModalTrack {
             t,
             modal: modal.to_vec(),
             omega2,
             phi,
-            phid,
-            phidd,
+            phid: Vec::new(),
+            phidd: Vec::new(),
             events,
             width: ns,
+        })
+    }
+
+    /// The track of the first `modes` columns with their Φ̇, Φ̈
+    /// ([`grid_derivatives`] of those columns: entry by entry, so the same
+    /// bits as the columns of the derivatives of every mode). Allocates the
+    /// three tables. Error if `modes` is not in 1..=`width`.
+    pub fn leading(&self, modes: usize) -> Result<ModalTrack, String> {
+        let (ns, w) = (self.size(), self.width);
+        if modes == 0 || modes > w {
+            return Err(format!(
+                "AMI: modes = {modes} must be between 1 and the track's {w} columns"
+            ));
+        }
+        let nt = self.t.len();
+        let columns = |v: &[f64]| -> Vec<f64> {
+            let mut out = Vec::with_capacity(nt * ns * modes);
+            for row in v.chunks_exact(w) {
+                out.extend_from_slice(&row[..modes]);
+            }
+            out
+        };
+        let phi = columns(&self.phi);
+        let (phid, phidd) = if self.has_derivatives() {
+            (columns(&self.phid), columns(&self.phidd))
+        } else {
+            grid_derivatives(&self.t, &phi, ns * modes)
+        };
+        Ok(ModalTrack {
+            t: self.t.clone(),
+            modal: self.modal.clone(),
+            omega2: columns(&self.omega2),
+            phi,
+            phid,
+            phidd,
+            events: self.events.clone(),
+            width: modes,
         })
     }
 }
@@ -546,27 +593,24 @@ impl ModalTrack {
             omega2.extend_from_slice(&self.omega2_at(k)[..modes]);
             omega2.extend(kept.iter().map(|&c| rq[c]));
         }
-        // Φ̇, Φ̈ of the columns copied from `self` are its own (the
-        // derivative is formed entry by entry); only the added vectors' are
-        // computed
-        let (added_d, added_dd) = grid_derivatives(&self.t, &added, ns * extra);
-        // columns 0..modes of `own`, then the added ones
-        let merge = |own: &[f64], new: &[f64]| -> Vec<f64> {
-            let mut out = Vec::with_capacity(nt * ns * width);
-            for (row, src) in own.chunks_exact(ns).enumerate() {
-                out.extend_from_slice(&src[..modes]);
-                out.extend_from_slice(&new[row * extra..(row + 1) * extra]);
-            }
-            out
-        };
+        // columns 0..modes of Φ, then the added ones; Φ̇, Φ̈ of the basis
+        // (formed entry by entry: the modes' columns are those of the
+        // derivatives of every mode, bit for bit)
+        let mut phi = Vec::with_capacity(nt * ns * width);
+        for (row, src) in self.phi.chunks_exact(ns).enumerate() {
+            phi.extend_from_slice(&src[..modes]);
+            phi.extend_from_slice(&added[row * extra..(row + 1) * extra]);
+        }
+        drop(added);
+        let (phid, phidd) = grid_derivatives(&self.t, &phi, ns * width);
         Ok((
             ModalTrack {
                 t: self.t.clone(),
                 modal: modal.clone(),
                 omega2,
-                phi: merge(&self.phi, &added),
-                phid: merge(&self.phid, &added_d),
-                phidd: merge(&self.phidd, &added_dd),
+                phi,
+                phid,
+                phidd,
                 events: self.events.clone(),
                 width,
             },

@@ -45,7 +45,8 @@ pub struct ReducedModel {
 impl ReducedModel {
     /// Build the modal LTV of `tables` with the first `modes` tracked modes
     /// of `track` (the lowest at t0), adaptive (`frozen = false`: T(t_k) from
-    /// the track, Ṫ, T̈ from its grid derivatives) or frozen (T(t0), Ṫ = T̈ =
+    /// the track, Ṫ, T̈ from its grid derivatives, formed for those columns
+    /// if it holds none: [`ModalTrack::leading`]) or frozen (T(t0), Ṫ = T̈ =
     /// 0). Errors: `modes` not in 1..=`track.width` (|S| for a modal
     /// analysis, the basis of an augmented track), or a track of other DOFs.
     pub fn build(
@@ -66,6 +67,14 @@ impl ReducedModel {
                 track.width
             ));
         }
+        // a modal analysis holds no Φ̇, Φ̈: those of the columns used
+        let leading;
+        let track = if track.has_derivatives() || frozen {
+            track
+        } else {
+            leading = track.leading(modes)?;
+            &leading
+        };
         let phys = tables.physical();
         let np = phys.len();
         let modal = &tables.modal;
