@@ -85,86 +85,108 @@ fn row_major(a: &DMatrix<f64>) -> Vec<f64> {
 
 #[test]
 fn mam_and_excitation_operators_equal_the_dense_formulas_with_an_independent_inverse_of_k0_ss() {
-    let (tb, track) = random_tables();
-    let (d, modal) = (&*tb.data, &tb.modal);
+    let (plain, track) = random_tables();
+    // with a load callback the compliance table is formed, else (the
+    // excitation correction) the compliance enters through solves only
+    let loaded = AmiTables {
+        load: Some(Arc::new(|_, r: &mut [f64]| r.fill(0.0))),
+        ..plain.clone()
+    };
+    let (d, modal) = (&*plain.data, &plain.modal);
     let (n, ns) = (d.n, modal.len());
-    for modes in [2, 4] {
-        let model = ReducedModel::build(&tb, &track, modes, false).expect("reduced model");
+    for (tb, correction, modes) in [&plain, &loaded].into_iter().flat_map(|tb| {
+        [Correction::Acceleration, Correction::Excitation]
+            .into_iter()
+            .flat_map(move |c| [2, 4].map(|m| (tb, c, m)))
+    }) {
+        let with_load = tb.load.is_some();
+        let model = ReducedModel::build(tb, &track, modes, false).expect("reduced model");
         let r = model.r;
         let np = r - modes;
-        for correction in [Correction::Acceleration, Correction::Excitation] {
-            let op = MamOperator::build_for(&tb, &model, correction).expect("operator");
-            assert_eq!((op.ns, op.r, op.m), (ns, r, d.m));
-            let mut worst = 0.0f64;
-            for k in 0..d.t.len() {
-                let full = |tab: &Table| DMatrix::from_row_slice(n, n, tab.slice(k));
-                let bas = |tab: &Table| DMatrix::from_row_slice(n, r, tab.slice(k));
-                let (mm, cm, km) = (full(&d.mass), full(&d.damping), full(&d.stiffness));
-                let (t0, t1, t2) = (bas(&model.basis), bas(&model.basis_d), bas(&model.basis_dd));
-                let rows =
-                    |a: &DMatrix<f64>| DMatrix::from_fn(ns, a.ncols(), |i, j| a[(modal[i], j)]);
-                let kss = DMatrix::from_fn(ns, ns, |i, j| km[(modal[i], modal[j])]);
-                assert!(
-                    (&kss - kss.transpose()).amax() > 1e-3,
-                    "the test wants an unsymmetric K0,SS"
-                );
-                let g = kss.clone().lu().try_inverse().expect("K0,SS invertible");
-                // K0,SP T_P with the full basis (all its rows on P)
-                let mut tp = t0.clone();
-                for &s in modal {
-                    tp.row_mut(s).fill(0.0);
-                }
-                let kp_tp = rows(&(&km * &tp));
-                let (comp, a_z, a_zd, a_zdd, gb) = if correction == Correction::Acceleration {
-                    let a_z = -(&g * (rows(&(&mm * &t2 + &cm * &t1)) + &kp_tp));
-                    let a_zd = -(&g * rows(&(2.0 * (&mm * &t1) + &cm * &t0)));
-                    let a_zdd = -(&g * rows(&(&mm * &t0)));
-                    let b = DMatrix::from_row_slice(n, d.m, d.input.slice(k));
-                    let gb = &g * rows(&b);
-                    (g, a_z, a_zd, a_zdd, gb)
-                } else {
-                    let t_s = rows(&t0);
-                    let phi = t_s.columns(np, r - np).into_owned();
-                    let khat = phi.transpose() * &kss * &phi;
-                    let ct = &g - &phi * khat.lu().try_inverse().expect("K̂") * phi.transpose();
-                    let a_z = &t_s - &ct * &kp_tp;
-                    let z = DMatrix::zeros(ns, r);
-                    (ct, a_z, z.clone(), z, DMatrix::zeros(ns, d.m))
-                };
-                let sk = d.excitation.as_ref().expect("s").slice(k);
-                let gs = &comp * DVector::from_fn(ns, |i, _| sk[modal[i]]);
-                let mut state = Vec::new();
-                for i in 0..ns {
-                    for a in [&a_z, &a_zd, &a_zdd] {
-                        state.extend((0..r).map(|j| a[(i, j)]));
-                    }
-                }
-                for (what, got, want) in [
-                    ("compliance", op.compliance.slice(k), row_major(&comp)),
-                    ("state map", op.state_map.slice(k), state),
-                    (
-                        "excitation",
-                        op.excitation.as_ref().unwrap().slice(k),
-                        gs.as_slice().to_vec(),
-                    ),
-                ] {
-                    let e = rel_diff(got, &want);
-                    assert!(
-                        e < 1e-12,
-                        "{correction:?}, {modes} modes, t[{k}]: {what} off by {e:e}"
-                    );
-                    worst = worst.max(e);
-                }
-                let gb_got = op.input.slice(k);
-                if correction == Correction::Acceleration {
-                    let e = rel_diff(gb_got, &row_major(&gb));
-                    assert!(e < 1e-12, "{modes} modes, t[{k}]: G B_S off by {e:e}");
-                } else {
-                    assert!(gb_got.iter().all(|&x| x == 0.0));
+        let op = MamOperator::build_for(tb, &model, correction).expect("operator");
+        assert_eq!((op.ns, op.r, op.m), (ns, r, d.m));
+        let acc = correction == Correction::Acceleration;
+        assert_eq!(op.state_cols, if acc { 3 * r } else { r });
+        assert_eq!(op.compliance.is_some(), acc || with_load);
+        let mut worst = 0.0f64;
+        for k in 0..d.t.len() {
+            let full = |tab: &Table| DMatrix::from_row_slice(n, n, tab.slice(k));
+            let bas = |tab: &Table| DMatrix::from_row_slice(n, r, tab.slice(k));
+            let (mm, cm, km) = (full(&d.mass), full(&d.damping), full(&d.stiffness));
+            let (t0, t1, t2) = (bas(&model.basis), bas(&model.basis_d), bas(&model.basis_dd));
+            let rows = |a: &DMatrix<f64>| DMatrix::from_fn(ns, a.ncols(), |i, j| a[(modal[i], j)]);
+            let kss = DMatrix::from_fn(ns, ns, |i, j| km[(modal[i], modal[j])]);
+            assert!(
+                (&kss - kss.transpose()).amax() > 1e-3,
+                "the test wants an unsymmetric K0,SS"
+            );
+            let g = kss.clone().lu().try_inverse().expect("K0,SS invertible");
+            // K0,SP T_P with the full basis (all its rows on P)
+            let mut tp = t0.clone();
+            for &s in modal {
+                tp.row_mut(s).fill(0.0);
+            }
+            let kp_tp = rows(&(&km * &tp));
+            let (comp, a_z, a_zd, a_zdd, gb) = if correction == Correction::Acceleration {
+                let a_z = -(&g * (rows(&(&mm * &t2 + &cm * &t1)) + &kp_tp));
+                let a_zd = -(&g * rows(&(2.0 * (&mm * &t1) + &cm * &t0)));
+                let a_zdd = -(&g * rows(&(&mm * &t0)));
+                let b = DMatrix::from_row_slice(n, d.m, d.input.slice(k));
+                let gb = &g * rows(&b);
+                (g, a_z, a_zd, a_zdd, gb)
+            } else {
+                let t_s = rows(&t0);
+                let phi = t_s.columns(np, r - np).into_owned();
+                let khat = phi.transpose() * &kss * &phi;
+                let ct = &g - &phi * khat.lu().try_inverse().expect("K̂") * phi.transpose();
+                let a_z = &t_s - &ct * &kp_tp;
+                let z = DMatrix::zeros(ns, r);
+                (ct, a_z, z.clone(), z, DMatrix::zeros(ns, d.m))
+            };
+            let sk = d.excitation.as_ref().expect("s").slice(k);
+            let gs = &comp * DVector::from_fn(ns, |i, _| sk[modal[i]]);
+            let mut state = Vec::new();
+            for i in 0..ns {
+                for a in [&a_z, &a_zd, &a_zdd]
+                    .into_iter()
+                    .take(if acc { 3 } else { 1 })
+                {
+                    state.extend((0..r).map(|j| a[(i, j)]));
                 }
             }
-            eprintln!("{correction:?}, {modes} modes: worst {worst:e}");
+            let comp_got = op.compliance.as_ref().map(|c| c.slice(k));
+            for (what, got, want) in [
+                ("state map", op.state_map.slice(k), state),
+                (
+                    "excitation",
+                    op.excitation.as_ref().unwrap().slice(k),
+                    gs.as_slice().to_vec(),
+                ),
+            ] {
+                let e = rel_diff(got, &want);
+                assert!(
+                    e < 1e-12,
+                    "{correction:?}, {modes} modes, t[{k}]: {what} off by {e:e}"
+                );
+                worst = worst.max(e);
+            }
+            if let Some(got) = comp_got {
+                let e = rel_diff(got, &row_major(&comp));
+                assert!(
+                    e < 1e-12,
+                    "{correction:?}, {modes} modes, t[{k}]: compliance off by {e:e}"
+                );
+                worst = worst.max(e);
+            }
+            let gb_got = op.input.slice(k);
+            if correction == Correction::Acceleration {
+                let e = rel_diff(gb_got, &row_major(&gb));
+                assert!(e < 1e-12, "{modes} modes, t[{k}]: G B_S off by {e:e}");
+            } else {
+                assert!(gb_got.iter().all(|&x| x == 0.0));
+            }
         }
+        eprintln!("{correction:?}, {modes} modes, load {with_load}: worst {worst:e}");
     }
 }
 

@@ -33,8 +33,12 @@
 //! near-degenerate modes rotate). What is lost is the truncated modes'
 //! quasi-static response to u, C̃ B_S u, and MAM's quasi-static response of
 //! the truncated modes to the retained modes' inertia and damping forces.
-//! In the tables: A_z = T_S − C̃ K0,SP T_P, A_ż = A_z̈ = 0, the input map
-//! 0, the excitation map C̃ s_S and `compliance` = C̃.
+//! In the tables: A_z = T_S − C̃ K0,SP T_P (A_ż = A_z̈ = 0 are not stored:
+//! `state_cols` = r), the input map 0, the excitation map C̃ s_S and, only
+//! when the tables have a load callback, `compliance` = C̃. Without one,
+//! C̃ is never formed: per grid point C̃ v = K0,SS⁻¹ v − Φ_S (Φ_Sᵀ K0,SS
+//! Φ_S)⁻¹ Φ_Sᵀ v is applied to the |P| nonzero columns v of K0,SP T_P and to
+//! s_S (|P| + 1 solves with the LU of K0,SS instead of |S|).
 //!
 //! Joints in S (Kp inside the plant, the modes are the closed-loop ones): C̃
 //! keeps its joint rows. (C̃ s)_J is the truncated modes' quasi-static joint
@@ -67,10 +71,14 @@ pub struct MamOperator {
     pub ns: usize,
     pub r: usize,
     pub m: usize,
-    /// G = K0,SS⁻¹ (|S|×|S|); C̃ for [`Correction::Excitation`].
-    pub compliance: Table,
-    /// [A_z A_ż A_z̈] (|S|×3r).
+    /// G = K0,SS⁻¹ (|S|×|S|); C̃ for [`Correction::Excitation`], and then
+    /// only if the tables have a load callback (the one reader: the load
+    /// term of [`MamOperator::apply`]) or M0, K0 are constant (one slice).
+    pub compliance: Option<Table>,
+    /// [A_z A_ż A_z̈] (|S|×3r), or A_z (|S|×r) for
+    /// [`Correction::Excitation`]: `state_cols` columns per row.
     pub state_map: Table,
+    pub state_cols: usize,
     /// G B_S (|S|×m); 0 for [`Correction::Excitation`] (one slice).
     pub input: Table,
     /// G s_S (|S|), if the tables have s.
@@ -95,12 +103,15 @@ struct Work {
     /// (K0,SP T_P)ᵀ (r×|S|).
     kpt: Vec<f64>,
     /// Excitation only: Φ_Sᵀ and (K0,SS Φ_S)ᵀ (nφ×|S|), Φ_Sᵀ K0,SS Φ_S
-    /// (nφ×nφ) and its LU, (Φ_Sᵀ K0,SS Φ_S)⁻¹ Φ_Sᵀ (nφ×|S|).
+    /// (nφ×nφ) and its LU, (Φ_Sᵀ K0,SS Φ_S)⁻¹ Φ_Sᵀ (nφ×|S|; with a load
+    /// callback), a vector of S and one of the modes.
     phit: Vec<f64>,
     kphit: Vec<f64>,
     khat: Vec<f64>,
     lu_hat: Lu<f64>,
     w: Vec<f64>,
+    v: Vec<f64>,
+    y: Vec<f64>,
 }
 
 impl MamOperator {
@@ -117,8 +128,9 @@ impl MamOperator {
     ///
     /// Per grid point: one LU with partial pivoting of K0,SS (as it is, not
     /// symmetrised: K0 holds the unsymmetric geometric and convective
-    /// terms), used for every solve: G = K0,SS⁻¹ (a table, for the callback
-    /// load of [`MamOperator::apply`]) by solving for the identity, and
+    /// terms), used for every solve: G = K0,SS⁻¹ (a table, for G B_S and the
+    /// callback load of [`MamOperator::apply`]) by solving for the identity
+    /// (for `Excitation` only with a load callback: module doc), and
     /// A = −K0,SS⁻¹ [R_z R_ż R_z̈] by solving for the 3r columns. The
     /// products with T, Ṫ, T̈ skip their exact zeros (the rows on P of T are
     /// identity columns, those of Ṫ, T̈ vanish) and the zero columns of
@@ -143,6 +155,18 @@ impl MamOperator {
             nt
         };
         let all: Vec<usize> = (0..n).collect();
+        // G (C̃) is formed where something reads it; the excitation
+        // correction's state map holds A_z only, and its excitation map is
+        // formed with the operator
+        // (one grid point for constant matrices: G then serves a tabulated s)
+        let keep_g = inputs_corrected || tables.load.is_some() || nk == 1;
+        let g_len = if keep_g { ns * ns } else { 0 };
+        let sc = if inputs_corrected { 3 * r } else { r };
+        let e_len = if !keep_g && d.excitation.is_some() {
+            ns
+        } else {
+            0
+        };
         let init = || Work {
             kss: vec![0.0; ns * ns],
             lu: Lu::new(ns),
@@ -157,17 +181,23 @@ impl MamOperator {
             khat: vec![0.0; nphi * nphi],
             lu_hat: Lu::new(nphi),
             w: vec![0.0; nphi * ns],
+            v: vec![0.0; ns],
+            y: vec![0.0; nphi],
         };
         // the grid points are independent: on the available cores, the
         // same bit for bit, into the tables
-        let (mut g_all, mut a_all) = (vec![0.0; nk * ns * ns], vec![0.0; nk * ns * 3 * r]);
+        let (mut g_all, mut a_all, mut e_all) = (
+            vec![0.0; nk * g_len],
+            vec![0.0; nk * ns * sc],
+            vec![0.0; nk * e_len],
+        );
         crate::parallel::fill_chunks(
             nk,
             crate::parallel::default_threads(),
-            [&mut g_all, &mut a_all],
-            [ns * ns, ns * 3 * r],
+            [&mut g_all, &mut a_all, &mut e_all],
+            [g_len, ns * sc, e_len],
             init,
-            |w, k, [g, a]| -> Result<(), String> {
+            |w, k, [g, a, e]| -> Result<(), String> {
                 let kf = d.stiffness.slice(k);
                 for (i, &a) in modal.iter().enumerate() {
                     for (j, &b) in modal.iter().enumerate() {
@@ -182,11 +212,13 @@ impl MamOperator {
                         )
                     })?;
                 // G = K0,SS⁻¹ from the factors
-                w.gt.fill(0.0);
-                for c in 0..ns {
-                    w.gt[c * ns + c] = 1.0;
+                if keep_g {
+                    w.gt.fill(0.0);
+                    for c in 0..ns {
+                        w.gt[c * ns + c] = 1.0;
+                    }
+                    solve_transposed(&w.lu, &mut w.gt, ns, g);
                 }
-                solve_transposed(&w.lu, &mut w.gt, ns, g);
                 let t0 = model.basis.slice(k);
                 rows_transposed(kf, n, modal, &mut w.kt);
                 w.kpt.fill(0.0);
@@ -212,7 +244,8 @@ impl MamOperator {
                     // A = −K0,SS⁻¹ [R_z R_ż R_z̈]
                     solve_transposed(&w.lu, &mut w.rt, ns, a);
                 } else {
-                    excitation_point(w, g, a, t0, modal, r, np).map_err(|_| {
+                    let s = d.excitation.as_ref().map(|s| s.slice(k));
+                    excitation_point(w, g, a, e, s, t0, modal, r, np).map_err(|_| {
                         format!(
                             "AMI excitation correction: the modal stiffness is singular at t = {} s",
                             d.t[k]
@@ -223,8 +256,13 @@ impl MamOperator {
             },
             || "an AMI mode-acceleration thread panicked".to_string(),
         )?;
-        let compliance = table(g_all, ns * ns);
-        let g_at = |k: usize| compliance.slice(k.min(nk - 1));
+        let compliance = keep_g.then(|| table(g_all, ns * ns));
+        let g_at = |k: usize| {
+            compliance
+                .as_ref()
+                .expect("G of the mode-acceleration method")
+                .slice(k.min(nk - 1))
+        };
         // (the excitation correction's input map is zero: one slice)
         let in_slices = if !inputs_corrected || (nk == 1 && d.input.is_constant()) {
             1
@@ -248,6 +286,10 @@ impl MamOperator {
             }
         }
         let excitation = d.excitation.as_ref().map(|s| {
+            if e_len > 0 {
+                // C̃ s_S, formed with the operator
+                return table(std::mem::take(&mut e_all), ns);
+            }
             let slices = if nk == 1 && s.is_constant() { 1 } else { nt };
             let mut v = Vec::with_capacity(slices * ns);
             for k in 0..slices {
@@ -264,7 +306,8 @@ impl MamOperator {
             r,
             m: m_in,
             compliance,
-            state_map: table(a_all, ns * 3 * r),
+            state_map: table(a_all, ns * sc),
+            state_cols: sc,
             input: table(gb, ns * m_in),
             excitation,
         })
@@ -294,31 +337,44 @@ impl MamOperator {
             for (j, &uj) in u.iter().enumerate() {
                 v += self.input.value(at, i * m + j) * uj;
             }
-            if let Some(l) = load {
+            if let (Some(l), Some(c)) = (load, &self.compliance) {
                 for (j, &s) in modal.iter().enumerate() {
-                    v += self.compliance.value(at, i * ns + j) * l[s];
+                    v += c.value(at, i * ns + j) * l[s];
                 }
             }
-            let row = i * 3 * r;
-            for j in 0..r {
-                v += self.state_map.value(at, row + j) * z[j]
-                    + self.state_map.value(at, row + r + j) * zd[j]
-                    + self.state_map.value(at, row + 2 * r + j) * zdd[j];
+            let row = i * self.state_cols;
+            if self.state_cols == r {
+                for j in 0..r {
+                    v += self.state_map.value(at, row + j) * z[j];
+                }
+            } else {
+                for j in 0..r {
+                    v += self.state_map.value(at, row + j) * z[j]
+                        + self.state_map.value(at, row + r + j) * zd[j]
+                        + self.state_map.value(at, row + 2 * r + j) * zdd[j];
+                }
             }
             out[i] = v;
         }
     }
 }
 
-/// The excitation-only operator of one grid point from G = K0,SS⁻¹ (in `g`,
-/// overwritten by C̃ = G − Φ_S (Φ_Sᵀ K0,SS Φ_S)⁻¹ Φ_Sᵀ) and `w` after
-/// [`MamOperator::build_for`] formed `kt` and `kpt`: the state map
-/// A_z = T_S − C̃ K0,SP T_P, A_ż = A_z̈ = 0 into `a` (|S|×3r, zero). Err if
-/// Φ_Sᵀ K0,SS Φ_S is singular (an exactly zero or non-finite pivot).
+/// The excitation-only operator of one grid point after
+/// [`MamOperator::build_for`] formed the LU of K0,SS (`w.lu`), `kt` and
+/// `kpt`: the state map A_z = T_S − C̃ K0,SP T_P into `a` (|S|×r), C̃ s_S into
+/// `e` (if not empty; `s` the excitation on all DOFs) and, if `g` is not
+/// empty, C̃ = G − Φ_S (Φ_Sᵀ K0,SS Φ_S)⁻¹ Φ_Sᵀ over the G = K0,SS⁻¹ it holds.
+/// C̃ v = K0,SS⁻¹ v − Φ_S (Φ_Sᵀ K0,SS Φ_S)⁻¹ Φ_Sᵀ v is applied to the nonzero
+/// columns v of K0,SP T_P and to s_S, so that without `g` C̃ is never
+/// formed. Err if Φ_Sᵀ K0,SS Φ_S is singular (an exactly zero or non-finite
+/// pivot).
+#[allow(clippy::too_many_arguments)]
 fn excitation_point(
     w: &mut Work,
     g: &mut [f64],
     a: &mut [f64],
+    e: &mut [f64],
+    s: Option<&[f64]>,
     t0: &[f64],
     modal: &[usize],
     r: usize,
@@ -348,28 +404,50 @@ fn excitation_point(
         }
     }
     w.lu_hat.factor_with(&w.khat, PivotTol::Absolute(0.0))?;
-    // (Φ_Sᵀ K0,SS Φ_S)⁻¹ Φ_Sᵀ by solving for Φ_Sᵀ, then C̃ = G − Φ_S W
-    w.w.copy_from_slice(&w.phit);
-    w.lu_hat.solve_many(&mut w.w, ns);
-    for i in 0..ns {
-        let out = &mut g[i * ns..(i + 1) * ns];
+    // C̃ v into w.v (v given in w.v): K0,SS⁻¹ v − Φ_S K̂⁻¹ (Φ_Sᵀ v)
+    let compliance_times = |w: &mut Work| {
         for c in 0..nphi {
-            let x = w.phit[c * ns + i];
-            if x != 0.0 {
-                axpy(out, -x, &w.w[c * ns..(c + 1) * ns]);
-            }
+            w.y[c] = dot(&w.phit[c * ns..(c + 1) * ns], &w.v);
         }
-    }
+        w.lu_hat.solve(&mut w.y);
+        w.lu.solve(&mut w.v);
+        for c in 0..nphi {
+            axpy(&mut w.v, -w.y[c], &w.phit[c * ns..(c + 1) * ns]);
+        }
+    };
     // A_z = T_S − C̃ K0,SP T_P over the nonzero columns of K0,SP T_P
-    let st = 3 * r;
+    let st = r;
     for (i, &s) in modal.iter().enumerate() {
         a[i * st..i * st + r].copy_from_slice(&t0[s * r..(s + 1) * r]);
     }
     for j in 0..r {
         let col = &w.kpt[j * ns..(j + 1) * ns];
         if col.iter().any(|&x| x != 0.0) {
+            w.v.copy_from_slice(col);
+            compliance_times(w);
             for i in 0..ns {
-                a[i * st + j] -= dot(&g[i * ns..(i + 1) * ns], col);
+                a[i * st + j] -= w.v[i];
+            }
+        }
+    }
+    if let (false, Some(s)) = (e.is_empty(), s) {
+        for (v, &l) in w.v.iter_mut().zip(modal) {
+            *v = s[l];
+        }
+        compliance_times(w);
+        e.copy_from_slice(&w.v);
+    }
+    if !g.is_empty() {
+        // (Φ_Sᵀ K0,SS Φ_S)⁻¹ Φ_Sᵀ by solving for Φ_Sᵀ, then C̃ = G − Φ_S W
+        w.w.copy_from_slice(&w.phit);
+        w.lu_hat.solve_many(&mut w.w, ns);
+        for i in 0..ns {
+            let out = &mut g[i * ns..(i + 1) * ns];
+            for c in 0..nphi {
+                let x = w.phit[c * ns + i];
+                if x != 0.0 {
+                    axpy(out, -x, &w.w[c * ns..(c + 1) * ns]);
+                }
             }
         }
     }

@@ -303,7 +303,7 @@ impl AmiIntegrator {
         for (k, _) in hold.iter().enumerate().filter(|(_, &h)| h) {
             match (&exc, self.model.modal.binary_search(&k)) {
                 (Some(op), Ok(i)) => {
-                    c.extend((0..r).map(|j| op.state_map.value(at, i * 3 * r + j)));
+                    c.extend((0..r).map(|j| op.state_map.value(at, i * op.state_cols + j)));
                     held_value.push(-offset[i]);
                 }
                 _ => {

@@ -193,7 +193,7 @@ impl OutputMap {
                         }
                     }
                 };
-                mark(&op.state_map, 3 * r, 0);
+                mark(&op.state_map, op.state_cols, 0);
                 mark(&op.input, m_in, 3 * r);
                 if let Some(e) = &op.excitation {
                     used[nx - 1] |= e.data.iter().any(|&v| v != 0.0);
@@ -251,10 +251,13 @@ impl OutputMap {
                 // on the whole grid)
                 let (sm, inp) = (op.state_map.slice(k), op.input.slice(k));
                 let exc = op.excitation.as_ref().map(|e| e.slice(k));
+                let sc = op.state_cols;
                 for (si, &a) in model.modal.iter().enumerate() {
                     for &j in &cols {
-                        q0[j * n + a] = if j < 3 * r {
-                            sm[si * 3 * r + j]
+                        q0[j * n + a] = if j < sc {
+                            sm[si * sc + j]
+                        } else if j < 3 * r {
+                            0.0
                         } else if j < nx - 1 {
                             inp[si * m_in + j - 3 * r]
                         } else {

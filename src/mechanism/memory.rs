@@ -122,7 +122,7 @@ impl MechanismModel {
                     if let Some(m) = mam {
                         out.push(TableBytes {
                             name: format!("AMI {key}: static-correction operator"),
-                            bytes: table(&m.compliance)
+                            bytes: m.compliance.as_ref().map_or(0, table)
                                 + table(&m.state_map)
                                 + table(&m.input)
                                 + m.excitation.as_ref().map_or(0, table),
