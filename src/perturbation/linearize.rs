@@ -876,6 +876,46 @@ pub const MAX_GRID_POINTS: usize = 1_000_000;
 /// 256 MiB; the `ami` fidelity holds about twice as much again).
 pub const MAX_TABLE_BYTES: usize = 256 << 20;
 
+/// Error if the structural stiffness Kεε of `p` differs from `kee` (it is
+/// ∂σ_el/∂q: constant along the trajectory) by more than 1e-9 of its
+/// largest entry.
+fn check_kee(kee: &[f64], p: &LinearPoint) -> Result<(), PerturbationError> {
+    let scale = kee.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+    if p.kee
+        .iter()
+        .zip(kee)
+        .any(|(a, b)| (a - b).abs() > 1e-9 * scale)
+    {
+        return Err(err(format!(
+            "structural stiffness Kεε changed along the trajectory at t = {} s",
+            p.t
+        )));
+    }
+    Ok(())
+}
+
+impl LinearPoint {
+    /// The values [`Tables`] records of this point, in its series order:
+    /// M0, C0, G0, N0, σεm0, u0, τ0, the reaction rows ∂τ/∂q̈, ∂τ/∂q̇,
+    /// ∂τ/∂q, x0 and its rows.
+    fn series(&self) -> [&[f64]; 12] {
+        [
+            &self.m,
+            &self.c,
+            &self.g,
+            &self.n0,
+            &self.sigma,
+            &self.u0,
+            &self.tau0,
+            &self.rm,
+            &self.rc,
+            &self.rk,
+            &self.x0,
+            &self.dfx,
+        ]
+    }
+}
+
 impl Tables {
     /// Linearise at t0, t0 + dt, … until t_end is covered (at least two
     /// points), or, once the nominal motion is at rest for good
@@ -956,17 +996,35 @@ impl Tables {
         };
         tab.push(&p0)?;
         if lin.tree.is_some() && threads > 1 {
+            // points 1..count written into the series in place by the
+            // chunks (the same values as one push per point: a copy of each
+            // record)
             let shared = &*lin;
-            let points = crate::parallel::map_chunks(
+            let kee = std::mem::take(&mut tab.kee);
+            let series = tab.series_mut();
+            let widths = series.each_ref().map(|s| s.width);
+            let outs = series.map(|s| {
+                s.data.resize(count * s.width, 0.0);
+                &mut s.data[s.width..]
+            });
+            let filled = crate::parallel::fill_chunks(
                 count - 1,
                 threads,
+                outs,
+                widths,
                 || shared.clone(),
-                |l, i| l.at(t0 + (i + 1) as f64 * dt).cloned(),
+                |l, i, parts| {
+                    let p = l.at(t0 + (i + 1) as f64 * dt)?;
+                    check_kee(&kee, p)?;
+                    for (part, v) in parts.into_iter().zip(p.series()) {
+                        part.copy_from_slice(&v[..part.len()]);
+                    }
+                    Ok(())
+                },
                 || err("a linearisation thread panicked"),
-            )?;
-            for p in &points {
-                tab.push(p)?;
-            }
+            );
+            tab.kee = kee;
+            filled?;
         } else {
             tab.extend(lin, t0 + (count - 1) as f64 * dt)?;
         }
@@ -1002,30 +1060,29 @@ impl Tables {
     }
 
     fn push(&mut self, p: &LinearPoint) -> Result<(), PerturbationError> {
-        let scale = self.kee.iter().fold(0.0f64, |a, b| a.max(b.abs()));
-        if p.kee
-            .iter()
-            .zip(&self.kee)
-            .any(|(a, b)| (a - b).abs() > 1e-9 * scale)
-        {
-            return Err(err(format!(
-                "structural stiffness Kεε changed along the trajectory at t = {} s",
-                p.t
-            )));
+        check_kee(&self.kee, p)?;
+        for (s, v) in self.series_mut().into_iter().zip(p.series()) {
+            s.push(v);
         }
-        self.m.push(&p.m);
-        self.c.push(&p.c);
-        self.g.push(&p.g);
-        self.n0.push(&p.n0);
-        self.sigma.push(&p.sigma);
-        self.u0.push(&p.u0);
-        self.tau0.push(&p.tau0);
-        self.rm.push(&p.rm);
-        self.rc.push(&p.rc);
-        self.rk.push(&p.rk);
-        self.x0.push(&p.x0);
-        self.dfx.push(&p.dfx);
         Ok(())
+    }
+
+    /// The tabulated series, in the order of [`LinearPoint::series`].
+    fn series_mut(&mut self) -> [&mut Series; 12] {
+        [
+            &mut self.m,
+            &mut self.c,
+            &mut self.g,
+            &mut self.n0,
+            &mut self.sigma,
+            &mut self.u0,
+            &mut self.tau0,
+            &mut self.rm,
+            &mut self.rc,
+            &mut self.rk,
+            &mut self.x0,
+            &mut self.dfx,
+        ]
     }
 
     /// Number of grid points.
@@ -1066,8 +1123,7 @@ impl Tables {
         }
         while self.t_last() < t_end - 1e-9 * self.dt {
             let t = self.time(self.len());
-            let p = lin.at(t)?.clone();
-            self.push(&p)?;
+            self.push(lin.at(t)?)?;
         }
         Ok(())
     }
