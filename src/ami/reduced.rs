@@ -271,7 +271,18 @@ impl Structure<'_> {
                 }
             }
             let zi = &zs[i * ns..(i + 1) * ns];
-            for (o, ph) in row[np..].iter_mut().zip(phit.chunks_exact(ns)) {
+            // two columns at a time (one pass over z_i; each dot as `dot`)
+            let mut pairs = row[np..].chunks_exact_mut(2).zip(phit.chunks_exact(2 * ns));
+            for (o, ph) in &mut pairs {
+                let (d0, d1) = dot2(zi, &ph[..ns], &ph[ns..]);
+                o[0] += f * d0;
+                o[1] += f * d1;
+            }
+            let done = 2 * ((r - np) / 2);
+            for (o, ph) in row[np + done..]
+                .iter_mut()
+                .zip(phit[done * ns..].chunks_exact(ns))
+            {
                 *o += f * dot(zi, ph);
             }
         }
@@ -285,14 +296,33 @@ impl Structure<'_> {
         for (i, &p) in self.phys.iter().enumerate() {
             out[i * cols..(i + 1) * cols].copy_from_slice(&y[p * cols..(p + 1) * cols]);
         }
-        for &s in self.modal {
-            let ys = &y[s * cols..(s + 1) * cols];
-            for (j, &c) in b[s * r + np..(s + 1) * r].iter().enumerate() {
-                if c != 0.0 {
-                    let row = &mut out[(np + j) * cols..(np + j + 1) * cols];
-                    for (o, &v) in row.iter_mut().zip(ys) {
-                        *o += c * v;
-                    }
+        // two output rows at a time (one pass over each row of Y); every
+        // entry sums over S in ascending order (an exact zero of B adds ±0
+        // to a sum that starts at +0 and is never −0: the same bits as
+        // skipping it)
+        let nphi = r - np;
+        let (_, modal_rows) = out.split_at_mut(np * cols);
+        let mut blocks = modal_rows.chunks_exact_mut(2 * cols);
+        let mut j = 0;
+        for block in &mut blocks {
+            let (o0, o1) = block.split_at_mut(cols);
+            for &s in self.modal {
+                let ys = &y[s * cols..(s + 1) * cols];
+                let (c0, c1) = (b[s * r + np + j], b[s * r + np + j + 1]);
+                for ((a, e), &v) in o0.iter_mut().zip(o1.iter_mut()).zip(ys) {
+                    *a += c0 * v;
+                    *e += c1 * v;
+                }
+            }
+            j += 2;
+        }
+        if j < nphi {
+            let o0 = blocks.into_remainder();
+            for &s in self.modal {
+                let ys = &y[s * cols..(s + 1) * cols];
+                let c0 = b[s * r + np + j];
+                for (a, &v) in o0.iter_mut().zip(ys) {
+                    *a += c0 * v;
                 }
             }
         }
@@ -318,6 +348,34 @@ impl Structure<'_> {
             }
         }
     }
+}
+
+/// ([`dot`](a, b), [`dot`](a, c)) in one pass over a: the same bits.
+fn dot2(a: &[f64], b: &[f64], c: &[f64]) -> (f64, f64) {
+    let (mut p, mut q) = ([0.0; 4], [0.0; 4]);
+    let (ca, cb, cc) = (a.chunks_exact(4), b.chunks_exact(4), c.chunks_exact(4));
+    let tail_b: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    let tail_c: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cc.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for ((x, y), z) in ca.zip(cb).zip(cc) {
+        for l in 0..4 {
+            p[l] += x[l] * y[l];
+            q[l] += x[l] * z[l];
+        }
+    }
+    (
+        (p[0] + p[1]) + (p[2] + p[3]) + tail_b,
+        (q[0] + q[1]) + (q[2] + q[3]) + tail_c,
+    )
 }
 
 /// Σ a_i b_i in four interleaved partial sums (equal lengths).
