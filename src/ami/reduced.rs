@@ -350,22 +350,17 @@ impl Structure<'_> {
     }
 }
 
+/// Σ a_i b_i of the last (fewer than four) entries, in order.
+fn tail(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
 /// ([`dot`](a, b), [`dot`](a, c)) in one pass over a: the same bits.
 fn dot2(a: &[f64], b: &[f64], c: &[f64]) -> (f64, f64) {
     let (mut p, mut q) = ([0.0; 4], [0.0; 4]);
     let (ca, cb, cc) = (a.chunks_exact(4), b.chunks_exact(4), c.chunks_exact(4));
-    let tail_b: f64 = ca
-        .remainder()
-        .iter()
-        .zip(cb.remainder())
-        .map(|(x, y)| x * y)
-        .sum();
-    let tail_c: f64 = ca
-        .remainder()
-        .iter()
-        .zip(cc.remainder())
-        .map(|(x, y)| x * y)
-        .sum();
+    let tail_b = tail(ca.remainder(), cb.remainder());
+    let tail_c = tail(ca.remainder(), cc.remainder());
     for ((x, y), z) in ca.zip(cb).zip(cc) {
         for l in 0..4 {
             p[l] += x[l] * y[l];
@@ -382,12 +377,7 @@ fn dot2(a: &[f64], b: &[f64], c: &[f64]) -> (f64, f64) {
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     let mut acc = [0.0; 4];
     let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
-    let tail: f64 = ca
-        .remainder()
-        .iter()
-        .zip(cb.remainder())
-        .map(|(x, y)| x * y)
-        .sum();
+    let tail = tail(ca.remainder(), cb.remainder());
     for (x, y) in ca.zip(cb) {
         for l in 0..4 {
             acc[l] += x[l] * y[l];
