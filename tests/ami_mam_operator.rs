@@ -101,6 +101,7 @@ fn mam_and_excitation_operators_equal_the_dense_formulas_with_an_independent_inv
     }) {
         let with_load = tb.load.is_some();
         let model = ReducedModel::build(tb, &track, modes, false).expect("reduced model");
+        let lead = track.leading(modes).expect("leading modes");
         let r = model.r;
         let np = r - modes;
         let op = MamOperator::build_for(tb, &model, correction).expect("operator");
@@ -111,9 +112,22 @@ fn mam_and_excitation_operators_equal_the_dense_formulas_with_an_independent_inv
         let mut worst = 0.0f64;
         for k in 0..d.t.len() {
             let full = |tab: &Table| DMatrix::from_row_slice(n, n, tab.slice(k));
-            let bas = |tab: &Table| DMatrix::from_row_slice(n, r, tab.slice(k));
+            // T = [unit columns on P | Φ on S], Ṫ, T̈ from the track's
+            // leading columns (not from the model)
+            let bas = |which: usize| {
+                let src = match which {
+                    0 => lead.phi_at(k),
+                    1 => lead.phid_at(k),
+                    _ => lead.phidd_at(k),
+                };
+                DMatrix::from_fn(n, r, |a, j| match (j < np, modal.binary_search(&a)) {
+                    (true, _) => f64::from(u8::from(which == 0 && a == j)),
+                    (false, Ok(s)) => src[s * modes + j - np],
+                    (false, Err(_)) => 0.0,
+                })
+            };
             let (mm, cm, km) = (full(&d.mass), full(&d.damping), full(&d.stiffness));
-            let (t0, t1, t2) = (bas(&model.basis), bas(&model.basis_d), bas(&model.basis_dd));
+            let (t0, t1, t2) = (bas(0), bas(1), bas(2));
             let rows = |a: &DMatrix<f64>| DMatrix::from_fn(ns, a.ncols(), |i, j| a[(modal[i], j)]);
             let kss = DMatrix::from_fn(ns, ns, |i, j| km[(modal[i], modal[j])]);
             assert!(

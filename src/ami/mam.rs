@@ -94,6 +94,8 @@ struct Work {
     kss: Vec<f64>,
     lu: Lu<f64>,
     gt: Vec<f64>,
+    /// T, Ṫ, T̈ of the grid point (n×r, [`ReducedModel::basis_slice_into`]).
+    tb: [Vec<f64>; 3],
     /// The rows S of K0, M0, C0 transposed (n×|S|: `kt[l·|S| + i]` = K0[s_i, l]).
     kt: Vec<f64>,
     mt: Vec<f64>,
@@ -148,7 +150,7 @@ impl MamOperator {
         let np = phys.len();
         let nphi = r - np;
         let nt = d.t.len();
-        let basis_const = model.basis.is_constant();
+        let basis_const = model.phi.is_constant();
         let nk = if basis_const && d.matrices_constant() {
             1
         } else {
@@ -168,6 +170,7 @@ impl MamOperator {
             0
         };
         let init = || Work {
+            tb: std::array::from_fn(|_| vec![0.0; n * r]),
             kss: vec![0.0; ns * ns],
             lu: Lu::new(ns),
             gt: vec![0.0; ns * ns],
@@ -219,12 +222,16 @@ impl MamOperator {
                     }
                     solve_transposed(&w.lu, &mut w.gt, ns, g);
                 }
-                let t0 = model.basis.slice(k);
+                let used = if inputs_corrected { 3 } else { 1 };
+                for (v, b) in w.tb.iter_mut().enumerate().take(used) {
+                    model.basis_slice_into(v, k, b);
+                }
+                let t0 = &w.tb[0];
                 rows_transposed(kf, n, modal, &mut w.kt);
                 w.kpt.fill(0.0);
                 add_times_basis(&mut w.kpt, &w.kt, ns, t0, r, phys, 1.0);
                 if inputs_corrected {
-                    let (t1, t2) = (model.basis_d.slice(k), model.basis_dd.slice(k));
+                    let (t1, t2) = (&w.tb[1], &w.tb[2]);
                     rows_transposed(d.mass.slice(k), n, modal, &mut w.mt);
                     rows_transposed(d.damping.slice(k), n, modal, &mut w.ct);
                     // −[R_z R_ż R_z̈]ᵀ, R_z = (M0 T̈ + C0 Ṫ)_S + K0,SP T_P,
@@ -245,7 +252,8 @@ impl MamOperator {
                     solve_transposed(&w.lu, &mut w.rt, ns, a);
                 } else {
                     let s = d.excitation.as_ref().map(|s| s.slice(k));
-                    excitation_point(w, g, a, e, s, t0, modal, r, np).map_err(|_| {
+                    let phi = model.phi.slice(k);
+                    excitation_point(w, g, a, e, s, phi, modal, r, np).map_err(|_| {
                         format!(
                             "AMI excitation correction: the modal stiffness is singular at t = {} s",
                             d.t[k]
@@ -375,7 +383,7 @@ fn excitation_point(
     a: &mut [f64],
     e: &mut [f64],
     s: Option<&[f64]>,
-    t0: &[f64],
+    phi: &[f64],
     modal: &[usize],
     r: usize,
     np: usize,
@@ -383,7 +391,7 @@ fn excitation_point(
     let ns = modal.len();
     let nphi = r - np;
     // Φ_Sᵀ: the modal columns of T on S
-    modal_columns_transposed(t0, r, np, modal, &mut w.phit);
+    modal_columns_transposed(phi, nphi, &mut w.phit);
     // (K0,SS Φ_S)ᵀ: row c = Σ_l Φ_lc K0[S, s_l]
     w.kphit.fill(0.0);
     for c in 0..nphi {
@@ -417,8 +425,9 @@ fn excitation_point(
     };
     // A_z = T_S − C̃ K0,SP T_P over the nonzero columns of K0,SP T_P
     let st = r;
-    for (i, &s) in modal.iter().enumerate() {
-        a[i * st..i * st + r].copy_from_slice(&t0[s * r..(s + 1) * r]);
+    for i in 0..ns {
+        a[i * st..i * st + np].fill(0.0);
+        a[i * st + np..i * st + r].copy_from_slice(&phi[i * nphi..(i + 1) * nphi]);
     }
     for j in 0..r {
         let col = &w.kpt[j * ns..(j + 1) * ns];

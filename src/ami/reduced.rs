@@ -16,11 +16,16 @@ use crate::ltv::data::{GridPoint, Table};
 /// Reduced coordinates z = (δq_P in `phys` order, η_0 … η_{n−1}), r = |P| + n
 /// of them; δq = T z with T[P_i, i] = 1 and T[S_a, |P|+j] = φ_j[a].
 /// Tables (each constant — one slice — when everything it depends on is):
-/// T, Ṫ, T̈ (n×r), M̂, Ĉ, K̂ (r×r), B̂ = TᵀB (r×m), ŝ = Tᵀs (r), ω² of the
-/// kept modes (n). Between grid points every table is interpolated linearly
-/// in t (as the full LTV tables are), so the reduced matrices at t are the
-/// interpolated grid projections, not the projections of the interpolated
-/// matrices (the difference is O(Δt²), like the finite-difference Φ̇, Φ̈).
+/// the basis on S, Φ, Φ̇, Φ̈ (|S|×modes: T = [unit columns on P | Φ on S],
+/// Ṫ = [0 | Φ̇], T̈ = [0 | Φ̈]; dense n×r slices by
+/// [`ReducedModel::basis_slice_into`] and [`ReducedModel::basis_into`]),
+/// M̂, Ĉ, K̂ (r×r), B̂ = TᵀB (r×m; not stored when B is constant with unit
+/// columns: then column j of B̂ is row `input_dofs[j]` of T), ŝ = Tᵀs (r),
+/// ω² of the kept modes (n). Between grid points every table is
+/// interpolated linearly in t (as the full LTV tables are), so the reduced
+/// matrices at t are the interpolated grid projections, not the
+/// projections of the interpolated matrices (the difference is O(Δt²),
+/// like the finite-difference Φ̇, Φ̈).
 #[derive(Clone, Debug, PartialEq)]
 pub struct ReducedModel {
     /// Full DOFs n, reduced DOFs r, kept modes.
@@ -31,13 +36,18 @@ pub struct ReducedModel {
     pub phys: Vec<usize>,
     pub modal: Vec<usize>,
     pub frozen: bool,
-    pub basis: Table,
-    pub basis_d: Table,
-    pub basis_dd: Table,
+    /// Φ, Φ̇, Φ̈ on S (|S|×modes per slice, row a = DOF `modal[a]`; Φ̇ = Φ̈
+    /// = 0, one slice, when frozen).
+    pub phi: Table,
+    pub phi_d: Table,
+    pub phi_dd: Table,
     pub mass: Table,
     pub damping: Table,
     pub stiffness: Table,
-    pub input: Table,
+    /// B̂ = TᵀB (r×m), or None when B is constant with unit columns (B e_j
+    /// = e_{input_dofs[j]}: B̂ e_j is that row of T).
+    pub input: Option<Table>,
+    pub input_dofs: Vec<usize>,
     pub excitation: Option<Table>,
     pub omega2: Table,
 }
@@ -55,57 +65,58 @@ impl ReducedModel {
         modes: usize,
         frozen: bool,
     ) -> Result<ReducedModel, String> {
+        check_track(tables, track, modes)?;
+        if frozen || track.has_derivatives() {
+            let basis = basis_columns(track, modes, frozen);
+            return Self::on_basis(tables, track, basis, modes, frozen);
+        }
+        // a modal analysis holds no Φ̇, Φ̈: those of the columns used
+        let mut narrow = track.leading(modes)?;
+        let basis = basis_moved(&mut narrow);
+        Self::on_basis(tables, &narrow, basis, modes, frozen)
+    }
+
+    /// [`ReducedModel::build`] taking the track: its Φ, Φ̇, Φ̈ become the
+    /// model's basis tables without a copy when it holds exactly the
+    /// `modes` columns with their derivatives (an augmented track), or are
+    /// the [`ModalTrack::leading`] columns of an analysis; the same model
+    /// as `build`.
+    pub fn build_owned(
+        tables: &AmiTables,
+        mut track: ModalTrack,
+        modes: usize,
+        frozen: bool,
+    ) -> Result<ReducedModel, String> {
+        check_track(tables, &track, modes)?;
+        if frozen || (track.width != modes && track.has_derivatives()) {
+            return Self::build(tables, &track, modes, frozen);
+        }
+        if !track.has_derivatives() {
+            track = track.leading(modes)?;
+        }
+        let basis = basis_moved(&mut track);
+        Self::on_basis(tables, &track, basis, modes, frozen)
+    }
+
+    /// The model on the basis tables [Φ, Φ̇, Φ̈] of `track`'s first `modes`
+    /// columns (ω² from `track`).
+    fn on_basis(
+        tables: &AmiTables,
+        track: &ModalTrack,
+        basis: [Table; 3],
+        modes: usize,
+        frozen: bool,
+    ) -> Result<ReducedModel, String> {
         let d = &*tables.data;
         let n = d.n;
         let ns = tables.modal.len();
-        if track.modal != tables.modal {
-            return Err("AMI: the modal track belongs to another modal index set".into());
-        }
-        if modes == 0 || modes > track.width {
-            return Err(format!(
-                "AMI: modes = {modes} must be between 1 and the number of modal DOFs {ns} (the track's {} columns)",
-                track.width
-            ));
-        }
-        // a modal analysis holds no Φ̇, Φ̈: those of the columns used
-        let leading;
-        let track = if track.has_derivatives() || frozen {
-            track
-        } else {
-            leading = track.leading(modes)?;
-            &leading
-        };
         let phys = tables.physical();
         let np = phys.len();
         let modal = &tables.modal;
         let r = np + modes;
         let nt = d.t.len();
-        let basis_slices = if frozen { 1 } else { track.t.len() };
-        // T (which = 0: unit columns on P, Φ on S), Ṫ, T̈ (Φ̇, Φ̈ on S only;
-        // zero when frozen), n×r row-major per slice
-        let basis_of = |which: usize| -> Vec<f64> {
-            let mut b = vec![0.0; basis_slices * n * r];
-            for k in 0..basis_slices {
-                let bk = &mut b[k * n * r..(k + 1) * n * r];
-                if which == 0 {
-                    for (i, &p) in phys.iter().enumerate() {
-                        bk[p * r + i] = 1.0;
-                    }
-                } else if frozen {
-                    continue;
-                }
-                let src = match which {
-                    0 => track.phi_at(k),
-                    1 => track.phid_at(k),
-                    _ => track.phidd_at(k),
-                };
-                let w = track.width;
-                for (a, &s) in modal.iter().enumerate() {
-                    bk[s * r + np..s * r + r].copy_from_slice(&src[a * w..a * w + modes]);
-                }
-            }
-            b
-        };
+        let [phi, phi_d, phi_dd] = basis;
+        let basis_slices = phi.slices;
         let mat_slices = if basis_slices == 1 && d.matrices_constant() {
             1
         } else {
@@ -116,9 +127,6 @@ impl ReducedModel {
             len,
             data,
         };
-        let basis = tab(basis_of(0), n * r);
-        let basis_d = tab(basis_of(1), n * r);
-        let basis_dd = tab(basis_of(2), n * r);
         let shape = Structure {
             n,
             r,
@@ -141,7 +149,7 @@ impl ReducedModel {
             [r * r; 3],
             || Workspace::new(n, r, ns, modes),
             |w, k, out| {
-                let t = [basis.slice(k), basis_d.slice(k), basis_dd.slice(k)];
+                let t = [phi.slice(k), phi_d.slice(k), phi_dd.slice(k)];
                 let used = if frozen { 1 } else { 3 };
                 for (v, tv) in t.iter().enumerate().take(used) {
                     shape.modal_columns_transposed(tv, &mut w.phit[v]);
@@ -166,15 +174,24 @@ impl ReducedModel {
             || "an AMI reduced-model thread panicked".to_string(),
         )?;
         let m_in = d.m;
-        let in_slices = if basis_slices == 1 && d.input.is_constant() {
-            1
+        let input_dofs = unit_columns(&d.input, n, m_in).unwrap_or_default();
+        let input = (input_dofs.len() != m_in || m_in == 0).then(|| {
+            let in_slices = if basis_slices == 1 && d.input.is_constant() {
+                1
+            } else {
+                nt
+            };
+            let mut bh = vec![0.0; in_slices * r * m_in];
+            for (k, o) in bh.chunks_exact_mut(r * m_in.max(1)).enumerate() {
+                shape.transpose_times_sparse(phi.slice(k), d.input.slice(k), m_in, o);
+            }
+            tab(bh, r * m_in)
+        });
+        let input_dofs = if input.is_some() {
+            Vec::new()
         } else {
-            nt
+            input_dofs
         };
-        let mut bh = vec![0.0; in_slices * r * m_in];
-        for (k, o) in bh.chunks_exact_mut(r * m_in.max(1)).enumerate() {
-            shape.transpose_times_sparse(basis.slice(k), d.input.slice(k), m_in, o);
-        }
         let excitation = d.excitation.as_ref().map(|s| {
             let slices = if basis_slices == 1 && s.is_constant() {
                 1
@@ -183,7 +200,7 @@ impl ReducedModel {
             };
             let mut v = vec![0.0; slices * r];
             for (k, o) in v.chunks_exact_mut(r).enumerate() {
-                shape.transpose_times_sparse(basis.slice(k), s.slice(k), 1, o);
+                shape.transpose_times_sparse(phi.slice(k), s.slice(k), 1, o);
             }
             tab(v, r)
         });
@@ -199,13 +216,14 @@ impl ReducedModel {
             phys,
             modal: tables.modal.clone(),
             frozen,
-            basis,
-            basis_d,
-            basis_dd,
+            phi,
+            phi_d,
+            phi_dd,
             mass: tab(mh, r * r),
             damping: tab(ch, r * r),
             stiffness: tab(kh, r * r),
-            input: tab(bh, r * m_in),
+            input,
+            input_dofs,
             excitation,
             omega2: tab(om, modes),
         })
@@ -216,12 +234,154 @@ impl ReducedModel {
         self.mass.is_constant() && self.damping.is_constant() && self.stiffness.is_constant()
     }
 
-    /// Write T(t), Ṫ(t), T̈(t) (n×r, interpolated at `at`) into the slices.
+    /// Write T(t), Ṫ(t), T̈(t) (n×r, interpolated at `at`) into the slices:
+    /// Φ, Φ̇, Φ̈ interpolated entry by entry as [`Table::interpolate_into`]
+    /// does, the unit and zero entries set (the values interpolating them
+    /// gives: the same bits as interpolating dense tables).
     pub fn basis_into(&self, at: GridPoint, t: &mut [f64], td: &mut [f64], tdd: &mut [f64]) {
-        self.basis.interpolate_into(at, t);
-        self.basis_d.interpolate_into(at, td);
-        self.basis_dd.interpolate_into(at, tdd);
+        for (v, (tab, out)) in [&self.phi, &self.phi_d, &self.phi_dd]
+            .into_iter()
+            .zip([t, td, tdd])
+            .enumerate()
+        {
+            out.fill(0.0);
+            if v == 0 {
+                self.units_into(out);
+            }
+            let m = self.modes;
+            let np = self.phys.len();
+            for (a, &s) in self.modal.iter().enumerate() {
+                let o = &mut out[s * self.r + np..(s + 1) * self.r];
+                for (c, oc) in o.iter_mut().enumerate() {
+                    *oc = tab.value(at, a * m + c);
+                }
+            }
+        }
     }
+
+    /// Grid slice k (clamped) of T (`which` = 0), Ṫ (1) or T̈ (2), n×r, into
+    /// `out`.
+    pub fn basis_slice_into(&self, which: usize, k: usize, out: &mut [f64]) {
+        let tab = [&self.phi, &self.phi_d, &self.phi_dd][which];
+        out.fill(0.0);
+        if which == 0 {
+            self.units_into(out);
+        }
+        let (m, np) = (self.modes, self.phys.len());
+        let src = tab.slice(k);
+        for (a, &s) in self.modal.iter().enumerate() {
+            out[s * self.r + np..(s + 1) * self.r].copy_from_slice(&src[a * m..(a + 1) * m]);
+        }
+    }
+
+    /// T's entry (DOF `a`, column `i`) interpolated at `at`.
+    pub fn basis_value(&self, at: GridPoint, a: usize, i: usize) -> f64 {
+        let np = self.phys.len();
+        match (i < np, self.modal.binary_search(&a)) {
+            (true, _) => f64::from(u8::from(self.phys[i] == a)),
+            (false, Ok(s)) => self.phi.value(at, s * self.modes + i - np),
+            (false, Err(_)) => 0.0,
+        }
+    }
+
+    /// The unit entries T[P_i, i] = 1 into the n×r `out`.
+    fn units_into(&self, out: &mut [f64]) {
+        for (i, &p) in self.phys.iter().enumerate() {
+            out[p * self.r + i] = 1.0;
+        }
+    }
+}
+
+/// Error unless `track` is of the modal set of `tables` and has at least
+/// `modes` ≥ 1 columns.
+fn check_track(tables: &AmiTables, track: &ModalTrack, modes: usize) -> Result<(), String> {
+    if track.modal != tables.modal {
+        return Err("AMI: the modal track belongs to another modal index set".into());
+    }
+    if modes == 0 || modes > track.width {
+        return Err(format!(
+            "AMI: modes = {modes} must be between 1 and the number of modal DOFs {} (the track's {} columns)",
+            tables.modal.len(),
+            track.width
+        ));
+    }
+    Ok(())
+}
+
+/// [Φ, Φ̇, Φ̈] of the first `modes` columns of `track` (copied; |S|×modes
+/// per slice): every grid slice, or, `frozen`, Φ(t0) and one slice of
+/// zeros for each derivative. The track must hold derivatives unless
+/// `frozen`.
+fn basis_columns(track: &ModalTrack, modes: usize, frozen: bool) -> [Table; 3] {
+    let (ns, w) = (track.size(), track.width);
+    let slices = if frozen { 1 } else { track.t.len() };
+    let len = ns * modes;
+    let columns = |which: usize| {
+        let mut v = Vec::with_capacity(slices * len);
+        for k in 0..slices {
+            let at = match which {
+                0 => track.phi_at(k),
+                1 => track.phid_at(k),
+                _ => track.phidd_at(k),
+            };
+            for row in at.chunks_exact(w) {
+                v.extend_from_slice(&row[..modes]);
+            }
+        }
+        Table {
+            slices,
+            len,
+            data: v,
+        }
+    };
+    let zeros = || Table {
+        slices: 1,
+        len,
+        data: vec![0.0; len],
+    };
+    if frozen {
+        [columns(0), zeros(), zeros()]
+    } else {
+        [columns(0), columns(1), columns(2)]
+    }
+}
+
+/// [Φ, Φ̇, Φ̈] taken out of a track that holds exactly its basis columns
+/// with their derivatives (no copy; the track keeps t, ω² and its events).
+fn basis_moved(track: &mut ModalTrack) -> [Table; 3] {
+    let (slices, len) = (track.t.len(), track.size() * track.width);
+    let take = |v: &mut Vec<f64>| Table {
+        slices,
+        len,
+        data: std::mem::take(v),
+    };
+    [
+        take(&mut track.phi),
+        take(&mut track.phid),
+        take(&mut track.phidd),
+    ]
+}
+
+/// The DOF of every column of a constant n×m `b` whose columns are unit
+/// vectors (one entry 1, the others 0), or None.
+fn unit_columns(b: &Table, n: usize, m: usize) -> Option<Vec<usize>> {
+    if !b.is_constant() {
+        return None;
+    }
+    let b = b.slice(0);
+    (0..m)
+        .map(|j| {
+            let mut dof = None;
+            for a in 0..n {
+                match b[a * m + j] {
+                    0.0 => {}
+                    1.0 if dof.is_none() => dof = Some(a),
+                    _ => return None,
+                }
+            }
+            dof
+        })
+        .collect()
 }
 
 /// The shape of a basis T = [unit columns on P | Φ on S] (n×r, row-major;
@@ -235,9 +395,9 @@ struct Structure<'a> {
 }
 
 impl Structure<'_> {
-    /// Φᵀ (modes × |S|, row-major) of the modal columns of B.
-    fn modal_columns_transposed(&self, b: &[f64], phit: &mut [f64]) {
-        modal_columns_transposed(b, self.r, self.phys.len(), self.modal, phit);
+    /// Φᵀ (modes × |S|, row-major) of Φ (|S|×modes).
+    fn modal_columns_transposed(&self, phi: &[f64], phit: &mut [f64]) {
+        modal_columns_transposed(phi, self.r - self.phys.len(), phit);
     }
 
     /// The columns on S of Z (r×cols) into zs (r×|S|).
@@ -288,10 +448,11 @@ impl Structure<'_> {
         }
     }
 
-    /// out = Bᵀ Y (r×cols) for B of this shape with its unit columns (T)
-    /// and Y n×cols, row-major.
-    fn transpose_times(&self, b: &[f64], y: &[f64], cols: usize, out: &mut [f64]) {
+    /// out = Bᵀ Y (r×cols) for B = [unit columns on P | Φ on S] of this
+    /// shape (Φ given, |S|×modes) and Y n×cols, row-major.
+    fn transpose_times(&self, phi: &[f64], y: &[f64], cols: usize, out: &mut [f64]) {
         let (r, np) = (self.r, self.phys.len());
+        let m = r - np;
         out.fill(0.0);
         for (i, &p) in self.phys.iter().enumerate() {
             out[i * cols..(i + 1) * cols].copy_from_slice(&y[p * cols..(p + 1) * cols]);
@@ -306,9 +467,9 @@ impl Structure<'_> {
         let mut j = 0;
         for block in &mut blocks {
             let (o0, o1) = block.split_at_mut(cols);
-            for &s in self.modal {
+            for (a, &s) in self.modal.iter().enumerate() {
                 let ys = &y[s * cols..(s + 1) * cols];
-                let (c0, c1) = (b[s * r + np + j], b[s * r + np + j + 1]);
+                let (c0, c1) = (phi[a * m + j], phi[a * m + j + 1]);
                 for ((a, e), &v) in o0.iter_mut().zip(o1.iter_mut()).zip(ys) {
                     *a += c0 * v;
                     *e += c1 * v;
@@ -318,9 +479,9 @@ impl Structure<'_> {
         }
         if j < nphi {
             let o0 = blocks.into_remainder();
-            for &s in self.modal {
+            for (a, &s) in self.modal.iter().enumerate() {
                 let ys = &y[s * cols..(s + 1) * cols];
-                let c0 = b[s * r + np + j];
+                let c0 = phi[a * m + j];
                 for (a, &v) in o0.iter_mut().zip(ys) {
                     *a += c0 * v;
                 }
@@ -331,14 +492,15 @@ impl Structure<'_> {
     /// [`Structure::transpose_times`] for a sparse Y (B: unit entries): the
     /// same sums (over the modal DOFs in ascending order), visiting only
     /// the nonzero entries of Y.
-    fn transpose_times_sparse(&self, b: &[f64], y: &[f64], cols: usize, out: &mut [f64]) {
+    fn transpose_times_sparse(&self, phi: &[f64], y: &[f64], cols: usize, out: &mut [f64]) {
         let (r, np) = (self.r, self.phys.len());
+        let m = r - np;
         out.fill(0.0);
         for (i, &p) in self.phys.iter().enumerate() {
             out[i * cols..(i + 1) * cols].copy_from_slice(&y[p * cols..(p + 1) * cols]);
         }
-        for &s in self.modal {
-            let bs = &b[s * r + np..(s + 1) * r];
+        for (a, &s) in self.modal.iter().enumerate() {
+            let bs = &phi[a * m..(a + 1) * m];
             for (c, &v) in y[s * cols..(s + 1) * cols].iter().enumerate() {
                 if v != 0.0 {
                     for (j, &bj) in bs.iter().enumerate() {
@@ -386,19 +548,11 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
-/// Φ_Sᵀ ((r − np) × |S|, row-major) of a basis B = [unit columns on the np
-/// physical DOFs | Φ] (n×r, row-major): the rows `modal` of its modal
-/// columns, transposed.
-pub(super) fn modal_columns_transposed(
-    b: &[f64],
-    r: usize,
-    np: usize,
-    modal: &[usize],
-    phit: &mut [f64],
-) {
-    let ns = modal.len();
-    for (a, &s) in modal.iter().enumerate() {
-        for (j, &v) in b[s * r + np..(s + 1) * r].iter().enumerate() {
+/// Φ_Sᵀ (modes × |S|, row-major) of Φ_S (|S| × modes, row-major).
+pub(super) fn modal_columns_transposed(phi: &[f64], modes: usize, phit: &mut [f64]) {
+    let ns = phi.len() / modes.max(1);
+    for (a, row) in phi.chunks_exact(modes.max(1)).enumerate() {
+        for (j, &v) in row.iter().enumerate() {
             phit[j * ns + a] = v;
         }
     }
@@ -434,6 +588,24 @@ pub struct ReducedSystem<'a> {
     pub buf: &'a RefCell<Vec<f64>>,
 }
 
+impl ReducedSystem<'_> {
+    /// f += T(t)ᵀ load(t) (if the tables have a load callback).
+    fn add_load(&self, t: f64, at: GridPoint, f: &mut [f64]) {
+        let md = self.model;
+        if let Some(load) = &self.tables.load {
+            let mut buf = self.buf.borrow_mut();
+            load(t, &mut buf);
+            for (a, &ra) in buf.iter().enumerate() {
+                if ra != 0.0 {
+                    for (i, fi) in f.iter_mut().enumerate().take(md.r) {
+                        *fi += md.basis_value(at, a, i) * ra;
+                    }
+                }
+            }
+        }
+    }
+}
+
 impl SecondOrderSystem for ReducedSystem<'_> {
     fn dofs(&self) -> usize {
         self.model.r
@@ -456,7 +628,26 @@ impl SecondOrderSystem for ReducedSystem<'_> {
         }
         // held inputs are mostly zero (σ_in): skip them (0·b adds nothing);
         // every f_i sums its terms in the order of j
-        let tab = &md.input;
+        let Some(tab) = &md.input else {
+            // unit columns of B: column j of B̂ is row input_dofs[j] of T
+            // (1 on P, Φ interpolated on S as `Table::value` does; the
+            // zeros of the column add nothing)
+            let np = md.phys.len();
+            for (j, &uj) in self.u.iter().enumerate() {
+                if uj == 0.0 {
+                    continue;
+                }
+                let dof = md.input_dofs[j];
+                if let Some(i) = md.phys.iter().position(|&p| p == dof) {
+                    f[i] += uj;
+                } else if let Ok(a) = md.modal.binary_search(&dof) {
+                    for c in 0..md.modes {
+                        f[np + c] += md.phi.value(at, a * md.modes + c) * uj;
+                    }
+                }
+            }
+            return self.add_load(t, at, f);
+        };
         let lower = tab.slice(at.i);
         let upper = (tab.slices > 1 && at.w != 0.0).then(|| tab.slice(at.i + 1));
         for (j, &uj) in self.u.iter().enumerate() {
@@ -474,17 +665,7 @@ impl SecondOrderSystem for ReducedSystem<'_> {
                 }
             }
         }
-        if let Some(load) = &self.tables.load {
-            let mut buf = self.buf.borrow_mut();
-            load(t, &mut buf);
-            for (a, &ra) in buf.iter().enumerate() {
-                if ra != 0.0 {
-                    for i in 0..r {
-                        f[i] += md.basis.value(at, a * r + i) * ra;
-                    }
-                }
-            }
-        }
+        self.add_load(t, at, f);
     }
 
     fn time_invariant(&self) -> bool {

@@ -68,6 +68,26 @@ impl AmiIntegrator {
         config: AmiConfig,
     ) -> Result<Self, String> {
         let model = ReducedModel::build(&tables, track, config.modes, config.frozen)?;
+        Self::on_model(tables, model, config)
+    }
+
+    /// [`AmiIntegrator::new`] taking the track (its basis moves into the
+    /// reduced model: [`ReducedModel::build_owned`]).
+    pub fn with_track(
+        tables: Arc<AmiTables>,
+        track: ModalTrack,
+        config: AmiConfig,
+    ) -> Result<Self, String> {
+        let model = ReducedModel::build_owned(&tables, track, config.modes, config.frozen)?;
+        Self::on_model(tables, model, config)
+    }
+
+    /// The integrator on a reduced model: its MAM operator, workspaces.
+    fn on_model(
+        tables: Arc<AmiTables>,
+        model: ReducedModel,
+        config: AmiConfig,
+    ) -> Result<Self, String> {
         let mam = match config.correction {
             Correction::Acceleration | Correction::Excitation => Some(Arc::new(
                 MamOperator::build_for(&tables, &model, config.correction)?,

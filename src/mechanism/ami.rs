@@ -141,6 +141,8 @@ pub struct OutputMap {
 struct OutputPoint {
     c: [Vec<f64>; 3],
     c_used: [bool; 3],
+    /// T, Ṫ, T̈ of the grid point (n×r; Ṫ, T̈ only where needed).
+    tb: [Vec<f64>; 3],
     qt: [Vec<f64>; 3],
     cols: [Vec<usize>; 3],
 }
@@ -211,11 +213,17 @@ impl OutputMap {
                 *used = c.iter().any(|&x| x != 0.0);
             }
             // the grid slices (`Table::value` at w = 0)
-            let (b0, b1, b2) = (
-                model.basis.slice(k),
-                model.basis_d.slice(k),
-                model.basis_dd.slice(k),
-            );
+            let used = if needed[2] {
+                3
+            } else if needed[1] {
+                2
+            } else {
+                1
+            };
+            for (v, b) in pt.tb.iter_mut().enumerate().take(used) {
+                model.basis_slice_into(v, k, b);
+            }
+            let [b0, b1, b2] = &pt.tb;
             let qt = &mut pt.qt;
             for (qv, _) in qt.iter_mut().zip(needed).filter(|q| q.1) {
                 qv.fill(0.0);
@@ -282,6 +290,7 @@ impl OutputMap {
         let new_point = || OutputPoint {
             c: std::array::from_fn(|_| vec![0.0; rows * n]),
             c_used: [false; 3],
+            tb: std::array::from_fn(|_| vec![0.0; n * r]),
             qt: std::array::from_fn(|_| vec![0.0; nx * n]),
             cols: std::array::from_fn(|_| Vec::with_capacity(nx)),
         };
@@ -822,7 +831,7 @@ impl AmiCore {
                                 ..config
                             };
                             (
-                                AmiIntegrator::new(shared.tables.clone(), &track, config)?,
+                                AmiIntegrator::with_track(shared.tables.clone(), track, config)?,
                                 config,
                             )
                         }

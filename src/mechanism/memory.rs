@@ -101,21 +101,21 @@ impl MechanismModel {
                 });
                 for (key, model, mam, map) in a.built_parts() {
                     let reduced = [
-                        &model.basis,
-                        &model.basis_d,
-                        &model.basis_dd,
+                        &model.phi,
+                        &model.phi_d,
+                        &model.phi_dd,
                         &model.mass,
                         &model.damping,
                         &model.stiffness,
-                        &model.input,
                         &model.omega2,
                     ]
                     .iter()
                     .map(|t| table(t))
                     .sum::<usize>()
+                        + model.input.as_ref().map_or(0, table)
                         + model.excitation.as_ref().map_or(0, table);
                     out.push(TableBytes {
-                        name: format!("AMI {key}: reduced model (T, Ṫ, T̈, M̂, Ĉ, K̂, B̂)"),
+                        name: format!("AMI {key}: reduced model (Φ, Φ̇, Φ̈, M̂, Ĉ, K̂, B̂ unless B has unit columns)"),
                         bytes: reduced,
                         points: nt,
                     });
