@@ -33,26 +33,21 @@ pub fn active_dofs(flexible: &[bool], kp_dof: &[f64]) -> Vec<usize> {
 }
 
 /// Stiffness of a variant at grid point i (n×n, row-major, not symmetrised):
-/// Kεε + N0 (if `terms.dynamic`) + G0 (if `terms.geometric`) + diag(Kp).
+/// ((Kεε + N0) + G0) + diag(Kp), N0 if `terms.dynamic`, G0 if
+/// `terms.geometric`, summed entry by entry in this order (Kp added on the
+/// whole diagonal, also where it is 0).
 pub fn variant_stiffness(tab: &Tables, i: usize, terms: Terms, kp_dof: &[f64], out: &mut [f64]) {
     let n = tab.n;
-    let g = tab.g.at(i);
-    let nn = tab.n0.at(i);
-    for r in 0..n {
-        for c in 0..n {
-            let k = r * n + c;
-            let mut v = tab.kee[k];
-            if terms.dynamic {
-                v += nn[k];
-            }
-            if terms.geometric {
-                v += g[k];
-            }
-            if r == c {
-                v += kp_dof[r];
-            }
-            out[k] = v;
-        }
+    let k = &mut out[..n * n];
+    k.copy_from_slice(&tab.kee[..n * n]);
+    if terms.dynamic {
+        k.iter_mut().zip(tab.n0.at(i)).for_each(|(k, x)| *k += x);
+    }
+    if terms.geometric {
+        k.iter_mut().zip(tab.g.at(i)).for_each(|(k, x)| *k += x);
+    }
+    for (r, &kp) in kp_dof[..n].iter().enumerate() {
+        k[r * n + r] += kp;
     }
 }
 
