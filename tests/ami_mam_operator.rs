@@ -57,11 +57,7 @@ fn random_tables() -> (AmiTables, ModalTrack) {
     }
     arrays.insert("Cy".to_string(), NpyArray::new(vec![n, n], eye));
     let data = LtvData::from_arrays("random", arrays).expect("valid tables");
-    let tb = AmiTables {
-        data: Arc::new(data),
-        modal: (2..n).collect(),
-        load: None,
-    };
+    let tb = AmiTables::new(Arc::new(data), (2..n).collect());
     let track = tb.analyse().expect("modes");
     (tb, track)
 }
@@ -209,7 +205,7 @@ fn augmented_track_equals_two_pass_gram_schmidt_of_independent_solves_and_drops_
     };
     for (modes, depth) in [(1, 1), (2, 2)] {
         let (aug, extra) = track
-            .augmented(d, modes, m_load, depth, &load)
+            .augmented(&tb, modes, m_load, depth, &load)
             .expect("augment");
         let m = (depth * m_load).min(ns - modes);
         let mut kept_ref = vec![true; m];

@@ -27,11 +27,7 @@ fn augmented_basis_is_mass_orthonormal_and_spans_the_static_joint_response() {
         },
         &vec![1.0; n],
     );
-    let tb = AmiTables {
-        data: Arc::new(data),
-        modal: (2..n).collect(),
-        load: None,
-    };
+    let tb = AmiTables::new(Arc::new(data), (2..n).collect());
     let track = tb.analyse().expect("modes");
     let ns = n - 2;
     for modes in 1..=ns {
@@ -93,11 +89,7 @@ fn krylov_augmentation_is_mass_orthonormal_and_spans_the_load_dependent_ritz_vec
         },
         &vec![1.0; n],
     );
-    let tb = AmiTables {
-        data: Arc::new(data),
-        modal: (0..n).collect(),
-        load: None,
-    };
+    let tb = AmiTables::new(Arc::new(data), (0..n).collect());
     let track = tb.analyse().expect("modes");
     // load shapes: unit loads on DOFs 0 and 3
     let load = |_k: usize, l: &mut [f64]| {
@@ -107,7 +99,7 @@ fn krylov_augmentation_is_mass_orthonormal_and_spans_the_load_dependent_ritz_vec
     };
     for modes in 1..=n {
         let (aug, extra) = track
-            .augmented(&tb.data, modes, nl, depth, &load)
+            .augmented(&tb, modes, nl, depth, &load)
             .expect("augment");
         assert_eq!(extra, (depth * nl).min(n - modes));
         let r = modes + extra;

@@ -60,7 +60,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::reduced::{modal_columns_transposed, ReducedModel};
-use super::{AmiTables, Correction};
+use super::{AmiTables, Correction, Matrix};
 use crate::engine::dense::{axpy, dot, Lu, PivotTol, SMALL_MAX};
 use crate::ltv::data::{GridPoint, Table};
 
@@ -112,6 +112,9 @@ struct Work {
     w: Vec<f64>,
     v: Vec<f64>,
     y: Vec<f64>,
+    /// K0 or C0 of the grid point where it is formed
+    /// ([`AmiTables::matrix_at`], n×n).
+    full: Vec<f64>,
 }
 
 impl MamOperator {
@@ -149,7 +152,7 @@ impl MamOperator {
         let nphi = r - np;
         let nt = d.t.len();
         let basis_const = model.basis.is_constant();
-        let nk = if basis_const && d.matrices_constant() {
+        let nk = if basis_const && tables.matrices_constant() {
             1
         } else {
             nt
@@ -183,6 +186,7 @@ impl MamOperator {
             w: vec![0.0; nphi * ns],
             v: vec![0.0; ns],
             y: vec![0.0; nphi],
+            full: vec![0.0; n * n],
         };
         // the grid points are independent: on the available cores, the
         // same bit for bit, into the tables
@@ -198,7 +202,7 @@ impl MamOperator {
             [g_len, ns * sc, e_len],
             init,
             |w, k, [g, a, e]| -> Result<(), String> {
-                let kf = d.stiffness.slice(k);
+                let kf = tables.matrix_at(Matrix::Stiffness, k, &mut w.full);
                 for (i, &a) in modal.iter().enumerate() {
                     for (j, &b) in modal.iter().enumerate() {
                         w.kss[i * ns + j] = kf[a * n + b];
@@ -225,8 +229,9 @@ impl MamOperator {
                 add_times_basis(&mut w.kpt, &w.kt, ns, t0, r, phys, 1.0);
                 if inputs_corrected {
                     let (t1, t2) = (model.basis_d.slice(k), model.basis_dd.slice(k));
-                    rows_transposed(d.mass.slice(k), n, modal, &mut w.mt);
-                    rows_transposed(d.damping.slice(k), n, modal, &mut w.ct);
+                    rows_transposed(tables.mass_at(k), n, modal, &mut w.mt);
+                    let ck = tables.matrix_at(Matrix::Damping, k, &mut w.full);
+                    rows_transposed(ck, n, modal, &mut w.ct);
                     // −[R_z R_ż R_z̈]ᵀ, R_z = (M0 T̈ + C0 Ṫ)_S + K0,SP T_P,
                     // R_ż = (2 M0 Ṫ + C0 T)_S, R_z̈ = (M0 T)_S
                     let (rz, rest) = w.rt.split_at_mut(r * ns);

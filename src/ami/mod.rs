@@ -9,7 +9,9 @@
 //!
 //! stored as a checked [`LtvData`] (M0, C0, K0 incl. Kp/G0/N0, B, s, Cy, y0,
 //! q0, q̇0; linear interpolation in t, clamped outside the grid), plus the
-//! index set of the **modal** coordinates ([`AmiTables`]). The pipeline:
+//! index set of the **modal** coordinates ([`AmiTables`]); M0, C0, K0 may
+//! instead come from a [`GridMatrices`] source that forms them on demand.
+//! The pipeline:
 //!
 //! 1. [`modal::ModalTrack::analyse`] — at every grid time the constrained
 //!    modes of the modal partition S: (K_S,SS − ω² M0,SS) φ = 0 with
@@ -101,7 +103,7 @@ pub mod stepper;
 
 use std::sync::Arc;
 
-use crate::ltv::data::LtvData;
+use crate::ltv::data::{GridPoint, LtvData, Table};
 
 pub use modal::{ModalTrack, TrackEvent, TrackEventKind};
 pub use reduced::{FullLtv, ReducedModel};
@@ -111,17 +113,59 @@ pub use stepper::AmiIntegrator;
 /// slice. Contract: pure in t, must not allocate (it is called in the step).
 pub type LoadFn = Arc<dyn Fn(f64, &mut [f64]) + Send + Sync>;
 
+/// One of the n×n matrices of the LTV.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Matrix {
+    /// M0
+    Mass,
+    /// C0
+    Damping,
+    /// K0
+    Stiffness,
+}
+
+/// M0, C0, K0 on the grid from a source other than the tables of an
+/// [`LtvData`], formed on demand from what the source holds (e.g. from the
+/// perturbation's linearisation tables), so that they are not held twice.
+/// Read through [`AmiTables`] (which also interpolates them).
+///
+/// Contract: the matrices are n×n row-major ([`GridMatrices::dofs`]), one
+/// per grid point of the data (or one for all: [`GridMatrices::points`] =
+/// 1, constant in time); a grid point k beyond the last is clamped to it
+/// (as [`Table::slice`]); every call gives the same values bit for bit. No
+/// method allocates.
+pub trait GridMatrices: Send + Sync {
+    /// The DOFs n.
+    fn dofs(&self) -> usize;
+    /// The grid points held: 1 (constant in time) or the data's nt.
+    fn points(&self) -> usize;
+    /// M0 of grid point k (n×n), as stored.
+    fn mass(&self, k: usize) -> &[f64];
+    /// The matrix `which` of grid point k into `out` (n×n; for
+    /// [`Matrix::Mass`] a copy of [`GridMatrices::mass`]).
+    fn write(&self, which: Matrix, k: usize, out: &mut [f64]);
+}
+
 /// The LTV model to reduce: the tables on the grid, the modal index set and
 /// an optional load callback.
+///
+/// Every AMI reader takes M0, C0, K0 through [`AmiTables::mass_at`],
+/// [`AmiTables::matrix_at`], [`AmiTables::interpolate_into`] and
+/// [`AmiTables::is_constant`]: from `matrices` when it is set (the
+/// `mass`, `damping`, `stiffness` tables of `data` are then not read), else
+/// from the tables of `data`.
 #[derive(Clone)]
 pub struct AmiTables {
-    /// M0, C0, K0 (n×n), B (n×m), s (n), Cy (p×n), y0, q0, q̇0 on the grid.
+    /// M0, C0, K0 (n×n; unless `matrices` holds them), B (n×m), s (n),
+    /// Cy (p×n), y0, q0, q̇0 on the grid.
     pub data: Arc<LtvData>,
     /// DOF indices (into q, ascending, distinct) replaced by modes; the
     /// others are kept as physical coordinates.
     pub modal: Vec<usize>,
     /// Optional extra load r_extra(t) (length n).
     pub load: Option<LoadFn>,
+    /// M0, C0, K0 from another source than the tables of `data`.
+    pub matrices: Option<Arc<dyn GridMatrices>>,
 }
 
 impl std::fmt::Debug for AmiTables {
@@ -131,22 +175,31 @@ impl std::fmt::Debug for AmiTables {
             .field("nt", &self.data.t.len())
             .field("modal", &self.modal)
             .field("load", &self.load.is_some())
+            .field("matrices", &self.matrices.is_some())
             .finish()
     }
 }
 
 impl AmiTables {
-    /// Tables with every DOF modal and no load callback.
-    pub fn all_modal(data: Arc<LtvData>) -> Self {
-        let modal = (0..data.n).collect();
+    /// The tables of `data` with the modal index set `modal`, no load
+    /// callback, M0, C0, K0 from the tables of `data`.
+    pub fn new(data: Arc<LtvData>, modal: Vec<usize>) -> Self {
         AmiTables {
             data,
             modal,
             load: None,
+            matrices: None,
         }
     }
 
-    /// Check the modal index set: ascending, distinct, < n, non-empty.
+    /// Tables with every DOF modal and no load callback.
+    pub fn all_modal(data: Arc<LtvData>) -> Self {
+        let modal = (0..data.n).collect();
+        AmiTables::new(data, modal)
+    }
+
+    /// Check the modal index set (ascending, distinct, < n, non-empty) and
+    /// the shape of `matrices` (n DOFs, 1 or nt grid points).
     pub fn check(&self) -> Result<(), String> {
         let n = self.data.n;
         if self.modal.is_empty() {
@@ -161,7 +214,141 @@ impl AmiTables {
         if let Some(&i) = self.modal.iter().find(|&&i| i >= n) {
             return Err(format!("AMI: modal index {i} is not a DOF (n = {n})"));
         }
+        if let Some(m) = &self.matrices {
+            let nt = self.data.t.len();
+            if m.dofs() != n || (m.points() != 1 && m.points() != nt) {
+                return Err(format!(
+                    "AMI: the matrices have {} DOFs at {} grid points, the data {n} DOFs at {nt}",
+                    m.dofs(),
+                    m.points()
+                ));
+            }
+        }
         Ok(())
+    }
+
+    /// M0 of grid point k (clamped to the last), n×n row-major.
+    pub fn mass_at(&self, k: usize) -> &[f64] {
+        match &self.matrices {
+            Some(m) => m.mass(k),
+            None => self.data.mass.slice(k),
+        }
+    }
+
+    /// The matrix `which` of grid point k (clamped to the last), n×n
+    /// row-major: as stored where it is (M0; every table of `data`), else
+    /// formed in `buf` (length n²). No allocation.
+    pub fn matrix_at<'a>(&'a self, which: Matrix, k: usize, buf: &'a mut [f64]) -> &'a [f64] {
+        match (&self.matrices, which) {
+            (_, Matrix::Mass) => self.mass_at(k),
+            (Some(m), _) => {
+                m.write(which, k, buf);
+                buf
+            }
+            (None, Matrix::Damping) => self.data.damping.slice(k),
+            (None, Matrix::Stiffness) => self.data.stiffness.slice(k),
+        }
+    }
+
+    /// M0 interpolated at `at` into `out` (n×n), with the arithmetic of
+    /// [`Table::interpolate_into`] on the grid matrices of
+    /// [`AmiTables::mass_at`]. No allocation.
+    pub fn mass_interpolated(&self, at: GridPoint, out: &mut [f64]) {
+        let Some(m) = &self.matrices else {
+            return self.data.mass.interpolate_into(at, out);
+        };
+        let i = at.i;
+        if m.points() == 1 || at.w == 0.0 {
+            return out.copy_from_slice(m.mass(i));
+        }
+        let (x, y) = (m.mass(i), m.mass(i + 1));
+        for ((o, &x), &y) in out.iter_mut().zip(x).zip(y) {
+            *o = x + at.w * (y - x);
+        }
+    }
+
+    /// The matrix `which` interpolated at `at` into `out` (n×n), with the
+    /// arithmetic of [`Table::interpolate_into`] on the grid matrices of
+    /// [`AmiTables::matrix_at`]: grid point i where w = 0 or the matrix is
+    /// constant, else x + w·(y − x) entry by entry for x, y the matrices of
+    /// grid points i and i + 1 (clamped). `scratch` (n²) is overwritten
+    /// where C0 or K0 are formed (it holds y), not read; M0 does not use it
+    /// ([`AmiTables::mass_interpolated`]). No allocation.
+    pub fn interpolate_into(
+        &self,
+        which: Matrix,
+        at: GridPoint,
+        out: &mut [f64],
+        scratch: &mut [f64],
+    ) {
+        let d = &*self.data;
+        let m = match (&self.matrices, which) {
+            (_, Matrix::Mass) => return self.mass_interpolated(at, out),
+            (Some(m), _) => m,
+            (None, Matrix::Damping) => return d.damping.interpolate_into(at, out),
+            (None, Matrix::Stiffness) => return d.stiffness.interpolate_into(at, out),
+        };
+        m.write(which, at.i, out);
+        if m.points() == 1 || at.w == 0.0 {
+            return;
+        }
+        // x in `out`, y in `scratch`: out = x + w·(y − x)
+        m.write(which, at.i + 1, scratch);
+        for (o, &y) in out.iter_mut().zip(&*scratch) {
+            *o += at.w * (y - *o);
+        }
+    }
+
+    /// True if the matrix `which` does not depend on time.
+    pub fn is_constant(&self, which: Matrix) -> bool {
+        let d = &*self.data;
+        match (&self.matrices, which) {
+            (Some(m), _) => m.points() == 1,
+            (None, Matrix::Mass) => d.mass.is_constant(),
+            (None, Matrix::Damping) => d.damping.is_constant(),
+            (None, Matrix::Stiffness) => d.stiffness.is_constant(),
+        }
+    }
+
+    /// True if M0, C0, K0 do not depend on time.
+    pub fn matrices_constant(&self) -> bool {
+        [Matrix::Mass, Matrix::Damping, Matrix::Stiffness]
+            .into_iter()
+            .all(|x| self.is_constant(x))
+    }
+
+    /// The same tables with M0, C0, K0 copied into the tables of the data
+    /// (one slice per grid point of `matrices`; `matrices` = None), e.g. to
+    /// export them or to check a source against the tables. Allocates
+    /// 3 n² values per grid point; without `matrices` a clone.
+    pub fn materialized(&self) -> AmiTables {
+        let Some(m) = &self.matrices else {
+            return self.clone();
+        };
+        let n = self.data.n;
+        let slices = m.points();
+        let table = |which: Matrix| {
+            let mut data = vec![0.0; slices * n * n];
+            for (k, out) in data.chunks_exact_mut((n * n).max(1)).enumerate() {
+                m.write(which, k, out);
+            }
+            Table {
+                slices,
+                len: n * n,
+                data,
+            }
+        };
+        let data = LtvData {
+            mass: table(Matrix::Mass),
+            damping: table(Matrix::Damping),
+            stiffness: table(Matrix::Stiffness),
+            ..(*self.data).clone()
+        };
+        AmiTables {
+            data: Arc::new(data),
+            matrices: None,
+            ..self.clone()
+        }
     }
 
     /// The physical (non-modal) DOFs, ascending.
@@ -174,8 +361,7 @@ impl AmiTables {
     /// Modal analysis along the grid with the default MAC threshold
     /// ([`modal::DEFAULT_MAC_THRESHOLD`]).
     pub fn analyse(&self) -> Result<ModalTrack, String> {
-        self.check()?;
-        ModalTrack::analyse(&self.data, &self.modal, modal::DEFAULT_MAC_THRESHOLD)
+        ModalTrack::analyse(self, modal::DEFAULT_MAC_THRESHOLD)
     }
 
     /// r(t) = B(t) u + s(t) + load(t) into `r` (length n). No allocation.

@@ -6,7 +6,7 @@
 
 use crate::engine::dense::{dot, Lu, PivotTol};
 
-use crate::ltv::data::LtvData;
+use super::{AmiTables, Matrix};
 
 /// A tracked mode whose best MAC with its predecessor falls below this is
 /// reported ([`TrackEventKind::LowMac`]).
@@ -98,23 +98,23 @@ impl ModalTrack {
         slice(&self.omega2, k, self.width)
     }
 
-    /// Modes of K0,SS, M0,SS at every grid time of `data` (one point if M0
-    /// and K0 are constant), tracked by MAC with threshold `mac_threshold`
-    /// for [`TrackEventKind::LowMac`].
+    /// Modes of K0,SS, M0,SS at every grid time of `tables` (one point if M0
+    /// and K0 are constant) on its modal set S, tracked by MAC with
+    /// threshold `mac_threshold` for [`TrackEventKind::LowMac`].
     ///
     /// Tracking t_{k−1} → t_k: MAC_ij = (φ_iᵀ M ψ_j)² / ((φ_iᵀMφ_i)(ψ_jᵀMψ_j))
     /// with M = M0,SS(t_k), φ_i the tracked modes at t_{k−1}, ψ_j the new
     /// eigenvectors; pairs are assigned greedily by decreasing MAC; the sign
     /// of ψ_j is chosen so that φ_iᵀ M ψ_j > 0. Then Φ̇, Φ̈ by
-    /// [`grid_derivatives`]. Errors: a non-positive-definite M0,SS (with time).
-    pub fn analyse(
-        data: &LtvData,
-        modal: &[usize],
-        mac_threshold: f64,
-    ) -> Result<ModalTrack, String> {
+    /// [`grid_derivatives`]. Errors: the checks of [`AmiTables::check`], a
+    /// non-positive-definite M0,SS (with time).
+    pub fn analyse(tables: &AmiTables, mac_threshold: f64) -> Result<ModalTrack, String> {
+        tables.check()?;
+        let data = &*tables.data;
+        let modal = &tables.modal[..];
         let n = data.n;
         let ns = modal.len();
-        let constant = data.mass.is_constant() && data.stiffness.is_constant();
+        let constant = tables.is_constant(Matrix::Mass) && tables.is_constant(Matrix::Stiffness);
         let t: Vec<f64> = if constant {
             vec![data.t[0]]
         } else {
@@ -127,12 +127,11 @@ impl ModalTrack {
         let mut mac = vec![0.0; ns * ns];
         let mut dots = vec![0.0; ns * ns];
         let mut pmp = vec![0.0; ns];
-        let restrict = |k: usize, ks: &mut [f64], ms: &mut [f64]| {
-            let (kf, mf) = (data.stiffness.slice(k), data.mass.slice(k));
+        // the rows and columns S of the n×n `full` into `out`
+        let restrict = |full: &[f64], out: &mut [f64]| {
             for i in 0..ns {
                 for j in 0..ns {
-                    ks[i * ns + j] = kf[modal[i] * n + modal[j]];
-                    ms[i * ns + j] = mf[modal[i] * n + modal[j]];
+                    out[i * ns + j] = full[modal[i] * n + modal[j]];
                 }
             }
         };
@@ -144,10 +143,16 @@ impl ModalTrack {
             threads,
             || {
                 let work = crate::engine::dense::EigenWorkspace::new();
-                (vec![0.0; ns * ns], vec![0.0; ns * ns], work)
+                (
+                    vec![0.0; ns * ns],
+                    vec![0.0; ns * ns],
+                    work,
+                    vec![0.0; n * n],
+                )
             },
-            |(ks, ms, work), k| {
-                restrict(k, ks, ms);
+            |(ks, ms, work, full), k| {
+                restrict(tables.matrix_at(Matrix::Stiffness, k, full), ks);
+                restrict(tables.mass_at(k), ms);
                 crate::engine::dense::symmetric_modes_in(work, ks, ms, ns)
                     .map_err(|e| format!("AMI modal analysis at t = {} s: {e}", t[k]))
             },
@@ -162,10 +167,10 @@ impl ModalTrack {
         let cross = crate::parallel::map_chunks(
             nt.saturating_sub(1),
             threads,
-            || (vec![0.0; ns * ns], vec![0.0; ns * ns], vec![0.0; ns * ns]),
-            |(ks, ms, mpsi), k1| -> Result<Vec<f64>, String> {
+            || (vec![0.0; ns * ns], vec![0.0; ns * ns]),
+            |(ms, mpsi), k1| -> Result<Vec<f64>, String> {
                 let k = k1 + 1;
-                restrict(k, ks, ms);
+                restrict(tables.mass_at(k), ms);
                 let (prev, psi) = (&decompositions[k - 1].1, &decompositions[k].1);
                 // M ψ_j (column j)
                 for i in 0..ns {
@@ -439,14 +444,14 @@ impl ModalTrack {
     /// right-hand sides of the next Krylov block.
     pub fn augmented(
         &self,
-        data: &LtvData,
+        tables: &AmiTables,
         modes: usize,
         m: usize,
         depth: usize,
         load: &(dyn Fn(usize, &mut [f64]) + Sync),
     ) -> Result<(ModalTrack, usize), String> {
         let ns = self.size();
-        let n = data.n;
+        let n = tables.data.n;
         if self.width != ns {
             return Err(format!(
                 "AMI augmentation: the track has {} of {ns} columns (an augmented track; augment the modal analysis)",
@@ -473,6 +478,7 @@ impl ModalTrack {
             basis: vec![0.0; nb * ns],
             m_basis: vec![0.0; nb * ns],
             kv: vec![0.0; ns],
+            full: vec![0.0; n * n],
         };
         // the grid points are independent: on the available cores, the
         // same bit for bit (per point: its ψ block, ns × m, which vectors it
@@ -486,7 +492,8 @@ impl ModalTrack {
                 let mut psi_k = vec![0.0; ns * m];
                 let mut keep = vec![true; m];
                 let mut rq = vec![0.0; m];
-                let (kf, mf) = (data.stiffness.slice(k), data.mass.slice(k));
+                let kf = tables.matrix_at(Matrix::Stiffness, k, &mut w.full);
+                let mf = tables.mass_at(k);
                 for (i, &a) in modal.iter().enumerate() {
                     for (j, &b) in modal.iter().enumerate().skip(i) {
                         let k_ij = 0.5 * (kf[a * n + b] + kf[b * n + a]);
@@ -634,6 +641,8 @@ struct AugmentWork {
     m_basis: Vec<f64>,
     /// K_S,SS times a vector.
     kv: Vec<f64>,
+    /// K0 of the grid point where it is formed ([`AmiTables::matrix_at`], n×n).
+    full: Vec<f64>,
 }
 
 /// out = A v for the row-major symmetric |v|×|v| `a`, as Σ_l v_l (row l of

@@ -7,7 +7,7 @@
 use std::cell::RefCell;
 
 use super::modal::ModalTrack;
-use super::AmiTables;
+use super::{AmiTables, Matrix};
 use crate::integrator::SecondOrderSystem;
 use crate::ltv::data::{GridPoint, Table};
 
@@ -106,7 +106,7 @@ impl ReducedModel {
             }
             b
         };
-        let mat_slices = if basis_slices == 1 && d.matrices_constant() {
+        let mat_slices = if basis_slices == 1 && tables.matrices_constant() {
             1
         } else {
             nt
@@ -128,7 +128,8 @@ impl ReducedModel {
         // the grid points are independent: on the available cores, the
         // same bit for bit. Per point Z = Tᵀ X for X = M0, C0, K0 (r×n),
         // then M̂ = Z_M T, Ĉ = Z_C T + 2 Z_M Ṫ, K̂ = Z_K T + Z_C Ṫ + Z_M T̈
-        // (the workspace: the three Z, their modal columns and Φᵀ, Φ̇ᵀ, Φ̈ᵀ)
+        // (the workspace: the three Z, their modal columns, Φᵀ, Φ̇ᵀ, Φ̈ᵀ and
+        // the n×n matrix where it is formed)
         let (mut mh, mut ch, mut kh) = (
             vec![0.0; mat_slices * r * r],
             vec![0.0; mat_slices * r * r],
@@ -146,8 +147,10 @@ impl ReducedModel {
                 for (v, tv) in t.iter().enumerate().take(used) {
                     shape.modal_columns_transposed(tv, &mut w.phit[v]);
                 }
-                for (x, tab) in [&d.mass, &d.damping, &d.stiffness].into_iter().enumerate() {
-                    shape.transpose_times(t[0], tab.slice(k), n, &mut w.z[x]);
+                let matrices = [Matrix::Mass, Matrix::Damping, Matrix::Stiffness];
+                for (x, which) in matrices.into_iter().enumerate() {
+                    let xk = tables.matrix_at(which, k, &mut w.full);
+                    shape.transpose_times(t[0], xk, n, &mut w.z[x]);
                     shape.modal_columns(&w.z[x], n, &mut w.zs[x]);
                 }
                 // (which Z, which basis: 0 T, 1 Ṫ, 2 T̈, factor) per matrix
@@ -364,6 +367,9 @@ struct Workspace {
     zs: [Vec<f64>; 3],
     /// Φᵀ, Φ̇ᵀ, Φ̈ᵀ of the kept modes (modes × |S|).
     phit: [Vec<f64>; 3],
+    /// C0 or K0 of the grid point where it is formed
+    /// ([`AmiTables::matrix_at`], n×n).
+    full: Vec<f64>,
 }
 
 impl Workspace {
@@ -372,6 +378,7 @@ impl Workspace {
             z: std::array::from_fn(|_| vec![0.0; r * n]),
             zs: std::array::from_fn(|_| vec![0.0; r * ns]),
             phit: std::array::from_fn(|_| vec![0.0; modes * ns]),
+            full: vec![0.0; n * n],
         }
     }
 }
@@ -458,11 +465,12 @@ impl SecondOrderSystem for FullLtv<'_> {
     }
 
     fn matrices(&self, t: f64, m: &mut [f64], c: &mut [f64], k: &mut [f64]) {
-        let d = &*self.tables.data;
-        let at = d.locate(t);
-        d.mass.interpolate_into(at, m);
-        d.damping.interpolate_into(at, c);
-        d.stiffness.interpolate_into(at, k);
+        let tb = self.tables;
+        let at = tb.data.locate(t);
+        // C with k as the workspace, then K with m, then M (none)
+        tb.interpolate_into(Matrix::Damping, at, c, k);
+        tb.interpolate_into(Matrix::Stiffness, at, k, m);
+        tb.mass_interpolated(at, m);
     }
 
     fn force(&self, t: f64, f: &mut [f64]) {
@@ -470,6 +478,6 @@ impl SecondOrderSystem for FullLtv<'_> {
     }
 
     fn time_invariant(&self) -> bool {
-        self.tables.data.matrices_constant()
+        self.tables.matrices_constant()
     }
 }

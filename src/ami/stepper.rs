@@ -13,7 +13,7 @@ use std::sync::Arc;
 use super::mam::MamOperator;
 use super::modal::ModalTrack;
 use super::reduced::{ReducedModel, ReducedSystem};
-use super::{AmiConfig, AmiTables, Correction};
+use super::{AmiConfig, AmiTables, Correction, Matrix};
 use crate::engine::dense::{Lu, PivotTol};
 use crate::integrator::{GenAlpha, GenAlphaState, SecondOrderSystem, StepFailure};
 use crate::plant::step::{Failure, SubStepping};
@@ -49,6 +49,9 @@ pub struct AmiIntegrator {
     mm: Vec<f64>,
     cm: Vec<f64>,
     km: Vec<f64>,
+    /// The workspace of [`AmiTables::interpolate_into`] (n×n; empty when
+    /// the tables hold M0, C0, K0 themselves: it is not used then).
+    scratch: Vec<f64>,
     /// K_SS (|S|×|S|) and its LU.
     lu: Vec<f64>,
     kss_lu: Lu<f64>,
@@ -110,6 +113,7 @@ impl AmiIntegrator {
             mm: vec![0.0; n * n],
             cm: vec![0.0; n * n],
             km: vec![0.0; n * n],
+            scratch: vec![0.0; if tables.matrices.is_some() { n * n } else { 0 }],
             lu: vec![0.0; ns * ns],
             kss_lu: Lu::new(ns),
             rhs: vec![0.0; n.max(r)],
@@ -175,7 +179,7 @@ impl AmiIntegrator {
         let at = d.locate(t0);
         self.model
             .basis_into(at, &mut self.tb, &mut self.tbd, &mut self.tbdd);
-        d.mass.interpolate_into(at, &mut self.mm);
+        self.tables.mass_interpolated(at, &mut self.mm);
         // lu_r = Tᵀ M T
         for i in 0..r {
             for j in 0..r {
@@ -250,8 +254,9 @@ impl AmiIntegrator {
         let at = d.locate(t0);
         self.model
             .basis_into(at, &mut self.tb, &mut self.tbd, &mut self.tbdd);
-        d.mass.interpolate_into(at, &mut self.mm);
-        d.stiffness.interpolate_into(at, &mut self.km);
+        let tb = &self.tables;
+        tb.mass_interpolated(at, &mut self.mm);
+        tb.interpolate_into(Matrix::Stiffness, at, &mut self.km, &mut self.scratch);
         // Tᵀ A B for row-major n×n A and n×r B into an r×r row-major matrix
         let project = |a: &[f64], b: &[f64], tb: &[f64]| {
             let mut ab = vec![0.0; n * r];
@@ -472,9 +477,10 @@ impl AmiIntegrator {
         let d = self.tables.data.clone();
         let n = d.n;
         let at = d.locate(t);
-        d.mass.interpolate_into(at, &mut self.mm);
-        d.damping.interpolate_into(at, &mut self.cm);
-        d.stiffness.interpolate_into(at, &mut self.km);
+        let tb = &self.tables;
+        tb.mass_interpolated(at, &mut self.mm);
+        tb.interpolate_into(Matrix::Damping, at, &mut self.cm, &mut self.scratch);
+        tb.interpolate_into(Matrix::Stiffness, at, &mut self.km, &mut self.scratch);
         self.tables.load_into(t, &self.u, &mut self.rv);
         out.copy_from_slice(&self.q);
         let (modal, phys) = (&self.model.modal, &self.model.phys);
@@ -510,7 +516,8 @@ impl AmiIntegrator {
         let d = self.tables.data.clone();
         let n = d.n;
         let at = d.locate(t);
-        d.stiffness.interpolate_into(at, &mut self.km);
+        self.tables
+            .interpolate_into(Matrix::Stiffness, at, &mut self.km, &mut self.scratch);
         self.tables.load_into(t, &self.u, &mut self.rv);
         let (modal, phys) = (&self.model.modal, &self.model.phys);
         let (ns, np, r) = (modal.len(), phys.len(), self.model.r);

@@ -658,11 +658,7 @@ impl AmiShared {
         let start = Instant::now();
         let data = ltv_of(mech, tab, cfg)?;
         let modal = modal_set(mech, &kp_on_dofs(mech, &cfg.kp));
-        let tables = Arc::new(AmiTables {
-            data: Arc::new(data),
-            modal,
-            load: None,
-        });
+        let tables = Arc::new(AmiTables::new(Arc::new(data), modal));
         let track = tables.analyse()?;
         Ok(AmiShared {
             key,
@@ -1100,7 +1096,7 @@ pub fn augment_static(
     let nl = cols.len();
     let load = |k: usize, l: &mut [f64]| {
         let src = match shapes {
-            StaticShapes::JointCoupling => d.mass.slice(k),
+            StaticShapes::JointCoupling => tables.mass_at(k),
             StaticShapes::Actuators => d.input.slice(k),
         };
         for (i, &a) in modal.iter().enumerate() {
@@ -1109,7 +1105,7 @@ pub fn augment_static(
             }
         }
     };
-    track.augmented(d, modes, nl, shapes.depth(), &load)
+    track.augmented(tables, modes, nl, shapes.depth(), &load)
 }
 
 /// [`augment_static`] with [`StaticShapes::JointCoupling`]: the static
