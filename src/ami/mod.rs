@@ -10,8 +10,9 @@
 //! stored as a checked [`LtvData`] (M0, C0, K0 incl. Kp/G0/N0, B, s, Cy, y0,
 //! q0, q̇0; linear interpolation in t, clamped outside the grid), plus the
 //! index set of the **modal** coordinates ([`AmiTables`]); M0, C0, K0 may
-//! instead come from a [`GridMatrices`] source that forms them on demand.
-//! The pipeline:
+//! instead come from a [`GridMatrices`] source that forms them on demand
+//! (the mechanism FMU: from the perturbation's linearisation tables, not
+//! held twice). The pipeline:
 //!
 //! 1. [`modal::ModalTrack::analyse`] — at every grid time the constrained
 //!    modes of the modal partition S: (K_S,SS − ω² M0,SS) φ = 0 with
@@ -125,9 +126,10 @@ pub enum Matrix {
 }
 
 /// M0, C0, K0 on the grid from a source other than the tables of an
-/// [`LtvData`], formed on demand from what the source holds (e.g. from the
-/// perturbation's linearisation tables), so that they are not held twice.
-/// Read through [`AmiTables`] (which also interpolates them).
+/// [`LtvData`], formed on demand from what the source holds (the `ami`
+/// fidelity of the mechanism FMU: from the perturbation's linearisation
+/// tables, [`crate::mechanism::ami::VariantMatrices`]), so that they are not
+/// held twice. Read through [`AmiTables`] (which also interpolates them).
 ///
 /// Contract: the matrices are n×n row-major ([`GridMatrices::dofs`]), one
 /// per grid point of the data (or one for all: [`GridMatrices::points`] =

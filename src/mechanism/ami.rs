@@ -6,14 +6,16 @@
 //! Pipeline (built once per model configuration and shared by instances via
 //! `Arc`, see [`AmiShared::build`]):
 //!
-//! 1. [`ltv_of`] — the perturbation LTV of the chosen [`Stiffening`] as an
-//!    [`LtvData`] on the table grid: M = M0, C = C0·[velocity] + D0,
-//!    K = Kεε + N0·[dynamic] + G0·[geometric] + diag(Kp), B = [joint columns
-//!    of δu_d | flexible columns of σ_in], s = σεm0 (if `internalExcitation`);
-//! 2. the modal set ([`modal_set`]): all DOFs when every joint DOF carries a
-//!    Kp > 0 (or there are no joint DOFs: prescribed joints), else the
-//!    flexible DOFs only, the joints staying physical (module doc of
-//!    [`crate::ami`]);
+//! 1. [`ami_tables`] — the perturbation LTV of the chosen [`Stiffening`] on
+//!    the table grid: M = M0, C = C0·[velocity] + D0,
+//!    K = Kεε + N0·[dynamic] + G0·[geometric] + diag(Kp), formed per grid
+//!    point on demand from the linearisation tables ([`VariantMatrices`]:
+//!    not held a second time), and as an [`LtvData`] B = [joint columns of
+//!    δu_d | flexible columns of σ_in], s = σεm0 (if `internalExcitation`);
+//! 2. the modal set ([`modal_set`], in [`ami_tables`]): all DOFs when every
+//!    joint DOF carries a Kp > 0 (or there are no joint DOFs: prescribed
+//!    joints), else the flexible DOFs only, the joints staying physical
+//!    (module doc of [`crate::ami`]);
 //! 3. [`crate::ami::AmiTables::analyse`] — tracked modes along the grid;
 //! 4. per instance, the basis of [`StaticShapes::select`]
 //!    ([`augment_static`]): with the joints physical and `modeCorrection =
@@ -52,15 +54,19 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use crate::ami::{AmiConfig, AmiIntegrator, AmiTables, Correction, ModalTrack, TrackEventKind};
+use crate::ami::{
+    AmiConfig, AmiIntegrator, AmiTables, Correction, GridMatrices, Matrix, ModalTrack,
+    TrackEventKind,
+};
 use crate::engine::model::{DofKind, Mechanism};
 use crate::integrator::GenAlphaParams;
 use crate::ltv::data::{GridPoint, LtvData, Table};
 use crate::plant::StepError;
 
 use crate::perturbation::linearize::Tables;
-use crate::perturbation::modes::ModeTable;
+use crate::perturbation::modes::{variant_stiffness, ModeTable};
 use crate::perturbation::solver::{Config, Outputs, Perturbation};
+use crate::perturbation::Terms;
 
 use super::model::AmiCache;
 use super::{Core, Key};
@@ -552,13 +558,18 @@ pub(super) fn kp_on_dofs(mech: &Mechanism, kp: &[f64]) -> Vec<f64> {
     kp_dof
 }
 
-/// The perturbation LTV of `cfg` on the grid of `tab` (module doc, step 1).
+/// The perturbation LTV of `cfg` on the grid of `tab` with the modal set of
+/// [`modal_set`] (module doc, steps 1 and 2): t, B and s in the
+/// [`LtvData`], M0, C0, K0 formed on demand from `tab` by
+/// [`VariantMatrices`] (the data's `mass`, `damping`, `stiffness` tables are
+/// empty placeholders: [`AmiTables::matrices`] holds them; a full copy is
+/// [`AmiTables::materialized`]).
 ///
 /// Contract: entries equal those of the `perturbation` fidelity's system at
 /// every grid time (same interpolation in between); inputs u = [δu_d (one per
 /// actuator), σ_in (one per flexible DOF)]. Error for the quasi-static
 /// variants (M0 is singular on the flexible DOFs: nothing to reduce).
-pub fn ltv_of(mech: &Mechanism, tab: &Tables, cfg: &Config) -> Result<LtvData, String> {
+pub fn ami_tables(mech: &Mechanism, tab: &Arc<Tables>, cfg: &Config) -> Result<AmiTables, String> {
     let terms = cfg.stiffening.terms();
     if !terms.flexible_dynamics {
         return Err(format!(
@@ -570,33 +581,6 @@ pub fn ltv_of(mech: &Mechanism, tab: &Tables, cfg: &Config) -> Result<LtvData, S
     let n = tab.n;
     let nt = tab.len();
     let kp_dof = kp_on_dofs(mech, &cfg.kp);
-    let (mut mass, mut damping, mut stiffness) = (
-        Vec::with_capacity(nt * n * n),
-        Vec::with_capacity(nt * n * n),
-        Vec::with_capacity(nt * n * n),
-    );
-    for i in 0..nt {
-        let (m, c, g, n0) = (tab.m.at(i), tab.c.at(i), tab.g.at(i), tab.n0.at(i));
-        mass.extend_from_slice(&m[..n * n]);
-        if terms.velocity {
-            damping.extend(tab.d[..n * n].iter().zip(c).map(|(d, c)| d + c));
-        } else {
-            // d + 0.0, as the sum with the velocity terms off
-            damping.extend(tab.d[..n * n].iter().map(|d| d + 0.0));
-        }
-        let at = stiffness.len();
-        stiffness.extend_from_slice(&tab.kee[..n * n]);
-        let k = &mut stiffness[at..];
-        if terms.dynamic {
-            k.iter_mut().zip(n0).for_each(|(k, x)| *k += x);
-        }
-        if terms.geometric {
-            k.iter_mut().zip(g).for_each(|(k, x)| *k += x);
-        }
-        for (j, &kp) in kp_dof.iter().enumerate() {
-            k[j * n + j] += kp;
-        }
-    }
     let flex: Vec<usize> = (0..n)
         .filter(|&k| mech.dofs()[k].kind == DofKind::Flexible)
         .collect();
@@ -609,19 +593,20 @@ pub fn ltv_of(mech: &Mechanism, tab: &Tables, cfg: &Config) -> Result<LtvData, S
     for (j, &k) in flex.iter().enumerate() {
         b[k * m_in + na + j] = 1.0;
     }
-    let tabled = |data: Vec<f64>, len: usize| Table {
-        slices: nt,
-        len,
-        data,
+    // M0, C0, K0 are in `matrices`, not in these tables
+    let held_by_matrices = || Table {
+        slices: 0,
+        len: 0,
+        data: Vec::new(),
     };
-    Ok(LtvData {
+    let data = LtvData {
         t: (0..nt).map(|i| tab.time(i)).collect(),
         n,
         m: m_in,
         p: 0,
-        mass: tabled(mass, n * n),
-        damping: tabled(damping, n * n),
-        stiffness: tabled(stiffness, n * n),
+        mass: held_by_matrices(),
+        damping: held_by_matrices(),
+        stiffness: held_by_matrices(),
         input: Table {
             slices: 1,
             len: n * m_in,
@@ -632,18 +617,81 @@ pub fn ltv_of(mech: &Mechanism, tab: &Tables, cfg: &Config) -> Result<LtvData, S
             len: 0,
             data: Vec::new(),
         },
-        excitation: cfg
-            .internal_excitation
-            .then(|| tabled(tab.sigma.data.clone(), n)),
+        excitation: cfg.internal_excitation.then(|| Table {
+            slices: nt,
+            len: n,
+            data: tab.sigma.data.clone(),
+        }),
         nominal: None,
         q0: vec![0.0; n],
         qd0: vec![0.0; n],
+    };
+    let modal = modal_set(mech, &kp_dof);
+    let matrices = VariantMatrices {
+        tab: tab.clone(),
+        terms,
+        kp_dof,
+    };
+    Ok(AmiTables {
+        matrices: Some(Arc::new(matrices)),
+        ..AmiTables::new(Arc::new(data), modal)
     })
+}
+
+/// M0, C0, K0 of a stiffening variant on the grid of the linearisation
+/// tables, formed on demand ([`GridMatrices`]): M = M0 (the record of the
+/// tables), C = D0 + C0 (D0 + 0.0 without the velocity terms), K = Kεε +
+/// N0 (if dynamic) + G0 (if geometric) + diag(Kp)
+/// ([`crate::perturbation::modes::variant_stiffness`], the same sums in the
+/// same order). n DOFs, one matrix per grid point of the tables (units of
+/// the perturbation system: kg, kg m², N s/m, N/m, N m/rad…).
+pub struct VariantMatrices {
+    tab: Arc<Tables>,
+    terms: Terms,
+    /// Kp on the DOFs [N m/rad] (0 off the actuated joints).
+    kp_dof: Vec<f64>,
+}
+
+impl GridMatrices for VariantMatrices {
+    fn dofs(&self) -> usize {
+        self.tab.n
+    }
+
+    fn points(&self) -> usize {
+        self.tab.len()
+    }
+
+    fn mass(&self, k: usize) -> &[f64] {
+        let n = self.tab.n;
+        &self.tab.m.at(k.min(self.tab.len().max(1) - 1))[..n * n]
+    }
+
+    fn write(&self, which: Matrix, k: usize, out: &mut [f64]) {
+        let tab = &*self.tab;
+        let k = k.min(tab.len().max(1) - 1);
+        let nn = tab.n * tab.n;
+        let out = &mut out[..nn];
+        match which {
+            Matrix::Mass => out.copy_from_slice(self.mass(k)),
+            Matrix::Damping if self.terms.velocity => {
+                for ((o, &d), &c) in out.iter_mut().zip(&tab.d[..nn]).zip(tab.c.at(k)) {
+                    *o = d + c;
+                }
+            }
+            Matrix::Damping => {
+                // d + 0.0, as the sum with the velocity terms off
+                for (o, &d) in out.iter_mut().zip(&tab.d[..nn]) {
+                    *o = d + 0.0;
+                }
+            }
+            Matrix::Stiffness => variant_stiffness(tab, k, self.terms, &self.kp_dof, out),
+        }
+    }
 }
 
 impl AmiShared {
     /// Build the LTV data of `p`'s tables and configuration and analyse its
-    /// modes (timed). Errors: [`ltv_of`], the modal analysis.
+    /// modes (timed). Errors: [`ami_tables`], the modal analysis.
     pub fn build(p: &Perturbation, key: AmiKey) -> Result<AmiShared, String> {
         Self::build_on(&p.lin.mech, &p.tab, p.config(), key)
     }
@@ -651,14 +699,12 @@ impl AmiShared {
     /// [`AmiShared::build`] from the mechanism, tables and configuration.
     pub fn build_on(
         mech: &Mechanism,
-        tab: &Tables,
+        tab: &Arc<Tables>,
         cfg: &Config,
         key: AmiKey,
     ) -> Result<AmiShared, String> {
         let start = Instant::now();
-        let data = ltv_of(mech, tab, cfg)?;
-        let modal = modal_set(mech, &kp_on_dofs(mech, &cfg.kp));
-        let tables = Arc::new(AmiTables::new(Arc::new(data), modal));
+        let tables = Arc::new(ami_tables(mech, tab, cfg)?);
         let track = tables.analyse()?;
         Ok(AmiShared {
             key,
@@ -1132,12 +1178,12 @@ pub(super) fn core(
 
 /// The modal analysis of the tables `tab` with the configuration `cfg` on
 /// the grid `grid` [s]: from the model's cache, or built and cached. Returns
-/// it with its logSolver line. Errors: [`ltv_of`], the modal analysis, a
+/// it with its logSolver line. Errors: [`ami_tables`], the modal analysis, a
 /// poisoned cache.
 pub(super) fn shared(
     ami_cache: &AmiCache,
     mech: &Mechanism,
-    tab: &Tables,
+    tab: &Arc<Tables>,
     cfg: &Config,
     grid: f64,
 ) -> Result<(Arc<AmiShared>, String), String> {

@@ -84,8 +84,15 @@ impl MechanismModel {
                     + d.excitation.as_ref().map_or(0, table)
                     + d.nominal.as_ref().map_or(0, table)
                     + 8 * d.t.capacity();
+                // (M0, C0, K0 are formed from the linearisation tables on
+                // demand where the tables hold `matrices`: then only B, Cy, s)
+                let name = if a.tables.matrices.is_some() {
+                    "AMI: LTV data (B, Cy, s; M, C, K on demand)"
+                } else {
+                    "AMI: LTV data (M, C, K, B, Cy, s)"
+                };
                 out.push(TableBytes {
-                    name: "AMI: LTV data (M, C, K, B, Cy, s)".into(),
+                    name: name.into(),
                     bytes: ltv,
                     points: nt,
                 });

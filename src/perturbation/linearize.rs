@@ -873,7 +873,10 @@ fn too_many_points(
 pub const MAX_GRID_POINTS: usize = 1_000_000;
 
 /// Most bytes of one set of linearisation [`Tables`] (a documented limit:
-/// 256 MiB; the `ami` fidelity holds about twice as much again).
+/// 256 MiB; the `ami` fidelity holds about as much again per configuration
+/// of modes and correction: modal track, reduced model, operator and output
+/// map: 1.45–1.57 × M0, C0, K0 per grid point for the FMU defaults on the
+/// example arms, `bench_fidelities`).
 pub const MAX_TABLE_BYTES: usize = 256 << 20;
 
 /// Error if the structural stiffness Kεε of `p` differs from `kee` (it is
