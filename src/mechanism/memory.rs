@@ -98,7 +98,7 @@ impl MechanismModel {
                 });
                 let tr = &a.track;
                 out.push(TableBytes {
-                    name: "AMI: modal track (Φ, Φ̇, Φ̈ of every mode, ω²)".into(),
+                    name: "AMI: modal track (Φ and ω² of every mode)".into(),
                     bytes: 8
                         * (tr.phi.capacity()
                             + tr.phid.capacity()
