@@ -147,3 +147,35 @@ fn a_second_nonlinear_instance_starts_from_the_kept_start_of_its_own_gains() {
         soft[tip]
     );
 }
+
+/// Stepping past the last grid point into the rest of the nominal motion
+/// (the two-link arm rests from about 1 s; its tables end two grid steps
+/// later) neither extends nor copies the tables another instance shares
+/// (`Perturbation::cover`; it once cloned them, 2.4 MB, on every instance's
+/// first step past their end).
+#[test]
+fn covering_a_time_in_the_rest_of_the_motion_keeps_the_shared_tables() {
+    use flexplant::cli::perturbation::{prepare, RunOptions};
+    use flexplant::perturbation::Settings;
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("examples/two_link_planar/scene.toml");
+    let s = Scene::load(&path).expect("scene");
+    let settings = Settings::from_scene(&s).expect("settings");
+    let ms = flexplant::engine::scene::load(&s, &Default::default()).expect("scene");
+    let opts = RunOptions::from_scene(&ms, &settings);
+    let mut pert = prepare(&ms, &opts).expect("tables");
+    let shared = pert.tab.clone();
+    let (t_last, len) = (shared.t_last(), shared.len());
+    assert!(
+        shared.rest_end.is_some() && t_last < 1.5,
+        "rests before 1.5 s"
+    );
+    for t in [t_last, t_last + 0.1, 1.5, 10.0] {
+        pert.cover(t).expect("covered");
+        assert!(
+            std::sync::Arc::ptr_eq(&pert.tab, &shared),
+            "t = {t} s: the tables were copied"
+        );
+        assert_eq!(pert.tab.len(), len, "t = {t} s: the tables grew");
+    }
+}

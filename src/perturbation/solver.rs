@@ -446,14 +446,18 @@ impl Perturbation {
     }
 
     /// Make sure the tables (and mode table) cover `t_end` (allocates when
-    /// they must grow).
+    /// they must grow). Nothing is done, copied or forgotten when they
+    /// already hold every time up to `t_end` ([`Tables::covers`]: also
+    /// beyond their end once the nominal motion is at rest there).
     pub fn cover(&mut self, t_end: f64) -> Result<(), PerturbationError> {
-        if self.tab.t_last() < t_end - 1e-9 * self.tab.dt {
+        if !self.tab.covers(t_end) {
             // the matrices the stepper keeps per time are no longer the
             // tables' at the old end (clamped there: a + 1·(b − a), after
             // the extension b, not always the same bits)
             self.stepper.reset_cache();
             Arc::make_mut(&mut self.tab).extend(&mut self.lin, t_end)?;
+        }
+        if self.modes.omega2.len() < self.modes.r * self.tab.len() {
             Arc::make_mut(&mut self.modes).extend(
                 &self.tab,
                 self.terms,
