@@ -121,8 +121,6 @@ impl ModalTrack {
             data.t.clone()
         };
         let nt = t.len();
-        let mut omega2 = Vec::with_capacity(nt * ns);
-        let mut phi = Vec::with_capacity(nt * ns * ns);
         let mut events = Vec::new();
         let mut mac = vec![0.0; ns * ns];
         let mut dots = vec![0.0; ns * ns];
@@ -135,12 +133,16 @@ impl ModalTrack {
                 }
             }
         };
-        let threads = crate::parallel::default_threads();
         // the eigenproblems of the grid points are independent: solved on
-        // the available cores (the same bit for bit), then tracked in order
-        let decompositions = crate::parallel::map_chunks(
+        // the available cores (the same bit for bit) into the tables, then
+        // tracked in order in place (ω² and Φ of point k reordered and
+        // signed once k − 1 is tracked)
+        let (mut omega2, mut phi) = (vec![0.0; nt * ns], vec![0.0; nt * ns * ns]);
+        crate::parallel::fill_chunks(
             nt,
-            threads,
+            crate::parallel::default_threads(),
+            [&mut omega2, &mut phi],
+            [ns, ns * ns],
             || {
                 let work = crate::engine::dense::EigenWorkspace::new();
                 (
@@ -150,72 +152,56 @@ impl ModalTrack {
                     vec![0.0; n * n],
                 )
             },
-            |(ks, ms, work, full), k| {
+            |(ks, ms, work, full), k, [lam, psi]| {
                 restrict(tables.matrix_at(Matrix::Stiffness, k, full), ks);
                 restrict(tables.mass_at(k), ms);
-                crate::engine::dense::symmetric_modes_in(work, ks, ms, ns)
+                crate::engine::dense::symmetric_modes_into(work, ks, ms, ns, lam, psi)
                     .map_err(|e| format!("AMI modal analysis at t = {} s: {e}", t[k]))
             },
             || "an AMI modal-analysis thread panicked".to_string(),
         )?;
-        // the cross products ψ_{k−1}ᵀ M ψ_k of the untracked shapes, with
-        // the symmetric part ½(M + Mᵀ) of M0,SS(t_k), also independent per
-        // point: the tracked φ_i at t_{k−1} is ±ψ_{k−1} of one column, and
-        // the sums below give ±(φ_iᵀ M ψ_j) exactly. Every sum runs over its
-        // index in ascending order from −0 (`f64::sum`'s start); the loops
-        // over the free index are innermost (independent sums side by side)
-        let cross = crate::parallel::map_chunks(
-            nt.saturating_sub(1),
-            threads,
-            || (vec![0.0; ns * ns], vec![0.0; ns * ns]),
-            |(ms, mpsi), k1| -> Result<Vec<f64>, String> {
-                let k = k1 + 1;
-                restrict(tables.mass_at(k), ms);
-                let (prev, psi) = (&decompositions[k - 1].1, &decompositions[k].1);
-                // M ψ_j (column j)
-                for i in 0..ns {
-                    let out = &mut mpsi[i * ns..(i + 1) * ns];
-                    out.fill(-0.0);
-                    for l in 0..ns {
-                        let m_il = 0.5 * (ms[i * ns + l] + ms[l * ns + i]);
-                        for (o, &p) in out.iter_mut().zip(&psi[l * ns..(l + 1) * ns]) {
-                            *o += m_il * p;
-                        }
-                    }
-                }
-                let mut d = vec![-0.0; ns * ns];
-                for i in 0..ns {
-                    let out = &mut d[i * ns..(i + 1) * ns];
-                    for a in 0..ns {
-                        let p_ai = prev[a * ns + i];
-                        for (o, &m) in out.iter_mut().zip(&mpsi[a * ns..(a + 1) * ns]) {
-                            *o += p_ai * m;
-                        }
-                    }
-                }
-                Ok(d)
-            },
-            || "an AMI modal-analysis thread panicked".to_string(),
-        )?;
-        // tracked mode i at t_{k−1} = sign[i] · ψ_{k−1} column from[i]
-        let mut from: Vec<usize> = (0..ns).collect();
-        let mut sign = vec![1.0; ns];
-        for (k, (lam, psi)) in decompositions.iter().enumerate() {
-            if k == 0 {
-                omega2.extend_from_slice(lam);
-                phi.extend_from_slice(psi);
-                continue;
-            }
-            let d = &cross[k - 1];
-            let prev_l = &omega2[(k - 1) * ns..k * ns];
-            // φ_iᵀ M ψ_j, and φ_iᵀ M φ_i = Σ_j (ψ_jᵀ M φ_i)² (the ψ_j are an
-            // M-orthonormal basis); MAC_ij = (φ_iᵀ M ψ_j)² / φ_iᵀ M φ_i
+        // the symmetric part ½(M + Mᵀ) of M0,SS(t_k), M ψ_j of the untracked
+        // shapes ψ_j at t_k, the untracked ψ and λ of t_k, the tracked λ
+        let (mut ms, mut mpsi, mut psi, mut lam) = (
+            vec![0.0; ns * ns],
+            vec![0.0; ns * ns],
+            vec![0.0; ns * ns],
+            vec![0.0; ns],
+        );
+        let mut lam_tracked = vec![0.0; ns];
+        for k in 1..nt {
+            // φ_iᵀ M ψ_j with the tracked φ_i of t_{k−1}: every sum runs
+            // over its index in ascending order from −0 (`f64::sum`'s
+            // start), the loops over the free index innermost
+            restrict(tables.mass_at(k), &mut ms);
+            psi.copy_from_slice(&phi[k * ns * ns..(k + 1) * ns * ns]);
+            lam.copy_from_slice(&omega2[k * ns..(k + 1) * ns]);
             for i in 0..ns {
-                let row = &d[from[i] * ns..(from[i] + 1) * ns];
-                let out = &mut dots[i * ns..(i + 1) * ns];
-                for (o, &x) in out.iter_mut().zip(row) {
-                    *o = sign[i] * x;
+                let out = &mut mpsi[i * ns..(i + 1) * ns];
+                out.fill(-0.0);
+                for l in 0..ns {
+                    let m_il = 0.5 * (ms[i * ns + l] + ms[l * ns + i]);
+                    for (o, &p) in out.iter_mut().zip(&psi[l * ns..(l + 1) * ns]) {
+                        *o += m_il * p;
+                    }
                 }
+            }
+            let (done, rest) = phi.split_at_mut(k * ns * ns);
+            let prev = &done[(k - 1) * ns * ns..];
+            dots.fill(-0.0);
+            for i in 0..ns {
+                let out = &mut dots[i * ns..(i + 1) * ns];
+                for a in 0..ns {
+                    let p_ai = prev[a * ns + i];
+                    for (o, &m) in out.iter_mut().zip(&mpsi[a * ns..(a + 1) * ns]) {
+                        *o += p_ai * m;
+                    }
+                }
+            }
+            // φ_iᵀ M φ_i = Σ_j (ψ_jᵀ M φ_i)² (the ψ_j are an M-orthonormal
+            // basis); MAC_ij = (φ_iᵀ M ψ_j)² / φ_iᵀ M φ_i
+            for i in 0..ns {
+                let out = &dots[i * ns..(i + 1) * ns];
                 pmp[i] = out.iter().map(|x| x * x).sum();
                 for j in 0..ns {
                     let dij = out[j];
@@ -223,15 +209,12 @@ impl ModalTrack {
                 }
             }
             let assign = greedy_assignment(&mac, ns);
-            let base = phi.len();
-            phi.resize(base + ns * ns, 0.0);
-            let mut lam_tracked = vec![0.0; ns];
+            let cur = &mut rest[..ns * ns];
             for i in 0..ns {
                 let j = assign[i];
-                sign[i] = if dots[i * ns + j] < 0.0 { -1.0 } else { 1.0 };
-                from[i] = j;
+                let sign = if dots[i * ns + j] < 0.0 { -1.0 } else { 1.0 };
                 for a in 0..ns {
-                    phi[base + a * ns + i] = sign[i] * psi[a * ns + j];
+                    cur[a * ns + i] = sign * psi[a * ns + j];
                 }
                 lam_tracked[i] = lam[j];
                 let m_ij = mac[i * ns + j];
@@ -244,6 +227,8 @@ impl ModalTrack {
                     });
                 }
             }
+            let (om_done, om_rest) = omega2.split_at_mut(k * ns);
+            let prev_l = &om_done[(k - 1) * ns..];
             for i in 0..ns {
                 for j in i + 1..ns {
                     let before = prev_l[i] - prev_l[j];
@@ -258,7 +243,7 @@ impl ModalTrack {
                     }
                 }
             }
-            omega2.extend_from_slice(&lam_tracked);
+            om_rest[..ns].copy_from_slice(&lam_tracked);
         }
         Ok(ModalTrack {
             t,

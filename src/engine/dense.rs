@@ -1411,11 +1411,25 @@ pub fn symmetric_modes_in(
 ) -> Result<(Vec<f64>, Vec<f64>), EigenError> {
     let mut lambda = vec![0.0; n];
     let mut shapes = vec![0.0; n * n];
+    symmetric_modes_into(work, k, m, n, &mut lambda, &mut shapes)?;
+    Ok((lambda, shapes))
+}
+
+/// [`symmetric_modes_in`] into the caller's `lambda` (n) and `shapes`
+/// (n×n; every entry written): the same bits.
+pub fn symmetric_modes_into(
+    work: &mut EigenWorkspace,
+    k: &[f64],
+    m: &[f64],
+    n: usize,
+    lambda: &mut [f64],
+    shapes: &mut [f64],
+) -> Result<(), EigenError> {
     let components = decoupled_components(k, m, n, &mut work.root, &mut work.stack);
     if components <= 1 {
-        work.connected(k, m, n, &mut lambda, Some(&mut shapes))?;
-        return Ok((lambda, shapes));
+        return work.connected(k, m, n, lambda, Some(shapes));
     }
+    shapes.fill(0.0);
     let blocks = blocks_of(&work.root);
     let mut pairs: Vec<(f64, usize, usize)> = Vec::with_capacity(n);
     let mut solved = Vec::with_capacity(blocks.len());
@@ -1443,7 +1457,7 @@ pub fn symmetric_modes_in(
     for (l, p) in lambda.iter_mut().zip(&pairs) {
         *l = p.0;
     }
-    Ok((lambda, shapes))
+    Ok(())
 }
 
 /// The eigenvalues of [`symmetric_modes`] only (ascending; per decoupled
