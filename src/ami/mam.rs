@@ -35,8 +35,9 @@
 //! the truncated modes to the retained modes' inertia and damping forces.
 //! In the tables: A_z = T_S − C̃ K0,SP T_P (A_ż = A_z̈ = 0 are not stored:
 //! `state_cols` = r), the input map 0, the excitation map C̃ s_S and, only
-//! when the tables have a load callback, `compliance` = C̃. Without one,
-//! C̃ is never formed: per grid point C̃ v = K0,SS⁻¹ v − Φ_S (Φ_Sᵀ K0,SS
+//! when the tables have a load callback or the operator has one slice (M0,
+//! C0, K0 and the basis constant), `compliance` = C̃. Otherwise C̃ is never
+//! formed: per grid point C̃ v = K0,SS⁻¹ v − Φ_S (Φ_Sᵀ K0,SS
 //! Φ_S)⁻¹ Φ_Sᵀ v is applied to the |P| nonzero columns v of K0,SP T_P and to
 //! s_S (|P| + 1 solves with the LU of K0,SS instead of |S|).
 //!
@@ -73,7 +74,8 @@ pub struct MamOperator {
     pub m: usize,
     /// G = K0,SS⁻¹ (|S|×|S|); C̃ for [`Correction::Excitation`], and then
     /// only if the tables have a load callback (the one reader: the load
-    /// term of [`MamOperator::apply`]) or M0, K0 are constant (one slice).
+    /// term of [`MamOperator::apply`]) or the operator has one slice (M0,
+    /// C0, K0 and the basis constant: C̃ then serves a tabulated s).
     pub compliance: Option<Table>,
     /// [A_z A_ż A_z̈] (|S|×3r), or A_z (|S|×r) for
     /// [`Correction::Excitation`]: `state_cols` columns per row.
@@ -135,7 +137,8 @@ impl MamOperator {
     /// symmetrised: K0 holds the unsymmetric geometric and convective
     /// terms), used for every solve: G = K0,SS⁻¹ (a table, for G B_S and the
     /// callback load of [`MamOperator::apply`]) by solving for the identity
-    /// (for `Excitation` only with a load callback: module doc), and
+    /// (for `Excitation` only with a load callback or one slice: module
+    /// doc), and
     /// A = −K0,SS⁻¹ [R_z R_ż R_z̈] by solving for the 3r columns. The
     /// products with T, Ṫ, T̈ skip their exact zeros (the rows on P of T are
     /// identity columns, those of Ṫ, T̈ vanish) and the zero columns of
@@ -350,6 +353,12 @@ impl MamOperator {
             for (j, &uj) in u.iter().enumerate() {
                 v += self.input.value(at, i * m + j) * uj;
             }
+            // (a load needs C̃: formed when the tables have a callback,
+            // and the load comes from their callback)
+            debug_assert!(
+                load.is_none() || self.compliance.is_some(),
+                "a load on an operator built without a load callback"
+            );
             if let (Some(l), Some(c)) = (load, &self.compliance) {
                 for (j, &s) in modal.iter().enumerate() {
                     v += c.value(at, i * ns + j) * l[s];

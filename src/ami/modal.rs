@@ -105,9 +105,10 @@ impl ModalTrack {
     /// Tracking t_{k−1} → t_k: MAC_ij = (φ_iᵀ M ψ_j)² / ((φ_iᵀMφ_i)(ψ_jᵀMψ_j))
     /// with M = M0,SS(t_k), φ_i the tracked modes at t_{k−1}, ψ_j the new
     /// eigenvectors; pairs are assigned greedily by decreasing MAC; the sign
-    /// of ψ_j is chosen so that φ_iᵀ M ψ_j > 0. Then Φ̇, Φ̈ by
-    /// [`grid_derivatives`]. Errors: the checks of [`AmiTables::check`], a
-    /// non-positive-definite M0,SS (with time).
+    /// of ψ_j is chosen so that φ_iᵀ M ψ_j > 0. Φ̇, Φ̈ are not formed (the
+    /// field doc of `phid`: [`ModalTrack::leading`] and
+    /// [`ModalTrack::augmented`] give them for a basis). Errors: the checks
+    /// of [`AmiTables::check`], a non-positive-definite M0,SS (with time).
     pub fn analyse(tables: &AmiTables, mac_threshold: f64) -> Result<ModalTrack, String> {
         tables.check()?;
         let data = &*tables.data;
