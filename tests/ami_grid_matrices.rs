@@ -14,22 +14,16 @@ use std::sync::Arc;
 
 use flexplant::ami::mam::MamOperator;
 use flexplant::ami::{AmiConfig, AmiIntegrator, Correction, Matrix, ReducedModel};
-use flexplant::cli::perturbation::{prepare, RunOptions};
 use flexplant::integrator::GenAlphaParams;
 use flexplant::ltv::data::GridPoint;
 use flexplant::mechanism::ami::{ami_tables, augment_static, StaticShapes};
 use flexplant::perturbation::solver::Perturbation;
-use flexplant::perturbation::{Settings, Stiffening};
-use flexplant::scene::Scene;
+use flexplant::perturbation::Stiffening;
+
+mod example_support;
 
 fn planar() -> Perturbation {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("examples/two_link_planar/scene.toml");
-    let s = Scene::load(&path).expect("scene");
-    let settings = Settings::from_scene(&s).expect("settings");
-    let ms = flexplant::engine::scene::load(&s, &Default::default()).expect("scene");
-    let opts = RunOptions::from_scene(&ms, &settings);
-    prepare(&ms, &opts).expect("tables")
+    example_support::perturbation("two_link_planar").1
 }
 
 /// The first entry where `a` and `b` differ in a bit, or differ in length.

@@ -8,21 +8,16 @@
 use std::sync::Arc;
 
 use flexplant::ami::Correction;
-use flexplant::cli::perturbation::{prepare, RunOptions};
 use flexplant::control::{DecoupledPid, PidGains};
 use flexplant::mechanism::ami::{AmiCore, AmiKey, AmiShared};
 use flexplant::perturbation::solver::Outputs;
-use flexplant::perturbation::Settings;
-use flexplant::scene::Scene;
+
+mod example_support;
 
 /// Max |fast − full| / max(|full|) per output column over a 1.5 s closed
 /// loop, and the number of steps.
-fn run(scene: &str, modes: usize, correction: Correction) -> (Vec<(String, f64, f64)>, usize) {
-    let s = Scene::load(std::path::Path::new(scene)).expect("scene");
-    let settings = Settings::from_scene(&s).expect("settings");
-    let ms = flexplant::engine::scene::load(&s, &Default::default()).expect("scene");
-    let opts = RunOptions::from_scene(&ms, &settings);
-    let pert = prepare(&ms, &opts).expect("tables");
+fn run(example: &str, modes: usize, correction: Correction) -> (Vec<(String, f64, f64)>, usize) {
+    let (opts, pert) = example_support::perturbation(example);
     let key = AmiKey {
         stiffening: opts.config.stiffening,
         kp: opts.config.kp.clone(),
@@ -95,15 +90,15 @@ fn run(scene: &str, modes: usize, correction: Correction) -> (Vec<(String, f64, 
 }
 
 /// The planar two-link closed loop (actuated joints: rows of δq only).
-const TWO_LINK: &str = "examples/two_link_planar/scene.toml";
+const TWO_LINK: &str = "two_link_planar";
 /// The spin-up beam (a prescribed joint: its δτ row reads δq, δq̇ and δq̈,
 /// so the map's ż and z̈ columns are used).
-const ONE_LINK: &str = "examples/one_link/scene.toml";
+const ONE_LINK: &str = "one_link";
 
 /// `moving`: an output the run must move (a comparison of zeros would
 /// prove nothing).
-fn check(scene: &str, modes: usize, correction: Correction, moving: &str) {
-    let (worst, steps) = run(scene, modes, correction);
+fn check(example: &str, modes: usize, correction: Correction, moving: &str) {
+    let (worst, steps) = run(example, modes, correction);
     assert_eq!(steps, 1500);
     for (name, diff, scale) in &worst {
         assert!(

@@ -7,6 +7,8 @@ use flexplant::mechanism::MechanismModel;
 use flexplant::plant::{NoLog, PlantModel};
 use flexplant::scene::Scene;
 
+mod example_support;
+
 fn model() -> MechanismModel {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("examples/two_link_planar/scene.toml");
@@ -155,15 +157,7 @@ fn a_second_nonlinear_instance_starts_from_the_kept_start_of_its_own_gains() {
 /// first step past their end).
 #[test]
 fn covering_a_time_in_the_rest_of_the_motion_keeps_the_shared_tables() {
-    use flexplant::cli::perturbation::{prepare, RunOptions};
-    use flexplant::perturbation::Settings;
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("examples/two_link_planar/scene.toml");
-    let s = Scene::load(&path).expect("scene");
-    let settings = Settings::from_scene(&s).expect("settings");
-    let ms = flexplant::engine::scene::load(&s, &Default::default()).expect("scene");
-    let opts = RunOptions::from_scene(&ms, &settings);
-    let mut pert = prepare(&ms, &opts).expect("tables");
+    let (_, mut pert) = example_support::perturbation("two_link_planar");
     let shared = pert.tab.clone();
     let (t_last, len) = (shared.t_last(), shared.len());
     assert!(
