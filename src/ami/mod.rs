@@ -263,10 +263,7 @@ impl AmiTables {
         if m.points() == 1 || at.w == 0.0 {
             return out.copy_from_slice(m.mass(i));
         }
-        let (x, y) = (m.mass(i), m.mass(i + 1));
-        for ((o, &x), &y) in out.iter_mut().zip(x).zip(y) {
-            *o = x + at.w * (y - x);
-        }
+        crate::ltv::data::lerp_slices(out, m.mass(i), m.mass(i + 1), at.w);
     }
 
     /// The matrix `which` interpolated at `at` into `out` (n×n), with the

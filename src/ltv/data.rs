@@ -71,12 +71,17 @@ impl Table {
         if self.slices == 1 || at.w == 0.0 {
             out.copy_from_slice(self.slice(at.i));
         } else {
-            let a = self.slice(at.i);
-            let b = self.slice(at.i + 1);
-            for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
-                *o = x + at.w * (y - x);
-            }
+            lerp_slices(out, self.slice(at.i), self.slice(at.i + 1), at.w);
         }
+    }
+}
+
+/// out = a + w·(b − a) entry by entry (the linear interpolation of every
+/// table of the crate; a, b at least as long as `out`).
+#[inline]
+pub fn lerp_slices(out: &mut [f64], a: &[f64], b: &[f64], w: f64) {
+    for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
+        *o = x + w * (y - x);
     }
 }
 

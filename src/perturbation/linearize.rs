@@ -793,10 +793,7 @@ impl Series {
             out.copy_from_slice(a);
             return;
         }
-        let b = &self.at(i + 1)[..out.len()];
-        for ((o, &a), &b) in out.iter_mut().zip(a).zip(b) {
-            *o = a + w * (b - a);
-        }
+        crate::ltv::data::lerp_slices(out, a, self.at(i + 1), w);
     }
     /// `out` += that interpolation ([`Series::lerp_into`]).
     pub fn lerp_add(&self, i: usize, w: f64, out: &mut [f64]) {
