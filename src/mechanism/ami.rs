@@ -64,7 +64,7 @@ use crate::ltv::data::{GridPoint, LtvData, Table};
 use crate::plant::StepError;
 
 use crate::perturbation::linearize::Tables;
-use crate::perturbation::modes::{variant_stiffness, ModeTable};
+use crate::perturbation::modes::{variant_damping, variant_stiffness, ModeTable};
 use crate::perturbation::solver::{Config, Outputs, Perturbation};
 use crate::perturbation::Terms;
 
@@ -649,8 +649,9 @@ pub fn ami_tables(mech: &Mechanism, tab: &Arc<Tables>, cfg: &Config) -> Result<A
 
 /// M0, C0, K0 of a stiffening variant on the grid of the linearisation
 /// tables, formed on demand ([`GridMatrices`]): M = M0 (the record of the
-/// tables), C = D0 + C0 (D0 + 0.0 without the velocity terms), K = Kεε +
-/// N0 (if dynamic) + G0 (if geometric) + diag(Kp)
+/// tables), C = D0 + C0 (D0 + 0.0 without the velocity terms:
+/// [`crate::perturbation::modes::variant_damping`]), K = Kεε + N0 (if
+/// dynamic) + G0 (if geometric) + diag(Kp)
 /// ([`crate::perturbation::modes::variant_stiffness`], the same sums in the
 /// same order). n DOFs, one matrix per grid point of the tables (units of
 /// the perturbation system: kg, kg m², N s/m, N/m, N m/rad…).
@@ -682,17 +683,7 @@ impl GridMatrices for VariantMatrices {
         let out = &mut out[..nn];
         match which {
             Matrix::Mass => out.copy_from_slice(self.mass(k)),
-            Matrix::Damping if self.terms.velocity => {
-                for ((o, &d), &c) in out.iter_mut().zip(&tab.d[..nn]).zip(tab.c.at(k)) {
-                    *o = d + c;
-                }
-            }
-            Matrix::Damping => {
-                // d + 0.0, as the sum with the velocity terms off
-                for (o, &d) in out.iter_mut().zip(&tab.d[..nn]) {
-                    *o = d + 0.0;
-                }
-            }
+            Matrix::Damping => variant_damping(tab, k, self.terms, out),
             Matrix::Stiffness => variant_stiffness(tab, k, self.terms, &self.kp_dof, out),
         }
     }

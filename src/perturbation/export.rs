@@ -158,16 +158,20 @@ impl Linearization {
         let mut k0 = vec![0.0; nt * nn];
         let (mut mv, mut cv, mut kv) = (vec![0.0; nt * nn], vec![0.0; nt * nn], vec![0.0; nt * nn]);
         for i in 0..nt {
-            let (m, c, g, n0) = (tab.m.at(i), tab.c.at(i), tab.g.at(i), tab.n0.at(i));
+            let (m, g, n0) = (tab.m.at(i), tab.g.at(i), tab.n0.at(i));
+            // the variant's damping, as the AMI forms it, zero where M is
+            let cvi = &mut cv[i * nn..(i + 1) * nn];
+            super::modes::variant_damping(tab, i, terms, cvi);
             for r in 0..n {
                 for s in 0..n {
                     let e = r * n + s;
                     let o = i * nn + e;
                     k0[o] = tab.kee[e] + g[e] + n0[e];
                     let quasi = !terms.flexible_dynamics && (is_flex(r) || is_flex(s));
-                    if !quasi {
+                    if quasi {
+                        cvi[e] = 0.0;
+                    } else {
                         mv[o] = m[e];
-                        cv[o] = tab.d[e] + if terms.velocity { c[e] } else { 0.0 };
                     }
                 }
             }

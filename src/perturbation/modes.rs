@@ -51,6 +51,22 @@ pub fn variant_stiffness(tab: &Tables, i: usize, terms: Terms, kp_dof: &[f64], o
     }
 }
 
+/// Damping of a variant at grid point i (n×n, row-major): D0 + C0, or
+/// D0 + 0.0 without the velocity terms (`terms.velocity`), entry by entry.
+pub fn variant_damping(tab: &Tables, i: usize, terms: Terms, out: &mut [f64]) {
+    let nn = tab.n * tab.n;
+    let (out, d) = (&mut out[..nn], &tab.d[..nn]);
+    if terms.velocity {
+        for ((o, &d), &c) in out.iter_mut().zip(d).zip(tab.c.at(i)) {
+            *o = d + c;
+        }
+    } else {
+        for (o, &d) in out.iter_mut().zip(d) {
+            *o = d + 0.0;
+        }
+    }
+}
+
 /// Eigenvalues ω² (ascending) of (K_s, M0) on `active` at grid point i.
 ///
 /// Contract: K_s = ½(K + Kᵀ), M_s = ½(M0 + M0ᵀ) restricted to `active`;
