@@ -242,38 +242,34 @@ impl ReducedModel {
     /// does, the unit and zero entries set (the values interpolating them
     /// gives: the same bits as interpolating dense tables).
     pub fn basis_into(&self, at: GridPoint, t: &mut [f64], td: &mut [f64], tdd: &mut [f64]) {
-        for (v, (tab, out)) in [&self.phi, &self.phi_d, &self.phi_dd]
-            .into_iter()
-            .zip([t, td, tdd])
-            .enumerate()
-        {
-            out.fill(0.0);
-            if v == 0 {
-                self.units_into(out);
-            }
-            let m = self.modes;
-            let np = self.phys.len();
-            for (a, &s) in self.modal.iter().enumerate() {
-                let o = &mut out[s * self.r + np..(s + 1) * self.r];
-                for (c, oc) in o.iter_mut().enumerate() {
-                    *oc = tab.value(at, a * m + c);
-                }
-            }
+        for (which, out) in [t, td, tdd].into_iter().enumerate() {
+            self.basis_part_into(which, at, out);
         }
     }
 
     /// Grid slice k (clamped) of T (`which` = 0), Ṫ (1) or T̈ (2), n×r, into
     /// `out`.
     pub fn basis_slice_into(&self, which: usize, k: usize, out: &mut [f64]) {
+        self.basis_part_into(which, GridPoint { i: k, w: 0.0 }, out);
+    }
+
+    /// T (`which` = 0), Ṫ (1) or T̈ (2) at `at` (n×r) into `out`: zeros,
+    /// the unit entries of T, and Φ, Φ̇ or Φ̈ by [`Table::value`] (the grid
+    /// slice itself where w = 0).
+    fn basis_part_into(&self, which: usize, at: GridPoint, out: &mut [f64]) {
         let tab = [&self.phi, &self.phi_d, &self.phi_dd][which];
         out.fill(0.0);
         if which == 0 {
-            self.units_into(out);
+            for (i, &p) in self.phys.iter().enumerate() {
+                out[p * self.r + i] = 1.0;
+            }
         }
         let (m, np) = (self.modes, self.phys.len());
-        let src = tab.slice(k);
         for (a, &s) in self.modal.iter().enumerate() {
-            out[s * self.r + np..(s + 1) * self.r].copy_from_slice(&src[a * m..(a + 1) * m]);
+            let o = &mut out[s * self.r + np..(s + 1) * self.r];
+            for (c, oc) in o.iter_mut().enumerate() {
+                *oc = tab.value(at, a * m + c);
+            }
         }
     }
 
@@ -284,13 +280,6 @@ impl ReducedModel {
             (true, _) => f64::from(u8::from(self.phys[i] == a)),
             (false, Ok(s)) => self.phi.value(at, s * self.modes + i - np),
             (false, Err(_)) => 0.0,
-        }
-    }
-
-    /// The unit entries T[P_i, i] = 1 into the n×r `out`.
-    fn units_into(&self, out: &mut [f64]) {
-        for (i, &p) in self.phys.iter().enumerate() {
-            out[p * self.r + i] = 1.0;
         }
     }
 }
