@@ -66,14 +66,14 @@ impl ReducedModel {
         frozen: bool,
     ) -> Result<ReducedModel, String> {
         check_track(tables, track, modes)?;
-        if frozen || track.has_derivatives() {
-            let basis = basis_columns(track, modes, frozen);
-            return Self::on_basis(tables, track, basis, modes, frozen);
+        if frozen {
+            return Self::on_basis(tables, track, frozen_basis(track, modes), modes, true);
         }
-        // a modal analysis holds no Φ̇, Φ̈: those of the columns used
+        // the leading columns with their Φ̇, Φ̈ (formed for them when the
+        // track is a modal analysis, which holds none)
         let mut narrow = track.leading(modes)?;
         let basis = basis_moved(&mut narrow);
-        Self::on_basis(tables, &narrow, basis, modes, frozen)
+        Self::on_basis(tables, &narrow, basis, modes, false)
     }
 
     /// [`ReducedModel::build`] taking the track: its Φ, Φ̇, Φ̈ become the
@@ -87,15 +87,15 @@ impl ReducedModel {
         modes: usize,
         frozen: bool,
     ) -> Result<ReducedModel, String> {
-        check_track(tables, &track, modes)?;
-        if frozen || (track.width != modes && track.has_derivatives()) {
-            return Self::build(tables, &track, modes, frozen);
+        if frozen {
+            return Self::build(tables, &track, modes, true);
         }
-        if !track.has_derivatives() {
+        check_track(tables, &track, modes)?;
+        if track.width != modes || !track.has_derivatives() {
             track = track.leading(modes)?;
         }
         let basis = basis_moved(&mut track);
-        Self::on_basis(tables, &track, basis, modes, frozen)
+        Self::on_basis(tables, &track, basis, modes, false)
     }
 
     /// The model on the basis tables [Φ, Φ̇, Φ̈] of `track`'s first `modes`
@@ -300,42 +300,20 @@ fn check_track(tables: &AmiTables, track: &ModalTrack, modes: usize) -> Result<(
     Ok(())
 }
 
-/// [Φ, Φ̇, Φ̈] of the first `modes` columns of `track` (copied; |S|×modes
-/// per slice): every grid slice, or, `frozen`, Φ(t0) and one slice of
-/// zeros for each derivative. The track must hold derivatives unless
-/// `frozen`.
-fn basis_columns(track: &ModalTrack, modes: usize, frozen: bool) -> [Table; 3] {
-    let (ns, w) = (track.size(), track.width);
-    let slices = if frozen { 1 } else { track.t.len() };
-    let len = ns * modes;
-    let columns = |which: usize| {
-        let mut v = Vec::with_capacity(slices * len);
-        for k in 0..slices {
-            let at = match which {
-                0 => track.phi_at(k),
-                1 => track.phid_at(k),
-                _ => track.phidd_at(k),
-            };
-            for row in at.chunks_exact(w) {
-                v.extend_from_slice(&row[..modes]);
-            }
-        }
-        Table {
-            slices,
-            len,
-            data: v,
-        }
-    };
-    let zeros = || Table {
+/// The frozen basis [Φ(t0), 0, 0] of the first `modes` columns of `track`
+/// (|S|×modes, one slice each).
+fn frozen_basis(track: &ModalTrack, modes: usize) -> [Table; 3] {
+    let len = track.size() * modes;
+    let mut phi = Vec::with_capacity(len);
+    for row in track.phi_at(0).chunks_exact(track.width) {
+        phi.extend_from_slice(&row[..modes]);
+    }
+    let table = |data: Vec<f64>| Table {
         slices: 1,
         len,
-        data: vec![0.0; len],
+        data,
     };
-    if frozen {
-        [columns(0), zeros(), zeros()]
-    } else {
-        [columns(0), columns(1), columns(2)]
-    }
+    [table(phi), table(vec![0.0; len]), table(vec![0.0; len])]
 }
 
 /// [Φ, Φ̇, Φ̈] taken out of a track that holds exactly its basis columns
